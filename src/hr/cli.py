@@ -1,0 +1,184 @@
+"""``python run_all.py``: run the section notebooks with papermill, headless, then render the HTML report.
+
+    python run_all.py                         # the quick profile, every notebook, then the report
+    python run_all.py --profile smoke         # minutes; for tests
+    python run_all.py -p ppo.final_timesteps=200000 --only 01_controllers
+    python run_all.py --show-profile paper    # every parameter as name = value
+    python run_all.py --force                 # rebuild every artifact this run touches
+
+Everything the command line says is validated before any notebook starts: a bad profile, parameter name
+or value stops within seconds with a one-line message and exit status 2, and nothing cached is touched.
+A failing notebook stops the run (exit 1) with the error and the path of its executed copy; the previous
+report and executed notebooks stay as they were.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import threading
+import time
+from pathlib import Path
+
+from . import paths, profiles
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="run_all.py", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--profile", default=None, help=f"one of {', '.join(profiles.PROFILE_NAMES)} (default: quick)")
+    p.add_argument("-p", "--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="override one parameter (repeatable); see --show-profile for the names")
+    p.add_argument("--only", action="append", default=[], metavar="NOTEBOOK",
+                   help="run only this notebook (name, stem or number prefix; repeatable)")
+    p.add_argument("--force", action="store_true", help="ignore the cache: rebuild every artifact this run needs")
+    p.add_argument("--show-profile", metavar="NAME", help="print every parameter of a profile and exit")
+    p.add_argument("--output-root", metavar="DIR", help="write data/, figures/ and reports/ under DIR")
+    p.add_argument("--no-report", action="store_true", help="execute the notebooks but skip the HTML report")
+    return p
+
+
+def _fail(message: str, code: int = 2) -> "NoReturn":  # noqa: F821
+    print(f"run_all.py: error: {message}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def notebooks() -> list[Path]:
+    return sorted(p for p in paths.NOTEBOOKS_DIR.glob("[0-9][0-9]_*.ipynb"))
+
+
+def select_notebooks(only: list[str]) -> list[Path]:
+    allnb = notebooks()
+    if not only:
+        return allnb
+    chosen = []
+    for name in only:
+        hits = [nb for nb in allnb if name in (nb.name, nb.stem) or nb.stem.startswith(name)]
+        if len(hits) != 1:
+            _fail(f"--only: {name!r} matches {len(hits)} notebooks; allowed: {', '.join(nb.stem for nb in allnb)}")
+        chosen.append(hits[0])
+    return [nb for nb in allnb if nb in chosen]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        overrides = dict(profiles.parse_assignment(a) for a in args.param)
+        if args.show_profile:
+            print(profiles.load(args.show_profile, overrides).describe())
+            return 0
+        cfg = profiles.load(args.profile, overrides)
+    except profiles.ProfileError as e:
+        _fail(str(e))
+    selected = select_notebooks(args.only)
+    if not selected:
+        _fail(f"no notebooks found under {paths.NOTEBOOKS_DIR}")
+
+    if args.output_root:
+        os.environ["HR_OUTPUT_ROOT"] = str(Path(args.output_root).resolve())
+    started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
+    os.environ["MPLBACKEND"] = "Agg"
+    os.environ["HR_PROFILE"] = cfg.name
+    if args.force:
+        os.environ["HR_FORCE_SINCE"] = repr(time.time())
+    reports = paths.reports_dir(cfg.name)
+    reports.mkdir(parents=True, exist_ok=True)
+    progress_file = reports / "progress.jsonl"
+    progress_file.write_text("")
+    os.environ["HR_PROGRESS_FILE"] = str(progress_file)
+
+    print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {paths.output_root()}", flush=True)
+    t_all = time.perf_counter()
+    for nb in selected:
+        _execute(nb, reports, cfg.name, overrides, progress_file)
+    print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s", flush=True)
+    if args.no_report:
+        return 0
+    from .context import Context
+    from .report import build_html
+
+    executed = [reports / nb.name for nb in notebooks() if (reports / nb.name).exists()]
+    out = build_html(Context.create(cfg.name, overrides), executed, reports / "report.html", overrides, started)
+    print(out)
+    return 0
+
+
+def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path) -> None:
+    import papermill
+
+    running = reports / ".running"
+    running.mkdir(exist_ok=True)
+    tmp_out = running / nb.name
+    print(f"hr: [{nb.stem}] running", flush=True)
+    t0 = time.perf_counter()
+    error: list[BaseException] = []
+
+    def target():
+        try:
+            papermill.execute_notebook(
+                str(nb), str(tmp_out), parameters={"profile": profile, "overrides": overrides},
+                kernel_name="python3", kernel_manager_class="hr.kernel.CurrentEnvKernelManager",
+                cwd=str(paths.NOTEBOOKS_DIR), progress_bar=False, log_output=False,
+            )
+        except BaseException as e:  # reported below, in the main thread
+            error.append(e)
+
+    worker = threading.Thread(target=target, daemon=True)
+    worker.start()
+    _show_progress(worker, progress_file)
+    if error:
+        failed = reports / f"failed-{nb.name}"
+        if tmp_out.exists():
+            shutil.move(str(tmp_out), failed)
+        e = error[0]
+        summary = f"{getattr(e, 'ename', type(e).__name__)}: {getattr(e, 'evalue', str(e))}".strip()
+        print(f"hr: [{nb.stem}] FAILED after {time.perf_counter() - t0:.0f} s: {summary.splitlines()[0]}",
+              file=sys.stderr)
+        print(f"hr: executed copy with the traceback: {failed}", file=sys.stderr)
+        raise SystemExit(1)
+    os.replace(tmp_out, reports / nb.name)
+    print(f"hr: [{nb.stem}] done in {time.perf_counter() - t0:.0f} s -> {reports / nb.name}", flush=True)
+
+
+def _show_progress(worker: threading.Thread, progress_file: Path) -> None:
+    """Show the progress lines the notebook's stages append: bars on a terminal, sparse lines in a log."""
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    bars: dict[str, tqdm] = {}
+    last_quarter: dict[str, int] = {}
+    offset = 0
+    while True:
+        alive = worker.is_alive()
+        with open(progress_file) as fh:
+            fh.seek(offset)
+            chunk = fh.read()
+        cut = chunk.rfind("\n") + 1
+        offset += cut
+        for line in chunk[:cut].splitlines():
+            try:
+                ev = json.loads(line)
+            except ValueError:
+                continue
+            stage, done, total = ev["stage"], ev["done"], max(ev["total"], 1)
+            if tty:
+                bar = bars.get(stage)
+                if bar is None:
+                    bar = bars[stage] = tqdm(total=total, desc=stage, file=sys.stderr, mininterval=1.0)
+                bar.n = done
+                bar.refresh()
+                if done >= total:
+                    bar.close()
+            else:
+                quarter = 4 * done // total
+                if quarter != last_quarter.get(stage):
+                    last_quarter[stage] = quarter
+                    print(f"hr:   {stage}: {done}/{total}", file=sys.stderr, flush=True)
+        if not alive:
+            break
+        worker.join(timeout=0.5)
+    for bar in bars.values():
+        bar.close()

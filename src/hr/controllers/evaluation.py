@@ -1,0 +1,61 @@
+"""The evaluation protocol (paper, "Baseline Controller Performance under Real Environment Interaction").
+
+Episodes run on PandaReach-v3 with its time limit; episode i is reset with seed ``base + i`` so every
+controller meets the same goals. PPO and SAC act deterministically; GRPO in one of two modes:
+``deterministic`` (actor mean) or ``grouped`` (grouped candidate selection, as in training).
+Metrics are measured on the simulator's own state: success is panda-gym's ``is_success`` at the last step
+(distance < 0.05 m, and the episode ends on success), reward is the sum of the sparse rewards.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import torch as th
+
+from ..envs import goal_distance, make_env
+
+MODES = ("deterministic", "grouped")
+
+
+def check_mode(algo: str, mode: str) -> None:
+    allowed = MODES if algo == "grpo" else ("deterministic",)
+    if mode not in allowed:
+        raise ValueError(f"mode: {algo} supports {', '.join(allowed)}, got {mode!r}")
+
+
+def run_episodes(model, mode: str, episodes: int, seed: int, max_episode_steps: int, env=None) -> pd.DataFrame:
+    """One row per episode: seed, success, reward, length, initial and final goal distance."""
+    env = env or make_env(max_episode_steps)
+    deterministic = mode == "deterministic"
+    th.manual_seed(seed)  # grouped selection draws candidates from torch's generator
+    rows = []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        initial = goal_distance(obs)
+        reward, length, info = 0.0, 0, {}
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=deterministic)
+            obs, r, terminated, truncated, info = env.step(action)
+            reward += float(r)
+            length += 1
+            done = terminated or truncated
+        rows.append({
+            "episode": i, "seed": seed + i, "success": bool(info.get("is_success", False)),
+            "reward": reward, "length": length, "initial_distance": initial, "final_distance": goal_distance(obs),
+        })
+    return pd.DataFrame(rows)
+
+
+def summarize(episodes: pd.DataFrame) -> dict[str, float]:
+    """The columns of the controller evaluation table for a set of episodes."""
+    return {
+        "episodes": int(len(episodes)),
+        "success_rate": float(episodes["success"].mean()),
+        "reward_mean": float(episodes["reward"].mean()),
+        "reward_std": float(episodes["reward"].std(ddof=0)),
+        "length_mean": float(episodes["length"].mean()),
+        "length_std": float(episodes["length"].std(ddof=0)),
+        "final_distance_mean": float(np.mean(episodes["final_distance"])),
+    }

@@ -1,0 +1,114 @@
+"""Training PPO, SAC and GRPO with Stable-Baselines3 on PandaReach-v3.
+
+``make_model`` builds the SB3 model from plain hyperparameters, ``train`` runs it for a budget with two
+optional callbacks: progress reports for the driver, and checkpoint selection (every ``eval_freq`` steps
+the policy is evaluated on fixed episodes and the best one is kept, as the paper does for SAC and GRPO).
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from typing import Any
+
+import pandas as pd
+import torch as th
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+from .. import progress
+from ..envs import make_env
+from .evaluation import run_episodes, summarize
+from .grpo import GRPO
+
+ALGORITHMS = {"ppo": PPO, "sac": SAC, "grpo": GRPO}
+
+
+def make_model(algo: str, hyper: dict[str, Any], seed: int, env=None) -> BaseAlgorithm:
+    """An untrained SB3 model with ``MultiInputPolicy`` on PandaReach-v3."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algo: unknown controller {algo!r}; allowed: {', '.join(ALGORITHMS)}")
+    env = env or make_env()
+    return ALGORITHMS[algo]("MultiInputPolicy", env, seed=seed, verbose=0, device="cpu", **hyper)
+
+
+def load_model(algo: str, path) -> BaseAlgorithm:
+    """Load a saved controller; a corrupt or foreign file gives a one-line error."""
+    try:
+        return ALGORITHMS[algo].load(str(path), device="cpu")
+    except Exception as e:  # SB3 raises zipfile, pickle or key errors for damaged files
+        raise ValueError(f"controller file {path}: cannot be loaded as {algo} ({type(e).__name__}: {e})") from None
+
+
+class _Progress(BaseCallback):
+    def __init__(self, stage: str, total: int):
+        super().__init__()
+        self.stage, self.total = stage, total
+        self.every = max(total // 50, 1)
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every == 0 or self.num_timesteps == self.total:
+            progress.report(self.stage, self.num_timesteps, self.total)
+        return True
+
+
+class _BestCheckpoint(BaseCallback):
+    """Evaluate every ``eval_freq`` steps (and at the end) and keep the best policy's parameters."""
+
+    def __init__(self, eval_freq: int, episodes: int, seed: int, mode: str, max_episode_steps: int):
+        super().__init__()
+        self.eval_freq, self.episodes, self.seed, self.mode = eval_freq, episodes, seed, mode
+        self.env = make_env(max_episode_steps)
+        self.max_episode_steps = max_episode_steps
+        self.history: list[dict[str, Any]] = []
+        self.best_score: tuple[float, float] | None = None
+        self.best_state: bytes | None = None
+
+    def _evaluate(self) -> None:
+        rng_state = th.get_rng_state()  # checkpoint evaluation must not change training's random stream
+        s = summarize(run_episodes(self.model, self.mode, self.episodes, self.seed, self.max_episode_steps, self.env))
+        th.set_rng_state(rng_state)
+        score = (s["success_rate"], s["reward_mean"])
+        better = self.best_score is None or score >= self.best_score  # ties: the later, more trained one
+        self.history.append({"timesteps": self.num_timesteps, **s, "kept": better})
+        if better:
+            self.best_score = score
+            buf = io.BytesIO()
+            th.save(self.model.policy.state_dict(), buf)
+            self.best_state = buf.getvalue()
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.eval_freq == 0:
+            self._evaluate()
+        return True
+
+    def _on_training_end(self) -> None:
+        if not self.history or self.history[-1]["timesteps"] != self.num_timesteps:
+            self._evaluate()
+
+
+@dataclass
+class TrainResult:
+    model: BaseAlgorithm
+    checkpoints: pd.DataFrame  # one row per checkpoint evaluation (empty when eval_freq = 0)
+
+
+def train(algo: str, hyper: dict[str, Any], timesteps: int, seed: int, *, eval_freq: int = 0,
+          eval_episodes: int = 0, eval_seed: int = 0, eval_mode: str = "deterministic",
+          max_episode_steps: int = 50, stage: str = "") -> TrainResult:
+    """Train one controller; with ``eval_freq`` > 0 the best evaluated checkpoint is returned."""
+    th.set_num_threads(1)
+    model = make_model(algo, hyper, seed)
+    callbacks: list[BaseCallback] = []
+    if stage:
+        callbacks.append(_Progress(stage, timesteps))
+    best = None
+    if eval_freq > 0:
+        best = _BestCheckpoint(eval_freq, eval_episodes, eval_seed, eval_mode, max_episode_steps)
+        callbacks.append(best)
+    model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks) if callbacks else None)
+    if best is not None and best.best_state is not None:
+        model.policy.load_state_dict(th.load(io.BytesIO(best.best_state)))
+    history = pd.DataFrame(best.history if best else [])
+    return TrainResult(model, history)

@@ -1,0 +1,24 @@
+"""Run notebook kernels on this interpreter, whatever kernelspecs the machine has installed.
+
+papermill picks a kernel by name, and a ``python3`` kernelspec elsewhere on the machine (a user's
+``~/.local/share/jupyter``) would run another Python without ``hr``. This manager always starts
+``sys.executable -m ipykernel_launcher``, the way nbval's ``--nbval-current-env`` does.
+"""
+
+from __future__ import annotations
+
+import ipykernel.kernelspec
+from jupyter_client.kernelspec import KernelSpecManager
+from jupyter_client.manager import AsyncKernelManager
+
+
+class _CurrentEnvSpecs(KernelSpecManager):
+    def get_kernel_spec(self, kernel_name):  # noqa: ARG002 - every name maps to this interpreter
+        return self.kernel_spec_class(resource_dir=ipykernel.kernelspec.RESOURCES,
+                                      **ipykernel.kernelspec.get_kernel_dict())
+
+
+class CurrentEnvKernelManager(AsyncKernelManager):
+    def __init__(self, **kwargs):
+        kwargs.setdefault("kernel_spec_manager", _CurrentEnvSpecs())
+        super().__init__(**kwargs)

@@ -1,0 +1,84 @@
+"""One function per figure, one style. Every function returns a matplotlib Figure; the notebooks hand it
+to :func:`hr.report.figure`, which saves the PNG and shows it."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)  # headless unless a notebook frontend already chose a backend
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import seaborn as sns  # noqa: E402
+
+STYLE = {"figure.dpi": 110, "savefig.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "font.size": 9}
+CONTROLLER_COLORS = {"ppo": "#1f77b4", "sac": "#ff7f0e", "grpo": "#2ca02c", "grpo_untrained": "#7f7f7f"}
+plt.rcParams.update(STYLE)
+
+
+def sweep_heatmaps(table: pd.DataFrame, algo: str, x: str, y: str = "learning_rate",
+                   facet: str = "gamma") -> plt.Figure:
+    """Success rate and mean reward over a sweep grid: one row of panels per metric, one column per gamma."""
+    facets = sorted(table[facet].unique())
+    fig, axes = plt.subplots(2, len(facets), figsize=(3.6 * len(facets) + 0.6, 5.6), squeeze=False)
+    for col, fval in enumerate(facets):
+        sub = table[table[facet] == fval]
+        for row, (metric, cmap, fmt) in enumerate(
+                [("success_rate", "viridis", ".2f"), ("reward_mean", "magma", ".1f")]):
+            grid = sub.pivot_table(index=y, columns=x, values=metric)
+            ax = axes[row, col]
+            sns.heatmap(grid, annot=True, fmt=fmt, cmap=cmap, cbar=True, ax=ax,
+                        vmin=0 if metric == "success_rate" else None, vmax=1 if metric == "success_rate" else None)
+            ax.set_title(f"{algo.upper()} {metric}, {facet} = {fval:g}")
+            ax.set_yticklabels([f"{float(t.get_text()):g}" for t in ax.get_yticklabels()], rotation=0)
+    fig.tight_layout()
+    return fig
+
+
+def checkpoint_curves(table: pd.DataFrame) -> plt.Figure:
+    """Checkpoint success rate and reward against training steps; the kept checkpoint marked."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    for name, sub in table.groupby("controller"):
+        color = CONTROLLER_COLORS.get(name)
+        axes[0].plot(sub["timesteps"], sub["success_rate"], marker="o", ms=3, label=name, color=color)
+        axes[1].plot(sub["timesteps"], sub["reward_mean"], marker="o", ms=3, label=name, color=color)
+        kept = sub[sub["kept"].astype(bool)].tail(1)
+        axes[0].scatter(kept["timesteps"], kept["success_rate"], s=80, facecolors="none", edgecolors=color)
+    axes[0].set(xlabel="training steps", ylabel="checkpoint success rate", ylim=(-0.05, 1.05))
+    axes[1].set(xlabel="training steps", ylabel="checkpoint mean reward")
+    axes[0].legend()
+    fig.tight_layout()
+    return fig
+
+
+def evaluation_bars(table: pd.DataFrame, paper: pd.DataFrame | None = None) -> plt.Figure:
+    """Success rate and mean reward per controller and mode, this run beside the paper."""
+    labels = [f"{c}\n{m}" for c, m in zip(table["controller"], table["mode"])]
+    xs = np.arange(len(table))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, metric, err in ((axes[0], "success_rate", None), (axes[1], "reward_mean", "reward_std")):
+        ax.bar(xs - 0.2, table[metric], 0.4, yerr=table[err] if err else None, label="this run",
+               color=[CONTROLLER_COLORS.get(c, "#999") for c in table["controller"]], capsize=3)
+        if paper is not None and metric in paper:
+            ref = table.merge(paper, on=["controller", "mode"], how="left", suffixes=("", "_paper"))
+            col = f"{metric}_paper" if f"{metric}_paper" in ref else metric
+            ax.bar(xs + 0.2, ref[col], 0.4, label="paper", color="none", edgecolor="k", hatch="//")
+        ax.set_xticks(xs, labels, fontsize=8)
+        ax.set_ylabel(metric)
+    axes[0].set_ylim(0, 1.05)
+    axes[0].legend(loc="lower left")
+    fig.tight_layout()
+    return fig
+
+
+def penalty_probe(table: pd.DataFrame) -> plt.Figure:
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    for actor, sub in table.groupby("actor"):
+        axes[0].plot(sub["action_penalty"], sub["success_rate"], marker="o", label=f"{actor} actor")
+        axes[1].plot(sub["action_penalty"], sub["reward_mean"], marker="o", label=f"{actor} actor")
+    for ax, lab in zip(axes, ("success rate", "mean reward")):
+        ax.set(xscale="symlog", xlabel="action penalty lambda (eq. 5)", ylabel=lab)
+        ax.set_xscale("symlog", linthresh=0.01)
+    axes[0].legend()
+    fig.tight_layout()
+    return fig

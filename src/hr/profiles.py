@@ -1,0 +1,372 @@
+"""Profiles: one typed source of truth for every stage's parameters.
+
+Three profiles share one schema:
+
+- ``paper``: the paper's protocol to the letter (sweep budgets 200k, final PPO/SAC 500k, GRPO 100k,
+  300 evaluation episodes, the full 3x3x3 grids).
+- ``quick`` (the default): the same protocol with budgets sized so that PPO and SAC still reach 100%
+  success, and sub-grids for the sweeps, so that the whole report runs on a 2-core machine.
+- ``smoke``: minutes end to end, for the tests only; its numbers mean nothing.
+
+A parameter is named ``section.field`` (``ppo.final_timesteps``). ``python run_all.py --show-profile
+NAME`` prints them all; ``-p name=value`` (or a notebook's ``overrides`` parameter) changes one. Every
+value is checked here, before any work starts, and a bad one raises :class:`ProfileError` whose message
+is one line naming the parameter and what is allowed.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import os
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+PROFILE_NAMES = ("smoke", "quick", "paper")
+DEFAULT_PROFILE = "quick"
+CONTROLLERS = ("ppo", "sac", "grpo")
+
+
+class ProfileError(ValueError):
+    """A profile name, parameter name or value that is not allowed (the message is one line)."""
+
+
+# --- constraints --------------------------------------------------------------------------------------
+# Each field carries a check (value -> error text or None) and a one-line doc in its metadata.
+
+
+def _positive(v: Any) -> str | None:
+    return None if v > 0 else "must be > 0"
+
+
+def _non_negative(v: Any) -> str | None:
+    return None if v >= 0 else "must be >= 0"
+
+
+def _unit_open(v: Any) -> str | None:
+    return None if 0 < v <= 1 else "must be in (0, 1]"
+
+
+def _each(check: Callable[[Any], str | None]) -> Callable[[Any], str | None]:
+    def run(values: tuple) -> str | None:
+        if len(values) == 0:
+            return "must not be empty"
+        for v in values:
+            err = check(v)
+            if err:
+                return f"every entry {err} (got {v!r})"
+        return None
+
+    return run
+
+
+def _choices(allowed: tuple[str, ...]) -> Callable[[Any], str | None]:
+    def run(values: tuple) -> str | None:
+        if len(values) == 0:
+            return f"must not be empty; allowed: {', '.join(allowed)}"
+        bad = [v for v in values if v not in allowed]
+        if bad:
+            return f"unknown {bad[0]!r}; allowed: {', '.join(allowed)}"
+        if len(set(values)) != len(values):
+            return "must not repeat an entry"
+        return None
+
+    return run
+
+
+def _p(default: Any, doc: str, check: Callable[[Any], str | None] | None = None) -> Any:
+    return field(default=default, metadata={"doc": doc, "check": check})
+
+
+# --- the schema ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Run:
+    seed: int = _p(0, "base seed: training seeds are seed, evaluation episodes use evaluation.seed + i", _non_negative)
+    workers: int = _p(0, "parallel worker processes for independent trials (0 = all cores)", _non_negative)
+    controllers: tuple[str, ...] = _p(CONTROLLERS, "controllers to build and report", _choices(CONTROLLERS))
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    sweep_learning_rates: tuple[float, ...] = _p((1e-4, 3e-4, 1e-3), "sweep grid: learning rate", _each(_positive))
+    sweep_gammas: tuple[float, ...] = _p((0.95, 0.98, 0.99), "sweep grid: discount factor", _each(_unit_open))
+    sweep_n_steps: tuple[int, ...] = _p((1024, 2048, 4096), "sweep grid: rollout length n_steps", _each(_positive))
+    sweep_timesteps: int = _p(200_000, "training budget of one sweep configuration", _positive)
+    sweep_eval_episodes: int = _p(100, "evaluation episodes per sweep configuration (paper: not stated)", _positive)
+    learning_rate: float = _p(3e-4, "final configuration: learning rate", _positive)
+    gamma: float = _p(0.98, "final configuration: discount factor", _unit_open)
+    n_steps: int = _p(1024, "final configuration: rollout length", _positive)
+    batch_size: int = _p(64, "minibatch size (SB3 default; the paper does not state it)", _positive)
+    final_timesteps: int = _p(500_000, "training budget of the final controller", _positive)
+    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps; the best is kept (0 = off)", _non_negative)
+    eval_episodes: int = _p(25, "episodes per checkpoint evaluation", _positive)
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    sweep_learning_rates: tuple[float, ...] = _p((1e-4, 3e-4, 1e-3), "sweep grid: learning rate", _each(_positive))
+    sweep_gammas: tuple[float, ...] = _p((0.95, 0.98, 0.99), "sweep grid: discount factor", _each(_unit_open))
+    sweep_batch_sizes: tuple[int, ...] = _p((128, 256, 512), "sweep grid: batch size", _each(_positive))
+    sweep_timesteps: int = _p(200_000, "training budget of one sweep configuration", _positive)
+    sweep_eval_episodes: int = _p(100, "evaluation episodes per sweep configuration (paper: not stated)", _positive)
+    learning_rate: float = _p(1e-3, "final configuration: learning rate", _positive)
+    gamma: float = _p(0.98, "final configuration: discount factor", _unit_open)
+    batch_size: int = _p(256, "final configuration: batch size", _positive)
+    learning_starts: int = _p(100, "steps of random actions before learning (SB3 default)", _non_negative)
+    final_timesteps: int = _p(500_000, "training budget of the final controller", _positive)
+    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps; the best is kept (0 = off)", _non_negative)
+    eval_episodes: int = _p(25, "episodes per checkpoint evaluation", _positive)
+
+
+@dataclass(frozen=True)
+class GRPOConfig:
+    learning_rate: float = _p(1e-4, "learning rate (paper, final GRPO configuration)", _positive)
+    n_steps: int = _p(4096, "rollout length (paper)", _positive)
+    batch_size: int = _p(512, "minibatch size (paper)", _positive)
+    n_epochs: int = _p(10, "PPO epochs per update (paper)", _positive)
+    gamma: float = _p(0.98, "discount factor (paper)", _unit_open)
+    gae_lambda: float = _p(0.95, "GAE lambda (paper)", _unit_open)
+    ent_coef: float = _p(0.01, "entropy coefficient (paper)", _non_negative)
+    clip_range: float = _p(0.2, "PPO clip range (paper)", _positive)
+    vf_coef: float = _p(0.5, "value-function coefficient (paper)", _non_negative)
+    group_size: int = _p(16, "K: candidate actions sampled per decision (paper)", _positive)
+    top_k: int = _p(3, "k: one action is drawn at random among the k best candidates (paper)", _positive)
+    step_scale: float = _p(0.05, "STEP_SCALE of the first-order next-state estimate, eq. 6 (paper)", _positive)
+    action_penalty: float = _p(0.01, "lambda of eq. 5 (paper: not stated; chosen by the probe in 01_controllers)", _non_negative)
+    penalty_probe_grid: tuple[float, ...] = _p((0.0, 0.01, 0.05, 0.1, 0.5), "lambda values of the probe", _each(_non_negative))
+    penalty_probe_episodes: int = _p(100, "episodes per lambda value in the probe", _positive)
+    final_timesteps: int = _p(100_000, "training budget (paper)", _positive)
+    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps; the best is kept (paper)", _non_negative)
+    eval_episodes: int = _p(25, "episodes per checkpoint evaluation (paper)", _positive)
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    episodes: int = _p(300, "episodes of the controller evaluation protocol (paper)", _positive)
+    max_episode_steps: int = _p(50, "episode time limit (PandaReach-v3 default)", _positive)
+    seed: int = _p(10_000, "episode i of an evaluation is reset with seed + i (disjoint from training)", _non_negative)
+
+
+@dataclass(frozen=True)
+class Profile:
+    name: str
+    run: Run = field(default_factory=Run)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    grpo: GRPOConfig = field(default_factory=GRPOConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+
+    def items(self) -> list[tuple[str, Any]]:
+        """Every parameter as (dotted name, value), in schema order."""
+        out = []
+        for sec in _sections():
+            obj = getattr(self, sec.name)
+            for f in dataclasses.fields(obj):
+                out.append((f"{sec.name}.{f.name}", getattr(obj, f.name)))
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.items())
+
+    def describe(self) -> str:
+        """``name = value`` one a line, as ``--show-profile`` prints it."""
+        lines = [f"profile = {self.name}"]
+        lines += [f"{k} = {_format(v)}" for k, v in self.items()]
+        return "\n".join(lines)
+
+    def docs(self) -> dict[str, str]:
+        return {f"{sec.name}.{f.name}": f.metadata["doc"] for sec in _sections() for f in dataclasses.fields(sec.type_)}
+
+
+def _sections():
+    hints = typing.get_type_hints(Profile)
+    for f in dataclasses.fields(Profile):
+        if f.name == "name":
+            continue
+        yield _Section(f.name, hints[f.name])
+
+
+@dataclass(frozen=True)
+class _Section:
+    name: str
+    type_: type
+
+
+def _format(v: Any) -> str:
+    if isinstance(v, tuple):
+        return "[" + ", ".join(_format(x) for x in v) + "]"
+    if isinstance(v, str):
+        return v
+    return repr(v)
+
+
+# --- the three profiles -------------------------------------------------------------------------------
+# Only differences from the paper's protocol are written out; everything else is the schema default.
+
+_PROFILE_CHANGES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    # quick: budgets from measured learning curves on a 2-core machine (PPO reaches 100% success by
+    # ~60k steps, SAC by ~12k); sub-grids: the learning-rate axis of each sweep at the paper's gamma, plus
+    # the n_steps / batch-size axis at the paper's learning rate (the axes the paper discusses).
+    "quick": {
+        "ppo.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
+        "ppo.sweep_gammas": (0.98,),
+        "ppo.sweep_n_steps": (1024, 2048),
+        "ppo.sweep_timesteps": 30_000,
+        "ppo.sweep_eval_episodes": 50,
+        "ppo.final_timesteps": 100_000,
+        "sac.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
+        "sac.sweep_gammas": (0.98,),
+        "sac.sweep_batch_sizes": (256,),
+        "sac.sweep_timesteps": 5_000,
+        "sac.sweep_eval_episodes": 50,
+        "sac.final_timesteps": 20_000,
+        "sac.eval_freq": 2_500,
+        "grpo.final_timesteps": 40_960,
+        "grpo.eval_freq": 8_192,
+        "grpo.penalty_probe_episodes": 50,
+    },
+    "smoke": {
+        "ppo.sweep_learning_rates": (3e-4, 1e-3),
+        "ppo.sweep_gammas": (0.98,),
+        "ppo.sweep_n_steps": (128,),
+        "ppo.sweep_timesteps": 256,
+        "ppo.sweep_eval_episodes": 3,
+        "ppo.n_steps": 128,
+        "ppo.final_timesteps": 512,
+        "ppo.eval_freq": 256,
+        "ppo.eval_episodes": 2,
+        "sac.sweep_learning_rates": (1e-3,),
+        "sac.sweep_gammas": (0.98,),
+        "sac.sweep_batch_sizes": (64, 128),
+        "sac.sweep_timesteps": 150,
+        "sac.sweep_eval_episodes": 3,
+        "sac.batch_size": 64,
+        "sac.final_timesteps": 200,
+        "sac.eval_freq": 100,
+        "sac.eval_episodes": 2,
+        "grpo.n_steps": 128,
+        "grpo.batch_size": 64,
+        "grpo.final_timesteps": 256,
+        "grpo.eval_freq": 128,
+        "grpo.eval_episodes": 2,
+        "grpo.penalty_probe_grid": (0.0, 0.01),
+        "grpo.penalty_probe_episodes": 3,
+        "evaluation.episodes": 5,
+        "evaluation.max_episode_steps": 20,
+    },
+}
+
+
+# --- loading, overrides, validation -------------------------------------------------------------------
+
+
+def resolve_name(profile: str | None) -> str:
+    """The profile to use: the given name, else ``$HR_PROFILE``, else the default (quick)."""
+    name = profile or os.environ.get("HR_PROFILE") or DEFAULT_PROFILE
+    if name not in PROFILE_NAMES:
+        raise ProfileError(f"profile: unknown profile {name!r}; allowed: {', '.join(PROFILE_NAMES)}")
+    return name
+
+
+def load(profile: str | None = None, overrides: Mapping[str, Any] | None = None) -> Profile:
+    """The named profile with ``overrides`` ({dotted name: value or string}) applied and validated."""
+    name = resolve_name(profile)
+    values = dict(_PROFILE_CHANGES[name])
+    for key, raw in (overrides or {}).items():
+        values[key] = raw
+    return _build(name, values)
+
+
+def parse_assignment(text: str) -> tuple[str, str]:
+    """Split ``name=value`` as given to ``-p``."""
+    if "=" not in text:
+        raise ProfileError(f"-p: expected name=value, got {text!r}")
+    key, _, value = text.partition("=")
+    return key.strip(), value.strip()
+
+
+def _build(name: str, values: Mapping[str, Any]) -> Profile:
+    known = {}
+    hints_by_section = {}
+    for sec in _sections():
+        hints_by_section[sec.name] = typing.get_type_hints(sec.type_)
+        for f in dataclasses.fields(sec.type_):
+            known[f"{sec.name}.{f.name}"] = (sec, f)
+    per_section: dict[str, dict[str, Any]] = {}
+    for key, raw in values.items():
+        if key not in known:
+            close = [k for k in known if k.split(".")[-1] == key.split(".")[-1]]
+            hint = f"; did you mean {close[0]}?" if close else "; see run_all.py --show-profile"
+            raise ProfileError(f"{key}: unknown parameter{hint}")
+        sec, f = known[key]
+        value = _coerce(key, raw, hints_by_section[sec.name][f.name])
+        check = f.metadata.get("check")
+        err = check(value) if check else None
+        if err:
+            raise ProfileError(f"{key}: {err}, got {_format(value)}")
+        per_section.setdefault(sec.name, {})[f.name] = value
+    kwargs = {sec.name: sec.type_(**per_section.get(sec.name, {})) for sec in _sections()}
+    profile = Profile(name=name, **kwargs)
+    _check_consistency(profile)
+    return profile
+
+
+def _check_consistency(p: Profile) -> None:
+    if p.grpo.top_k > p.grpo.group_size:
+        raise ProfileError(f"grpo.top_k: must be <= grpo.group_size ({p.grpo.group_size}), got {p.grpo.top_k}")
+    if "grpo" in p.run.controllers and p.grpo.n_steps < 2:
+        raise ProfileError(f"grpo.n_steps: must be >= 2, got {p.grpo.n_steps}")
+    for sec in ("ppo", "sac", "grpo"):
+        cfg = getattr(p, sec)
+        if cfg.eval_freq > cfg.final_timesteps:
+            raise ProfileError(
+                f"{sec}.eval_freq: must be <= {sec}.final_timesteps ({cfg.final_timesteps}), got {cfg.eval_freq}"
+            )
+
+
+def _coerce(key: str, raw: Any, hint: Any) -> Any:
+    """Turn ``raw`` (a value, or the string given on a command line) into the field's type."""
+    if isinstance(raw, str) and hint is not str:
+        raw = _literal(raw)
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        (item_type, _ellipsis) = typing.get_args(hint)
+        if isinstance(raw, (int, float, str)) and not isinstance(raw, bool):
+            raw = (raw,)
+        if not isinstance(raw, (list, tuple)):
+            raise ProfileError(f"{key}: expected a list of {item_type.__name__}, got {raw!r}")
+        return tuple(_scalar(key, x, item_type) for x in raw)
+    return _scalar(key, raw, hint)
+
+
+def _literal(text: str) -> Any:
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        if text.lower() in ("true", "false"):
+            return text.lower() == "true"
+        if "," in text:
+            return [_literal(t.strip()) for t in text.split(",") if t.strip()]
+        return text
+
+
+def _scalar(key: str, v: Any, t: type) -> Any:
+    if t is bool:
+        if isinstance(v, bool):
+            return v
+    elif t is int:
+        if isinstance(v, int) and not isinstance(v, bool):
+            return v
+        if isinstance(v, float) and v.is_integer():
+            return int(v)
+    elif t is float:
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            return float(v)
+    elif t is str:
+        if isinstance(v, str):
+            return v
+    raise ProfileError(f"{key}: expected {t.__name__}, got {v!r}")

@@ -1,0 +1,28 @@
+"""Progress of long stages, shown where the user is looking.
+
+Under ``run_all.py`` (``HR_PROGRESS_FILE`` set) every stage, worker processes included, appends one JSON
+line per update to that file and the driver draws the bars in its terminal, so executed notebooks stay
+free of progress noise. Run interactively, nothing is written and the notebook shows a plain ``tqdm``
+bar over finished trials (see :mod:`hr.executor`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+ENV = "HR_PROGRESS_FILE"
+
+
+def enabled() -> bool:
+    return bool(os.environ.get(ENV))
+
+
+def report(stage: str, done: int, total: int, note: str = "") -> None:
+    path = os.environ.get(ENV)
+    if not path:
+        return
+    line = json.dumps({"t": time.time(), "stage": stage, "done": int(done), "total": int(total), "note": note})
+    with open(path, "a") as fh:  # one short write per line: appends from several processes interleave whole
+        fh.write(line + "\n")

@@ -1,0 +1,56 @@
+"""The paper's reported numbers (``data/paper_reference.yaml``) and this run's values beside them."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Any
+
+import pandas as pd
+import yaml
+
+from . import paths
+
+
+@lru_cache(maxsize=1)
+def load() -> dict[str, Any]:
+    with open(paths.PAPER_REFERENCE) as fh:
+        return yaml.safe_load(fh)
+
+
+def entry(name: str) -> dict[str, Any]:
+    ref = load()
+    if name not in ref:
+        raise KeyError(f"paper reference: no entry {name!r}; have {', '.join(ref)}")
+    return ref[name]
+
+
+def frame(name: str) -> pd.DataFrame:
+    """The paper's rows of one entry as a table."""
+    return pd.DataFrame(entry(name)["rows"])
+
+
+def compare(name: str, this_run: pd.DataFrame) -> pd.DataFrame:
+    """Long table: one row per (key columns, quantity) with ``paper``, ``this_run`` and ``difference``.
+
+    Every numeric quantity the paper gives for a row is compared with the same column of ``this_run``;
+    a row or column this run lacks appears with an empty ``this_run``.
+    """
+    e = entry(name)
+    keys = list(e["keys"])
+    paper = frame(name)
+    rows = []
+    for _, prow in paper.iterrows():
+        match = this_run
+        for k in keys:
+            match = match[match[k] == prow[k]]
+        for q in paper.columns:
+            if q in keys or pd.isna(prow[q]):
+                continue
+            value = float(match[q].iloc[0]) if len(match) and q in match else float("nan")
+            rows.append({**{k: prow[k] for k in keys}, "quantity": q, "paper": float(prow[q]), "this_run": value,
+                         "difference": value - float(prow[q])})
+    return pd.DataFrame(rows)
+
+
+def notes(name: str) -> list[str]:
+    return list(entry(name).get("notes", []))

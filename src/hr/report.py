@@ -1,0 +1,160 @@
+"""Tables and figures as the notebooks show them, and the one HTML report built from the executed notebooks.
+
+In a notebook, :func:`table` writes a table as CSV under ``data/<profile>/tables/`` and shows it;
+:func:`figure` writes a figure as PNG under ``figures/<profile>/`` and shows that PNG, so the report shows
+exactly the file on disk whatever matplotlib backend is active. Both say which profile and seeds made them.
+
+:func:`build_html` merges executed notebooks into one self-contained page: code hidden, figures embedded
+as data URIs, no external scripts, a table of contents, and the run's provenance at the top.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import re
+from pathlib import Path
+from typing import Any, Sequence
+
+import pandas as pd
+
+from .context import Context
+from .store import git_revision, package_versions, write_text_atomic
+
+
+def _provenance(ctx: Context) -> str:
+    return f"profile `{ctx.profile}`, training seed {ctx.cfg.run.seed}, evaluation seeds from {ctx.cfg.evaluation.seed}"
+
+
+def _display(obj: Any) -> None:
+    from IPython.display import display
+
+    display(obj)
+
+
+def _markdown(text: str) -> None:
+    from IPython.display import Markdown
+
+    _display(Markdown(text))
+
+
+def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_format: str = "{:.4g}") -> pd.DataFrame:
+    """Write ``df`` to ``data/<profile>/tables/<name>.csv`` and show it with its caption."""
+    path = ctx.tables_dir / f"{name}.csv"
+    write_text_atomic(path, df.to_csv(index=False))
+    _markdown(f"**Table `{name}`** — {caption} _({_provenance(ctx)}; `{path.relative_to(path.parents[3])}`)_")
+    styled = df.style.hide(axis="index").format(
+        {c: float_format.format for c in df.columns if pd.api.types.is_float_dtype(df[c])})
+    _display(styled)
+    return df
+
+
+def figure(ctx: Context, fig, name: str, caption: str = "") -> Path:
+    """Save ``fig`` as ``figures/<profile>/<name>.png`` and show that file with its caption."""
+    import matplotlib.pyplot as plt
+    from IPython.display import Image
+
+    path = ctx.figures_dir / f"{name}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight")
+    plt.close(fig)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(buf.getvalue())
+    tmp.replace(path)
+    _display(Image(data=buf.getvalue(), format="png"))
+    _markdown(f"**Figure `{name}`** — {caption} _({_provenance(ctx)}; `{path.relative_to(path.parents[2])}`)_")
+    return path
+
+
+def note(text: str) -> None:
+    """A remark beside a number (where this run differs from the paper, and why)."""
+    _markdown(f"> **Note.** {text}")
+
+
+# --- the HTML report ---------------------------------------------------------------------------------
+
+_HEADING = re.compile(r'<h([12]) id="([^"]+)"[^>]*>(.*?)</h\1>', re.S)
+_EXTERNAL_SCRIPT = re.compile(r'<script[^>]*src="https?://[^"]*"[^>]*>\s*</script>', re.S)
+TOC_MARKER = "HR-TABLE-OF-CONTENTS"
+
+
+def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> str:
+    versions = package_versions()
+    rows = "\n".join(f"| {k} | {v} |" for k, v in versions.items())
+    changed = ", ".join(f"`{k} = {v}`" for k, v in overrides.items()) or "none"
+    return f"""# Evaluating Hybrid Rollout for Efficient Robotic Simulation — reproduction report
+
+| | |
+|---|---|
+| profile | **{ctx.profile}** |
+| parameter overrides | {changed} |
+| seeds | training seed {ctx.cfg.run.seed}; evaluation episode i reset with seed {ctx.cfg.evaluation.seed} + i (see `hr.seeds`) |
+| git revision | `{git_revision()}` |
+| generated | {started} |
+
+Every table and figure below was produced by this run from the artifacts under `data/{ctx.profile}/`
+(tables as CSV in `data/{ctx.profile}/tables/`, figures as PNG in `figures/{ctx.profile}/`).
+Where this project differs from the paper, a note says so beside the number.
+
+<details><summary>Package versions</summary>
+
+| package | version |
+|---|---|
+{rows}
+
+</details>
+
+<details><summary>Every parameter of this profile</summary>
+
+<pre>{html.escape(ctx.cfg.describe())}</pre>
+
+</details>
+
+## Contents
+
+{TOC_MARKER}
+"""
+
+
+def build_html(ctx: Context, notebooks: Sequence[Path], out: Path, overrides: dict[str, Any], started: str) -> Path:
+    """Merge executed notebooks into one self-contained HTML page at ``out``."""
+    import nbformat
+    from nbconvert import HTMLExporter
+    from traitlets.config import Config
+
+    merged = nbformat.v4.new_notebook()
+    merged.cells.append(nbformat.v4.new_markdown_cell(_header_markdown(ctx, overrides, started)))
+    for path in notebooks:
+        nb = nbformat.read(str(path), as_version=4)
+        for cell in nb.cells:
+            tags = set(cell.get("metadata", {}).get("tags", []))
+            if tags & {"parameters", "injected-parameters", "remove"}:
+                continue
+            if cell.cell_type == "code":  # library warnings stay in the executed notebook, not the report
+                cell.outputs = [o for o in cell.get("outputs", []) if o.get("name") != "stderr"]
+            merged.cells.append(cell)
+    merged.metadata = nbformat.read(str(notebooks[0]), as_version=4).metadata if notebooks else {}
+    c = Config()
+    c.HTMLExporter.exclude_input = True
+    c.HTMLExporter.exclude_input_prompt = True
+    c.HTMLExporter.exclude_output_prompt = True
+    exporter = HTMLExporter(config=c, template_name="lab")
+    body, _ = exporter.from_notebook_node(merged)
+    body = _EXTERNAL_SCRIPT.sub("", body)  # self-contained: nothing is fetched when the page opens
+    body = body.replace(f"<p>{TOC_MARKER}</p>", _toc(body), 1)
+    title = f"hr report ({ctx.profile})"
+    body = re.sub(r"<title>.*?</title>", f"<title>{html.escape(title)}</title>", body, count=1, flags=re.S)
+    write_text_atomic(out, body)
+    return out
+
+
+def _toc(body: str) -> str:
+    items = []
+    for level, anchor, text in _HEADING.findall(body):
+        label = re.sub(r"<[^>]+>", "", text).replace("¶", "").strip()
+        if not label or label == "Contents" or label.startswith("Evaluating Hybrid Rollout"):
+            continue
+        indent = "" if level == "1" else "margin-left:1.5em;"
+        items.append(f'<li style="{indent}"><a href="#{anchor}">{html.escape(label)}</a></li>')
+    return '<ul class="hr-toc">' + "\n".join(items) + "</ul>"

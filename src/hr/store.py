@@ -1,0 +1,276 @@
+"""Cached, resumable artifacts.
+
+An artifact is a folder ``data/<profile>/<stage>/<label>-<key>/`` holding the files a stage wrote and a
+``manifest.json``: the stage's parameters, seed, the keys of its upstream artifacts, package versions,
+the git revision, the wall time and the sha256 of every file. The key is a hash of the stage name, its
+code version, its parameters and its upstream keys, so the same inputs load what was built before and a
+changed parameter rebuilds that artifact and whatever depends on it, nothing else.
+
+Writes are atomic: a stage builds into a temporary folder beside the final one and the folder is renamed
+into place only after the manifest is written. An artifact whose manifest is missing or whose files do
+not match their recorded hashes (a truncated or corrupt file) is detected on load and rebuilt. A lock file
+per key makes concurrent runs on one profile build each artifact once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+from . import paths
+
+MANIFEST = "manifest.json"
+TRACKED_PACKAGES = ("hr", "torch", "stable-baselines3", "gymnasium", "panda-gym", "pybullet", "numpy", "pandas")
+
+
+class ArtifactMissing(RuntimeError):
+    """A needed artifact is not in the store and building was not allowed (cache-only mode)."""
+
+
+@dataclass(frozen=True)
+class Artifact:
+    path: Path
+    key: str
+    manifest: dict
+
+    def file(self, name: str) -> Path:
+        return self.path / name
+
+    @property
+    def wall_time_s(self) -> float:
+        return float(self.manifest.get("wall_time_s", 0.0))
+
+
+def _canonical(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _canonical(v) for k, v in sorted(obj.items(), key=lambda kv: str(kv[0]))}
+    if isinstance(obj, (list, tuple)):
+        return [_canonical(v) for v in obj]
+    if isinstance(obj, float):
+        return float(repr(obj))
+    if isinstance(obj, (str, int, bool)) or obj is None:
+        return obj
+    if hasattr(obj, "item"):  # numpy scalars
+        return _canonical(obj.item())
+    raise TypeError(f"cannot key a {type(obj).__name__} ({obj!r}); use plain values")
+
+
+def artifact_key(stage: str, version: int, params: Mapping[str, Any], upstream: Mapping[str, str]) -> str:
+    blob = json.dumps(
+        {"stage": stage, "version": version, "params": _canonical(params), "upstream": _canonical(upstream)},
+        sort_keys=True,
+        separators=(",", ":"),
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def package_versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for name in TRACKED_PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+_GIT_REV: str | None = None
+
+
+def git_revision() -> str:
+    global _GIT_REV
+    if _GIT_REV is None:
+        try:
+            rev = subprocess.run(
+                ["git", "-C", str(paths.REPO_ROOT), "rev-parse", "--short=12", "HEAD"],
+                capture_output=True, text=True, timeout=10, check=True,
+            ).stdout.strip()
+            dirty = subprocess.run(
+                ["git", "-C", str(paths.REPO_ROOT), "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True, text=True, timeout=10,
+            ).stdout.strip()
+            _GIT_REV = rev + ("-dirty" if dirty else "")
+        except (OSError, subprocess.SubprocessError):
+            _GIT_REV = "unknown"
+    return _GIT_REV
+
+
+@contextlib.contextmanager
+def _locked(lock_path: Path):
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+class Store:
+    """The artifacts of one profile.
+
+    :param root: the profile's data folder (``paths.data_dir(profile)``)
+    :param force_since: rebuild any artifact created before this unix time (``--force``: the run's start,
+        so that what this run rebuilt is reused by its later stages)
+    :param cache_only: never build; a missing artifact raises :class:`ArtifactMissing`
+    """
+
+    def __init__(self, root: Path, force_since: float | None = None, cache_only: bool = False):
+        self.root = Path(root)
+        self.force_since = force_since
+        self.cache_only = cache_only
+
+    def __repr__(self) -> str:
+        return f"Store({str(self.root)!r})"
+
+    def get(
+        self,
+        stage: str,
+        label: str,
+        params: Mapping[str, Any],
+        build: Callable[[Path], Mapping[str, Any] | None],
+        upstream: Mapping[str, Artifact] | None = None,
+        seed: int | None = None,
+        version: int = 1,
+    ) -> Artifact:
+        """Load the artifact for these inputs, or build it with ``build(folder)`` and store it.
+
+        ``build`` writes its files into the folder it is given and may return extra manifest entries.
+        """
+        upstream_keys = {name: a.key for name, a in (upstream or {}).items()}
+        key = artifact_key(stage, version, params, upstream_keys)
+        final = self.root / stage / f"{label}-{key}"
+        with _locked(self.root / ".locks" / f"{key}.lock"):
+            found = self._load_valid(final)
+            if found is not None:
+                return found
+            if self.cache_only:
+                raise ArtifactMissing(
+                    f"{stage}/{label}: not in the cache at {final} and HR_CACHE_ONLY is set; run its stage first"
+                )
+            return self._build(final, stage, label, key, params, upstream_keys, seed, build)
+
+    def lookup(self, stage: str, label: str, params: Mapping[str, Any], upstream: Mapping[str, Artifact] | None = None,
+               version: int = 1) -> Artifact | None:
+        """The valid cached artifact for these inputs, or None (never builds)."""
+        upstream_keys = {name: a.key for name, a in (upstream or {}).items()}
+        key = artifact_key(stage, version, params, upstream_keys)
+        return self._load_valid(self.root / stage / f"{label}-{key}")
+
+    # -- internals ---------------------------------------------------------------------------------
+
+    def _load_valid(self, final: Path) -> Artifact | None:
+        if not final.exists():
+            return None
+        problem = verify(final)
+        if problem is None:
+            manifest = json.loads((final / MANIFEST).read_text())
+            if self.force_since is None or manifest.get("created_unix", 0) >= self.force_since:
+                return Artifact(final, manifest["key"], manifest)
+            problem = "older than --force"
+        # Keep what was there for inspection, out of the way of loading, then rebuild.
+        trash = final.parent / f".stale-{final.name}-{uuid.uuid4().hex[:8]}"
+        final.rename(trash)
+        print(f"hr.store: rebuilding {final.parent.name}/{final.name}: {problem}", file=sys.stderr)
+        shutil.rmtree(trash, ignore_errors=True)
+        return None
+
+    def _build(self, final, stage, label, key, params, upstream_keys, seed, build) -> Artifact:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        for stale in final.parent.glob(f".tmp-{final.name}-*"):  # left by a killed run
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = final.parent / f".tmp-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        tmp.mkdir()
+        try:
+            t0 = time.perf_counter()
+            extra = build(tmp) or {}
+            wall = time.perf_counter() - t0
+            files = {
+                p.relative_to(tmp).as_posix(): {"sha256": sha256_file(p), "bytes": p.stat().st_size}
+                for p in sorted(tmp.rglob("*")) if p.is_file()
+            }
+            if not files:
+                raise RuntimeError(f"{stage}/{label}: the build wrote no files")
+            now = time.time()
+            manifest = {
+                "stage": stage,
+                "label": label,
+                "key": key,
+                "params": _canonical(params),
+                "seed": seed,
+                "upstream": upstream_keys,
+                "versions": package_versions(),
+                "git_revision": git_revision(),
+                "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now)),
+                "created_unix": now,
+                "wall_time_s": round(wall, 3),
+                "files": files,
+                **_canonical(dict(extra)),
+            }
+            _write_json_atomic(tmp / MANIFEST, manifest)
+            os.replace(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return Artifact(final, key, manifest)
+
+
+def verify(folder: Path) -> str | None:
+    """None if the artifact folder is complete and intact, else what is wrong."""
+    mpath = folder / MANIFEST
+    if not mpath.is_file():
+        return "no manifest"
+    try:
+        manifest = json.loads(mpath.read_text())
+        files = manifest["files"]
+    except (ValueError, KeyError) as e:
+        return f"unreadable manifest ({e})"
+    for name, info in files.items():
+        p = folder / name
+        if not p.is_file():
+            return f"missing file {name}"
+        if p.stat().st_size != info["bytes"]:
+            return f"{name} has {p.stat().st_size} bytes, manifest says {info['bytes']} (truncated?)"
+        if sha256_file(p) != info["sha256"]:
+            return f"{name} does not match its sha256 (corrupt)"
+    return None
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False))
+    os.replace(tmp, path)
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write a file so that readers see the old or the new content, never a partial one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def iter_artifacts(root: Path) -> Iterable[Path]:
+    for m in sorted(Path(root).glob(f"*/*/{MANIFEST}")):
+        yield m.parent
