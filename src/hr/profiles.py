@@ -208,24 +208,26 @@ def _format(v: Any) -> str:
 
 _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
     "paper": {},
-    # quick: budgets from measured learning curves on a 2-core machine (PPO reaches 100% success by
-    # ~60k steps, SAC by ~12k); sub-grids: the learning-rate axis of each sweep at the paper's gamma, plus
-    # the n_steps / batch-size axis at the paper's learning rate (the axes the paper discusses).
+    # quick: final budgets from measured learning curves on a 2-core machine (seed 0: PPO's checkpoint
+    # success reached 1.0 at 80k steps, SAC's at 20k), with margin; ~10 minutes for the controllers section.
     "quick": {
+        # Sweeps: the learning-rate axis at the paper's gamma and n_steps / batch size, at budgets far
+        # below the paper's 200k; they show early learning speed, not converged success (the paper
+        # profile runs the full grids).
         "ppo.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
         "ppo.sweep_gammas": (0.98,),
-        "ppo.sweep_n_steps": (1024, 2048),
-        "ppo.sweep_timesteps": 30_000,
+        "ppo.sweep_n_steps": (1024,),
+        "ppo.sweep_timesteps": 40_000,
         "ppo.sweep_eval_episodes": 50,
         "ppo.final_timesteps": 100_000,
         "sac.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
         "sac.sweep_gammas": (0.98,),
         "sac.sweep_batch_sizes": (256,),
-        "sac.sweep_timesteps": 5_000,
+        "sac.sweep_timesteps": 4_000,
         "sac.sweep_eval_episodes": 50,
-        "sac.final_timesteps": 20_000,
-        "sac.eval_freq": 2_500,
-        "grpo.final_timesteps": 40_960,
+        "sac.final_timesteps": 24_000,
+        "sac.eval_freq": 2_000,
+        "grpo.final_timesteps": 32_768,
         "grpo.eval_freq": 8_192,
         "grpo.penalty_probe_episodes": 50,
     },
@@ -349,8 +351,9 @@ def _literal(text: str) -> Any:
     except (ValueError, SyntaxError):
         if text.lower() in ("true", "false"):
             return text.lower() == "true"
-        if "," in text:
-            return [_literal(t.strip()) for t in text.split(",") if t.strip()]
+        inner = text[1:-1] if text.startswith("[") and text.endswith("]") else text
+        if "," in inner or inner != text:
+            return [_literal(t.strip()) for t in inner.split(",") if t.strip()]
         return text
 
 

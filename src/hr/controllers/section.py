@@ -279,5 +279,6 @@ def penalty_probe_table(jobs: list[EvalJob], arts: list[Artifact]) -> pd.DataFra
         rows.append({"actor": "untrained" if job.controller.endswith("untrained") else "trained",
                      "action_penalty": job.policy_overrides["action_penalty"], "episodes": s["episodes"],
                      "success_rate": s["success_rate"], "reward_mean": s["reward_mean"],
+                     "reward_sem": s["reward_std"] / max(s["episodes"] - 1, 1) ** 0.5,
                      "length_mean": s["length_mean"]})
     return pd.DataFrame(rows)

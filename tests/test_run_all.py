@@ -1,0 +1,98 @@
+"""The whole driver on the smoke profile, into a temporary folder: the report holds every table and figure."""
+
+import json
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from hr import paths
+
+EXPECTED_TABLES = {"controller_training", "ppo_sweep", "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
+                   "controller_checkpoints", "grpo_penalty_probe", "controller_evaluation",
+                   "controller_evaluation_vs_paper"}
+EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkpoints", "grpo_penalty_probe",
+                    "controller_evaluation"}
+
+
+def _run(root: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
+                           "--output-root", str(root), *args], capture_output=True, text=True, timeout=900)
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("run_all")
+    t0 = time.perf_counter()
+    r = _run(root)
+    return root, r, time.perf_counter() - t0
+
+
+def test_report_holds_every_table_and_figure(smoke_run):
+    root, r, _ = smoke_run
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = root / "reports" / "smoke" / "report.html"
+    assert r.stdout.strip().splitlines()[-1] == str(report)  # the report's path is printed last
+    html = report.read_text()
+    tables = {p.stem for p in (root / "data" / "smoke" / "tables").glob("*.csv")}
+    figures = {p.stem for p in (root / "figures" / "smoke").glob("*.png")}
+    assert EXPECTED_TABLES <= tables and EXPECTED_FIGURES <= figures
+    for name in tables | figures:
+        assert f"`{name}`" in html or f"<code>{name}</code>" in html, name
+    assert html.count('src="data:image/png;base64,') >= len(figures)
+    assert not re.search(r'<script[^>]+src="https?://', html)  # self-contained
+    for key in ("profile", "git revision", "Package versions", "Contents"):
+        assert key in html
+    anchors = set(re.findall(r'id="([^"]+)"', html))
+    links = re.findall(r'<ul class="hr-toc">(.*?)</ul>', html, re.S)[0]
+    targets = re.findall(r'href="#([^"]+)"', links)
+    assert targets and all(t in anchors for t in targets)
+
+
+def test_controller_evaluation_table_has_the_protocols_rows(smoke_run):
+    root, r, _ = smoke_run
+    df = pd.read_csv(root / "data" / "smoke" / "tables" / "controller_evaluation.csv")
+    assert list(df.columns[:8]) == ["controller", "mode", "episodes", "success_rate", "reward_mean", "reward_std",
+                                    "length_mean", "length_std"]
+    rows = set(zip(df.controller, df["mode"]))
+    assert {("ppo", "deterministic"), ("sac", "deterministic"), ("grpo", "deterministic"), ("grpo", "grouped"),
+            ("grpo_untrained", "grouped")} <= rows
+    assert (df.episodes == 5).all() and df.success_rate.between(0, 1).all()
+
+
+def test_every_artifact_has_a_manifest_and_a_rerun_reuses_them(smoke_run):
+    root, _, first_wall = smoke_run
+    manifests = sorted((root / "data" / "smoke").glob("*/*/manifest.json"))
+    assert manifests
+    before = {p: json.loads(p.read_text())["created_unix"] for p in manifests}
+    t0 = time.perf_counter()
+    r = _run(root)
+    assert r.returncode == 0, r.stderr[-3000:]
+    after = {p: json.loads(p.read_text())["created_unix"] for p in manifests}
+    assert before == after  # nothing rebuilt
+    assert sorted((root / "data" / "smoke").glob("*/*/manifest.json")) == manifests
+    assert time.perf_counter() - t0 < first_wall
+
+
+def test_a_failing_notebook_stops_the_run_and_keeps_the_previous_report(smoke_run, tmp_path):
+    root, _, _ = smoke_run
+    report = root / "reports" / "smoke" / "report.html"
+    before = report.read_bytes()
+    # a run whose notebook fails: an untrainable controller file in the cache-only mode
+    r = subprocess.run([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
+                        "--output-root", str(root), "-p", "run.seed=12345"],
+                       capture_output=True, text=True, timeout=600, env={**_env(), "HR_CACHE_ONLY": "1"})
+    assert r.returncode == 1
+    assert "FAILED" in r.stderr and "failed-01_controllers.ipynb" in r.stderr
+    assert "not in the cache" in r.stderr
+    assert report.read_bytes() == before
+
+
+def _env():
+    import os
+
+    return {k: v for k, v in os.environ.items() if not k.startswith("HR_")}
