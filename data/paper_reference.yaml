@@ -35,3 +35,58 @@ sac_sweep:
     # "SAC achieved a 100% success rate across all tested configurations": the minimum over the grid.
     - {statistic: min_over_grid, success_rate: 1.00}
   selected: {learning_rate: 0.001, gamma: 0.98, batch_size: 256}
+
+datasets:
+  section: "World Model Learning Framework: Policy-Aligned Dataset Generation"
+  keys: [controller]
+  rows:
+    - {controller: ppo, episodes: 1000, transitions: 125000}
+    - {controller: sac, episodes: 1000, transitions: 125000}
+    - {controller: grpo, episodes: 300, transitions: 1600}
+  notes:
+    - "The paper gives approximate counts (~125,000 for PPO and SAC from 1000 episodes of at most 125 steps, ~1,600 for GRPO from 300 episodes). 125,000 = 1000 x 125 means PPO and SAC episodes ran all 125 steps (no end on success); ~1,600 / 300 = ~5 steps per episode means GRPO episodes ended on success. This project makes the choice one parameter, datasets.stop_on_success, the same for every controller (default: False, every episode runs max_steps), because the hybrid rollouts run fixed horizons past the goal and their model must have seen that regime."
+
+world_model_one_step:
+  section: "Results: World Model Prediction Accuracy"
+  keys: [controller, axis]
+  rows:
+    - {controller: ppo, axis: x, r2: 0.9903, mse: 0.000008}
+    - {controller: ppo, axis: y, r2: 0.9847, mse: 0.000015}
+    - {controller: ppo, axis: z, r2: 0.9831, mse: 0.000013}
+    - {controller: sac, axis: x, r2: 0.9874, mse: 0.000009}
+    - {controller: sac, axis: y, r2: 0.9905, mse: 0.000008}
+    - {controller: sac, axis: z, r2: 0.9775, mse: 0.000015}
+    - {controller: grpo, axis: x, r2: 0.8709, mse: 0.000065}
+    - {controller: grpo, axis: y, r2: 0.7391, mse: 0.000129}
+    - {controller: grpo, axis: z, r2: 0.6896, mse: 0.000159}
+  notes:
+    - "The protocol says 'minimum delta threshold = 0.005' and the text 'near-stationary transitions (|delta| < 0.05) were filtered'. A step moves the end-effector by at most about 0.05 m x |a| x ~0.5, so a 0.05 m filter would drop almost every transition; this project uses 0.005 (validation.delta_filter) and shows both."
+
+drift:
+  section: "Results: Long-Horizon Prediction Stability, Step Count vs. Euclidean Drift"
+  keys: [controller]
+  rows:
+    # PPO: plateau 0.006-0.009 m over steps 6-30, never above 0.05 or 0.10; SAC: plateau 0.005-0.008 m;
+    # GRPO: crosses 0.05 m near step 12 and 0.10 m near step 22, 0.1558 m at step 30 (std 0.2035).
+    - {controller: ppo, drift_at_last_step: 0.009}
+    - {controller: sac, drift_at_last_step: 0.008}
+    - {controller: grpo, first_step_above_0.05m: 12, first_step_above_0.10m: 22, drift_at_last_step: 0.1558}
+  notes:
+    - "For PPO and SAC the paper gives the plateau as a range (0.006-0.009 m, 0.005-0.008 m); its upper end is used as the step-30 value. Neither crosses 0.05 m or 0.10 m in the paper."
+
+imagination:
+  section: "Results: Long-Horizon Prediction Stability, Imagination-Only Rollout Performance"
+  keys: [controller, horizon]
+  rows:
+    - {controller: ppo, horizon: 5, initial_distance: 0.154, final_distance: 0.088, reduction: 0.066, success_rate: 0.182}
+    - {controller: ppo, horizon: 10, final_distance: 0.534, reduction: -0.380}
+    - {controller: ppo, horizon: 30, final_distance: 41.639}
+    - {controller: sac, horizon: 5, initial_distance: 0.156, final_distance: 0.058, reduction: 0.098, success_rate: 0.460}
+    - {controller: sac, horizon: 10, final_distance: 0.424, reduction: -0.270}
+    - {controller: sac, horizon: 30, final_distance: 30.097}
+    - {controller: grpo, horizon: 5, initial_distance: 0.1525, final_distance: 0.0594, reduction: 0.0931, success_rate: 0.414}
+    - {controller: grpo, horizon: 10, final_distance: 0.0565, reduction: 0.0995, success_rate: 0.471}
+    - {controller: grpo, horizon: 20, final_distance: 0.0894, reduction: 0.0632, success_rate: 0.337}
+    - {controller: grpo, horizon: 30, final_distance: 0.1813, reduction: -0.0283, success_rate: 0.316}
+  notes:
+    - "PPO at H = 30: 'success rates remaining below 10%' (no exact value). Distances are measured on the imagined state (the only state an imagination-only rollout has); this project adds the simulator replay of the same actions."

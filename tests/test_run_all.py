@@ -14,9 +14,14 @@ from hr import paths
 
 EXPECTED_TABLES = {"controller_training", "ppo_sweep", "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
                    "controller_checkpoints", "grpo_penalty_probe", "controller_evaluation",
-                   "controller_evaluation_vs_paper"}
+                   "controller_evaluation_vs_paper",
+                   "world_model_datasets", "world_model_datasets_vs_paper", "table1_model_configuration",
+                   "world_model_one_step", "world_model_one_step_vs_paper", "world_model_one_step_filters", "drift",
+                   "drift_crossings", "drift_vs_paper", "imagination", "imagination_vs_paper"}
 EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkpoints", "grpo_penalty_probe",
-                    "controller_evaluation"}
+                    "controller_evaluation", "world_model_loss", "fig3_one_step_ppo", "fig4_one_step_sac",
+                    "fig5_one_step_grpo", "fig9_drift_ppo", "fig10_drift_sac", "fig11_drift_grpo",
+                    "fig6_imagination_H2", "fig7_imagination_H5"}
 
 
 def _run(root: Path, *args: str) -> subprocess.CompletedProcess:

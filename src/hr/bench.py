@@ -3,6 +3,7 @@
 Absolute times on a shared machine are noise; ratios of alternating measurements in one process are not.
 
     python -m hr.bench training            # hr's training path against plain SB3, PPO and SAC
+    python -m hr.bench world-model         # world-model training time; inference vs one simulator step
 """
 
 from __future__ import annotations
@@ -55,6 +56,45 @@ def training(ppo_steps: int, sac_steps: int, repeats: int) -> list[dict]:
     return rows
 
 
+def world_model(transitions: int, epochs: int, repeats: int) -> dict:
+    """Training time of the paper's world model, and batch-1 inference beside one PandaReach step."""
+    import numpy as np
+    import pandas as pd
+    import torch
+
+    from . import world_model as wm
+    from .datasets import COLUMNS
+    from .envs import make_env
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    steps = 125
+    x = rng.normal(size=(transitions, 9))
+    df = pd.DataFrame(x, columns=COLUMNS)
+    df.insert(0, "episode", np.arange(transitions) // steps)
+    t0 = time.perf_counter()
+    model, _ = wm.fit(df, hidden=(256, 256), epochs=epochs, batch_size=256, learning_rate=1e-3,
+                      validation_fraction=0.1, seed=0)
+    train_s = time.perf_counter() - t0
+    env = make_env(10_000)
+    env.reset(seed=0)
+    state, action = np.zeros(3, np.float32), np.full(3, 0.1, np.float32)
+    n = 2000
+    model_us, sim_us = [], []
+    for _ in range(repeats):  # alternate model and simulator, so load drifts hit both alike
+        t0 = time.perf_counter()
+        for _ in range(n):
+            model.predict_delta(state, action)
+        model_us.append((time.perf_counter() - t0) / n * 1e6)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            env.step(action)
+        sim_us.append((time.perf_counter() - t0) / n * 1e6)
+    m, s = statistics.median(model_us), statistics.median(sim_us)
+    return {"transitions": transitions, "epochs": epochs, "train_s": train_s, "model_step_us": m,
+            "simulator_step_us": s, "simulator_over_model": s / m}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hr.bench", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="which", required=True)
@@ -62,7 +102,18 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--ppo-steps", type=int, default=8192)
     t.add_argument("--sac-steps", type=int, default=1500)
     t.add_argument("--repeats", type=int, default=3)
+    w = sub.add_parser("world-model", help="world-model training time and inference cost vs a simulator step")
+    w.add_argument("--transitions", type=int, default=125_000)
+    w.add_argument("--epochs", type=int, default=50)
+    w.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
+    if args.which == "world-model":
+        r = world_model(args.transitions, args.epochs, args.repeats)
+        print(f"world-model training: {r['transitions']} transitions x {r['epochs']} epochs, MLP 6-256-256-3, "
+              f"batch 256, 1 thread: {r['train_s']:.1f} s (goal <= 120 s)")
+        print(f"batch-1 world-model step (WorldModel.predict_delta, the rollouts' path): {r['model_step_us']:.1f} us")
+        print(f"one PandaReach-v3 step (same run):                                 {r['simulator_step_us']:.1f} us")
+        print(f"simulator step / model step: {r['simulator_over_model']:.1f}x (paper: 1.53 ms / 0.085 ms = 18x)")
     if args.which == "training":
         for name, v in (("--ppo-steps", args.ppo_steps), ("--sac-steps", args.sac_steps), ("--repeats", args.repeats)):
             if v <= 0:

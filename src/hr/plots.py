@@ -82,3 +82,73 @@ def penalty_probe(table: pd.DataFrame) -> plt.Figure:
     axes[0].legend()
     fig.tight_layout()
     return fig
+
+
+def world_model_loss(history: pd.DataFrame) -> plt.Figure:
+    fig, ax = plt.subplots(figsize=(6.5, 3.4))
+    for name, sub in history.groupby("controller"):
+        color = CONTROLLER_COLORS.get(name)
+        ax.plot(sub["epoch"], sub["train_mse"], color=color, label=f"{name} train")
+        ax.plot(sub["epoch"], sub["validation_mse"], color=color, ls="--", label=f"{name} validation")
+    ax.set(xlabel="epoch", ylabel="MSE (m²)", yscale="log")
+    ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    return fig
+
+
+def one_step_scatter(df: pd.DataFrame, controller: str, delta_filter: float) -> plt.Figure:
+    """Predicted vs actual delta per axis, the diagonal, filtered-out transitions in grey (Figures 3-5)."""
+    keep = np.linalg.norm(df[["dx", "dy", "dz"]].to_numpy(), axis=1) >= delta_filter
+    fig, axes = plt.subplots(1, 3, figsize=(10.5, 3.4))
+    for ax, axis in zip(axes, "xyz"):
+        true, pred = df[f"d{axis}"], df[f"pred_d{axis}"]
+        ax.scatter(true[~keep], pred[~keep], s=4, color="#bbb", label=f"|delta| < {delta_filter:g} m")
+        ax.scatter(true[keep], pred[keep], s=4, color=CONTROLLER_COLORS.get(controller), label="kept")
+        lo, hi = float(min(true.min(), pred.min())), float(max(true.max(), pred.max()))
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8)
+        ax.set(xlabel=f"actual d{axis} (m)", ylabel=f"predicted d{axis} (m)", title=f"{controller.upper()} {axis}")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def imagination_bars(table: pd.DataFrame, horizon: int) -> plt.Figure:
+    """Initial vs final goal distance (imagined and replayed on the simulator) at one horizon (Figures 6-8)."""
+    sub = table[table["horizon"] == horizon]
+    xs = np.arange(len(sub))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    axes[0].bar(xs - 0.27, sub["initial_distance"], 0.27, label="initial", color="#999")
+    axes[0].bar(xs, sub["final_distance"], 0.27, label="final (imagined state)",
+                color=[CONTROLLER_COLORS.get(c) for c in sub["controller"]])
+    axes[0].bar(xs + 0.27, sub["simulator_final_distance"], 0.27, label="final (simulator replay)", color="none",
+                edgecolor="k", hatch="//")
+    axes[0].set_yscale("log")
+    axes[0].axhline(0.05, color="r", lw=0.8, ls=":")
+    axes[0].set_xticks(xs, sub["controller"])
+    axes[0].set(ylabel="mean goal distance (m)", title=f"imagination-only, H = {horizon}")
+    axes[0].legend(fontsize=7)
+    axes[1].bar(xs - 0.2, sub["success_rate"], 0.4, label="imagined state",
+                color=[CONTROLLER_COLORS.get(c) for c in sub["controller"]])
+    axes[1].bar(xs + 0.2, sub["simulator_success_rate"], 0.4, label="simulator replay", color="none",
+                edgecolor="k", hatch="//")
+    axes[1].set_xticks(xs, sub["controller"])
+    axes[1].set(ylabel="success rate (final state)", ylim=(0, 1.05))
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def drift_curve(drift: pd.DataFrame, controller: str) -> plt.Figure:
+    """Step count vs Euclidean drift, mean +- std, with the 0.05 m and 0.10 m lines (Figures 9-11)."""
+    sub = drift[drift["controller"] == controller]
+    color = CONTROLLER_COLORS.get(controller)
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    ax.plot(sub["step"], sub["drift_mean"], color=color, marker="o", ms=3, label="mean drift")
+    ax.fill_between(sub["step"], (sub["drift_mean"] - sub["drift_std"]).clip(lower=0),
+                    sub["drift_mean"] + sub["drift_std"], color=color, alpha=0.2, label="± std")
+    for th, ls in ((0.05, ":"), (0.10, "--")):
+        ax.axhline(th, color="r", lw=0.8, ls=ls, label=f"{th:.2f} m")
+    ax.set(xlabel="step", ylabel="drift (m)", title=f"{controller.upper()} world model drift")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -48,6 +48,10 @@ def _unit_open(v: Any) -> str | None:
     return None if 0 < v <= 1 else "must be in (0, 1]"
 
 
+def _fraction(v: Any) -> str | None:
+    return None if 0 < v < 1 else "must be in (0, 1)"
+
+
 def _each(check: Callable[[Any], str | None]) -> Callable[[Any], str | None]:
     def run(values: tuple) -> str | None:
         if len(values) == 0:
@@ -151,6 +155,36 @@ class EvaluationConfig:
 
 
 @dataclass(frozen=True)
+class DatasetConfig:
+    episodes: int = _p(1000, "rollout episodes of the PPO and SAC datasets (paper)", _positive)
+    grpo_episodes: int = _p(300, "rollout episodes of the GRPO dataset (paper)", _positive)
+    max_steps: int = _p(125, "steps per dataset episode at most (paper)", _positive)
+    stop_on_success: bool = _p(False, "end a dataset episode on success (paper: unstated; see 02_world_models)")
+
+
+@dataclass(frozen=True)
+class WorldModelConfig:
+    hidden: tuple[int, ...] = _p((256, 256), "hidden layer sizes of the MLP (paper: 256, 256)", _each(_positive))
+    epochs: int = _p(50, "training epochs (paper)", _positive)
+    batch_size: int = _p(256, "minibatch size (paper)", _positive)
+    learning_rate: float = _p(1e-3, "Adam learning rate (paper)", _positive)
+    validation_fraction: float = _p(0.1, "share of dataset episodes held out for the validation loss", _fraction)
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    one_step_episodes: int = _p(250, "episodes of the one-step test (paper)", _positive)
+    one_step_steps: int = _p(5, "steps per one-step test episode (paper)", _positive)
+    delta_filter: float = _p(0.005, "one-step test keeps transitions with |delta| >= this (protocol: 0.005, text: 0.05)",
+                             _non_negative)
+    drift_trials: int = _p(100, "trials of the drift test (paper)", _positive)
+    drift_horizon: int = _p(30, "steps of the drift test (paper)", _positive)
+    imagination_trials: int = _p(1000, "trials of the imagination-only test (paper)", _positive)
+    imagination_horizons: tuple[int, ...] = _p((5, 10, 20, 30), "horizons H of the imagination-only test (paper)",
+                                               _each(_positive))
+
+
+@dataclass(frozen=True)
 class Profile:
     name: str
     run: Run = field(default_factory=Run)
@@ -158,6 +192,9 @@ class Profile:
     sac: SACConfig = field(default_factory=SACConfig)
     grpo: GRPOConfig = field(default_factory=GRPOConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    datasets: DatasetConfig = field(default_factory=DatasetConfig)
+    world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
 
     def items(self) -> list[tuple[str, Any]]:
         """Every parameter as (dotted name, value), in schema order."""
@@ -230,6 +267,8 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "grpo.final_timesteps": 32_768,
         "grpo.eval_freq": 8_192,
         "grpo.penalty_probe_episodes": 50,
+        # world models: 300 episodes per dataset (37,500 transitions) instead of 1000 (125,000)
+        "datasets.episodes": 300,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -259,6 +298,16 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "grpo.penalty_probe_episodes": 3,
         "evaluation.episodes": 5,
         "evaluation.max_episode_steps": 20,
+        "datasets.episodes": 6,
+        "datasets.grpo_episodes": 6,
+        "datasets.max_steps": 20,
+        "world_model.hidden": (32, 32),
+        "world_model.epochs": 2,
+        "validation.one_step_episodes": 6,
+        "validation.drift_trials": 3,
+        "validation.drift_horizon": 6,
+        "validation.imagination_trials": 4,
+        "validation.imagination_horizons": (2, 5),
     },
 }
 

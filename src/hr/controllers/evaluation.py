@@ -59,3 +59,16 @@ def summarize(episodes: pd.DataFrame) -> dict[str, float]:
         "length_std": float(episodes["length"].std(ddof=0)),
         "final_distance_mean": float(np.mean(episodes["final_distance"])),
     }
+
+
+def policy_fn(model, algo: str):
+    """The controller as the rest of the pipeline uses it: observation -> action.
+
+    PPO and SAC act deterministically; GRPO with grouped selection (the paper's mode for every experiment
+    after the controller evaluation)."""
+    deterministic = algo != "grpo"
+
+    def act(obs):
+        return model.predict(obs, deterministic=deterministic)[0]
+
+    return act

@@ -23,8 +23,8 @@ from .. import seeds
 from ..context import Context
 from ..executor import map_trials
 from ..store import Artifact, Store
-from .evaluation import check_mode, run_episodes, summarize
-from .training import load_model, make_model, train
+from ..controllers.evaluation import check_mode, run_episodes, summarize
+from ..controllers.training import load_model, make_model, train
 
 # measured single-thread training throughput (env steps/s) on a 2-core machine; orders jobs, longest first
 THROUGHPUT = {"ppo": 550.0, "sac": 85.0, "grpo": 450.0}

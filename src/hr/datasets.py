@@ -1,0 +1,63 @@
+"""Policy-aligned transition datasets (paper, "Policy-Aligned Dataset Generation", eq. 7).
+
+Each row is one executed transition ``(x, y, z, a_x, a_y, a_z, dx, dy, dz)``: the end-effector position,
+the action the environment executed (clipped to [-1, 1]; for GRPO only the selected candidate) and the
+resulting change of position. Rows with NaN or infinite values are rejected at collection with a count in
+the manifest, and :func:`check_transitions` refuses them before any training.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from .envs import make_env
+
+STATE = ["x", "y", "z"]
+ACTION = ["a_x", "a_y", "a_z"]
+DELTA = ["dx", "dy", "dz"]
+COLUMNS = STATE + ACTION + DELTA
+
+
+def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int, seed: int,
+            stop_on_success: bool) -> tuple[pd.DataFrame, int]:
+    """Roll out ``policy`` and return (transitions, number of rejected non-finite rows).
+
+    With ``stop_on_success`` an episode ends when the goal is reached (panda-gym's termination);
+    otherwise it runs ``max_steps`` steps, the arm holding or leaving the goal as the policy decides.
+    """
+    env = make_env(max_steps)
+    rows, meta = [], []
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        for t in range(max_steps):
+            action = np.clip(np.asarray(policy(obs), dtype=np.float64).reshape(3), -1.0, 1.0)
+            x = np.asarray(obs["observation"][:3], dtype=np.float64)
+            obs, _, terminated, truncated, _ = env.step(action)
+            rows.append(np.concatenate([x, action, np.asarray(obs["observation"][:3], dtype=np.float64) - x]))
+            meta.append((i, t))
+            if truncated or (terminated and stop_on_success):
+                break
+    data = np.asarray(rows)
+    finite = np.isfinite(data).all(axis=1)
+    df = pd.DataFrame(data[finite], columns=COLUMNS)
+    ep = np.asarray(meta)[finite]
+    df.insert(0, "episode", ep[:, 0])
+    df.insert(1, "step", ep[:, 1])
+    return df, int((~finite).sum())
+
+
+def check_transitions(df: pd.DataFrame) -> pd.DataFrame:
+    """The dataset if it has every column and only finite values; else a one-line ValueError."""
+    missing = [c for c in COLUMNS if c not in df.columns]
+    if missing:
+        raise ValueError(f"dataset: missing columns {', '.join(missing)}; need {', '.join(COLUMNS)}")
+    bad = int((~np.isfinite(df[COLUMNS].to_numpy(dtype=float)).all(axis=1)).sum())
+    if bad:
+        raise ValueError(f"dataset: {bad} of {len(df)} rows have NaN or infinite values; rejected "
+                         "(rebuild the dataset or drop them explicitly)")
+    if len(df) == 0:
+        raise ValueError("dataset: no transitions")
+    return df

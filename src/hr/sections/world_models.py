@@ -1,0 +1,257 @@
+"""The world-model section: datasets, world models, one-step validation, drift, imagination-only control.
+
+Artifacts (under ``data/<profile>/``), each keyed by its parameters and upstream artifacts:
+    datasets/<controller>-<key>/        transitions.parquet          (upstream: the controller)
+    world_models/<controller>-<key>/    model.pt, history.csv        (upstream: the dataset)
+    validation/<controller>-<test>-<key>/  one_step.csv | drift.csv | imagination.csv
+                                        (upstream: the controller and the world model)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import datasets, metrics, rollout, seeds
+from .. import world_model as wm
+from ..context import Context
+from ..controllers.evaluation import policy_fn
+from ..controllers.training import load_model
+from ..executor import map_trials
+from ..store import Artifact, Store
+from .controllers import Controllers
+
+VERSION = 1
+TESTS = ("one_step", "drift", "imagination")
+
+
+def _algo(controller: str) -> str:
+    return controller.split("_")[0]
+
+
+def _policy(controller: str, art: Artifact):
+    return policy_fn(load_model(_algo(controller), art.file("model.zip")), _algo(controller))
+
+
+@dataclass(frozen=True)
+class DatasetJob:
+    store: Store
+    controller: str
+    model: Artifact
+    params: dict[str, Any]  # episodes, max_steps, seed, stop_on_success
+
+
+def run_dataset_job(job: DatasetJob) -> Artifact:
+    def build(folder):
+        df, rejected = datasets.collect(_policy(job.controller, job.model), **job.params)
+        df.to_parquet(folder / "transitions.parquet", index=False)
+        return {"rows": len(df), "rejected_rows": rejected, "episodes": job.params["episodes"]}
+
+    return job.store.get("datasets", job.controller, job.params, build, upstream={"controller": job.model},
+                         seed=job.params["seed"], version=VERSION)
+
+
+@dataclass(frozen=True)
+class WorldModelJob:
+    store: Store
+    controller: str
+    dataset: Artifact
+    params: dict[str, Any]  # hidden, epochs, batch_size, learning_rate, validation_fraction, seed
+
+
+def run_world_model_job(job: WorldModelJob) -> Artifact:
+    def build(folder):
+        df = pd.read_parquet(job.dataset.file("transitions.parquet"))
+        model, history = wm.fit(df, controller=job.controller, **job.params)
+        wm.save(model, folder / "model.pt")
+        history.to_csv(folder / "history.csv", index=False)
+        return {"train_rows": int(len(df))}
+
+    return job.store.get("world_models", job.controller, job.params, build, upstream={"dataset": job.dataset},
+                         seed=job.params["seed"], version=VERSION)
+
+
+@dataclass(frozen=True)
+class ValidationJob:
+    store: Store
+    controller: str
+    test: str
+    model: Artifact
+    world_model: Artifact
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def run_validation_job(job: ValidationJob) -> Artifact:
+    if job.test not in TESTS:
+        raise ValueError(f"test: unknown {job.test!r}; allowed: {', '.join(TESTS)}")
+
+    def build(folder):
+        policy = _policy(job.controller, job.model)
+        model = wm.load(job.world_model.file("model.pt"), controller=job.controller)
+        p = job.params
+        if job.test == "one_step":
+            df, _ = datasets.collect(policy, p["episodes"], p["steps"], p["seed"], stop_on_success=False)
+            pred = model.predict_delta(df[datasets.STATE].to_numpy(), df[datasets.ACTION].to_numpy())
+            df[["pred_dx", "pred_dy", "pred_dz"]] = pred
+            df.to_csv(folder / "one_step.csv", index=False)
+        elif job.test == "drift":
+            d = rollout.drift(policy, model, p["trials"], p["horizon"], p["seed"])
+            pd.DataFrame(d, columns=[f"step_{t + 1}" for t in range(d.shape[1])]).to_csv(folder / "drift.csv",
+                                                                                          index=False)
+        else:
+            rollout.imagination(policy, model, p["trials"], p["horizons"], p["seed"]).to_csv(
+                folder / "imagination.csv", index=False)
+        return {}
+
+    return job.store.get("validation", f"{job.controller}-{job.test}", job.params, build,
+                         upstream={"controller": job.model, "world_model": job.world_model},
+                         seed=job.params.get("seed"), version=VERSION)
+
+
+# --- building the section -----------------------------------------------------------------------------
+
+
+@dataclass
+class WorldModels:
+    datasets: dict[str, Artifact]
+    models: dict[str, Artifact]
+    validation: dict[tuple[str, str], Artifact]
+
+    def model(self, controller: str) -> wm.WorldModel:
+        return wm.load(self.models[controller].file("model.pt"), controller=controller)
+
+
+def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
+    cfg = ctx.cfg
+    names = [c for c in cfg.run.controllers if c in controllers.finals]
+    d = cfg.datasets
+    ds_jobs = [DatasetJob(ctx.store, c, controllers.finals[c], {
+        "episodes": d.grpo_episodes if c == "grpo" else d.episodes, "max_steps": d.max_steps,
+        "seed": seeds.episode_base(cfg, "dataset"), "stop_on_success": d.stop_on_success}) for c in names]
+    ds = dict(zip(names, map_trials(run_dataset_job, ds_jobs, cfg.run.workers, label="collect datasets")))
+    w = cfg.world_model
+    wm_params = {"hidden": list(w.hidden), "epochs": w.epochs, "batch_size": w.batch_size,
+                 "learning_rate": w.learning_rate, "validation_fraction": w.validation_fraction,
+                 "seed": seeds.training_seed(cfg)}
+    wm_jobs = [WorldModelJob(ctx.store, c, ds[c], wm_params) for c in names]
+    models = dict(zip(names, map_trials(run_world_model_job, wm_jobs, cfg.run.workers, label="train world models")))
+    v = cfg.validation
+    test_params = {
+        "one_step": {"episodes": v.one_step_episodes, "steps": v.one_step_steps,
+                     "seed": seeds.episode_base(cfg, "one_step")},
+        "drift": {"trials": v.drift_trials, "horizon": v.drift_horizon, "seed": seeds.episode_base(cfg, "drift")},
+        "imagination": {"trials": v.imagination_trials, "horizons": sorted(v.imagination_horizons),
+                        "seed": seeds.episode_base(cfg, "imagination")},
+    }
+    v_jobs = [ValidationJob(ctx.store, c, t, controllers.finals[c], models[c], test_params[t])
+              for t in ("imagination", "drift", "one_step") for c in names]
+    arts = map_trials(run_validation_job, v_jobs, cfg.run.workers, label="validate world models")
+    return WorldModels(ds, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)})
+
+
+# --- tables -------------------------------------------------------------------------------------------
+
+
+def dataset_table(w: WorldModels) -> pd.DataFrame:
+    rows = []
+    for c, art in w.datasets.items():
+        df = pd.read_parquet(art.file("transitions.parquet"))
+        rows.append({"controller": c, "episodes": art.manifest["episodes"], "transitions": len(df),
+                     "rejected_rows": art.manifest["rejected_rows"],
+                     "mean_steps_per_episode": len(df) / max(art.manifest["episodes"], 1),
+                     "stop_on_success": art.manifest["params"]["stop_on_success"],
+                     "mean_abs_delta_m": float(np.abs(df[datasets.DELTA].to_numpy()).mean())})
+    return pd.DataFrame(rows)
+
+
+def training_history(w: WorldModels) -> pd.DataFrame:
+    return pd.concat([pd.read_csv(a.file("history.csv")).assign(controller=c) for c, a in w.models.items()],
+                     ignore_index=True)
+
+
+def model_configuration(ctx: Context) -> pd.DataFrame:
+    """Table 1, from the configuration this run used."""
+    w = ctx.cfg.world_model
+    return pd.DataFrame([
+        ("Input", "(" + ", ".join(wm.FEATURES) + ")"),
+        ("Output", "(" + ", ".join(datasets.DELTA) + ")"),
+        ("Architecture", "MLP (" + ", ".join(str(h) for h in w.hidden) + ")"),
+        ("Activation", "ReLU"),
+        ("Loss", "MSE"),
+        ("Optimizer", f"Adam ({w.learning_rate:g})"),
+        ("Batch Size", str(w.batch_size)),
+        ("Epochs", str(w.epochs)),
+        ("Input normalization", "dataset mean / std (outputs unnormalized)"),
+        ("Validation split", f"{w.validation_fraction:g} of episodes held out"),
+    ], columns=["Component", "Specification"])
+
+
+def one_step_frame(w: WorldModels, controller: str) -> pd.DataFrame:
+    return pd.read_csv(w.validation[(controller, "one_step")].file("one_step.csv"))
+
+
+def one_step_table(w: WorldModels, delta_filter: float) -> pd.DataFrame:
+    """R² and MSE per axis per controller on transitions with ||delta|| >= delta_filter."""
+    rows = []
+    for c in w.models:
+        df = one_step_frame(w, c)
+        keep = np.linalg.norm(df[datasets.DELTA].to_numpy(), axis=1) >= delta_filter
+        true = df.loc[keep, datasets.DELTA].to_numpy()
+        pred = df.loc[keep, ["pred_dx", "pred_dy", "pred_dz"]].to_numpy()
+        if len(true) < 2:
+            r2 = mse = [float("nan")] * 3
+        else:
+            r2, mse = metrics.r2_per_axis(true, pred), metrics.mse_per_axis(true, pred)
+        for k, axis in enumerate(metrics.AXES):
+            rows.append({"controller": c, "axis": axis, "r2": float(r2[k]), "mse": float(mse[k]), "n": int(keep.sum()),
+                         "delta_filter": delta_filter})
+    return pd.DataFrame(rows)
+
+
+def drift_table(w: WorldModels) -> pd.DataFrame:
+    rows = []
+    for c in w.models:
+        d = pd.read_csv(w.validation[(c, "drift")].file("drift.csv")).to_numpy()
+        for t in range(d.shape[1]):
+            rows.append({"controller": c, "step": t + 1, "drift_mean": float(d[:, t].mean()),
+                         "drift_std": float(d[:, t].std(ddof=0)), "trials": int(d.shape[0])})
+    return pd.DataFrame(rows)
+
+
+def drift_crossings(drift: pd.DataFrame, thresholds=(0.05, 0.10)) -> pd.DataFrame:
+    rows = []
+    for c, sub in drift.groupby("controller", sort=False):
+        row = {"controller": c}
+        for th in thresholds:
+            row[f"first_step_above_{th:.2f}m"] = metrics.first_crossing(sub["drift_mean"].to_numpy(), th)
+        row["drift_at_last_step"] = float(sub["drift_mean"].iloc[-1])
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def imagination_table(w: WorldModels) -> pd.DataFrame:
+    rows = []
+    for c in w.models:
+        df = pd.read_csv(w.validation[(c, "imagination")].file("imagination.csv"))
+        for h, sub in df.groupby("horizon"):
+            rows.append({"controller": c, "horizon": int(h), "initial_distance": sub.initial_distance.mean(),
+                         "final_distance": sub.final_distance.mean(),
+                         "reduction": sub.initial_distance.mean() - sub.final_distance.mean(),
+                         "success_rate": float(metrics.is_success(sub.final_distance).mean()),
+                         "trials": int(len(sub)),
+                         "simulator_final_distance": sub.simulator_final_distance.mean(),
+                         "simulator_success_rate": float(metrics.is_success(sub.simulator_final_distance).mean())})
+    return pd.DataFrame(rows)
+
+
+def one_step_filter_effect(w: WorldModels, filters=(0.0, 0.005, 0.05)) -> pd.DataFrame:
+    """R² and the number of kept transitions per axis at each small-delta filter, side by side."""
+    tables = {f: one_step_table(w, f).set_index(["controller", "axis"]) for f in filters}
+    out = pd.DataFrame(index=next(iter(tables.values())).index)
+    for f, t in tables.items():
+        out[f"r2_filter_{f:g}"] = t["r2"]
+        out[f"n_filter_{f:g}"] = t["n"]
+    return out.reset_index()

@@ -1,0 +1,123 @@
+"""The world model: an MLP from (x, y, z, a_x, a_y, a_z) to (dx, dy, dz) (paper, Table 1, eqs. 8-11).
+
+Inputs are normalized by the training set's mean and standard deviation (stored in the model as buffers,
+so a saved model carries its normalization); outputs are deltas in metres, unnormalized. Trained with
+MSE, Adam and minibatches; a held-out share of whole episodes gives the validation loss curve. Training is
+deterministic for a seed (one torch thread, a seeded generator for initialization and shuffling).
+
+A world model knows which controller's data it was trained on: pairing it with another controller, or
+asking it about a state that is not an end-effector position, is a one-line error.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+import torch as th
+from torch import nn
+
+from .datasets import ACTION, DELTA, STATE, check_transitions
+
+FEATURES = STATE + ACTION
+
+
+class WorldModel(nn.Module):
+    def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", in_dim: int = 6, out_dim: int = 3):
+        super().__init__()
+        layers: list[nn.Module] = []
+        width = in_dim
+        for h in hidden:
+            layers += [nn.Linear(width, int(h)), nn.ReLU()]
+            width = int(h)
+        layers.append(nn.Linear(width, out_dim))
+        self.net = nn.Sequential(*layers)
+        self.hidden = tuple(int(h) for h in hidden)
+        self.controller = controller
+        self.register_buffer("input_mean", th.zeros(in_dim))
+        self.register_buffer("input_std", th.ones(in_dim))
+
+    def forward(self, inputs: th.Tensor) -> th.Tensor:
+        return self.net((inputs - self.input_mean) / self.input_std)
+
+    @th.inference_mode()
+    def predict_delta(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """Eq. 10 for one or many (state, action) pairs: arrays (3,) or (n, 3)."""
+        state = np.asarray(state, dtype=np.float32)
+        action = np.asarray(action, dtype=np.float32)
+        if state.shape[-1:] != (3,) or action.shape != state.shape:
+            raise ValueError(f"state, action: need matching (..., 3) arrays (end-effector xyz and action), "
+                             f"got {state.shape} and {action.shape}")
+        x = th.from_numpy(np.concatenate([state, action], axis=-1))
+        return self(x).numpy()
+
+    def check_controller(self, controller: str) -> None:
+        if self.controller and controller != self.controller:
+            raise ValueError(f"world model: trained on {self.controller} data, cannot be paired with {controller}")
+
+
+def split_episodes(df: pd.DataFrame, validation_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean masks (train, validation) holding out whole episodes."""
+    episodes = np.unique(df["episode"].to_numpy())
+    rng = np.random.default_rng(seed)
+    n_val = max(1, int(round(validation_fraction * len(episodes)))) if len(episodes) > 1 else 0
+    held = rng.permutation(episodes)[:n_val]
+    val = df["episode"].isin(held).to_numpy()
+    return ~val, val
+
+
+def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, learning_rate: float,
+        validation_fraction: float, seed: int, controller: str = "") -> tuple[WorldModel, pd.DataFrame]:
+    """Train a world model on transitions; returns it and the per-epoch train / validation MSE."""
+    check_transitions(df)
+    th.set_num_threads(1)
+    gen = th.Generator().manual_seed(seed)
+    th.manual_seed(seed)
+    train_mask, val_mask = split_episodes(df, validation_fraction, seed)
+    x = th.tensor(df[FEATURES].to_numpy(np.float32))
+    y = th.tensor(df[DELTA].to_numpy(np.float32))
+    train_mask, val_mask = th.from_numpy(train_mask.copy()), th.from_numpy(val_mask.copy())
+    xt, yt = x[train_mask], y[train_mask]
+    xv, yv = x[val_mask], y[val_mask]
+    model = WorldModel(hidden, controller=controller)
+    model.input_mean.copy_(xt.mean(0))
+    model.input_std.copy_(xt.std(0).clamp_min(1e-6))
+    opt = th.optim.Adam(model.parameters(), lr=learning_rate)
+    loss_fn = nn.MSELoss()
+    history = []
+    for epoch in range(1, epochs + 1):
+        model.train()
+        perm = th.randperm(len(xt), generator=gen)
+        total = 0.0
+        for start in range(0, len(xt), batch_size):
+            idx = perm[start:start + batch_size]
+            opt.zero_grad()
+            loss = loss_fn(model(xt[idx]), yt[idx])
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        model.eval()
+        with th.inference_mode():
+            val_loss = float(loss_fn(model(xv), yv)) if len(xv) else float("nan")
+        history.append({"epoch": epoch, "train_mse": total / len(xt), "validation_mse": val_loss})
+    return model, pd.DataFrame(history)
+
+
+def save(model: WorldModel, path: Path) -> None:
+    th.save({"state_dict": model.state_dict(), "hidden": list(model.hidden), "controller": model.controller}, path)
+
+
+def load(path: Path, controller: str | None = None) -> WorldModel:
+    """Load a saved world model; with ``controller``, refuse one trained on another controller's data."""
+    try:
+        blob = th.load(path, map_location="cpu", weights_only=True)
+        model = WorldModel(blob["hidden"], controller=blob["controller"])
+        model.load_state_dict(blob["state_dict"])
+    except Exception as e:  # wrong file, wrong shapes
+        raise ValueError(f"world model file {path}: cannot be loaded ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+    model.eval()
+    if controller is not None:
+        model.check_controller(controller)
+    return model

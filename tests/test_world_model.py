@@ -1,0 +1,151 @@
+import numpy as np
+import pandas as pd
+import pytest
+import torch as th
+
+from hr import datasets, metrics, rollout
+from hr import world_model as wm
+from hr.envs import make_env
+
+
+def _synthetic(n_episodes=60, steps=40, seed=0):
+    """Known dynamics: delta = 0.023 a + 0.004 tanh(4 x), like a position-controlled arm."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for e in range(n_episodes):
+        x = rng.uniform(-0.2, 0.2, 3)
+        for t in range(steps):
+            a = rng.uniform(-1, 1, 3)
+            d = 0.023 * a + 0.004 * np.tanh(4 * x)
+            rows.append([e, t, *x, *a, *d])
+            x = np.clip(x + d, -0.3, 0.3)
+    return pd.DataFrame(rows, columns=["episode", "step"] + datasets.COLUMNS)
+
+
+def test_world_model_learns_known_dynamics():
+    df = _synthetic(n_episodes=100, steps=50)
+    model, history = wm.fit(df, hidden=(64, 64), epochs=40, batch_size=32, learning_rate=2e-3,
+                            validation_fraction=0.2, seed=0, controller="ppo")
+    held = _synthetic(n_episodes=10, seed=1)
+    pred = model.predict_delta(held[datasets.STATE].to_numpy(), held[datasets.ACTION].to_numpy())
+    r2 = metrics.r2_per_axis(held[datasets.DELTA].to_numpy(), pred)
+    assert (r2 > 0.99).all(), r2
+    assert list(history.columns) == ["epoch", "train_mse", "validation_mse"] and len(history) == 40
+    assert history.validation_mse.iloc[-1] < history.validation_mse.iloc[0]
+
+
+def test_training_is_deterministic_for_a_seed():
+    df = _synthetic(n_episodes=10, steps=10)
+    kw = dict(hidden=(16,), epochs=2, batch_size=32, learning_rate=1e-3, validation_fraction=0.2, seed=3)
+    a, _ = wm.fit(df, **kw)
+    b, _ = wm.fit(df, **kw)
+    for (k, va), (_, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert th.equal(va, vb), k
+
+
+def test_r2_and_mse_follow_the_standard_definitions():
+    y = np.array([[1.0, 0.0], [2.0, 1.0], [3.0, 2.0], [4.0, 5.0]])
+    p = np.array([[1.5, 0.0], [2.0, 1.0], [2.5, 2.0], [4.0, 3.0]])
+    # axis 0: SS_res = 0.25 + 0 + 0.25 + 0 = 0.5, mean 2.5, SS_tot = 2.25 + 0.25 + 0.25 + 2.25 = 5
+    # axis 1: SS_res = 4, mean 2, SS_tot = 4 + 1 + 0 + 9 = 14
+    np.testing.assert_allclose(metrics.r2_per_axis(y, p), [1 - 0.5 / 5, 1 - 4 / 14])
+    np.testing.assert_allclose(metrics.mse_per_axis(y, p), [0.5 / 4, 4 / 4])
+    np.testing.assert_allclose(metrics.r2_per_axis(y, y), [1.0, 1.0])
+    with pytest.raises(ValueError, match="y_true, y_pred"):
+        metrics.r2_per_axis(y, p[:3])
+
+
+def test_first_crossing():
+    assert metrics.first_crossing(np.array([0.01, 0.04, 0.06, 0.2]), 0.05) == 3
+    assert metrics.first_crossing(np.array([0.01, 0.02]), 0.05) is None
+
+
+class SimulatorTwin:
+    """A perfect world model: its own PandaReach, reset with the same seeds, stepped with the same actions."""
+
+    def __init__(self, seed, steps_per_trial):
+        self.env, self.seed, self.steps, self.calls = make_env(steps_per_trial), seed, steps_per_trial, 0
+
+    def predict_delta(self, state, action):
+        if self.calls % self.steps == 0:
+            obs, _ = self.env.reset(seed=self.seed + self.calls // self.steps)
+            self.pos = np.asarray(obs["observation"][:3], dtype=np.float64)
+        self.calls += 1
+        obs, *_ = self.env.step(action)
+        new = np.asarray(obs["observation"][:3], dtype=np.float64)
+        delta, self.pos = new - self.pos, new
+        return delta
+
+
+def _toward_goal(obs):
+    return np.clip((obs["desired_goal"] - obs["achieved_goal"]) / 0.05, -1, 1)
+
+
+def test_drift_of_a_perfect_model_is_zero():
+    d = rollout.drift(_toward_goal, SimulatorTwin(seed=7, steps_per_trial=8), trials=3, horizon=8, seed=7)
+    assert d.shape == (3, 8)
+    np.testing.assert_allclose(d, 0.0, atol=1e-6)
+
+
+def test_imagination_with_a_perfect_model_matches_the_simulator():
+    df = rollout.imagination(_toward_goal, SimulatorTwin(seed=11, steps_per_trial=10), trials=3, horizons=[4, 10],
+                             seed=11)
+    assert len(df) == 6
+    np.testing.assert_allclose(df.final_distance, df.simulator_final_distance, atol=1e-6)
+    assert (df.loc[df.horizon == 10, "final_distance"] < 0.05).all()  # the oracle reaches every goal
+
+
+def test_imagined_observation_keeps_the_goal():
+    obs = {"observation": np.arange(6, dtype=np.float32), "achieved_goal": np.zeros(3, np.float32),
+           "desired_goal": np.array([0.1, 0.2, 0.3], np.float32)}
+    s = rollout.synthetic_observation(obs, np.array([1.0, 2.0, 3.0]))
+    np.testing.assert_array_equal(s["desired_goal"], obs["desired_goal"])
+    np.testing.assert_array_equal(s["achieved_goal"], [1, 2, 3])
+    np.testing.assert_array_equal(s["observation"], [1, 2, 3, 3, 4, 5])
+    np.testing.assert_array_equal(obs["observation"], np.arange(6))  # the real observation is untouched
+    with pytest.raises(ValueError, match="position"):
+        rollout.synthetic_observation(obs, np.zeros(6))
+
+
+def test_nan_rows_are_rejected_with_a_count():
+    calls = {"n": 0}
+
+    def sometimes_nan(obs):
+        calls["n"] += 1
+        return np.full(3, np.nan) if calls["n"] == 5 else _toward_goal(obs)
+
+    df, rejected = datasets.collect(sometimes_nan, episodes=2, max_steps=6, seed=0, stop_on_success=False)
+    assert rejected >= 1 and len(df) + rejected == 12
+    assert np.isfinite(df[datasets.COLUMNS].to_numpy()).all()
+    bad = df.copy()
+    bad.loc[bad.index[:3], "dx"] = np.nan
+    with pytest.raises(ValueError, match=r"^dataset: 3 of \d+ rows have NaN or infinite values"):
+        datasets.check_transitions(bad)
+    with pytest.raises(ValueError, match="dataset: 3 of"):
+        wm.fit(bad, hidden=(8,), epochs=1, batch_size=8, learning_rate=1e-3, validation_fraction=0.2, seed=0)
+    with pytest.raises(ValueError, match="missing columns dz"):
+        datasets.check_transitions(df.drop(columns="dz"))
+
+
+def test_stop_on_success_ends_episodes_at_the_goal():
+    df, _ = datasets.collect(_toward_goal, episodes=3, max_steps=30, seed=0, stop_on_success=True)
+    full, _ = datasets.collect(_toward_goal, episodes=3, max_steps=30, seed=0, stop_on_success=False)
+    assert len(full) == 90 and len(df) < 30
+
+
+def test_bad_shapes_pairing_and_files_are_clear_errors(tmp_path):
+    model = wm.WorldModel((8,), controller="ppo")
+    with pytest.raises(ValueError, match=r"state, action: need matching \(\.\.\., 3\) arrays"):
+        model.predict_delta(np.zeros(6), np.zeros(3))
+    assert model.predict_delta(np.zeros((4, 3)), np.zeros((4, 3))).shape == (4, 3)
+    wm.save(model, tmp_path / "m.pt")
+    with pytest.raises(ValueError, match="trained on ppo data, cannot be paired with sac"):
+        wm.load(tmp_path / "m.pt", controller="sac")
+    assert wm.load(tmp_path / "m.pt", controller="ppo").hidden == (8,)
+    th.save({"state_dict": wm.WorldModel((16,)).state_dict(), "hidden": [8], "controller": "ppo"}, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="cannot be loaded") as e:
+        wm.load(tmp_path / "x.pt")
+    assert "\n" not in str(e.value)
+    (tmp_path / "junk.pt").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="cannot be loaded"):
+        wm.load(tmp_path / "junk.pt")
