@@ -90,3 +90,79 @@ imagination:
     - {controller: grpo, horizon: 30, final_distance: 0.1813, reduction: -0.0283, success_rate: 0.316}
   notes:
     - "PPO at H = 30: 'success rates remaining below 10%' (no exact value). Distances are measured on the imagined state (the only state an imagination-only rollout has); this project adds the simulator replay of the same actions."
+
+step_cost:
+  section: "Results: Hybrid Rollout Performance, Synchronization Interval vs Inference Time"
+  keys: [controller]
+  rows:
+    - {controller: ppo, world_model_ms: 0.087, world_model_ms_std: 0.003, simulator_ms: 1.536, simulator_ms_std: 0.028}
+    - {controller: sac, world_model_ms: 0.087, world_model_ms_std: 0.002, simulator_ms: 1.542, simulator_ms_std: 0.009}
+    - {controller: grpo, world_model_ms: 0.083, world_model_ms_std: 0.004, simulator_ms: 1.531, simulator_ms_std: 0.013}
+  notes:
+    - "Absolute times come from another machine (Intel i7-10750H); only ratios are comparable. The paper's ratio is about 18x."
+
+hybrid_runtime:
+  section: "Results: Hybrid Rollout Performance, Synchronization Interval vs Inference Time"
+  keys: [controller, horizon, sync_interval]
+  rows:
+    - {controller: ppo, horizon: 500, sync_interval: 1, runtime_ms_mean: 796.87, runtime_ms_std: 17.52}
+    - {controller: ppo, horizon: 500, sync_interval: 100, runtime_ms_mean: 303.20, runtime_ms_std: 9.41, speedup: 2.63}
+    - {controller: sac, horizon: 500, sync_interval: 1, runtime_ms_mean: 1239.46, runtime_ms_std: 29.92}
+    - {controller: sac, horizon: 500, sync_interval: 100, runtime_ms_mean: 371.04, runtime_ms_std: 10.32, speedup: 3.34}
+    - {controller: grpo, horizon: 500, sync_interval: 1, runtime_ms_mean: 910.60, runtime_ms_std: 19.31}
+    - {controller: grpo, horizon: 500, sync_interval: 100, runtime_ms_mean: 381.66, runtime_ms_std: 8.95, speedup: 2.39}
+  notes:
+    - "Absolute runtimes depend on the machine; speedups are the comparable quantity."
+
+table2:
+  section: "Baseline Configuration and Table 2"
+  keys: [controller, method]
+  rows:
+    - {controller: ppo, method: coarse_timestep, interval: 20, success_rate: 0.46, speedup: 1.10}
+    - {controller: ppo, method: hybrid_rollout, interval: 20, success_rate: 1.00, speedup: 2.63}
+    - {controller: sac, method: coarse_timestep, interval: 20, success_rate: 0.80, speedup: 1.26}
+    - {controller: sac, method: hybrid_rollout, interval: 20, success_rate: 1.00, speedup: 3.34}
+    - {controller: grpo, method: coarse_timestep, interval: 20, success_rate: 0.05, speedup: 1.14}
+    - {controller: grpo, method: hybrid_rollout, interval: 20, success_rate: 1.00, speedup: 2.39}
+  notes:
+    - "Table 2's hybrid speedups at N = 20 (2.63x, 3.34x, 2.39x) are the paper's N = 100 speedups at T = 500 from the text; the paper does not report speedups at N = 20. This run reports its own N = 20 speedups."
+    - "The paper's frame-skip speedups (1.10-1.26x at k = 20) fit action repeat (only policy calls saved), which this project implements; frame skip 1 success is 1.00 for PPO and SAC and 0.02-0.05 for GRPO across all k in the paper."
+
+frame_skip:
+  section: "Baseline Configuration"
+  keys: [controller, frame_skip]
+  rows:
+    - {controller: ppo, frame_skip: 1, any_time_success: 1.00}
+    - {controller: ppo, frame_skip: 20, any_time_success: 0.46}
+    - {controller: sac, frame_skip: 1, any_time_success: 1.00}
+    - {controller: sac, frame_skip: 20, any_time_success: 0.80}
+    - {controller: grpo, frame_skip: 20, any_time_success: 0.05}
+
+table5:
+  section: "Results: Hybrid Rollout Performance, Table 5"
+  keys: [controller, sync_interval]
+  rows:
+    - {controller: ppo, sync_interval: 10, any_time_success: 1.0, final_state_success: 0.18, final_distance_mean: 0.441}
+    - {controller: ppo, sync_interval: 100, any_time_success: 1.0, final_state_success: 0.16, final_distance_mean: 4.92e7}
+    - {controller: sac, sync_interval: 10, any_time_success: 1.0, final_state_success: 0.45, final_distance_mean: 0.058}
+    - {controller: sac, sync_interval: 100, any_time_success: 1.0, final_state_success: 0.25, final_distance_mean: 2.47e5}
+    - {controller: grpo, sync_interval: 10, any_time_success: 1.0, final_state_success: 0.10, final_distance_mean: 0.480}
+    - {controller: grpo, sync_interval: 100, any_time_success: 1.0, final_state_success: 0.10, final_distance_mean: 4.83e6}
+  notes:
+    - "The paper does not state the rollout length of its success benchmark; this run uses hybrid.reference_horizon. The text cites a 'Table 7' for final-state success that the paper does not contain; Table 5 is the only such table."
+    - "PPO reward: -1.05 at N = 10 and -1060 at N = 100 (text)."
+
+hybrid_reward:
+  section: "Results: Hybrid Rollout Performance, Synchronization Interval vs Success Rate"
+  keys: [controller, sync_interval]
+  rows:
+    - {controller: ppo, sync_interval: 10, reward_mean: -1.05}
+    - {controller: ppo, sync_interval: 100, reward_mean: -1060}
+
+statistics:
+  section: "Results: Statistical Comparison Across Controllers"
+  keys: [pair]
+  rows:
+    - {pair: ppo vs sac, welch_p_below: 0.001, mannwhitney_p_below: 0.001}
+    - {pair: ppo vs grpo, welch_p_below: 0.001, mannwhitney_p: 0.74}
+    - {pair: sac vs grpo, welch_p_below: 0.001, mannwhitney_p_below: 0.001}

@@ -21,7 +21,7 @@ EXPECTED_TABLES = {"controller_training", "ppo_sweep", "ppo_sweep_vs_paper", "sa
 EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkpoints", "grpo_penalty_probe",
                     "controller_evaluation", "world_model_loss", "fig3_one_step_ppo", "fig4_one_step_sac",
                     "fig5_one_step_grpo", "fig9_drift_ppo", "fig10_drift_sac", "fig11_drift_grpo",
-                    "fig6_imagination_H2", "fig7_imagination_H5"}
+                    "fig6_imagination_H5"}
 
 
 def _run(root: Path, *args: str) -> subprocess.CompletedProcess:

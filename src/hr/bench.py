@@ -4,6 +4,7 @@ Absolute times on a shared machine are noise; ratios of alternating measurements
 
     python -m hr.bench training            # hr's training path against plain SB3, PPO and SAC
     python -m hr.bench world-model         # world-model training time; inference vs one simulator step
+    python -m hr.bench hybrid              # paper-faithful hybrid rollout speedups at T = 500, N = 1, 10, 100
 """
 
 from __future__ import annotations
@@ -95,6 +96,59 @@ def world_model(transitions: int, epochs: int, repeats: int) -> dict:
             "simulator_step_us": s, "simulator_over_model": s / m}
 
 
+def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[dict]:
+    """Speedups of the paper-faithful path, measured side by side, and the cap the component costs imply.
+
+    Uses the trained controllers and world models of ``profile`` from the cache (build them first with
+    ``python run_all.py --profile PROFILE``)."""
+    import os
+
+    import pandas as pd
+    import torch
+
+    from . import rollout
+    from .context import Context
+    from .controllers.evaluation import policy_fn
+    from .controllers.training import load_model
+    from .envs import make_env
+    from .sections import controllers as controller_section
+    from .sections import world_models as world_model_section
+    from .sections.hybrid import _step_cost, implied_speedup
+
+    torch.set_num_threads(1)
+    os.environ["HR_CACHE_ONLY"] = "1"
+    os.environ.pop("HR_PROGRESS_FILE", None)
+    ctx = Context.create(profile, {"run.workers": 1})
+    controllers = controller_section.build_controllers(ctx)
+    models = world_model_section.build_world_models(ctx, controllers)
+    rows = []
+    for c in ctx.cfg.run.controllers:
+        algo = c.split("_")[0]
+        policy = policy_fn(load_model(algo, controllers.finals[c].file("model.zip")), algo)
+        model = models.model(c)
+        env = make_env(horizon)
+        times = {n: [] for n in intervals}
+        for r in range(runs):
+            for n in intervals:
+                start, _ = env.reset(seed=r)
+                t0 = time.perf_counter()
+                rollout.hybrid_rollout(env, policy, model, n, horizon, r, record=False, start=start)
+                times[n].append(time.perf_counter() - t0)
+        cost = _step_cost(policy, model, samples=1000, seed=0).groupby("component")["ms"].median()
+        costs = pd.Series({"policy_ms": cost["policy_call"], "simulator_ms": cost["simulator_step"],
+                           "world_model_ms": cost["world_model_step"],
+                           "synthetic_observation_ms": cost["synthetic_observation"]})
+        base = statistics.mean(times[1])
+        for n in intervals:
+            speedup = base / statistics.mean(times[n])
+            implied = implied_speedup(costs, horizon, n)
+            rows.append({"controller": c, "sync_interval": n, "runtime_ms": 1e3 * statistics.mean(times[n]),
+                         "speedup": speedup, "implied": implied, "ratio": speedup / implied,
+                         "cap": (costs.policy_ms + costs.simulator_ms) / (
+                             costs.policy_ms + costs.world_model_ms + costs.synthetic_observation_ms)})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hr.bench", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="which", required=True)
@@ -106,7 +160,21 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--transitions", type=int, default=125_000)
     w.add_argument("--epochs", type=int, default=50)
     w.add_argument("--repeats", type=int, default=5)
+    hy = sub.add_parser("hybrid", help="paper-faithful hybrid rollout speedups and the cap implied by step costs")
+    hy.add_argument("--profile", default="quick")
+    hy.add_argument("--horizon", type=int, default=500)
+    hy.add_argument("--runs", type=int, default=5)
     args = ap.parse_args(argv)
+    if args.which == "hybrid":
+        paper = {"ppo": 2.63, "sac": 3.34, "grpo": 2.39}
+        rows = hybrid(args.profile, args.horizon, [1, 10, 100], args.runs)
+        print(f"paper-faithful path (SB3 predict every step), T = {args.horizon}, {args.runs} runs, one process")
+        print(f"{'ctrl':5} {'N':>4} {'runtime ms':>11} {'speedup':>8} {'implied':>8} {'measured/implied':>17} "
+              f"{'cap (N=inf)':>12} {'paper N=100':>12}")
+        for r in rows:
+            ref = f"{paper[r['controller']]:.2f}x" if r["sync_interval"] == 100 and r["controller"] in paper else ""
+            print(f"{r['controller']:5} {r['sync_interval']:4d} {r['runtime_ms']:11.1f} {r['speedup']:7.2f}x "
+                  f"{r['implied']:7.2f}x {r['ratio']:17.2f} {r['cap']:11.2f}x {ref:>12}")
     if args.which == "world-model":
         r = world_model(args.transitions, args.epochs, args.repeats)
         print(f"world-model training: {r['transitions']} transitions x {r['epochs']} epochs, MLP 6-256-256-3, "

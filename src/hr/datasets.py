@@ -28,6 +28,9 @@ def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int,
     With ``stop_on_success`` an episode ends when the goal is reached (panda-gym's termination);
     otherwise it runs ``max_steps`` steps, the arm holding or leaving the goal as the policy decides.
     """
+    import torch
+
+    torch.manual_seed(seed)  # GRPO's grouped selection draws from torch's generator
     env = make_env(max_steps)
     rows, meta = [], []
     for i in range(episodes):

@@ -45,13 +45,61 @@ with quiet_native_output():
     import panda_gym  # noqa: F401  (registers PandaReach-v3; imported here so spawned workers see it)
 
 
+class ReproducibleResets(gym.Wrapper):
+    """Make ``reset()`` without a seed reproducible.
+
+    panda-gym 3.0.7 re-seeds its task from OS entropy on every ``reset(seed=None)`` (its issues 93/94), and
+    SB3's vectorized environments reset that way after every episode, so training was not repeatable for
+    a seed. Here an unseeded reset gets a seed drawn from a generator that the last explicit seed started.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._seeds = np.random.default_rng(0)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is None:
+            seed = int(self._seeds.integers(2**31 - 1))
+        else:
+            self._seeds = np.random.default_rng(seed)
+        return self.env.reset(seed=seed, options=options)
+
+
 def make_env(max_episode_steps: int | None = None) -> gym.Env:
-    """A PandaReach-v3 environment, rendering off, optionally with another time limit."""
+    """A PandaReach-v3 environment, rendering off, optionally with another time limit, reproducible resets."""
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     with quiet_native_output():
-        return gym.make(ENV_ID, **kwargs)
+        return ReproducibleResets(gym.make(ENV_ID, **kwargs))
 
 
 def goal_distance(obs: dict) -> float:
     """Euclidean distance between the end-effector (achieved goal) and the goal."""
     return float(np.linalg.norm(np.asarray(obs["achieved_goal"]) - np.asarray(obs["desired_goal"])))
+
+
+class ActionRepeat(gym.Wrapper):
+    """The coarse-timestep baseline as action repeat (frame skip k): one step of this wrapper applies the
+    same action for k simulator steps and returns the last observation and the summed reward.
+
+    The policy is queried once per k simulator steps while the physics still runs every step. This fits the
+    paper's measured speedups (1.10-1.26x at k = 20: only the policy calls are saved); a coarser physics
+    step would have saved simulator time and sped up far more. Termination is reported but does not stop
+    the repetition (fixed-length rollouts).
+    """
+
+    def __init__(self, env: gym.Env, frame_skip: int):
+        super().__init__(env)
+        if isinstance(frame_skip, bool) or not isinstance(frame_skip, (int, np.integer)) or frame_skip < 1:
+            raise ValueError(f"frame_skip: must be an integer >= 1, got {frame_skip!r}")
+        self.frame_skip = int(frame_skip)
+
+    def step(self, action):
+        total = 0.0
+        terminated = truncated = False
+        for _ in range(self.frame_skip):
+            obs, reward, term, truncated, info = self.env.step(action)
+            total += float(reward)
+            terminated = terminated or bool(term)
+            if truncated:
+                break
+        return obs, total, terminated, truncated, info

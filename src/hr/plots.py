@@ -152,3 +152,65 @@ def drift_curve(drift: pd.DataFrame, controller: str) -> plt.Figure:
     ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def runtime_vs_interval(runtime: pd.DataFrame) -> plt.Figure:
+    """Figure 12: rollout runtime against N, one panel per controller, one line per T (mean +- std)."""
+    names = list(dict.fromkeys(runtime["controller"]))
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.4), squeeze=False, sharey=False)
+    for ax, name in zip(axes[0], names):
+        for horizon, sub in runtime[runtime.controller == name].groupby("horizon"):
+            ax.errorbar(sub["sync_interval"], sub["runtime_ms_mean"], yerr=sub["runtime_ms_std"], marker="o", ms=3,
+                        capsize=2, label=f"T = {horizon}")
+        ax.set(xlabel="sync interval N", ylabel="runtime (ms)", title=name.upper(), yscale="log")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def success_vs_interval(success: pd.DataFrame, horizon: int) -> plt.Figure:
+    """Figure 13: any-time and final-state success against N at one T."""
+    sub = success[success.horizon == horizon]
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    for name, s in sub.groupby("controller", sort=False):
+        color = CONTROLLER_COLORS.get(name)
+        ax.plot(s["sync_interval"], s["any_time_success"], marker="o", color=color, label=f"{name} any-time")
+        ax.plot(s["sync_interval"], s["final_state_success"], marker="s", ls="--", color=color,
+                label=f"{name} final-state")
+    ax.set(xlabel="sync interval N", ylabel="success rate (observed state)", ylim=(-0.03, 1.03),
+           title=f"success against N, T = {horizon}")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return fig
+
+
+def runtime_vs_success(runtime: pd.DataFrame, success: pd.DataFrame, controller: str) -> plt.Figure:
+    """Figures 14-16: speedup against success for one controller, every T, points labelled by N."""
+    r = runtime[runtime.controller == controller]
+    s = success[success.controller == controller]
+    m = r.merge(s, on=["controller", "horizon", "sync_interval"])
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, metric in zip(axes, ("any_time_success", "final_state_success")):
+        for horizon, sub in m.groupby("horizon"):
+            ax.plot(sub["speedup"], sub[metric], marker="o", label=f"T = {horizon}")
+            for _, row in sub.iterrows():
+                ax.annotate(f"{int(row.sync_interval)}", (row.speedup, row[metric]), fontsize=6,
+                            textcoords="offset points", xytext=(2, 2))
+        ax.set(xlabel="speedup vs N = 1", ylabel=metric.replace("_", " "), ylim=(-0.03, 1.03),
+               title=f"{controller.upper()}: {metric.replace('_', ' ')} (labels: N)")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def frame_skip_comparison(frame_skip: pd.DataFrame) -> plt.Figure:
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    for name, s in frame_skip.groupby("controller", sort=False):
+        color = CONTROLLER_COLORS.get(name)
+        axes[0].plot(s["frame_skip"], s["any_time_success"], marker="o", color=color, label=name)
+        axes[1].plot(s["frame_skip"], s["speedup"], marker="o", color=color, label=name)
+    axes[0].set(xlabel="frame skip k (action repeat)", ylabel="any-time success", ylim=(-0.03, 1.03))
+    axes[1].set(xlabel="frame skip k (action repeat)", ylabel="speedup vs k = 1")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -184,6 +184,31 @@ class ValidationConfig:
                                                _each(_positive))
 
 
+PAPER_SYNC_INTERVALS = (1, 2) + tuple(range(5, 101, 5))  # the paper's "1, 2, 5, 10, ..., 100"
+
+
+@dataclass(frozen=True)
+class HybridConfig:
+    sync_intervals: tuple[int, ...] = _p(PAPER_SYNC_INTERVALS, "sync intervals N of the runtime benchmark (paper)",
+                                         _each(_positive))
+    timing_horizons: tuple[int, ...] = _p((50, 100, 200, 500), "rollout lengths T of the runtime benchmark (paper)",
+                                          _each(_positive))
+    timing_runs: int = _p(10, "independent timing runs per configuration (paper)", _positive)
+    success_sync_intervals: tuple[int, ...] = _p(PAPER_SYNC_INTERVALS, "sync intervals N of the success benchmark",
+                                                 _each(_positive))
+    success_horizons: tuple[int, ...] = _p((50, 100, 200, 500), "rollout lengths T of the success benchmark",
+                                           _each(_positive))
+    reference_horizon: int = _p(100, "T of Tables 2 and 5, the frame-skip baseline and the statistics "
+                                     "(paper: not stated)", _positive)
+    success_episodes: int = _p(300, "episodes per success configuration (paper)", _positive)
+    frame_skips: tuple[int, ...] = _p((1, 2, 5, 10, 20), "frame skips k of the coarse-timestep baseline (paper)",
+                                      _each(_positive))
+    frame_skip_episodes: int = _p(300, "episodes per frame skip", _positive)
+    comparison_interval: int = _p(20, "N of the hybrid rows of Table 2 (paper)", _positive)
+    statistics_interval: int = _p(100, "N of the statistical comparison (paper)", _positive)
+    step_cost_samples: int = _p(2000, "calls per component in the per-step cost measurement", _positive)
+
+
 @dataclass(frozen=True)
 class Profile:
     name: str
@@ -195,6 +220,7 @@ class Profile:
     datasets: DatasetConfig = field(default_factory=DatasetConfig)
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
+    hybrid: HybridConfig = field(default_factory=HybridConfig)
 
     def items(self) -> list[tuple[str, Any]]:
         """Every parameter as (dotted name, value), in schema order."""
@@ -269,6 +295,11 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "grpo.penalty_probe_episodes": 50,
         # world models: 300 episodes per dataset (37,500 transitions) instead of 1000 (125,000)
         "datasets.episodes": 300,
+        # hybrid benchmark: 3 timing runs instead of 10; success on a sub-grid of N, 100 episodes
+        "hybrid.timing_runs": 3,
+        "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
+        "hybrid.success_episodes": 60,
+        "hybrid.frame_skip_episodes": 100,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -308,6 +339,16 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "validation.drift_horizon": 6,
         "validation.imagination_trials": 4,
         "validation.imagination_horizons": (2, 5),
+        "hybrid.sync_intervals": (1, 20, 100),
+        "hybrid.timing_horizons": (20,),
+        "hybrid.timing_runs": 2,
+        "hybrid.success_sync_intervals": (1, 20, 100),
+        "hybrid.success_horizons": (20,),
+        "hybrid.reference_horizon": 20,
+        "hybrid.success_episodes": 3,
+        "hybrid.frame_skips": (1, 5, 20),
+        "hybrid.frame_skip_episodes": 3,
+        "hybrid.step_cost_samples": 50,
     },
 }
 
@@ -367,6 +408,21 @@ def _build(name: str, values: Mapping[str, Any]) -> Profile:
 
 
 def _check_consistency(p: Profile) -> None:
+    h = p.hybrid
+    for name, grid in (("hybrid.sync_intervals", h.sync_intervals), ("hybrid.success_sync_intervals",
+                                                                    h.success_sync_intervals)):
+        if 1 not in grid:
+            raise ProfileError(f"{name}: must contain 1 (the pure-simulator baseline), got {_format(grid)}")
+    if h.reference_horizon not in h.success_horizons:
+        raise ProfileError(f"hybrid.reference_horizon: must be one of hybrid.success_horizons "
+                           f"{_format(h.success_horizons)}, got {h.reference_horizon}")
+    if 1 not in h.frame_skips:
+        raise ProfileError(f"hybrid.frame_skips: must contain 1 (the plain rollout), got {_format(h.frame_skips)}")
+    for name, n in (("hybrid.comparison_interval", h.comparison_interval),
+                    ("hybrid.statistics_interval", h.statistics_interval)):
+        if n not in h.success_sync_intervals:
+            raise ProfileError(f"{name}: must be one of hybrid.success_sync_intervals "
+                               f"{_format(h.success_sync_intervals)}, got {n}")
     if p.grpo.top_k > p.grpo.group_size:
         raise ProfileError(f"grpo.top_k: must be <= grpo.group_size ({p.grpo.group_size}), got {p.grpo.top_k}")
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:

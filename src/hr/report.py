@@ -38,7 +38,7 @@ def _markdown(text: str) -> None:
     _display(Markdown(text))
 
 
-def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_format: str = "{:.4g}") -> pd.DataFrame:
+def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_format: str = "{:.4g}") -> None:
     """Write ``df`` to ``data/<profile>/tables/<name>.csv`` and show it with its caption."""
     path = ctx.tables_dir / f"{name}.csv"
     write_text_atomic(path, df.to_csv(index=False))
@@ -46,10 +46,9 @@ def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_fo
     styled = df.style.hide(axis="index").format(
         {c: float_format.format for c in df.columns if pd.api.types.is_float_dtype(df[c])})
     _display(styled)
-    return df
 
 
-def figure(ctx: Context, fig, name: str, caption: str = "") -> Path:
+def figure(ctx: Context, fig, name: str, caption: str = "") -> None:
     """Save ``fig`` as ``figures/<profile>/<name>.png`` and show that file with its caption."""
     import matplotlib.pyplot as plt
     from IPython.display import Image
@@ -64,7 +63,6 @@ def figure(ctx: Context, fig, name: str, caption: str = "") -> Path:
     tmp.replace(path)
     _display(Image(data=buf.getvalue(), format="png"))
     _markdown(f"**Figure `{name}`** — {caption} _({_provenance(ctx)}; `{path.relative_to(path.parents[2])}`)_")
-    return path
 
 
 def note(text: str) -> None:

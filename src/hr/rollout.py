@@ -13,13 +13,21 @@ said in its name: ``imagined`` (the model's state), ``simulator`` (PyBullet's).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
 
-from .envs import make_env
+from .envs import SUCCESS_THRESHOLD, make_env
 from .world_model import WorldModel
+
+
+def seed_controller(seed: int) -> None:
+    """Seed torch's generator, from which GRPO's grouped selection draws, so every rollout repeats."""
+    import torch
+
+    torch.manual_seed(seed)
 
 
 def synthetic_observation(obs: dict, position: np.ndarray) -> dict:
@@ -40,6 +48,7 @@ def drift(policy: Callable, model: WorldModel, trials: int, horizon: int, seed: 
     out = np.zeros((trials, horizon))
     for i in range(trials):
         obs, _ = env.reset(seed=seed + i)
+        seed_controller(seed + i)
         imagined = np.asarray(obs["observation"][:3], dtype=np.float64)
         imagined_obs = obs
         for t in range(horizon):
@@ -66,6 +75,7 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
     rows = []
     for i in range(trials):
         obs, _ = env.reset(seed=seed + i)
+        seed_controller(seed + i)
         goal = np.asarray(obs["desired_goal"], dtype=np.float64)
         start = np.asarray(obs["observation"][:3], dtype=np.float64)
         state, state_obs, actions, dist = start.copy(), obs, [], []
@@ -87,3 +97,123 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
                 row["simulator_final_distance"] = float(sim_dist[h - 1])
             rows.append(row)
     return pd.DataFrame(rows)
+
+
+# --- hybrid rollout (paper, "Hybrid Rollout Control Framework") ---------------------------------------
+
+
+def check_interval(name: str, value, minimum: int = 1) -> int:
+    """An integer >= minimum, else a one-line ValueError naming the parameter."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def sparse_reward(distance: float) -> float:
+    """PandaReach's sparse reward on a goal distance: -1 unless within 0.05 m (panda-gym's ``compute_reward``)."""
+    return -float(distance > SUCCESS_THRESHOLD)
+
+
+@dataclass
+class HybridRecord:
+    """One hybrid rollout, step by step (t = 0..T-1; positions have T + 1 rows, row 0 the reset).
+
+    ``observed`` is the position the controller sees (the simulator's after a real step, the model's after
+    an imagined one); ``simulator`` is PyBullet's end-effector position, which only moves at real steps.
+    Every metric below is measured on the observed state, as the paper does.
+    """
+
+    real: np.ndarray  # (T,) bool: step t was a simulator step
+    observed: np.ndarray  # (T + 1, 3)
+    simulator: np.ndarray  # (T + 1, 3)
+    actions: np.ndarray  # (T, 3)
+    rewards: np.ndarray  # (T,)
+    goal: np.ndarray  # (3,)
+
+    @property
+    def distance(self) -> np.ndarray:
+        """Goal distance of the observed state after each step, (T,)."""
+        return np.linalg.norm(self.observed[1:] - self.goal, axis=1)
+
+    def summary(self) -> dict:
+        d = self.distance
+        return {"any_time_success": bool((d < SUCCESS_THRESHOLD).any()),
+                "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(self.rewards.sum()),
+                "length": int(len(d)), "final_distance": float(d[-1]),
+                "simulator_final_distance": float(np.linalg.norm(self.simulator[-1] - self.goal)),
+                "simulator_steps": int(self.real.sum())}
+
+
+def hybrid_rollout(env, policy: Callable, model, sync_interval: int, horizon: int, seed: int,
+                   record: bool = True, start: dict | None = None) -> HybridRecord | None:
+    """Run T = ``horizon`` steps; step t is a simulator step when t mod N == 0, else a world-model step.
+
+    At a real step the simulator executes the action and its observation becomes the current one (the
+    observation jumps back to the simulator's own state). At an imagined step the model predicts
+    s + f(s, a) and a synthetic observation replaces position and achieved goal, desired goal unchanged.
+    Reaching the goal does not end the rollout. ``env`` must allow ``horizon`` steps without truncation.
+    With ``record=False`` nothing is kept (the timing path); ``start`` is the observation of a reset the
+    caller already made with ``seed`` (so that timing can leave the reset out).
+    """
+    n = check_interval("sync_interval", sync_interval)
+    t_max = check_interval("horizon", horizon)
+    obs = start if start is not None else env.reset(seed=seed)[0]
+    seed_controller(seed)
+    last_real = obs
+    state = np.asarray(obs["observation"][:3], dtype=np.float64)
+    if record:
+        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+        real = np.zeros(t_max, dtype=bool)
+        observed = np.empty((t_max + 1, 3))
+        simulator = np.empty((t_max + 1, 3))
+        actions = np.empty((t_max, 3))
+        rewards = np.empty(t_max)
+        observed[0] = simulator[0] = state
+    for t in range(t_max):
+        action = np.clip(policy(obs), -1.0, 1.0)
+        if t % n == 0:
+            obs, reward, *_ = env.step(action)
+            last_real = obs
+            state = np.asarray(obs["observation"][:3], dtype=np.float64)
+        else:
+            state = state + model.predict_delta(state, action)
+            obs = synthetic_observation(last_real, state)
+            reward = None
+        if record:
+            real[t] = t % n == 0
+            observed[t + 1] = state
+            simulator[t + 1] = np.asarray(last_real["observation"][:3], dtype=np.float64)
+            actions[t] = action
+            rewards[t] = float(reward) if reward is not None else sparse_reward(np.linalg.norm(state - goal))
+    if not record:
+        return None
+    return HybridRecord(real, observed, simulator, actions, rewards, goal)
+
+
+def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, seed: int,
+                       start: dict | None = None) -> dict:
+    """The coarse-timestep baseline: ``horizon`` simulator steps, the policy queried every ``frame_skip``-th.
+
+    ``env`` is a plain PandaReach (with a time limit >= horizon); it is wrapped in :class:`ActionRepeat`.
+    Success and distance are measured on the states the policy observes (after each repeated block).
+    """
+    from .envs import ActionRepeat
+
+    k = check_interval("frame_skip", frame_skip)
+    t_max = check_interval("horizon", horizon)
+    wrapped = ActionRepeat(env, k)
+    obs = start if start is not None else wrapped.reset(seed=seed)[0]
+    seed_controller(seed)
+    goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+    distances, reward, steps = [], 0.0, 0
+    while steps < t_max:
+        action = np.clip(policy(obs), -1.0, 1.0)
+        wrapped.frame_skip = min(k, t_max - steps)
+        obs, r, *_ = wrapped.step(action)
+        steps += wrapped.frame_skip
+        reward += r
+        distances.append(np.linalg.norm(np.asarray(obs["achieved_goal"], dtype=np.float64) - goal))
+    d = np.asarray(distances)
+    return {"any_time_success": bool((d < SUCCESS_THRESHOLD).any()),
+            "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(reward), "length": steps,
+            "final_distance": float(d[-1]), "policy_calls": int(len(d))}

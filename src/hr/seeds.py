@@ -10,7 +10,8 @@ from __future__ import annotations
 from .profiles import Profile
 
 _OFFSETS = {"evaluation": 0, "checkpoint": 100_000, "sweep": 200_000, "probe": 300_000, "dataset": 400_000,
-            "one_step": 500_000, "drift": 600_000, "imagination": 700_000}
+            "one_step": 500_000, "drift": 600_000, "imagination": 700_000, "hybrid": 800_000, "timing": 900_000,
+            "frame_skip": 1_000_000}
 PURPOSES = tuple(_OFFSETS)
 
 

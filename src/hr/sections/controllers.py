@@ -28,7 +28,7 @@ from ..controllers.training import load_model, make_model, train
 
 # measured single-thread training throughput (env steps/s) on a 2-core machine; orders jobs, longest first
 THROUGHPUT = {"ppo": 550.0, "sac": 85.0, "grpo": 450.0}
-TRAIN_VERSION = 1
+TRAIN_VERSION = 2  # 2: reproducible resets (hr.envs.ReproducibleResets)
 EVAL_VERSION = 1
 
 

@@ -1,0 +1,334 @@
+"""The hybrid rollout benchmark: per-step costs, runtime and success against N, the coarse-timestep
+baseline, statistics at N = 100 (paper, "Hybrid Rollout Performance").
+
+The paper-faithful path: SB3 ``predict`` on every step (PPO, SAC deterministic; GRPO grouped), the world
+model's batch-1 ``predict_delta`` on imagined steps, PyBullet on real steps, dictionary observations.
+
+Artifacts (under ``data/<profile>/hybrid/``): ``<controller>-step_cost``, ``<controller>-timing``,
+``<controller>-success``, ``<controller>-frame_skip``, each a CSV of raw measurements, upstream the
+controller and its world model. Timing artifacts are measured one at a time in the notebook's process
+(never beside other work), with one torch thread.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from .. import rollout, seeds
+from .. import world_model as wm
+from ..context import Context
+from ..controllers.evaluation import policy_fn
+from ..controllers.training import load_model
+from ..envs import make_env
+from ..executor import map_trials
+from ..store import Artifact, Store
+from .controllers import Controllers
+from .world_models import WorldModels
+
+VERSION = 1
+KINDS = ("step_cost", "timing", "success", "frame_skip")
+
+
+@dataclass(frozen=True)
+class HybridJob:
+    store: Store
+    controller: str
+    kind: str
+    model: Artifact
+    world_model: Artifact
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+def _load(job: HybridJob):
+    algo = job.controller.split("_")[0]
+    policy = policy_fn(load_model(algo, job.model.file("model.zip")), algo)
+    return policy, wm.load(job.world_model.file("model.pt"), controller=job.controller)
+
+
+def run_hybrid_job(job: HybridJob) -> Artifact:
+    if job.kind not in KINDS:
+        raise ValueError(f"kind: unknown {job.kind!r}; allowed: {', '.join(KINDS)}")
+
+    def build(folder):
+        import torch
+
+        torch.set_num_threads(1)
+        policy, model = _load(job)
+        frame = {"step_cost": _step_cost, "timing": _timing, "success": _success, "frame_skip": _frame_skip}[job.kind](
+            policy, model, **job.params)
+        frame.to_csv(folder / f"{job.kind}.csv", index=False)
+        return {}
+
+    return job.store.get("hybrid", f"{job.controller}-{job.kind}", job.params, build,
+                         upstream={"controller": job.model, "world_model": job.world_model},
+                         seed=job.params.get("seed"), version=VERSION)
+
+
+# --- measurements ---------------------------------------------------------------------------------------
+
+
+def _step_cost(policy, model, samples: int, seed: int) -> pd.DataFrame:
+    """Per-call cost of each component of a step, interleaved in rounds so load drifts hit all alike."""
+    env = make_env(10 * samples + 10)
+    obs, _ = env.reset(seed=seed)
+    state = np.asarray(obs["observation"][:3], dtype=np.float64)
+    action = np.clip(policy(obs), -1, 1)
+    rows = []
+    for r in range(5):
+        t0 = time.perf_counter()
+        for _ in range(samples):
+            model.predict_delta(state, action)
+        t1 = time.perf_counter()
+        for _ in range(samples):
+            env.step(action)
+        t2 = time.perf_counter()
+        for _ in range(samples):
+            policy(obs)
+        t3 = time.perf_counter()
+        for _ in range(samples):
+            rollout.synthetic_observation(obs, state)
+        t4 = time.perf_counter()
+        rows += [{"round": r, "component": c, "ms": dt / samples * 1e3} for c, dt in
+                 (("world_model_step", t1 - t0), ("simulator_step", t2 - t1), ("policy_call", t3 - t2),
+                  ("synthetic_observation", t4 - t3))]
+        env.reset(seed=seed)
+    return pd.DataFrame(rows)
+
+
+def _timing(policy, model, horizons, sync_intervals, frame_skips, runs: int, seed: int) -> pd.DataFrame:
+    """Wall time of whole rollouts (reset excluded), hybrid at every (T, N) and frame skip at every k
+    (at the longest T); run r of every configuration uses seed + r, configurations interleaved per run."""
+    env = make_env(max(horizons))
+    rows = []
+    for r in range(runs):
+        for horizon, n in itertools.product(horizons, sync_intervals):
+            start, _ = env.reset(seed=seed + r)  # resets are left out of the timing
+            t0 = time.perf_counter()
+            rollout.hybrid_rollout(env, policy, model, n, horizon, seed + r, record=False, start=start)
+            rows.append({"method": "hybrid", "horizon": horizon, "interval": n, "run": r,
+                         "runtime_ms": (time.perf_counter() - t0) * 1e3})
+        for k in frame_skips:
+            start, _ = env.reset(seed=seed + r)
+            t0 = time.perf_counter()
+            rollout.frame_skip_rollout(env, policy, k, max(horizons), seed + r, start=start)
+            rows.append({"method": "frame_skip", "horizon": max(horizons), "interval": k, "run": r,
+                         "runtime_ms": (time.perf_counter() - t0) * 1e3})
+    return pd.DataFrame(rows)
+
+
+def _success(policy, model, horizons, sync_intervals, episodes: int, seed: int) -> pd.DataFrame:
+    env = make_env(max(horizons))
+    rows = []
+    for horizon, n in itertools.product(horizons, sync_intervals):
+        for i in range(episodes):
+            rec = rollout.hybrid_rollout(env, policy, model, n, horizon, seed + i)
+            rows.append({"horizon": horizon, "sync_interval": n, "episode": i, "seed": seed + i, **rec.summary()})
+    return pd.DataFrame(rows)
+
+
+def _frame_skip(policy, model, horizon: int, frame_skips, episodes: int, seed: int) -> pd.DataFrame:
+    del model  # the baseline uses no world model
+    env = make_env(horizon)
+    rows = []
+    for k in frame_skips:
+        for i in range(episodes):
+            rows.append({"frame_skip": k, "episode": i, "seed": seed + i,
+                         **rollout.frame_skip_rollout(env, policy, k, horizon, seed + i)})
+    return pd.DataFrame(rows)
+
+
+# --- the section ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class HybridResults:
+    artifacts: dict[tuple[str, str], Artifact]
+
+    def frame(self, controller: str, kind: str) -> pd.DataFrame:
+        return pd.read_csv(self.artifacts[(controller, kind)].file(f"{kind}.csv"))
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(dict.fromkeys(c for c, _ in self.artifacts))
+
+
+def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
+    cfg, h = ctx.cfg, ctx.cfg.hybrid
+    names = [c for c in cfg.run.controllers if c in models.models]
+
+    def job(c, kind, params):
+        return HybridJob(ctx.store, c, kind, controllers.finals[c], models.models[c], params)
+
+    timed = [job(c, "step_cost", {"samples": h.step_cost_samples, "seed": seeds.episode_base(cfg, "timing")})
+             for c in names]
+    timed += [job(c, "timing", {"horizons": sorted(h.timing_horizons), "sync_intervals": sorted(h.sync_intervals),
+                                "frame_skips": sorted(h.frame_skips), "runs": h.timing_runs,
+                                "seed": seeds.episode_base(cfg, "timing")}) for c in names]
+    untimed = [job(c, "success", {"horizons": sorted(h.success_horizons),
+                                  "sync_intervals": sorted(h.success_sync_intervals),
+                                  "episodes": h.success_episodes, "seed": seeds.episode_base(cfg, "hybrid")})
+               for c in names]
+    untimed += [job(c, "frame_skip", {"horizon": h.reference_horizon, "frame_skips": sorted(h.frame_skips),
+                                      "episodes": h.frame_skip_episodes, "seed": seeds.episode_base(cfg, "frame_skip")})
+                for c in names]
+    arts = map_trials(run_hybrid_job, untimed, cfg.run.workers, label="hybrid success")
+    arts += map_trials(run_hybrid_job, timed, 1, label="hybrid timing")  # one at a time, nothing beside it
+    return HybridResults({(j.controller, j.kind): a for j, a in zip(untimed + timed, arts)})
+
+
+def step_cost_table(res: HybridResults) -> pd.DataFrame:
+    """``step_cost``: median per-call cost of each component, and simulator / world model."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "step_cost").groupby("component")["ms"]
+        med, std = df.median(), df.std(ddof=0)
+        rows.append({"controller": c, "world_model_ms": med["world_model_step"], "world_model_ms_std": std["world_model_step"],
+                     "simulator_ms": med["simulator_step"], "simulator_ms_std": std["simulator_step"],
+                     "policy_ms": med["policy_call"], "synthetic_observation_ms": med["synthetic_observation"],
+                     "simulator_over_world_model": med["simulator_step"] / med["world_model_step"]})
+    return pd.DataFrame(rows)
+
+
+def runtime_table(res: HybridResults) -> pd.DataFrame:
+    """``hybrid_runtime``: mean and std of rollout runtime per (controller, T, N); speedup against N = 1."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "timing")
+        df = df[df.method == "hybrid"]
+        for horizon, sub in df.groupby("horizon"):
+            base = sub[sub.interval == 1].runtime_ms.mean()
+            for n, s in sub.groupby("interval"):
+                rows.append({"controller": c, "horizon": int(horizon), "sync_interval": int(n),
+                             "runtime_ms_mean": s.runtime_ms.mean(), "runtime_ms_std": s.runtime_ms.std(ddof=1),
+                             "runs": int(len(s)), "speedup": base / s.runtime_ms.mean()})
+    return pd.DataFrame(rows)
+
+
+def implied_speedup(costs: pd.Series, horizon: int, sync_interval: int) -> float:
+    """The speedup the measured component costs imply: every step pays a policy call; real steps a
+    simulator step, imagined ones a world-model step and a synthetic observation."""
+    real = -(-horizon // sync_interval)
+    imagined = horizon - real
+    base = horizon * (costs.policy_ms + costs.simulator_ms)
+    hybrid = horizon * costs.policy_ms + real * costs.simulator_ms + imagined * (
+        costs.world_model_ms + costs.synthetic_observation_ms)
+    return base / hybrid
+
+
+def success_table(res: HybridResults) -> pd.DataFrame:
+    """``hybrid_success``: per (controller, T, N) over the episodes; metrics on the observed state."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "success")
+        for (horizon, n), s in df.groupby(["horizon", "sync_interval"]):
+            rows.append({"controller": c, "horizon": int(horizon), "sync_interval": int(n), "episodes": int(len(s)),
+                         "any_time_success": s.any_time_success.mean(), "final_state_success": s.final_state_success.mean(),
+                         "reward_mean": s.reward.mean(), "final_distance_mean": s.final_distance.mean(),
+                         "final_distance_median": s.final_distance.median(),
+                         "simulator_final_distance_mean": s.simulator_final_distance.mean()})
+    return pd.DataFrame(rows)
+
+
+def frame_skip_table(res: HybridResults) -> pd.DataFrame:
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "frame_skip")
+        timing = res.frame(c, "timing")
+        fs = timing[timing.method == "frame_skip"]
+        base = fs[fs.interval == 1].runtime_ms.mean()
+        for k, s in df.groupby("frame_skip"):
+            t = fs[fs.interval == k].runtime_ms
+            rows.append({"controller": c, "frame_skip": int(k), "episodes": int(len(s)),
+                         "any_time_success": s.any_time_success.mean(), "final_state_success": s.final_state_success.mean(),
+                         "final_distance_mean": s.final_distance.mean(), "runtime_ms_mean": t.mean(),
+                         "speedup": base / t.mean(), "timing_horizon": int(fs.horizon.iloc[0])})
+    return pd.DataFrame(rows)
+
+
+def table2(frame_skip: pd.DataFrame, success: pd.DataFrame, runtime: pd.DataFrame, interval: int,
+           horizon: int) -> pd.DataFrame:
+    """Table 2: coarse timestep at k = interval beside hybrid rollout at N = interval (speedups at the
+    longest timing horizon; success is any-time success at the reference horizon)."""
+    longest = runtime.horizon.max()
+    success = success[success.horizon == horizon]
+    rows = []
+    for c in success.controller.unique():
+        f = frame_skip[(frame_skip.controller == c) & (frame_skip.frame_skip == interval)]
+        s = success[(success.controller == c) & (success.sync_interval == interval)]
+        r = runtime[(runtime.controller == c) & (runtime.horizon == longest) & (runtime.sync_interval == interval)]
+        if len(f):
+            rows.append({"controller": c, "method": "coarse_timestep", "interval": interval,
+                         "success_rate": float(f.any_time_success.iloc[0]), "speedup": float(f.speedup.iloc[0])})
+        if len(s):
+            rows.append({"controller": c, "method": "hybrid_rollout", "interval": interval,
+                         "success_rate": float(s.any_time_success.iloc[0]),
+                         "speedup": float(r.speedup.iloc[0]) if len(r) else float("nan")})
+    return pd.DataFrame(rows)
+
+
+def table5(success: pd.DataFrame, horizon: int, intervals=(10, 100)) -> pd.DataFrame:
+    t = success[success.sync_interval.isin(intervals) & (success.horizon == horizon)]
+    return t[["controller", "horizon", "sync_interval", "any_time_success", "final_state_success", "final_distance_mean",
+              "final_distance_median"]].rename(columns={"sync_interval": "N"}).reset_index(drop=True)
+
+
+def statistics_table(res: HybridResults, interval: int, horizon: int) -> pd.DataFrame:
+    """Welch's t-test on runtime (longest timing T) and Mann-Whitney U on final distance (at ``horizon``),
+    per controller pair, at N = ``interval``."""
+    rows = []
+    for a, b in itertools.combinations(res.controllers, 2):
+        ta, tb = (_runtimes(res, c, interval) for c in (a, b))
+        da, db = (_final_distances(res, c, interval, horizon) for c in (a, b))
+        welch = stats.ttest_ind(ta, tb, equal_var=False) if min(len(ta), len(tb)) >= 2 else None
+        mwu = stats.mannwhitneyu(da, db, alternative="two-sided") if min(len(da), len(db)) >= 1 else None
+        rows.append({"pair": f"{a} vs {b}", "runtime_ms_a": float(np.mean(ta)), "runtime_ms_b": float(np.mean(tb)),
+                     "welch_t": float(welch.statistic) if welch else float("nan"),
+                     "welch_p": float(welch.pvalue) if welch else float("nan"),
+                     "final_distance_median_a": float(np.median(da)), "final_distance_median_b": float(np.median(db)),
+                     "mannwhitney_u": float(mwu.statistic) if mwu else float("nan"),
+                     "mannwhitney_p": float(mwu.pvalue) if mwu else float("nan")})
+    return pd.DataFrame(rows)
+
+
+def _runtimes(res, c, interval):
+    t = res.frame(c, "timing")
+    t = t[(t.method == "hybrid") & (t.interval == interval)]
+    return t[t.horizon == t.horizon.max()].runtime_ms.to_numpy()
+
+
+def _final_distances(res, c, interval, horizon):
+    s = res.frame(c, "success")
+    return s[(s.sync_interval == interval) & (s.horizon == horizon)].final_distance.to_numpy()
+
+
+def measured_vs_implied(runtime: pd.DataFrame, costs: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for _, r in runtime.iterrows():
+        c = costs[costs.controller == r.controller].iloc[0]
+        implied = implied_speedup(c, int(r.horizon), int(r.sync_interval))
+        rows.append({"controller": r.controller, "horizon": r.horizon, "sync_interval": r.sync_interval,
+                     "speedup": r.speedup, "implied_speedup": implied, "measured_over_implied": r.speedup / implied})
+    return pd.DataFrame(rows)
+
+
+def statistics_vs_paper(table: pd.DataFrame, reference_rows: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
+    """The paper's conclusions (significant or not) beside this run's p-values."""
+    rows = []
+    for _, ref in reference_rows.iterrows():
+        mine = table[table.pair == ref.pair]
+        for test, col in (("welch", "welch_p"), ("mannwhitney", "mannwhitney_p")):
+            if pd.notna(ref.get(f"{test}_p_below")):
+                paper_text, paper_sig = f"p < {ref[f'{test}_p_below']:g}", True
+            else:
+                paper_text, paper_sig = f"p = {ref[f'{test}_p']:g}", bool(ref[f"{test}_p"] < alpha)
+            p = float(mine[col].iloc[0]) if len(mine) else float("nan")
+            rows.append({"pair": ref.pair, "test": test, "paper": paper_text, "this_run_p": p,
+                         "same_conclusion_at_0.05": bool((p < alpha) == paper_sig) if np.isfinite(p) else None})
+    return pd.DataFrame(rows)

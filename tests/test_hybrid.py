@@ -1,0 +1,122 @@
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from hr import rollout
+from hr.envs import ActionRepeat, make_env
+
+
+class LinearModel:
+    """A stand-in world model: the commanded displacement, about half of 0.05 * a."""
+
+    def predict_delta(self, state, action):
+        return 0.023 * np.asarray(action, dtype=np.float64)
+
+
+class CountingEnv(gym.Wrapper):
+    """Counts simulator steps of a real PandaReach."""
+
+    def __init__(self, horizon):
+        super().__init__(make_env(horizon))
+        self.steps = 0
+
+    def step(self, action):
+        self.steps += 1
+        return self.env.step(action)
+
+
+def toward_goal(obs):
+    return np.clip((obs["desired_goal"] - obs["achieved_goal"]) / 0.05, -1, 1)
+
+
+@pytest.mark.parametrize("horizon, n", [(20, 1), (20, 3), (20, 7), (20, 20), (20, 25), (17, 5)])
+def test_simulator_steps_equal_ceil_t_over_n(horizon, n):
+    env = CountingEnv(horizon)
+    rec = rollout.hybrid_rollout(env, toward_goal, LinearModel(), n, horizon, seed=0)
+    assert env.steps == math.ceil(horizon / n) == rec.real.sum()
+    assert rec.real[0] and all(rec.real[t] == (t % n == 0) for t in range(horizon))
+    assert len(rec.distance) == horizon  # reaching the goal does not end the rollout
+
+
+def test_n1_hybrid_is_the_pure_simulator_rollout():
+    rec = rollout.hybrid_rollout(make_env(15), toward_goal, LinearModel(), 1, 15, seed=3)
+    env = make_env(15)
+    obs, _ = env.reset(seed=3)
+    positions = [obs["observation"][:3]]
+    for _ in range(15):
+        obs, *_ = env.step(toward_goal(obs))
+        positions.append(obs["observation"][:3])
+    np.testing.assert_array_equal(rec.observed, np.asarray(positions, dtype=np.float64))
+    np.testing.assert_array_equal(rec.observed, rec.simulator)
+
+
+def test_imagined_observations_keep_the_goal_and_the_simulator_waits():
+    seen = []
+
+    def recording(obs):
+        seen.append({k: np.array(v) for k, v in obs.items()})
+        return toward_goal(obs)
+
+    rec = rollout.hybrid_rollout(make_env(12), recording, LinearModel(), 4, 12, seed=1)
+    goals = np.array([o["desired_goal"] for o in seen])
+    np.testing.assert_array_equal(goals, np.repeat(goals[:1], len(goals), axis=0))
+    for t in range(1, 12):  # the controller saw the observed state
+        np.testing.assert_allclose(seen[t]["achieved_goal"], rec.observed[t], atol=1e-6)
+    for t in range(12):  # the simulated arm only moves at real steps
+        if not rec.real[t]:
+            np.testing.assert_array_equal(rec.simulator[t + 1], rec.simulator[t])
+    s = rec.summary()
+    assert s["simulator_steps"] == 3 and s["length"] == 12
+
+
+def test_frame_skip_1_equals_the_plain_rollout():
+    plain = rollout.hybrid_rollout(make_env(25), toward_goal, LinearModel(), 1, 25, seed=5).summary()
+    skip1 = rollout.frame_skip_rollout(make_env(25), toward_goal, 1, 25, seed=5)
+    for key in ("any_time_success", "final_state_success", "reward", "final_distance", "length"):
+        assert skip1[key] == pytest.approx(plain[key]), key
+    assert skip1["policy_calls"] == 25
+
+
+def test_action_repeat_steps_the_simulator_k_times_per_decision():
+    inner = CountingEnv(40)
+    wrapped = ActionRepeat(inner, 5)
+    wrapped.reset(seed=0)
+    _, reward, *_ = wrapped.step(np.zeros(3))
+    assert inner.steps == 5 and reward == pytest.approx(-5.0)
+    r = rollout.frame_skip_rollout(make_env(23), toward_goal, 5, 23, seed=0)
+    assert r["length"] == 23 and r["policy_calls"] == 5
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"sync_interval": 0}, "sync_interval: must be an integer >= 1, got 0"),
+    ({"sync_interval": -3}, "sync_interval: must be an integer >= 1, got -3"),
+    ({"sync_interval": 2.5}, "sync_interval: must be an integer >= 1, got 2.5"),
+    ({"horizon": 0}, "horizon: must be an integer >= 1, got 0"),
+    ({"horizon": -1}, "horizon: must be an integer >= 1, got -1"),
+])
+def test_bad_n_and_t_are_refused(kwargs, message):
+    args = {"sync_interval": 2, "horizon": 10, **kwargs}
+    with pytest.raises(ValueError) as e:
+        rollout.hybrid_rollout(make_env(10), toward_goal, LinearModel(), seed=0, **args)
+    assert str(e.value) == message
+
+
+def test_bad_frame_skip_is_refused():
+    with pytest.raises(ValueError, match=r"^frame_skip: must be an integer >= 1, got 0$"):
+        rollout.frame_skip_rollout(make_env(10), toward_goal, 0, 10, seed=0)
+    with pytest.raises(ValueError, match=r"^frame_skip: must be an integer >= 1, got 0$"):
+        ActionRepeat(make_env(10), 0)
+
+
+def test_implied_speedup_from_component_costs():
+    import pandas as pd
+
+    from hr.sections.hybrid import implied_speedup
+
+    costs = pd.Series({"policy_ms": 0.2, "simulator_ms": 1.2, "world_model_ms": 0.05, "synthetic_observation_ms": 0.0})
+    assert implied_speedup(costs, 500, 1) == pytest.approx(1.0)
+    # N = 100: 5 simulator steps, 495 model steps
+    expected = 500 * 1.4 / (500 * 0.2 + 5 * 1.2 + 495 * 0.05)
+    assert implied_speedup(costs, 500, 100) == pytest.approx(expected)
