@@ -14,3 +14,5 @@ def pytest_configure(config):
     os.environ.pop("HR_PROGRESS_FILE", None)
     os.environ.pop("HR_FORCE_SINCE", None)
     os.environ.pop("HR_CACHE_ONLY", None)
+    os.environ.pop("HR_EXECUTOR", None)
+    os.environ.pop("HR_RAY_ADDRESS", None)

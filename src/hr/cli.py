@@ -38,6 +38,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--show-profile", metavar="NAME", help="print every parameter of a profile and exit")
     p.add_argument("--output-root", metavar="DIR", help="write data/, figures/ and reports/ under DIR")
     p.add_argument("--no-report", action="store_true", help="execute the notebooks but skip the HTML report")
+    p.add_argument("--executor", default="local", help="where independent trials run: local (default) or ray")
+    p.add_argument("--ray-address", metavar="ADDR", help="with --executor ray: join this cluster (default: a local one)")
     return p
 
 
@@ -73,6 +75,14 @@ def main(argv: list[str] | None = None) -> int:
         cfg = profiles.load(args.profile, overrides)
     except profiles.ProfileError as e:
         _fail(str(e))
+    try:
+        from .executor import check_executor
+
+        check_executor(args.executor)
+    except ValueError as e:
+        _fail(str(e))
+    if args.ray_address and args.executor != "ray":
+        _fail("--ray-address: only with --executor ray")
     selected = select_notebooks(args.only)
     if not selected:
         _fail(f"no notebooks found under {paths.NOTEBOOKS_DIR}")
@@ -82,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     os.environ["MPLBACKEND"] = "Agg"
     os.environ["HR_PROFILE"] = cfg.name
+    os.environ["HR_EXECUTOR"] = args.executor
+    if args.ray_address:
+        os.environ["HR_RAY_ADDRESS"] = args.ray_address
     if args.force:
         os.environ["HR_FORCE_SINCE"] = repr(time.time())
     reports = paths.reports_dir(cfg.name)

@@ -1,9 +1,14 @@
-"""Independent trials: one interface, a local process pool by default.
+"""Independent trials: one interface, a local process pool by default, Ray as an option.
 
 ``map_trials(fn, jobs)`` runs ``fn(job)`` for every job and returns the results in order. ``fn`` must be a
 module-level function (it is pickled to the workers) and each job should build or load its own cached
-artifact, so a run that was killed resumes where it stopped. Workers are fresh ``spawn`` processes with
-one torch thread each (SB3's advice for small MLP policies on CPU).
+artifact, so a run that was killed resumes where it stopped. Workers have one torch thread each (SB3's
+advice for small MLP policies on CPU).
+
+The executor is chosen by ``HR_EXECUTOR`` (``run_all.py --executor``): ``local`` (default; fresh ``spawn``
+processes, as many as ``run.workers``) or ``ray`` (``pip install -e .[ray]``; each trial a Ray task on the
+cluster at ``HR_RAY_ADDRESS``, or on a local one). The executor never changes results: a trial's seeds
+come from its job. With Ray on several machines the output root must be on storage they all share.
 """
 
 from __future__ import annotations
@@ -15,6 +20,26 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Sequence
 
 from . import progress
+
+EXECUTORS = ("local", "ray")
+
+
+def executor_name() -> str:
+    name = os.environ.get("HR_EXECUTOR", "local") or "local"
+    if name not in EXECUTORS:
+        raise ValueError(f"executor: unknown {name!r}; allowed: {', '.join(EXECUTORS)}")
+    return name
+
+
+def check_executor(name: str) -> None:
+    """Refuse an executor that cannot run here, before any work starts."""
+    if name not in EXECUTORS:
+        raise ValueError(f"--executor: unknown {name!r}; allowed: {', '.join(EXECUTORS)}")
+    if name == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ValueError("--executor: ray is not installed; install the extra with pip install -e .[ray]") from None
 
 
 def worker_count(requested: int) -> int:
@@ -40,6 +65,8 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
     With one worker (or one job) everything runs in this process, which keeps tracebacks simple.
     """
     n = min(worker_count(workers), len(jobs))
+    if executor_name() == "ray" and n > 1:
+        return _map_ray(fn, jobs, n, label)
     if n <= 1:
         results = []
         for i, job in enumerate(jobs):
@@ -66,3 +93,29 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
     if bar is not None:
         bar.close()
     return results
+
+
+def _ray_call(fn, job, env):
+    os.environ.update(env)
+    import torch
+
+    torch.set_num_threads(1)
+    return fn(job)
+
+
+def _map_ray(fn, jobs, workers: int, label: str) -> list[Any]:
+    import ray
+
+    env = {k: v for k, v in os.environ.items() if k.startswith("HR_")}
+    if not ray.is_initialized():
+        address = os.environ.get("HR_RAY_ADDRESS") or None
+        kwargs = {"address": address} if address else {"num_cpus": workers}
+        ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
+    remote = ray.remote(num_cpus=1)(_ray_call)
+    refs = [remote.remote(fn, job, env) for job in jobs]
+    pending, done = list(refs), 0
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        done += len(ready)
+        progress.report(label, done, len(jobs))
+    return ray.get(refs)
