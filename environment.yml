@@ -27,4 +27,5 @@ dependencies:
       - ipykernel==7.4.0
       - nbval==0.11.0
       - pytest==9.2.0
+      - selenium==4.51.0
       - -e .

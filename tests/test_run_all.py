@@ -2,15 +2,11 @@
 
 import json
 import re
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pandas as pd
-import pytest
 
-from hr import paths
+from conftest import clean_env, run_all
 
 EXPECTED_TABLES = {"controller_training", "ppo_sweep", "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
                    "controller_checkpoints", "grpo_penalty_probe", "controller_evaluation",
@@ -24,21 +20,8 @@ EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkp
                     "fig6_imagination_H5"}
 
 
-def _run(root: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
-                           "--output-root", str(root), *args], capture_output=True, text=True, timeout=900)
-
-
-@pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
-    root = tmp_path_factory.mktemp("run_all")
-    t0 = time.perf_counter()
-    r = _run(root)
-    return root, r, time.perf_counter() - t0
-
-
-def test_report_holds_every_table_and_figure(smoke_run):
-    root, r, _ = smoke_run
+def test_report_holds_every_table_and_figure(smoke_reference):
+    root, r, _ = smoke_reference
     assert r.returncode == 0, r.stderr[-3000:]
     report = root / "reports" / "smoke" / "report.html"
     assert r.stdout.strip().splitlines()[-1] == str(report)  # the report's path is printed last
@@ -58,8 +41,8 @@ def test_report_holds_every_table_and_figure(smoke_run):
     assert targets and all(t in anchors for t in targets)
 
 
-def test_controller_evaluation_table_has_the_protocols_rows(smoke_run):
-    root, r, _ = smoke_run
+def test_controller_evaluation_table_has_the_protocols_rows(smoke_reference):
+    root, r, _ = smoke_reference
     df = pd.read_csv(root / "data" / "smoke" / "tables" / "controller_evaluation.csv")
     assert list(df.columns[:8]) == ["controller", "mode", "episodes", "success_rate", "reward_mean", "reward_std",
                                     "length_mean", "length_std"]
@@ -69,13 +52,13 @@ def test_controller_evaluation_table_has_the_protocols_rows(smoke_run):
     assert (df.episodes == 5).all() and df.success_rate.between(0, 1).all()
 
 
-def test_every_artifact_has_a_manifest_and_a_rerun_reuses_them(smoke_run):
-    root, _, first_wall = smoke_run
+def test_every_artifact_has_a_manifest_and_a_rerun_reuses_them(smoke_reference):
+    root, _, first_wall = smoke_reference
     manifests = sorted((root / "data" / "smoke").glob("*/*/manifest.json"))
     assert manifests
     before = {p: json.loads(p.read_text())["created_unix"] for p in manifests}
     t0 = time.perf_counter()
-    r = _run(root)
+    r = run_all(root)
     assert r.returncode == 0, r.stderr[-3000:]
     after = {p: json.loads(p.read_text())["created_unix"] for p in manifests}
     assert before == after  # nothing rebuilt
@@ -83,21 +66,32 @@ def test_every_artifact_has_a_manifest_and_a_rerun_reuses_them(smoke_run):
     assert time.perf_counter() - t0 < first_wall
 
 
-def test_a_failing_notebook_stops_the_run_and_keeps_the_previous_report(smoke_run, tmp_path):
-    root, _, _ = smoke_run
+def test_a_failing_notebook_stops_the_run_and_keeps_the_previous_report(smoke_reference, tmp_path):
+    root, _, _ = smoke_reference
     report = root / "reports" / "smoke" / "report.html"
     before = report.read_bytes()
     # a run whose notebook fails: an untrainable controller file in the cache-only mode
-    r = subprocess.run([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
-                        "--output-root", str(root), "-p", "run.seed=12345"],
-                       capture_output=True, text=True, timeout=600, env={**_env(), "HR_CACHE_ONLY": "1"})
+    r = run_all(root, "-p", "run.seed=12345", env={**clean_env(), "HR_CACHE_ONLY": "1"})
     assert r.returncode == 1
     assert "FAILED" in r.stderr and "failed-01_controllers.ipynb" in r.stderr
     assert "not in the cache" in r.stderr
     assert report.read_bytes() == before
 
 
-def _env():
-    import os
 
-    return {k: v for k, v in os.environ.items() if not k.startswith("HR_")}
+def test_plan_shows_every_stage_cached_after_a_run(smoke_reference):
+    root, _, _ = smoke_reference
+    r = run_all(root, "--plan", timeout=60)
+    assert r.returncode == 0, r.stderr
+    rows = [line for line in r.stdout.splitlines() if line.startswith(("01_", "02_", "03_")) and "-" in line
+            and len(line.split()) >= 5]
+    assert rows and all(line.split()[2] == "yes" for line in rows)
+
+
+def test_plan_of_the_paper_profile_is_fast_and_costs_everything(tmp_path):
+    t0 = time.perf_counter()
+    r = run_all(tmp_path, "--profile", "paper", "--plan", timeout=60)  # the later --profile wins
+    assert r.returncode == 0, r.stderr
+    assert time.perf_counter() - t0 < 20
+    assert "total:" in r.stdout and " no " in r.stdout and " yes " not in r.stdout
+    assert not (tmp_path / "data").exists()  # planning builds nothing

@@ -5,6 +5,7 @@
     python run_all.py -p ppo.final_timesteps=200000 --only 01_controllers
     python run_all.py --show-profile paper    # every parameter as name = value
     python run_all.py --force                 # rebuild every artifact this run touches
+    python run_all.py --profile paper --plan  # what is cached, what is left and what it will cost
 
 Everything the command line says is validated before any notebook starts: a bad profile, parameter name
 or value stops within seconds with a one-line message and exit status 2, and nothing cached is touched.
@@ -38,6 +39,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--show-profile", metavar="NAME", help="print every parameter of a profile and exit")
     p.add_argument("--output-root", metavar="DIR", help="write data/, figures/ and reports/ under DIR")
     p.add_argument("--no-report", action="store_true", help="execute the notebooks but skip the HTML report")
+    p.add_argument("--plan", action="store_true",
+                   help="print every stage, whether it is cached and its estimated cost; run nothing")
     p.add_argument("--executor", default="local", help="where independent trials run: local (default) or ray")
     p.add_argument("--ray-address", metavar="ADDR", help="with --executor ray: join this cluster (default: a local one)")
     return p
@@ -89,6 +92,13 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.output_root:
         os.environ["HR_OUTPUT_ROOT"] = str(Path(args.output_root).resolve())
+    if args.plan:
+        from .context import Context
+        from .plan import describe, plan
+
+        ctx = Context.create(cfg.name, overrides)
+        print(describe(ctx, plan(ctx)))
+        return 0
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     os.environ["MPLBACKEND"] = "Agg"
     os.environ["HR_PROFILE"] = cfg.name
@@ -99,14 +109,17 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["HR_FORCE_SINCE"] = repr(time.time())
     reports = paths.reports_dir(cfg.name)
     reports.mkdir(parents=True, exist_ok=True)
-    progress_file = reports / "progress.jsonl"
+    progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
     progress_file.write_text("")
     os.environ["HR_PROGRESS_FILE"] = str(progress_file)
 
     print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {paths.output_root()}", flush=True)
     t_all = time.perf_counter()
-    for nb in selected:
-        _execute(nb, reports, cfg.name, overrides, progress_file)
+    try:
+        for nb in selected:
+            _execute(nb, reports, cfg.name, overrides, progress_file)
+    finally:
+        progress_file.unlink(missing_ok=True)
     print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s", flush=True)
     if args.no_report:
         return 0
@@ -122,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
 def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path) -> None:
     import papermill
 
-    running = reports / ".running"
+    running = reports / f".running-{os.getpid()}"  # executed copies move into place only on success
     running.mkdir(exist_ok=True)
     tmp_out = running / nb.name
     print(f"hr: [{nb.stem}] running", flush=True)
@@ -146,6 +159,7 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
         failed = reports / f"failed-{nb.name}"
         if tmp_out.exists():
             shutil.move(str(tmp_out), failed)
+        shutil.rmtree(running, ignore_errors=True)
         e = error[0]
         summary = f"{getattr(e, 'ename', type(e).__name__)}: {getattr(e, 'evalue', str(e))}".strip()
         print(f"hr: [{nb.stem}] FAILED after {time.perf_counter() - t0:.0f} s: {summary.splitlines()[0]}",
@@ -153,6 +167,7 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
         print(f"hr: executed copy with the traceback: {failed}", file=sys.stderr)
         raise SystemExit(1)
     os.replace(tmp_out, reports / nb.name)
+    shutil.rmtree(running, ignore_errors=True)
     print(f"hr: [{nb.stem}] done in {time.perf_counter() - t0:.0f} s -> {reports / nb.name}", flush=True)
 
 
@@ -175,6 +190,9 @@ def _show_progress(worker: threading.Thread, progress_file: Path) -> None:
             try:
                 ev = json.loads(line)
             except ValueError:
+                continue
+            if "notice" in ev:
+                print(f"hr:   {ev['notice']}", file=sys.stderr, flush=True)
                 continue
             stage, done, total = ev["stage"], ev["done"], max(ev["total"], 1)
             if tty:

@@ -13,6 +13,7 @@ come from its job. With Ray on several machines the output root must be on stora
 
 from __future__ import annotations
 
+import atexit
 import multiprocessing as mp
 import os
 import sys
@@ -59,39 +60,78 @@ def _init_worker(env: dict[str, str]) -> None:
     torch.set_num_threads(1)
 
 
-def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, label: str = "trials") -> list[Any]:
+_POOL: dict[str, Any] = {}
+
+
+def _pool(n: int, env: dict[str, str]) -> ProcessPoolExecutor:
+    """One pool per process, kept between calls (workers keep their imports); renewed if its size or the
+    HR_ environment changes."""
+    sig = (n, tuple(sorted(env.items())))
+    if _POOL.get("sig") != sig:
+        shutdown()
+        ctx = mp.get_context("spawn")
+        _POOL["pool"] = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(env,))
+        _POOL["sig"] = sig
+    return _POOL["pool"]
+
+
+def shutdown() -> None:
+    pool = _POOL.pop("pool", None)
+    _POOL.pop("sig", None)
+    if pool is not None:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+atexit.register(shutdown)
+
+
+def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, label: str = "trials",
+               cached: Callable[[Any], Any] | None = None) -> list[Any]:
     """Run ``fn`` over ``jobs`` in parallel worker processes; results in job order.
 
-    With one worker (or one job) everything runs in this process, which keeps tracebacks simple.
+    ``cached(job)``, if given, returns a job's result when it is already available (a cached artifact) or
+    None; such jobs are answered here without starting a worker. With one worker, or one job left, the
+    rest runs in this process, which keeps tracebacks simple.
     """
-    n = min(worker_count(workers), len(jobs))
+    results: list[Any] = [cached(j) if cached else None for j in jobs]
+    todo = [i for i, r in enumerate(results) if r is None]
+    done = len(jobs) - len(todo)
+    if todo:
+        progress.report(label, done, len(jobs))
+    n = min(worker_count(workers), len(todo))
+    if n == 0:
+        return results
     if executor_name() == "ray" and n > 1:
-        return _map_ray(fn, jobs, n, label)
-    if n <= 1:
-        results = []
-        for i, job in enumerate(jobs):
-            results.append(fn(job))
-            progress.report(label, i + 1, len(jobs))
+        for i, r in zip(todo, _map_ray(fn, [jobs[i] for i in todo], n, label)):
+            results[i] = r
+        return results
+    if n == 1:
+        for i in todo:
+            results[i] = fn(jobs[i])
+            done += 1
+            progress.report(label, done, len(jobs))
         return results
     env = {k: v for k, v in os.environ.items() if k.startswith("HR_")}
-    results: list[Any] = [None] * len(jobs)
     bar = None
     if not progress.enabled():
         from tqdm import tqdm  # plain tqdm: the widget version leaves HBox(...) in static HTML
 
-        bar = tqdm(total=len(jobs), desc=label, file=sys.stderr, mininterval=2.0)
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(env,)) as pool:
-        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
-        done = 0
+        bar = tqdm(total=len(jobs), initial=done, desc=label, file=sys.stderr, mininterval=2.0)
+    pool = _pool(n, env)
+    futures = {pool.submit(fn, jobs[i]): i for i in todo}
+    try:
         for fut in as_completed(futures):
             results[futures[fut]] = fut.result()  # re-raises a worker's exception here
             done += 1
             progress.report(label, done, len(jobs))
             if bar is not None:
                 bar.update(1)
-    if bar is not None:
-        bar.close()
+    except BaseException:
+        shutdown()
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
     return results
 
 

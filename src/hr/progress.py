@@ -26,3 +26,14 @@ def report(stage: str, done: int, total: int, note: str = "") -> None:
     line = json.dumps({"t": time.time(), "stage": stage, "done": int(done), "total": int(total), "note": note})
     with open(path, "a") as fh:  # one short write per line: appends from several processes interleave whole
         fh.write(line + "\n")
+
+
+def notice(text: str) -> None:
+    """Something the user should see in the driver's terminal (e.g. a corrupt artifact being rebuilt)."""
+    import sys
+
+    print(text, file=sys.stderr)
+    path = os.environ.get(ENV)
+    if path:
+        with open(path, "a") as fh:
+            fh.write(json.dumps({"t": time.time(), "notice": text}) + "\n")

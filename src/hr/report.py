@@ -13,6 +13,7 @@ from __future__ import annotations
 import html
 import io
 import re
+import uuid
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -58,7 +59,7 @@ def figure(ctx: Context, fig, name: str, caption: str = "") -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
     plt.close(fig)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
     tmp.write_bytes(buf.getvalue())
     tmp.replace(path)
     _display(Image(data=buf.getvalue(), format="png"))

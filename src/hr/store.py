@@ -30,7 +30,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
-from . import paths
+from . import paths, progress
 
 MANIFEST = "manifest.json"
 TRACKED_PACKAGES = ("hr", "torch", "stable-baselines3", "gymnasium", "panda-gym", "pybullet", "numpy", "pandas")
@@ -52,6 +52,22 @@ class Artifact:
     @property
     def wall_time_s(self) -> float:
         return float(self.manifest.get("wall_time_s", 0.0))
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What identifies an artifact: its stage, label, parameters, upstream artifacts and code version."""
+
+    stage: str
+    label: str
+    params: Mapping[str, Any]
+    upstream: Mapping[str, "Artifact"]
+    version: int = 1
+    seed: int | None = None
+
+    @property
+    def key(self) -> str:
+        return artifact_key(self.stage, self.version, self.params, {n: a.key for n, a in self.upstream.items()})
 
 
 def _canonical(obj: Any) -> Any:
@@ -171,12 +187,24 @@ class Store:
                 )
             return self._build(final, stage, label, key, params, upstream_keys, seed, build)
 
-    def lookup(self, stage: str, label: str, params: Mapping[str, Any], upstream: Mapping[str, Artifact] | None = None,
-               version: int = 1) -> Artifact | None:
-        """The valid cached artifact for these inputs, or None (never builds)."""
-        upstream_keys = {name: a.key for name, a in (upstream or {}).items()}
-        key = artifact_key(stage, version, params, upstream_keys)
-        return self._load_valid(self.root / stage / f"{label}-{key}")
+    def build_spec(self, spec: Spec, build: Callable[[Path], Mapping[str, Any] | None]) -> Artifact:
+        return self.get(spec.stage, spec.label, spec.params, build, upstream=spec.upstream, seed=spec.seed,
+                        version=spec.version)
+
+    def lookup(self, spec: Spec) -> Artifact | None:
+        """The valid cached artifact for ``spec``, or None; never builds, never moves anything."""
+        final = self.root / spec.stage / f"{spec.label}-{spec.key}"
+        if final.exists() and verify(final) is None:
+            manifest = json.loads((final / MANIFEST).read_text())
+            if self.force_since is None or manifest.get("created_unix", 0) >= self.force_since:
+                return Artifact(final, manifest["key"], manifest)
+        return None
+
+    def planned(self, spec: Spec) -> Artifact:
+        """The cached artifact for ``spec`` if there is one, else a placeholder with its future key and path
+        (so that the keys of everything downstream can be computed without building anything)."""
+        return self.lookup(spec) or Artifact(self.root / spec.stage / f"{spec.label}-{spec.key}", spec.key,
+                                             {"planned": True, "params": _canonical(spec.params)})
 
     # -- internals ---------------------------------------------------------------------------------
 
@@ -192,7 +220,7 @@ class Store:
         # Keep what was there for inspection, out of the way of loading, then rebuild.
         trash = final.parent / f".stale-{final.name}-{uuid.uuid4().hex[:8]}"
         final.rename(trash)
-        print(f"hr.store: rebuilding {final.parent.name}/{final.name}: {problem}", file=sys.stderr)
+        progress.notice(f"hr.store: rebuilding {final.parent.name}/{final.name}: {problem}")
         shutil.rmtree(trash, ignore_errors=True)
         return None
 
@@ -274,3 +302,8 @@ def write_text_atomic(path: Path, text: str) -> None:
 def iter_artifacts(root: Path) -> Iterable[Path]:
     for m in sorted(Path(root).glob(f"*/*/{MANIFEST}")):
         yield m.parent
+
+
+def cached(job) -> Artifact | None:
+    """A job's artifact if it is already in its store (for ``map_trials(..., cached=cached)``)."""
+    return job.store.lookup(job.spec)

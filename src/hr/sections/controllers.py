@@ -22,12 +22,14 @@ import pandas as pd
 from .. import seeds
 from ..context import Context
 from ..executor import map_trials
-from ..store import Artifact, Store
+from ..store import cached
+from ..store import Artifact, Spec, Store
 from ..controllers.evaluation import check_mode, run_episodes, summarize
 from ..controllers.training import load_model, make_model, train
 
 # measured single-thread training throughput (env steps/s) on a 2-core machine; orders jobs, longest first
-THROUGHPUT = {"ppo": 550.0, "sac": 85.0, "grpo": 450.0}
+THROUGHPUT = {"ppo": 500.0, "sac": 70.0, "grpo": 400.0}
+EPISODE_COST_S = 0.03  # one evaluation episode, ~20 steps of simulator + policy
 TRAIN_VERSION = 2  # 2: reproducible resets (hr.envs.ReproducibleResets)
 EVAL_VERSION = 1
 
@@ -54,8 +56,15 @@ class TrainJob:
                 "checkpoint": self.checkpoint, "score": self.score, "max_episode_steps": self.max_episode_steps}
 
     @property
+    def spec(self) -> Spec:
+        return Spec(self.stage, self.label, self.params, {}, TRAIN_VERSION, self.seed)
+
+    @property
     def cost(self) -> float:
-        return self.timesteps / THROUGHPUT[self.algo]
+        """Estimated core-seconds on a 2-core machine like the one the profiles were sized on."""
+        evals = self.timesteps // self.checkpoint["eval_freq"] if self.checkpoint else 0
+        episodes = evals * self.checkpoint.get("eval_episodes", 0) + self.score.get("episodes", 0)
+        return self.timesteps / THROUGHPUT[self.algo] + episodes * EPISODE_COST_S
 
 
 def run_train_job(job: TrainJob) -> Artifact:
@@ -74,7 +83,7 @@ def run_train_job(job: TrainJob) -> Artifact:
             (folder / "metrics.json").write_text(json.dumps(summarize(episodes), indent=2))
         return {}
 
-    return job.store.get(job.stage, job.label, job.params, build, seed=job.seed, version=TRAIN_VERSION)
+    return job.store.build_spec(job.spec, build)
 
 
 @dataclass(frozen=True)
@@ -95,6 +104,16 @@ class EvalJob:
         extra = "".join(f"-{k}{v}" for k, v in sorted(self.policy_overrides.items()))
         return f"{self.controller}-{self.mode}{extra}"
 
+    @property
+    def spec(self) -> Spec:
+        params = {"mode": self.mode, "episodes": self.episodes, "seed": self.seed,
+                  "max_episode_steps": self.max_episode_steps, "policy_overrides": self.policy_overrides}
+        return Spec("evaluations", self.label, params, {"model": self.model}, EVAL_VERSION, self.seed)
+
+    @property
+    def cost(self) -> float:
+        return self.episodes * EPISODE_COST_S * (3 if self.mode == "deterministic" and self.algo == "grpo" else 1)
+
 
 def run_eval_job(job: EvalJob) -> Artifact:
     check_mode(job.algo, job.mode)
@@ -107,10 +126,7 @@ def run_eval_job(job: EvalJob) -> Artifact:
             folder / "episodes.csv", index=False)
         return {}
 
-    params = {"mode": job.mode, "episodes": job.episodes, "seed": job.seed,
-              "max_episode_steps": job.max_episode_steps, "policy_overrides": job.policy_overrides}
-    return job.store.get("evaluations", job.label, params, build, upstream={"model": job.model}, seed=job.seed,
-                         version=EVAL_VERSION)
+    return job.store.build_spec(job.spec, build)
 
 
 # --- hyperparameters from the profile -----------------------------------------------------------------
@@ -191,8 +207,13 @@ def build_controllers(ctx: Context) -> Controllers:
     """Build or load every training of the section, in parallel workers, longest first."""
     jobs = training_jobs(ctx)
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
-    done = map_trials(run_train_job, [jobs[i] for i in order], ctx.cfg.run.workers, label="train controllers")
-    arts = {order[j]: a for j, a in enumerate(done)}
+    done = map_trials(run_train_job, [jobs[i] for i in order], ctx.cfg.run.workers, label="train controllers",
+                      cached=cached)
+    return collect_controllers(jobs, {order[j]: a for j, a in enumerate(done)})
+
+
+def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact]) -> Controllers:
+    """The section's artifacts by role, from the training jobs and their artifacts (by job index)."""
     finals: dict[str, Artifact] = {}
     sweeps: dict[str, list] = {}
     for i, job in enumerate(jobs):
@@ -258,7 +279,7 @@ def penalty_probe_jobs(ctx: Context, controllers: Controllers) -> list[EvalJob]:
 
 
 def run_evaluations(ctx: Context, jobs: list[EvalJob]) -> list[Artifact]:
-    return map_trials(run_eval_job, jobs, ctx.cfg.run.workers, label="evaluate controllers")
+    return map_trials(run_eval_job, jobs, ctx.cfg.run.workers, label="evaluate controllers", cached=cached)
 
 
 def evaluation_table(jobs: list[EvalJob], arts: list[Artifact]) -> pd.DataFrame:

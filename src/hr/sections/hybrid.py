@@ -28,7 +28,8 @@ from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..envs import make_env
 from ..executor import map_trials
-from ..store import Artifact, Store
+from ..store import cached
+from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 from .world_models import WorldModels
 
@@ -44,6 +45,25 @@ class HybridJob:
     model: Artifact
     world_model: Artifact
     params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("hybrid", f"{self.controller}-{self.kind}", self.params,
+                    {"controller": self.model, "world_model": self.world_model}, VERSION, self.params.get("seed"))
+
+    @property
+    def cost(self) -> float:
+        """Estimated core-seconds: simulator-priced steps for N = 1 and k = 1, cheaper ones otherwise."""
+        p, sim, cheap = self.params, 1.5e-3, 0.4e-3
+        if self.kind == "step_cost":
+            return 5 * p["samples"] * (sim + 2 * cheap)
+        if self.kind == "frame_skip":
+            return p["episodes"] * p["horizon"] * len(p["frame_skips"]) * sim
+        horizons, intervals = p["horizons"], p["sync_intervals"]
+        per = sum(sum(sim if n == 1 else cheap for n in intervals) * t for t in horizons)
+        if self.kind == "timing":
+            return p["runs"] * (per + len(p["frame_skips"]) * max(horizons) * sim)
+        return p["episodes"] * per
 
 
 def _load(job: HybridJob):
@@ -66,9 +86,7 @@ def run_hybrid_job(job: HybridJob) -> Artifact:
         frame.to_csv(folder / f"{job.kind}.csv", index=False)
         return {}
 
-    return job.store.get("hybrid", f"{job.controller}-{job.kind}", job.params, build,
-                         upstream={"controller": job.model, "world_model": job.world_model},
-                         seed=job.params.get("seed"), version=VERSION)
+    return job.store.build_spec(job.spec, build)
 
 
 # --- measurements ---------------------------------------------------------------------------------------
@@ -159,18 +177,20 @@ class HybridResults:
         return list(dict.fromkeys(c for c, _ in self.artifacts))
 
 
-def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
+def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]
+                ) -> tuple[list[HybridJob], list[HybridJob]]:
+    """(untimed jobs, timed jobs): success and frame-skip runs, then the timing measurements."""
     cfg, h = ctx.cfg, ctx.cfg.hybrid
-    names = [c for c in cfg.run.controllers if c in models.models]
+    names = [c for c in cfg.run.controllers if c in models]
 
     def job(c, kind, params):
-        return HybridJob(ctx.store, c, kind, controllers.finals[c], models.models[c], params)
+        return HybridJob(ctx.store, c, kind, finals[c], models[c], params)
 
-    timed = [job(c, "step_cost", {"samples": h.step_cost_samples, "seed": seeds.episode_base(cfg, "timing")})
-             for c in names]
+    timing_seed = seeds.episode_base(cfg, "timing")
+    timed = [job(c, "step_cost", {"samples": h.step_cost_samples, "seed": timing_seed}) for c in names]
     timed += [job(c, "timing", {"horizons": sorted(h.timing_horizons), "sync_intervals": sorted(h.sync_intervals),
-                                "frame_skips": sorted(h.frame_skips), "runs": h.timing_runs,
-                                "seed": seeds.episode_base(cfg, "timing")}) for c in names]
+                                "frame_skips": sorted(h.frame_skips), "runs": h.timing_runs, "seed": timing_seed})
+              for c in names]
     untimed = [job(c, "success", {"horizons": sorted(h.success_horizons),
                                   "sync_intervals": sorted(h.success_sync_intervals),
                                   "episodes": h.success_episodes, "seed": seeds.episode_base(cfg, "hybrid")})
@@ -178,8 +198,14 @@ def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) ->
     untimed += [job(c, "frame_skip", {"horizon": h.reference_horizon, "frame_skips": sorted(h.frame_skips),
                                       "episodes": h.frame_skip_episodes, "seed": seeds.episode_base(cfg, "frame_skip")})
                 for c in names]
-    arts = map_trials(run_hybrid_job, untimed, cfg.run.workers, label="hybrid success")
-    arts += map_trials(run_hybrid_job, timed, 1, label="hybrid timing")  # one at a time, nothing beside it
+    return untimed, timed
+
+
+def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
+    untimed, timed = hybrid_jobs(ctx, controllers.finals, models.models)
+    arts = map_trials(run_hybrid_job, untimed, ctx.cfg.run.workers, label="hybrid success", cached=cached)
+    # timing: one job at a time in this process, nothing running beside it
+    arts += map_trials(run_hybrid_job, timed, 1, label="hybrid timing", cached=cached)
     return HybridResults({(j.controller, j.kind): a for j, a in zip(untimed + timed, arts)})
 
 

@@ -21,11 +21,14 @@ from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..executor import map_trials
-from ..store import Artifact, Store
+from ..store import cached
+from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 
 VERSION = 1
 TESTS = ("one_step", "drift", "imagination")
+STEP_COST_S = 1.5e-3  # one simulator step with a policy call, on a 2-core machine
+WM_SAMPLE_EPOCH_S = 6e-6  # world-model training, per transition and epoch (python -m hr.bench world-model)
 
 
 def _algo(controller: str) -> str:
@@ -44,14 +47,22 @@ class DatasetJob:
     params: dict[str, Any]  # episodes, max_steps, seed, stop_on_success
 
 
+    @property
+    def spec(self) -> Spec:
+        return Spec("datasets", self.controller, self.params, {"controller": self.model}, VERSION, self.params["seed"])
+
+    @property
+    def cost(self) -> float:
+        return self.params["episodes"] * self.params["max_steps"] * STEP_COST_S
+
+
 def run_dataset_job(job: DatasetJob) -> Artifact:
     def build(folder):
         df, rejected = datasets.collect(_policy(job.controller, job.model), **job.params)
         df.to_parquet(folder / "transitions.parquet", index=False)
         return {"rows": len(df), "rejected_rows": rejected, "episodes": job.params["episodes"]}
 
-    return job.store.get("datasets", job.controller, job.params, build, upstream={"controller": job.model},
-                         seed=job.params["seed"], version=VERSION)
+    return job.store.build_spec(job.spec, build)
 
 
 @dataclass(frozen=True)
@@ -62,6 +73,18 @@ class WorldModelJob:
     params: dict[str, Any]  # hidden, epochs, batch_size, learning_rate, validation_fraction, seed
 
 
+    @property
+    def spec(self) -> Spec:
+        return Spec("world_models", self.controller, self.params, {"dataset": self.dataset}, VERSION,
+                    self.params["seed"])
+
+    @property
+    def cost(self) -> float:
+        rows = self.dataset.manifest.get("rows") or self.dataset.manifest.get("params", {}).get("episodes", 0) * \
+            self.dataset.manifest.get("params", {}).get("max_steps", 0)
+        return rows * self.params["epochs"] * WM_SAMPLE_EPOCH_S
+
+
 def run_world_model_job(job: WorldModelJob) -> Artifact:
     def build(folder):
         df = pd.read_parquet(job.dataset.file("transitions.parquet"))
@@ -70,8 +93,7 @@ def run_world_model_job(job: WorldModelJob) -> Artifact:
         history.to_csv(folder / "history.csv", index=False)
         return {"train_rows": int(len(df))}
 
-    return job.store.get("world_models", job.controller, job.params, build, upstream={"dataset": job.dataset},
-                         seed=job.params["seed"], version=VERSION)
+    return job.store.build_spec(job.spec, build)
 
 
 @dataclass(frozen=True)
@@ -82,6 +104,21 @@ class ValidationJob:
     model: Artifact
     world_model: Artifact
     params: dict[str, Any] = field(default_factory=dict)
+
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("validation", f"{self.controller}-{self.test}", self.params,
+                    {"controller": self.model, "world_model": self.world_model}, VERSION, self.params.get("seed"))
+
+    @property
+    def cost(self) -> float:
+        p = self.params
+        if self.test == "one_step":
+            return p["episodes"] * p["steps"] * STEP_COST_S
+        if self.test == "drift":
+            return p["trials"] * p["horizon"] * STEP_COST_S
+        return p["trials"] * max(p["horizons"]) * 1.3 * STEP_COST_S  # imagined steps, then the replay
 
 
 def run_validation_job(job: ValidationJob) -> Artifact:
@@ -106,9 +143,7 @@ def run_validation_job(job: ValidationJob) -> Artifact:
                 folder / "imagination.csv", index=False)
         return {}
 
-    return job.store.get("validation", f"{job.controller}-{job.test}", job.params, build,
-                         upstream={"controller": job.model, "world_model": job.world_model},
-                         seed=job.params.get("seed"), version=VERSION)
+    return job.store.build_spec(job.spec, build)
 
 
 # --- building the section -----------------------------------------------------------------------------
@@ -124,32 +159,46 @@ class WorldModels:
         return wm.load(self.models[controller].file("model.pt"), controller=controller)
 
 
-def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
-    cfg = ctx.cfg
-    names = [c for c in cfg.run.controllers if c in controllers.finals]
-    d = cfg.datasets
-    ds_jobs = [DatasetJob(ctx.store, c, controllers.finals[c], {
+def dataset_jobs(ctx: Context, finals: dict[str, Artifact]) -> list[DatasetJob]:
+    cfg, d = ctx.cfg, ctx.cfg.datasets
+    return [DatasetJob(ctx.store, c, finals[c], {
         "episodes": d.grpo_episodes if c == "grpo" else d.episodes, "max_steps": d.max_steps,
-        "seed": seeds.episode_base(cfg, "dataset"), "stop_on_success": d.stop_on_success}) for c in names]
-    ds = dict(zip(names, map_trials(run_dataset_job, ds_jobs, cfg.run.workers, label="collect datasets")))
-    w = cfg.world_model
-    wm_params = {"hidden": list(w.hidden), "epochs": w.epochs, "batch_size": w.batch_size,
-                 "learning_rate": w.learning_rate, "validation_fraction": w.validation_fraction,
-                 "seed": seeds.training_seed(cfg)}
-    wm_jobs = [WorldModelJob(ctx.store, c, ds[c], wm_params) for c in names]
-    models = dict(zip(names, map_trials(run_world_model_job, wm_jobs, cfg.run.workers, label="train world models")))
-    v = cfg.validation
-    test_params = {
+        "seed": seeds.episode_base(cfg, "dataset"), "stop_on_success": d.stop_on_success})
+        for c in cfg.run.controllers if c in finals]
+
+
+def world_model_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModelJob]:
+    w = ctx.cfg.world_model
+    params = {"hidden": list(w.hidden), "epochs": w.epochs, "batch_size": w.batch_size,
+              "learning_rate": w.learning_rate, "validation_fraction": w.validation_fraction,
+              "seed": seeds.training_seed(ctx.cfg)}
+    return [WorldModelJob(ctx.store, c, a, params) for c, a in data.items()]
+
+
+def validation_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]) -> list[ValidationJob]:
+    cfg, v = ctx.cfg, ctx.cfg.validation
+    params = {
         "one_step": {"episodes": v.one_step_episodes, "steps": v.one_step_steps,
                      "seed": seeds.episode_base(cfg, "one_step")},
         "drift": {"trials": v.drift_trials, "horizon": v.drift_horizon, "seed": seeds.episode_base(cfg, "drift")},
         "imagination": {"trials": v.imagination_trials, "horizons": sorted(v.imagination_horizons),
                         "seed": seeds.episode_base(cfg, "imagination")},
     }
-    v_jobs = [ValidationJob(ctx.store, c, t, controllers.finals[c], models[c], test_params[t])
-              for t in ("imagination", "drift", "one_step") for c in names]
-    arts = map_trials(run_validation_job, v_jobs, cfg.run.workers, label="validate world models")
-    return WorldModels(ds, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)})
+    return [ValidationJob(ctx.store, c, t, finals[c], models[c], params[t])
+            for t in ("imagination", "drift", "one_step") for c in models]
+
+
+def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
+    workers = ctx.cfg.run.workers
+    ds_jobs = dataset_jobs(ctx, controllers.finals)
+    data = {j.controller: a for j, a in zip(ds_jobs, map_trials(run_dataset_job, ds_jobs, workers,
+                                                                label="collect datasets", cached=cached))}
+    wm_jobs = world_model_jobs(ctx, data)
+    models = {j.controller: a for j, a in zip(wm_jobs, map_trials(run_world_model_job, wm_jobs, workers,
+                                                                  label="train world models", cached=cached))}
+    v_jobs = validation_jobs(ctx, controllers.finals, models)
+    arts = map_trials(run_validation_job, v_jobs, workers, label="validate world models", cached=cached)
+    return WorldModels(data, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)})
 
 
 # --- tables -------------------------------------------------------------------------------------------
