@@ -149,3 +149,23 @@ def test_bad_shapes_pairing_and_files_are_clear_errors(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a model")
     with pytest.raises(ValueError, match="cannot be loaded"):
         wm.load(tmp_path / "junk.pt")
+
+
+def test_markov_variant_uses_velocity_where_position_alone_cannot_predict():
+    rng = np.random.default_rng(0)
+    n = 4000
+    x, v, a = rng.uniform(-0.2, 0.2, (n, 3)), rng.uniform(-0.5, 0.5, (n, 3)), rng.uniform(-1, 1, (n, 3))
+    d = 0.02 * a + 0.04 * v  # the response depends on how the arm already moves
+    df = pd.DataFrame(np.hstack([x, a, d, v]), columns=datasets.COLUMNS + datasets.VELOCITY)
+    df.insert(0, "episode", np.arange(n) // 40)
+    kw = dict(hidden=(64, 64), epochs=25, batch_size=32, learning_rate=2e-3, validation_fraction=0.2, seed=0)
+    paper, _ = wm.fit(df, **kw)
+    markov, _ = wm.fit(df, inputs="position_velocity", **kw)
+    r2_paper = metrics.r2_per_axis(d, paper.predict_delta(x, a))
+    r2_markov = metrics.r2_per_axis(d, markov.predict_delta(x, a, v))
+    # half the variance of the delta comes from the velocity: position and action explain at most ~0.5
+    assert (r2_markov > 0.98).all() and (r2_paper < 0.6).all(), (r2_paper, r2_markov)
+    with pytest.raises(ValueError, match="velocity: this world model needs the end-effector velocity"):
+        markov.predict_delta(x, a)
+    with pytest.raises(ValueError, match="inputs: unknown 'torque'"):
+        wm.WorldModel(inputs="torque")

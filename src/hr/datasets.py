@@ -18,7 +18,8 @@ from .envs import make_env
 STATE = ["x", "y", "z"]
 ACTION = ["a_x", "a_y", "a_z"]
 DELTA = ["dx", "dy", "dz"]
-COLUMNS = STATE + ACTION + DELTA
+COLUMNS = STATE + ACTION + DELTA  # the paper's transition tuple, eq. 7
+VELOCITY = ["vx", "vy", "vz"]  # the observation's end-effector velocity at the state (for the Markov variant)
 
 
 def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int, seed: int,
@@ -38,26 +39,28 @@ def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int,
         for t in range(max_steps):
             action = np.clip(np.asarray(policy(obs), dtype=np.float64).reshape(3), -1.0, 1.0)
             x = np.asarray(obs["observation"][:3], dtype=np.float64)
+            v = np.asarray(obs["observation"][3:6], dtype=np.float64)
             obs, _, terminated, truncated, _ = env.step(action)
-            rows.append(np.concatenate([x, action, np.asarray(obs["observation"][:3], dtype=np.float64) - x]))
+            rows.append(np.concatenate([x, action, np.asarray(obs["observation"][:3], dtype=np.float64) - x, v]))
             meta.append((i, t))
             if truncated or (terminated and stop_on_success):
                 break
     data = np.asarray(rows)
     finite = np.isfinite(data).all(axis=1)
-    df = pd.DataFrame(data[finite], columns=COLUMNS)
+    df = pd.DataFrame(data[finite], columns=COLUMNS + VELOCITY)
     ep = np.asarray(meta)[finite]
     df.insert(0, "episode", ep[:, 0])
     df.insert(1, "step", ep[:, 1])
     return df, int((~finite).sum())
 
 
-def check_transitions(df: pd.DataFrame) -> pd.DataFrame:
-    """The dataset if it has every column and only finite values; else a one-line ValueError."""
-    missing = [c for c in COLUMNS if c not in df.columns]
+def check_transitions(df: pd.DataFrame, columns: list[str] | None = None) -> pd.DataFrame:
+    """The dataset if it has ``columns`` (default: eq. 7's) with only finite values; else a one-line ValueError."""
+    columns = columns or COLUMNS
+    missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise ValueError(f"dataset: missing columns {', '.join(missing)}; need {', '.join(COLUMNS)}")
-    bad = int((~np.isfinite(df[COLUMNS].to_numpy(dtype=float)).all(axis=1)).sum())
+        raise ValueError(f"dataset: missing columns {', '.join(missing)}; need {', '.join(columns)}")
+    bad = int((~np.isfinite(df[columns].to_numpy(dtype=float)).all(axis=1)).sum())
     if bad:
         raise ValueError(f"dataset: {bad} of {len(df)} rows have NaN or infinite values; rejected "
                          "(rebuild the dataset or drop them explicitly)")

@@ -169,6 +169,7 @@ class WorldModelConfig:
     batch_size: int = _p(256, "minibatch size (paper)", _positive)
     learning_rate: float = _p(1e-3, "Adam learning rate (paper)", _positive)
     validation_fraction: float = _p(0.1, "share of dataset episodes held out for the validation loss", _fraction)
+    markov_variant: bool = _p(True, "also train the position + velocity + action variant (beyond the paper)")
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,9 @@ so a saved model carries its normalization); outputs are deltas in metres, unnor
 MSE, Adam and minibatches; a held-out share of whole episodes gives the validation loss curve. Training is
 deterministic for a seed (one torch thread, a seeded generator for initialization and shuffling).
 
+``inputs="position_velocity"`` is this project's Markov variant: the observation's end-effector velocity
+joins the inputs, since the arm's response to an action depends on how it is already moving.
+
 A world model knows which controller's data it was trained on: pairing it with another controller, or
 asking it about a state that is not an end-effector position, is a one-line error.
 """
@@ -19,14 +22,18 @@ import pandas as pd
 import torch as th
 from torch import nn
 
-from .datasets import ACTION, DELTA, STATE, check_transitions
+from .datasets import ACTION, DELTA, STATE, VELOCITY, check_transitions
 
-FEATURES = STATE + ACTION
+FEATURES = STATE + ACTION  # the paper's inputs, eq. 8
+INPUTS = {"position": FEATURES, "position_velocity": STATE + VELOCITY + ACTION}
 
 
 class WorldModel(nn.Module):
-    def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", in_dim: int = 6, out_dim: int = 3):
+    def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", inputs: str = "position"):
         super().__init__()
+        if inputs not in INPUTS:
+            raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(INPUTS)}")
+        in_dim, out_dim = len(INPUTS[inputs]), 3
         layers: list[nn.Module] = []
         width = in_dim
         for h in hidden:
@@ -36,6 +43,7 @@ class WorldModel(nn.Module):
         self.net = nn.Sequential(*layers)
         self.hidden = tuple(int(h) for h in hidden)
         self.controller = controller
+        self.inputs = inputs
         self.register_buffer("input_mean", th.zeros(in_dim))
         self.register_buffer("input_std", th.ones(in_dim))
 
@@ -43,15 +51,20 @@ class WorldModel(nn.Module):
         return self.net((inputs - self.input_mean) / self.input_std)
 
     @th.inference_mode()
-    def predict_delta(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """Eq. 10 for one or many (state, action) pairs: arrays (3,) or (n, 3)."""
+    def predict_delta(self, state: np.ndarray, action: np.ndarray, velocity: np.ndarray | None = None) -> np.ndarray:
+        """Eq. 10 for one or many (state, action) pairs: arrays (3,) or (n, 3); the Markov variant also
+        needs the end-effector velocity."""
         state = np.asarray(state, dtype=np.float32)
         action = np.asarray(action, dtype=np.float32)
         if state.shape[-1:] != (3,) or action.shape != state.shape:
             raise ValueError(f"state, action: need matching (..., 3) arrays (end-effector xyz and action), "
                              f"got {state.shape} and {action.shape}")
-        x = th.from_numpy(np.concatenate([state, action], axis=-1))
-        return self(x).numpy()
+        parts = [state, action]
+        if self.inputs == "position_velocity":
+            if velocity is None or np.shape(velocity) != state.shape:
+                raise ValueError(f"velocity: this world model needs the end-effector velocity, shape {state.shape}")
+            parts = [state, np.asarray(velocity, dtype=np.float32), action]
+        return self(th.from_numpy(np.concatenate(parts, axis=-1))).numpy()
 
     def check_controller(self, controller: str) -> None:
         if self.controller and controller != self.controller:
@@ -69,19 +82,22 @@ def split_episodes(df: pd.DataFrame, validation_fraction: float, seed: int) -> t
 
 
 def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, learning_rate: float,
-        validation_fraction: float, seed: int, controller: str = "") -> tuple[WorldModel, pd.DataFrame]:
+        validation_fraction: float, seed: int, controller: str = "", inputs: str = "position"
+        ) -> tuple[WorldModel, pd.DataFrame]:
     """Train a world model on transitions; returns it and the per-epoch train / validation MSE."""
-    check_transitions(df)
+    if inputs not in INPUTS:
+        raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(INPUTS)}")
+    check_transitions(df, INPUTS[inputs] + DELTA)
     th.set_num_threads(1)
     gen = th.Generator().manual_seed(seed)
     th.manual_seed(seed)
     train_mask, val_mask = split_episodes(df, validation_fraction, seed)
-    x = th.tensor(df[FEATURES].to_numpy(np.float32))
+    x = th.tensor(df[INPUTS[inputs]].to_numpy(np.float32))
     y = th.tensor(df[DELTA].to_numpy(np.float32))
     train_mask, val_mask = th.from_numpy(train_mask.copy()), th.from_numpy(val_mask.copy())
     xt, yt = x[train_mask], y[train_mask]
     xv, yv = x[val_mask], y[val_mask]
-    model = WorldModel(hidden, controller=controller)
+    model = WorldModel(hidden, controller=controller, inputs=inputs)
     model.input_mean.copy_(xt.mean(0))
     model.input_std.copy_(xt.std(0).clamp_min(1e-6))
     opt = th.optim.Adam(model.parameters(), lr=learning_rate)
@@ -106,14 +122,15 @@ def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, l
 
 
 def save(model: WorldModel, path: Path) -> None:
-    th.save({"state_dict": model.state_dict(), "hidden": list(model.hidden), "controller": model.controller}, path)
+    th.save({"state_dict": model.state_dict(), "hidden": list(model.hidden), "controller": model.controller,
+             "inputs": model.inputs}, path)
 
 
 def load(path: Path, controller: str | None = None) -> WorldModel:
     """Load a saved world model; with ``controller``, refuse one trained on another controller's data."""
     try:
         blob = th.load(path, map_location="cpu", weights_only=True)
-        model = WorldModel(blob["hidden"], controller=blob["controller"])
+        model = WorldModel(blob["hidden"], controller=blob["controller"], inputs=blob.get("inputs", "position"))
         model.load_state_dict(blob["state_dict"])
     except Exception as e:  # wrong file, wrong shapes
         raise ValueError(f"world model file {path}: cannot be loaded ({type(e).__name__}: {str(e).splitlines()[0]})") from None

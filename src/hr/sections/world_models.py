@@ -25,7 +25,7 @@ from ..store import cached
 from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 
-VERSION = 1
+VERSION = 2  # 2: datasets carry the end-effector velocity
 TESTS = ("one_step", "drift", "imagination")
 STEP_COST_S = 1.5e-3  # one simulator step with a policy call, on a 2-core machine
 WM_SAMPLE_EPOCH_S = 6e-6  # world-model training, per transition and epoch (python -m hr.bench world-model)
@@ -70,12 +70,15 @@ class WorldModelJob:
     store: Store
     controller: str
     dataset: Artifact
-    params: dict[str, Any]  # hidden, epochs, batch_size, learning_rate, validation_fraction, seed
+    params: dict[str, Any]  # hidden, epochs, batch_size, learning_rate, validation_fraction, seed, inputs
 
+    @property
+    def label(self) -> str:
+        return self.controller if self.params["inputs"] == "position" else f"{self.controller}-markov"
 
     @property
     def spec(self) -> Spec:
-        return Spec("world_models", self.controller, self.params, {"dataset": self.dataset}, VERSION,
+        return Spec("world_models", self.label, self.params, {"dataset": self.dataset}, VERSION,
                     self.params["seed"])
 
     @property
@@ -152,8 +155,9 @@ def run_validation_job(job: ValidationJob) -> Artifact:
 @dataclass
 class WorldModels:
     datasets: dict[str, Artifact]
-    models: dict[str, Artifact]
+    models: dict[str, Artifact]  # the paper's world models (position + action), used by every rollout
     validation: dict[tuple[str, str], Artifact]
+    markov: dict[str, Artifact] = field(default_factory=dict)  # position + velocity + action variants
 
     def model(self, controller: str) -> wm.WorldModel:
         return wm.load(self.models[controller].file("model.pt"), controller=controller)
@@ -168,11 +172,15 @@ def dataset_jobs(ctx: Context, finals: dict[str, Artifact]) -> list[DatasetJob]:
 
 
 def world_model_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModelJob]:
+    """The paper's world model per controller, then (``world_model.markov_variant``) the Markov variant."""
     w = ctx.cfg.world_model
     params = {"hidden": list(w.hidden), "epochs": w.epochs, "batch_size": w.batch_size,
               "learning_rate": w.learning_rate, "validation_fraction": w.validation_fraction,
-              "seed": seeds.training_seed(ctx.cfg)}
-    return [WorldModelJob(ctx.store, c, a, params) for c, a in data.items()]
+              "seed": seeds.training_seed(ctx.cfg), "inputs": "position"}
+    jobs = [WorldModelJob(ctx.store, c, a, params) for c, a in data.items()]
+    if w.markov_variant:
+        jobs += [WorldModelJob(ctx.store, c, a, {**params, "inputs": "position_velocity"}) for c, a in data.items()]
+    return jobs
 
 
 def validation_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]) -> list[ValidationJob]:
@@ -194,11 +202,13 @@ def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
     data = {j.controller: a for j, a in zip(ds_jobs, map_trials(run_dataset_job, ds_jobs, workers,
                                                                 label="collect datasets", cached=cached))}
     wm_jobs = world_model_jobs(ctx, data)
-    models = {j.controller: a for j, a in zip(wm_jobs, map_trials(run_world_model_job, wm_jobs, workers,
-                                                                  label="train world models", cached=cached))}
+    trained = list(zip(wm_jobs, map_trials(run_world_model_job, wm_jobs, workers, label="train world models",
+                                           cached=cached)))
+    models = {j.controller: a for j, a in trained if j.params["inputs"] == "position"}
+    markov = {j.controller: a for j, a in trained if j.params["inputs"] != "position"}
     v_jobs = validation_jobs(ctx, controllers.finals, models)
     arts = map_trials(run_validation_job, v_jobs, workers, label="validate world models", cached=cached)
-    return WorldModels(data, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)})
+    return WorldModels(data, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)}, markov)
 
 
 # --- tables -------------------------------------------------------------------------------------------
@@ -219,6 +229,29 @@ def dataset_table(w: WorldModels) -> pd.DataFrame:
 def training_history(w: WorldModels) -> pd.DataFrame:
     return pd.concat([pd.read_csv(a.file("history.csv")).assign(controller=c) for c, a in w.models.items()],
                      ignore_index=True)
+
+
+def markov_comparison(w: WorldModels, delta_filter: float) -> pd.DataFrame:
+    """One-step R² and MSE of the paper's model (position + action) beside the Markov variant
+    (position + velocity + action), on the same one-step transitions."""
+    rows = []
+    for c, art in w.markov.items():
+        df = one_step_frame(w, c)
+        keep = np.linalg.norm(df[datasets.DELTA].to_numpy(), axis=1) >= delta_filter
+        df = df[keep]
+        true = df[datasets.DELTA].to_numpy()
+        paper = df[["pred_dx", "pred_dy", "pred_dz"]].to_numpy()
+        model = wm.load(art.file("model.pt"), controller=c)
+        markov = model.predict_delta(df[datasets.STATE].to_numpy(), df[datasets.ACTION].to_numpy(),
+                                     df[datasets.VELOCITY].to_numpy())
+        if len(true) < 2:
+            continue
+        r2p, r2m = metrics.r2_per_axis(true, paper), metrics.r2_per_axis(true, markov)
+        msep, msem = metrics.mse_per_axis(true, paper), metrics.mse_per_axis(true, markov)
+        for k, axis in enumerate(metrics.AXES):
+            rows.append({"controller": c, "axis": axis, "r2_position": float(r2p[k]), "r2_position_velocity": float(r2m[k]),
+                         "mse_position": float(msep[k]), "mse_position_velocity": float(msem[k]), "n": int(len(true))})
+    return pd.DataFrame(rows)
 
 
 def model_configuration(ctx: Context) -> pd.DataFrame:
