@@ -89,7 +89,7 @@ def test_plan_shows_every_stage_cached_after_a_run(smoke_reference):
     root, _, _ = smoke_reference
     r = run_all(root, "--plan", timeout=60)
     assert r.returncode == 0, r.stderr
-    rows = [line for line in r.stdout.splitlines() if line.startswith(("01_", "02_", "03_")) and "-" in line
+    rows = [line for line in r.stdout.splitlines() if line.startswith(("01_", "02_", "03_")) and "core-hours" not in line
             and len(line.split()) >= 5]
     assert rows and all(line.split()[2] == "yes" for line in rows)
 

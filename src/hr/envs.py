@@ -96,10 +96,13 @@ class ActionRepeat(gym.Wrapper):
     def step(self, action):
         total = 0.0
         terminated = truncated = False
+        closest = np.inf
         for _ in range(self.frame_skip):
             obs, reward, term, truncated, info = self.env.step(action)
             total += float(reward)
             terminated = terminated or bool(term)
+            closest = min(closest, goal_distance(obs))
             if truncated:
                 break
+        info = dict(info, closest_distance=closest)  # over every simulator step of the block, not only the last
         return obs, total, terminated, truncated, info

@@ -39,7 +39,7 @@ def plan(ctx: Context) -> pd.DataFrame:
     ds_jobs = world_model_section.dataset_jobs(ctx, controllers.finals)
     data = dict(zip([j.controller for j in ds_jobs], add("02_world_models", ds_jobs)))
     wm_jobs = world_model_section.world_model_jobs(ctx, data)
-    models = dict(zip([j.controller for j in wm_jobs], add("02_world_models", wm_jobs)))
+    models, _ = world_model_section.split_models(wm_jobs, add("02_world_models", wm_jobs))
     add("02_world_models", world_model_section.validation_jobs(ctx, controllers.finals, models))
     untimed, timed = hybrid_section.hybrid_jobs(ctx, controllers.finals, models)
     add("03_hybrid_rollout", untimed)

@@ -195,7 +195,8 @@ def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, see
     """The coarse-timestep baseline: ``horizon`` simulator steps, the policy queried every ``frame_skip``-th.
 
     ``env`` is a plain PandaReach (with a time limit >= horizon); it is wrapped in :class:`ActionRepeat`.
-    Success and distance are measured on the states the policy observes (after each repeated block).
+    Success and distance are measured on the states the policy observes (after each repeated block);
+    ``any_time_success_every_step`` also counts the simulator steps inside a block (passing through the goal).
     """
     from .envs import ActionRepeat
 
@@ -205,15 +206,17 @@ def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, see
     obs = start if start is not None else wrapped.reset(seed=seed)[0]
     seed_controller(seed)
     goal = np.asarray(obs["desired_goal"], dtype=np.float64)
-    distances, reward, steps = [], 0.0, 0
+    distances, closest, reward, steps = [], np.inf, 0.0, 0
     while steps < t_max:
         action = np.clip(policy(obs), -1.0, 1.0)
         wrapped.frame_skip = min(k, t_max - steps)
-        obs, r, *_ = wrapped.step(action)
+        obs, r, _, _, info = wrapped.step(action)
         steps += wrapped.frame_skip
         reward += r
+        closest = min(closest, info["closest_distance"])
         distances.append(np.linalg.norm(np.asarray(obs["achieved_goal"], dtype=np.float64) - goal))
     d = np.asarray(distances)
     return {"any_time_success": bool((d < SUCCESS_THRESHOLD).any()),
+            "any_time_success_every_step": bool(closest < SUCCESS_THRESHOLD),
             "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(reward), "length": steps,
             "final_distance": float(d[-1]), "policy_calls": int(len(d))}

@@ -33,7 +33,7 @@ from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 from .world_models import WorldModels
 
-VERSION = 1
+VERSION = 2  # 2: frame skip also counts success at every simulator step
 KINDS = ("step_cost", "timing", "success", "frame_skip")
 
 
@@ -272,7 +272,9 @@ def frame_skip_table(res: HybridResults) -> pd.DataFrame:
         for k, s in df.groupby("frame_skip"):
             t = fs[fs.interval == k].runtime_ms
             rows.append({"controller": c, "frame_skip": int(k), "episodes": int(len(s)),
-                         "any_time_success": s.any_time_success.mean(), "final_state_success": s.final_state_success.mean(),
+                         "any_time_success": s.any_time_success.mean(),
+                         "any_time_success_every_step": s.any_time_success_every_step.mean(),
+                         "final_state_success": s.final_state_success.mean(),
                          "final_distance_mean": s.final_distance.mean(), "runtime_ms_mean": t.mean(),
                          "speedup": base / t.mean(), "timing_horizon": int(fs.horizon.iloc[0])})
     return pd.DataFrame(rows)

@@ -196,16 +196,21 @@ def validation_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str,
             for t in ("imagination", "drift", "one_step") for c in models]
 
 
+def split_models(jobs: list[WorldModelJob], arts: list[Artifact]) -> tuple[dict[str, Artifact], dict[str, Artifact]]:
+    """(the paper's models, the Markov variants), each by controller."""
+    pairs = list(zip(jobs, arts))
+    return ({j.controller: a for j, a in pairs if j.params["inputs"] == "position"},
+            {j.controller: a for j, a in pairs if j.params["inputs"] != "position"})
+
+
 def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
     workers = ctx.cfg.run.workers
     ds_jobs = dataset_jobs(ctx, controllers.finals)
     data = {j.controller: a for j, a in zip(ds_jobs, map_trials(run_dataset_job, ds_jobs, workers,
                                                                 label="collect datasets", cached=cached))}
     wm_jobs = world_model_jobs(ctx, data)
-    trained = list(zip(wm_jobs, map_trials(run_world_model_job, wm_jobs, workers, label="train world models",
-                                           cached=cached)))
-    models = {j.controller: a for j, a in trained if j.params["inputs"] == "position"}
-    markov = {j.controller: a for j, a in trained if j.params["inputs"] != "position"}
+    models, markov = split_models(wm_jobs, map_trials(run_world_model_job, wm_jobs, workers,
+                                                      label="train world models", cached=cached))
     v_jobs = validation_jobs(ctx, controllers.finals, models)
     arts = map_trials(run_validation_job, v_jobs, workers, label="validate world models", cached=cached)
     return WorldModels(data, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)}, markov)
