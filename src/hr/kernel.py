@@ -2,10 +2,15 @@
 
 papermill picks a kernel by name, and a ``python3`` kernelspec elsewhere on the machine (a user's
 ``~/.local/share/jupyter``) would run another Python without ``hr``. This manager always starts
-``sys.executable -m ipykernel_launcher``, the way nbval's ``--nbval-current-env`` does.
+``sys.executable -m ipykernel_launcher``, the way nbval's ``--nbval-current-env`` does. It talks to the
+kernel over local IPC sockets in a private temporary folder: no TCP port is opened.
 """
 
 from __future__ import annotations
+
+import os
+import tempfile
+import uuid
 
 import ipykernel.kernelspec
 from jupyter_client.kernelspec import KernelSpecManager
@@ -21,4 +26,8 @@ class _CurrentEnvSpecs(KernelSpecManager):
 class CurrentEnvKernelManager(AsyncKernelManager):
     def __init__(self, **kwargs):
         kwargs.setdefault("kernel_spec_manager", _CurrentEnvSpecs())
+        kwargs.setdefault("transport", "ipc")
+        base = os.path.join(tempfile.gettempdir(), "hr-kernels")
+        os.makedirs(base, exist_ok=True)
+        kwargs.setdefault("ip", os.path.join(base, uuid.uuid4().hex))  # socket files, removed at shutdown
         super().__init__(**kwargs)

@@ -273,7 +273,8 @@ def _format(v: Any) -> str:
 _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
     "paper": {},
     # quick: final budgets from measured learning curves on a 2-core machine (seed 0: PPO's checkpoint
-    # success reached 1.0 at 80k steps, SAC's at 20k), with margin; ~10 minutes for the controllers section.
+    # success reached 1.0 at 70k steps, SAC's at 16k), with margin; the controllers section takes about
+    # 11 minutes on 2 cores, the SAC final training (~510 s) being the longest single job.
     "quick": {
         # Sweeps: the learning-rate axis at the paper's gamma and n_steps / batch size, at budgets far
         # below the paper's 200k; they show early learning speed, not converged success (the paper
@@ -281,13 +282,13 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "ppo.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
         "ppo.sweep_gammas": (0.98,),
         "ppo.sweep_n_steps": (1024,),
-        "ppo.sweep_timesteps": 40_000,
+        "ppo.sweep_timesteps": 25_000,
         "ppo.sweep_eval_episodes": 50,
         "ppo.final_timesteps": 100_000,
         "sac.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
         "sac.sweep_gammas": (0.98,),
         "sac.sweep_batch_sizes": (256,),
-        "sac.sweep_timesteps": 4_000,
+        "sac.sweep_timesteps": 3_000,
         "sac.sweep_eval_episodes": 50,
         "sac.final_timesteps": 24_000,
         "sac.eval_freq": 2_000,
@@ -296,7 +297,7 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "grpo.penalty_probe_episodes": 50,
         # world models: 300 episodes per dataset (37,500 transitions) instead of 1000 (125,000)
         "datasets.episodes": 300,
-        # hybrid benchmark: 3 timing runs instead of 10; success on a sub-grid of N, 100 episodes
+        # hybrid benchmark: 3 timing runs instead of 10; success on a sub-grid of N, 60 episodes (300 in the paper)
         "hybrid.timing_runs": 3,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
         "hybrid.success_episodes": 60,
