@@ -119,7 +119,9 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     os.environ["HR_CACHE_ONLY"] = "1"
     os.environ.pop("HR_PROGRESS_FILE", None)
     ctx = Context.create(profile, {"run.workers": 1})
-    controllers = controller_section.build_controllers(ctx)
+    jobs = [j for j in controller_section.training_jobs(ctx) if j.stage == "controllers"]  # no sweeps needed
+    controllers = controller_section.collect_controllers(
+        jobs, {i: controller_section.run_train_job(j) for i, j in enumerate(jobs)})
     models = world_model_section.build_world_models(ctx, controllers)
     rows = []
     for c in ctx.cfg.run.controllers:
