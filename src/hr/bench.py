@@ -40,7 +40,7 @@ def training(ppo_steps: int, sac_steps: int, repeats: int) -> list[dict]:
     import torch
 
     from .context import Context
-    from .controllers.section import final_hyper
+    from .sections.controllers import final_hyper
 
     torch.set_num_threads(1)
     ctx = Context.create("paper")
