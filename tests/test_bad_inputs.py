@@ -3,13 +3,11 @@ nothing already built is lost. (Profile values: tests/test_profiles.py; world-mo
 datasets: tests/test_world_model.py; N, T and frame skip in the engine: tests/test_hybrid.py.)"""
 
 import os
-import subprocess
-import sys
 import zipfile
 
 import pytest
 
-from conftest import clean_env, run_all
+from conftest import run_all
 from hr import paths
 from hr.controllers import load_model, make_model
 

@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import NoReturn
 
 from . import paths, profiles
 
@@ -46,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _fail(message: str, code: int = 2) -> "NoReturn":  # noqa: F821
+def _fail(message: str, code: int = 2) -> NoReturn:
     print(f"run_all.py: error: {message}", file=sys.stderr)
     raise SystemExit(code)
 

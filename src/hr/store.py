@@ -22,13 +22,12 @@ import os
 import platform
 import shutil
 import subprocess
-import sys
 import time
 import uuid
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Mapping
 
 from . import paths, progress
 
@@ -297,11 +296,6 @@ def write_text_atomic(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
     tmp.write_text(text)
     os.replace(tmp, path)
-
-
-def iter_artifacts(root: Path) -> Iterable[Path]:
-    for m in sorted(Path(root).glob(f"*/*/{MANIFEST}")):
-        yield m.parent
 
 
 def cached(job) -> Artifact | None:
