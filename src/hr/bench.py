@@ -130,13 +130,15 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
         model = models.model(c)
         env = make_env(horizon)
         times = {n: [] for n in intervals}
-        for r in range(runs):
+        costs_runs = []
+        for r in range(runs):  # rollouts and component costs alternate, so load drifts hit both alike
             for n in intervals:
                 start, _ = env.reset(seed=r)
                 t0 = time.perf_counter()
                 rollout.hybrid_rollout(env, policy, model, n, horizon, r, record=False, start=start)
                 times[n].append(time.perf_counter() - t0)
-        cost = _step_cost(policy, model, samples=1000, seed=0).groupby("component")["ms"].median()
+            costs_runs.append(_step_cost(policy, model, samples=300, seed=r))
+        cost = pd.concat(costs_runs).groupby("component")["ms"].median()
         costs = pd.Series({"policy_ms": cost["policy_call"], "simulator_ms": cost["simulator_step"],
                            "world_model_ms": cost["world_model_step"],
                            "synthetic_observation_ms": cost["synthetic_observation"]})

@@ -297,8 +297,8 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "grpo.penalty_probe_episodes": 50,
         # world models: 300 episodes per dataset (37,500 transitions) instead of 1000 (125,000)
         "datasets.episodes": 300,
-        # hybrid benchmark: 3 timing runs instead of 10; success on a sub-grid of N, 40 episodes (300 in the paper)
-        "hybrid.timing_runs": 3,
+        # hybrid benchmark: 5 timing runs instead of 10; success on a sub-grid of N, 40 episodes (300 in the paper)
+        "hybrid.timing_runs": 5,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
         "hybrid.success_episodes": 40,
         "hybrid.frame_skip_episodes": 60,

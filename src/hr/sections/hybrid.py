@@ -33,7 +33,7 @@ from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 from .world_models import WorldModels
 
-VERSION = 2  # 2: frame skip also counts success at every simulator step
+VERSION = 3  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs
 KINDS = ("step_cost", "timing", "success", "frame_skip")
 
 
@@ -62,7 +62,7 @@ class HybridJob:
         horizons, intervals = p["horizons"], p["sync_intervals"]
         per = sum(sum(sim if n == 1 else cheap for n in intervals) * t for t in horizons)
         if self.kind == "timing":
-            return p["runs"] * (per + len(p["frame_skips"]) * max(horizons) * sim)
+            return p["runs"] * (per + len(p["frame_skips"]) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap))
         return p["episodes"] * per
 
 
@@ -138,6 +138,10 @@ def _timing(policy, model, horizons, sync_intervals, frame_skips, runs: int, see
             rollout.frame_skip_rollout(env, policy, k, max(horizons), seed + r, start=start)
             rows.append({"method": "frame_skip", "horizon": max(horizons), "interval": k, "run": r,
                          "runtime_ms": (time.perf_counter() - t0) * 1e3})
+        # component costs between the runs, so the implied speedup sees the same machine load
+        cost = _step_cost(policy, model, samples=300, seed=seed + r).groupby("component")["ms"].median()
+        rows += [{"method": "component", "horizon": 0, "interval": 0, "run": r, "component": k, "runtime_ms": v}
+                 for k, v in cost.items()]
     return pd.DataFrame(rows)
 
 
@@ -336,7 +340,20 @@ def _final_distances(res, c, interval, horizon):
     return s[(s.sync_interval == interval) & (s.horizon == horizon)].final_distance.to_numpy()
 
 
+def timing_costs(res: HybridResults) -> pd.DataFrame:
+    """Per-call component costs measured between the timing runs (median over runs), one row per controller,
+    in the columns :func:`implied_speedup` reads."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "timing")
+        med = df[df.method == "component"].groupby("component")["runtime_ms"].median()
+        rows.append({"controller": c, "policy_ms": med["policy_call"], "simulator_ms": med["simulator_step"],
+                     "world_model_ms": med["world_model_step"], "synthetic_observation_ms": med["synthetic_observation"]})
+    return pd.DataFrame(rows)
+
+
 def measured_vs_implied(runtime: pd.DataFrame, costs: pd.DataFrame) -> pd.DataFrame:
+    """Measured speedups beside those the component costs imply (``costs`` from :func:`timing_costs`)."""
     rows = []
     for _, r in runtime.iterrows():
         c = costs[costs.controller == r.controller].iloc[0]
