@@ -16,6 +16,7 @@ dependencies:
       - pandas==3.1.2
       - pyarrow==26.0.1
       - scipy==1.17.1
+      - threadpoolctl==3.8.0
       - matplotlib==3.11.2
       - seaborn==0.13.2
       - pyyaml==6.0.4

@@ -5,6 +5,7 @@ Absolute times on a shared machine are noise; ratios of alternating measurements
     python -m hr.bench training            # hr's training path against plain SB3, PPO and SAC
     python -m hr.bench world-model         # world-model training time; inference vs one simulator step
     python -m hr.bench hybrid              # paper-faithful hybrid rollout speedups at T = 500, N = 1, 10, 100
+    python -m hr.bench engine              # paper-faithful vs compiled vs batched (B = 64) paths, N = 1..100
 """
 
 from __future__ import annotations
@@ -96,33 +97,57 @@ def world_model(transitions: int, epochs: int, repeats: int) -> dict:
             "simulator_step_us": s, "simulator_over_model": s / m}
 
 
-def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[dict]:
-    """Speedups of the paper-faithful path, measured side by side, and the cap the component costs imply.
-
-    Uses the trained controllers and world models of ``profile`` from the cache (build them first with
-    ``python run_all.py --profile PROFILE``)."""
+def _trained(profile: str):
+    """The final controllers and world models of ``profile``, from the cache only."""
     import os
 
-    import pandas as pd
-    import torch
-
-    from . import rollout
     from .context import Context
-    from .controllers.evaluation import policy_fn
-    from .controllers.training import load_model
-    from .envs import make_env
     from .sections import controllers as controller_section
     from .sections import world_models as world_model_section
-    from .sections.hybrid import _step_cost, implied_speedup
 
-    torch.set_num_threads(1)
     os.environ["HR_CACHE_ONLY"] = "1"
     os.environ.pop("HR_PROGRESS_FILE", None)
     ctx = Context.create(profile, {"run.workers": 1})
     jobs = [j for j in controller_section.training_jobs(ctx) if j.stage == "controllers"]  # no sweeps needed
     controllers = controller_section.collect_controllers(
         jobs, {i: controller_section.run_train_job(j) for i, j in enumerate(jobs)})
-    models = world_model_section.build_world_models(ctx, controllers)
+    return ctx, controllers, world_model_section.build_world_models(ctx, controllers)
+
+
+def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: int):
+    """The three paths of report section 4, measured side by side in this process for every controller."""
+    import torch
+
+    from .controllers.training import load_model
+    from .sections import engine as engine_section
+
+    torch.set_num_threads(1)
+    ctx, controllers, models = _trained(profile)
+    timing = {}
+    for c in ctx.cfg.run.controllers:
+        algo = c.split("_")[0]
+        sb3 = load_model(algo, controllers.finals[c].file("model.zip"))
+        timing[c] = engine_section.measure_timing(sb3, algo, models.model(c), intervals, horizon, batch, runs,
+                                                  seed=0)
+    return engine_section.speedup_table(timing, horizon), engine_section.cost_table(timing, horizon)
+
+
+def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[dict]:
+    """Speedups of the paper-faithful path, measured side by side, and the cap the component costs imply.
+
+    Uses the trained controllers and world models of ``profile`` from the cache (build them first with
+    ``python run_all.py --profile PROFILE``)."""
+    import pandas as pd
+    import torch
+
+    from . import rollout
+    from .controllers.evaluation import policy_fn
+    from .controllers.training import load_model
+    from .envs import make_env
+    from .sections.hybrid import implied_speedup, measure_step_cost
+
+    torch.set_num_threads(1)
+    ctx, controllers, models = _trained(profile)
     rows = []
     for c in ctx.cfg.run.controllers:
         algo = c.split("_")[0]
@@ -137,7 +162,7 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
                 t0 = time.perf_counter()
                 rollout.hybrid_rollout(env, policy, model, n, horizon, r, record=False, start=start)
                 times[n].append(time.perf_counter() - t0)
-            costs_runs.append(_step_cost(policy, model, samples=300, seed=r))
+            costs_runs.append(measure_step_cost(policy, model, samples=300, seed=r))
         cost = pd.concat(costs_runs).groupby("component")["ms"].median()
         costs = pd.Series({"policy_ms": cost["policy_call"], "simulator_ms": cost["simulator_step"],
                            "world_model_ms": cost["world_model_step"],
@@ -168,7 +193,34 @@ def main(argv: list[str] | None = None) -> int:
     hy.add_argument("--profile", default="quick")
     hy.add_argument("--horizon", type=int, default=500)
     hy.add_argument("--runs", type=int, default=5)
+    en = sub.add_parser("engine", help="paper-faithful, compiled and batched hybrid rollout side by side")
+    en.add_argument("--profile", default="quick")
+    en.add_argument("--horizon", type=int, default=500)
+    en.add_argument("--batch", type=int, default=64)
+    en.add_argument("--runs", type=int, default=1)
+    en.add_argument("--intervals", default="1,2,5,10,20,50,100")
     args = ap.parse_args(argv)
+    if args.which == "engine":
+        try:
+            intervals = [int(x) for x in args.intervals.split(",")]
+        except ValueError:
+            ap.error(f"--intervals: comma-separated integers >= 1, got {args.intervals!r}")
+        for name, v in (("--horizon", args.horizon), ("--batch", args.batch), ("--runs", args.runs),
+                        ("--intervals", min(intervals))):
+            if v <= 0:
+                ap.error(f"{name}: must be >= 1, got {v}")
+        if 1 not in intervals:
+            ap.error(f"--intervals: must contain 1 (each path's pure-simulator baseline), got {args.intervals}")
+        speed, costs = engine(args.profile, args.horizon, intervals, args.batch, args.runs)
+        print(f"hybrid rollout paths, T = {args.horizon}, {args.runs} run(s), one process; speedup against each "
+              f"path's own N = 1 (batched: {args.batch} pure-simulator rollouts run the same way)")
+        print(f"{'ctrl':5} {'path':9} {'B':>3} {'N':>4} {'runtime ms':>11} {'speedup':>8} {'implied':>8} "
+              f"{'meas/impl':>9} {'env-steps/s':>12}")
+        for _, r in speed.iterrows():
+            print(f"{r.controller:5} {r.path:9} {r.batch:3d} {r.sync_interval:4d} {r.runtime_ms_mean:11.1f} "
+                  f"{r.speedup:7.2f}x {r.implied_speedup:7.2f}x {r.measured_over_implied:9.2f} {r.env_steps_per_s:12.0f}")
+        print("\ncomponent costs (ms per step; simulator: all B) and the rest (measured minus components)")
+        print(costs.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
     if args.which == "hybrid":
         paper = {"ppo": 2.63, "sac": 3.34, "grpo": 2.39}
         rows = hybrid(args.profile, args.horizon, [1, 10, 100], args.runs)

@@ -211,6 +211,18 @@ class HybridConfig:
 
 
 @dataclass(frozen=True)
+class EngineConfig:
+    sync_intervals: tuple[int, ...] = _p((1, 2, 5, 10, 20, 50, 100), "sync intervals N of the fast-engine benchmark",
+                                         _each(_positive))
+    horizon: int = _p(500, "rollout length T of the fast-engine benchmark", _positive)
+    batch_size: int = _p(64, "rollouts B advanced together on the batched path", _positive)
+    timing_runs: int = _p(5, "independent timing runs per path and N", _positive)
+    accuracy_intervals: tuple[int, ...] = _p((1, 10, 100), "N of the accuracy check (every path, same seeds)",
+                                             _each(_positive))
+    accuracy_episodes: int = _p(300, "episodes per N of the accuracy check, at hybrid.reference_horizon", _positive)
+
+
+@dataclass(frozen=True)
 class Profile:
     name: str
     run: Run = field(default_factory=Run)
@@ -222,6 +234,7 @@ class Profile:
     world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     hybrid: HybridConfig = field(default_factory=HybridConfig)
+    engine: EngineConfig = field(default_factory=EngineConfig)
 
     def items(self) -> list[tuple[str, Any]]:
         """Every parameter as (dotted name, value), in schema order."""
@@ -302,6 +315,10 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
         "hybrid.success_episodes": 40,
         "hybrid.frame_skip_episodes": 60,
+        # fast engine: 16 rollouts a batch instead of 64, 2 timing runs; accuracy on 40 episodes
+        "engine.batch_size": 16,
+        "engine.timing_runs": 2,
+        "engine.accuracy_episodes": 40,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -351,6 +368,12 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "hybrid.frame_skips": (1, 5, 20),
         "hybrid.frame_skip_episodes": 3,
         "hybrid.step_cost_samples": 50,
+        "engine.sync_intervals": (1, 10),
+        "engine.horizon": 20,
+        "engine.batch_size": 3,
+        "engine.timing_runs": 1,
+        "engine.accuracy_intervals": (1, 10),
+        "engine.accuracy_episodes": 4,
     },
 }
 
@@ -425,6 +448,10 @@ def _check_consistency(p: Profile) -> None:
         if n not in h.success_sync_intervals:
             raise ProfileError(f"{name}: must be one of hybrid.success_sync_intervals "
                                f"{_format(h.success_sync_intervals)}, got {n}")
+    for name, grid in (("engine.sync_intervals", p.engine.sync_intervals),
+                       ("engine.accuracy_intervals", p.engine.accuracy_intervals)):
+        if 1 not in grid:
+            raise ProfileError(f"{name}: must contain 1 (the pure-simulator baseline), got {_format(grid)}")
     if p.grpo.top_k > p.grpo.group_size:
         raise ProfileError(f"grpo.top_k: must be <= grpo.group_size ({p.grpo.group_size}), got {p.grpo.top_k}")
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:

@@ -11,7 +11,7 @@ from .profiles import Profile
 
 _OFFSETS = {"evaluation": 0, "checkpoint": 100_000, "sweep": 200_000, "probe": 300_000, "dataset": 400_000,
             "one_step": 500_000, "drift": 600_000, "imagination": 700_000, "hybrid": 800_000, "timing": 900_000,
-            "frame_skip": 1_000_000}
+            "frame_skip": 1_000_000, "engine": 1_100_000}
 PURPOSES = tuple(_OFFSETS)
 
 

@@ -81,7 +81,7 @@ def run_hybrid_job(job: HybridJob) -> Artifact:
 
         torch.set_num_threads(1)
         policy, model = _load(job)
-        frame = {"step_cost": _step_cost, "timing": _timing, "success": _success, "frame_skip": _frame_skip}[job.kind](
+        frame = {"step_cost": measure_step_cost, "timing": _timing, "success": _success, "frame_skip": _frame_skip}[job.kind](
             policy, model, **job.params)
         frame.to_csv(folder / f"{job.kind}.csv", index=False)
         return {}
@@ -92,7 +92,7 @@ def run_hybrid_job(job: HybridJob) -> Artifact:
 # --- measurements ---------------------------------------------------------------------------------------
 
 
-def _step_cost(policy, model, samples: int, seed: int) -> pd.DataFrame:
+def measure_step_cost(policy, model, samples: int, seed: int) -> pd.DataFrame:
     """Per-call cost of each component of a step, interleaved in rounds so load drifts hit all alike."""
     env = make_env(10 * samples + 10)
     obs, _ = env.reset(seed=seed)
@@ -139,7 +139,7 @@ def _timing(policy, model, horizons, sync_intervals, frame_skips, runs: int, see
             rows.append({"method": "frame_skip", "horizon": max(horizons), "interval": k, "run": r,
                          "runtime_ms": (time.perf_counter() - t0) * 1e3})
         # component costs between the runs, so the implied speedup sees the same machine load
-        cost = _step_cost(policy, model, samples=300, seed=seed + r).groupby("component")["ms"].median()
+        cost = measure_step_cost(policy, model, samples=300, seed=seed + r).groupby("component")["ms"].median()
         rows += [{"method": "component", "horizon": 0, "interval": 0, "run": r, "component": k, "runtime_ms": v}
                  for k, v in cost.items()]
     return pd.DataFrame(rows)

@@ -1,0 +1,404 @@
+"""A fast hybrid rollout engine: compiled policies, a compiled world model, batched rollouts.
+
+The paper's pipeline pays, on every step, for SB3's ``predict`` (observation dictionaries, tensors, module
+mode switches), a batch-1 torch call of the world model and Python around them, so its speedup stalls at
+2.4-3.3x however large N is. Here the same networks run as plain numpy, B rollouts advance together (one
+policy call and one model call per step for the whole batch) and the simulator is stepped through
+panda-gym's robot and simulation directly (``robot.set_action``, ``sim.step``, ``robot.get_obs``: the same
+physics as ``env.step`` without its reward, dictionaries and wrappers).
+
+The semantics are those of :func:`hr.rollout.hybrid_rollout`, member by member: step t is a simulator
+step when t mod N == 0, else a world-model step; the observed position is replaced, the velocity stays
+the last real one, the goal never changes; the position accumulates in float64, the networks run in
+float32 like SB3's and the world model's torch code, actions are handed to panda-gym as float32.
+Deterministic controllers follow the reference engine's trajectories to float rounding (tested; panda-gym's
+iterative IK can grow a 1e-7 action difference to ~1e-5 m). GRPO's grouped selection draws its candidates
+from a numpy generator per rollout, seeded with the rollout's seed, so it matches the reference in
+distribution, and a batch member repeats the single rollout of its seed.
+
+Compilation:
+
+- :class:`CompiledPolicy`: the SB3 actor as numpy float32 matrices, biases folded into the weights. The observation parts are folded
+  into the first layer (the position enters twice, as ``observation[:3]`` and ``achieved_goal``), the goal
+  term becomes a per-rollout bias. PPO/GRPO: tanh MLP, mean action; SAC: ReLU MLP, tanh of the mean.
+  GRPO grouped: K candidates from N(mean, exp(log_std)), clipped, scored by eq. 5, one drawn among the top k.
+- :class:`CompiledWorldModel`: the MLP with its input normalization folded into the first layer.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .envs import SUCCESS_THRESHOLD
+from .rollout import HybridRecord, check_interval
+
+F32 = np.float32  # panda-gym's observations
+DT = np.float32  # the policy's precision: float32, as SB3 computes
+try:  # the clip ufunc itself, without np.clip's Python wrapper (1 us against 3 us at batch 1)
+    from numpy._core.umath import clip as _clip
+except ImportError:  # pragma: no cover - other numpy layouts
+    _clip = np.clip
+
+
+def _linear(module) -> tuple[np.ndarray, np.ndarray]:
+    """A torch Linear as (W^T, b) float32 numpy arrays, so that y = x @ W^T + b."""
+    return (module.weight.detach().cpu().numpy().astype(DT).T.copy(),
+            module.bias.detach().cpu().numpy().astype(DT).copy())
+
+
+def _mlp(sequential) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """An SB3 / hr MLP (Linear and activation modules in a Sequential) as [(W^T, b, activation)]."""
+    from torch import nn
+
+    layers: list[list] = []
+    for m in sequential:
+        if isinstance(m, nn.Linear):
+            layers.append([*_linear(m), "none"])
+        elif isinstance(m, (nn.Tanh, nn.ReLU)):
+            if not layers or layers[-1][2] != "none":
+                raise ValueError(f"policy: cannot compile {type(m).__name__} without a Linear before it")
+            layers[-1][2] = "tanh" if isinstance(m, nn.Tanh) else "relu"
+        else:
+            raise ValueError(f"policy: cannot compile a {type(m).__name__} layer (Linear, Tanh, ReLU only)")
+    return [tuple(layer) for layer in layers]
+
+
+class _MLP:
+    """Linear layers with their biases folded into the weights: each layer's input lives in a buffer
+    whose last column is 1, and each activation writes straight into the next layer's buffer."""
+
+    def __init__(self, layers, dtype=DT):
+        self.dtype = dtype
+        self.weights = [np.vstack([w, b[None]]).astype(dtype) for w, b, _ in layers]
+        self.acts = [{"tanh": np.tanh, "relu": _relu, "none": None}[a] for _, _, a in layers]
+        if self.acts[-1] is not None:
+            raise ValueError("policy: the last layer must be linear")
+        self.widths = [w.shape[0] - 1 for w in self.weights]
+        self._buffers: dict[int, list[np.ndarray]] = {}
+
+    def buffers(self, batch: int) -> list[np.ndarray]:
+        """Per batch size: one (batch, width + 1) input buffer per layer, last column 1."""
+        if batch not in self._buffers:
+            self._buffers[batch] = [np.ones((batch, w + 1), self.dtype) for w in self.widths]
+        return self._buffers[batch]
+
+    def run(self, buffers: list[np.ndarray]) -> np.ndarray:
+        """The output for the input already written into ``buffers[0][:, :-1]``."""
+        for i, act in enumerate(self.acts[:-1]):
+            act(buffers[i] @ self.weights[i], out=buffers[i + 1][:, :-1])
+        return buffers[-1] @ self.weights[-1]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        bufs = self.buffers(x.shape[0])
+        bufs[0][:, :-1] = x
+        return self.run(bufs)
+
+
+def _relu(x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    return np.maximum(x, 0, out=out)
+
+
+@dataclass
+class GroupedSelection:
+    """GRPO's grouped candidate selection (eqs. 5-6), vectorized over the batch."""
+
+    std: np.ndarray  # (3,) exp(log_std)
+    group_size: int
+    top_k: int
+    step_scale: float
+    action_penalty: float
+
+    def draws(self, rng: np.random.Generator, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """One rollout's random numbers for ``steps`` decisions: the candidates' offsets from the mean,
+        std * N(0, 1), shape (steps, K, 3), and the picks among the top k, shape (steps,)."""
+        return (self.std * rng.standard_normal((steps, self.group_size, 3), dtype=DT),
+                rng.integers(self.top_k, size=steps))
+
+    def select(self, mean: np.ndarray, position: np.ndarray, goal: np.ndarray, offsets: np.ndarray,
+               pick: np.ndarray) -> np.ndarray:
+        """mean, position, goal (B, 3); offsets (K, B, 3); pick (B,) -> the chosen (unclipped) actions (B, 3)."""
+        candidates = mean[None] + offsets
+        executed = _clip(candidates, -1.0, 1.0)
+        if not self.action_penalty:  # squared distance: the order of eq. 5 when lambda = 0
+            moved = (position - goal)[None] + self.step_scale * executed
+            cost = np.add.reduce(moved * moved, axis=-1)
+        else:  # both norms of eq. 5 in one pass: [x + s a - g, lambda a], squared, summed, square-rooted
+            parts = self._buffer(executed.shape)
+            np.multiply(self.step_scale, executed, out=parts[0])
+            parts[0] += (position - goal)[None]
+            np.multiply(self.action_penalty, executed, out=parts[1])
+            norms = np.sqrt(np.add.reduce(parts * parts, axis=-1))
+            cost = norms[0] + norms[1]
+        order = cost.argsort(axis=0, kind="stable")  # (K, B), best first as torch.topk
+        if len(pick) == 1:  # one rollout: plain integer indexing, a third of the fancy-indexing cost
+            return candidates[order[pick[0], 0]]
+        cols = _columns(mean.shape[0])
+        return candidates[order[pick, cols], cols]
+
+
+    def _buffer(self, shape: tuple[int, ...]) -> np.ndarray:
+        buffers = self.__dict__.setdefault("_buffers", {})
+        if shape not in buffers:
+            buffers[shape] = np.empty((2, *shape), DT)
+        return buffers[shape]
+
+
+_COLS: dict[int, np.ndarray] = {}
+
+
+def _columns(batch: int) -> np.ndarray:
+    if batch not in _COLS:
+        _COLS[batch] = np.arange(batch)
+    return _COLS[batch]
+
+
+class CompiledPolicy:
+    """An SB3 actor (PPO, SAC, GRPO) as numpy. Call :meth:`goal_bias` once per rollout, then :meth:`act`."""
+
+    def __init__(self, first: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str], rest, squash: bool,
+                 grouped: GroupedSelection | None, algo: str):
+        self.w_pv, self.w_goal, self.w_full, self.b1, act1 = first
+        if act1 not in ("tanh", "relu"):
+            raise ValueError(f"policy: the first layer needs a tanh or ReLU activation, got {act1!r}")
+        self.act1 = np.tanh if act1 == "tanh" else _relu
+        self.rest, self.squash, self.grouped, self.algo = _MLP(rest), squash, grouped, algo
+
+    @classmethod
+    def from_sb3(cls, model, algo: str, grouped: bool | None = None) -> "CompiledPolicy":
+        """Compile a trained SB3 model. ``grouped`` (GRPO only; default True for GRPO, as the pipeline acts)."""
+        if algo in ("ppo", "grpo"):
+            policy = model.policy
+            if getattr(policy, "share_features_extractor", True) is False and policy.pi_features_extractor is None:
+                raise ValueError("policy: no actor features extractor")
+            extractor = policy.pi_features_extractor
+            layers = _mlp(policy.mlp_extractor.policy_net) + [(*_linear(policy.action_net), "none")]
+            squash = False
+        elif algo == "sac":
+            actor = model.actor
+            if getattr(actor, "use_sde", False):
+                raise ValueError("policy: SAC with gSDE cannot be compiled")
+            extractor = actor.features_extractor
+            layers = _mlp(actor.latent_pi) + [(*_linear(actor.mu), "none")]
+            squash = True
+        else:
+            raise ValueError(f"algo: unknown controller {algo!r}; allowed: ppo, sac, grpo")
+        keys = list(extractor.extractors.keys())  # the order CombinedExtractor concatenates in
+        sizes = {k: int(np.prod(model.observation_space[k].shape)) for k in keys}
+        if sizes != {"achieved_goal": 3, "desired_goal": 3, "observation": 6}:
+            raise ValueError(f"policy: expected PandaReach observations, got parts {sizes}")
+        offsets = dict(zip(keys, np.cumsum([0] + [sizes[k] for k in keys])))
+        w, b, act = layers[0]
+        o, a, g = offsets["observation"], offsets["achieved_goal"], offsets["desired_goal"]
+        w_pv = w[o:o + 6].copy()
+        w_pv[:3] += w[a:a + 3]  # the position enters as observation[:3] and as achieved_goal
+        first = (w_pv, w[g:g + 3].copy(), w, b, act)
+        selection = None
+        if algo == "grpo" and (grouped is None or grouped):
+            p = model.policy
+            selection = GroupedSelection(np.exp(p.log_std.detach().cpu().numpy().astype(DT)), p.group_size,
+                                         p.top_k, p.step_scale, p.action_penalty)
+        return cls(first, layers[1:], squash, selection, algo)
+
+    def goal_bias(self, goal: np.ndarray) -> np.ndarray:
+        """The first layer's goal term plus its bias, (B, H), constant over a rollout."""
+        return np.asarray(goal, DT) @ self.w_goal + self.b1
+
+    def mean(self, pv: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        """The deterministic action before clipping for observations ``pv`` (B, 6: position, velocity)."""
+        x = pv @ self.w_pv
+        x += bias
+        bufs = self.rest.buffers(len(pv))
+        self.act1(x, out=bufs[0][:, :-1])
+        x = self.rest.run(bufs)
+        return np.tanh(x) if self.squash else x
+
+    def predict(self, obs: dict) -> np.ndarray:
+        """SB3-style deterministic ``predict`` on (a batch of) observation dictionaries, for checks."""
+        position = np.asarray(obs["observation"], DT).reshape(-1, 6)
+        goal = np.asarray(obs["desired_goal"], DT).reshape(-1, 3)
+        if not np.array_equal(np.asarray(obs["achieved_goal"], DT).reshape(-1, 3), position[:, :3]):
+            raise ValueError("obs: a compiled policy needs achieved_goal equal to observation[:3] (PandaReach)")
+        return _clip(self.mean(position, self.goal_bias(goal)), -1.0, 1.0)
+
+
+class CompiledWorldModel:
+    """A :class:`hr.world_model.WorldModel` as numpy, normalization folded into the first layer."""
+
+    def __init__(self, model):
+        layers = _mlp(model.net)
+        mean = model.input_mean.detach().cpu().numpy().astype(np.float64)
+        std = model.input_std.detach().cpu().numpy().astype(np.float64)
+        w, b, act = layers[0]
+        w64 = w.astype(np.float64) / std[:, None]
+        b64 = b.astype(np.float64) - mean / std @ w.astype(np.float64)
+        self.mlp = _MLP([(w64, b64, act)] + layers[1:], dtype=F32)  # float32, as the torch model
+        self.inputs = model.inputs
+        self.markov = model.inputs == "position_velocity"
+        self.controller = model.controller
+
+    def predict_delta(self, state: np.ndarray, action: np.ndarray, velocity: np.ndarray | None = None) -> np.ndarray:
+        """Eq. 10 for (B, 3) arrays, as :meth:`WorldModel.predict_delta`."""
+        if self.inputs == "position_velocity" and velocity is None:
+            raise ValueError("velocity: this world model needs the end-effector velocity")
+        return self.delta(np.asarray(state, F32), None if velocity is None else np.asarray(velocity, F32),
+                          np.asarray(action, F32))
+
+    def delta(self, position: np.ndarray, velocity: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The rollout's hot path: float32 (B, 3) arrays, no checks (the velocity is ignored by the
+        paper's model)."""
+        bufs = self.mlp.buffers(len(position))
+        x = bufs[0]
+        x[:, :3] = position
+        if self.markov:
+            x[:, 3:6] = velocity
+            x[:, 6:9] = action
+        else:
+            x[:, 3:6] = action
+        return self.mlp.run(bufs)
+
+
+# --- batched rollouts ------------------------------------------------------------------------------------
+
+
+@dataclass
+class BatchRecord:
+    """B hybrid rollouts of the fast engine; :meth:`member` gives one as a :class:`HybridRecord`."""
+
+    real: np.ndarray  # (T,)
+    observed: np.ndarray  # (B, T + 1, 3)
+    simulator: np.ndarray  # (B, T + 1, 3)
+    actions: np.ndarray  # (B, T, 3)
+    goal: np.ndarray  # (B, 3)
+
+    def member(self, b: int) -> HybridRecord:
+        d = np.linalg.norm(self.observed[b, 1:] - self.goal[b], axis=1)
+        return HybridRecord(self.real.copy(), self.observed[b], self.simulator[b], self.actions[b],
+                            -(d > SUCCESS_THRESHOLD).astype(float), self.goal[b])
+
+    def summaries(self) -> list[dict]:
+        return [self.member(b).summary() for b in range(len(self.goal))]
+
+
+def reset_batch(envs: Sequence, seeds: Sequence[int]) -> list[dict]:
+    """Reset every environment with its seed (left out of the timings, as in the paper)."""
+    if len(envs) != len(seeds):
+        raise ValueError(f"seeds: need one seed per environment ({len(envs)}), got {len(seeds)}")
+    return [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)]
+
+
+def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, sync_interval: int,
+                 horizon: int, seeds: Sequence[int], starts: Sequence[dict] | None = None,
+                 record: bool = True) -> BatchRecord | None:
+    """B = len(envs) hybrid rollouts advanced together; ``starts`` are resets already made with ``seeds``.
+
+    Every environment must have been made by :func:`hr.envs.make_env` (a time limit >= ``horizon`` is not
+    needed: the robot is stepped directly)."""
+    n = check_interval("sync_interval", sync_interval)
+    t_max = check_interval("horizon", horizon)
+    starts = list(starts) if starts is not None else reset_batch(envs, seeds)
+    if len(starts) != len(envs):
+        raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
+    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
+    batch = len(envs)
+    pv = np.stack([np.asarray(o["observation"], DT) for o in starts])  # (B, 6): what the policy sees
+    goal = np.stack([np.asarray(o["desired_goal"], DT) for o in starts])
+    state = pv[:, :3].astype(np.float64)  # the observed position, accumulated in float64
+    bias = policy.goal_bias(goal)
+    grouped = policy.grouped
+    if grouped is not None:
+        draws = [grouped.draws(np.random.default_rng(int(s)), t_max) for s in seeds]
+        noise = np.stack([d[0] for d in draws], axis=2)  # (T, K, B, 3)
+        picks = np.stack([d[1] for d in draws], axis=1)  # (T, B)
+    if record:
+        observed = np.empty((batch, t_max + 1, 3))
+        simulator = np.empty((batch, t_max + 1, 3))
+        actions = np.empty((batch, t_max, 3))
+        observed[:, 0] = simulator[:, 0] = state
+        sim_pos = state.copy()
+    position, velocity = pv[:, :3], pv[:, 3:]  # views into pv
+    act, delta = policy.mean, model.delta
+    select = grouped.select if grouped is not None else None
+    for t in range(t_max):
+        mean = act(pv, bias)
+        if select is not None:
+            mean = select(mean, position, goal, noise[t], picks[t])
+        action = _clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
+        if t % n == 0:
+            for b, (robot, sim) in enumerate(handles):
+                robot.set_action(action[b])
+                sim.step()
+                pv[b] = robot.get_obs().astype(F32)  # rounded to float32, as panda-gym's observation
+            state = position.astype(np.float64)
+            if record:
+                sim_pos = state.copy()
+        else:
+            state = state + delta(position, velocity, action)
+            position[...] = state
+        if record:
+            observed[:, t + 1] = state
+            simulator[:, t + 1] = sim_pos
+            actions[:, t] = action
+    if not record:
+        return None
+    return BatchRecord(np.arange(t_max) % n == 0, observed, simulator, actions, goal.astype(np.float64))
+
+
+def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,
+                    seeds: Sequence[int], samples: int = 200, replayed: int = 4) -> dict[str, float]:
+    """Per-step cost (ms) of each component of the fast engine for a batch of B = len(envs).
+
+    ``policy_ms`` and ``world_model_ms``: one batched call, on the start observations. ``simulator_ms``:
+    B simulator steps, measured by replaying the actions of a recorded N = 1 rollout on ``replayed``
+    members from their resets (a step's cost depends on how the arm moves), scaled to B. Medians of
+    3 interleaved rounds."""
+    batch = len(envs)
+    starts = reset_batch(envs, seeds)
+    pv = np.stack([np.asarray(o["observation"], DT) for o in starts])
+    goal = np.stack([np.asarray(o["desired_goal"], DT) for o in starts])
+    bias = policy.goal_bias(goal)
+    action = _clip(policy.mean(pv, bias), -1.0, 1.0)
+    grouped = policy.grouped
+    if grouped is not None:
+        draws = [grouped.draws(np.random.default_rng(int(s)), samples) for s in seeds]
+        noise = np.stack([d[0] for d in draws], axis=2)
+        picks = np.stack([d[1] for d in draws], axis=1)
+    m = min(batch, replayed)
+    recorded = fast_rollout(envs[:m], policy, model, 1, horizon, seeds[:m]).actions  # (m, T, 3)
+    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs[:m]]
+    rounds: dict[str, list[float]] = {"policy_ms": [], "world_model_ms": [], "simulator_ms": []}
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for i in range(samples):
+            mean = policy.mean(pv, bias)
+            if grouped is not None:
+                mean = grouped.select(mean, pv[:, :3], goal, noise[i], picks[i])
+            _clip(mean, -1.0, 1.0)
+        t1 = time.perf_counter()
+        for _ in range(samples):
+            model.delta(pv[:, :3], pv[:, 3:], action)
+        t2 = time.perf_counter()
+        reset_batch(envs[:m], seeds[:m])
+        t3 = time.perf_counter()
+        for t in range(horizon):
+            for b, (robot, sim) in enumerate(handles):
+                robot.set_action(recorded[b, t])
+                sim.step()
+                robot.get_obs()
+        t4 = time.perf_counter()
+        rounds["policy_ms"].append((t1 - t0) / samples * 1e3)
+        rounds["world_model_ms"].append((t2 - t1) / samples * 1e3)
+        rounds["simulator_ms"].append((t4 - t3) / (horizon * m) * batch * 1e3)
+    return {k: float(np.median(v)) for k, v in rounds.items()}
+
+
+def implied_speedup(costs: dict, horizon: int, sync_interval: int) -> float:
+    """What the component costs imply: every step one policy call; real steps the simulator (all B),
+    imagined ones one model call. The Python around them is the rest that measured / implied shows."""
+    real = -(-horizon // sync_interval)
+    base = horizon * (costs["policy_ms"] + costs["simulator_ms"])
+    hybrid = horizon * costs["policy_ms"] + real * costs["simulator_ms"] + (horizon - real) * costs["world_model_ms"]
+    return base / hybrid

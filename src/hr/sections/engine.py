@@ -1,0 +1,309 @@
+"""Beyond the paper: the fast hybrid rollout engine against the paper-faithful one (report section 4).
+
+Three paths, each with its own pure-simulator baseline measured the same way (N = 1), in one process:
+
+- ``paper``: :func:`hr.rollout.hybrid_rollout` with SB3 ``predict`` every step (section 3's path);
+- ``compiled``: :func:`hr.engine.fast_rollout` on one rollout (numpy actor and world model);
+- ``batched``: :func:`hr.engine.fast_rollout` on B rollouts at once; speedup against B pure-simulator
+  rollouts run the same way; env-steps/s counts all B.
+
+Each path's measured speedup is set beside the speedup its component costs imply (``hr.engine`` and
+``hr.sections.hybrid`` cost models), and an accuracy check runs all three paths on the same seeds.
+
+Artifacts (under ``data/<profile>/engine/``): ``<controller>-timing`` and ``<controller>-accuracy``,
+CSVs of raw measurements, upstream the controller and its world model.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import engine, rollout, seeds
+from .. import world_model as wm
+from ..context import Context
+from ..controllers.evaluation import policy_fn
+from ..controllers.training import load_model
+from ..envs import make_env
+from ..executor import map_trials
+from ..store import Artifact, Spec, Store, cached
+from .controllers import Controllers
+from .hybrid import implied_speedup as paper_implied_speedup
+from .hybrid import measure_step_cost
+from .world_models import WorldModels
+
+VERSION = 1
+KINDS = ("timing", "accuracy")
+PATHS = ("paper", "compiled", "batched")
+TARGETS = {"compiled": 25.0, "batched": 50.0}  # speedup at N = 100, T = 500 (issue: the fast engine)
+RATIO_TARGET = 0.8
+
+
+@dataclass(frozen=True)
+class EngineJob:
+    store: Store
+    controller: str
+    kind: str
+    model: Artifact
+    world_model: Artifact
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("engine", f"{self.controller}-{self.kind}", self.params,
+                    {"controller": self.model, "world_model": self.world_model}, VERSION, self.params.get("seed"))
+
+    @property
+    def cost(self) -> float:
+        """Estimated core-seconds: simulator steps dominate (about 1.2 ms each), N = 1 of each path."""
+        p, sim = self.params, 1.2e-3
+        if self.kind == "timing":
+            steps = p["horizon"] * sum(1 / n for n in p["sync_intervals"])
+            return p["runs"] * sim * (steps * (2 + p["batch_size"]) + 3 * p["horizon"] * 5)
+        return p["episodes"] * p["horizon"] * sim * 3 * sum(max(1 / n, 0.3) for n in p["sync_intervals"])
+
+
+def _load(job: EngineJob):
+    algo = job.controller.split("_")[0]
+    sb3 = load_model(algo, job.model.file("model.zip"))
+    model = wm.load(job.world_model.file("model.pt"), controller=job.controller)
+    return algo, sb3, model
+
+
+def run_engine_job(job: EngineJob) -> Artifact:
+    if job.kind not in KINDS:
+        raise ValueError(f"kind: unknown {job.kind!r}; allowed: {', '.join(KINDS)}")
+
+    def build(folder):
+        import torch
+
+        torch.set_num_threads(1)
+        algo, sb3, model = _load(job)
+        measure = measure_timing if job.kind == "timing" else measure_accuracy
+        measure(sb3, algo, model, **job.params).to_csv(folder / f"{job.kind}.csv", index=False)
+        return {}
+
+    return job.store.build_spec(job.spec, build)
+
+
+# --- measurements ---------------------------------------------------------------------------------------
+
+
+def measure_timing(sb3, algo: str, model, sync_intervals, horizon: int, batch_size: int, runs: int, seed: int,
+                   paths=PATHS) -> pd.DataFrame:
+    """Wall time of whole rollouts (resets excluded) for every path and N, run r of every configuration
+    interleaved; after each run, every path's component costs. One warm-up rollout per path first.
+    Everything on one core: BLAS limited to one thread, as torch is."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _measure_timing(sb3, algo, model, sync_intervals, horizon, batch_size, runs, seed, paths)
+
+
+def _measure_timing(sb3, algo, model, sync_intervals, horizon, batch_size, runs, seed, paths) -> pd.DataFrame:
+    unknown = set(paths) - set(PATHS)
+    if unknown:
+        raise ValueError(f"paths: unknown {sorted(unknown)}; allowed: {', '.join(PATHS)}")
+    policy = policy_fn(sb3, algo)
+    compiled, fast_model = engine.CompiledPolicy.from_sb3(sb3, algo), engine.CompiledWorldModel(model)
+    paper_env = make_env(horizon)
+    envs = [make_env(horizon) for _ in range(batch_size if "batched" in paths else 1)]
+    intervals = sorted(sync_intervals)
+
+    def run_paper(n, s):
+        start, _ = paper_env.reset(seed=s)
+        t0 = time.perf_counter()
+        rollout.hybrid_rollout(paper_env, policy, model, n, horizon, s, record=False, start=start)
+        return time.perf_counter() - t0
+
+    def run_fast(members, n, s):
+        member_seeds = [s * len(members) + i for i in range(len(members))]
+        starts = engine.reset_batch(members, member_seeds)
+        t0 = time.perf_counter()
+        engine.fast_rollout(members, compiled, fast_model, n, horizon, member_seeds, starts=starts, record=False)
+        return time.perf_counter() - t0
+
+    timers = {"paper": run_paper, "compiled": lambda n, s: run_fast(envs[:1], n, s),
+              "batched": lambda n, s: run_fast(envs, n, s)}
+    for path in paths:  # warm-up: first calls pay for lazy initialization
+        timers[path](max(intervals), seed)
+    rows = []
+    for r in range(runs):
+        for path in paths:
+            for n in intervals:
+                rows.append({"kind": "rollout", "path": path, "sync_interval": n, "run": r,
+                             "batch": len(envs) if path == "batched" else 1,
+                             "runtime_ms": timers[path](n, seed + r) * 1e3})
+        for path in paths:
+            rows += [{"kind": "component", "path": path, "run": r, "component": k, "ms": v}
+                     for k, v in _component_costs(path, policy, model, compiled, fast_model, envs, horizon,
+                                                  seed + r).items()]
+    return pd.DataFrame(rows)
+
+
+def _component_costs(path, policy, model, compiled, fast_model, envs, horizon, seed) -> dict[str, float]:
+    if path == "paper":
+        med = measure_step_cost(policy, model, samples=300, seed=seed).groupby("component")["ms"].median()
+        return {"policy_ms": med["policy_call"], "simulator_ms": med["simulator_step"],
+                "world_model_ms": med["world_model_step"], "synthetic_observation_ms": med["synthetic_observation"]}
+    members = envs[:1] if path == "compiled" else envs
+    return engine.component_costs(members, compiled, fast_model, horizon,
+                                  [seed * len(members) + i for i in range(len(members))])
+
+
+def measure_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episodes: int, batch_size: int,
+                     seed: int) -> pd.DataFrame:
+    """Every path on the same seeds (episode i: seed + i): one row per (path, N, episode), the rollout's
+    summary and its largest observed-position difference from the paper path's rollout of the same seed."""
+    policy = policy_fn(sb3, algo)
+    compiled, fast_model = engine.CompiledPolicy.from_sb3(sb3, algo), engine.CompiledWorldModel(model)
+    env = make_env(horizon)
+    envs = [make_env(horizon) for _ in range(min(batch_size, episodes))]
+    rows = []
+    for n in sorted(sync_intervals):
+        ep_seeds = [seed + i for i in range(episodes)]
+        records = {"paper": [rollout.hybrid_rollout(env, policy, model, n, horizon, s) for s in ep_seeds],
+                   "compiled": [engine.fast_rollout(envs[:1], compiled, fast_model, n, horizon, [s]).member(0)
+                                for s in ep_seeds], "batched": []}
+        for lo in range(0, episodes, len(envs)):
+            chunk = ep_seeds[lo:lo + len(envs)]
+            batch = engine.fast_rollout(envs[:len(chunk)], compiled, fast_model, n, horizon, chunk)
+            records["batched"] += [batch.member(b) for b in range(len(chunk))]
+        for path, recs in records.items():
+            for i, rec in enumerate(recs):
+                diff = np.abs(rec.observed - records["paper"][i].observed).max()
+                rows.append({"path": path, "sync_interval": n, "episode": i, "seed": ep_seeds[i], **rec.summary(),
+                             "max_position_difference": float(diff)})
+    return pd.DataFrame(rows)
+
+
+# --- the section ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class EngineResults:
+    artifacts: dict[tuple[str, str], Artifact]
+    horizon: int
+
+    def frame(self, controller: str, kind: str) -> pd.DataFrame:
+        return pd.read_csv(self.artifacts[(controller, kind)].file(f"{kind}.csv"))
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(dict.fromkeys(c for c, _ in self.artifacts))
+
+    def frames(self, kind: str) -> dict[str, pd.DataFrame]:
+        return {c: self.frame(c, kind) for c in self.controllers}
+
+
+def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]
+                ) -> tuple[list[EngineJob], list[EngineJob]]:
+    """(accuracy jobs, timing jobs). Accuracy uses the seeds of section 3's success runs."""
+    cfg, e = ctx.cfg, ctx.cfg.engine
+    names = [c for c in cfg.run.controllers if c in models]
+
+    def job(c, kind, params):
+        return EngineJob(ctx.store, c, kind, finals[c], models[c], params)
+
+    accuracy = [job(c, "accuracy", {"sync_intervals": sorted(e.accuracy_intervals),
+                                    "horizon": cfg.hybrid.reference_horizon, "episodes": e.accuracy_episodes,
+                                    "batch_size": e.batch_size, "seed": seeds.episode_base(cfg, "hybrid")})
+                for c in names]
+    timing = [job(c, "timing", {"sync_intervals": sorted(e.sync_intervals), "horizon": e.horizon,
+                                "batch_size": e.batch_size, "runs": e.timing_runs,
+                                "seed": seeds.episode_base(cfg, "engine")}) for c in names]
+    return accuracy, timing
+
+
+def build_engine(ctx: Context, controllers: Controllers, models: WorldModels) -> EngineResults:
+    accuracy, timing = engine_jobs(ctx, controllers.finals, models.models)
+    arts = map_trials(run_engine_job, accuracy, ctx.cfg.run.workers, label="engine accuracy", cached=cached)
+    # timing: one job at a time in this process, nothing running beside it
+    arts += map_trials(run_engine_job, timing, 1, label="engine timing", cached=cached)
+    return EngineResults({(j.controller, j.kind): a for j, a in zip(accuracy + timing, arts)}, ctx.cfg.engine.horizon)
+
+
+def implied(path: str, costs: dict, horizon: int, sync_interval: int) -> float:
+    """The speedup a path's component costs imply at (T, N)."""
+    if path == "paper":
+        return paper_implied_speedup(pd.Series(costs), horizon, sync_interval)
+    return engine.implied_speedup(costs, horizon, sync_interval)
+
+
+def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
+    """``engine_costs``: per path, the median component costs over runs (ms per step, all B for the
+    simulator), and the rest: measured ms per step minus the components, at N = 1 and at the largest N.
+    ``timing``: each controller's :func:`measure_timing` frame."""
+    rows = []
+    for c, df in timing.items():
+        comp, roll = df[df.kind == "component"], df[df.kind == "rollout"]
+        for path, sub in comp.groupby("path", sort=False):
+            costs = sub.groupby("component")["ms"].median().to_dict()
+            r = roll[roll.path == path]
+            n_max = int(r.sync_interval.max())
+            row = {"controller": c, "path": path, "batch": int(r.batch.iloc[0]), **costs}
+            for n in (1, n_max):
+                step_ms = r[r.sync_interval == n].runtime_ms.mean() / horizon
+                real = -(-horizon // n) / horizon
+                parts = costs["policy_ms"] + real * costs["simulator_ms"] + (1 - real) * (
+                    costs["world_model_ms"] + costs.get("synthetic_observation_ms", 0.0))
+                row[f"measured_ms_per_step_N{n}"] = step_ms
+                row[f"rest_ms_per_step_N{n}"] = step_ms - parts
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
+    """``engine_speedup``: per (controller, path, N) runtime mean +- std, speedup against the path's own
+    N = 1, the implied speedup, measured / implied, and env-steps per second (all B rollouts)."""
+    costs = cost_table(timing, horizon)
+    rows = []
+    for c, df in timing.items():
+        roll = df[df.kind == "rollout"]
+        for path, sub in roll.groupby("path", sort=False):
+            pc = costs[(costs.controller == c) & (costs.path == path)].iloc[0].to_dict()
+            base = sub[sub.sync_interval == 1].runtime_ms.mean()
+            for n, s in sub.groupby("sync_interval"):
+                speed = base / s.runtime_ms.mean()
+                imp = implied(path, pc, horizon, int(n))
+                rows.append({"controller": c, "path": path, "batch": int(s.batch.iloc[0]), "horizon": horizon,
+                             "sync_interval": int(n), "runtime_ms_mean": s.runtime_ms.mean(),
+                             "runtime_ms_std": s.runtime_ms.std(ddof=1) if len(s) > 1 else float("nan"),
+                             "runs": int(len(s)), "speedup": speed, "implied_speedup": imp,
+                             "measured_over_implied": speed / imp,
+                             "env_steps_per_s": s.batch.iloc[0] * horizon / (s.runtime_ms.mean() / 1e3)})
+    return pd.DataFrame(rows)
+
+
+def targets_table(speedup: pd.DataFrame) -> pd.DataFrame:
+    """The issue's targets at the largest N of this run, measured: speedup and measured / implied."""
+    n_max = int(speedup.sync_interval.max())
+    sub = speedup[speedup.sync_interval == n_max]
+    rows = []
+    for _, r in sub.iterrows():
+        target = TARGETS.get(r.path)
+        rows.append({"controller": r.controller, "path": r.path, "sync_interval": n_max, "speedup": r.speedup,
+                     "speedup_target": target if target is not None else float("nan"),
+                     "speedup_met": bool(r.speedup >= target) if target is not None else None,
+                     "measured_over_implied": r.measured_over_implied, "ratio_target": RATIO_TARGET,
+                     "ratio_met": bool(r.measured_over_implied >= RATIO_TARGET)})
+    return pd.DataFrame(rows)
+
+
+def accuracy_table(res: EngineResults) -> pd.DataFrame:
+    """``engine_accuracy``: per (controller, N, path) the success and distance metrics on the same seeds,
+    and the largest observed-position difference from the paper path over all episodes and steps."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "accuracy")
+        for (n, path), s in df.groupby(["sync_interval", "path"], sort=False):
+            rows.append({"controller": c, "sync_interval": int(n), "path": path, "episodes": int(len(s)),
+                         "any_time_success": s.any_time_success.mean(),
+                         "final_state_success": s.final_state_success.mean(), "reward_mean": s.reward.mean(),
+                         "final_distance_mean": s.final_distance.mean(),
+                         "max_position_difference_m": s.max_position_difference.max()})
+    return pd.DataFrame(rows)

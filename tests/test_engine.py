@@ -1,0 +1,192 @@
+"""The fast engine (hr.engine): compiled networks equal the originals, batched rollouts equal single
+ones, and both follow the reference engine's semantics."""
+
+import copy
+import math
+
+import numpy as np
+import pytest
+import torch as th
+
+from hr import engine, rollout
+from hr import world_model as wm
+from hr.controllers.evaluation import policy_fn
+from hr.controllers.grpo import score_candidates
+from hr.controllers.training import make_model
+from hr.envs import make_env
+
+HYPER = {"ppo": {"n_steps": 64, "batch_size": 32}, "sac": {"buffer_size": 1000, "learning_starts": 10},
+         "grpo": {"n_steps": 64, "batch_size": 32, "action_penalty": 0.01}}
+
+
+@pytest.fixture(scope="module", params=["ppo", "sac", "grpo"])
+def controller(request):
+    algo = request.param
+    th.manual_seed(0)
+    model = make_model(algo, HYPER[algo], seed=0)
+    with th.no_grad():  # trained-like weights: larger than the initialization, so outputs span the action range
+        for name, p in model.policy.named_parameters():  # SB3 starts the action layer at gain 0.01
+            p.mul_(100.0 if name.startswith(("action_net", "actor.mu")) else 2.0)
+    return algo, model
+
+
+def observations(n: int, seed: int = 0) -> list[dict]:
+    """States the arm visits (random actions from resets) and random ones around the workspace."""
+    rng = np.random.default_rng(seed)
+    env = make_env(50)
+    out = []
+    for i in range(n // 20):
+        obs, _ = env.reset(seed=seed + i)
+        for _ in range(10):
+            out.append(obs)
+            obs, *_ = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+    while len(out) < n:
+        p = rng.uniform(-0.5, 0.5, 3).astype(np.float32)
+        out.append({"observation": np.concatenate([p, rng.normal(0, 0.3, 3).astype(np.float32)]),
+                    "achieved_goal": p, "desired_goal": rng.uniform(-0.3, 0.3, 3).astype(np.float32)})
+    return out
+
+
+def random_world_model(inputs: str = "position", seed: int = 0) -> wm.WorldModel:
+    th.manual_seed(seed)
+    model = wm.WorldModel((64, 64), inputs=inputs)
+    with th.no_grad():
+        model.input_mean.uniform_(-0.2, 0.2)
+        model.input_std.uniform_(0.1, 0.5)
+        for p in model.net.parameters():
+            p.mul_(0.3)
+    return model.eval()
+
+
+def float64_actions(model, algo: str, batch: dict) -> np.ndarray:
+    """SB3's deterministic actions with the same networks evaluated in float64."""
+    policy = copy.deepcopy(model.policy).double()
+    obs = {k: th.as_tensor(v, dtype=th.float64) for k, v in batch.items()}
+    with th.no_grad():  # SB3's own preprocessing would cast to float32, so its modules are called directly
+        if algo == "sac":
+            actor = policy.actor
+            actions = th.tanh(actor.mu(actor.latent_pi(actor.features_extractor(obs))))
+        else:
+            actions = policy.action_net(policy.mlp_extractor.forward_actor(policy.pi_features_extractor(obs)))
+    return np.clip(actions.numpy(), -1, 1)
+
+
+def test_compiled_policy_equals_sb3_predict(controller):
+    """The compiled actor agrees with SB3's float32 ``predict`` within 1e-6, or, where SB3's own float32
+    rounding (its distance from a float64 evaluation of the same network) is larger than that, as with
+    SAC's 256-wide layers and large pre-tanh means, within that rounding."""
+    algo, model = controller
+    compiled = engine.CompiledPolicy.from_sb3(model, algo, grouped=False)
+    obs = observations(600)
+    batch = {k: np.stack([o[k] for o in obs]) for k in obs[0]}
+    ours = compiled.predict(batch)
+    exact = float64_actions(model, algo, batch)
+    sb3_batch = model.predict(batch, deterministic=True)[0]
+    sb3_single = np.stack([model.predict(o, deterministic=True)[0] for o in obs])
+    single_ours = np.stack([compiled.predict(o)[0] for o in obs])
+    rounding = max(np.abs(sb3_batch - exact).max(), np.abs(sb3_single - exact).max())
+    error = max(np.abs(sb3_batch - ours).max(), np.abs(sb3_single - single_ours).max())
+    assert error <= max(1e-6, 1.01 * rounding), (error, rounding)
+    assert np.abs(ours - exact).max() <= max(1e-6, 1.01 * rounding)  # as close to the network as SB3 is
+    if algo != "sac":
+        assert error <= 1e-6, error
+    assert np.ptp(ours) > 0.5  # the actions really vary over these observations
+
+
+@pytest.mark.parametrize("penalty", [0.0, 0.01, 0.5])
+def test_grouped_selection_equals_eq5_topk(penalty):
+    rng = np.random.default_rng(1)
+    k, b, top_k = 16, 5, 3
+    mean = rng.uniform(-1, 1, (b, 3)).astype(np.float32)
+    position = rng.uniform(-0.3, 0.3, (b, 3)).astype(np.float32)
+    goal = rng.uniform(-0.3, 0.3, (b, 3)).astype(np.float32)
+    offsets = (0.7 * rng.standard_normal((k, b, 3))).astype(np.float32)
+    pick = rng.integers(top_k, size=b)
+    sel = engine.GroupedSelection(np.ones(3, np.float32), k, top_k, 0.05, penalty)
+    chosen = sel.select(mean, position, goal, offsets, pick)
+    candidates = th.from_numpy(mean[None] + offsets)
+    scores = score_candidates(th.from_numpy(position), th.from_numpy(goal), candidates.clamp(-1, 1), 0.05, penalty)
+    best = th.topk(scores, top_k, dim=0).indices  # as hr.controllers.grpo.select_top_k, with the same picks
+    expected = candidates[best[th.from_numpy(pick), th.arange(b)], th.arange(b)].numpy()
+    np.testing.assert_allclose(chosen, expected, atol=1e-7)
+    one = sel.select(mean[:1], position[:1], goal[:1], offsets[:, :1], pick[:1])  # the batch-1 fast path
+    np.testing.assert_allclose(one, expected[:1], atol=1e-7)
+
+
+@pytest.mark.parametrize("inputs", ["position", "position_velocity"])
+def test_compiled_world_model_equals_training_model(inputs):
+    model = random_world_model(inputs)
+    fast = engine.CompiledWorldModel(model)
+    rng = np.random.default_rng(2)
+    s, v, a = (rng.uniform(-0.5, 0.5, (400, 3)) for _ in range(3))
+    velocity = v if inputs == "position_velocity" else None
+    expected = model.predict_delta(s, a, velocity)
+    np.testing.assert_allclose(fast.predict_delta(s, a, velocity), expected, atol=1e-6)
+    for i in range(5):  # batch 1, as the single-rollout path calls it
+        np.testing.assert_allclose(fast.predict_delta(s[i:i + 1], a[i:i + 1], None if velocity is None else v[i:i + 1]),
+                                   expected[i:i + 1], atol=1e-6)
+    assert np.abs(expected).max() > 1e-3  # not a trivially zero model
+
+
+def test_fast_rollout_follows_the_reference_engine(controller):
+    algo, model = controller
+    torch_model = random_world_model()
+    compiled = engine.CompiledPolicy.from_sb3(model, algo)
+    fast_model = engine.CompiledWorldModel(torch_model)
+    envs = [make_env(40) for _ in range(3)]
+    for n in (1, 4, 40):
+        single = [engine.fast_rollout(envs[:1], compiled, fast_model, n, 40, [s]).member(0) for s in (7, 8, 9)]
+        batch = engine.fast_rollout(envs, compiled, fast_model, n, 40, [7, 8, 9])
+        for b, rec in enumerate(single):  # every member of a batch is the single rollout of its seed
+            np.testing.assert_allclose(batch.member(b).observed, rec.observed, atol=1e-3)
+            np.testing.assert_array_equal(batch.member(b).real, rec.real)
+        if algo != "grpo":  # deterministic: the reference engine's trajectory, to float rounding
+            # Actions agree to ~1e-7 (float32 rounding of SB3 against numpy); panda-gym's iterative IK turns
+            # such differences into up to ~1e-4 m over 40 steps of this deliberately steep test policy.
+            ref = rollout.hybrid_rollout(make_env(40), policy_fn(model, algo), torch_model, n, 40, seed=8)
+            np.testing.assert_allclose(single[1].actions, ref.actions, atol=1e-3)
+            np.testing.assert_allclose(single[1].observed, ref.observed, atol=1e-3)
+            np.testing.assert_allclose(single[1].simulator, ref.simulator, atol=1e-3)
+            np.testing.assert_array_equal(single[1].rewards, ref.rewards)
+        goal = make_env(40).reset(seed=8)[0]["desired_goal"]
+        np.testing.assert_allclose(single[1].goal, goal)  # the goal never changes
+
+
+@pytest.mark.parametrize("horizon, n", [(20, 1), (20, 3), (20, 20), (17, 5)])
+def test_fast_rollout_steps_the_simulator_ceil_t_over_n_times(horizon, n):
+    model = make_model("ppo", HYPER["ppo"], seed=0)
+    envs = [make_env(horizon) for _ in range(2)]
+    counts = [0, 0]
+    for i, e in enumerate(envs):
+        sim = e.unwrapped.sim
+        original = sim.step
+
+        def counting(original=original, i=i):
+            counts[i] += 1
+            original()
+
+        sim.step = counting
+    rec = engine.fast_rollout(envs, engine.CompiledPolicy.from_sb3(model, "ppo"),
+                              engine.CompiledWorldModel(random_world_model()), n, horizon, [0, 1])
+    assert counts == [math.ceil(horizon / n)] * 2 == [int(rec.real.sum())] * 2
+
+
+@pytest.mark.parametrize("kwargs, message", [({"sync_interval": 0}, "sync_interval: must be an integer >= 1"),
+                                             ({"sync_interval": 2.5}, "sync_interval: must be an integer >= 1"),
+                                             ({"horizon": 0}, "horizon: must be an integer >= 1"),
+                                             ({"seeds": [0, 1]}, "seeds: need one seed per environment")])
+def test_fast_rollout_refuses_bad_input(kwargs, message):
+    model = make_model("ppo", HYPER["ppo"], seed=0)
+    args = {"sync_interval": 2, "horizon": 10, "seeds": [0], **kwargs}
+    with pytest.raises(ValueError, match=message) as e:
+        engine.fast_rollout([make_env(10)], engine.CompiledPolicy.from_sb3(model, "ppo"),
+                            engine.CompiledWorldModel(random_world_model()), **args)
+    assert "\n" not in str(e.value)
+
+
+def test_implied_speedup_is_n_when_only_the_simulator_costs():
+    costs = {"policy_ms": 0.0, "world_model_ms": 0.0, "simulator_ms": 1.0}
+    assert engine.implied_speedup(costs, 500, 1) == 1.0
+    assert engine.implied_speedup(costs, 500, 100) == pytest.approx(100.0)
+    costs = {"policy_ms": 0.01, "world_model_ms": 0.01, "simulator_ms": 1.0}
+    assert engine.implied_speedup(costs, 500, 100) == pytest.approx(1.01 / (0.01 + 0.01 + 0.99 * 0.01))
