@@ -14,7 +14,7 @@ import pytest
 from hr import paths
 
 # Columns and rows that measure time on this machine; everything else must repeat exactly for a seed.
-TIMING = re.compile(r"wall|_ms|runtime|speedup|welch|implied|simulator_over")
+TIMING = re.compile(r"wall|_ms|runtime|speedup|welch|implied|simulator_over|per_s")
 
 
 def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900) -> subprocess.CompletedProcess:

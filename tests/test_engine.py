@@ -19,15 +19,27 @@ HYPER = {"ppo": {"n_steps": 64, "batch_size": 32}, "sac": {"buffer_size": 1000, 
          "grpo": {"n_steps": 64, "batch_size": 32, "action_penalty": 0.01}}
 
 
-@pytest.fixture(scope="module", params=["ppo", "sac", "grpo"])
-def controller(request):
-    algo = request.param
+def scaled_model(algo: str, action_scale: float, hidden_scale: float):
+    """An untrained SB3 model whose weights are scaled up so that its actions span the action range (SB3
+    starts the action layer at gain 0.01)."""
     th.manual_seed(0)
     model = make_model(algo, HYPER[algo], seed=0)
-    with th.no_grad():  # trained-like weights: larger than the initialization, so outputs span the action range
-        for name, p in model.policy.named_parameters():  # SB3 starts the action layer at gain 0.01
-            p.mul_(100.0 if name.startswith(("action_net", "actor.mu")) else 2.0)
-    return algo, model
+    with th.no_grad():
+        for name, p in model.policy.named_parameters():
+            p.mul_(action_scale if name.startswith(("action_net", "actor.mu")) else hidden_scale)
+    return model
+
+
+@pytest.fixture(scope="module", params=["ppo", "sac", "grpo"])
+def controller(request):
+    """A steep policy: large weights in every layer, so float32 rounding shows."""
+    return request.param, scaled_model(request.param, 100.0, 2.0)
+
+
+@pytest.fixture(scope="module", params=["ppo", "sac", "grpo"])
+def smooth_controller(request):
+    """A smoother policy, closer to a trained one, for whole trajectories."""
+    return request.param, scaled_model(request.param, 30.0, 1.0)
 
 
 def observations(n: int, seed: int = 0) -> list[dict]:
@@ -128,8 +140,8 @@ def test_compiled_world_model_equals_training_model(inputs):
     assert np.abs(expected).max() > 1e-3  # not a trivially zero model
 
 
-def test_fast_rollout_follows_the_reference_engine(controller):
-    algo, model = controller
+def test_fast_rollout_follows_the_reference_engine(smooth_controller):
+    algo, model = smooth_controller
     torch_model = random_world_model()
     compiled = engine.CompiledPolicy.from_sb3(model, algo)
     fast_model = engine.CompiledWorldModel(torch_model)
@@ -141,12 +153,13 @@ def test_fast_rollout_follows_the_reference_engine(controller):
             np.testing.assert_allclose(batch.member(b).observed, rec.observed, atol=1e-3)
             np.testing.assert_array_equal(batch.member(b).real, rec.real)
         if algo != "grpo":  # deterministic: the reference engine's trajectory, to float rounding
-            # Actions agree to ~1e-7 (float32 rounding of SB3 against numpy); panda-gym's iterative IK turns
-            # such differences into up to ~1e-4 m over 40 steps of this deliberately steep test policy.
+            # Actions agree to ~1e-7 (float32 rounding of SB3 against numpy); panda-gym's iterative IK can
+            # grow such differences over 40 closed-loop steps; 1 mm is 1/50 of the success radius.
             ref = rollout.hybrid_rollout(make_env(40), policy_fn(model, algo), torch_model, n, 40, seed=8)
             np.testing.assert_allclose(single[1].actions, ref.actions, atol=1e-3)
             np.testing.assert_allclose(single[1].observed, ref.observed, atol=1e-3)
             np.testing.assert_allclose(single[1].simulator, ref.simulator, atol=1e-3)
+            assert np.linalg.norm(ref.observed[-1] - ref.observed[0]) > 0.01  # the arm really moves
             np.testing.assert_array_equal(single[1].rewards, ref.rewards)
         goal = make_env(40).reset(seed=8)[0]["desired_goal"]
         np.testing.assert_allclose(single[1].goal, goal)  # the goal never changes

@@ -13,6 +13,7 @@ import pandas as pd
 from .context import Context
 from .executor import worker_count
 from .sections import controllers as controller_section
+from .sections import engine as engine_section
 from .sections import hybrid as hybrid_section
 from .sections import world_models as world_model_section
 
@@ -44,6 +45,9 @@ def plan(ctx: Context) -> pd.DataFrame:
     untimed, timed = hybrid_section.hybrid_jobs(ctx, controllers.finals, models)
     add("03_hybrid_rollout", untimed)
     add("03_hybrid_rollout", timed, parallel=False)
+    accuracy, timing = engine_section.engine_jobs(ctx, controllers.finals, models)
+    add("04_fast_engine", accuracy)
+    add("04_fast_engine", timing, parallel=False)
     return pd.DataFrame(rows)
 
 

@@ -214,3 +214,41 @@ def frame_skip_comparison(frame_skip: pd.DataFrame) -> plt.Figure:
     axes[0].legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+PATH_STYLES = {"paper": ("o", "-"), "compiled": ("s", "-"), "batched": ("^", "-")}
+
+
+def engine_speedup(speedup: pd.DataFrame) -> plt.Figure:
+    """Speedup against N per path (solid, measured; dotted, implied by the component costs), one panel
+    per controller, and the ideal N (simulator calls cut N-fold, everything else free)."""
+    names = list(dict.fromkeys(speedup["controller"]))
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.6), squeeze=False, sharey=True)
+    for ax, name in zip(axes[0], names):
+        sub = speedup[speedup.controller == name]
+        n = np.array(sorted(sub.sync_interval.unique()))
+        ax.plot(n, n, color="0.6", ls="--", lw=1, label="ideal: N")
+        for path, s in sub.groupby("path", sort=False):
+            marker, _ = PATH_STYLES.get(path, ("o", "-"))
+            label = f"{path} (B = {int(s.batch.iloc[0])})" if path == "batched" else path
+            line, = ax.plot(s.sync_interval, s.speedup, marker=marker, ms=4, label=label)
+            ax.plot(s.sync_interval, s.implied_speedup, ls=":", color=line.get_color(), lw=1.2)
+        ax.set(xscale="log", yscale="log", xlabel="sync interval N", title=name.upper())
+        ax.set_ylabel("speedup vs the path's own N = 1")
+    axes[0][0].legend(fontsize=7, title="solid: measured, dotted: implied", title_fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def engine_throughput(speedup: pd.DataFrame) -> plt.Figure:
+    """Environment steps per second against N, per path and controller."""
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    for (name, path), s in speedup.groupby(["controller", "path"], sort=False):
+        marker, _ = PATH_STYLES.get(path, ("o", "-"))
+        ax.plot(s.sync_interval, s.env_steps_per_s, marker=marker, ms=4, color=CONTROLLER_COLORS.get(name),
+                ls={"paper": ":", "compiled": "--", "batched": "-"}.get(path, "-"), label=f"{name} {path}")
+    ax.set(xscale="log", yscale="log", xlabel="sync interval N", ylabel="env-steps per second (one core)",
+           title="throughput")
+    ax.legend(fontsize=6, ncol=3)
+    fig.tight_layout()
+    return fig

@@ -127,6 +127,7 @@ def build_html(ctx: Context, notebooks: Sequence[Path], out: Path, overrides: di
     for path in notebooks:
         nb = nbformat.read(str(path), as_version=4)
         for cell in nb.cells:
+            cell["id"] = f"{path.stem[:2]}-{cell.get('id', len(merged.cells))}"  # unique across notebooks
             tags = set(cell.get("metadata", {}).get("tags", []))
             if tags & {"parameters", "injected-parameters", "remove"}:
                 continue

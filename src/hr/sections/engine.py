@@ -279,18 +279,20 @@ def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame
     return pd.DataFrame(rows)
 
 
-def targets_table(speedup: pd.DataFrame) -> pd.DataFrame:
-    """The issue's targets at the largest N of this run, measured: speedup and measured / implied."""
-    n_max = int(speedup.sync_interval.max())
-    sub = speedup[speedup.sync_interval == n_max]
+def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
+    """The issue's targets at N = ``at`` (T = 500): speedup and measured / implied; ``None`` where this
+    run did not measure N = ``at``."""
     rows = []
-    for _, r in sub.iterrows():
-        target = TARGETS.get(r.path)
-        rows.append({"controller": r.controller, "path": r.path, "sync_interval": n_max, "speedup": r.speedup,
-                     "speedup_target": target if target is not None else float("nan"),
-                     "speedup_met": bool(r.speedup >= target) if target is not None else None,
-                     "measured_over_implied": r.measured_over_implied, "ratio_target": RATIO_TARGET,
-                     "ratio_met": bool(r.measured_over_implied >= RATIO_TARGET)})
+    for (c, path), s in speedup.groupby(["controller", "path"], sort=False):
+        r = s[s.sync_interval == at]
+        target = TARGETS.get(path)
+        measured = float(r.speedup.iloc[0]) if len(r) else float("nan")
+        ratio = float(r.measured_over_implied.iloc[0]) if len(r) else float("nan")
+        rows.append({"controller": c, "path": path, "sync_interval": at, "horizon": int(s.horizon.iloc[0]),
+                     "speedup": measured, "speedup_target": target if target is not None else float("nan"),
+                     "speedup_met": bool(measured >= target) if target is not None and len(r) else None,
+                     "measured_over_implied": ratio, "measured_over_implied_target": RATIO_TARGET,
+                     "measured_over_implied_met": bool(ratio >= RATIO_TARGET) if len(r) else None})
     return pd.DataFrame(rows)
 
 
