@@ -25,6 +25,7 @@ def r2_per_axis(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
 
 
 def mse_per_axis(y_true: np.ndarray, y_pred: np.ndarray) -> np.ndarray:
+    """Mean squared error per column (axis): mean over rows of (y_true - y_pred)^2."""
     y_true, y_pred = _pair(y_true, y_pred)
     return ((y_true - y_pred) ** 2).mean(axis=0)
 

@@ -252,3 +252,101 @@ def engine_throughput(speedup: pd.DataFrame) -> plt.Figure:
     ax.legend(fontsize=6, ncol=3)
     fig.tight_layout()
     return fig
+
+
+def framework_diagram() -> plt.Figure:
+    """Figure 1: the hybrid rollout framework, drawn: the policy acts, the world model predicts the
+    intermediate states, the simulator runs every N-th step and corrects the drift."""
+    from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
+
+    fig, ax = plt.subplots(figsize=(8.0, 4.0))
+    ax.set(xlim=(0, 10), ylim=(0, 5.2))
+    ax.axis("off")
+    boxes = {"policy": (0.4, 2.0, "Policy\n(PPO / SAC / GRPO)\nobservation -> action"),
+             "model": (4.0, 3.3, "World model f\ns + f(s, a)\n(steps t mod N != 0)"),
+             "sim": (4.0, 0.5, "Physics simulator\nPyBullet PandaReach\n(steps t mod N == 0)"),
+             "state": (7.6, 2.0, "Observation\nposition, velocity,\ngoal (unchanged)")}
+    for x, y, text in boxes.values():
+        ax.add_patch(FancyBboxPatch((x, y), 2.1, 1.2, boxstyle="round,pad=0.08", fc="#eef3fb", ec="#1f4e8c"))
+        ax.text(x + 1.05, y + 0.6, text, ha="center", va="center", fontsize=8)
+
+    def arrow(a, b, text="", color="#333333", style="-|>", rad=0.0):
+        ax.add_patch(FancyArrowPatch(a, b, arrowstyle=style, mutation_scale=12, color=color,
+                                     connectionstyle=f"arc3,rad={rad}", lw=1.3))
+        if text:
+            ax.text((a[0] + b[0]) / 2, (a[1] + b[1]) / 2 + 0.18, text, ha="center", fontsize=7, color=color)
+
+    arrow((2.6, 2.9), (3.95, 3.8), "action a_t")
+    arrow((2.6, 2.3), (3.95, 1.1), "action a_t")
+    arrow((6.2, 3.8), (7.55, 2.9), "imagined s_{t+1}", color="#2ca02c")
+    arrow((6.2, 1.1), (7.55, 2.3), "real s_{t+1}", color="#d62728")
+    arrow((5.05, 1.75), (5.05, 3.25), "", color="#d62728")
+    ax.text(5.2, 2.45, "correction every N-th step:\nthe model restarts from\nthe simulator's state",
+            fontsize=7, color="#d62728", ha="left", va="center")
+    arrow((8.65, 3.25), (1.45, 3.25), "", color="#555555", rad=0.45)
+    ax.text(5.05, 4.85, "next observation -> policy", fontsize=7, color="#555555", ha="center")
+    ax.set_title("Figure 1: hybrid rollout: the policy acts, the world model predicts, the simulator corrects")
+    fig.tight_layout()
+    return fig
+
+
+def sync_timeline(record, sync_interval: int, controller: str) -> plt.Figure:
+    """Figure 2 from a real rollout: which steps are real, the observed (imagined or real) and the
+    simulator's goal distance, and the correction at each real step."""
+    t = np.arange(len(record.real) + 1)
+    observed = np.linalg.norm(record.observed - record.goal, axis=1)
+    simulator = np.linalg.norm(record.simulator - record.goal, axis=1)
+    fig, (ax, strip) = plt.subplots(2, 1, figsize=(8.5, 3.8), sharex=True, gridspec_kw={"height_ratios": [4, 0.6]})
+    ax.plot(t, observed, color="#2ca02c", lw=1.4, label="observed state (model between real steps)")
+    ax.step(t, simulator, where="post", color="#d62728", lw=1.0, ls="--", label="simulator state")
+    real_t = np.flatnonzero(record.real)
+    ax.vlines(real_t + 1, np.minimum(observed[real_t], observed[real_t + 1]),
+              np.maximum(observed[real_t], observed[real_t + 1]), color="#d62728", lw=2.2, alpha=0.5,
+              label="correction at a real step")
+    ax.axhline(0.05, color="0.5", ls=":", lw=1, label="success radius 0.05 m")
+    ax.set(ylabel="distance to goal (m)", yscale="log",
+           title=f"Figure 2: hybrid rollout with periodic synchronization, {controller.upper()}, N = {sync_interval}")
+    ax.legend(fontsize=7, loc="upper right")
+    strip.imshow(record.real[None, :].astype(float), aspect="auto", cmap="RdYlGn_r", vmin=0, vmax=1,
+                 extent=(-0.5, len(record.real) - 0.5, 0, 1))
+    strip.set(yticks=[], xlabel="step t (red: simulator step, t mod N == 0; green: world-model step)")
+    fig.tight_layout()
+    return fig
+
+
+def trajectory_paths(records: dict, controller: str) -> plt.Figure:
+    """End-effector paths (x-y) for each N against the goal: observed state solid, simulator dashed.
+    ``records``: {N: [HybridRecord, ...]}."""
+    intervals = sorted(records)
+    fig, axes = plt.subplots(1, len(intervals), figsize=(3.6 * len(intervals), 3.5), squeeze=False)
+    for ax, n in zip(axes[0], intervals):
+        for i, rec in enumerate(records[n]):
+            color = plt.cm.tab10(i % 10)
+            ax.plot(rec.observed[:, 0], rec.observed[:, 1], color=color, lw=1.2)
+            ax.plot(rec.simulator[:, 0], rec.simulator[:, 1], color=color, lw=1.0, ls="--")
+            ax.plot(*rec.observed[0, :2], "o", color=color, ms=4)
+            ax.plot(*rec.goal[:2], "*", color=color, ms=11, mec="k", mew=0.5)
+        ax.set(title=f"{controller.upper()}, N = {n}", xlabel="x (m)", ylabel="y (m)")
+        span = np.concatenate([np.concatenate([r.observed[:, :2], r.simulator[:, :2]]) for r in records[n]])
+        if np.abs(span).max() > 1.0:  # a diverged imagined path: show the workspace, say it is clipped
+            ax.set(xlim=(-0.4, 0.4), ylim=(-0.4, 0.4))
+            ax.text(0.02, 0.02, "observed path leaves the workspace (clipped)", transform=ax.transAxes, fontsize=6)
+    axes[0][0].plot([], [], "k-", label="observed state")
+    axes[0][0].plot([], [], "k--", label="simulator state")
+    axes[0][0].plot([], [], "k*", label="goal")
+    axes[0][0].legend(fontsize=6)
+    fig.tight_layout()
+    return fig
+
+
+def final_distance_distribution(success: pd.DataFrame, horizon: int) -> plt.Figure:
+    """The final-distance distribution per N and controller (observed state, log scale)."""
+    sub = success[success.horizon == horizon]
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    sns.boxplot(data=sub, x="sync_interval", y="final_distance", hue="controller", ax=ax, fliersize=2,
+                palette=CONTROLLER_COLORS)
+    ax.axhline(0.05, color="0.4", ls=":", lw=1)
+    ax.set(yscale="log", xlabel="sync interval N", ylabel="final distance to goal (m, observed state)",
+           title=f"final-distance distribution per N, T = {horizon}")
+    fig.tight_layout()
+    return fig

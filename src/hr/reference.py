@@ -10,9 +10,14 @@ import yaml
 
 from . import paths
 
+NOT_COMPARABLE = "not_comparable"  # a row's list of quantities that cannot be compared (see the entry's notes)
+META = ("configuration", "inconsistencies")  # entries that are not per-section comparisons
+
 
 @lru_cache(maxsize=1)
 def load() -> dict[str, Any]:
+    """The whole reference file: one entry per compared paper section, plus ``configuration`` (the
+    settings the paper states) and ``inconsistencies`` (with what this project did)."""
     with open(paths.PAPER_REFERENCE) as fh:
         return yaml.safe_load(fh)
 
@@ -44,7 +49,7 @@ def compare(name: str, this_run: pd.DataFrame) -> pd.DataFrame:
         for k in keys:
             match = match[match[k] == prow[k]]
         for q in paper.columns:
-            if q in keys or pd.isna(prow[q]):
+            if q in keys or q == NOT_COMPARABLE or not isinstance(prow[q], (int, float)) or pd.isna(prow[q]):
                 continue
             value = float(match[q].iloc[0]) if len(match) and q in match else float("nan")
             rows.append({**{k: prow[k] for k in keys}, "quantity": q, "paper": float(prow[q]), "this_run": value,

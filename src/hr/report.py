@@ -124,7 +124,8 @@ def build_html(ctx: Context, notebooks: Sequence[Path], out: Path, overrides: di
 
     merged = nbformat.v4.new_notebook()
     merged.cells.append(nbformat.v4.new_markdown_cell(_header_markdown(ctx, overrides, started)))
-    for path in notebooks:
+    front = [p for p in notebooks if p.stem.endswith("scorecard")]  # runs last, reads first
+    for path in front + [p for p in notebooks if p not in front]:
         nb = nbformat.read(str(path), as_version=4)
         for cell in nb.cells:
             cell["id"] = f"{path.stem[:2]}-{cell.get('id', len(merged.cells))}"  # unique across notebooks

@@ -136,6 +136,8 @@ class HybridRecord:
         return np.linalg.norm(self.observed[1:] - self.goal, axis=1)
 
     def summary(self) -> dict:
+        """Any-time success (within 0.05 m at some step), final-state success (after the last step),
+        return, length and final distance, all on the observed state; the simulator's final distance."""
         d = self.distance
         return {"any_time_success": bool((d < SUCCESS_THRESHOLD).any()),
                 "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(self.rewards.sum()),

@@ -377,3 +377,20 @@ def statistics_vs_paper(table: pd.DataFrame, reference_rows: pd.DataFrame, alpha
             rows.append({"pair": ref.pair, "test": test, "paper": paper_text, "this_run_p": p,
                          "same_conclusion_at_0.05": bool((p < alpha) == paper_sig) if np.isfinite(p) else None})
     return pd.DataFrame(rows)
+
+
+def episodes(res: HybridResults, kind: str = "success") -> pd.DataFrame:
+    """The raw per-episode rows of every controller, with a ``controller`` column."""
+    return pd.concat([res.frame(c, kind).assign(controller=c) for c in res.controllers], ignore_index=True)
+
+
+def trajectories(controllers: Controllers, models: WorldModels, controller: str, intervals, horizon: int,
+                 episodes: int, seed: int) -> dict[int, list]:
+    """Recorded rollouts of the paper-faithful engine for the trajectory analysis: {N: [HybridRecord]},
+    episode i reset with seed + i (the first episodes of the success benchmark)."""
+    algo = controller.split("_")[0]
+    policy = policy_fn(load_model(algo, controllers.finals[controller].file("model.zip")), algo)
+    model = models.model(controller)
+    env = make_env(horizon)
+    return {int(n): [rollout.hybrid_rollout(env, policy, model, int(n), horizon, seed + i) for i in range(episodes)]
+            for n in intervals}

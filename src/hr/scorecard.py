@@ -1,0 +1,190 @@
+"""The reproduction scorecard: every number of ``data/paper_reference.yaml`` against this run.
+
+Each section notebook writes its ``*_vs_paper`` table through :func:`hr.reference.compare` (long format:
+key columns, ``quantity``, ``paper``, ``this_run``). The scorecard reads those tables, picks a tolerance
+by the kind of number (:data:`RULES`, first match on the quantity's name) and gives a verdict:
+
+- ``reproduced``: |this run - paper| within the tolerance;
+- ``not reproduced``: outside it;
+- ``not comparable``, with the reason: an absolute time measured on another machine, a number the paper
+  marks inconsistent (``not_comparable`` in the reference), a quantity this profile does not measure, or
+  one that depends on a budget this profile cuts (the entry's ``depends_on`` parameters differ from the
+  paper profile's).
+
+The paper's stated settings (``configuration``) are compared with the profile of the run, exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import pandas as pd
+
+from .profiles import Profile
+from .profiles import load as load_profile
+from .reference import META, NOT_COMPARABLE
+
+REPRODUCED, NOT_REPRODUCED, NOT_COMPARABLE_VERDICT = "reproduced", "not reproduced", "not comparable"
+VERDICTS = (REPRODUCED, NOT_REPRODUCED, NOT_COMPARABLE_VERDICT)
+COLUMNS = ["section", "quantity", "paper", "this_run", "tolerance", "verdict", "note"]
+
+
+@dataclass(frozen=True)
+class Rule:
+    pattern: str
+    kind: str
+    tolerance: str  # as shown in the scorecard
+    within: Callable[[float, float], bool] | None  # None: never comparable (with ``reason``)
+    reason: str = ""
+
+
+def _abs(limit: float):
+    return lambda paper, mine: abs(mine - paper) <= limit
+
+
+def _rel(limit: float, floor: float = 0.0):
+    return lambda paper, mine: abs(mine - paper) <= max(limit * abs(paper), floor)
+
+
+def _factor(limit: float):
+    return lambda paper, mine: paper > 0 and mine > 0 and max(mine / paper, paper / mine) <= limit
+
+
+def _distance(paper: float, mine: float) -> bool:
+    """Goal distances and drift: within 50 % or 1 cm below 1 m; within a factor of 10 above it (the paper's
+    diverged distances of 1e5-1e7 m are orders of magnitude, not measurements)."""
+    if abs(paper) > 1.0:
+        return _factor(10.0)(paper, mine)
+    return _rel(0.5, 0.01)(paper, mine)
+
+
+RULES: tuple[Rule, ...] = (
+    Rule(r"(^|_)ms($|_)|runtime", "absolute time", "n/a", None,
+         "absolute time on another machine (paper: Intel i7-10750H); compare speedups instead"),
+    Rule(r"_std$", "spread", "within 50 %", _rel(0.5, 0.05)),
+    Rule(r"success", "rate", "within 0.10 absolute", _abs(0.10)),
+    Rule(r"^r2$", "R^2", "within 0.05 absolute", _abs(0.05)),
+    Rule(r"^mse$", "MSE", "within a factor of 2", _factor(2.0)),
+    Rule(r"reward", "return", "within 25 % (at least 1)", _rel(0.25, 1.0)),
+    Rule(r"length", "episode length", "within 25 % (at least 0.5 steps)", _rel(0.25, 0.5)),
+    Rule(r"first_step", "step index", "within 3 steps", _abs(3)),
+    Rule(r"distance|drift|reduction", "distance (m)", "within 50 % or 0.01 m; factor 10 above 1 m", _distance),
+    Rule(r"speedup", "speedup", "within 25 %", _rel(0.25)),
+    Rule(r"episodes|transitions|interval|^value$", "count / setting", "exact", _abs(1e-9)),
+)
+
+
+def rule_for(quantity: str) -> Rule:
+    for rule in RULES:
+        if re.search(rule.pattern, quantity):
+            return rule
+    raise ValueError(f"quantity: no scorecard rule matches {quantity!r}; add one to hr.scorecard.RULES")
+
+
+def verdict(quantity: str, paper: float, this_run: float) -> tuple[str, str, str]:
+    """(verdict, tolerance text, reason) for one number."""
+    rule = rule_for(quantity)
+    if rule.within is None:
+        return NOT_COMPARABLE_VERDICT, rule.tolerance, rule.reason
+    if this_run is None or (isinstance(this_run, float) and math.isnan(this_run)):
+        return NOT_COMPARABLE_VERDICT, rule.tolerance, "not measured by this profile"
+    ok = rule.within(float(paper), float(this_run))
+    return (REPRODUCED if ok else NOT_REPRODUCED), rule.tolerance, ""
+
+
+def _budget_note(entry: dict, cfg: Profile) -> str:
+    """Why an entry is not comparable under this profile: the budgets it depends on that differ from the
+    paper profile's, or '' when it runs the paper's."""
+    paper = load_profile("paper").as_dict()
+    mine = cfg.as_dict()
+    cut = [f"{k} = {mine[k]} (paper: {paper[k]})" for k in entry.get("depends_on", []) if mine[k] != paper[k]]
+    return f"profile {cfg.name} cuts its budget: {'; '.join(cut)}" if cut else ""
+
+
+def _label(keys: list[str], row: pd.Series) -> str:
+    return " ".join(str(row[k]) for k in keys)
+
+
+def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profile) -> pd.DataFrame:
+    """The scorecard rows for every entry of ``reference`` (the parsed YAML), from ``tables`` (the
+    comparison tables by name) and the profile ``cfg`` of the run. An entry whose table is missing is
+    an error: every number must land on the scorecard."""
+    rows = []
+    for name, entry in reference.items():
+        if name in META:
+            continue
+        table = entry.get("table")
+        if table not in tables:
+            raise KeyError(f"scorecard: entry {name!r} needs table {table!r}, which this run did not write")
+        section = f"{entry['report']}: {entry['section']}"
+        budget = _budget_note(entry, cfg)
+        paper_rows = pd.DataFrame(entry["rows"])
+        keys = list(entry["keys"])
+        if name == "statistics":
+            rows += _statistics_rows(section, tables[table])
+            continue
+        compared = tables[table]
+        for _, c in compared.iterrows():
+            prow = paper_rows
+            for k in keys:
+                prow = prow[prow[k].astype(str) == str(c[k])]
+            marked = prow[NOT_COMPARABLE].iloc[0] if NOT_COMPARABLE in prow and len(prow) else None
+            v, tol, reason = verdict(c.quantity, c.paper, c.this_run)
+            if isinstance(marked, list) and c.quantity in marked:
+                v, reason = NOT_COMPARABLE_VERDICT, "the paper's number is inconsistent: " + "; ".join(entry.get("notes", []))[:300]
+            elif budget and v != NOT_COMPARABLE_VERDICT:
+                v, reason = NOT_COMPARABLE_VERDICT, budget
+            rows.append({"section": section, "quantity": f"{name}: {_label(keys, c)} {c.quantity}".strip(),
+                         "paper": float(c.paper), "this_run": float(c.this_run), "tolerance": tol, "verdict": v,
+                         "note": reason})
+    rows += _configuration_rows(reference["configuration"], cfg)
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def _statistics_rows(section: str, table: pd.DataFrame) -> list[dict]:
+    out = []
+    for _, r in table.iterrows():
+        same = r["same_conclusion_at_0.05"]
+        if pd.isna(same):
+            v, note = NOT_COMPARABLE_VERDICT, "test not run by this profile"
+        else:
+            v, note = (REPRODUCED if bool(same) else NOT_REPRODUCED), ""
+        out.append({"section": section, "quantity": f"statistics: {r.pair} {r.test} p-value", "paper": r.paper,
+                    "this_run": r.this_run_p, "tolerance": "same conclusion at alpha = 0.05", "verdict": v,
+                    "note": note})
+    return out
+
+
+def _configuration_rows(entry: dict, cfg: Profile) -> list[dict]:
+    mine = cfg.as_dict()
+    out = []
+    for r in entry["rows"]:
+        value = mine[r["parameter"]]
+        if value == r["value"]:
+            v, note = REPRODUCED, ""
+        else:
+            v, note = NOT_COMPARABLE_VERDICT, f"profile {cfg.name} sets {value} (the paper profile sets the paper's value)"
+            if load_profile("paper").as_dict()[r["parameter"]] != r["value"]:
+                v, note = NOT_REPRODUCED, "the paper profile differs from the paper"
+        out.append({"section": f"{entry['report']}: {entry['section']}", "quantity": f"configuration: {r['parameter']}",
+                    "paper": float(r["value"]), "this_run": float(value), "tolerance": "exact", "verdict": v,
+                    "note": note})
+    return out
+
+
+def read_tables(folder: Path) -> dict[str, pd.DataFrame]:
+    return {p.stem: pd.read_csv(p) for p in sorted(folder.glob("*_vs_paper.csv"))}
+
+
+def counts(card: pd.DataFrame) -> pd.DataFrame:
+    """Rows per verdict (every verdict listed, zeros included)."""
+    c = card.verdict.value_counts()
+    return pd.DataFrame({"verdict": list(VERDICTS), "count": [int(c.get(v, 0)) for v in VERDICTS]})
+
+
+def inconsistencies(reference: dict[str, Any]) -> pd.DataFrame:
+    return pd.DataFrame(reference["inconsistencies"])

@@ -1,0 +1,90 @@
+"""The reproduction scorecard (hr.scorecard) and the generated Tables 3 and 4 (hr.framework)."""
+
+import copy
+
+import pandas as pd
+import pytest
+
+from hr import framework, profiles, reference, scorecard
+
+
+@pytest.fixture(scope="module")
+def smoke_tables(smoke_reference):
+    root, _, _ = smoke_reference
+    return scorecard.read_tables(root / "data" / "smoke" / "tables")
+
+
+def test_every_reference_entry_lands_on_the_scorecard(smoke_tables):
+    ref = reference.load()
+    card = scorecard.build(ref, smoke_tables, profiles.load("smoke"))
+    entries = {q.split(":")[0] for q in card.quantity}
+    assert entries == set(ref) - {"inconsistencies"}  # configuration rows included
+    assert list(card.columns) == scorecard.COLUMNS and set(card.verdict) <= set(scorecard.VERDICTS)
+    assert card.section.str.match(r"^\d\. ").all()  # every row names the report section that produced it
+    for name, entry in ref.items():  # every number of every row is on the card
+        if name in reference.META or name == "statistics":
+            continue
+        numbers = sum(1 for row in entry["rows"] for k, v in row.items()
+                      if k not in entry["keys"] and k != reference.NOT_COMPARABLE and isinstance(v, (int, float)))
+        assert (card.quantity.str.startswith(f"{name}:")).sum() == numbers, name
+    assert (card.quantity.str.startswith("statistics:")).sum() == 2 * len(ref["statistics"]["rows"])
+
+
+def test_a_changed_reference_number_flips_its_verdict(smoke_tables):
+    ref = copy.deepcopy(reference.load())
+    cfg = profiles.load("paper")  # no budget cut: every number is judged on its value
+    card = scorecard.build(ref, smoke_tables, cfg).set_index("quantity")
+    q = "controller_evaluation: ppo deterministic episodes"
+    assert card.loc[q, "verdict"] == "not reproduced"  # smoke runs 5 episodes, the paper 300
+    ref["controller_evaluation"]["rows"][0]["episodes"] = int(card.loc[q, "this_run"])
+    tables = dict(smoke_tables)
+    t = tables["controller_evaluation_vs_paper"].copy()
+    t.loc[(t.controller == "ppo") & (t.quantity == "episodes"), "paper"] = card.loc[q, "this_run"]
+    tables["controller_evaluation_vs_paper"] = t
+    assert scorecard.build(ref, tables, cfg).set_index("quantity").loc[q, "verdict"] == "reproduced"
+
+
+@pytest.mark.parametrize("quantity, paper, mine, expected", [
+    ("success_rate", 1.0, 0.93, "reproduced"), ("success_rate", 1.0, 0.85, "not reproduced"),
+    ("r2", 0.99, 0.95, "reproduced"), ("r2", 0.99, 0.90, "not reproduced"),
+    ("final_distance_mean", 4.92e7, 1e7, "reproduced"), ("final_distance_mean", 4.92e7, 1e5, "not reproduced"),
+    ("final_distance", 0.088, 0.03, "not reproduced"), ("speedup", 2.63, 3.0, "reproduced"),
+    ("runtime_ms_mean", 796.0, 700.0, "not comparable"), ("simulator_ms", 1.5, 1.2, "not comparable"),
+    ("reward_mean", -1.68, float("nan"), "not comparable")])
+def test_tolerances_per_kind_of_number(quantity, paper, mine, expected):
+    assert scorecard.verdict(quantity, paper, mine)[0] == expected
+
+
+def test_budget_cuts_and_paper_inconsistencies_are_not_comparable(smoke_tables):
+    card = scorecard.build(reference.load(), smoke_tables, profiles.load("smoke")).set_index("quantity")
+    assert card.loc["ppo_sweep: 0.0001 success_rate", "verdict"] == "not comparable"
+    assert "ppo.sweep_timesteps" in card.loc["ppo_sweep: 0.0001 success_rate", "note"]
+    assert card.loc["table2: ppo hybrid_rollout speedup", "verdict"] == "not comparable"
+    assert card.loc["configuration: grpo.group_size", "verdict"] == "reproduced"
+    counts = scorecard.counts(card.reset_index())
+    assert counts["count"].sum() == len(card) and list(counts.verdict) == list(scorecard.VERDICTS)
+
+
+def test_missing_table_is_an_error(smoke_tables):
+    tables = {k: v for k, v in smoke_tables.items() if k != "drift_vs_paper"}
+    with pytest.raises(KeyError, match="drift_vs_paper"):
+        scorecard.build(reference.load(), tables, profiles.load("smoke"))
+
+
+def test_tables_3_and_4_come_from_the_code(smoke_reference):
+    t3 = framework.table3()
+    assert (t3.definition.str.len() > 0).all()  # every metric's function documents what it computes
+    assert t3.computed_by.str.startswith("hr.").all()
+    framework.check_tests_covered()
+    root, _, _ = smoke_reference
+    t4 = pd.read_csv(root / "data" / "smoke" / "tables" / "table4_stages.csv")
+    assert list(t4.experiment_type[:4]) == ["One-step validation", "Drift evaluation", "Imagination-only rollout",
+                                            "Hybrid benchmark"]
+    assert (t4.artifacts > 0).all()
+
+
+def test_report_opens_on_the_scorecard(smoke_reference):
+    root, _, _ = smoke_reference
+    html = (root / "reports" / "smoke" / "report.html").read_text()
+    first_section = html.index("Reproduction scorecard")
+    assert first_section < html.index("1. Controllers") < html.index("6. The framework")
