@@ -57,8 +57,8 @@ def test_tolerances_per_kind_of_number(quantity, paper, mine, expected):
 
 def test_budget_cuts_and_paper_inconsistencies_are_not_comparable(smoke_tables):
     card = scorecard.build(reference.load(), smoke_tables, profiles.load("smoke")).set_index("quantity")
-    assert card.loc["ppo_sweep: 0.0001 success_rate", "verdict"] == "not comparable"
-    assert "ppo.sweep_timesteps" in card.loc["ppo_sweep: 0.0001 success_rate", "note"]
+    assert card.loc["datasets: ppo transitions", "verdict"] == "not comparable"
+    assert "datasets.episodes" in card.loc["datasets: ppo transitions", "note"]
     assert card.loc["table2: ppo hybrid_rollout speedup", "verdict"] == "not comparable"
     assert card.loc["configuration: grpo.group_size", "verdict"] == "reproduced"
     counts = scorecard.counts(card.reset_index())
