@@ -20,14 +20,16 @@ EXPECTED_TABLES = {"controller_training", "ppo_sweep", "ppo_sweep_vs_paper", "sa
                    "hybrid_statistics", "hybrid_statistics_vs_paper",
                    "engine_speedup", "engine_costs", "engine_targets", "engine_accuracy",
                    "table3_metrics", "table4_stages", "scorecard", "scorecard_counts", "scorecard_tolerances",
-                   "paper_inconsistencies"}
+                   "paper_inconsistencies", "fidelity", "fidelity_dominating", "fidelity_goal", "fidelity_ik",
+                   "fidelity_drift_markov"}
 EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkpoints", "grpo_penalty_probe",
                     "controller_evaluation", "world_model_loss", "fig3_one_step_ppo", "fig4_one_step_sac",
                     "fig5_one_step_grpo", "fig9_drift_ppo", "fig10_drift_sac", "fig11_drift_grpo",
                     "fig6_imagination_H5", "fig12_runtime_vs_interval", "fig13_success_vs_interval",
                     "fig14_runtime_vs_success_ppo", "fig15_runtime_vs_success_sac", "fig16_runtime_vs_success_grpo",
                     "frame_skip", "engine_speedup", "engine_throughput", "fig1_framework", "fig2_synchronization",
-                    "trajectories_ppo", "trajectories_sac", "trajectories_grpo", "final_distance_distribution"}
+                    "trajectories_ppo", "trajectories_sac", "trajectories_grpo", "final_distance_distribution",
+                    "fidelity_frontier"}
 
 
 def test_report_holds_every_table_and_figure(smoke_reference):

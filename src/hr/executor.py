@@ -58,6 +58,30 @@ def _init_worker(env: dict[str, str]) -> None:
     import torch
 
     torch.set_num_threads(1)
+    _exit_with_parent()
+
+
+def _exit_with_parent() -> None:
+    """A worker of a killed notebook kernel or driver would otherwise compute on, orphaned: on Linux ask
+    the kernel to end it with its parent; elsewhere, a thread that watches the parent."""
+    parent = os.getppid()
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # the parent died before the call
+            os._exit(1)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        import threading
+        import time
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True).start()
 
 
 _POOL: dict[str, Any] = {}

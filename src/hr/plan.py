@@ -14,6 +14,7 @@ from .context import Context
 from .executor import worker_count
 from .sections import controllers as controller_section
 from .sections import engine as engine_section
+from .sections import fidelity as fidelity_section
 from .sections import hybrid as hybrid_section
 from .sections import world_models as world_model_section
 
@@ -40,7 +41,7 @@ def plan(ctx: Context) -> pd.DataFrame:
     ds_jobs = world_model_section.dataset_jobs(ctx, controllers.finals)
     data = dict(zip([j.controller for j in ds_jobs], add("02_world_models", ds_jobs)))
     wm_jobs = world_model_section.world_model_jobs(ctx, data)
-    models, _ = world_model_section.split_models(wm_jobs, add("02_world_models", wm_jobs))
+    models, markov = world_model_section.split_models(wm_jobs, add("02_world_models", wm_jobs))
     add("02_world_models", world_model_section.validation_jobs(ctx, controllers.finals, models))
     untimed, timed = hybrid_section.hybrid_jobs(ctx, controllers.finals, models)
     add("03_hybrid_rollout", untimed)
@@ -48,6 +49,14 @@ def plan(ctx: Context) -> pd.DataFrame:
     accuracy, timing = engine_section.engine_jobs(ctx, controllers.finals, models)
     add("04_fast_engine", accuracy)
     add("04_fast_engine", timing, parallel=False)
+    e_jobs = world_model_section.ensemble_jobs(ctx, data)
+    members: dict[str, list] = {}
+    for j, a in zip(e_jobs, add("05_fidelity", e_jobs)):
+        members.setdefault(j.controller, []).append(a)
+    if markov:
+        wms = world_model_section.WorldModels(data, models, {}, markov)
+        add("05_fidelity", fidelity_section.fidelity_jobs(ctx, controllers.finals, wms,
+                                                         {c: tuple(v) for c, v in members.items()}), parallel=False)
     return pd.DataFrame(rows)
 
 

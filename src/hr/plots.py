@@ -350,3 +350,40 @@ def final_distance_distribution(success: pd.DataFrame, horizon: int) -> plt.Figu
            title=f"final-distance distribution per N, T = {horizon}")
     fig.tight_layout()
     return fig
+
+
+def fidelity_frontier(table: pd.DataFrame) -> plt.Figure:
+    """Speedup against final-state success (left) and against its error from the simulator's (right),
+    per controller: the paper's schedule (fixed N, reset, paper model) as a line, every other
+    configuration as a marker; the goal region shaded on the right."""
+    names = list(dict.fromkeys(table["controller"]))
+    fig, axes = plt.subplots(len(names), 2, figsize=(10, 3.1 * len(names)), squeeze=False)
+    styles = {("fixed", "reset", "paper"): ("o", "-", "paper: fixed N, reset"),
+              ("fixed", "teleport", "paper"): ("s", "", "fixed N, teleport"),
+              ("fixed", "reset", "markov"): ("^", "", "fixed N, reset, Markov model"),
+              ("fixed", "teleport", "markov"): ("v", "", "fixed N, teleport, Markov model"),
+              ("adaptive", "reset", "ensemble"): ("D", "", "adaptive tau, reset, ensemble"),
+              ("adaptive", "teleport", "ensemble"): ("P", "", "adaptive tau, teleport, ensemble")}
+    for row, name in enumerate(names):
+        sub = table[table.controller == name]
+        sim = sub[sub.sync_interval == 1].iloc[0]
+        for (schedule, mode, model), (marker, ls, lab) in styles.items():
+            s = sub[(sub.schedule == schedule) & (sub["mode"] == mode) & (sub.model == model)]
+            if schedule == "fixed":
+                s = pd.concat([sub[(sub.sync_interval == 1) & (sub.schedule == "fixed")], s]).sort_values("speedup")
+            if not len(s):
+                continue
+            for ax, col in zip(axes[row], ("final_state_success", "final_state_error")):
+                ax.plot(s.speedup, s[col], marker=marker, ls=ls or "none", ms=5, label=lab)
+        axes[row][0].axhline(sim.final_state_success, color="0.4", ls=":", lw=1, label="pure simulator")
+        axes[row][0].set(xscale="log", xlabel="speedup (fast engine, measured)", ylabel="final-state success",
+                         title=f"{name.upper()}: final-state success", ylim=(-0.03, 1.03))
+        axes[row][1].axvspan(3.34, max(sub.speedup.max() * 1.1, 4), ymax=0.05 / max(sub.final_state_error.max() * 1.05, 0.1),
+                             color="#2ca02c", alpha=0.12, label="goal: >= 3.34x, error <= 0.05")
+        axes[row][1].set(xscale="log", xlabel="speedup (fast engine, measured)",
+                         ylabel="|final-state success - simulator's|", title=f"{name.upper()}: fidelity",
+                         ylim=(0, max(sub.final_state_error.max() * 1.05, 0.1)))
+    axes[0][0].legend(fontsize=6)
+    axes[0][1].legend(fontsize=6)
+    fig.tight_layout()
+    return fig

@@ -223,6 +223,19 @@ class EngineConfig:
 
 
 @dataclass(frozen=True)
+class FidelityConfig:
+    sync_intervals: tuple[int, ...] = _p((1, 2, 5, 10, 20, 50, 100), "fixed N of the fidelity study (both sync "
+                                         "modes, both world models)", _each(_positive))
+    taus: tuple[float, ...] = _p((0.005, 0.01, 0.02, 0.05, 0.1, 0.2),
+                                 "adaptive sync: thresholds tau (m) on the accumulated ensemble disagreement",
+                                 _each(_non_negative))
+    max_interval: int = _p(100, "adaptive sync: N_max, a simulator step at the latest after N_max - 1 imagined ones",
+                           _positive)
+    ensemble_size: int = _p(5, "E bootstrapped world models per controller (adaptive sync)", _positive)
+    episodes: int = _p(300, "episodes per configuration (the same seeds for every configuration)", _positive)
+
+
+@dataclass(frozen=True)
 class Profile:
     name: str
     run: Run = field(default_factory=Run)
@@ -235,6 +248,7 @@ class Profile:
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     hybrid: HybridConfig = field(default_factory=HybridConfig)
     engine: EngineConfig = field(default_factory=EngineConfig)
+    fidelity: FidelityConfig = field(default_factory=FidelityConfig)
 
     def items(self) -> list[tuple[str, Any]]:
         """Every parameter as (dotted name, value), in schema order."""
@@ -319,6 +333,8 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "engine.batch_size": 16,
         "engine.timing_runs": 2,
         "engine.accuracy_episodes": 40,
+        # fidelity: 50 episodes per configuration (300 in the paper profile)
+        "fidelity.episodes": 50,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -374,6 +390,11 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "engine.timing_runs": 1,
         "engine.accuracy_intervals": (1, 10),
         "engine.accuracy_episodes": 4,
+        "fidelity.sync_intervals": (1, 5),
+        "fidelity.taus": (0.0, 0.01),
+        "fidelity.max_interval": 10,
+        "fidelity.ensemble_size": 2,
+        "fidelity.episodes": 4,
     },
 }
 
@@ -452,6 +473,12 @@ def _check_consistency(p: Profile) -> None:
                        ("engine.accuracy_intervals", p.engine.accuracy_intervals)):
         if 1 not in grid:
             raise ProfileError(f"{name}: must contain 1 (the pure-simulator baseline), got {_format(grid)}")
+    if p.fidelity.ensemble_size < 2:
+        raise ProfileError(f"fidelity.ensemble_size: must be >= 2 (disagreement needs two models), "
+                           f"got {p.fidelity.ensemble_size}")
+    if 1 not in p.fidelity.sync_intervals:
+        raise ProfileError(f"fidelity.sync_intervals: must contain 1 (the pure-simulator estimate), "
+                           f"got {_format(p.fidelity.sync_intervals)}")
     if p.grpo.top_k > p.grpo.group_size:
         raise ProfileError(f"grpo.top_k: must be <= grpo.group_size ({p.grpo.group_size}), got {p.grpo.top_k}")
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:

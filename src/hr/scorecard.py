@@ -188,3 +188,41 @@ def counts(card: pd.DataFrame) -> pd.DataFrame:
 
 def inconsistencies(reference: dict[str, Any]) -> pd.DataFrame:
     return pd.DataFrame(reference["inconsistencies"])
+
+
+# Every table and figure of the paper, and what regenerates it: (paper item, file stem, report section).
+PAPER_ITEMS: tuple[tuple[str, str, str], ...] = (
+    ("Figure 1", "fig1_framework", "6. The framework"),
+    ("Figure 2", "fig2_synchronization", "6. The framework"),
+    ("Figure 3", "fig3_one_step_ppo", "2. World models"),
+    ("Figure 4", "fig4_one_step_sac", "2. World models"),
+    ("Figure 5", "fig5_one_step_grpo", "2. World models"),
+    ("Figure 6", "fig6_imagination_H5", "2. World models"),
+    ("Figure 7", "fig7_imagination_H10", "2. World models"),
+    ("Figure 8", "fig8_imagination_H30", "2. World models"),
+    ("Figure 9", "fig9_drift_ppo", "2. World models"),
+    ("Figure 10", "fig10_drift_sac", "2. World models"),
+    ("Figure 11", "fig11_drift_grpo", "2. World models"),
+    ("Figure 12", "fig12_runtime_vs_interval", "3. Hybrid rollout"),
+    ("Figure 13", "fig13_success_vs_interval", "3. Hybrid rollout"),
+    ("Figure 14", "fig14_runtime_vs_success_ppo", "3. Hybrid rollout"),
+    ("Figure 15", "fig15_runtime_vs_success_sac", "3. Hybrid rollout"),
+    ("Figure 16", "fig16_runtime_vs_success_grpo", "3. Hybrid rollout"),
+    ("Table 1", "table1_model_configuration", "2. World models"),
+    ("Table 2", "table2", "3. Hybrid rollout"),
+    ("Table 3", "table3_metrics", "6. The framework"),
+    ("Table 4", "table4_stages", "6. The framework"),
+    ("Table 5", "table5", "3. Hybrid rollout"),
+)
+
+
+def paper_items(tables_dir: Path, figures_dir: Path) -> pd.DataFrame:
+    """Where each of the paper's tables and figures is regenerated, and whether this run wrote it (Figures 7
+    and 8 need imagination horizons 10 and 30, which the smoke profile does not run)."""
+    rows = []
+    for item, stem, section in PAPER_ITEMS:
+        path = (figures_dir if item.startswith("Figure") else tables_dir) / (
+            f"{stem}.png" if item.startswith("Figure") else f"{stem}.csv")
+        rows.append({"paper": item, "regenerated_as": path.name, "report_section": section,
+                     "written_by_this_run": path.exists()})
+    return pd.DataFrame(rows)

@@ -81,6 +81,14 @@ def split_episodes(df: pd.DataFrame, validation_fraction: float, seed: int) -> t
     return ~val, val
 
 
+def bootstrap_episodes(df: pd.DataFrame, seed: int) -> pd.DataFrame:
+    """A bootstrap resample of whole episodes (drawn with replacement, renumbered), for ensemble members."""
+    episodes = np.unique(df["episode"].to_numpy())
+    drawn = np.random.default_rng(seed).choice(episodes, size=len(episodes), replace=True)
+    groups = {e: g for e, g in df.groupby("episode")}
+    return pd.concat([groups[e].assign(episode=i) for i, e in enumerate(drawn)], ignore_index=True)
+
+
 def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, learning_rate: float,
         validation_fraction: float, seed: int, controller: str = "", inputs: str = "position"
         ) -> tuple[WorldModel, pd.DataFrame]:

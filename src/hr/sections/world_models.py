@@ -74,6 +74,8 @@ class WorldModelJob:
 
     @property
     def label(self) -> str:
+        if "bootstrap" in self.params:  # an ensemble member (section 5)
+            return f"{self.controller}-ensemble{self.params['bootstrap']}"
         return self.controller if self.params["inputs"] == "position" else f"{self.controller}-markov"
 
     @property
@@ -91,7 +93,11 @@ class WorldModelJob:
 def run_world_model_job(job: WorldModelJob) -> Artifact:
     def build(folder):
         df = pd.read_parquet(job.dataset.file("transitions.parquet"))
-        model, history = wm.fit(df, controller=job.controller, **job.params)
+        params = dict(job.params)
+        member = params.pop("bootstrap", None)
+        if member is not None:  # an ensemble member: its own bootstrap resample of whole episodes and seed
+            df = wm.bootstrap_episodes(df, seed=params["seed"] + 7919 * (member + 1))
+        model, history = wm.fit(df, controller=job.controller, **params)
         wm.save(model, folder / "model.pt")
         history.to_csv(folder / "history.csv", index=False)
         return {"train_rows": int(len(df))}
@@ -181,6 +187,14 @@ def world_model_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModel
     if w.markov_variant:
         jobs += [WorldModelJob(ctx.store, c, a, {**params, "inputs": "position_velocity"}) for c, a in data.items()]
     return jobs
+
+
+def ensemble_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModelJob]:
+    """E bootstrapped copies of the paper's world model per controller (``fidelity.ensemble_size``):
+    member i trains on its own resample of whole episodes, with seed + i."""
+    base = world_model_jobs(ctx, data)
+    return [WorldModelJob(ctx.store, j.controller, j.dataset, {**j.params, "seed": j.params["seed"] + i, "bootstrap": i})
+            for j in base if j.params["inputs"] == "position" for i in range(ctx.cfg.fidelity.ensemble_size)]
 
 
 def validation_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]) -> list[ValidationJob]:

@@ -1,0 +1,295 @@
+"""Beyond the paper: can the cheap evaluation be trusted? Fidelity of hybrid estimates, sync modes,
+the Markov world model, ensembles with adaptive synchronization, and the frontier (report section 5).
+
+For every configuration (schedule, sync mode, world model), each controller runs the same episodes
+(seeds, goals) on the batched engine (``hr.sync.sync_rollout``); the pure-simulator estimate is the
+N = 1 configuration of the same job. Fidelity is how far each hybrid estimate (any-time and final-state
+success, mean return, final distance; observed state, as the paper measures) lies from the simulator's.
+Speedups are the measured wall time of the whole evaluation against the N = 1 evaluation, in the same
+process, on the fast engine (resets excluded); the simulator-step share is reported beside them.
+
+Artifacts: ``data/<profile>/world_models/<controller>-ensemble<i>`` (E bootstrapped models) and
+``data/<profile>/fidelity/<controller>-fidelity`` (per-episode rows, per-configuration runtimes, IK
+placement records, open-loop drift of both world-model variants).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from .. import engine, seeds, sync
+from .. import world_model as wm
+from ..context import Context
+from ..controllers.training import load_model
+from ..envs import make_env
+from ..executor import map_trials
+from ..store import Artifact, Spec, Store, cached
+from .controllers import Controllers
+from .world_models import WorldModels, ensemble_jobs, run_world_model_job
+
+VERSION = 1
+PAPER_BEST_SPEEDUP = 3.34  # SAC at N = 100, T = 500 (the paper's best)
+GOAL_TOLERANCE = 0.05  # final-state success within 0.05 of the pure simulator's
+
+
+def configurations(cfg) -> list[dict]:
+    """Every configuration of the study: fixed N for both sync modes and both world models, then the
+    adaptive schedules (ensemble, N_max) for both sync modes. N = 1 appears once (every mode and model
+    is the pure simulator there)."""
+    f = cfg.fidelity
+    out = [{"schedule": "fixed", "sync_interval": 1, "tau": None, "mode": "reset", "model": "paper"}]
+    for n in sorted(f.sync_intervals):
+        if n == 1:
+            continue
+        for mode in sync.SYNC_MODES:
+            for model in ("paper", "markov"):
+                out.append({"schedule": "fixed", "sync_interval": n, "tau": None, "mode": mode, "model": model})
+    for tau in sorted(f.taus):
+        for mode in sync.SYNC_MODES:
+            out.append({"schedule": "adaptive", "sync_interval": f.max_interval, "tau": float(tau), "mode": mode,
+                        "model": "ensemble"})
+    return out
+
+
+def label(c: dict) -> str:
+    if c["schedule"] == "fixed":
+        return "simulator (N = 1)" if c["sync_interval"] == 1 else f"N = {c['sync_interval']}, {c['mode']}, {c['model']}"
+    return f"adaptive tau = {c['tau']:g}, N_max = {c['sync_interval']}, {c['mode']}"
+
+
+@dataclass(frozen=True)
+class FidelityJob:
+    store: Store
+    controller: str
+    model: Artifact
+    world_model: Artifact
+    markov: Artifact
+    ensemble: tuple[Artifact, ...]
+    params: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def spec(self) -> Spec:
+        up = {"controller": self.model, "world_model": self.world_model, "markov": self.markov}
+        up.update({f"ensemble{i}": a for i, a in enumerate(self.ensemble)})
+        return Spec("fidelity", f"{self.controller}-fidelity", self.params, up, VERSION, self.params["seed"])
+
+    @property
+    def cost(self) -> float:
+        p = self.params
+        steps = p["episodes"] * p["horizon"]
+        return sum(steps * (1.2e-3 / c["sync_interval"] + 3e-5 * (5 if c["model"] == "ensemble" else 1))
+                   for c in p["configurations"]) + p["drift_trials"] * p["drift_horizon"] * 2 * 1.3e-3
+
+
+def run_fidelity_job(job: FidelityJob) -> Artifact:
+    def build(folder):
+        import torch
+
+        torch.set_num_threads(1)
+        frames = measure(job)
+        for name, df in frames.items():
+            df.to_csv(folder / f"{name}.csv", index=False)
+        return {}
+
+    return job.store.build_spec(job.spec, build)
+
+
+def measure(job: FidelityJob) -> dict[str, pd.DataFrame]:
+    p = job.params
+    algo = job.controller.split("_")[0]
+    policy = engine.CompiledPolicy.from_sb3(load_model(algo, job.model.file("model.zip")), algo)
+    models = {"paper": [engine.CompiledWorldModel(wm.load(job.world_model.file("model.pt"), job.controller))],
+              "markov": [engine.CompiledWorldModel(wm.load(job.markov.file("model.pt"), job.controller))],
+              "ensemble": [engine.CompiledWorldModel(wm.load(a.file("model.pt"), job.controller)) for a in job.ensemble]}
+    episodes, horizon = p["episodes"], p["horizon"]
+    envs = [make_env(horizon) for _ in range(min(p["batch_size"], episodes))]
+    ep_seeds = [p["seed"] + i for i in range(episodes)]
+    rows, runs, placements = [], [], []
+    for k, c in enumerate(p["configurations"]):
+        elapsed = 0.0
+        for lo in range(0, episodes, len(envs)):
+            chunk = ep_seeds[lo:lo + len(envs)]
+            members = envs[:len(chunk)]
+            starts = engine.reset_batch(members, chunk)
+            t0 = time.perf_counter()
+            rec = sync.sync_rollout(members, policy, models[c["model"]], horizon, chunk, c["sync_interval"],
+                                    c["tau"], c["mode"], starts=starts)
+            elapsed += time.perf_counter() - t0
+            for b, s in enumerate(chunk):
+                summary = rec.member(b).summary()
+                rows.append({"configuration": k, "episode": lo + b, "seed": s, **summary})
+            placements += [{"configuration": k, "error_m": e, "ms": ms}
+                           for e, ms in zip(rec.placement_error, rec.placement_ms)]
+        runs.append({"configuration": k, **c, "label": label(c), "runtime_ms": elapsed * 1e3})
+    ik = _ik_comparison(envs[0], ep_seeds[0])
+    drift = []
+    for variant in ("paper", "markov"):
+        d = _drift(policy, models[variant][0], p)
+        drift += [{"model": variant, "step": t + 1, "drift_mean": float(d[:, t].mean()), "drift_std": float(d[:, t].std())}
+                  for t in range(d.shape[1])]
+    return {"episodes": pd.DataFrame(rows), "configurations": pd.DataFrame(runs),
+            "placements": pd.DataFrame(placements, columns=["configuration", "error_m", "ms"]), "ik": ik,
+            "drift": pd.DataFrame(drift)}
+
+
+def _drift(policy, model, p) -> np.ndarray:
+    trials = p["drift_trials"]
+    envs = [make_env(p["drift_horizon"]) for _ in range(min(16, trials))]
+    out = []
+    for lo in range(0, trials, len(envs)):
+        chunk = [p["drift_seed"] + i for i in range(lo, min(lo + len(envs), trials))]
+        out.append(sync.open_loop_drift(envs[:len(chunk)], policy, model, p["drift_horizon"], chunk))
+    return np.concatenate(out)
+
+
+def _ik_comparison(env, seed: int) -> pd.DataFrame:
+    """panda-gym's IK call (PyBullet defaults) against the tuned one, on targets around the workspace."""
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    robot, sim = env.unwrapped.robot, env.unwrapped.sim
+    start = robot.get_ee_position()
+    targets = start + rng.uniform(-0.15, 0.15, (100, 3))
+    rows = []
+    for name, iterations, threshold in (("pybullet defaults (panda-gym)", 20, 1e-4),
+                                        (f"{sync.IK_ITERATIONS} iterations, threshold {sync.IK_THRESHOLD:g}",
+                                         sync.IK_ITERATIONS, sync.IK_THRESHOLD)):
+        errors, ms = [], []
+        for target in targets:
+            env.reset(seed=seed)
+            t0 = time.perf_counter()
+            errors.append(sync.place(robot, sim, target, iterations, threshold))
+            ms.append((time.perf_counter() - t0) * 1e3)
+        rows.append({"ik": name, "targets": len(targets), "error_mm_mean": 1e3 * np.mean(errors),
+                     "error_mm_p95": 1e3 * np.percentile(errors, 95), "error_mm_max": 1e3 * np.max(errors),
+                     "ms_mean": float(np.mean(ms))})
+    return pd.DataFrame(rows)
+
+
+# --- the section ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class FidelityResults:
+    artifacts: dict[str, Artifact]
+
+    def frame(self, controller: str, name: str) -> pd.DataFrame:
+        return pd.read_csv(self.artifacts[controller].file(f"{name}.csv"))
+
+    def frames(self, name: str) -> pd.DataFrame:
+        return pd.concat([self.frame(c, name).assign(controller=c) for c in self.artifacts], ignore_index=True)
+
+
+def fidelity_jobs(ctx: Context, finals: dict[str, Artifact], models: WorldModels,
+                  ensembles: dict[str, tuple[Artifact, ...]]) -> list[FidelityJob]:
+    cfg = ctx.cfg
+    params = {"configurations": configurations(cfg), "episodes": cfg.fidelity.episodes,
+              "horizon": cfg.hybrid.reference_horizon, "batch_size": cfg.engine.batch_size,
+              "seed": seeds.episode_base(cfg, "hybrid"), "drift_trials": cfg.validation.drift_trials,
+              "drift_horizon": cfg.validation.drift_horizon, "drift_seed": seeds.episode_base(cfg, "drift")}
+    return [FidelityJob(ctx.store, c, finals[c], models.models[c], models.markov[c], ensembles[c], params)
+            for c in cfg.run.controllers if c in models.models and c in models.markov]
+
+
+def build_ensembles(ctx: Context, models: WorldModels) -> dict[str, tuple[Artifact, ...]]:
+    jobs = ensemble_jobs(ctx, models.datasets)
+    arts = map_trials(run_world_model_job, jobs, ctx.cfg.run.workers, label="train ensembles", cached=cached)
+    out: dict[str, list[Artifact]] = {}
+    for j, a in zip(jobs, arts):
+        out.setdefault(j.controller, []).append(a)
+    return {c: tuple(v) for c, v in out.items()}
+
+
+def build_fidelity(ctx: Context, controllers: Controllers, models: WorldModels) -> FidelityResults:
+    if not models.markov:
+        raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
+    ensembles = build_ensembles(ctx, models)
+    jobs = fidelity_jobs(ctx, controllers.finals, models, ensembles)
+    arts = map_trials(run_fidelity_job, jobs, 1, label="fidelity", cached=cached)  # timed: one at a time
+    return FidelityResults({j.controller: a for j, a in zip(jobs, arts)})
+
+
+def fidelity_table(res: FidelityResults) -> pd.DataFrame:
+    """``fidelity``: per (controller, configuration) the hybrid estimates, their distance from the pure
+    simulator's on the same episodes, the simulator-step share and the measured speedup."""
+    rows = []
+    for c in res.artifacts:
+        eps, confs = res.frame(c, "episodes"), res.frame(c, "configurations")
+        sim = eps[eps.configuration == 0].set_index("episode")
+        base_ms = float(confs.loc[confs.configuration == 0, "runtime_ms"].iloc[0])
+        for _, conf in confs.iterrows():
+            e = eps[eps.configuration == conf.configuration].set_index("episode")
+            d_err = (e.final_distance - sim.final_distance.reindex(e.index)).abs()
+            rows.append({"controller": c, "configuration": conf.label, "schedule": conf.schedule,
+                         "sync_interval": int(conf.sync_interval), "tau": conf.tau, "mode": conf["mode"],
+                         "model": conf.model, "episodes": int(len(e)),
+                         "simulator_step_share": e.simulator_steps.sum() / (len(e) * e.length.iloc[0]),
+                         "speedup": base_ms / conf.runtime_ms,
+                         "any_time_success": e.any_time_success.mean(), "final_state_success": e.final_state_success.mean(),
+                         "reward_mean": e.reward.mean(), "final_distance_median": e.final_distance.median(),
+                         "any_time_error": abs(e.any_time_success.mean() - sim.any_time_success.mean()),
+                         "final_state_error": abs(e.final_state_success.mean() - sim.final_state_success.mean()),
+                         "reward_error": abs(e.reward.mean() - sim.reward.mean()),
+                         "final_distance_error_median": d_err.median(),
+                         "final_state_agreement": float((e.final_state_success == sim.final_state_success.reindex(e.index)).mean())})
+    return pd.DataFrame(rows)
+
+
+def frontier(table: pd.DataFrame) -> pd.DataFrame:
+    """Per controller, the configurations that dominate some configuration of the paper's schedule (fixed N,
+    reset, the paper's model, N > 1): at least its speedup and at most its final-state error, one strictly."""
+    rows = []
+    for c, sub in table.groupby("controller", sort=False):
+        paper = sub[(sub.schedule == "fixed") & (sub["mode"] == "reset") & (sub.model == "paper") & (sub.sync_interval > 1)]
+        others = sub[~sub.index.isin(paper.index) & (sub.sync_interval > 1) | (sub.schedule == "adaptive")]
+        for _, o in others.drop_duplicates("configuration").iterrows():
+            beaten = [p.configuration for _, p in paper.iterrows()
+                      if o.speedup >= p.speedup and o.final_state_error <= p.final_state_error
+                      and (o.speedup > p.speedup or o.final_state_error < p.final_state_error)]
+            if beaten:
+                rows.append({"controller": c, "configuration": o.configuration, "speedup": o.speedup,
+                             "final_state_error": o.final_state_error, "dominates": "; ".join(beaten)})
+    return pd.DataFrame(rows, columns=["controller", "configuration", "speedup", "final_state_error", "dominates"])
+
+
+def goal_table(table: pd.DataFrame) -> pd.DataFrame:
+    """The goal: speedup >= the paper's best (3.34x) with final-state success within 0.05 of the simulator's.
+    Per controller the fastest configuration that meets it, or, if none does, the closest (smallest error
+    among those fast enough)."""
+    rows = []
+    for c, sub in table.groupby("controller", sort=False):
+        fast = sub[sub.speedup >= PAPER_BEST_SPEEDUP]
+        ok = fast[fast.final_state_error <= GOAL_TOLERANCE]
+        pick = ok.sort_values("speedup", ascending=False).head(1) if len(ok) else fast.sort_values("final_state_error").head(1)
+        for _, r in pick.iterrows():
+            rows.append({"controller": c, "configuration": r.configuration, "speedup": r.speedup,
+                         "final_state_success": r.final_state_success, "final_state_error": r.final_state_error,
+                         "goal_met": bool(len(ok)), "configurations_meeting_goal": int(len(ok))})
+    return pd.DataFrame(rows)
+
+
+def ik_table(res: FidelityResults) -> pd.DataFrame:
+    """IK placement error and cost: the two IK settings on random targets, and the teleports the study made."""
+    rows = [r for _, r in res.frames("ik").iterrows()]
+    out = pd.DataFrame(rows)
+    pl = res.frames("placements")
+    if len(pl):
+        for c, s in pl.groupby("controller", sort=False):
+            out = pd.concat([out, pd.DataFrame([{"ik": "teleports of this study", "controller": c, "targets": len(s),
+                                                 "error_mm_mean": 1e3 * s.error_m.mean(),
+                                                 "error_mm_p95": 1e3 * s.error_m.quantile(0.95),
+                                                 "error_mm_max": 1e3 * s.error_m.max(), "ms_mean": s.ms.mean()}])],
+                            ignore_index=True)
+    return out
+
+
+def drift_table(res: FidelityResults) -> pd.DataFrame:
+    """Open-loop drift of the paper's and the Markov world model at a few steps."""
+    d = res.frames("drift")
+    steps = sorted({1, 5, 10, int(d.step.max())} & set(d.step))
+    return d[d.step.isin(steps)].pivot_table(index=["controller", "step"], columns="model",
+                                             values="drift_mean").reset_index()

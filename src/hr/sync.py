@@ -1,0 +1,189 @@
+"""Drift-aware synchronization: when to take a simulator step, and what the simulator starts it from.
+
+:func:`sync_rollout` generalizes :func:`hr.engine.fast_rollout` (same compiled networks, same batched
+loop, same semantics) in three ways:
+
+- **schedule**: a member takes a simulator step when it has done ``max_interval - 1`` imagined steps
+  since its last one (fixed N = ``max_interval``, the paper's schedule) or, with ``tau``, as soon as the
+  ensemble disagreement accumulated since its last simulator step would exceed ``tau`` (adaptive). The
+  disagreement of a step is the norm of the per-axis standard deviation of the E members' predicted
+  deltas (m). ``tau = 0`` syncs every step (N = 1); ``tau = inf`` is fixed N = ``max_interval``.
+- **sync mode**: ``reset`` (the paper: at a real step the observation jumps back to the simulator's own
+  state, which waited where the last real step left it) or ``teleport`` (before the real step the
+  simulated arm is placed at the imagined end-effector position by inverse kinematics, joint velocities
+  zero, so the real step corrects the model from where the rollout actually is).
+- **models**: an ensemble of E world models, whose mean delta is the prediction; the Markov variant
+  (position + velocity inputs) gets the imagined velocity as the finite difference delta / dt, which the
+  controller then also sees (with the paper's model the velocity stays the last real one).
+
+Placement by IK uses PyBullet's ``calculateInverseKinematics`` with ``IK_ITERATIONS`` and
+``IK_THRESHOLD`` (panda-gym's own call uses PyBullet's defaults, 20 iterations and 1e-4, which land
+centimetres off); its error and cost are recorded.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .engine import F32, BatchRecord, CompiledPolicy, CompiledWorldModel, _clip, reset_batch
+from .rollout import check_interval
+
+SYNC_MODES = ("reset", "teleport")
+IK_ITERATIONS, IK_THRESHOLD = 100, 1e-6
+EE_ORIENTATION = np.array([1.0, 0.0, 0.0, 0.0])  # panda-gym's end-effector control keeps this orientation
+
+
+@dataclass
+class SyncRecord(BatchRecord):
+    """A :class:`BatchRecord` whose real steps differ per member, with the disagreement and IK records."""
+
+    real_mask: np.ndarray = None  # (B, T) bool
+    disagreement: np.ndarray = None  # (B, T): the ensemble's disagreement at each step
+    placement_error: list = None  # metres, one per teleport
+    placement_ms: list = None
+
+    def member(self, b: int):
+        rec = super().member(b)
+        rec.real = self.real_mask[b].copy()
+        return rec
+
+
+def check_tau(tau) -> float | None:
+    if tau is None:
+        return None
+    if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not tau >= 0:
+        raise ValueError(f"tau: must be a number >= 0 (metres of accumulated disagreement) or None, got {tau!r}")
+    return float(tau)
+
+
+def place(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS, threshold: float = IK_THRESHOLD
+          ) -> float:
+    """Move the arm so that its end effector is at ``position`` (IK, joints reset, velocities zero);
+    returns the placement error in metres."""
+    angles = sim.physics_client.calculateInverseKinematics(
+        bodyUniqueId=sim._bodies_idx[robot.body_name], endEffectorLinkIndex=robot.ee_link,
+        targetPosition=np.asarray(position, dtype=float), targetOrientation=EE_ORIENTATION,
+        maxNumIterations=iterations, residualThreshold=threshold)
+    robot.set_joint_angles(np.asarray(angles))
+    return float(np.linalg.norm(robot.get_ee_position() - np.asarray(position)))
+
+
+def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], horizon: int,
+                 seeds: Sequence[int], max_interval: int, tau: float | None = None, mode: str = "reset",
+                 starts: Sequence[dict] | None = None) -> SyncRecord:
+    """B = len(envs) hybrid rollouts with a fixed or adaptive schedule and a sync mode (module docstring)."""
+    n_max = check_interval("max_interval", max_interval)
+    t_max = check_interval("horizon", horizon)
+    tau = check_tau(tau)
+    if mode not in SYNC_MODES:
+        raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
+    if not models:
+        raise ValueError("models: need at least one world model")
+    if len({m.inputs for m in models}) != 1:
+        raise ValueError("models: every ensemble member needs the same inputs")
+    starts = list(starts) if starts is not None else reset_batch(envs, seeds)
+    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
+    dt = envs[0].unwrapped.sim.dt
+    batch = len(envs)
+    pv = np.stack([np.asarray(o["observation"], F32) for o in starts])
+    goal = np.stack([np.asarray(o["desired_goal"], F32) for o in starts])
+    state = pv[:, :3].astype(np.float64)
+    bias = policy.goal_bias(goal)
+    grouped = policy.grouped
+    if grouped is not None:
+        draws = [grouped.draws(np.random.default_rng(int(s)), t_max) for s in seeds]
+        noise = np.stack([d[0] for d in draws], axis=2)
+        picks = np.stack([d[1] for d in draws], axis=1)
+    markov = models[0].markov
+    observed = np.empty((batch, t_max + 1, 3))
+    simulator = np.empty((batch, t_max + 1, 3))
+    actions = np.empty((batch, t_max, 3))
+    real_mask = np.zeros((batch, t_max), dtype=bool)
+    disagreement = np.zeros((batch, t_max))
+    observed[:, 0] = simulator[:, 0] = state
+    sim_pos = state.copy()
+    since = np.zeros(batch, dtype=int)  # imagined steps since the last simulator step
+    accumulated = np.zeros(batch)
+    errors, costs = [], []
+    position, velocity = pv[:, :3], pv[:, 3:]
+    for t in range(t_max):
+        mean = policy.mean(pv, bias)
+        if grouped is not None:
+            mean = grouped.select(mean, position, goal, noise[t], picks[t])
+        action = _clip(mean, -1.0, 1.0).astype(F32)
+        if len(models) == 1:
+            delta = models[0].delta(position, velocity, action)
+            spread = np.zeros(batch)
+        else:
+            preds = np.stack([m.delta(position, velocity, action) for m in models])  # (E, B, 3)
+            delta = preds.mean(axis=0)
+            spread = np.linalg.norm(preds.std(axis=0), axis=1)
+        real = (since >= n_max - 1) if t else np.ones(batch, dtype=bool)
+        if tau is not None:
+            real |= accumulated + spread > tau
+        for b in np.flatnonzero(real):
+            robot, sim = handles[b]
+            if mode == "teleport" and since[b] > 0:  # only after imagined steps: otherwise it is already there
+                t0 = time.perf_counter()
+                errors.append(place(robot, sim, state[b]))
+                costs.append((time.perf_counter() - t0) * 1e3)
+            robot.set_action(action[b])
+            sim.step()
+            pv[b] = robot.get_obs().astype(F32)
+            state[b] = pv[b, :3]
+            sim_pos[b] = state[b]
+        imagined = ~real
+        if imagined.any():
+            state[imagined] = state[imagined] + delta[imagined]
+            position[imagined] = state[imagined]
+            if markov:
+                velocity[imagined] = delta[imagined] / dt
+        since = np.where(real, 0, since + 1)
+        accumulated = np.where(real, 0.0, accumulated + spread)
+        real_mask[:, t] = real
+        disagreement[:, t] = spread
+        observed[:, t + 1] = state
+        simulator[:, t + 1] = sim_pos
+        actions[:, t] = action
+    return SyncRecord(real_mask.any(axis=0), observed, simulator, actions, goal.astype(np.float64),
+                      real_mask=real_mask, disagreement=disagreement, placement_error=errors, placement_ms=costs)
+
+
+def open_loop_drift(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,
+                    seeds: Sequence[int]) -> np.ndarray:
+    """Drift ||s_simulator(t) - s_imagined(t)||, (B, horizon): the policy acts on the imagined state and
+    every action goes to both the simulator and the model from the same reset (as
+    :func:`hr.rollout.drift`, batched, and for either world-model variant: the Markov one is fed the
+    finite-difference velocity of its own imagined path)."""
+    t_max = check_interval("horizon", horizon)
+    starts = reset_batch(envs, seeds)
+    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
+    dt = envs[0].unwrapped.sim.dt
+    pv = np.stack([np.asarray(o["observation"], F32) for o in starts])
+    goal = np.stack([np.asarray(o["desired_goal"], F32) for o in starts])
+    state = pv[:, :3].astype(np.float64)
+    bias = policy.goal_bias(goal)
+    grouped = policy.grouped
+    if grouped is not None:
+        draws = [grouped.draws(np.random.default_rng(int(s)), t_max) for s in seeds]
+        noise, picks = np.stack([d[0] for d in draws], axis=2), np.stack([d[1] for d in draws], axis=1)
+    out = np.empty((len(envs), t_max))
+    for t in range(t_max):
+        mean = policy.mean(pv, bias)
+        if grouped is not None:
+            mean = grouped.select(mean, pv[:, :3], goal, noise[t], picks[t])
+        action = _clip(mean, -1.0, 1.0).astype(F32)
+        delta = model.delta(pv[:, :3], pv[:, 3:], action)
+        state = state + delta
+        pv[:, :3] = state
+        if model.markov:
+            pv[:, 3:] = delta / dt
+        for b, (robot, sim) in enumerate(handles):
+            robot.set_action(action[b])
+            sim.step()
+            out[b, t] = np.linalg.norm(robot.get_ee_position() - state[b])
+    return out

@@ -1,0 +1,112 @@
+"""Drift-aware synchronization (hr.sync): schedules, sync modes, ensembles."""
+
+import numpy as np
+import pytest
+
+from hr import engine, sync
+from hr.envs import make_env
+
+from test_engine import random_world_model, scaled_model
+
+
+@pytest.fixture(scope="module")
+def parts():
+    model = scaled_model("ppo", 30.0, 1.0)
+    policy = engine.CompiledPolicy.from_sb3(model, "ppo")
+    ensemble = [engine.CompiledWorldModel(random_world_model(seed=s)) for s in range(3)]
+    return policy, ensemble
+
+
+def envs(n, horizon=30):
+    return [make_env(horizon) for _ in range(n)]
+
+
+@pytest.mark.parametrize("n", [1, 3, 30])
+def test_fixed_schedule_is_the_fast_engine(parts, n):
+    policy, ensemble = parts
+    e = envs(2)
+    ours = sync.sync_rollout(e, policy, ensemble[:1], 30, [4, 5], max_interval=n)
+    ref = engine.fast_rollout(e, policy, ensemble[0], n, 30, [4, 5])
+    np.testing.assert_array_equal(ours.observed, ref.observed)
+    np.testing.assert_array_equal(ours.real_mask, np.broadcast_to(ref.real, (2, 30)))
+
+
+def test_tau_zero_is_n1_and_tau_infinite_is_fixed_n_max(parts):
+    policy, ensemble = parts
+    e = envs(2)
+    zero = sync.sync_rollout(e, policy, ensemble, 30, [1, 2], max_interval=10, tau=0.0)
+    n1 = sync.sync_rollout(e, policy, ensemble, 30, [1, 2], max_interval=1)
+    assert zero.real_mask.all()
+    np.testing.assert_array_equal(zero.observed, n1.observed)
+    inf = sync.sync_rollout(e, policy, ensemble, 30, [1, 2], max_interval=10, tau=float("inf"))
+    fixed = sync.sync_rollout(e, policy, ensemble, 30, [1, 2], max_interval=10)
+    np.testing.assert_array_equal(inf.observed, fixed.observed)
+    np.testing.assert_array_equal(inf.real_mask[0], np.arange(30) % 10 == 0)
+
+
+def test_adaptive_sync_steps_the_simulator_when_disagreement_accumulates(parts):
+    policy, ensemble = parts
+    rec = sync.sync_rollout(envs(2), policy, ensemble, 30, [1, 2], max_interval=30, tau=0.1)
+    assert 1 < rec.real_mask.sum(axis=1).min() and rec.real_mask.sum(axis=1).max() < 30
+    for b in range(2):  # between two real steps, the accumulated disagreement stayed within tau
+        acc = 0.0
+        for t in range(1, 30):
+            if rec.real_mask[b, t]:
+                assert acc + rec.disagreement[b, t] > 0.1
+                acc = 0.0
+            else:
+                acc += rec.disagreement[b, t]
+                assert acc <= 0.1
+
+
+def test_identical_members_disagree_by_zero(parts):
+    policy, ensemble = parts
+    rec = sync.sync_rollout(envs(2), policy, [ensemble[0]] * 4, 30, [1, 2], max_interval=30, tau=0.0)
+    assert np.all(rec.disagreement == 0)
+    assert rec.real_mask[:, 1:].sum() == 0  # nothing accumulates, so only N_max would sync
+
+
+def gentle_world_model():
+    """Small predicted moves, so every imagined position stays within the arm's reach."""
+    import torch
+
+    model = random_world_model(seed=9)
+    with torch.no_grad():
+        model.net[-1].weight.mul_(0.05)
+        model.net[-1].bias.mul_(0.05)
+    return engine.CompiledWorldModel(model)
+
+
+def test_teleport_places_the_end_effector_within_the_ik_tolerance(parts):
+    policy, _ = parts
+    rec = sync.sync_rollout(envs(2), policy, [gentle_world_model()], 30, [1, 2], max_interval=5, mode="teleport")
+    assert len(rec.placement_error) == 2 * 5  # a teleport at every real step after an imagined one
+    assert max(rec.placement_error) < 2e-3  # tuned IK lands within 2 mm (section 5 reports the measured errors)
+    env = make_env(10)
+    env.reset(seed=0)
+    robot, sim = env.unwrapped.robot, env.unwrapped.sim
+    target = robot.get_ee_position() + np.array([0.05, -0.04, 0.03])
+    tuned = sync.place(robot, sim, target)
+    env.reset(seed=0)
+    default = sync.place(robot, sim, target, iterations=20, threshold=1e-4)
+    assert tuned < 1e-3 and tuned <= default
+
+
+def test_markov_model_gets_the_finite_difference_velocity(parts):
+    policy, _ = parts
+    markov = engine.CompiledWorldModel(random_world_model("position_velocity"))
+    e = envs(1)
+    rec = sync.sync_rollout(e, policy, [markov], 30, [3], max_interval=30)
+    dt = e[0].unwrapped.sim.dt
+    assert dt == pytest.approx(0.04)
+    assert np.abs(np.diff(rec.observed[0, 1:], axis=0)).max() > 0  # it moves on imagined steps
+
+
+@pytest.mark.parametrize("kwargs, message", [({"tau": -1.0}, "tau: must be a number >= 0"),
+                                             ({"mode": "jump"}, "mode: unknown sync mode 'jump'"),
+                                             ({"max_interval": 0}, "max_interval: must be an integer >= 1")])
+def test_bad_sync_input_is_refused(parts, kwargs, message):
+    policy, ensemble = parts
+    args = {"max_interval": 5, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        sync.sync_rollout(envs(1), policy, ensemble, 10, [0], **args)
