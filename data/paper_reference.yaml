@@ -83,9 +83,11 @@ drift:
   rows:
     # PPO: plateau 0.006-0.009 m over steps 6-30, never above 0.05 or 0.10; SAC: plateau 0.005-0.008 m;
     # GRPO: crosses 0.05 m near step 12 and 0.10 m near step 22, 0.1558 m at step 30 (std 0.2035).
-    - {controller: ppo, drift_at_last_step: 0.009}
-    - {controller: sac, drift_at_last_step: 0.008}
-    - {controller: grpo, first_step_above_0.05m: 12, first_step_above_0.10m: 22, drift_at_last_step: 0.1558}
+    # Early values: PPO "initial drift ~0.003 m (steps 1-3)", SAC "initial drift ~0.0025 m"; GRPO 0.0073 m at
+    # step 1, 0.0259 m at step 3, std 0.0035 m at step 1 and 0.2035 m at step 30.
+    - {controller: ppo, drift_at_step_1: 0.003, drift_at_last_step: 0.009}
+    - {controller: sac, drift_at_step_1: 0.0025, drift_at_last_step: 0.008}
+    - {controller: grpo, first_step_above_0.05m: 12, first_step_above_0.10m: 22, drift_at_step_1: 0.0073, drift_at_step_3: 0.0259, drift_at_last_step: 0.1558, drift_std_at_step_1: 0.0035, drift_std_at_last_step: 0.2035}
   notes:
     - "For PPO and SAC the paper gives the plateau as a range (0.006-0.009 m, 0.005-0.008 m); its upper end is used as the step-30 value. Neither crosses 0.05 m or 0.10 m in the paper."
 

@@ -14,7 +14,10 @@ import pytest
 from hr import paths
 
 # Columns and rows that measure time on this machine; everything else must repeat exactly for a seed.
-TIMING = re.compile(r"wall|_ms|runtime|speedup|welch|implied|simulator_over|per_s")
+TIMING = re.compile(r"wall|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s")
+# Tables whose rows are chosen by measured speedups (which configuration is fastest or dominates), or
+# count verdicts that include speedups.
+TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts"}
 
 
 def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900) -> subprocess.CompletedProcess:
@@ -31,6 +34,8 @@ def tables(root: Path) -> dict[str, pd.DataFrame]:
     """Every table of a run with its timing columns and rows left out."""
     out = {}
     for p in sorted((root / "data" / "smoke" / "tables").glob("*.csv")):
+        if p.stem in TIMED_TABLES:
+            continue
         df = pd.read_csv(p)
         df = df[[c for c in df.columns if not TIMING.search(c)]]
         text = df.select_dtypes(include="object")

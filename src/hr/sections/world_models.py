@@ -329,6 +329,11 @@ def drift_crossings(drift: pd.DataFrame, thresholds=(0.05, 0.10)) -> pd.DataFram
         for th in thresholds:
             row[f"first_step_above_{th:.2f}m"] = metrics.first_crossing(sub["drift_mean"].to_numpy(), th)
         row["drift_at_last_step"] = float(sub["drift_mean"].iloc[-1])
+        for step in (1, 3):  # the paper's early values
+            at = sub[sub.step == step]
+            row[f"drift_at_step_{step}"] = float(at.drift_mean.iloc[0]) if len(at) else float("nan")
+        row["drift_std_at_step_1"] = float(sub.drift_std.iloc[0])
+        row["drift_std_at_last_step"] = float(sub.drift_std.iloc[-1])
         rows.append(row)
     return pd.DataFrame(rows)
 
