@@ -16,6 +16,7 @@ import torch as th
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import Logger
 
 from .. import progress
 from ..envs import make_env
@@ -30,7 +31,10 @@ def make_model(algo: str, hyper: dict[str, Any], seed: int, env=None) -> BaseAlg
     if algo not in ALGORITHMS:
         raise ValueError(f"algo: unknown controller {algo!r}; allowed: {', '.join(ALGORITHMS)}")
     env = env or make_env()
-    return ALGORITHMS[algo]("MultiInputPolicy", env, seed=seed, verbose=0, device="cpu", **hyper)
+    model = ALGORITHMS[algo]("MultiInputPolicy", env, seed=seed, verbose=0, device="cpu", **hyper)
+    # SB3's default logger makes an empty SB3-<date> folder under /tmp on every learn(); record in memory only
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def load_model(algo: str, path) -> BaseAlgorithm:
