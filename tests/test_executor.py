@@ -1,6 +1,7 @@
 """One executor interface: the local pool (default) and Ray give the same results for the same seeds."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -37,3 +38,35 @@ def test_ray_sweep_gives_the_same_tables_as_the_local_pool(smoke_reference, tmp_
     ours, ref = tables(tmp_path), tables(reference)
     for name in ("ppo_sweep", "sac_sweep", "controller_evaluation", "grpo_penalty_probe"):
         pd.testing.assert_frame_equal(ours[name], ref[name], obj=name)
+
+
+def _alive(pid: int) -> bool:
+    """Running (not gone and not a zombie waiting to be reaped)."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return not any(line.startswith("State:") and "Z" in line.split()[1] for line in fh)
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="checks /proc")
+def test_pool_workers_exit_when_their_parent_is_killed():
+    import signal
+    import subprocess
+    import time
+
+    code = ("import os, sys, time\n"
+            "from hr import executor\n"
+            "pool = executor._pool(2, {})\n"
+            "pids = {pool.submit(os.getpid).result() for _ in range(8)}\n"
+            "print(' '.join(map(str, sorted(pids))), flush=True)\n"
+            "time.sleep(120)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    pids = [int(p) for p in proc.stdout.readline().split()]
+    assert pids and all(_alive(p) for p in pids)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.2)
+    assert not any(_alive(p) for p in pids)
