@@ -32,7 +32,7 @@ from ..store import Artifact, Spec, Store, cached
 from .controllers import Controllers
 from .world_models import WorldModels, ensemble_jobs, run_world_model_job
 
-VERSION = 1
+VERSION = 2  # 2: measured on one core (BLAS limited to one thread, as torch)
 PAPER_BEST_SPEEDUP = 3.34  # SAC at N = 100, T = 500 (the paper's best)
 GOAL_TOLERANCE = 0.05  # final-state success within 0.05 of the pure simulator's
 
@@ -90,8 +90,11 @@ def run_fidelity_job(job: FidelityJob) -> Artifact:
     def build(folder):
         import torch
 
+        from threadpoolctl import threadpool_limits
+
         torch.set_num_threads(1)
-        frames = measure(job)
+        with threadpool_limits(limits=1):  # one core, as the engine timings of section 4
+            frames = measure(job)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}
