@@ -232,6 +232,7 @@ class FidelityConfig:
     max_interval: int = _p(100, "adaptive sync: N_max, a simulator step at the latest after N_max - 1 imagined ones",
                            _positive)
     ensemble_size: int = _p(5, "E bootstrapped world models per controller (adaptive sync)", _positive)
+    ensemble_epochs: int = _p(50, "training epochs of each ensemble member (the paper's model: 50)", _positive)
     episodes: int = _p(300, "episodes per configuration (the same seeds for every configuration)", _positive)
 
 
@@ -324,17 +325,23 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "grpo.penalty_probe_episodes": 50,
         # world models: 300 episodes per dataset (37,500 transitions) instead of 1000 (125,000)
         "datasets.episodes": 300,
-        # hybrid benchmark: 5 timing runs instead of 10; success on a sub-grid of N, 40 episodes (300 in the paper)
-        "hybrid.timing_runs": 5,
+        # imagination-only test: 500 trials instead of 1000
+        "validation.imagination_trials": 500,
+        # hybrid benchmark: 4 timing runs instead of 10; success on a sub-grid of N, 40 episodes (300 in the
+        # paper); 40 frame-skip episodes; 500 calls per component for the step costs
+        "hybrid.timing_runs": 4,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
         "hybrid.success_episodes": 40,
-        "hybrid.frame_skip_episodes": 60,
-        # fast engine: 16 rollouts a batch instead of 64, 2 timing runs; accuracy on 40 episodes
-        "engine.batch_size": 16,
+        "hybrid.frame_skip_episodes": 40,
+        "hybrid.step_cost_samples": 500,
+        # fast engine: 8 rollouts a batch instead of 64 (the benchmark uses 64), 2 timing runs; accuracy on 30 episodes
+        "engine.batch_size": 8,
         "engine.timing_runs": 2,
-        "engine.accuracy_episodes": 40,
-        # fidelity: 50 episodes per configuration (300 in the paper profile)
-        "fidelity.episodes": 50,
+        "engine.accuracy_episodes": 30,
+        # fidelity: 40 episodes per configuration (300 in the paper profile), N >= 5, ensemble members 25 epochs
+        "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
+        "fidelity.episodes": 40,
+        "fidelity.ensemble_epochs": 25,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -394,6 +401,7 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "fidelity.taus": (0.0, 0.01),
         "fidelity.max_interval": 10,
         "fidelity.ensemble_size": 2,
+        "fidelity.ensemble_epochs": 2,
         "fidelity.episodes": 4,
     },
 }

@@ -212,7 +212,9 @@ def build_fidelity(ctx: Context, controllers: Controllers, models: WorldModels) 
         raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
     ensembles = build_ensembles(ctx, models)
     jobs = fidelity_jobs(ctx, controllers.finals, models, ensembles)
-    arts = map_trials(run_fidelity_job, jobs, 1, label="fidelity", cached=cached)  # timed: one at a time
+    # Speedups here are ratios within one job (each configuration against N = 1 of the same job), so the jobs
+    # run side by side, one core each (BLAS and torch limited to one thread), unlike section 4's timings.
+    arts = map_trials(run_fidelity_job, jobs, ctx.cfg.run.workers, label="fidelity", cached=cached)
     return FidelityResults({j.controller: a for j, a in zip(jobs, arts)})
 
 

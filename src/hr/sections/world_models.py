@@ -193,7 +193,9 @@ def ensemble_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModelJob
     """E bootstrapped copies of the paper's world model per controller (``fidelity.ensemble_size``):
     member i trains on its own resample of whole episodes, with seed + i."""
     base = world_model_jobs(ctx, data)
-    return [WorldModelJob(ctx.store, j.controller, j.dataset, {**j.params, "seed": j.params["seed"] + i, "bootstrap": i})
+    epochs = ctx.cfg.fidelity.ensemble_epochs
+    return [WorldModelJob(ctx.store, j.controller, j.dataset,
+                          {**j.params, "epochs": epochs, "seed": j.params["seed"] + i, "bootstrap": i})
             for j in base if j.params["inputs"] == "position" for i in range(ctx.cfg.fidelity.ensemble_size)]
 
 
