@@ -40,6 +40,7 @@ VERSION = 1
 KINDS = ("timing", "accuracy")
 PATHS = ("paper", "compiled", "batched")
 TARGETS = {"compiled": 25.0, "batched": 50.0}  # speedup at N = 100, T = 500 (issue: the fast engine)
+TARGET_BATCH = 64  # the batched target is defined for B = 64
 RATIO_TARGET = 0.8
 
 
@@ -288,11 +289,15 @@ def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
         target = TARGETS.get(path)
         measured = float(r.speedup.iloc[0]) if len(r) else float("nan")
         ratio = float(r.measured_over_implied.iloc[0]) if len(r) else float("nan")
-        rows.append({"controller": c, "path": path, "sync_interval": at, "horizon": int(s.horizon.iloc[0]),
+        batch = int(s.batch.iloc[0])
+        note = ""
+        if path == "batched" and batch != TARGET_BATCH:
+            target, note = None, f"the target is for B = {TARGET_BATCH}; this profile runs B = {batch} (python -m hr.bench engine runs 64)"
+        rows.append({"controller": c, "path": path, "batch": batch, "sync_interval": at, "horizon": int(s.horizon.iloc[0]),
                      "speedup": measured, "speedup_target": target if target is not None else float("nan"),
                      "speedup_met": bool(measured >= target) if target is not None and len(r) else None,
                      "measured_over_implied": ratio, "measured_over_implied_target": RATIO_TARGET,
-                     "measured_over_implied_met": bool(ratio >= RATIO_TARGET) if len(r) else None})
+                     "measured_over_implied_met": bool(ratio >= RATIO_TARGET) if len(r) else None, "note": note})
     return pd.DataFrame(rows)
 
 
