@@ -312,5 +312,6 @@ def accuracy_table(res: EngineResults) -> pd.DataFrame:
                          "any_time_success": s.any_time_success.mean(),
                          "final_state_success": s.final_state_success.mean(), "reward_mean": s.reward.mean(),
                          "final_distance_mean": s.final_distance.mean(),
-                         "max_position_difference_m": s.max_position_difference.max()})
+                         "max_position_difference_m": s.max_position_difference.max(),
+                         "episodes_within_1mm": float((s.max_position_difference < 1e-3).mean())})
     return pd.DataFrame(rows)
