@@ -290,6 +290,28 @@ def reset_batch(envs: Sequence, seeds: Sequence[int]) -> list[dict]:
     return [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)]
 
 
+def batch_start(policy: CompiledPolicy, starts: Sequence[dict], seeds: Sequence[int], steps: int):
+    """What every batched loop starts from: observations (B, 6: position, velocity) and goals (B, 3) as the
+    policy sees them, the policy's per-rollout goal bias, and for GRPO each rollout's draws for ``steps``
+    decisions from a generator seeded with its seed (noise (steps, K, B, 3), picks (steps, B); else None)."""
+    pv = np.stack([np.asarray(o["observation"], DT) for o in starts])
+    goal = np.stack([np.asarray(o["desired_goal"], DT) for o in starts])
+    noise = picks = None
+    if policy.grouped is not None:
+        draws = [policy.grouped.draws(np.random.default_rng(int(s)), steps) for s in seeds]
+        noise = np.stack([d[0] for d in draws], axis=2)
+        picks = np.stack([d[1] for d in draws], axis=1)
+    return pv, goal, policy.goal_bias(goal), noise, picks
+
+
+def act(policy: CompiledPolicy, pv: np.ndarray, bias: np.ndarray, goal: np.ndarray, noise, picks, t: int) -> np.ndarray:
+    """The batch's actions at decision t (float32, clipped), grouped selection for GRPO."""
+    mean = policy.mean(pv, bias)
+    if policy.grouped is not None:
+        mean = policy.grouped.select(mean, pv[:, :3], goal, noise[t], picks[t])
+    return _clip(mean, -1.0, 1.0).astype(F32)
+
+
 def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, sync_interval: int,
                  horizon: int, seeds: Sequence[int], starts: Sequence[dict] | None = None,
                  record: bool = True) -> BatchRecord | None:
@@ -304,15 +326,9 @@ def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldMod
         raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
     handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
     batch = len(envs)
-    pv = np.stack([np.asarray(o["observation"], DT) for o in starts])  # (B, 6): what the policy sees
-    goal = np.stack([np.asarray(o["desired_goal"], DT) for o in starts])
+    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
     state = pv[:, :3].astype(np.float64)  # the observed position, accumulated in float64
-    bias = policy.goal_bias(goal)
     grouped = policy.grouped
-    if grouped is not None:
-        draws = [grouped.draws(np.random.default_rng(int(s)), t_max) for s in seeds]
-        noise = np.stack([d[0] for d in draws], axis=2)  # (T, K, B, 3)
-        picks = np.stack([d[1] for d in draws], axis=1)  # (T, B)
     if record:
         observed = np.empty((batch, t_max + 1, 3))
         simulator = np.empty((batch, t_max + 1, 3))
@@ -357,15 +373,8 @@ def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     3 interleaved rounds."""
     batch = len(envs)
     starts = reset_batch(envs, seeds)
-    pv = np.stack([np.asarray(o["observation"], DT) for o in starts])
-    goal = np.stack([np.asarray(o["desired_goal"], DT) for o in starts])
-    bias = policy.goal_bias(goal)
+    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, samples)
     action = _clip(policy.mean(pv, bias), -1.0, 1.0)
-    grouped = policy.grouped
-    if grouped is not None:
-        draws = [grouped.draws(np.random.default_rng(int(s)), samples) for s in seeds]
-        noise = np.stack([d[0] for d in draws], axis=2)
-        picks = np.stack([d[1] for d in draws], axis=1)
     m = min(batch, replayed)
     recorded = fast_rollout(envs[:m], policy, model, 1, horizon, seeds[:m]).actions  # (m, T, 3)
     handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs[:m]]
@@ -373,10 +382,7 @@ def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     for _ in range(3):
         t0 = time.perf_counter()
         for i in range(samples):
-            mean = policy.mean(pv, bias)
-            if grouped is not None:
-                mean = grouped.select(mean, pv[:, :3], goal, noise[i], picks[i])
-            _clip(mean, -1.0, 1.0)
+            act(policy, pv, bias, goal, noise, picks, i)
         t1 = time.perf_counter()
         for _ in range(samples):
             model.delta(pv[:, :3], pv[:, 3:], action)

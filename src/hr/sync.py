@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .engine import F32, BatchRecord, CompiledPolicy, CompiledWorldModel, _clip, reset_batch
+from .engine import F32, BatchRecord, CompiledPolicy, CompiledWorldModel, act, batch_start, reset_batch
 from .rollout import check_interval
 
 SYNC_MODES = ("reset", "teleport")
@@ -89,15 +89,8 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
     handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
     dt = envs[0].unwrapped.sim.dt
     batch = len(envs)
-    pv = np.stack([np.asarray(o["observation"], F32) for o in starts])
-    goal = np.stack([np.asarray(o["desired_goal"], F32) for o in starts])
+    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
     state = pv[:, :3].astype(np.float64)
-    bias = policy.goal_bias(goal)
-    grouped = policy.grouped
-    if grouped is not None:
-        draws = [grouped.draws(np.random.default_rng(int(s)), t_max) for s in seeds]
-        noise = np.stack([d[0] for d in draws], axis=2)
-        picks = np.stack([d[1] for d in draws], axis=1)
     markov = models[0].markov
     observed = np.empty((batch, t_max + 1, 3))
     simulator = np.empty((batch, t_max + 1, 3))
@@ -111,10 +104,7 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
     errors, costs = [], []
     position, velocity = pv[:, :3], pv[:, 3:]
     for t in range(t_max):
-        mean = policy.mean(pv, bias)
-        if grouped is not None:
-            mean = grouped.select(mean, position, goal, noise[t], picks[t])
-        action = _clip(mean, -1.0, 1.0).astype(F32)
+        action = act(policy, pv, bias, goal, noise, picks, t)
         if len(models) == 1:
             delta = models[0].delta(position, velocity, action)
             spread = np.zeros(batch)
@@ -163,20 +153,11 @@ def open_loop_drift(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     starts = reset_batch(envs, seeds)
     handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
     dt = envs[0].unwrapped.sim.dt
-    pv = np.stack([np.asarray(o["observation"], F32) for o in starts])
-    goal = np.stack([np.asarray(o["desired_goal"], F32) for o in starts])
+    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
     state = pv[:, :3].astype(np.float64)
-    bias = policy.goal_bias(goal)
-    grouped = policy.grouped
-    if grouped is not None:
-        draws = [grouped.draws(np.random.default_rng(int(s)), t_max) for s in seeds]
-        noise, picks = np.stack([d[0] for d in draws], axis=2), np.stack([d[1] for d in draws], axis=1)
     out = np.empty((len(envs), t_max))
     for t in range(t_max):
-        mean = policy.mean(pv, bias)
-        if grouped is not None:
-            mean = grouped.select(mean, pv[:, :3], goal, noise[t], picks[t])
-        action = _clip(mean, -1.0, 1.0).astype(F32)
+        action = act(policy, pv, bias, goal, noise, picks, t)
         delta = model.delta(pv[:, :3], pv[:, 3:], action)
         state = state + delta
         pv[:, :3] = state
