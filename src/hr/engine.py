@@ -159,9 +159,9 @@ def _columns(batch: int) -> np.ndarray:
 class CompiledPolicy:
     """An SB3 actor (PPO, SAC, GRPO) as numpy. Call :meth:`goal_bias` once per rollout, then :meth:`act`."""
 
-    def __init__(self, first: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, str], rest, squash: bool,
+    def __init__(self, first: tuple[np.ndarray, np.ndarray, np.ndarray, str], rest, squash: bool,
                  grouped: GroupedSelection | None, algo: str):
-        self.w_pv, self.w_goal, self.w_full, self.b1, act1 = first
+        self.w_pv, self.w_goal, self.b1, act1 = first
         if act1 not in ("tanh", "relu"):
             raise ValueError(f"policy: the first layer needs a tanh or ReLU activation, got {act1!r}")
         self.act1 = np.tanh if act1 == "tanh" else _relu
@@ -195,7 +195,7 @@ class CompiledPolicy:
         o, a, g = offsets["observation"], offsets["achieved_goal"], offsets["desired_goal"]
         w_pv = w[o:o + 6].copy()
         w_pv[:3] += w[a:a + 3]  # the position enters as observation[:3] and as achieved_goal
-        first = (w_pv, w[g:g + 3].copy(), w, b, act)
+        first = (w_pv, w[g:g + 3].copy(), b, act)
         selection = None
         if algo == "grpo" and (grouped is None or grouped):
             p = model.policy

@@ -96,10 +96,9 @@ def verdict(quantity: str, paper: float, this_run: float) -> tuple[str, str, str
     return (REPRODUCED if ok else NOT_REPRODUCED), rule.tolerance, ""
 
 
-def _budget_note(entry: dict, cfg: Profile) -> str:
+def _budget_note(entry: dict, cfg: Profile, paper: dict) -> str:
     """Why an entry is not comparable under this profile: the budgets it depends on that differ from the
-    paper profile's, or '' when it runs the paper's."""
-    paper = load_profile("paper").as_dict()
+    paper profile's (``paper``: its parameters), or '' when it runs the paper's."""
     mine = cfg.as_dict()
     cut = [f"{k} = {mine[k]} (paper: {paper[k]})" for k in entry.get("depends_on", []) if mine[k] != paper[k]]
     return f"profile {cfg.name} cuts its budget: {'; '.join(cut)}" if cut else ""
@@ -114,6 +113,7 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
     comparison tables by name) and the profile ``cfg`` of the run. An entry whose table is missing is
     an error: every number must land on the scorecard."""
     rows = []
+    paper_profile = load_profile("paper").as_dict()
     for name, entry in reference.items():
         if name in META:
             continue
@@ -121,7 +121,7 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
         if table not in tables:
             raise KeyError(f"scorecard: entry {name!r} needs table {table!r}, which this run did not write")
         section = f"{entry['report']}: {entry['section']}"
-        budget = _budget_note(entry, cfg)
+        budget = _budget_note(entry, cfg, paper_profile)
         paper_rows = pd.DataFrame(entry["rows"])
         keys = list(entry["keys"])
         if name == "statistics":
@@ -141,7 +141,7 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
             rows.append({"section": section, "quantity": f"{name}: {_label(keys, c)} {c.quantity}".strip(),
                          "paper": float(c.paper), "this_run": float(c.this_run), "tolerance": tol, "verdict": v,
                          "note": reason})
-    rows += _configuration_rows(reference["configuration"], cfg)
+    rows += _configuration_rows(reference["configuration"], cfg, paper_profile)
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
@@ -159,7 +159,7 @@ def _statistics_rows(section: str, table: pd.DataFrame) -> list[dict]:
     return out
 
 
-def _configuration_rows(entry: dict, cfg: Profile) -> list[dict]:
+def _configuration_rows(entry: dict, cfg: Profile, paper: dict) -> list[dict]:
     mine = cfg.as_dict()
     out = []
     for r in entry["rows"]:
@@ -168,7 +168,7 @@ def _configuration_rows(entry: dict, cfg: Profile) -> list[dict]:
             v, note = REPRODUCED, ""
         else:
             v, note = NOT_COMPARABLE_VERDICT, f"profile {cfg.name} sets {value} (the paper profile sets the paper's value)"
-            if load_profile("paper").as_dict()[r["parameter"]] != r["value"]:
+            if paper[r["parameter"]] != r["value"]:
                 v, note = NOT_REPRODUCED, "the paper profile differs from the paper"
         out.append({"section": f"{entry['report']}: {entry['section']}", "quantity": f"configuration: {r['parameter']}",
                     "paper": float(r["value"]), "this_run": float(value), "tolerance": "exact", "verdict": v,
@@ -226,3 +226,9 @@ def paper_items(tables_dir: Path, figures_dir: Path) -> pd.DataFrame:
         rows.append({"paper": item, "regenerated_as": path.name, "report_section": section,
                      "written_by_this_run": path.exists()})
     return pd.DataFrame(rows)
+
+
+def tolerances() -> pd.DataFrame:
+    """The tolerance rules as the report shows them."""
+    return pd.DataFrame([{"kind": r.kind, "matches": r.pattern, "tolerance": r.tolerance,
+                          "comparable": r.within is not None} for r in RULES])

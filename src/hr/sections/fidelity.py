@@ -250,8 +250,8 @@ def frontier(table: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for c, sub in table.groupby("controller", sort=False):
         paper = sub[(sub.schedule == "fixed") & (sub["mode"] == "reset") & (sub.model == "paper") & (sub.sync_interval > 1)]
-        others = sub[~sub.index.isin(paper.index) & (sub.sync_interval > 1) | (sub.schedule == "adaptive")]
-        for _, o in others.drop_duplicates("configuration").iterrows():
+        others = sub[~sub.index.isin(paper.index) & (sub.sync_interval > 1)]  # adaptive: N_max > 1
+        for _, o in others.iterrows():
             beaten = [p.configuration for _, p in paper.iterrows()
                       if o.speedup >= p.speedup and o.final_state_error <= p.final_state_error
                       and (o.speedup > p.speedup or o.final_state_error < p.final_state_error)]
