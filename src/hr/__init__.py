@@ -6,4 +6,8 @@ artifacts), ``executor`` (independent trials), ``envs`` (PandaReach), ``controll
 ``plots``, ``report`` (tables, figures, the HTML report) and ``cli`` (``run_all.py``).
 """
 
+from . import numerics as _numerics
+
+_numerics.apply()  # before anything imports torch: the same seed gives the same numbers on every x86-64 CPU
+
 __version__ = "0.1.0"

@@ -3,6 +3,7 @@
 Absolute times on a shared machine are noise; ratios of alternating measurements in one process are not.
 
     python -m hr.bench training            # hr's training path against plain SB3, PPO and SAC
+    python -m hr.bench numerics            # the portable numerical setting's cost, and weights' hashes
     python -m hr.bench world-model         # world-model training time; inference vs one simulator step
     python -m hr.bench hybrid              # paper-faithful hybrid rollout speedups at T = 500, N = 1, 10, 100
     python -m hr.bench engine              # paper-faithful vs compiled vs batched (B = 64) paths, N = 1..100
@@ -110,8 +111,8 @@ def _trained(profile: str):
     ctx = Context.create(profile, {"run.workers": 1})
     jobs = [j for j in controller_section.training_jobs(ctx) if j.stage == "controllers"]  # no sweeps needed
     controllers = controller_section.collect_controllers(
-        jobs, {i: controller_section.run_train_job(j) for i, j in enumerate(jobs)})
-    ds_jobs = world_model_section.dataset_jobs(ctx, controllers.finals)  # models only, no validation needed
+        jobs, {i: controller_section.run_train_job(j) for i, j in enumerate(jobs)}, ctx.cfg.evaluation.min_success)
+    ds_jobs = world_model_section.dataset_jobs(ctx, controllers.usable)  # models only, no validation needed
     data = {j.controller: world_model_section.run_dataset_job(j) for j in ds_jobs}
     wm_jobs = world_model_section.world_model_jobs(ctx, data)
     models, markov = world_model_section.split_models(wm_jobs, [world_model_section.run_world_model_job(j)
@@ -129,9 +130,9 @@ def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: i
     torch.set_num_threads(1)
     ctx, controllers, models = _trained(profile)
     timing = {}
-    for c in ctx.cfg.run.controllers:
+    for c in controllers.usable:
         algo = c.split("_")[0]
-        sb3 = load_model(algo, controllers.finals[c].file("model.zip"))
+        sb3 = load_model(algo, controllers.usable[c].file("model.zip"))
         timing[c] = engine_section.measure_timing(sb3, algo, models.model(c), intervals, horizon, batch, runs,
                                                   seed=0)
     return engine_section.speedup_table(timing, horizon), engine_section.cost_table(timing, horizon)
@@ -154,9 +155,9 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     torch.set_num_threads(1)
     ctx, controllers, models = _trained(profile)
     rows = []
-    for c in ctx.cfg.run.controllers:
+    for c in controllers.usable:
         algo = c.split("_")[0]
-        policy = policy_fn(load_model(algo, controllers.finals[c].file("model.zip")), algo)
+        policy = policy_fn(load_model(algo, controllers.usable[c].file("model.zip")), algo)
         model = models.model(c)
         env = make_env(horizon)
         times = {n: [] for n in intervals}
@@ -183,6 +184,60 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     return rows
 
 
+_CHILD = """
+import hashlib, json, sys, time
+import hr
+from hr.controllers.training import train
+from hr.context import Context
+from hr.sections.controllers import final_hyper
+algo, steps = sys.argv[1], int(sys.argv[2])
+t0 = time.perf_counter()
+r = train(algo, final_hyper(Context.create("paper"), algo), steps, 0)
+dt = time.perf_counter() - t0
+h = hashlib.sha256()
+for k, v in sorted(r.model.policy.state_dict().items()):
+    h.update(k.encode()); h.update(v.detach().numpy().tobytes())
+print(json.dumps({"steps_per_s": steps / dt, "hash": h.hexdigest()[:16], **hr.numerics.describe()}))
+"""
+
+
+def _train_child(mode: str, algo: str, steps: int, extra: dict | None = None) -> dict:
+    """One training in a fresh process under numerics ``mode`` (MKL reads its setting once, at start)."""
+    import json
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "HR_NUMERICS")}
+    env.update({"HR_NUMERICS": mode, **(extra or {})})
+    out = subprocess.run([sys.executable, "-c", _CHILD, algo, str(steps)], env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"bench child ({mode}, {algo}) failed: {out.stderr.strip().splitlines()[-1:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def numerics_cost(ppo_steps: int, sac_steps: int, repeats: int) -> list[dict]:
+    """Training throughput under the portable and the native numerical setting, alternating fresh processes,
+    and the weights' hash (seed 0) under each, and under emulated CPUs in the portable setting."""
+    rows = []
+    for algo, steps in (("ppo", ppo_steps), ("sac", sac_steps)):
+        runs: dict[str, list[dict]] = {"native": [], "portable": []}
+        for _ in range(repeats):
+            for mode in runs:
+                runs[mode].append(_train_child(mode, algo, steps))
+        emulated = {name: _train_child("portable", algo, steps, extra)["hash"]
+                    for name, extra in (("MKL capped at AVX2", {"MKL_ENABLE_INSTRUCTIONS": "AVX2"}),
+                                        ("MKL capped at SSE4.2", {"MKL_ENABLE_INSTRUCTIONS": "SSE4_2"}))}
+        native_avx2 = _train_child("native", algo, steps, {"MKL_ENABLE_INSTRUCTIONS": "AVX2"})["hash"]
+        n = statistics.median(r["steps_per_s"] for r in runs["native"])
+        p = statistics.median(r["steps_per_s"] for r in runs["portable"])
+        rows.append({"algo": algo, "timesteps": steps, "repeats": repeats, "native_steps_per_s": n,
+                     "portable_steps_per_s": p, "ratio_portable_over_native": p / n,
+                     "portable_hash": runs["portable"][0]["hash"], "portable_hashes_emulated": emulated,
+                     "native_hash": runs["native"][0]["hash"], "native_hash_mkl_avx2": native_avx2,
+                     "mkl_auto_branch": runs["native"][0]["mkl_auto_branch"]})
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m hr.bench", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="which", required=True)
@@ -190,6 +245,11 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--ppo-steps", type=int, default=8192)
     t.add_argument("--sac-steps", type=int, default=1500)
     t.add_argument("--repeats", type=int, default=3)
+    nu = sub.add_parser("numerics", help="cost of the portable numerical setting, and the weights' hashes under "
+                        "emulated CPUs")
+    nu.add_argument("--ppo-steps", type=int, default=8192)
+    nu.add_argument("--sac-steps", type=int, default=1000)
+    nu.add_argument("--repeats", type=int, default=2)
     w = sub.add_parser("world-model", help="world-model training time and inference cost vs a simulator step")
     w.add_argument("--transitions", type=int, default=125_000)
     w.add_argument("--epochs", type=int, default=50)
@@ -243,6 +303,23 @@ def main(argv: list[str] | None = None) -> int:
         print(f"batch-1 world-model step (WorldModel.predict_delta, the rollouts' path): {r['model_step_us']:.1f} us")
         print(f"one PandaReach-v3 step (same run):                                 {r['simulator_step_us']:.1f} us")
         print(f"simulator step / model step: {r['simulator_over_model']:.1f}x (paper: 1.53 ms / 0.085 ms = 18x)")
+    if args.which == "numerics":
+        for name, v in (("--ppo-steps", args.ppo_steps), ("--sac-steps", args.sac_steps), ("--repeats", args.repeats)):
+            if v <= 0:
+                ap.error(f"{name}: must be > 0, got {v}")
+        rows = numerics_cost(args.ppo_steps, args.sac_steps, args.repeats)
+        print("training throughput through hr, fresh process per run, alternating; seed 0, the paper's settings")
+        print(f"{'algo':5} {'steps':>6} {'native steps/s':>15} {'portable steps/s':>17} {'portable/native':>16}")
+        for r in rows:
+            print(f"{r['algo']:5} {r['timesteps']:6d} {r['native_steps_per_s']:15.1f} {r['portable_steps_per_s']:17.1f} "
+                  f"{r['ratio_portable_over_native']:16.3f}")
+        print("\nweights after training (sha256 of the policy's parameters, first 16 hex digits)")
+        for r in rows:
+            same = len({r["portable_hash"], *r["portable_hashes_emulated"].values()}) == 1
+            print(f"{r['algo']}: portable {r['portable_hash']} (emulated: "
+                  + ", ".join(f"{k} {v}" for k, v in r["portable_hashes_emulated"].items())
+                  + f"; {'identical' if same else 'NOT identical'}); native on this CPU (MKL auto branch "
+                  f"{r['mkl_auto_branch']}) {r['native_hash']}, native with MKL capped at AVX2 {r['native_hash_mkl_avx2']}")
     if args.which == "training":
         for name, v in (("--ppo-steps", args.ppo_steps), ("--sac-steps", args.sac_steps), ("--repeats", args.repeats)):
             if v <= 0:

@@ -116,9 +116,10 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {paths.output_root()}", flush=True)
     t_all = time.perf_counter()
+    offset = 0  # one progress file for the whole run: each notebook's lines are shown once
     try:
         for nb in selected:
-            _execute(nb, reports, cfg.name, overrides, progress_file)
+            offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset)
     finally:
         progress_file.unlink(missing_ok=True)
     print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s", flush=True)
@@ -133,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path) -> None:
+def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int = 0) -> int:
     import papermill
 
     running = reports / f".running-{os.getpid()}"  # executed copies move into place only on success
@@ -155,7 +156,7 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
 
     worker = threading.Thread(target=target, daemon=True)
     worker.start()
-    _show_progress(worker, progress_file)
+    offset = _show_progress(worker, progress_file, offset)
     if error:
         failed = reports / f"failed-{nb.name}"
         if tmp_out.exists():
@@ -170,16 +171,17 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
     os.replace(tmp_out, reports / nb.name)
     shutil.rmtree(running, ignore_errors=True)
     print(f"hr: [{nb.stem}] done in {time.perf_counter() - t0:.0f} s -> {reports / nb.name}", flush=True)
+    return offset
 
 
-def _show_progress(worker: threading.Thread, progress_file: Path) -> None:
-    """Show the progress lines the notebook's stages append: bars on a terminal, sparse lines in a log."""
+def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 0) -> int:
+    """Show the progress lines the notebook's stages append after ``offset``: bars on a terminal, sparse lines
+    in a log; returns the offset read up to."""
     from tqdm import tqdm
 
     tty = sys.stderr.isatty()
     bars: dict[str, tqdm] = {}
     last_quarter: dict[str, int] = {}
-    offset = 0
     while True:
         alive = worker.is_alive()
         with open(progress_file) as fh:
@@ -214,3 +216,4 @@ def _show_progress(worker: threading.Thread, progress_file: Path) -> None:
         worker.join(timeout=0.5)
     for bar in bars.values():
         bar.close()
+    return offset

@@ -20,7 +20,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Sequence
 
-from . import progress
+from . import numerics, progress
 
 EXECUTORS = ("local", "ray")
 
@@ -53,12 +53,25 @@ def worker_count(requested: int) -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _worker_env(mode: str | None = None) -> dict[str, str]:
+    """What a worker must share with this process: the HR_ settings, and the numerical setting of ``mode``
+    (default: this process's)."""
+    return {**{k: v for k, v in os.environ.items() if k.startswith("HR_")}, **numerics.environment(mode)}
+
+
 def _init_worker(env: dict[str, str]) -> None:
-    os.environ.update(env)
+    os.environ.update(env)  # spawn children start from this process's environment; this adds the job's mode
+    numerics.use(env.get(numerics.ENV) or numerics.mode())  # before the first matrix product
     import torch
 
     torch.set_num_threads(1)
+    numerics.check()
     _exit_with_parent()
+
+
+def job_mode(job: Any) -> str:
+    """The numerical mode a job needs: its own ``numerics`` attribute, else this process's."""
+    return getattr(job, "numerics", None) or numerics.mode()
 
 
 def _exit_with_parent() -> None:
@@ -84,26 +97,24 @@ def _exit_with_parent() -> None:
         threading.Thread(target=watch, daemon=True).start()
 
 
-_POOL: dict[str, Any] = {}
+_POOLS: dict[tuple, ProcessPoolExecutor] = {}
 
 
 def _pool(n: int, env: dict[str, str]) -> ProcessPoolExecutor:
-    """One pool per process, kept between calls (workers keep their imports); renewed if its size or the
-    HR_ environment changes."""
+    """One pool per (size, environment) in a process, kept between calls (workers keep their imports). Jobs
+    of another numerical mode get a pool of their own, since MKL's mode is fixed once a process computes."""
     sig = (n, tuple(sorted(env.items())))
-    if _POOL.get("sig") != sig:
-        shutdown()
+    if sig not in _POOLS:
+        for other in [k for k in _POOLS if k[1] == sig[1]]:  # the same environment at another size: renew
+            _POOLS.pop(other).shutdown(wait=True, cancel_futures=True)
         ctx = mp.get_context("spawn")
-        _POOL["pool"] = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(env,))
-        _POOL["sig"] = sig
-    return _POOL["pool"]
+        _POOLS[sig] = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(env,))
+    return _POOLS[sig]
 
 
 def shutdown() -> None:
-    pool = _POOL.pop("pool", None)
-    _POOL.pop("sig", None)
-    if pool is not None:
-        pool.shutdown(wait=True, cancel_futures=True)
+    while _POOLS:
+        _POOLS.popitem()[1].shutdown(wait=True, cancel_futures=True)
 
 
 atexit.register(shutdown)
@@ -129,20 +140,27 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
         for i, r in zip(todo, _map_ray(fn, [jobs[i] for i in todo], n, label)):
             results[i] = r
         return results
-    if n == 1:
+    here = numerics.describe()["mode"] if todo else None
+    local = [i for i in todo if job_mode(jobs[i]) == here]
+    if n == 1 and len(local) == len(todo):
+        _one_thread()  # as in a worker: MKL's reproducibility needs a fixed thread count
         for i in todo:
             results[i] = fn(jobs[i])
             done += 1
             progress.report(label, done, len(jobs))
         return results
-    env = {k: v for k, v in os.environ.items() if k.startswith("HR_")}
     bar = None
     if not progress.enabled():
         from tqdm import tqdm  # plain tqdm: the widget version leaves HBox(...) in static HTML
 
         bar = tqdm(total=len(jobs), initial=done, desc=label, file=sys.stderr, mininterval=2.0)
-    pool = _pool(n, env)
-    futures = {pool.submit(fn, jobs[i]): i for i in todo}
+    by_mode: dict[str, list[int]] = {}
+    for i in todo:
+        by_mode.setdefault(job_mode(jobs[i]), []).append(i)
+    futures = {}
+    for mode, idx in by_mode.items():
+        pool = _pool(min(n, len(idx)) if len(by_mode) > 1 else n, _worker_env(mode))
+        futures.update({pool.submit(fn, jobs[i]): i for i in idx})
     try:
         for fut in as_completed(futures):
             results[futures[fut]] = fut.result()  # re-raises a worker's exception here
@@ -159,9 +177,18 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
     return results
 
 
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def _ray_call(fn, job, env):
     os.environ.update(env)
+    numerics.use(env.get(numerics.ENV) or numerics.mode())
     import torch
+
+    numerics.check()
 
     torch.set_num_threads(1)
     return fn(job)
@@ -170,13 +197,15 @@ def _ray_call(fn, job, env):
 def _map_ray(fn, jobs, workers: int, label: str) -> list[Any]:
     import ray
 
-    env = {k: v for k, v in os.environ.items() if k.startswith("HR_")}
     if not ray.is_initialized():
         address = os.environ.get("HR_RAY_ADDRESS") or None
         kwargs = {"address": address} if address else {"num_cpus": workers}
+        # MKL reads MKL_CBWR once, before its first call: Ray's worker processes get it when they start
         ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
     remote = ray.remote(num_cpus=1)(_ray_call)
-    refs = [remote.remote(fn, job, env) for job in jobs]
+    # a worker process per numerical mode: Ray starts separate workers for separate runtime environments
+    refs = [remote.options(runtime_env={"env_vars": _worker_env(job_mode(job))}).remote(fn, job, _worker_env(job_mode(job)))
+            for job in jobs]
     pending, done = list(refs), 0
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)

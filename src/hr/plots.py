@@ -36,18 +36,26 @@ def sweep_heatmaps(table: pd.DataFrame, algo: str, x: str, y: str = "learning_ra
 
 
 def checkpoint_curves(table: pd.DataFrame) -> plt.Figure:
-    """Checkpoint success rate and reward against training steps; the kept checkpoint marked."""
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
-    for name, sub in table.groupby("controller"):
+    """Checkpoint success rate and reward against training steps, one line per (controller, seed): the
+    selected seed solid, the others dashed and pale; the kept checkpoint of the selected seed circled."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    if "seed" not in table:
+        table = table.assign(seed=0, selected=True)
+    for (name, seed), sub in table.groupby(["controller", "seed"]):
         color = CONTROLLER_COLORS.get(name)
-        axes[0].plot(sub["timesteps"], sub["success_rate"], marker="o", ms=3, label=name, color=color)
-        axes[1].plot(sub["timesteps"], sub["reward_mean"], marker="o", ms=3, label=name, color=color)
-        kept = sub[sub["kept"].astype(bool)].tail(1)
-        axes[0].scatter(kept["timesteps"], kept["success_rate"], s=80, facecolors="none", edgecolors=color)
+        chosen = bool(sub["selected"].iloc[0])
+        style = dict(marker="o", ms=3, color=color, ls="-" if chosen else "--", alpha=1.0 if chosen else 0.45,
+                     label=f"{name} (seed {seed}, selected)" if chosen else None)
+        axes[0].plot(sub["timesteps"], sub["success_rate"], **style)
+        axes[1].plot(sub["timesteps"], sub["reward_mean"], **style)
+        if chosen:
+            kept = sub[sub["kept"].astype(bool)].tail(1)
+            axes[0].scatter(kept["timesteps"], kept["success_rate"], s=80, facecolors="none", edgecolors=color)
     axes[0].set(xlabel="training steps", ylabel="checkpoint success rate", ylim=(-0.05, 1.05))
     axes[1].set(xlabel="training steps", ylabel="checkpoint mean reward")
-    axes[0].legend()
-    fig.tight_layout()
+    axes[0].plot([], [], color="grey", ls="--", alpha=0.45, label="other seeds")
+    fig.legend(loc="lower center", ncol=4, fontsize=8, bbox_to_anchor=(0.5, -0.02))
+    fig.tight_layout(rect=(0, 0.1, 1, 1))
     return fig
 
 

@@ -52,6 +52,32 @@ def _fraction(v: Any) -> str | None:
     return None if 0 < v < 1 else "must be in (0, 1)"
 
 
+SEED_MAX = 2**32 - 1  # numpy's and torch's seed range
+
+
+def _seed(v: Any) -> str | None:
+    return None if 0 <= v <= SEED_MAX else f"must be a seed in [0, {SEED_MAX}]"
+
+
+def _seeds(values: tuple) -> str | None:
+    if len(values) == 0:
+        return "must not be empty"
+    for v in values:
+        if _seed(v):
+            return f"every entry {_seed(v)} (got {v!r})"
+    if len(set(values)) != len(values):
+        return "must not repeat an entry"
+    return None
+
+
+def _rate(v: Any) -> str | None:
+    return None if 0 <= v <= 1 else "must be in [0, 1]"
+
+
+def _numerics(v: Any) -> str | None:
+    return None if v in ("portable", "native") else "must be portable or native"
+
+
 def _each(check: Callable[[Any], str | None]) -> Callable[[Any], str | None]:
     def run(values: tuple) -> str | None:
         if len(values) == 0:
@@ -88,7 +114,8 @@ def _p(default: Any, doc: str, check: Callable[[Any], str | None] | None = None)
 
 @dataclass(frozen=True)
 class Run:
-    seed: int = _p(0, "base seed: training seeds are seed, evaluation episodes use evaluation.seed + i", _non_negative)
+    seed: int = _p(0, "base seed: training seed of the sweeps and of the untrained control; each final controller "
+                   "trains once per entry of <controller>.final_seeds", _seed)
     workers: int = _p(0, "parallel worker processes for independent trials (0 = all cores)", _non_negative)
     controllers: tuple[str, ...] = _p(CONTROLLERS, "controllers to build and report", _choices(CONTROLLERS))
 
@@ -105,8 +132,15 @@ class PPOConfig:
     n_steps: int = _p(1024, "final configuration: rollout length", _positive)
     batch_size: int = _p(64, "minibatch size (SB3 default; the paper does not state it)", _positive)
     final_timesteps: int = _p(500_000, "training budget of the final controller", _positive)
-    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps; the best is kept (0 = off)", _non_negative)
+    final_seeds: tuple[int, ...] = _p((0, 1, 2, 3, 4), "training seeds of the final controller, one independent "
+                                      "training each; the seed with the best checkpoint success is used", _seeds)
+    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps and at the end; the best is kept "
+                        "(0 = at the end only)", _non_negative)
     eval_episodes: int = _p(25, "episodes per checkpoint evaluation", _positive)
+    stop_after_perfect: int = _p(0, "stop a final training once this many checkpoints in a row solved every checkpoint "
+                                 "episode (0 = train the whole budget, as the paper)", _non_negative)
+    numerics: str = _p("portable", "numerical setting of its trainings (hr.numerics): portable, the same "
+                       "weights on every x86-64 CPU, at no measured cost for PPO", _numerics)
 
 
 @dataclass(frozen=True)
@@ -121,8 +155,15 @@ class SACConfig:
     batch_size: int = _p(256, "final configuration: batch size", _positive)
     learning_starts: int = _p(100, "steps of random actions before learning (SB3 default)", _non_negative)
     final_timesteps: int = _p(500_000, "training budget of the final controller", _positive)
-    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps; the best is kept (0 = off)", _non_negative)
+    final_seeds: tuple[int, ...] = _p((0, 1, 2, 3, 4), "training seeds of the final controller, one independent "
+                                      "training each; the seed with the best checkpoint success is used", _seeds)
+    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps and at the end; the best is kept "
+                        "(0 = at the end only)", _non_negative)
     eval_episodes: int = _p(25, "episodes per checkpoint evaluation", _positive)
+    stop_after_perfect: int = _p(0, "stop a final training once this many checkpoints in a row solved every checkpoint "
+                                 "episode (0 = train the whole budget, as the paper)", _non_negative)
+    numerics: str = _p("native", "numerical setting of its trainings (hr.numerics): native, since the "
+                       "portable MKL branch halves SAC's speed (python -m hr.bench numerics)", _numerics)
 
 
 @dataclass(frozen=True)
@@ -143,15 +184,24 @@ class GRPOConfig:
     penalty_probe_grid: tuple[float, ...] = _p((0.0, 0.01, 0.05, 0.1, 0.5), "lambda values of the probe", _each(_non_negative))
     penalty_probe_episodes: int = _p(100, "episodes per lambda value in the probe", _positive)
     final_timesteps: int = _p(100_000, "training budget (paper)", _positive)
-    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps; the best is kept (paper)", _non_negative)
+    final_seeds: tuple[int, ...] = _p((0, 1, 2, 3, 4), "training seeds, one independent training each; the seed "
+                                      "with the best checkpoint success is used (the paper: one run)", _seeds)
+    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps and at the end; the best is kept "
+                        "(paper)", _non_negative)
     eval_episodes: int = _p(25, "episodes per checkpoint evaluation (paper)", _positive)
+    stop_after_perfect: int = _p(0, "stop a final training once this many checkpoints in a row solved every checkpoint "
+                                 "episode (0 = train the whole budget, as the paper)", _non_negative)
+    numerics: str = _p("portable", "numerical setting of its trainings (hr.numerics): portable, the same "
+                       "weights on every x86-64 CPU", _numerics)
 
 
 @dataclass(frozen=True)
 class EvaluationConfig:
     episodes: int = _p(300, "episodes of the controller evaluation protocol (paper)", _positive)
     max_episode_steps: int = _p(50, "episode time limit (PandaReach-v3 default)", _positive)
-    seed: int = _p(10_000, "episode i of an evaluation is reset with seed + i (disjoint from training)", _non_negative)
+    seed: int = _p(10_000, "episode i of an evaluation is reset with seed + i (disjoint from training)", _seed)
+    min_success: float = _p(0.9, "gate: a selected controller whose checkpoint-episode success is below this is "
+                            "reported as failed and left out of every later section", _rate)
 
 
 @dataclass(frozen=True)
@@ -313,14 +363,20 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "ppo.sweep_timesteps": 25_000,
         "ppo.sweep_eval_episodes": 50,
         "ppo.final_timesteps": 100_000,
+        "ppo.final_seeds": (0, 1, 2),
+        "ppo.stop_after_perfect": 2,
         "sac.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
         "sac.sweep_gammas": (0.98,),
         "sac.sweep_batch_sizes": (256,),
-        "sac.sweep_timesteps": 3_000,
+        "sac.sweep_timesteps": 2_000,
         "sac.sweep_eval_episodes": 50,
         "sac.final_timesteps": 24_000,
+        "sac.final_seeds": (0, 1),
+        "sac.stop_after_perfect": 2,
         "sac.eval_freq": 2_000,
         "grpo.final_timesteps": 32_768,
+        "grpo.final_seeds": (0, 1, 2),
+        "grpo.stop_after_perfect": 2,
         "grpo.eval_freq": 8_192,
         "grpo.penalty_probe_episodes": 50,
         # world models: 300 episodes per dataset (37,500 transitions) instead of 1000 (125,000)
@@ -351,6 +407,7 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "ppo.sweep_eval_episodes": 3,
         "ppo.n_steps": 128,
         "ppo.final_timesteps": 512,
+        "ppo.final_seeds": (0, 1),
         "ppo.eval_freq": 256,
         "ppo.eval_episodes": 2,
         "sac.sweep_learning_rates": (1e-3,),
@@ -360,16 +417,19 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
         "sac.sweep_eval_episodes": 3,
         "sac.batch_size": 64,
         "sac.final_timesteps": 200,
+        "sac.final_seeds": (0, 1),
         "sac.eval_freq": 100,
         "sac.eval_episodes": 2,
         "grpo.n_steps": 128,
         "grpo.batch_size": 64,
         "grpo.final_timesteps": 256,
+        "grpo.final_seeds": (0, 1),
         "grpo.eval_freq": 128,
         "grpo.eval_episodes": 2,
         "grpo.penalty_probe_grid": (0.0, 0.01),
         "grpo.penalty_probe_episodes": 3,
         "evaluation.episodes": 5,
+        "evaluation.min_success": 0.0,
         "evaluation.max_episode_steps": 20,
         "datasets.episodes": 6,
         "datasets.grpo_episodes": 6,

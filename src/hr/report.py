@@ -24,7 +24,7 @@ from .store import git_revision, package_versions, write_text_atomic
 
 
 def _provenance(ctx: Context) -> str:
-    return f"profile `{ctx.profile}`, training seed {ctx.cfg.run.seed}, evaluation seeds from {ctx.cfg.evaluation.seed}"
+    return f"profile `{ctx.profile}`, final seeds and evaluation seeds as in the header"
 
 
 def _display(obj: Any) -> None:
@@ -78,6 +78,19 @@ _EXTERNAL_SCRIPT = re.compile(r'<script[^>]*src="https?://[^"]*"[^>]*>\s*</scrip
 TOC_MARKER = "HR-TABLE-OF-CONTENTS"
 
 
+def _seeds(values) -> str:
+    return ", ".join(str(v) for v in values)
+
+
+def _numerics_row() -> str:
+    from . import numerics
+
+    d = numerics.describe()
+    return (f"**{d['mode']}**: MKL branch {d['mkl_cbwr']} (this CPU's automatic one: {d['mkl_auto_branch']}), "
+            f"ATen kernels {d['aten_cpu_capability']}, {d['torch_threads']} torch thread per trial "
+            f"(`hr.numerics`; README, \"The same numbers on every CPU\")")
+
+
 def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> str:
     versions = package_versions()
     rows = "\n".join(f"| {k} | {v} |" for k, v in versions.items())
@@ -88,10 +101,12 @@ def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> s
 |---|---|
 | profile | **{ctx.profile}** |
 | parameter overrides | {changed} |
-| seeds | training seed {ctx.cfg.run.seed}; evaluation episode i reset with seed {ctx.cfg.evaluation.seed} + i (see `hr.seeds`) |
+| seeds | final controllers: PPO {_seeds(ctx.cfg.ppo.final_seeds)}, SAC {_seeds(ctx.cfg.sac.final_seeds)}, GRPO {_seeds(ctx.cfg.grpo.final_seeds)} (the kept seed per controller: section 1); sweeps and the untrained control: seed {ctx.cfg.run.seed}; evaluation episode i reset with seed {ctx.cfg.evaluation.seed} + i (see `hr.seeds`) |
+| numerical setting | {_numerics_row()} |
 | git revision | `{git_revision()}` |
 | generated | {started} |
 
+{gate_banner(ctx.tables_dir)}
 Every table and figure below was produced by this run from the artifacts under `data/{ctx.profile}/`
 (tables as CSV in `data/{ctx.profile}/tables/`, figures as PNG in `figures/{ctx.profile}/`).
 Where this project differs from the paper, a note says so beside the number.
@@ -159,3 +174,25 @@ def _toc(body: str) -> str:
         indent = "" if level == "1" else "margin-left:1.5em;"
         items.append(f'<li style="{indent}"><a href="#{anchor}">{html.escape(label)}</a></li>')
     return '<ul class="hr-toc">' + "\n".join(items) + "</ul>"
+
+
+def left_out(controllers) -> None:
+    """Say, at the top of a section, which controllers it leaves out and why (the gate of section 1)."""
+    for c, why in controllers.failed.items():
+        note(f"**{c.upper()} is left out of this section.** {why}. Every table and figure below is built on "
+             f"the controllers that passed.")
+
+
+def gate_banner(tables_dir: Path) -> str:
+    """The report's opening banner when a controller failed the gate ('' when every controller passed)."""
+    gate = tables_dir / "controller_gate.csv"
+    if not gate.exists():
+        return ""
+    failed = [r for r in pd.read_csv(gate).itertuples() if not bool(r.passed)]
+    if not failed:
+        return ""
+    items = "\n".join(f"- {r.reason}." for r in failed)
+    names = ", ".join(r.controller.upper() for r in failed)
+    return (f"> **Controller gate failed: {names}.** Section 1 reports it; sections 2 to 6 leave it out (each says "
+            f"so at its top), and the scorecard marks its rows \"not comparable\" with the reason.\n>\n"
+            + "\n".join(f"> {line}" for line in items.splitlines()) + "\n\n")

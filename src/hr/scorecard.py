@@ -108,24 +108,61 @@ def _label(keys: list[str], row: pd.Series) -> str:
     return " ".join(str(row[k]) for k in keys)
 
 
-def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profile) -> pd.DataFrame:
+def left_out(cfg: Profile, tables_dir: Path) -> dict[str, str]:
+    """Controllers whose numbers this run does not stand behind, with the reason: those the run did not
+    train (``run.controllers``) and those below the gate (``controller_gate.csv`` of section 1)."""
+    from .profiles import CONTROLLERS
+
+    out = {c: f"not run: run.controllers = {','.join(cfg.run.controllers)}" for c in CONTROLLERS
+           if c not in cfg.run.controllers}
+    gate = tables_dir / "controller_gate.csv"
+    if gate.exists():
+        for r in pd.read_csv(gate).itertuples():
+            if not bool(r.passed):
+                out[r.controller] = r.reason
+    return out
+
+
+def _mentions(label: str, controllers: dict[str, str]) -> str:
+    """The reason of the first left-out controller that ``label`` names (as a word), else ''."""
+    words = set(re.split(r"[^a-z0-9]+", label.lower()))
+    return next((why for c, why in controllers.items() if c in words), "")
+
+
+def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profile,
+          excluded: dict[str, str] | None = None) -> pd.DataFrame:
     """The scorecard rows for every entry of ``reference`` (the parsed YAML), from ``tables`` (the
-    comparison tables by name) and the profile ``cfg`` of the run. An entry whose table is missing is
-    an error: every number must land on the scorecard."""
+    comparison tables by name) and the profile ``cfg`` of the run. Every number lands on the scorecard:
+    a row about a controller in ``excluded`` (:func:`left_out`) is "not comparable" with that reason,
+    and an entry whose table this run did not write gives its paper rows with the reason."""
+    from .reference import compare
+
+    excluded = excluded or {}
     rows = []
     paper_profile = load_profile("paper").as_dict()
     for name, entry in reference.items():
         if name in META:
             continue
         table = entry.get("table")
-        if table not in tables:
-            raise KeyError(f"scorecard: entry {name!r} needs table {table!r}, which this run did not write")
+        missing = ""
+        if table not in tables and name != "statistics":
+            missing = f"not run: this run wrote no table {table!r}"
+            tables = {**tables, table: compare(name, pd.DataFrame(columns=list(entry["keys"])))}
+        elif table not in tables:
+            missing = f"not run: this run wrote no table {table!r}"
+            tables = {**tables, table: pd.DataFrame(columns=["pair", "test", "paper", "this_run_p",
+                                                             "same_conclusion_at_0.05"])}
         section = f"{entry['report']}: {entry['section']}"
         budget = _budget_note(entry, cfg, paper_profile)
         paper_rows = pd.DataFrame(entry["rows"])
         keys = list(entry["keys"])
         if name == "statistics":
-            rows += _statistics_rows(section, tables[table])
+            rows += _statistics_rows(section, tables[table], excluded)
+            if missing:
+                rows += [{"section": section, "quantity": f"statistics: {r['pair']} {q}", "paper": float(value),
+                          "this_run": float("nan"), "tolerance": "same conclusion at alpha = 0.05",
+                          "verdict": NOT_COMPARABLE_VERDICT, "note": missing}
+                         for r in entry["rows"] for q, value in r.items() if q != "pair"]
             continue
         compared = tables[table]
         for _, c in compared.iterrows():
@@ -138,6 +175,9 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
                 v, reason = NOT_COMPARABLE_VERDICT, "the paper's number is inconsistent: " + "; ".join(entry.get("notes", []))[:300]
             elif budget and v != NOT_COMPARABLE_VERDICT:
                 v, reason = NOT_COMPARABLE_VERDICT, budget
+            why = _mentions(_label(keys, c), excluded) or missing
+            if why:
+                v, reason = NOT_COMPARABLE_VERDICT, why
             rows.append({"section": section, "quantity": f"{name}: {_label(keys, c)} {c.quantity}".strip(),
                          "paper": float(c.paper), "this_run": float(c.this_run), "tolerance": tol, "verdict": v,
                          "note": reason})
@@ -145,16 +185,20 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
-def _statistics_rows(section: str, table: pd.DataFrame) -> list[dict]:
+def _statistics_rows(section: str, table: pd.DataFrame, excluded: dict[str, str]) -> list[dict]:
     out = []
     for _, r in table.iterrows():
         same = r["same_conclusion_at_0.05"]
-        if pd.isna(same):
-            v, note = NOT_COMPARABLE_VERDICT, "test not run by this profile"
+        why = _mentions(str(r.pair), excluded)
+        p = pd.to_numeric(r.this_run_p, errors="coerce")
+        if why:
+            v, note = NOT_COMPARABLE_VERDICT, why
+        elif pd.isna(p):
+            v, note = NOT_COMPARABLE_VERDICT, str(r.this_run_p) if isinstance(r.this_run_p, str) else "test not run by this profile"
         else:
-            v, note = (REPRODUCED if bool(same) else NOT_REPRODUCED), ""
+            v, note = (REPRODUCED if str(same) == "True" else NOT_REPRODUCED), ""
         out.append({"section": section, "quantity": f"statistics: {r.pair} {r.test} p-value", "paper": r.paper,
-                    "this_run": r.this_run_p, "tolerance": "same conclusion at alpha = 0.05", "verdict": v,
+                    "this_run": p, "tolerance": "same conclusion at alpha = 0.05", "verdict": v,
                     "note": note})
     return out
 
@@ -214,6 +258,15 @@ PAPER_ITEMS: tuple[tuple[str, str, str], ...] = (
     ("Table 4", "table4_stages", "6. The framework"),
     ("Table 5", "table5", "3. Hybrid rollout"),
 )
+
+
+def paper_figure(kind: str, controller: str) -> tuple[str, str]:
+    """(file stem, "Figure N") of a per-controller figure of the paper (``one_step``, ``drift``,
+    ``runtime_vs_success``), from :data:`PAPER_ITEMS`: names never depend on which controllers ran."""
+    for item, stem, _ in PAPER_ITEMS:
+        if re.fullmatch(rf"fig\d+_{kind}_{controller}", stem):
+            return stem, item
+    raise KeyError(f"paper figure: none of kind {kind!r} for controller {controller!r}")
 
 
 def paper_items(tables_dir: Path, figures_dir: Path) -> pd.DataFrame:

@@ -2,8 +2,9 @@
 
 An artifact is a folder ``data/<profile>/<stage>/<label>-<key>/`` holding the files a stage wrote and a
 ``manifest.json``: the stage's parameters, seed, the keys of its upstream artifacts, package versions,
-the git revision, the wall time and the sha256 of every file. The key is a hash of the stage name, its
-code version, its parameters and its upstream keys, so the same inputs load what was built before and a
+the git revision, the numerical setting (:mod:`hr.numerics`), the wall time and the sha256 of every file.
+The key is a hash of the stage name, its code version, its parameters, its upstream keys and the
+numerical setting's tag, so the same inputs load what was built before and a
 changed parameter rebuilds that artifact and whatever depends on it, nothing else.
 
 Writes are atomic: a stage builds into a temporary folder beside the final one and the folder is renamed
@@ -29,7 +30,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from . import paths, progress
+from . import numerics, paths, progress
 
 MANIFEST = "manifest.json"
 TRACKED_PACKAGES = ("hr", "torch", "stable-baselines3", "gymnasium", "panda-gym", "pybullet", "numpy", "pandas")
@@ -63,10 +64,12 @@ class Spec:
     upstream: Mapping[str, "Artifact"]
     version: int = 1
     seed: int | None = None
+    numerics: str | None = None  # the job's numerical mode, None: the process's (hr.numerics)
 
     @property
     def key(self) -> str:
-        return artifact_key(self.stage, self.version, self.params, {n: a.key for n, a in self.upstream.items()})
+        return artifact_key(self.stage, self.version, self.params, {n: a.key for n, a in self.upstream.items()},
+                            self.numerics)
 
 
 def _canonical(obj: Any) -> Any:
@@ -83,9 +86,13 @@ def _canonical(obj: Any) -> Any:
     raise TypeError(f"cannot key a {type(obj).__name__} ({obj!r}); use plain values")
 
 
-def artifact_key(stage: str, version: int, params: Mapping[str, Any], upstream: Mapping[str, str]) -> str:
+def artifact_key(stage: str, version: int, params: Mapping[str, Any], upstream: Mapping[str, str],
+                 numerics_mode: str | None = None) -> str:
+    """The key of an artifact: its stage, code version, parameters, upstream keys and numerical setting
+    (``numerics_mode``: the job's own mode, default this process's; :func:`hr.numerics.tag`)."""
     blob = json.dumps(
-        {"stage": stage, "version": version, "params": _canonical(params), "upstream": _canonical(upstream)},
+        {"stage": stage, "version": version, "params": _canonical(params), "upstream": _canonical(upstream),
+         "numerics": numerics.tag(numerics_mode)},
         sort_keys=True,
         separators=(",", ":"),
     )
@@ -168,18 +175,23 @@ class Store:
         upstream: Mapping[str, Artifact] | None = None,
         seed: int | None = None,
         version: int = 1,
+        numerics_mode: str | None = None,
     ) -> Artifact:
         """Load the artifact for these inputs, or build it with ``build(folder)`` and store it.
 
         ``build`` writes its files into the folder it is given and may return extra manifest entries.
         """
         upstream_keys = {name: a.key for name, a in (upstream or {}).items()}
-        key = artifact_key(stage, version, params, upstream_keys)
+        key = artifact_key(stage, version, params, upstream_keys, numerics_mode)
         final = self.root / stage / f"{label}-{key}"
         with _locked(self.root / ".locks" / f"{key}.lock"):
             found = self._load_valid(final)
             if found is not None:
                 return found
+            if numerics_mode is not None and numerics.describe()["mode"] != numerics_mode:
+                raise numerics.NumericsError(
+                    f"{stage}/{label}: needs numerics {numerics_mode}, this process computes "
+                    f"{numerics.describe()['mode']}; run it through hr.executor.map_trials (a worker of that mode)")
             if self.cache_only:
                 raise ArtifactMissing(
                     f"{stage}/{label}: not in the cache at {final} and HR_CACHE_ONLY is set; run its stage first"
@@ -188,7 +200,7 @@ class Store:
 
     def build_spec(self, spec: Spec, build: Callable[[Path], Mapping[str, Any] | None]) -> Artifact:
         return self.get(spec.stage, spec.label, spec.params, build, upstream=spec.upstream, seed=spec.seed,
-                        version=spec.version)
+                        version=spec.version, numerics_mode=spec.numerics)
 
     def lookup(self, spec: Spec) -> Artifact | None:
         """The valid cached artifact for ``spec``, or None; never builds, never moves anything."""
@@ -248,6 +260,7 @@ class Store:
                 "seed": seed,
                 "upstream": upstream_keys,
                 "versions": package_versions(),
+                "numerics": numerics.describe(),
                 "git_revision": git_revision(),
                 "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now)),
                 "created_unix": now,

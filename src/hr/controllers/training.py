@@ -60,9 +60,12 @@ class _Progress(BaseCallback):
 class _BestCheckpoint(BaseCallback):
     """Evaluate every ``eval_freq`` steps (and at the end) and keep the best policy's parameters."""
 
-    def __init__(self, eval_freq: int, episodes: int, seed: int, mode: str, max_episode_steps: int):
+    def __init__(self, eval_freq: int, episodes: int, seed: int, mode: str, max_episode_steps: int,
+                 stop_after_perfect: int = 0):
         super().__init__()
         self.eval_freq, self.episodes, self.seed, self.mode = eval_freq, episodes, seed, mode
+        self.stop_after_perfect = stop_after_perfect
+        self.perfect_in_a_row = 0
         self.env = make_env(max_episode_steps)
         self.max_episode_steps = max_episode_steps
         self.history: list[dict[str, Any]] = []
@@ -76,6 +79,7 @@ class _BestCheckpoint(BaseCallback):
         score = (s["success_rate"], s["reward_mean"])
         better = self.best_score is None or score >= self.best_score  # ties: the later, more trained one
         self.history.append({"timesteps": self.num_timesteps, **s, "kept": better})
+        self.perfect_in_a_row = self.perfect_in_a_row + 1 if s["success_rate"] >= 1.0 else 0
         if better:
             self.best_score = score
             buf = io.BytesIO()
@@ -85,6 +89,8 @@ class _BestCheckpoint(BaseCallback):
     def _on_step(self) -> bool:
         if self.num_timesteps % self.eval_freq == 0:
             self._evaluate()
+            if self.stop_after_perfect and self.perfect_in_a_row >= self.stop_after_perfect:
+                return False  # every checkpoint episode solved this many times in a row: stop early
         return True
 
     def _on_training_end(self) -> None:
@@ -100,16 +106,19 @@ class TrainResult:
 
 def train(algo: str, hyper: dict[str, Any], timesteps: int, seed: int, *, eval_freq: int = 0,
           eval_episodes: int = 0, eval_seed: int = 0, eval_mode: str = "deterministic",
-          max_episode_steps: int = 50, stage: str = "") -> TrainResult:
-    """Train one controller; with ``eval_freq`` > 0 the best evaluated checkpoint is returned."""
+          max_episode_steps: int = 50, stage: str = "", stop_after_perfect: int = 0) -> TrainResult:
+    """Train one controller. With ``eval_episodes`` > 0 the policy is evaluated every ``eval_freq`` steps
+    (0: only at the end) and at the end, and the best evaluated checkpoint is returned; with
+    ``stop_after_perfect`` > 0 training stops once that many checkpoints in a row solved every episode."""
     th.set_num_threads(1)
     model = make_model(algo, hyper, seed)
     callbacks: list[BaseCallback] = []
     if stage:
         callbacks.append(_Progress(stage, timesteps))
     best = None
-    if eval_freq > 0:
-        best = _BestCheckpoint(eval_freq, eval_episodes, eval_seed, eval_mode, max_episode_steps)
+    if eval_episodes > 0:
+        best = _BestCheckpoint(eval_freq or timesteps + 1, eval_episodes, eval_seed, eval_mode, max_episode_steps,
+                               stop_after_perfect)
         callbacks.append(best)
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks) if callbacks else None)
     if best is not None and best.best_state is not None:

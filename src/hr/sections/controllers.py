@@ -5,7 +5,7 @@ can run (``hr.executor.map_trials``); the functions here only assemble jobs and 
 
 Artifacts (under ``data/<profile>/``):
     sweeps/<algo>-lr..-g..-<n_steps|bs>..-<key>/   model.zip, metrics.json   (one per sweep configuration)
-    controllers/<algo>-final-<key>/                model.zip, checkpoints.csv
+    controllers/<algo>-final-s<seed>-<key>/        model.zip, checkpoints.csv   (one per final seed)
     controllers/grpo-untrained-<key>/              model.zip                 (the control: no learning)
     evaluations/<controller>-<mode>-<key>/         episodes.csv
 """
@@ -19,7 +19,7 @@ from typing import Any
 
 import pandas as pd
 
-from .. import seeds
+from .. import progress, seeds
 from ..context import Context
 from ..executor import map_trials
 from ..store import cached
@@ -27,8 +27,9 @@ from ..store import Artifact, Spec, Store
 from ..controllers.evaluation import check_mode, run_episodes, summarize
 from ..controllers.training import load_model, make_model, train
 
-# measured single-thread training throughput (env steps/s) on a 2-core machine; orders jobs, longest first
-THROUGHPUT = {"ppo": 500.0, "sac": 70.0, "grpo": 400.0}
+# measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
+# numerics); orders jobs, longest first, and feeds --plan
+THROUGHPUT = {"ppo": 250.0, "sac": 28.0, "grpo": 300.0}  # SAC: native numerics (portable: ~14)
 EPISODE_COST_S = 0.03  # one evaluation episode, ~20 steps of simulator + policy
 TRAIN_VERSION = 2  # 2: reproducible resets (hr.envs.ReproducibleResets)
 EVAL_VERSION = 1
@@ -49,6 +50,7 @@ class TrainJob:
     checkpoint: dict[str, Any] = field(default_factory=dict)  # eval_freq, eval_episodes, eval_seed, eval_mode
     score: dict[str, Any] = field(default_factory=dict)  # sweep scoring: episodes, seed, max_episode_steps
     max_episode_steps: int = 50
+    numerics: str | None = None  # the training's numerical mode (hr.numerics); None: the run's
 
     @property
     def params(self) -> dict[str, Any]:
@@ -57,12 +59,13 @@ class TrainJob:
 
     @property
     def spec(self) -> Spec:
-        return Spec(self.stage, self.label, self.params, {}, TRAIN_VERSION, self.seed)
+        return Spec(self.stage, self.label, self.params, {}, TRAIN_VERSION, self.seed, self.numerics)
 
     @property
     def cost(self) -> float:
         """Estimated core-seconds on a 2-core machine like the one the profiles were sized on."""
-        evals = self.timesteps // self.checkpoint["eval_freq"] if self.checkpoint else 0
+        freq = self.checkpoint.get("eval_freq", 0)
+        evals = (self.timesteps // freq if freq else 1) if self.checkpoint else 0
         episodes = evals * self.checkpoint.get("eval_episodes", 0) + self.score.get("episodes", 0)
         return self.timesteps / THROUGHPUT[self.algo] + episodes * EPISODE_COST_S
 
@@ -167,7 +170,8 @@ def _sweep_label(algo: str, hyper: dict[str, Any]) -> str:
 
 
 def training_jobs(ctx: Context) -> list[TrainJob]:
-    """Every training of the section: sweep configurations, final controllers, the untrained control."""
+    """Every training of the section: sweep configurations, one final training per seed of
+    ``<controller>.final_seeds``, the untrained control."""
     cfg, store = ctx.cfg, ctx.store
     seed = seeds.training_seed(cfg)
     jobs = []
@@ -177,30 +181,55 @@ def training_jobs(ctx: Context) -> list[TrainJob]:
             score = {"episodes": c.sweep_eval_episodes, "seed": seeds.episode_base(cfg, "sweep")}
             for hyper in sweep_grid(ctx, algo):
                 jobs.append(TrainJob(store, "sweeps", _sweep_label(algo, hyper), algo, hyper, c.sweep_timesteps, seed,
-                                     score=score, max_episode_steps=cfg.evaluation.max_episode_steps))
-        checkpoint = {}
-        if c.eval_freq > 0:
-            checkpoint = {"eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
-                          "eval_seed": seeds.episode_base(cfg, "checkpoint"),
-                          "eval_mode": "grouped" if algo == "grpo" else "deterministic"}
-        jobs.append(TrainJob(store, "controllers", f"{algo}-final", algo, final_hyper(ctx, algo), c.final_timesteps,
-                             seed, checkpoint=checkpoint, max_episode_steps=cfg.evaluation.max_episode_steps))
+                                     score=score, max_episode_steps=cfg.evaluation.max_episode_steps,
+                                     numerics=c.numerics))
+        checkpoint = {"eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
+                      "eval_seed": seeds.episode_base(cfg, "checkpoint"),
+                      "eval_mode": "grouped" if algo == "grpo" else "deterministic",
+                      "stop_after_perfect": c.stop_after_perfect}
+        for s in c.final_seeds:
+            jobs.append(TrainJob(store, "controllers", f"{algo}-final-s{s}", algo, final_hyper(ctx, algo),
+                                 c.final_timesteps, s, checkpoint=checkpoint,
+                                 max_episode_steps=cfg.evaluation.max_episode_steps, numerics=c.numerics))
         if algo == "grpo":
             jobs.append(TrainJob(store, "controllers", "grpo-untrained", algo, final_hyper(ctx, algo), 0, seed,
-                                 max_episode_steps=cfg.evaluation.max_episode_steps))
+                                 max_episode_steps=cfg.evaluation.max_episode_steps, numerics=c.numerics))
     return jobs
 
 
 @dataclass
 class Controllers:
-    """The section's trained artifacts, by label (``ppo-final``, ``sweeps`` per algo, ...)."""
+    """The section's trained artifacts.
+
+    ``finals``: the controller each later section uses, by name (``ppo``, ``sac``, ``grpo``, and the
+    untrained control ``grpo_untrained``): for a trained controller, the seed that :func:`select` kept.
+    ``seeds``: every final training, by algorithm, as (seed, artifact). ``selection``: one row per
+    (controller, seed) with its checkpoint record and whether it was selected. ``gate``: one row per
+    controller, whether the selected seed reached ``evaluation.min_success`` on the checkpoint episodes.
+    """
 
     finals: dict[str, Artifact]
     sweeps: dict[str, list[tuple[dict[str, Any], Artifact]]]
+    seeds: dict[str, list[tuple[int, Artifact]]] = field(default_factory=dict)
+    selection: pd.DataFrame = field(default_factory=pd.DataFrame)
+    gate: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     def model(self, controller: str):
         algo = controller.split("_")[0]
         return load_model(algo, self.finals[controller].file("model.zip"))
+
+    @property
+    def failed(self) -> dict[str, str]:
+        """Controllers below the gate, with the reason as the report states it."""
+        if self.gate.empty:
+            return {}
+        return {r.controller: r.reason for r in self.gate.itertuples() if not r.passed}
+
+    @property
+    def usable(self) -> dict[str, Artifact]:
+        """The controllers later sections build on: every selected controller that passed the gate (the
+        untrained control stays in section 1)."""
+        return {k: a for k, a in self.finals.items() if k not in self.failed and not k.endswith("_untrained")}
 
 
 def build_controllers(ctx: Context) -> Controllers:
@@ -209,20 +238,79 @@ def build_controllers(ctx: Context) -> Controllers:
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
     done = map_trials(run_train_job, [jobs[i] for i in order], ctx.cfg.run.workers, label="train controllers",
                       cached=cached)
-    return collect_controllers(jobs, {order[j]: a for j, a in enumerate(done)})
+    return collect_controllers(jobs, {order[j]: a for j, a in enumerate(done)}, ctx.cfg.evaluation.min_success)
 
 
-def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact]) -> Controllers:
-    """The section's artifacts by role, from the training jobs and their artifacts (by job index)."""
+def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact], min_success: float = 0.0) -> Controllers:
+    """The section's artifacts by role, from the training jobs and their artifacts (by job index); the
+    final controller of each algorithm is the seed :func:`select` keeps. Planned (not yet built)
+    artifacts have no checkpoints: the first seed stands in for them."""
     finals: dict[str, Artifact] = {}
     sweeps: dict[str, list] = {}
+    per_seed: dict[str, list[tuple[int, Artifact]]] = {}
     for i, job in enumerate(jobs):
         if job.stage == "sweeps":
             sweeps.setdefault(job.algo, []).append((job.hyper, arts[i]))
+        elif job.timesteps == 0:
+            finals[f"{job.algo}_untrained"] = arts[i]
         else:
-            name = job.algo if job.label.endswith("final") else f"{job.algo}_untrained"
-            finals[name] = arts[i]
-    return Controllers(finals, sweeps)
+            per_seed.setdefault(job.algo, []).append((job.seed, arts[i]))
+    if any(a.manifest.get("planned") for runs in per_seed.values() for _, a in runs):
+        for algo, runs in per_seed.items():
+            finals[algo] = runs[0][1]
+        return Controllers(finals, sweeps, per_seed)
+    selection = seed_table(per_seed)
+    for algo, runs in per_seed.items():
+        kept = int(selection[(selection.controller == algo) & selection.selected].seed.iloc[0])
+        finals[algo] = dict(runs)[kept]
+    return Controllers(finals, sweeps, per_seed, selection, gate_table(selection, min_success))
+
+
+def checkpoint_record(art: Artifact) -> dict[str, Any]:
+    """What a final training's checkpoint evaluations say: the kept checkpoint's success and reward, and the
+    training steps at which the checkpoint episodes were first all solved."""
+    cp = pd.read_csv(art.file("checkpoints.csv"))
+    best = cp.sort_values(["success_rate", "reward_mean", "timesteps"]).iloc[-1]
+    perfect = cp[cp.success_rate >= 1.0]
+    return {"checkpoint_success": float(best.success_rate), "checkpoint_reward": float(best.reward_mean),
+            "kept_at_steps": int(best.timesteps),
+            "steps_to_100": int(perfect.timesteps.iloc[0]) if len(perfect) else "not reached",
+            "checkpoint_episodes": int(best.episodes)}
+
+
+def seed_table(per_seed: dict[str, list[tuple[int, Artifact]]]) -> pd.DataFrame:
+    """One row per (controller, seed), with ``selected`` marking the seed later sections use: the best
+    checkpoint-episode success, then the best checkpoint reward, then the lowest seed. Checkpoint episodes
+    are disjoint from the evaluation protocol's, so the choice does not peek at the reported numbers."""
+    rows = []
+    for algo, runs in per_seed.items():
+        recs = [{"controller": algo, "seed": s, **checkpoint_record(a), "artifact": a.path.name} for s, a in runs]
+        best = max(recs, key=lambda r: (r["checkpoint_success"], r["checkpoint_reward"], -r["seed"]))
+        for r in recs:
+            r["selected"] = r is best
+        rows += recs
+    return pd.DataFrame(rows)
+
+
+def gate_table(selection: pd.DataFrame, min_success: float) -> pd.DataFrame:
+    """``controller_gate``: the selected seed of each controller against ``evaluation.min_success``."""
+    rows = []
+    for r in selection[selection.selected].itertuples():
+        passed = r.checkpoint_success >= min_success
+        seeds_run = int((selection.controller == r.controller).sum())
+        reason = "" if passed else (
+            f"{r.controller.upper()} failed the gate: its best seed ({r.seed} of {seeds_run}) reached success "
+            f"{r.checkpoint_success:.2f} on the checkpoint episodes, below evaluation.min_success = {min_success:g}")
+        rows.append({"controller": r.controller, "selected_seed": int(r.seed), "seeds": seeds_run,
+                     "checkpoint_success": r.checkpoint_success, "min_success": min_success, "passed": passed,
+                     "reason": reason or "passed"})
+    return pd.DataFrame(rows)
+
+
+def announce_gate(controllers: Controllers) -> None:
+    """One line per controller below the gate, in the driver's terminal (and the notebook's stderr)."""
+    for reason in controllers.failed.values():
+        progress.notice(f"GATE: {reason}; later sections leave it out")
 
 
 # --- tables -------------------------------------------------------------------------------------------
@@ -239,12 +327,34 @@ def sweep_table(controllers: Controllers, algo: str) -> pd.DataFrame:
 
 
 def checkpoint_table(controllers: Controllers) -> pd.DataFrame:
+    """Every checkpoint evaluation of every final seed; ``selected`` marks the seed later sections use."""
     frames = []
-    for name, art in controllers.finals.items():
-        p = art.file("checkpoints.csv")
-        if p.exists():
-            frames.append(pd.read_csv(p).assign(controller=name))
+    chosen = {a.key for a in controllers.finals.values()}
+    for algo, runs in controllers.seeds.items():
+        for seed, art in runs:
+            p = art.file("checkpoints.csv")
+            if p.exists():
+                frames.append(pd.read_csv(p).assign(controller=algo, seed=seed, selected=art.key in chosen))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+def _trained_steps(art: Artifact) -> int:
+    """Steps a final training ran: its budget, or fewer where it stopped early (``stop_after_perfect``)."""
+    p = art.file("checkpoints.csv")
+    return int(pd.read_csv(p).timesteps.max()) if p.exists() else int(art.manifest["params"]["timesteps"])
+
+
+def training_table(controllers: Controllers) -> pd.DataFrame:
+    """``controller_training``: budget and training wall time of every final training (one core each)."""
+    chosen = {a.key for a in controllers.finals.values()}
+    rows = [{"controller": algo, "seed": seed, "timesteps": a.manifest["params"]["timesteps"],
+             "trained_steps": _trained_steps(a), "train_wall_s": a.wall_time_s, "selected": a.key in chosen, "artifact": a.path.name}
+            for algo, runs in controllers.seeds.items() for seed, a in runs]
+    if "grpo_untrained" in controllers.finals:
+        a = controllers.finals["grpo_untrained"]
+        rows.append({"controller": "grpo_untrained", "seed": a.manifest.get("seed"), "timesteps": 0,
+                     "trained_steps": 0, "train_wall_s": a.wall_time_s, "selected": True, "artifact": a.path.name})
+    return pd.DataFrame(rows)
 
 
 def evaluation_jobs(ctx: Context, controllers: Controllers) -> list[EvalJob]:
@@ -287,8 +397,8 @@ def evaluation_table(jobs: list[EvalJob], arts: list[Artifact]) -> pd.DataFrame:
     rows = []
     for job, art in zip(jobs, arts):
         s = summarize(pd.read_csv(art.file("episodes.csv")))
-        rows.append({"controller": job.controller, "mode": job.mode, **s})
-    cols = ["controller", "mode", "episodes", "success_rate", "reward_mean", "reward_std", "length_mean",
+        rows.append({"controller": job.controller, "mode": job.mode, "seed": job.model.manifest.get("seed"), **s})
+    cols = ["controller", "mode", "seed", "episodes", "success_rate", "reward_mean", "reward_std", "length_mean",
             "length_std", "final_distance_mean"]
     return pd.DataFrame(rows, columns=cols)
 
@@ -303,3 +413,100 @@ def penalty_probe_table(jobs: list[EvalJob], arts: list[Artifact]) -> pd.DataFra
                      "reward_sem": s["reward_std"] / max(s["episodes"] - 1, 1) ** 0.5,
                      "length_mean": s["length_mean"]})
     return pd.DataFrame(rows)
+
+
+# --- every seed on the evaluation protocol, and the across-seed figures --------------------------------
+
+PRIMARY_MODE = {"ppo": "deterministic", "sac": "deterministic", "grpo": "grouped"}  # the mode the paper reports
+
+
+def seed_evaluation_jobs(ctx: Context, controllers: Controllers) -> list[EvalJob]:
+    """Every final seed on the 300-episode protocol, in the controller's reported mode (the selected seed's
+    job is the same artifact as its row in :func:`evaluation_jobs`)."""
+    cfg = ctx.cfg
+    base = dict(store=ctx.store, episodes=cfg.evaluation.episodes, seed=seeds.episode_base(cfg, "evaluation"),
+                max_episode_steps=cfg.evaluation.max_episode_steps)
+    return [EvalJob(controller=algo, algo=algo, model=art, mode=PRIMARY_MODE[algo], **base)
+            for algo, runs in controllers.seeds.items() for _, art in runs]
+
+
+def controller_seed_table(controllers: Controllers, jobs: list[EvalJob], arts: list[Artifact]) -> pd.DataFrame:
+    """``controller_seeds``: one row per (controller, seed): checkpoint-episode success, evaluation-protocol
+    success, reward and length, training steps to first solve every checkpoint episode, ``selected``."""
+    by_model = {job.model.key: summarize(pd.read_csv(art.file("episodes.csv"))) for job, art in zip(jobs, arts)}
+    rows = []
+    for r in controllers.selection.itertuples():
+        art = dict(controllers.seeds[r.controller])[r.seed]
+        s = by_model[art.key]
+        rows.append({"controller": r.controller, "seed": int(r.seed), "mode": PRIMARY_MODE[r.controller],
+                     "checkpoint_episodes": r.checkpoint_episodes, "checkpoint_success": r.checkpoint_success,
+                     "kept_at_steps": r.kept_at_steps, "steps_to_100": r.steps_to_100,
+                     "evaluation_episodes": s["episodes"], "evaluation_success": s["success_rate"],
+                     "reward_mean": s["reward_mean"], "length_mean": s["length_mean"], "selected": bool(r.selected)})
+    return pd.DataFrame(rows)
+
+
+def _iqm(x, axis=-1):
+    from scipy.stats import trim_mean
+
+    return trim_mean(x, 0.25, axis=axis)
+
+
+def _interval(values, statistic, seed: int) -> tuple[float, float]:
+    """95% percentile-bootstrap interval of ``statistic`` over seeds (scipy; 10,000 resamples). With every
+    seed equal the interval is that value."""
+    import numpy as np
+    from scipy.stats import bootstrap
+
+    x = np.asarray(values, dtype=float)
+    if np.ptp(x) == 0:
+        return float(x[0]), float(x[0])
+    res = bootstrap((x,), statistic, n_resamples=10_000, confidence_level=0.95, method="percentile",
+                    random_state=np.random.default_rng(seed), vectorized=True)
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def seed_summary(seed_table: pd.DataFrame, paper_success: dict[str, float], seed: int = 0) -> pd.DataFrame:
+    """``controller_seed_summary``: across seeds, per controller: mean and interquartile mean (IQM, as the
+    rliable library recommends for few-run RL results) of the evaluation-protocol success, each with a 95%
+    bootstrap interval over seeds, and how many seeds reached the paper's success (within 0.01). With a
+    handful of seeds the interval is wide: that is the honest answer, not a defect."""
+    import numpy as np
+
+    rows = []
+    for c, g in seed_table.groupby("controller", sort=False):
+        x = g.evaluation_success.to_numpy()
+        paper = paper_success.get(c, float("nan"))
+        lo, hi = _interval(x, np.mean, seed)
+        ilo, ihi = _interval(x, _iqm, seed)
+        rows.append({"controller": c, "mode": g["mode"].iloc[0], "seeds": len(x),
+                     "success_mean": float(x.mean()), "mean_ci_low": lo, "mean_ci_high": hi,
+                     "success_iqm": float(_iqm(x)), "iqm_ci_low": ilo, "iqm_ci_high": ihi,
+                     "success_min": float(x.min()), "success_max": float(x.max()),
+                     "paper_success": paper, "seeds_at_paper_success": int((x >= paper - 0.01).sum()),
+                     "selected_seed": int(g[g.selected].seed.iloc[0]),
+                     "selected_success": float(g[g.selected].evaluation_success.iloc[0]),
+                     "note": ("one seed: no spread can be estimated, the interval is the value itself" if len(x) < 2
+                              else "every seed equal: the interval is that value" if np.ptp(x) == 0 else "")})
+    return pd.DataFrame(rows)
+
+
+@dataclass
+class Evaluations:
+    """Every evaluation of section 1, run together: the protocol (``evaluation``), the lambda probe
+    (``probe``) and every final seed (``seeds``), each as (jobs, artifacts)."""
+
+    evaluation: tuple[list[EvalJob], list[Artifact]]
+    probe: tuple[list[EvalJob], list[Artifact]]
+    seeds: tuple[list[EvalJob], list[Artifact]]
+
+
+def evaluate(ctx: Context, controllers: Controllers) -> Evaluations:
+    groups = {"evaluation": evaluation_jobs(ctx, controllers), "probe": penalty_probe_jobs(ctx, controllers),
+              "seeds": seed_evaluation_jobs(ctx, controllers)}
+    unique: dict[str, EvalJob] = {}
+    for jobs in groups.values():  # the selected seed's protocol run is one artifact, built once
+        for j in jobs:
+            unique.setdefault(j.spec.key, j)
+    built = dict(zip(unique, run_evaluations(ctx, list(unique.values()))))
+    return Evaluations(**{k: (jobs, [built[j.spec.key] for j in jobs]) for k, jobs in groups.items()})

@@ -221,7 +221,7 @@ def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
 
 
 def build_engine(ctx: Context, controllers: Controllers, models: WorldModels) -> EngineResults:
-    accuracy, timing = engine_jobs(ctx, controllers.finals, models.models)
+    accuracy, timing = engine_jobs(ctx, controllers.usable, models.models)
     arts = map_trials(run_engine_job, accuracy, ctx.cfg.run.workers, label="engine accuracy", cached=cached)
     # timing: one job at a time in this process, nothing running beside it
     arts += map_trials(run_engine_job, timing, 1, label="engine timing", cached=cached)
@@ -281,23 +281,33 @@ def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame
 
 
 def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
-    """The issue's targets at N = ``at`` (T = 500): speedup and measured / implied; ``None`` where this
-    run did not measure N = ``at``."""
+    """The issue's targets at N = ``at`` (T = 500): speedup and measured / implied, each "met", "not met" or
+    "not assessed" with the reason (a target for another batch size, or N = ``at`` not measured); never an
+    empty cell."""
     rows = []
     for (c, path), s in speedup.groupby(["controller", "path"], sort=False):
         r = s[s.sync_interval == at]
         target = TARGETS.get(path)
-        measured = float(r.speedup.iloc[0]) if len(r) else float("nan")
-        ratio = float(r.measured_over_implied.iloc[0]) if len(r) else float("nan")
         batch = int(s.batch.iloc[0])
-        note = ""
-        if path == "batched" and batch != TARGET_BATCH:
-            target, note = None, f"the target is for B = {TARGET_BATCH}; this profile runs B = {batch} (python -m hr.bench engine runs 64)"
+        if not len(r):
+            why = f"not assessed: this profile does not measure N = {at}"
+            rows.append({"controller": c, "path": path, "batch": batch, "sync_interval": at,
+                         "horizon": int(s.horizon.iloc[0]), "speedup": "not measured", "speedup_target": target,
+                         "speedup_met": why, "measured_over_implied": "not measured",
+                         "measured_over_implied_target": RATIO_TARGET, "measured_over_implied_met": why})
+            continue
+        measured, ratio = float(r.speedup.iloc[0]), float(r.measured_over_implied.iloc[0])
+        if target is None:
+            target, met = "none", "no target for this path (the paper-faithful path is the baseline)"
+        elif path == "batched" and batch != TARGET_BATCH:
+            met = (f"not assessed: the target is for B = {TARGET_BATCH}; this profile runs B = {batch} "
+                   "(python -m hr.bench engine runs 64)")
+        else:
+            met = "met" if measured >= target else "not met"
         rows.append({"controller": c, "path": path, "batch": batch, "sync_interval": at, "horizon": int(s.horizon.iloc[0]),
-                     "speedup": measured, "speedup_target": target if target is not None else float("nan"),
-                     "speedup_met": bool(measured >= target) if target is not None and len(r) else None,
+                     "speedup": measured, "speedup_target": target, "speedup_met": met,
                      "measured_over_implied": ratio, "measured_over_implied_target": RATIO_TARGET,
-                     "measured_over_implied_met": bool(ratio >= RATIO_TARGET) if len(r) else None, "note": note})
+                     "measured_over_implied_met": "met" if ratio >= RATIO_TARGET else "not met"})
     return pd.DataFrame(rows)
 
 

@@ -211,7 +211,7 @@ def build_fidelity(ctx: Context, controllers: Controllers, models: WorldModels) 
     if not models.markov:
         raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
     ensembles = build_ensembles(ctx, models)
-    jobs = fidelity_jobs(ctx, controllers.finals, models, ensembles)
+    jobs = fidelity_jobs(ctx, controllers.usable, models, ensembles)
     # Speedups here are ratios within one job (each configuration against N = 1 of the same job), so the jobs
     # run side by side, one core each (BLAS and torch limited to one thread), unlike section 4's timings.
     arts = map_trials(run_fidelity_job, jobs, ctx.cfg.run.workers, label="fidelity", cached=cached)
@@ -229,6 +229,8 @@ def fidelity_table(res: FidelityResults) -> pd.DataFrame:
         for _, conf in confs.iterrows():
             e = eps[eps.configuration == conf.configuration].set_index("episode")
             d_err = (e.final_distance - sim.final_distance.reindex(e.index)).abs()
+            err = paired_error_interval(e.final_state_success.to_numpy(bool),
+                                        sim.final_state_success.reindex(e.index).to_numpy(bool))
             rows.append({"controller": c, "configuration": conf.label, "schedule": conf.schedule,
                          "sync_interval": int(conf.sync_interval), "tau": conf.tau, "mode": conf["mode"],
                          "model": conf.model, "episodes": int(len(e)),
@@ -237,7 +239,9 @@ def fidelity_table(res: FidelityResults) -> pd.DataFrame:
                          "any_time_success": e.any_time_success.mean(), "final_state_success": e.final_state_success.mean(),
                          "reward_mean": e.reward.mean(), "final_distance_median": e.final_distance.median(),
                          "any_time_error": abs(e.any_time_success.mean() - sim.any_time_success.mean()),
+                         "simulator_final_state_success": sim.final_state_success.mean(),
                          "final_state_error": abs(e.final_state_success.mean() - sim.final_state_success.mean()),
+                         "final_state_error_low": err[0], "final_state_error_high": err[1],
                          "reward_error": abs(e.reward.mean() - sim.reward.mean()),
                          "final_distance_error_median": d_err.median(),
                          "final_state_agreement": float((e.final_state_success == sim.final_state_success.reindex(e.index)).mean())})
@@ -261,19 +265,58 @@ def frontier(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["controller", "configuration", "speedup", "final_state_error", "dominates"])
 
 
+def paired_error_interval(hybrid: np.ndarray, simulator: np.ndarray) -> tuple[float, float]:
+    """A 95% interval for |hybrid success - simulator success| on the same episodes.
+
+    High end: the Clopper-Pearson upper bound of the share of episodes where the two disagree, which bounds
+    the difference whatever its sign. Low end: |difference| minus 1.96 standard errors of a paired difference
+    of proportions, at least 0."""
+    from scipy.stats import beta
+
+    n = len(hybrid)
+    b, c = int((hybrid & ~simulator).sum()), int((~hybrid & simulator).sum())
+    high = 1.0 if b + c == n else float(beta.ppf(0.975, b + c + 1, n - b - c))
+    diff = abs(b - c) / n
+    se = np.sqrt(max(b + c - (b - c) ** 2 / n, 0.0)) / n
+    return max(diff - 1.96 * se, 0.0), high
+
+
+def goal_verdict(r) -> str:
+    """met / not met / open for one configuration: decided only where the interval is clear of the tolerance,
+    and never on a simulator that does not succeed (a goal met because both sides are 0 is not met)."""
+    if r.simulator_final_state_success == 0:
+        return "not assessable: the simulator's final-state success is 0"
+    if r.speedup < PAPER_BEST_SPEEDUP:
+        return "not met: too slow"
+    if r.final_state_error_high <= GOAL_TOLERANCE:
+        return "met"
+    if r.final_state_error_low > GOAL_TOLERANCE:
+        return "not met"
+    return (f"open: the 95% interval [{r.final_state_error_low:.3f}, {r.final_state_error_high:.3f}] on "
+            f"{r.episodes} episodes straddles {GOAL_TOLERANCE}")
+
+
 def goal_table(table: pd.DataFrame) -> pd.DataFrame:
-    """The goal: speedup >= the paper's best (3.34x) with final-state success within 0.05 of the simulator's.
-    Per controller the fastest configuration that meets it, or, if none does, the closest (smallest error
-    among those fast enough)."""
+    """The goal: speedup >= the paper's best (3.34x) with final-state success within 0.05 of the simulator's,
+    decided on the interval of the difference (:func:`goal_verdict`), not on its point estimate. Per
+    controller the fastest configuration that meets it, else the fastest whose question is open, else the
+    closest (smallest error among those fast enough), else the fastest."""
     rows = []
     for c, sub in table.groupby("controller", sort=False):
+        sub = sub.assign(goal=[goal_verdict(r) for r in sub.itertuples()])
         fast = sub[sub.speedup >= PAPER_BEST_SPEEDUP]
-        ok = fast[fast.final_state_error <= GOAL_TOLERANCE]
-        pick = ok.sort_values("speedup", ascending=False).head(1) if len(ok) else fast.sort_values("final_state_error").head(1)
+        ok, open_ = fast[fast.goal == "met"], fast[fast.goal.str.startswith("open")]
+        pick = (ok.sort_values("speedup", ascending=False).head(1) if len(ok)
+                else open_.sort_values("speedup", ascending=False).head(1) if len(open_)
+                else fast.sort_values("final_state_error").head(1) if len(fast)
+                else sub.sort_values("speedup", ascending=False).head(1))
         for _, r in pick.iterrows():
             rows.append({"controller": c, "configuration": r.configuration, "speedup": r.speedup,
-                         "final_state_success": r.final_state_success, "final_state_error": r.final_state_error,
-                         "goal_met": bool(len(ok)), "configurations_meeting_goal": int(len(ok))})
+                         "episodes": r.episodes, "final_state_success": r.final_state_success,
+                         "simulator_final_state_success": r.simulator_final_state_success,
+                         "final_state_error": r.final_state_error, "error_95_low": r.final_state_error_low,
+                         "error_95_high": r.final_state_error_high, "goal": r.goal,
+                         "configurations_meeting_goal": int(len(ok)), "configurations_open": int(len(open_))})
     return pd.DataFrame(rows)
 
 

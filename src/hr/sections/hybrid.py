@@ -206,7 +206,7 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
 
 
 def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
-    untimed, timed = hybrid_jobs(ctx, controllers.finals, models.models)
+    untimed, timed = hybrid_jobs(ctx, controllers.usable, models.models)
     arts = map_trials(run_hybrid_job, untimed, ctx.cfg.run.workers, label="hybrid success", cached=cached)
     # timing: one job at a time in this process, nothing running beside it
     arts += map_trials(run_hybrid_job, timed, 1, label="hybrid timing", cached=cached)
@@ -326,7 +326,9 @@ def statistics_table(res: HybridResults, interval: int, horizon: int) -> pd.Data
                      "final_distance_median_a": float(np.median(da)), "final_distance_median_b": float(np.median(db)),
                      "mannwhitney_u": float(mwu.statistic) if mwu else float("nan"),
                      "mannwhitney_p": float(mwu.pvalue) if mwu else float("nan")})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=["pair", "runtime_ms_a", "runtime_ms_b", "welch_t", "welch_p",
+                                       "final_distance_median_a", "final_distance_median_b", "mannwhitney_u",
+                                       "mannwhitney_p"])
 
 
 def _runtimes(res, c, interval):
@@ -374,8 +376,13 @@ def statistics_vs_paper(table: pd.DataFrame, reference_rows: pd.DataFrame, alpha
             else:
                 paper_text, paper_sig = f"p = {ref[f'{test}_p']:g}", bool(ref[f"{test}_p"] < alpha)
             p = float(mine[col].iloc[0]) if len(mine) else float("nan")
-            rows.append({"pair": ref.pair, "test": test, "paper": paper_text, "this_run_p": p,
-                         "same_conclusion_at_0.05": bool((p < alpha) == paper_sig) if np.isfinite(p) else None})
+            if np.isfinite(p):
+                rows.append({"pair": ref.pair, "test": test, "paper": paper_text, "this_run_p": p,
+                             "same_conclusion_at_0.05": bool((p < alpha) == paper_sig)})
+            else:
+                why = "not run: this run has no such pair" if not len(mine) else "not run: too few samples"
+                rows.append({"pair": ref.pair, "test": test, "paper": paper_text, "this_run_p": why,
+                             "same_conclusion_at_0.05": why})
     return pd.DataFrame(rows)
 
 
@@ -389,7 +396,7 @@ def trajectories(controllers: Controllers, models: WorldModels, controller: str,
     """Recorded rollouts of the paper-faithful engine for the trajectory analysis: {N: [HybridRecord]},
     episode i reset with seed + i (the first episodes of the success benchmark)."""
     algo = controller.split("_")[0]
-    policy = policy_fn(load_model(algo, controllers.finals[controller].file("model.zip")), algo)
+    policy = policy_fn(load_model(algo, controllers.usable[controller].file("model.zip")), algo)
     model = models.model(controller)
     env = make_env(horizon)
     return {int(n): [rollout.hybrid_rollout(env, policy, model, int(n), horizon, seed + i) for i in range(episodes)]

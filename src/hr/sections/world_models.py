@@ -221,13 +221,13 @@ def split_models(jobs: list[WorldModelJob], arts: list[Artifact]) -> tuple[dict[
 
 def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
     workers = ctx.cfg.run.workers
-    ds_jobs = dataset_jobs(ctx, controllers.finals)
+    ds_jobs = dataset_jobs(ctx, controllers.usable)
     data = {j.controller: a for j, a in zip(ds_jobs, map_trials(run_dataset_job, ds_jobs, workers,
                                                                 label="collect datasets", cached=cached))}
     wm_jobs = world_model_jobs(ctx, data)
     models, markov = split_models(wm_jobs, map_trials(run_world_model_job, wm_jobs, workers,
                                                       label="train world models", cached=cached))
-    v_jobs = validation_jobs(ctx, controllers.finals, models)
+    v_jobs = validation_jobs(ctx, controllers.usable, models)
     arts = map_trials(run_validation_job, v_jobs, workers, label="validate world models", cached=cached)
     return WorldModels(data, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)}, markov)
 

@@ -1,0 +1,183 @@
+"""The numerical setting of a run: the same seed gives the same controller on every x86-64 CPU.
+
+torch's x86 wheel does its matrix products in Intel MKL, which picks a code path per CPU (SSE4.2, AVX2,
+AVX-512, and another one on AMD), and its element-wise kernels in ATen, which pick AVX2 or AVX-512. Each
+path rounds differently, and PPO on sparse-reward PandaReach is fragile enough that such rounding
+decides between 100% and 6% success (issue 12). Two modes, chosen by ``HR_NUMERICS``:
+
+``portable`` (the default)
+    ``MKL_CBWR=COMPATIBLE`` (MKL's conditional numerical reproducibility on its SSE2 code path, the one
+    branch Intel documents as giving the same results on Intel and non-Intel CPUs), ATen's kernels pinned
+    to AVX2 (``ATEN_CPU_CAPABILITY=avx2``, where the CPU has AVX2) and one torch thread. Measured cost:
+    ``python -m hr.bench numerics``.
+``native``
+    whatever MKL picks on this CPU (fastest for large matrix products; identical only on a CPU with the same
+    MKL code path). ATen stays pinned to AVX2, which costs nothing measurable for these small networks.
+
+A job may ask for a mode of its own (``<controller>.numerics``: SAC trains in native mode by default,
+since the portable branch halves its speed): the executor runs it in worker processes switched to that
+mode before their first computation (:func:`use`), and the mode goes into the artifact's key.
+
+The variables must be in the environment before MKL first runs, so :func:`apply` is called when ``hr`` is
+imported (before it imports torch) and sets them in ``os.environ``, which worker processes, notebook
+kernels and Ray workers inherit. A variable the user set explicitly is kept, and recorded as such.
+:func:`describe` reports what MKL and ATen actually use (read back from MKL, not from the environment);
+:func:`tag` is part of every artifact key, so an artifact built under another setting is never loaded as
+if it were the same.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from functools import lru_cache
+from typing import Any
+
+ENV = "HR_NUMERICS"
+MODES = ("portable", "native")
+DEFAULT_MODE = "portable"
+
+# what MKL's mkl_cbwr_get(MKL_CBWR_BRANCH) returns (mkl_service.h)
+_MKL_BRANCHES = {0: "OFF", 1: "OFF", 2: "AUTO", 3: "COMPATIBLE", 4: "SSE2", 6: "SSSE3", 7: "SSE4_1", 8: "SSE4_2",
+                 9: "AVX", 10: "AVX2", 11: "AVX512_MIC", 12: "AVX512", 13: "AVX512_MIC_E1", 14: "AVX512_E1"}
+_PORTABLE = {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "avx2"}
+
+
+class NumericsError(RuntimeError):
+    """The requested numerical setting could not be put in force (the message is one line)."""
+
+
+def mode() -> str:
+    """The requested mode: ``$HR_NUMERICS``, else portable."""
+    name = os.environ.get(ENV, "") or DEFAULT_MODE
+    if name not in MODES:
+        raise NumericsError(f"{ENV}: unknown mode {name!r}; allowed: {', '.join(MODES)}")
+    return name
+
+
+def _cpu_has_avx2() -> bool:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return " avx2" in line
+    except OSError:
+        pass
+    return False
+
+
+def apply() -> None:
+    """Put the requested mode's variables in the environment (before torch loads MKL); idempotent."""
+    if _cpu_has_avx2():
+        os.environ.setdefault("ATEN_CPU_CAPABILITY", _PORTABLE["ATEN_CPU_CAPABILITY"])
+    if mode() == "portable":
+        os.environ.setdefault("MKL_CBWR", _PORTABLE["MKL_CBWR"])
+
+
+def check_mode(name: str, value: str) -> None:
+    if value not in MODES:
+        raise NumericsError(f"{name}: unknown numerical mode {value!r}; allowed: {', '.join(MODES)}")
+
+
+def environment(mode_: str | None = None) -> dict[str, str]:
+    """The variables a child process needs to compute under ``mode_`` (default: this process's mode). In
+    native mode ``MKL_CBWR`` is absent: a child must drop an inherited one (see :func:`use`)."""
+    m = mode_ or mode()
+    check_mode("numerics", m)
+    env = {ENV: m}
+    if "ATEN_CPU_CAPABILITY" in os.environ:
+        env["ATEN_CPU_CAPABILITY"] = os.environ["ATEN_CPU_CAPABILITY"]
+    if m == "portable":
+        env["MKL_CBWR"] = os.environ.get("MKL_CBWR", _PORTABLE["MKL_CBWR"]) if mode() == "portable" \
+            else _PORTABLE["MKL_CBWR"]
+    return env
+
+
+def use(mode_: str) -> None:
+    """Switch a fresh process (a worker, before any matrix product) to ``mode_``: MKL's branch is set
+    through ``mkl_cbwr_set``, which MKL accepts only before its first computation."""
+    check_mode("numerics", mode_)
+    os.environ[ENV] = mode_
+    if mode_ == "portable":
+        os.environ["MKL_CBWR"] = _PORTABLE["MKL_CBWR"]
+    else:
+        os.environ.pop("MKL_CBWR", None)
+    try:
+        get, _ = _mkl()
+        import torch  # noqa: F401 - the library that holds MKL
+
+        lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
+        lib.mkl_serv_cbwr_set.restype = ctypes.c_int
+        lib.mkl_serv_cbwr_set.argtypes = [ctypes.c_int]
+    except (OSError, AttributeError):
+        return  # no MKL: nothing to switch
+    want = 3 if mode_ == "portable" else 1  # MKL_CBWR_COMPATIBLE, MKL_CBWR_BRANCH_OFF
+    if get(1) != want and lib.mkl_serv_cbwr_set(want) != 0:
+        raise NumericsError(f"numerics: cannot switch this process to {mode_}: MKL already computed on branch "
+                            f"{_MKL_BRANCHES.get(get(1), get(1))}; start a fresh process")
+
+
+@lru_cache(maxsize=1)
+def _mkl():
+    import torch
+
+    lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
+    get, auto = lib.mkl_serv_cbwr_get, lib.mkl_serv_cbwr_get_auto_branch
+    get.restype = auto.restype = ctypes.c_int
+    get.argtypes = [ctypes.c_int]
+    return get, auto
+
+
+def mkl_branch() -> tuple[str, str]:
+    """(the branch MKL uses now, the branch it would pick automatically on this CPU)."""
+    try:
+        get, auto = _mkl()
+    except (OSError, AttributeError):  # a torch build without MKL (not x86, or another BLAS)
+        return "no MKL", "no MKL"
+    return _MKL_BRANCHES.get(get(1), str(get(1))), _MKL_BRANCHES.get(auto(), str(auto()))
+
+
+def describe() -> dict[str, Any]:
+    """What this process computes with: mode, MKL branch in use and this CPU's automatic one, ATen's
+    capability, torch threads, and the variables in force."""
+    import torch
+
+    branch, auto = mkl_branch()
+    return {"mode": "portable" if branch == "COMPATIBLE" else "native", "mkl_cbwr": branch, "mkl_auto_branch": auto,
+            "aten_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "torch_threads": torch.get_num_threads(),
+            "env": {k: os.environ[k] for k in (ENV, "MKL_CBWR", "ATEN_CPU_CAPABILITY") if k in os.environ}}
+
+
+def tag(mode_: str | None = None) -> str:
+    """The part of the setting that decides results, as it goes into artifact keys: ``portable`` is the
+    same on every x86-64 CPU with AVX2; a native tag names this CPU's MKL branch, so artifacts built on
+    other CPUs' paths are never loaded as the same. Computed without running MKL, so ``--plan`` stays fast."""
+    m = mode_ or mode()
+    check_mode("numerics", m)
+    aten = os.environ.get("ATEN_CPU_CAPABILITY", "auto")
+    if m == "portable":
+        cbwr = os.environ.get("MKL_CBWR", _PORTABLE["MKL_CBWR"]) if mode_ is None else _PORTABLE["MKL_CBWR"]
+        if cbwr == _PORTABLE["MKL_CBWR"] and aten == _PORTABLE["ATEN_CPU_CAPABILITY"]:
+            return "portable"
+        return f"portable:mkl={cbwr}:aten={aten}:{_native_paths()}"
+    return f"native:aten={aten}:{_native_paths()}"
+
+
+@lru_cache(maxsize=1)
+def _native_paths() -> str:
+    _, auto = mkl_branch()
+    return f"mkl-auto={auto}"
+
+
+def check() -> None:
+    """Fail with one line if MKL runs another branch than the environment asks for (MKL was initialized
+    before :func:`apply` ran, e.g. torch imported and used before hr in this process)."""
+    want = os.environ.get("MKL_CBWR", "")
+    if not want:
+        return
+    branch, _ = mkl_branch()
+    if branch != "no MKL" and branch != want.split(",")[0].removeprefix("BRANCH=").upper():
+        raise NumericsError(f"MKL_CBWR: this process computes on MKL branch {branch}, not {want}: torch ran a "
+                            "matrix product before hr was imported; import hr first (or set MKL_CBWR before "
+                            "starting Python)")
