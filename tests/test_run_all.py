@@ -8,7 +8,7 @@ import pandas as pd
 
 from conftest import clean_env, run_all
 
-EXPECTED_TABLES = {"controller_training", "ppo_sweep", "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
+EXPECTED_TABLES = {"controller_training", "controller_seeds", "controller_seed_summary", "controller_gate", "ppo_sweep", "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
                    "controller_checkpoints", "grpo_penalty_probe", "controller_evaluation",
                    "controller_evaluation_vs_paper",
                    "world_model_datasets", "world_model_datasets_vs_paper", "table1_model_configuration",
@@ -56,8 +56,8 @@ def test_report_holds_every_table_and_figure(smoke_reference):
 def test_controller_evaluation_table_has_the_protocols_rows(smoke_reference):
     root, r, _ = smoke_reference
     df = pd.read_csv(root / "data" / "smoke" / "tables" / "controller_evaluation.csv")
-    assert list(df.columns[:8]) == ["controller", "mode", "episodes", "success_rate", "reward_mean", "reward_std",
-                                    "length_mean", "length_std"]
+    assert list(df.columns[:9]) == ["controller", "mode", "seed", "episodes", "success_rate", "reward_mean",
+                                    "reward_std", "length_mean", "length_std"]
     rows = set(zip(df.controller, df["mode"]))
     assert {("ppo", "deterministic"), ("sac", "deterministic"), ("grpo", "deterministic"), ("grpo", "grouped"),
             ("grpo_untrained", "grouped")} <= rows

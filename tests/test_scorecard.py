@@ -65,10 +65,23 @@ def test_budget_cuts_and_paper_inconsistencies_are_not_comparable(smoke_tables):
     assert counts["count"].sum() == len(card) and list(counts.verdict) == list(scorecard.VERDICTS)
 
 
-def test_missing_table_is_an_error(smoke_tables):
+def test_a_missing_table_gives_its_rows_with_the_reason(smoke_tables):
     tables = {k: v for k, v in smoke_tables.items() if k != "drift_vs_paper"}
-    with pytest.raises(KeyError, match="drift_vs_paper"):
-        scorecard.build(reference.load(), tables, profiles.load("smoke"))
+    card = scorecard.build(reference.load(), tables, profiles.load("smoke"))
+    rows = card[card.quantity.str.startswith("drift:")]
+    assert len(rows) == len(scorecard.build(reference.load(), smoke_tables, profiles.load("smoke")).query(
+        "quantity.str.startswith('drift:')", engine="python"))  # no row dropped
+    assert (rows.verdict == "not comparable").all()
+    assert rows.note.str.contains("not run: this run wrote no table 'drift_vs_paper'").all()
+
+
+def test_rows_of_a_left_out_controller_carry_its_reason(smoke_tables):
+    why = "SAC failed the gate: its best seed (0 of 2) reached success 0.00"
+    card = scorecard.build(reference.load(), smoke_tables, profiles.load("smoke"), {"sac": why})
+    sac = card[card.quantity.str.contains(r"\bsac\b") & ~card.quantity.str.startswith("configuration:")]
+    assert len(sac) > 10 and (sac.verdict == "not comparable").all() and (sac.note == why).all()
+    others = card[card.quantity.str.startswith("controller_evaluation: ppo")]
+    assert not others.note.str.contains("SAC failed").any()
 
 
 def test_tables_3_and_4_come_from_the_code(smoke_reference):

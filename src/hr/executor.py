@@ -60,6 +60,11 @@ def _worker_env(mode: str | None = None) -> dict[str, str]:
 
 
 def _init_worker(env: dict[str, str]) -> None:
+    import signal
+
+    # Ctrl-C and a kernel's shutdown reach the whole process group: the parent decides (it cancels the pool),
+    # a worker must not print a KeyboardInterrupt traceback of its own; it ends with its parent (below)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update(env)  # spawn children start from this process's environment; this adds the job's mode
     numerics.use(env.get(numerics.ENV) or numerics.mode())  # before the first matrix product
     import torch
@@ -112,9 +117,14 @@ def _pool(n: int, env: dict[str, str]) -> ProcessPoolExecutor:
     return _POOLS[sig]
 
 
-def shutdown() -> None:
+def shutdown(kill: bool = False) -> None:
+    """Close every pool; ``kill``: end running trials now (an interrupted or failed map), else let them end."""
     while _POOLS:
-        _POOLS.popitem()[1].shutdown(wait=True, cancel_futures=True)
+        pool = _POOLS.popitem()[1]
+        if kill:
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 atexit.register(shutdown)
@@ -169,7 +179,7 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
             if bar is not None:
                 bar.update(1)
     except BaseException:
-        shutdown()
+        shutdown(kill=True)
         raise
     finally:
         if bar is not None:

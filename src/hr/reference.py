@@ -38,7 +38,7 @@ def compare(name: str, this_run: pd.DataFrame) -> pd.DataFrame:
     """Long table: one row per (key columns, quantity) with ``paper``, ``this_run`` and ``difference``.
 
     Every numeric quantity the paper gives for a row is compared with the same column of ``this_run``;
-    a row or column this run lacks appears with an empty ``this_run``.
+    where this run has no number, ``this_run`` and ``difference`` say why (never an empty cell).
     """
     e = entry(name)
     keys = list(e["keys"])
@@ -51,9 +51,16 @@ def compare(name: str, this_run: pd.DataFrame) -> pd.DataFrame:
         for q in paper.columns:
             if q in keys or q == NOT_COMPARABLE or not isinstance(prow[q], (int, float)) or pd.isna(prow[q]):
                 continue
-            value = float(match[q].iloc[0]) if len(match) and q in match else float("nan")
-            rows.append({**{k: prow[k] for k in keys}, "quantity": q, "paper": float(prow[q]), "this_run": value,
-                         "difference": value - float(prow[q])})
+            raw = match[q].iloc[0] if len(match) and q in match else None
+            value = pd.to_numeric(raw, errors="coerce") if raw is not None else float("nan")
+            if pd.isna(value):
+                why = (raw if isinstance(raw, str) and raw else "not measured: this run has no such row" if not len(match)
+                       else f"not measured: this run has no {q}")
+                rows.append({**{k: prow[k] for k in keys}, "quantity": q, "paper": float(prow[q]), "this_run": why,
+                             "difference": why})
+                continue
+            rows.append({**{k: prow[k] for k in keys}, "quantity": q, "paper": float(prow[q]), "this_run": float(value),
+                         "difference": float(value) - float(prow[q])})
     return pd.DataFrame(rows)
 
 

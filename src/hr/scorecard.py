@@ -63,7 +63,7 @@ def _distance(paper: float, mine: float) -> bool:
 
 
 RULES: tuple[Rule, ...] = (
-    Rule(r"(^|_)ms($|_)|runtime", "absolute time", "n/a", None,
+    Rule(r"(^|_)ms($|_)|runtime", "absolute time", "none (not comparable)", None,
          "absolute time on another machine (paper: Intel i7-10750H); compare speedups instead"),
     Rule(r"_std$", "spread", "within 50 %", _rel(0.5, 0.05)),
     Rule(r"success", "rate", "within 0.10 absolute", _abs(0.10)),
@@ -160,7 +160,7 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
             rows += _statistics_rows(section, tables[table], excluded)
             if missing:
                 rows += [{"section": section, "quantity": f"statistics: {r['pair']} {q}", "paper": float(value),
-                          "this_run": float("nan"), "tolerance": "same conclusion at alpha = 0.05",
+                          "this_run": "not measured", "tolerance": "same conclusion at alpha = 0.05",
                           "verdict": NOT_COMPARABLE_VERDICT, "note": missing}
                          for r in entry["rows"] for q, value in r.items() if q != "pair"]
             continue
@@ -170,7 +170,10 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
             for k in keys:
                 prow = prow[prow[k].astype(str) == str(c[k])]
             marked = prow[NOT_COMPARABLE].iloc[0] if NOT_COMPARABLE in prow and len(prow) else None
-            v, tol, reason = verdict(c.quantity, c.paper, c.this_run)
+            mine = pd.to_numeric(c.this_run, errors="coerce")
+            v, tol, reason = verdict(c.quantity, c.paper, mine)
+            if pd.isna(mine) and isinstance(c.this_run, str) and v == NOT_COMPARABLE_VERDICT and rule_for(c.quantity).within:
+                reason = c.this_run
             if isinstance(marked, list) and c.quantity in marked:
                 v, reason = NOT_COMPARABLE_VERDICT, "the paper's number is inconsistent: " + "; ".join(entry.get("notes", []))[:300]
             elif budget and v != NOT_COMPARABLE_VERDICT:
@@ -179,10 +182,22 @@ def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profi
             if why:
                 v, reason = NOT_COMPARABLE_VERDICT, why
             rows.append({"section": section, "quantity": f"{name}: {_label(keys, c)} {c.quantity}".strip(),
-                         "paper": float(c.paper), "this_run": float(c.this_run), "tolerance": tol, "verdict": v,
+                         "paper": float(c.paper), "this_run": float(mine) if pd.notna(mine) else "not measured",
+                         "tolerance": tol, "verdict": v,
                          "note": reason})
     rows += _configuration_rows(reference["configuration"], cfg, paper_profile)
-    return pd.DataFrame(rows, columns=COLUMNS)
+    card = pd.DataFrame(rows, columns=COLUMNS)
+    card["note"] = [n if isinstance(n, str) and n else _default_note(r) for n, r in zip(card.note, card.itertuples())]
+    return card
+
+
+def _default_note(r) -> str:
+    """Every row says why it has its verdict (the rows without a specific reason)."""
+    if r.verdict == REPRODUCED:
+        return f"within the tolerance ({r.tolerance})"
+    if r.verdict == NOT_REPRODUCED:
+        return f"outside the tolerance ({r.tolerance}): this run {r.this_run}, the paper {r.paper:g}"
+    return "not comparable"
 
 
 def _statistics_rows(section: str, table: pd.DataFrame, excluded: dict[str, str]) -> list[dict]:
@@ -198,7 +213,7 @@ def _statistics_rows(section: str, table: pd.DataFrame, excluded: dict[str, str]
         else:
             v, note = (REPRODUCED if str(same) == "True" else NOT_REPRODUCED), ""
         out.append({"section": section, "quantity": f"statistics: {r.pair} {r.test} p-value", "paper": r.paper,
-                    "this_run": p, "tolerance": "same conclusion at alpha = 0.05", "verdict": v,
+                    "this_run": p if pd.notna(p) else "not measured", "tolerance": "same conclusion at alpha = 0.05", "verdict": v,
                     "note": note})
     return out
 

@@ -255,7 +255,11 @@ def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
                 row[f"measured_ms_per_step_N{n}"] = step_ms
                 row[f"rest_ms_per_step_N{n}"] = step_ms - parts
             rows.append(row)
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    if "synthetic_observation_ms" in out:  # the compiled paths build observations inside the loop
+        out["synthetic_observation_ms"] = out["synthetic_observation_ms"].astype(object).where(
+            out["synthetic_observation_ms"].notna(), "not a separate step on this path (in rest)")
+    return out
 
 
 def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
@@ -273,7 +277,7 @@ def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame
                 imp = implied(path, pc, horizon, int(n))
                 rows.append({"controller": c, "path": path, "batch": int(s.batch.iloc[0]), "horizon": horizon,
                              "sync_interval": int(n), "runtime_ms_mean": s.runtime_ms.mean(),
-                             "runtime_ms_std": s.runtime_ms.std(ddof=1) if len(s) > 1 else float("nan"),
+                             "runtime_ms_std": s.runtime_ms.std(ddof=1) if len(s) > 1 else "one run: no spread",
                              "runs": int(len(s)), "speedup": speed, "implied_speedup": imp,
                              "measured_over_implied": speed / imp,
                              "env_steps_per_s": s.batch.iloc[0] * horizon / (s.runtime_ms.mean() / 1e3)})
@@ -292,7 +296,8 @@ def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
         if not len(r):
             why = f"not assessed: this profile does not measure N = {at}"
             rows.append({"controller": c, "path": path, "batch": batch, "sync_interval": at,
-                         "horizon": int(s.horizon.iloc[0]), "speedup": "not measured", "speedup_target": target,
+                         "horizon": int(s.horizon.iloc[0]), "speedup": "not measured",
+                         "speedup_target": target if target is not None else "none",
                          "speedup_met": why, "measured_over_implied": "not measured",
                          "measured_over_implied_target": RATIO_TARGET, "measured_over_implied_met": why})
             continue

@@ -232,7 +232,8 @@ def fidelity_table(res: FidelityResults) -> pd.DataFrame:
             err = paired_error_interval(e.final_state_success.to_numpy(bool),
                                         sim.final_state_success.reindex(e.index).to_numpy(bool))
             rows.append({"controller": c, "configuration": conf.label, "schedule": conf.schedule,
-                         "sync_interval": int(conf.sync_interval), "tau": conf.tau, "mode": conf["mode"],
+                         "sync_interval": int(conf.sync_interval),
+                         "tau": conf.tau if pd.notna(conf.tau) else "none (fixed N)", "mode": conf["mode"],
                          "model": conf.model, "episodes": int(len(e)),
                          "simulator_step_share": e.simulator_steps.sum() / (len(e) * e.length.iloc[0]),
                          "speedup": base_ms / conf.runtime_ms,

@@ -296,6 +296,10 @@ def one_step_frame(w: WorldModels, controller: str) -> pd.DataFrame:
     return pd.read_csv(w.validation[(controller, "one_step")].file("one_step.csv"))
 
 
+def _num(v):
+    return v if isinstance(v, str) else float(v)
+
+
 def one_step_table(w: WorldModels, delta_filter: float) -> pd.DataFrame:
     """R² and MSE per axis per controller on transitions with ||delta|| >= delta_filter."""
     rows = []
@@ -305,11 +309,11 @@ def one_step_table(w: WorldModels, delta_filter: float) -> pd.DataFrame:
         true = df.loc[keep, datasets.DELTA].to_numpy()
         pred = df.loc[keep, ["pred_dx", "pred_dy", "pred_dz"]].to_numpy()
         if len(true) < 2:
-            r2 = mse = [float("nan")] * 3
+            r2 = mse = [f"not computed: {len(true)} transitions pass the {delta_filter:g} m filter"] * 3
         else:
             r2, mse = metrics.r2_per_axis(true, pred), metrics.mse_per_axis(true, pred)
         for k, axis in enumerate(metrics.AXES):
-            rows.append({"controller": c, "axis": axis, "r2": float(r2[k]), "mse": float(mse[k]), "n": int(keep.sum()),
+            rows.append({"controller": c, "axis": axis, "r2": _num(r2[k]), "mse": _num(mse[k]), "n": int(keep.sum()),
                          "delta_filter": delta_filter})
     return pd.DataFrame(rows)
 
@@ -329,11 +333,13 @@ def drift_crossings(drift: pd.DataFrame, thresholds=(0.05, 0.10)) -> pd.DataFram
     for c, sub in drift.groupby("controller", sort=False):
         row = {"controller": c}
         for th in thresholds:
-            row[f"first_step_above_{th:.2f}m"] = metrics.first_crossing(sub["drift_mean"].to_numpy(), th)
+            step = metrics.first_crossing(sub["drift_mean"].to_numpy(), th)
+            row[f"first_step_above_{th:.2f}m"] = step if step is not None else f"never within {int(sub.step.max())} steps"
         row["drift_at_last_step"] = float(sub["drift_mean"].iloc[-1])
         for step in (1, 3):  # the paper's early values
             at = sub[sub.step == step]
-            row[f"drift_at_step_{step}"] = float(at.drift_mean.iloc[0]) if len(at) else float("nan")
+            row[f"drift_at_step_{step}"] = (float(at.drift_mean.iloc[0]) if len(at)
+                                            else f"not measured: drift horizon {int(sub.step.max())}")
         row["drift_std_at_step_1"] = float(sub.drift_std.iloc[0])
         row["drift_std_at_last_step"] = float(sub.drift_std.iloc[-1])
         rows.append(row)

@@ -1,0 +1,135 @@
+"""Several seeds per controller: selection on checkpoint episodes, the gate, the across-seed figures, and a
+smoke run with a controller below the gate and another left out of the run."""
+
+import json
+import re
+
+import pandas as pd
+import pytest
+
+from conftest import run_all
+from hr.sections import controllers as section
+from hr.sections import fidelity
+from hr.store import Store
+
+
+def fake_run(store: Store, algo: str, seed: int, curve: list[tuple[int, float, float]]):
+    """A final-training artifact whose checkpoint evaluations are ``curve``: (timesteps, success, reward)."""
+    def build(folder):
+        rows = [{"timesteps": t, "episodes": 25, "success_rate": s, "reward_mean": r} for t, s, r in curve]
+        pd.DataFrame(rows).assign(kept=False).to_csv(folder / "checkpoints.csv", index=False)
+    return store.get("controllers", f"{algo}-final-s{seed}", {"algo": algo, "seed": seed, "curve": curve}, build,
+                     seed=seed)
+
+
+@pytest.fixture
+def runs(tmp_path):
+    store = Store(tmp_path)
+    return {"ppo": [(0, fake_run(store, "ppo", 0, [(10, 0.04, -48.0), (20, 0.08, -46.0)])),
+                    (1, fake_run(store, "ppo", 1, [(10, 0.5, -20.0), (20, 1.0, -2.5), (30, 1.0, -2.1)])),
+                    (2, fake_run(store, "ppo", 2, [(10, 1.0, -2.0), (20, 0.96, -3.0)])),
+                    (3, fake_run(store, "ppo", 3, [(10, 1.0, -2.0)]))],
+            "sac": [(0, fake_run(store, "sac", 0, [(10, 0.2, -30.0)])),
+                    (1, fake_run(store, "sac", 1, [(10, 0.3, -25.0)]))]}
+
+
+def test_the_best_checkpoint_seed_is_selected_deterministically(runs):
+    table = section.seed_table(runs)
+    chosen = table[table.selected].set_index("controller")
+    assert chosen.loc["ppo", "seed"] == 2  # success ties at 1.0: the better reward, then the lower seed
+    assert chosen.loc["sac", "seed"] == 1
+    assert table.groupby("controller").selected.sum().eq(1).all()
+    rec = table.set_index(["controller", "seed"])
+    assert rec.loc[("ppo", 1), "steps_to_100"] == 20 and rec.loc[("ppo", 0), "steps_to_100"] == "not reached"
+    assert section.seed_table(runs).equals(table)  # the same artifacts, the same choice
+    reversed_runs = {k: list(reversed(v)) for k, v in runs.items()}
+    assert set(section.seed_table(reversed_runs)[lambda t: t.selected].seed) == set(chosen.seed)  # order-free
+
+
+def test_the_gate_names_the_controller_its_success_and_the_bar(runs):
+    gate = section.gate_table(section.seed_table(runs), 0.9).set_index("controller")
+    assert bool(gate.loc["ppo", "passed"]) and gate.loc["ppo", "reason"] == "passed"
+    assert not bool(gate.loc["sac", "passed"])
+    assert gate.loc["sac", "reason"] == ("SAC failed the gate: its best seed (1 of 2) reached success 0.30 on the "
+                                         "checkpoint episodes, below evaluation.min_success = 0.9")
+    c = section.Controllers({"ppo": runs["ppo"][2][1], "sac": runs["sac"][1][1]}, {}, runs,
+                            section.seed_table(runs), gate.reset_index())
+    assert set(c.usable) == {"ppo"} and set(c.failed) == {"sac"}
+
+
+def test_across_seed_summary_has_intervals_and_no_empty_numbers():
+    t = pd.DataFrame({"controller": ["ppo"] * 3 + ["sac"] * 2, "mode": "deterministic",
+                      "seed": [0, 1, 2, 0, 1], "evaluation_success": [0.06, 1.0, 1.0, 1.0, 1.0],
+                      "selected": [False, True, False, True, False]})
+    s = section.seed_summary(t, {"ppo": 1.0, "sac": 1.0}).set_index("controller")
+    assert s.loc["ppo", "success_mean"] == pytest.approx(0.6867, abs=1e-3)
+    assert s.loc["ppo", "mean_ci_low"] < s.loc["ppo", "success_mean"] < s.loc["ppo", "mean_ci_high"] + 1e-12
+    assert s.loc["ppo", "seeds_at_paper_success"] == 2 and s.loc["sac", "seeds_at_paper_success"] == 2
+    assert s.loc["sac", "mean_ci_low"] == s.loc["sac", "mean_ci_high"] == 1.0
+    assert "every seed equal" in s.loc["sac", "note"]
+    assert not s.drop(columns="note").isna().any().any()
+
+
+@pytest.mark.parametrize("hybrid, sim, verdict", [
+    ([1] * 40, [1] * 40, "open"),  # perfect agreement on 40 episodes still bounds the error only by ~0.09
+    ([1] * 300, [1] * 300, "met"),
+    ([0] * 20 + [1] * 20, [1] * 40, "not met"),
+    ([0] * 40, [0] * 40, "not assessable"),  # both sides zero: never "met"
+])
+def test_the_fidelity_goal_is_decided_on_its_interval(hybrid, sim, verdict):
+    import numpy as np
+
+    h, s = np.array(hybrid, bool), np.array(sim, bool)
+    low, high = fidelity.paired_error_interval(h, s)
+    r = pd.Series({"speedup": 10.0, "episodes": len(h), "simulator_final_state_success": s.mean(),
+                   "final_state_error_low": low, "final_state_error_high": high})
+    assert fidelity.goal_verdict(r).startswith(verdict)
+
+
+@pytest.fixture(scope="module")
+def gated_run(tmp_path_factory):
+    """SAC below a gate of 0.5 (the smoke profile's SAC never solves a checkpoint episode), PPO left out."""
+    root = tmp_path_factory.mktemp("gated")
+    r = run_all(root, "-p", "run.controllers=sac,grpo", "-p", "evaluation.min_success=0.5")
+    assert r.returncode == 0, r.stderr[-4000:]
+    return root, r
+
+
+def test_a_controller_below_the_gate_is_announced_and_left_out(gated_run):
+    root, r = gated_run
+    lines = [ln for ln in r.stderr.splitlines() if "GATE:" in ln]
+    assert len(lines) == 1 and "SAC failed the gate" in lines[0] and "evaluation.min_success = 0.5" in lines[0]
+    assert "Traceback" not in r.stdout
+    tables = root / "data" / "smoke" / "tables"
+    gate = pd.read_csv(tables / "controller_gate.csv").set_index("controller")
+    assert not bool(gate.loc["sac", "passed"]) and bool(gate.loc["grpo", "passed"])
+    for name in ("hybrid_success", "world_model_one_step", "fidelity", "engine_accuracy"):
+        assert set(pd.read_csv(tables / f"{name}.csv").controller) == {"grpo"}, name
+    card = pd.read_csv(tables / "scorecard.csv")
+    sac = card[card.quantity.str.contains(r"\bsac\b") & ~card.quantity.str.startswith("configuration:")]
+    assert len(sac) and (sac.verdict == "not comparable").all() and sac.note.str.contains("SAC failed the gate").all()
+    ppo = card[card.quantity.str.startswith("controller_evaluation: ppo")]
+    assert len(ppo) and ppo.note.str.startswith("not run: run.controllers = sac,grpo").all()
+    html = (root / "reports" / "smoke" / "report.html").read_text()
+    assert "Controller gate failed: SAC" in html and html.count("SAC is left out of this section") == 5
+
+
+def test_figures_are_named_as_the_paper_names_them_whatever_ran(gated_run):
+    root, _ = gated_run
+    figures = {p.stem for p in (root / "figures" / "smoke").glob("fig*.png")}
+    assert {"fig5_one_step_grpo", "fig11_drift_grpo", "fig16_runtime_vs_success_grpo"} <= figures
+    assert not figures & {"fig3_one_step_ppo", "fig4_one_step_sac", "fig3_one_step_grpo", "fig9_drift_grpo",
+                          "fig14_runtime_vs_success_grpo"}
+
+
+def test_the_seed_table_and_manifests_record_seeds_and_numerics(gated_run):
+    root, _ = gated_run
+    seeds = pd.read_csv(root / "data" / "smoke" / "tables" / "controller_seeds.csv")
+    assert set(zip(seeds.controller, seeds.seed)) == {("sac", 0), ("sac", 1), ("grpo", 0), ("grpo", 1)}
+    assert seeds.groupby("controller").selected.sum().eq(1).all()
+    for p in (root / "data" / "smoke" / "controllers").glob("*/manifest.json"):
+        m = json.loads(p.read_text())
+        expected = "native" if m["label"].startswith("sac") else "portable"
+        assert m["numerics"]["mode"] == expected, p
+        assert m["numerics"]["mkl_cbwr"] == ("COMPATIBLE" if expected == "portable" else "OFF")
+    assert re.search(r"numerical setting.*portable", (root / "reports" / "smoke" / "report.html").read_text())
