@@ -64,12 +64,16 @@ def test_portable_training_gives_identical_weights_on_every_emulated_cpu(portabl
 
 def test_native_mode_runs_on_the_cpus_own_paths():
     r = _train("native", {})
-    assert r["mode"] == "native" and r["mkl_cbwr"] in ("OFF", "no MKL") and r["env"] == {numerics.ENV: "native"}
+    assert r["mode"] == "native" and r["mkl_cbwr"] in ("OFF", "no MKL")
+    assert r["env"][numerics.ENV] == "native" and "MKL_CBWR" not in r["env"]
 
 
 def test_a_numerical_setting_is_part_of_every_key_and_manifest(tmp_path, monkeypatch):
     s = store.Store(tmp_path)
-    art = s.get("stage", "x", {"a": 1}, lambda f: (f / "x.txt").write_text("1"))
+    def build(folder):
+        (folder / "x.txt").write_text("1")
+
+    art = s.get("stage", "x", {"a": 1}, build)
     assert art.manifest["numerics"]["mkl_cbwr"] == "COMPATIBLE"
     assert art.manifest["numerics"]["mode"] == "portable"
     portable_key = art.key

@@ -107,3 +107,15 @@ def test_plan_of_the_paper_profile_is_fast_and_costs_everything(tmp_path):
     assert time.perf_counter() - t0 < 20
     assert "total:" in r.stdout and " no " in r.stdout and " yes " not in r.stdout
     assert not (tmp_path / "data").exists()  # planning builds nothing
+
+
+def test_no_table_has_an_empty_cell(smoke_reference):
+    """An empty subset is a row that says why, never an empty number (issue 12)."""
+    root, _, _ = smoke_reference
+    empty = {}
+    for p in sorted((root / "data" / "smoke" / "tables").glob("*.csv")):
+        df = pd.read_csv(p)
+        cols = [c for c in df.columns if df[c].isna().any()]
+        if cols:
+            empty[p.stem] = cols
+    assert not empty, empty

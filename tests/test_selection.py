@@ -42,6 +42,9 @@ def test_the_best_checkpoint_seed_is_selected_deterministically(runs):
     rec = table.set_index(["controller", "seed"])
     assert rec.loc[("ppo", 1), "steps_to_100"] == 20 and rec.loc[("ppo", 0), "steps_to_100"] == "not reached"
     assert section.seed_table(runs).equals(table)  # the same artifacts, the same choice
+    assert section.selection_reason(table, "ppo") == (
+        "seed 2 kept: the best checkpoint-episode success of 4 seeds (1.00 on 25 episodes), shared by 3 seeds; "
+        "the best checkpoint reward (-2.00) decided, then the lowest seed (2 seeds had that reward)")
     reversed_runs = {k: list(reversed(v)) for k, v in runs.items()}
     assert set(section.seed_table(reversed_runs)[lambda t: t.selected].seed) == set(chosen.seed)  # order-free
 

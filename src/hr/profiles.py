@@ -551,12 +551,8 @@ def _check_consistency(p: Profile) -> None:
         raise ProfileError(f"grpo.top_k: must be <= grpo.group_size ({p.grpo.group_size}), got {p.grpo.top_k}")
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:
         raise ProfileError(f"grpo.n_steps: must be >= 2, got {p.grpo.n_steps}")
-    for sec in ("ppo", "sac", "grpo"):
-        cfg = getattr(p, sec)
-        if cfg.eval_freq > cfg.final_timesteps:
-            raise ProfileError(
-                f"{sec}.eval_freq: must be <= {sec}.final_timesteps ({cfg.final_timesteps}), got {cfg.eval_freq}"
-            )
+    # an eval_freq above the budget is allowed: every final training is also evaluated at its end, which is
+    # what selection and the gate read (e.g. -p ppo.final_timesteps=2048 to force PPO below the gate)
 
 
 def _coerce(key: str, raw: Any, hint: Any) -> Any:

@@ -440,10 +440,26 @@ def controller_seed_table(controllers: Controllers, jobs: list[EvalJob], arts: l
         s = by_model[art.key]
         rows.append({"controller": r.controller, "seed": int(r.seed), "mode": PRIMARY_MODE[r.controller],
                      "checkpoint_episodes": r.checkpoint_episodes, "checkpoint_success": r.checkpoint_success,
+                     "checkpoint_reward": r.checkpoint_reward,
                      "kept_at_steps": r.kept_at_steps, "steps_to_100": r.steps_to_100,
                      "evaluation_episodes": s["episodes"], "evaluation_success": s["success_rate"],
                      "reward_mean": s["reward_mean"], "length_mean": s["length_mean"], "selected": bool(r.selected)})
     return pd.DataFrame(rows)
+
+
+def selection_reason(seed_table: pd.DataFrame, controller: str) -> str:
+    """Why the kept seed was kept, in words (best checkpoint success; ties broken by reward, then seed)."""
+    g = seed_table[seed_table.controller == controller]
+    kept = g[g.selected].iloc[0]
+    best = g[g.checkpoint_success == kept.checkpoint_success]
+    text = (f"seed {kept.seed} kept: the best checkpoint-episode success of {len(g)} seeds "
+            f"({kept.checkpoint_success:.2f} on {kept.checkpoint_episodes} episodes)")
+    if len(best) > 1:
+        ties = best[best.checkpoint_reward == kept.checkpoint_reward]
+        text += f", shared by {len(best)} seeds; the best checkpoint reward ({kept.checkpoint_reward:.2f}) decided"
+        if len(ties) > 1:
+            text += f", then the lowest seed ({len(ties)} seeds had that reward)"
+    return text
 
 
 def _iqm(x, axis=-1):
