@@ -82,13 +82,15 @@ def _seeds(values) -> str:
     return ", ".join(str(v) for v in values)
 
 
-def _numerics_row() -> str:
+def _numerics_row(ctx: Context) -> str:
     from . import numerics
 
     d = numerics.describe()
+    own = ", ".join(f"{c.upper()} trainings {getattr(ctx.cfg, c).numerics}" for c in ctx.cfg.run.controllers)
     return (f"**{d['mode']}**: MKL branch {d['mkl_cbwr']} (this CPU's automatic one: {d['mkl_auto_branch']}), "
-            f"ATen kernels {d['aten_cpu_capability']}, {d['torch_threads']} torch thread per trial "
-            f"(`hr.numerics`; README, \"The same numbers on every CPU\")")
+            f"ATen kernels {d['aten_cpu_capability']}, each trial limited to one torch thread; per controller: {own}; "
+            f"every artifact's manifest records the setting it was built under (`hr.numerics`; README, "
+            f"\"The same numbers on every CPU\")")
 
 
 def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> str:
@@ -102,7 +104,7 @@ def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> s
 | profile | **{ctx.profile}** |
 | parameter overrides | {changed} |
 | seeds | final controllers: PPO {_seeds(ctx.cfg.ppo.final_seeds)}, SAC {_seeds(ctx.cfg.sac.final_seeds)}, GRPO {_seeds(ctx.cfg.grpo.final_seeds)} (the kept seed per controller: section 1); sweeps and the untrained control: seed {ctx.cfg.run.seed}; evaluation episode i reset with seed {ctx.cfg.evaluation.seed} + i (see `hr.seeds`) |
-| numerical setting | {_numerics_row()} |
+| numerical setting | {_numerics_row(ctx)} |
 | git revision | `{git_revision()}` |
 | generated | {started} |
 

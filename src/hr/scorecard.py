@@ -196,7 +196,9 @@ def _default_note(r) -> str:
     if r.verdict == REPRODUCED:
         return f"within the tolerance ({r.tolerance})"
     if r.verdict == NOT_REPRODUCED:
-        return f"outside the tolerance ({r.tolerance}): this run {r.this_run}, the paper {r.paper:g}"
+        paper = f"{r.paper:g}" if isinstance(r.paper, (int, float)) else str(r.paper)
+        mine = f"{r.this_run:g}" if isinstance(r.this_run, (int, float)) else str(r.this_run)
+        return f"outside the tolerance ({r.tolerance}): this run {mine}, the paper {paper}"
     return "not comparable"
 
 
