@@ -109,7 +109,8 @@ def test_a_controller_below_the_gate_is_announced_and_left_out(gated_run):
     for name in ("hybrid_success", "world_model_one_step", "fidelity", "engine_accuracy"):
         assert set(pd.read_csv(tables / f"{name}.csv").controller) == {"grpo"}, name
     card = pd.read_csv(tables / "scorecard.csv")
-    sac = card[card.quantity.str.contains(r"\bsac\b") & ~card.quantity.str.startswith("configuration:")]
+    sac = card[card.quantity.str.contains(r"\bsac\b") & ~card.quantity.str.contains(r"\bppo\b")
+               & ~card.quantity.str.startswith("configuration:")]  # rows naming PPO too carry PPO's "not run"
     assert len(sac) and (sac.verdict == "not comparable").all() and sac.note.str.contains("SAC failed the gate").all()
     ppo = card[card.quantity.str.startswith("controller_evaluation: ppo")]
     assert len(ppo) and ppo.note.str.startswith("not run: run.controllers = sac,grpo").all()
@@ -135,4 +136,5 @@ def test_the_seed_table_and_manifests_record_seeds_and_numerics(gated_run):
         expected = "native" if m["label"].startswith("sac") else "portable"
         assert m["numerics"]["mode"] == expected, p
         assert m["numerics"]["mkl_cbwr"] == ("COMPATIBLE" if expected == "portable" else "OFF")
-    assert re.search(r"numerical setting.*portable", (root / "reports" / "smoke" / "report.html").read_text())
+    html = (root / "reports" / "smoke" / "report.html").read_text()
+    assert re.search(r"numerical setting.{0,200}portable", html, re.S) and "MKL branch COMPATIBLE" in html
