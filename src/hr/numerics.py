@@ -87,9 +87,9 @@ def environment(mode_: str | None = None) -> dict[str, str]:
     env = {ENV: m}
     if "ATEN_CPU_CAPABILITY" in os.environ:
         env["ATEN_CPU_CAPABILITY"] = os.environ["ATEN_CPU_CAPABILITY"]
-    if m == "portable":
-        env["MKL_CBWR"] = os.environ.get("MKL_CBWR", _PORTABLE["MKL_CBWR"]) if mode() == "portable" \
-            else _PORTABLE["MKL_CBWR"]
+    if m == "portable":  # a user's explicit MKL_CBWR in a portable process is kept, as apply() keeps it
+        env["MKL_CBWR"] = os.environ.get("MKL_CBWR", "") if mode() == "portable" else ""
+        env["MKL_CBWR"] = env["MKL_CBWR"] or _PORTABLE["MKL_CBWR"]
     return env
 
 
@@ -103,16 +103,11 @@ def use(mode_: str) -> None:
     else:
         os.environ.pop("MKL_CBWR", None)
     try:
-        get, _ = _mkl()
-        import torch  # noqa: F401 - the library that holds MKL
-
-        lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
-        lib.mkl_serv_cbwr_set.restype = ctypes.c_int
-        lib.mkl_serv_cbwr_set.argtypes = [ctypes.c_int]
+        get, _, set_ = _mkl()
     except (OSError, AttributeError):
         return  # no MKL: nothing to switch
     want = 3 if mode_ == "portable" else 1  # MKL_CBWR_COMPATIBLE, MKL_CBWR_BRANCH_OFF
-    if get(1) != want and lib.mkl_serv_cbwr_set(want) != 0:
+    if get(1) != want and set_(want) != 0:
         raise NumericsError(f"numerics: cannot switch this process to {mode_}: MKL already computed on branch "
                             f"{_MKL_BRANCHES.get(get(1), get(1))}; start a fresh process")
 
@@ -122,16 +117,16 @@ def _mkl():
     import torch
 
     lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
-    get, auto = lib.mkl_serv_cbwr_get, lib.mkl_serv_cbwr_get_auto_branch
-    get.restype = auto.restype = ctypes.c_int
-    get.argtypes = [ctypes.c_int]
-    return get, auto
+    get, auto, set_ = lib.mkl_serv_cbwr_get, lib.mkl_serv_cbwr_get_auto_branch, lib.mkl_serv_cbwr_set
+    get.restype = auto.restype = set_.restype = ctypes.c_int
+    get.argtypes = set_.argtypes = [ctypes.c_int]
+    return get, auto, set_
 
 
 def mkl_branch() -> tuple[str, str]:
     """(the branch MKL uses now, the branch it would pick automatically on this CPU)."""
     try:
-        get, auto = _mkl()
+        get, auto, _ = _mkl()
     except (OSError, AttributeError):  # a torch build without MKL (not x86, or another BLAS)
         return "no MKL", "no MKL"
     return _MKL_BRANCHES.get(get(1), str(get(1))), _MKL_BRANCHES.get(auto(), str(auto()))
