@@ -102,7 +102,7 @@ def test_a_controller_below_the_gate_is_announced_and_left_out(gated_run):
     root, r = gated_run
     lines = [ln for ln in r.stderr.splitlines() if "GATE:" in ln]
     assert len(lines) == 1 and "SAC failed the gate" in lines[0] and "evaluation.min_success = 0.5" in lines[0]
-    assert "Traceback" not in r.stdout
+    assert "Traceback" not in r.stdout + r.stderr  # a successful run prints progress and results only
     tables = root / "data" / "smoke" / "tables"
     gate = pd.read_csv(tables / "controller_gate.csv").set_index("controller")
     assert not bool(gate.loc["sac", "passed"]) and bool(gate.loc["grpo", "passed"])
