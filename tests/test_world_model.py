@@ -6,6 +6,7 @@ import torch as th
 from hr import datasets, metrics, rollout
 from hr import world_model as wm
 from hr.envs import make_env
+from hr.guards import NonFiniteError
 
 
 def _synthetic(n_episodes=60, steps=40, seed=0):
@@ -107,16 +108,18 @@ def test_imagined_observation_keeps_the_goal():
         rollout.synthetic_observation(obs, np.zeros(6))
 
 
-def test_nan_rows_are_rejected_with_a_count():
+def test_a_nan_action_stops_collection_and_nan_rows_are_rejected():
     calls = {"n": 0}
 
     def sometimes_nan(obs):
         calls["n"] += 1
         return np.full(3, np.nan) if calls["n"] == 5 else _toward_goal(obs)
 
-    df, rejected = datasets.collect(sometimes_nan, episodes=2, max_steps=6, seed=0, stop_on_success=False)
-    assert rejected >= 1 and len(df) + rejected == 12
-    assert np.isfinite(df[datasets.COLUMNS].to_numpy()).all()
+    with pytest.raises(NonFiniteError, match=r"^step 4: action is not finite \(nan\)") as e:
+        datasets.collect(sometimes_nan, episodes=2, max_steps=6, seed=0, stop_on_success=False)
+    assert "\n" not in str(e.value)
+    df = datasets.collect(_toward_goal, episodes=2, max_steps=6, seed=0, stop_on_success=False)
+    assert len(df) == 12 and np.isfinite(df[datasets.COLUMNS].to_numpy()).all()
     bad = df.copy()
     bad.loc[bad.index[:3], "dx"] = np.nan
     with pytest.raises(ValueError, match=r"^dataset: 3 of \d+ rows have NaN or infinite values"):
@@ -128,8 +131,8 @@ def test_nan_rows_are_rejected_with_a_count():
 
 
 def test_stop_on_success_ends_episodes_at_the_goal():
-    df, _ = datasets.collect(_toward_goal, episodes=3, max_steps=30, seed=0, stop_on_success=True)
-    full, _ = datasets.collect(_toward_goal, episodes=3, max_steps=30, seed=0, stop_on_success=False)
+    df = datasets.collect(_toward_goal, episodes=3, max_steps=30, seed=0, stop_on_success=True)
+    full = datasets.collect(_toward_goal, episodes=3, max_steps=30, seed=0, stop_on_success=False)
     assert len(full) == 90 and len(df) < 30
 
 

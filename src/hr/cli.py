@@ -28,28 +28,79 @@ from typing import NoReturn
 from . import paths, profiles
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (no usage block), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        _fail(message)
+
+
+class _Once(argparse.Action):
+    """A flag that takes one non-empty value and may be given once: a second or an empty value is refused
+    (argparse would keep the last one silently)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        if getattr(namespace, self.dest) is not None:
+            _fail(f"{option_string}: given twice ({getattr(namespace, self.dest)!r}, then {values!r}); give it once")
+        if not str(values).strip():
+            _fail(f"{option_string}: empty value; {self.help}")
+        setattr(namespace, self.dest, values)
+
+
+class _Each(argparse.Action):
+    """A repeatable flag whose values must be non-empty and distinct."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        seen = list(getattr(namespace, self.dest) or [])
+        if not str(values).strip():
+            _fail(f"{option_string}: empty value; {self.help}")
+        if values in seen:
+            _fail(f"{option_string}: {values!r} given twice")
+        setattr(namespace, self.dest, seen + [values])
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="run_all.py", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--profile", default=None, help=f"one of {', '.join(profiles.PROFILE_NAMES)} (default: quick)")
-    p.add_argument("-p", "--param", action="append", default=[], metavar="NAME=VALUE",
+    p = _Parser(prog="run_all.py", description=__doc__.split("\n\n")[0],
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--profile", default=None, action=_Once,
+                   help=f"one of {', '.join(profiles.PROFILE_NAMES)} (default: quick)")
+    p.add_argument("-p", "--param", action=_Each, default=[], metavar="NAME=VALUE",
                    help="override one parameter (repeatable); see --show-profile for the names")
-    p.add_argument("--only", action="append", default=[], metavar="NOTEBOOK",
+    p.add_argument("--only", action=_Each, default=[], metavar="NOTEBOOK",
                    help="run only this notebook (name, stem or number prefix; repeatable)")
     p.add_argument("--force", action="store_true", help="ignore the cache: rebuild every artifact this run needs")
-    p.add_argument("--show-profile", metavar="NAME", help="print every parameter of a profile and exit")
-    p.add_argument("--output-root", metavar="DIR", help="write data/, figures/ and reports/ under DIR")
+    p.add_argument("--show-profile", metavar="NAME", action=_Once,
+                   help=f"print every parameter of a profile ({', '.join(profiles.PROFILE_NAMES)}) and exit")
+    p.add_argument("--output-root", metavar="DIR", action=_Once, help="write data/, figures/ and reports/ under DIR")
     p.add_argument("--no-report", action="store_true", help="execute the notebooks but skip the HTML report")
     p.add_argument("--plan", action="store_true",
                    help="print every stage, whether it is cached and its estimated cost; run nothing")
-    p.add_argument("--executor", default="local", help="where independent trials run: local (default) or ray")
-    p.add_argument("--ray-address", metavar="ADDR", help="with --executor ray: join this cluster (default: a local one)")
+    p.add_argument("--executor", default=None, action=_Once, help="where independent trials run: local (default) or ray")
+    p.add_argument("--ray-address", metavar="ADDR", action=_Once,
+                   help="with --executor ray: join this cluster (default: a local one)")
     return p
 
 
 def _fail(message: str, code: int = 2) -> NoReturn:
     print(f"run_all.py: error: {message}", file=sys.stderr)
     raise SystemExit(code)
+
+
+def _writable_root(text: str) -> Path:
+    """The output root as an absolute path, created if needed, after checking that files can be written
+    there (a file, a read-only file system or an impossible path is refused before any work)."""
+    import tempfile
+
+    root = Path(text).expanduser().resolve()
+    if root.exists() and not root.is_dir():
+        _fail(f"--output-root: {root} is a file, not a folder")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=root, prefix=".hr-write-probe-"):
+            pass
+    except OSError as e:
+        _fail(f"--output-root: cannot write under {root} ({e.strerror or e})")
+    return root
 
 
 def notebooks() -> list[Path]:
@@ -71,8 +122,14 @@ def select_notebooks(only: list[str]) -> list[Path]:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    args.executor = args.executor or "local"
     try:
-        overrides = dict(profiles.parse_assignment(a) for a in args.param)
+        pairs = [profiles.parse_assignment(a) for a in args.param]
+        names = [k for k, _ in pairs]
+        twice = sorted({k for k in names if names.count(k) > 1})
+        if twice:
+            raise profiles.ProfileError(f"-p: {twice[0]} given more than once; give each parameter once")
+        overrides = dict(pairs)
         if args.show_profile:
             print(profiles.load(args.show_profile, overrides).describe())
             return 0
@@ -87,12 +144,16 @@ def main(argv: list[str] | None = None) -> int:
         _fail(str(e))
     if args.ray_address and args.executor != "ray":
         _fail("--ray-address: only with --executor ray")
+    if args.force and os.environ.get("HR_CACHE_ONLY", "") not in ("", "0"):
+        _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
     selected = select_notebooks(args.only)
     if not selected:
         _fail(f"no notebooks found under {paths.NOTEBOOKS_DIR}")
 
     if args.output_root:
-        os.environ["HR_OUTPUT_ROOT"] = str(Path(args.output_root).resolve())
+        os.environ["HR_OUTPUT_ROOT"] = str(_writable_root(args.output_root))
+    elif not args.plan:
+        _writable_root(str(paths.output_root()))
     if args.plan:
         from .context import Context
         from .plan import describe, plan
@@ -110,6 +171,13 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["HR_FORCE_SINCE"] = repr(time.time())
     reports = paths.reports_dir(cfg.name)
     reports.mkdir(parents=True, exist_ok=True)
+    from . import housekeeping
+
+    litter = [reports, paths.data_dir(cfg.name), paths.figures_dir(cfg.name), housekeeping.kernels_dir()]
+    cleaned = housekeeping.clean(litter)
+    if cleaned:
+        print(f"hr: removed {len(cleaned)} temporary file(s) or folder(s) left by runs that no longer exist "
+              f"(e.g. {cleaned[0].name})", file=sys.stderr, flush=True)
     progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
     progress_file.write_text("")
     os.environ["HR_PROGRESS_FILE"] = str(progress_file)
@@ -120,8 +188,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for nb in selected:
             offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset)
+    except KeyboardInterrupt:
+        housekeeping.stop_children()
+        print(f"hr: interrupted; every artifact finished so far is kept under {paths.data_dir(cfg.name)} and the "
+              "previous executed notebooks and report are unchanged; run the same command again to resume",
+              file=sys.stderr, flush=True)
+        return 130
     finally:
-        progress_file.unlink(missing_ok=True)
+        housekeeping.clean_own(litter)
     print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s", flush=True)
     if args.no_report:
         return 0
@@ -170,6 +244,7 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
         raise SystemExit(1)
     os.replace(tmp_out, reports / nb.name)
     shutil.rmtree(running, ignore_errors=True)
+    (reports / f"failed-{nb.name}").unlink(missing_ok=True)  # an earlier failure of this notebook is outdated
     print(f"hr: [{nb.stem}] done in {time.perf_counter() - t0:.0f} s -> {reports / nb.name}", flush=True)
     return offset
 

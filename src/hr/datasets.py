@@ -13,6 +13,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from . import guards
 from .envs import make_env
 
 STATE = ["x", "y", "z"]
@@ -23,14 +24,19 @@ VELOCITY = ["vx", "vy", "vz"]  # the observation's end-effector velocity at the 
 
 
 def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int, seed: int,
-            stop_on_success: bool) -> tuple[pd.DataFrame, int]:
-    """Roll out ``policy`` and return (transitions, number of rejected non-finite rows).
+            stop_on_success: bool) -> pd.DataFrame:
+    """Roll out ``policy`` and return its transitions. A non-finite action or state stops the collection
+    with a one-line :class:`hr.guards.NonFiniteError` naming the step (nothing non-finite is ever kept
+    or silently dropped).
 
     With ``stop_on_success`` an episode ends when the goal is reached (panda-gym's termination);
     otherwise it runs ``max_steps`` steps, the arm holding or leaving the goal as the policy decides.
     """
     import torch
 
+    episodes = guards.positive_int("episodes", episodes)
+    max_steps = guards.positive_int("max_steps", max_steps)
+    seed = guards.positive_int("seed", seed, minimum=0)
     torch.manual_seed(seed)  # GRPO's grouped selection draws from torch's generator
     env = make_env(max_steps)
     rows, meta = [], []
@@ -45,13 +51,11 @@ def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int,
             meta.append((i, t))
             if truncated or (terminated and stop_on_success):
                 break
-    data = np.asarray(rows)
-    finite = np.isfinite(data).all(axis=1)
-    df = pd.DataFrame(data[finite], columns=COLUMNS + VELOCITY)
-    ep = np.asarray(meta)[finite]
+    df = pd.DataFrame(np.asarray(rows), columns=COLUMNS + VELOCITY)
+    ep = np.asarray(meta)
     df.insert(0, "episode", ep[:, 0])
     df.insert(1, "step", ep[:, 1])
-    return df, int((~finite).sum())
+    return check_transitions(df, COLUMNS + VELOCITY)
 
 
 def check_transitions(df: pd.DataFrame, columns: list[str] | None = None) -> pd.DataFrame:

@@ -34,6 +34,7 @@ from typing import Sequence
 import numpy as np
 
 from .envs import SUCCESS_THRESHOLD
+from .guards import NonFiniteError, check_finite, check_record, finite_float, poison, check_usable
 from .rollout import HybridRecord, check_interval
 
 F32 = np.float32  # panda-gym's observations
@@ -242,10 +243,17 @@ class CompiledWorldModel:
 
     def predict_delta(self, state: np.ndarray, action: np.ndarray, velocity: np.ndarray | None = None) -> np.ndarray:
         """Eq. 10 for (B, 3) arrays, as :meth:`WorldModel.predict_delta`."""
-        if self.inputs == "position_velocity" and velocity is None:
-            raise ValueError("velocity: this world model needs the end-effector velocity")
-        return self.delta(np.asarray(state, F32), None if velocity is None else np.asarray(velocity, F32),
-                          np.asarray(action, F32))
+        state, action = np.asarray(state, F32), np.asarray(action, F32)
+        if state.shape[-1:] != (3,) or state.ndim > 2 or action.shape != state.shape:
+            raise ValueError(f"state, action: need matching (3,) or (B, 3) arrays (end-effector xyz and action), "
+                             f"got {state.shape} and {action.shape}")
+        if self.inputs == "position_velocity":
+            if velocity is None or np.shape(velocity) != state.shape:
+                raise ValueError(f"velocity: this world model needs the end-effector velocity, shape {state.shape}")
+            velocity = np.asarray(velocity, F32).reshape(-1, 3)
+        one = state.ndim == 1
+        out = self.delta(state.reshape(-1, 3), velocity, action.reshape(-1, 3)).copy()
+        return out[0] if one else out
 
     def delta(self, position: np.ndarray, velocity: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The rollout's hot path: float32 (B, 3) arrays, no checks (the velocity is ignored by the
@@ -283,8 +291,26 @@ class BatchRecord:
         return [self.member(b).summary() for b in range(len(self.goal))]
 
 
+def check_simulator(envs: Sequence, pv: np.ndarray, t: int) -> None:
+    """After a batched simulator step: a non-finite observation poisons that environment (hr.guards)."""
+    if not np.isfinite(pv).all():
+        b = int(np.flatnonzero(~np.isfinite(pv).all(axis=1))[0])
+        why = f"step {t}: the simulator's observation of rollout {b} is not finite"
+        poison(envs[b], why)
+        raise NonFiniteError(f"{why}; that environment cannot be used again")
+
+
+def handles(envs: Sequence) -> list[tuple]:
+    """(robot, sim) of each environment, for stepping PyBullet directly; a poisoned one is refused."""
+    for e in envs:
+        check_usable(e)
+    return [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
+
+
 def reset_batch(envs: Sequence, seeds: Sequence[int]) -> list[dict]:
     """Reset every environment with its seed (left out of the timings, as in the paper)."""
+    if not len(envs):
+        raise ValueError("envs: need at least one environment")
     if len(envs) != len(seeds):
         raise ValueError(f"seeds: need one seed per environment ({len(envs)}), got {len(seeds)}")
     return [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)]
@@ -324,7 +350,7 @@ def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldMod
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
         raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
-    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
+    sims = handles(envs)
     batch = len(envs)
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
     state = pv[:, :3].astype(np.float64)  # the observed position, accumulated in float64
@@ -344,10 +370,12 @@ def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldMod
             mean = select(mean, position, goal, noise[t], picks[t])
         action = _clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
         if t % n == 0:
-            for b, (robot, sim) in enumerate(handles):
+            check_finite("action", action, t)  # before PyBullet sees it (hr.guards)
+            for b, (robot, sim) in enumerate(sims):
                 robot.set_action(action[b])
                 sim.step()
                 pv[b] = robot.get_obs().astype(F32)  # rounded to float32, as panda-gym's observation
+            check_simulator(envs, pv, t)
             state = position.astype(np.float64)
             if record:
                 sim_pos = state.copy()
@@ -359,7 +387,9 @@ def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldMod
             simulator[:, t + 1] = sim_pos
             actions[:, t] = action
     if not record:
+        check_finite("the final observed state", state, t_max - 1)
         return None
+    check_record(actions, observed)
     return BatchRecord(np.arange(t_max) % n == 0, observed, simulator, actions, goal.astype(np.float64))
 
 
@@ -377,7 +407,7 @@ def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     action = _clip(policy.mean(pv, bias), -1.0, 1.0)
     m = min(batch, replayed)
     recorded = fast_rollout(envs[:m], policy, model, 1, horizon, seeds[:m]).actions  # (m, T, 3)
-    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs[:m]]
+    sims = handles(envs[:m])
     rounds: dict[str, list[float]] = {"policy_ms": [], "world_model_ms": [], "simulator_ms": []}
     for _ in range(3):
         t0 = time.perf_counter()
@@ -390,7 +420,7 @@ def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
         reset_batch(envs[:m], seeds[:m])
         t3 = time.perf_counter()
         for t in range(horizon):
-            for b, (robot, sim) in enumerate(handles):
+            for b, (robot, sim) in enumerate(sims):
                 robot.set_action(recorded[b, t])
                 sim.step()
                 robot.get_obs()
@@ -404,6 +434,14 @@ def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
 def implied_speedup(costs: dict, horizon: int, sync_interval: int) -> float:
     """What the component costs imply: every step one policy call; real steps the simulator (all B),
     imagined ones one model call. The Python around them is the rest that measured / implied shows."""
+    horizon = check_interval("horizon", horizon)
+    sync_interval = check_interval("sync_interval", sync_interval)
+    for name in ("policy_ms", "simulator_ms", "world_model_ms"):
+        if name not in costs:
+            raise ValueError(f"costs: needs {name} (have {', '.join(costs) or 'nothing'})")
+        finite_float(f"costs[{name!r}]", costs[name], low=0.0)
+    if costs["simulator_ms"] <= 0:
+        raise ValueError(f"costs['simulator_ms']: must be > 0, got {costs['simulator_ms']!r}")
     real = -(-horizon // sync_interval)
     base = horizon * (costs["policy_ms"] + costs["simulator_ms"])
     hybrid = horizon * costs["policy_ms"] + real * costs["simulator_ms"] + (horizon - real) * costs["world_model_ms"]

@@ -16,6 +16,8 @@ from typing import Iterator
 import gymnasium as gym
 import numpy as np
 
+from . import guards
+
 ENV_ID = "PandaReach-v3"
 SUCCESS_THRESHOLD = 0.05  # m, eq. 1 of the paper; panda-gym's distance_threshold
 
@@ -65,11 +67,49 @@ class ReproducibleResets(gym.Wrapper):
         return self.env.reset(seed=seed, options=options)
 
 
+class FiniteSteps(gym.Wrapper):
+    """Refuse non-finite numbers at the simulator's door (:mod:`hr.guards`).
+
+    A NaN or infinite action is refused before PyBullet sees it; an observation that comes back non-finite
+    marks the simulator poisoned, and a poisoned environment refuses every later ``reset`` and ``step``
+    (PyBullet stays NaN even after ``reset(seed)``). Costs about 5 us a step (a step is about 1.2 ms).
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._t = 0
+
+    def reset(self, **kwargs):
+        guards.check_usable(self.env)
+        self._t = 0
+        obs, info = self.env.reset(**kwargs)
+        self._check(obs, "the reset observation")
+        return obs, info
+
+    def step(self, action):
+        guards.check_usable(self.env)
+        guards.check_finite("action", action, self._t)
+        out = self.env.step(action)
+        self._check(out[0], "the simulator's observation")
+        self._t += 1
+        return out
+
+    def _check(self, obs, what: str) -> None:
+        for part in obs.values():
+            if not np.isfinite(part).all():
+                why = f"step {self._t}: {what} is not finite"
+                guards.poison(self.env, why)
+                raise guards.NonFiniteError(f"{why}; this environment cannot be used again")
+
+
 def make_env(max_episode_steps: int | None = None) -> gym.Env:
-    """A PandaReach-v3 environment, rendering off, optionally with another time limit, reproducible resets."""
+    """A PandaReach-v3 environment, rendering off, optionally with another time limit, reproducible resets,
+    non-finite actions and states refused (:class:`FiniteSteps`)."""
+    if max_episode_steps is not None:
+        guards.positive_int("max_episode_steps", max_episode_steps)
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     with quiet_native_output():
-        return ReproducibleResets(gym.make(ENV_ID, **kwargs))
+        return FiniteSteps(ReproducibleResets(gym.make(ENV_ID, **kwargs)))
 
 
 def goal_distance(obs: dict) -> float:

@@ -3,18 +3,21 @@
 papermill picks a kernel by name, and a ``python3`` kernelspec elsewhere on the machine (a user's
 ``~/.local/share/jupyter``) would run another Python without ``hr``. This manager always starts
 ``sys.executable -m ipykernel_launcher``, the way nbval's ``--nbval-current-env`` does. It talks to the
-kernel over local IPC sockets in a private temporary folder: no TCP port is opened.
+kernel over local IPC sockets in a private temporary folder, ``<tmp>/hr-kernels/<driver pid>-<hex>/``, that
+also holds the connection file: no TCP port is opened, and what a killed run leaves is one folder that the
+next run removes (:mod:`hr.housekeeping`).
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 import uuid
 
 import ipykernel.kernelspec
 from jupyter_client.kernelspec import KernelSpecManager
 from jupyter_client.manager import AsyncKernelManager
+
+from . import housekeeping
 
 
 class _CurrentEnvSpecs(KernelSpecManager):
@@ -27,7 +30,8 @@ class CurrentEnvKernelManager(AsyncKernelManager):
     def __init__(self, **kwargs):
         kwargs.setdefault("kernel_spec_manager", _CurrentEnvSpecs())
         kwargs.setdefault("transport", "ipc")
-        base = os.path.join(tempfile.gettempdir(), "hr-kernels")
-        os.makedirs(base, exist_ok=True)
-        kwargs.setdefault("ip", os.path.join(base, uuid.uuid4().hex))  # socket files, removed at shutdown
+        folder = housekeeping.kernels_dir() / f"{os.getpid()}-{uuid.uuid4().hex}"
+        folder.mkdir(parents=True, exist_ok=True)
+        kwargs.setdefault("ip", str(folder / "ipc"))  # socket files, removed at shutdown
+        kwargs.setdefault("connection_file", str(folder / "kernel.json"))
         super().__init__(**kwargs)

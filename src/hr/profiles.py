@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import math
 import os
 import typing
 from dataclasses import dataclass, field
@@ -53,10 +54,21 @@ def _fraction(v: Any) -> str | None:
 
 
 SEED_MAX = 2**32 - 1  # numpy's and torch's seed range
+TRAIN_SEED_MAX = 2**31 - 1  # training seeds: room for the seeds derived from them (world-model members: + 7919 k)
+EPISODE_SEED_MAX = 10**7  # evaluation.seed: episode seeds add purpose offsets up to 1.1 million and an index
+INT_MAX = 2**63 - 1  # any integer setting must fit numpy's int64
 
 
 def _seed(v: Any) -> str | None:
-    return None if 0 <= v <= SEED_MAX else f"must be a seed in [0, {SEED_MAX}]"
+    return None if 0 <= v <= TRAIN_SEED_MAX else (
+        f"must be a seed in [0, {TRAIN_SEED_MAX}] (numpy accepts up to {SEED_MAX}; the rest is room for the "
+        "seeds derived from it)")
+
+
+def _episode_seed(v: Any) -> str | None:
+    return None if 0 <= v <= EPISODE_SEED_MAX else (
+        f"must be in [0, {EPISODE_SEED_MAX}] (episode seeds add offsets of up to 1.1 million and the episode "
+        f"index, and must stay below numpy's {SEED_MAX})")
 
 
 def _seeds(values: tuple) -> str | None:
@@ -199,7 +211,8 @@ class GRPOConfig:
 class EvaluationConfig:
     episodes: int = _p(300, "episodes of the controller evaluation protocol (paper)", _positive)
     max_episode_steps: int = _p(50, "episode time limit (PandaReach-v3 default)", _positive)
-    seed: int = _p(10_000, "episode i of an evaluation is reset with seed + i (disjoint from training)", _seed)
+    seed: int = _p(10_000, "episode i of an evaluation is reset with seed + i (disjoint from training)",
+                   _episode_seed)
     min_success: float = _p(0.9, "gate: a selected controller whose checkpoint-episode success is below this is "
                             "reported as failed and left out of every later section", _rate)
 
@@ -549,6 +562,11 @@ def _check_consistency(p: Profile) -> None:
                            f"got {_format(p.fidelity.sync_intervals)}")
     if p.grpo.top_k > p.grpo.group_size:
         raise ProfileError(f"grpo.top_k: must be <= grpo.group_size ({p.grpo.group_size}), got {p.grpo.top_k}")
+    e = p.engine
+    largest = (p.evaluation.seed + 1_200_000 + max(p.hybrid.timing_runs, p.engine.timing_runs)) * e.batch_size
+    if largest > SEED_MAX:
+        raise ProfileError(f"engine.batch_size: {e.batch_size} rollouts per timing run with evaluation.seed = "
+                           f"{p.evaluation.seed} derive seeds up to {largest}, above numpy's {SEED_MAX}")
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:
         raise ProfileError(f"grpo.n_steps: must be >= 2, got {p.grpo.n_steps}")
     # an eval_freq above the budget is allowed: every final training is also evaluated at its end, which is
@@ -558,7 +576,10 @@ def _check_consistency(p: Profile) -> None:
 def _coerce(key: str, raw: Any, hint: Any) -> Any:
     """Turn ``raw`` (a value, or the string given on a command line) into the field's type."""
     if isinstance(raw, str) and hint is not str:
-        raw = _literal(raw)
+        try:
+            raw = _literal(raw)
+        except ProfileError as e:
+            raise ProfileError(f"{key}: {e}") from None
     origin = typing.get_origin(hint)
     if origin is tuple:
         (item_type, _ellipsis) = typing.get_args(hint)
@@ -573,12 +594,15 @@ def _coerce(key: str, raw: Any, hint: Any) -> Any:
 def _literal(text: str) -> Any:
     try:
         return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
+    except (ValueError, SyntaxError, MemoryError, RecursionError):
         if text.lower() in ("true", "false"):
             return text.lower() == "true"
         inner = text[1:-1] if text.startswith("[") and text.endswith("]") else text
         if "," in inner or inner != text:
-            return [_literal(t.strip()) for t in inner.split(",") if t.strip()]
+            parts = [t.strip() for t in inner.split(",")]
+            if inner.strip() and any(not t for t in parts):
+                raise ProfileError(f"empty entry in the list {text!r}")
+            return [_literal(t) for t in parts if t]
         return text
 
 
@@ -587,12 +611,21 @@ def _scalar(key: str, v: Any, t: type) -> Any:
         if isinstance(v, bool):
             return v
     elif t is int:
+        if hasattr(v, "item") and not isinstance(v, (list, tuple)):  # numpy scalars from a notebook
+            v = v.item()
+        if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+            v = int(v)
         if isinstance(v, int) and not isinstance(v, bool):
+            if abs(v) > INT_MAX:
+                raise ProfileError(f"{key}: {v} is out of range (an integer setting must be within +-{INT_MAX})")
             return v
-        if isinstance(v, float) and v.is_integer():
-            return int(v)
     elif t is float:
+        if hasattr(v, "item") and not isinstance(v, (list, tuple)):
+            v = v.item()
         if isinstance(v, (int, float)) and not isinstance(v, bool):
+            if not math.isfinite(float(v)):
+                raise ProfileError(f"{key}: must be a finite number, got {v!r} (a literal this large reads as "
+                                   "infinity)" if str(v) in ("inf", "-inf") else f"{key}: must be a finite number, got {v!r}")
             return float(v)
     elif t is str:
         if isinstance(v, str):

@@ -29,11 +29,13 @@ def report(stage: str, done: int, total: int, note: str = "") -> None:
 
 
 def notice(text: str) -> None:
-    """Something the user should see in the driver's terminal (e.g. a corrupt artifact being rebuilt)."""
+    """Something the user should see (e.g. a corrupt artifact being rebuilt): once, in the driver's terminal
+    under ``run_all.py``, else on this process's stderr."""
     import sys
 
-    print(text, file=sys.stderr)
     path = os.environ.get(ENV)
     if path:
         with open(path, "a") as fh:
             fh.write(json.dumps({"t": time.time(), "notice": text}) + "\n")
+    else:
+        print(text, file=sys.stderr)

@@ -13,14 +13,13 @@ from __future__ import annotations
 import html
 import io
 import re
-import uuid
 from pathlib import Path
 from typing import Any, Sequence
 
 import pandas as pd
 
 from .context import Context
-from .store import git_revision, package_versions, write_text_atomic
+from .store import git_revision, package_versions, write_bytes_atomic, write_text_atomic
 
 
 def _provenance(ctx: Context) -> str:
@@ -59,9 +58,7 @@ def figure(ctx: Context, fig, name: str, caption: str = "") -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
     plt.close(fig)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
-    tmp.write_bytes(buf.getvalue())
-    tmp.replace(path)
+    write_bytes_atomic(path, buf.getvalue())
     _display(Image(data=buf.getvalue(), format="png"))
     _markdown(f"**Figure `{name}`** — {caption} _({_provenance(ctx)}; `{path.relative_to(path.parents[2])}`)_")
 

@@ -19,7 +19,9 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
+from . import guards
 from .envs import SUCCESS_THRESHOLD, make_env
+from .guards import check_finite
 from .world_model import WorldModel
 
 
@@ -42,8 +44,16 @@ def synthetic_observation(obs: dict, position: np.ndarray) -> dict:
     return out
 
 
+def _check_common(trials: int, seed: int) -> tuple[int, int]:
+    trials = guards.positive_int("trials", trials)
+    seed = guards.positive_int("seed", seed, minimum=0)
+    return trials, seed
+
+
 def drift(policy: Callable, model: WorldModel, trials: int, horizon: int, seed: int) -> np.ndarray:
     """Euclidean drift ||s_simulator(t) - s_imagined(t)||, shape (trials, horizon), t = 1..horizon."""
+    trials, seed = _check_common(trials, seed)
+    horizon = guards.positive_int("horizon", horizon)
     env = make_env(horizon)
     out = np.zeros((trials, horizon))
     for i in range(trials):
@@ -55,6 +65,7 @@ def drift(policy: Callable, model: WorldModel, trials: int, horizon: int, seed: 
             action = np.clip(policy(imagined_obs), -1, 1)
             real_obs, *_ = env.step(action)  # termination ignored: fixed horizon
             imagined = imagined + model.predict_delta(imagined, action)
+            check_finite("world-model state", imagined, t)
             imagined_obs = synthetic_observation(obs, imagined)  # the last real observation is the reset
             out[i, t] = np.linalg.norm(np.asarray(real_obs["observation"][:3]) - imagined)
     return out
@@ -69,7 +80,10 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
     Distances to the goal: ``initial_distance``, ``final_distance`` (imagined state), and with ``replay``
     ``simulator_final_distance`` (the same actions replayed on PyBullet from the same reset).
     """
-    horizons = sorted(set(int(h) for h in horizons))
+    trials, seed = _check_common(trials, seed)
+    if isinstance(horizons, (int, np.integer)) or not len(horizons):
+        raise ValueError(f"horizons: need a non-empty list of integers >= 1, got {horizons!r}")
+    horizons = sorted(set(guards.positive_int("horizons entry", h) for h in horizons))
     longest = horizons[-1]
     env = make_env(longest)
     rows = []
@@ -81,8 +95,10 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
         state, state_obs, actions, dist = start.copy(), obs, [], []
         for _ in range(longest):
             action = np.clip(policy(state_obs), -1, 1)
+            check_finite("action", action, len(actions))
             actions.append(action)
             state = state + model.predict_delta(state, action)
+            check_finite("world-model state", state, len(actions) - 1)
             state_obs = synthetic_observation(obs, state)
             dist.append(np.linalg.norm(state - goal))
         sim_dist = []
@@ -102,15 +118,13 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
 # --- hybrid rollout (paper, "Hybrid Rollout Control Framework") ---------------------------------------
 
 
-def check_interval(name: str, value, minimum: int = 1) -> int:
-    """An integer >= minimum, else a one-line ValueError naming the parameter."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name}: must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+check_interval = guards.positive_int  # an integer >= minimum, else a one-line ValueError naming it
 
 
 def sparse_reward(distance: float) -> float:
-    """PandaReach's sparse reward on a goal distance: -1 unless within 0.05 m (panda-gym's ``compute_reward``)."""
+    """PandaReach's sparse reward on a goal distance: -1 unless within 0.05 m (panda-gym's ``compute_reward``).
+    A NaN distance is refused (panda-gym would score it 0.0, the best reward)."""
+    check_finite("goal distance", distance)
     return -float(distance > SUCCESS_THRESHOLD)
 
 
@@ -173,12 +187,14 @@ def hybrid_rollout(env, policy: Callable, model, sync_interval: int, horizon: in
         observed[0] = simulator[0] = state
     for t in range(t_max):
         action = np.clip(policy(obs), -1.0, 1.0)
+        check_finite("action", action, t)
         if t % n == 0:
             obs, reward, *_ = env.step(action)
             last_real = obs
             state = np.asarray(obs["observation"][:3], dtype=np.float64)
         else:
             state = state + model.predict_delta(state, action)
+            check_finite("world-model state", state, t)
             obs = synthetic_observation(last_real, state)
             reward = None
         if record:

@@ -30,7 +30,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from . import numerics, paths, progress
+from . import housekeeping, numerics, paths, progress
 
 MANIFEST = "manifest.json"
 TRACKED_PACKAGES = ("hr", "torch", "stable-baselines3", "gymnasium", "panda-gym", "pybullet", "numpy", "pandas")
@@ -185,17 +185,19 @@ class Store:
         key = artifact_key(stage, version, params, upstream_keys, numerics_mode)
         final = self.root / stage / f"{label}-{key}"
         with _locked(self.root / ".locks" / f"{key}.lock"):
-            found = self._load_valid(final)
+            found, problem = self._load_valid(final)
             if found is not None:
                 return found
             if numerics_mode is not None and numerics.describe()["mode"] != numerics_mode:
                 raise numerics.NumericsError(
                     f"{stage}/{label}: needs numerics {numerics_mode}, this process computes "
                     f"{numerics.describe()['mode']}; run it through hr.executor.map_trials (a worker of that mode)")
-            if self.cache_only:
-                raise ArtifactMissing(
-                    f"{stage}/{label}: not in the cache at {final} and HR_CACHE_ONLY is set; run its stage first"
-                )
+            if self.cache_only:  # never builds, never removes
+                state = f"unusable at {final} ({problem})" if problem else f"not in the cache at {final}"
+                raise ArtifactMissing(f"{stage}/{label}: {state} and HR_CACHE_ONLY is set; run its stage first")
+            if problem:
+                progress.notice(f"hr.store: rebuilding {final.parent.name}/{final.name}: {problem} "
+                                "(the old copy stays until the new one is ready)")
             return self._build(final, stage, label, key, params, upstream_keys, seed, build)
 
     def build_spec(self, spec: Spec, build: Callable[[Path], Mapping[str, Any] | None]) -> Artifact:
@@ -219,26 +221,25 @@ class Store:
 
     # -- internals ---------------------------------------------------------------------------------
 
-    def _load_valid(self, final: Path) -> Artifact | None:
+    def _load_valid(self, final: Path) -> tuple[Artifact | None, str]:
+        """(the valid artifact at ``final`` or None, why it cannot be used). Nothing is moved or removed
+        here: a damaged or outdated artifact stays where it is until its replacement is ready."""
         if not final.exists():
-            return None
+            return None, ""
         problem = verify(final)
         if problem is None:
             manifest = json.loads((final / MANIFEST).read_text())
             if self.force_since is None or manifest.get("created_unix", 0) >= self.force_since:
-                return Artifact(final, manifest["key"], manifest)
+                return Artifact(final, manifest["key"], manifest), ""
             problem = "older than --force"
-        # Keep what was there for inspection, out of the way of loading, then rebuild.
-        trash = final.parent / f".stale-{final.name}-{uuid.uuid4().hex[:8]}"
-        final.rename(trash)
-        progress.notice(f"hr.store: rebuilding {final.parent.name}/{final.name}: {problem}")
-        shutil.rmtree(trash, ignore_errors=True)
-        return None
+        return None, problem
 
     def _build(self, final, stage, label, key, params, upstream_keys, seed, build) -> Artifact:
         final.parent.mkdir(parents=True, exist_ok=True)
-        for stale in final.parent.glob(f".tmp-{final.name}-*"):  # left by a killed run
-            shutil.rmtree(stale, ignore_errors=True)
+        for stale in final.parent.glob(f".tmp-{final.name}-*"):  # left by a killed run (not a live one)
+            pid = housekeeping.owner(stale.name)
+            if pid is not None and not housekeeping.alive(pid):
+                shutil.rmtree(stale, ignore_errors=True)
         tmp = final.parent / f".tmp-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         tmp.mkdir()
         try:
@@ -269,24 +270,69 @@ class Store:
                 **_canonical(dict(extra)),
             }
             _write_json_atomic(tmp / MANIFEST, manifest)
-            os.replace(tmp, final)
+            _swap_in(tmp, final)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         return Artifact(final, key, manifest)
 
 
+def _swap_in(ready: Path, final: Path) -> None:
+    """Move the finished folder ``ready`` to ``final``; an old artifact there is set aside first and removed
+    only once the new one is in place (a crash in between leaves the old copy, named with this process's id,
+    for :mod:`hr.housekeeping`)."""
+    if not final.exists():
+        os.replace(ready, final)
+        return
+    aside = final.parent / f".stale-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    os.replace(final, aside)
+    try:
+        os.replace(ready, final)
+    except BaseException:
+        os.replace(aside, final)
+        raise
+    shutil.rmtree(aside, ignore_errors=True)
+
+
+def _manifest_problem(manifest: Any, folder: Path) -> str | None:
+    """What is wrong with the shape of a parsed manifest (the schema every artifact's manifest follows)."""
+    if not isinstance(manifest, dict):
+        return f"manifest is a {type(manifest).__name__}, not a mapping"
+    for name, types in (("key", str), ("stage", str), ("label", str), ("files", dict), ("created_unix", (int, float))):
+        if name not in manifest:
+            return f"manifest has no {name!r}"
+        if not isinstance(manifest[name], types) or isinstance(manifest[name], bool):
+            return f"manifest {name!r} is a {type(manifest[name]).__name__}"
+    if not folder.name.endswith(f"-{manifest['key']}"):
+        return f"manifest key {manifest['key']!r} does not match the folder name"
+    if not manifest["files"]:
+        return "manifest lists no files"
+    for name, info in manifest["files"].items():
+        if not isinstance(info, dict):
+            return f"manifest entry for {name!r} is not a mapping"
+        if not isinstance(info.get("bytes"), int) or isinstance(info.get("bytes"), bool) or info["bytes"] < 0:
+            return f"manifest entry for {name!r} has no valid 'bytes'"
+        if not isinstance(info.get("sha256"), str) or len(info["sha256"]) != 64:
+            return f"manifest entry for {name!r} has no valid 'sha256'"
+        if name.startswith("/") or ".." in Path(name).parts:
+            return f"manifest entry {name!r} points outside the artifact"
+    return None
+
+
 def verify(folder: Path) -> str | None:
-    """None if the artifact folder is complete and intact, else what is wrong."""
+    """None if the artifact folder is complete and intact, else what is wrong (a missing, unreadable or
+    wrongly shaped manifest, a missing, truncated or corrupt file)."""
     mpath = folder / MANIFEST
     if not mpath.is_file():
         return "no manifest"
     try:
         manifest = json.loads(mpath.read_text())
-        files = manifest["files"]
-    except (ValueError, KeyError) as e:
-        return f"unreadable manifest ({e})"
-    for name, info in files.items():
+    except (ValueError, UnicodeDecodeError) as e:
+        return f"unreadable manifest ({type(e).__name__})"
+    shape = _manifest_problem(manifest, folder)
+    if shape:
+        return shape
+    for name, info in manifest["files"].items():
         p = folder / name
         if not p.is_file():
             return f"missing file {name}"
@@ -298,17 +344,23 @@ def verify(folder: Path) -> str | None:
 
 
 def _write_json_atomic(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False))
-    os.replace(tmp, path)
+    write_bytes_atomic(path, json.dumps(obj, indent=2, sort_keys=False).encode())
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write a file so that readers see the old or the new content, never a partial one (the one way this
+    project writes a file in place; the temporary name carries the process id, :mod:`hr.housekeeping`)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.part")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def write_text_atomic(path: Path, text: str) -> None:
-    """Write a file so that readers see the old or the new content, never a partial one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    write_bytes_atomic(path, text.encode())
 
 
 def cached(job) -> Artifact | None:

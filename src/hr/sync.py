@@ -29,7 +29,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .engine import F32, BatchRecord, CompiledPolicy, CompiledWorldModel, act, batch_start, reset_batch
+from .engine import (F32, BatchRecord, CompiledPolicy, CompiledWorldModel, act, batch_start, check_simulator,
+                     handles, reset_batch)
+from .guards import check_finite, check_record
 from .rollout import check_interval
 
 SYNC_MODES = ("reset", "teleport")
@@ -86,7 +88,7 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
     if len({m.inputs for m in models}) != 1:
         raise ValueError("models: every ensemble member needs the same inputs")
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
-    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
+    sims = handles(envs)
     dt = envs[0].unwrapped.sim.dt
     batch = len(envs)
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
@@ -115,8 +117,9 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
         real = (since >= n_max - 1) if t else np.ones(batch, dtype=bool)
         if tau is not None:
             real |= accumulated + spread > tau
+        check_finite("action", action[real], t)  # before PyBullet sees it (hr.guards)
         for b in np.flatnonzero(real):
-            robot, sim = handles[b]
+            robot, sim = sims[b]
             if mode == "teleport" and since[b] > 0:  # only after imagined steps: otherwise it is already there
                 t0 = time.perf_counter()
                 errors.append(place(robot, sim, state[b]))
@@ -124,6 +127,8 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
             robot.set_action(action[b])
             sim.step()
             pv[b] = robot.get_obs().astype(F32)
+            if not np.isfinite(pv[b]).all():
+                check_simulator(envs, pv[real], t)
             state[b] = pv[b, :3]
             sim_pos[b] = state[b]
         imagined = ~real
@@ -139,6 +144,7 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
         observed[:, t + 1] = state
         simulator[:, t + 1] = sim_pos
         actions[:, t] = action
+    check_record(actions, observed)
     return SyncRecord(real_mask.any(axis=0), observed, simulator, actions, goal.astype(np.float64),
                       real_mask=real_mask, disagreement=disagreement, placement_error=errors, placement_ms=costs)
 
@@ -151,20 +157,22 @@ def open_loop_drift(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     finite-difference velocity of its own imagined path)."""
     t_max = check_interval("horizon", horizon)
     starts = reset_batch(envs, seeds)
-    handles = [(e.unwrapped.robot, e.unwrapped.sim) for e in envs]
+    sims = handles(envs)
     dt = envs[0].unwrapped.sim.dt
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
     state = pv[:, :3].astype(np.float64)
     out = np.empty((len(envs), t_max))
     for t in range(t_max):
         action = act(policy, pv, bias, goal, noise, picks, t)
+        check_finite("action", action, t)
         delta = model.delta(pv[:, :3], pv[:, 3:], action)
         state = state + delta
         pv[:, :3] = state
         if model.markov:
             pv[:, 3:] = delta / dt
-        for b, (robot, sim) in enumerate(handles):
+        for b, (robot, sim) in enumerate(sims):
             robot.set_action(action[b])
             sim.step()
             out[b, t] = np.linalg.norm(robot.get_ee_position() - state[b])
+        check_finite("drift (world-model state or simulator)", out[:, t], t)
     return out

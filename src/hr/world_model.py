@@ -22,6 +22,7 @@ import pandas as pd
 import torch as th
 from torch import nn
 
+from . import guards
 from .datasets import ACTION, DELTA, STATE, VELOCITY, check_transitions
 
 FEATURES = STATE + ACTION  # the paper's inputs, eq. 8
@@ -92,9 +93,22 @@ def bootstrap_episodes(df: pd.DataFrame, seed: int) -> pd.DataFrame:
 def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, learning_rate: float,
         validation_fraction: float, seed: int, controller: str = "", inputs: str = "position"
         ) -> tuple[WorldModel, pd.DataFrame]:
-    """Train a world model on transitions; returns it and the per-epoch train / validation MSE."""
+    """Train a world model on transitions; returns it and the per-epoch train / validation MSE.
+
+    A training loss that turns NaN or infinite (a learning rate far too large) stops training with a
+    one-line :class:`hr.guards.NonFiniteError` naming the epoch: no NaN model is ever returned."""
     if inputs not in INPUTS:
         raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(INPUTS)}")
+    epochs = guards.positive_int("epochs", epochs)
+    batch_size = guards.positive_int("batch_size", batch_size)
+    learning_rate = guards.finite_float("learning_rate", learning_rate, low=0.0, low_open=True)
+    validation_fraction = guards.finite_float("validation_fraction", validation_fraction, low=0.0, high=1.0,
+                                              high_open=True)
+    seed = guards.positive_int("seed", seed, minimum=0)
+    if isinstance(hidden, (int, str)) or not len(hidden):
+        raise ValueError(f"hidden: need a non-empty list of layer widths, got {hidden!r}")
+    for h in hidden:
+        guards.positive_int("hidden entry", h)
     check_transitions(df, INPUTS[inputs] + DELTA)
     th.set_num_threads(1)
     gen = th.Generator().manual_seed(seed)
@@ -105,6 +119,9 @@ def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, l
     train_mask, val_mask = th.from_numpy(train_mask.copy()), th.from_numpy(val_mask.copy())
     xt, yt = x[train_mask], y[train_mask]
     xv, yv = x[val_mask], y[val_mask]
+    if len(xt) < 2:
+        raise ValueError(f"validation_fraction: {validation_fraction} leaves {len(xt)} training transition(s) "
+                         f"of {len(x)}; lower it or give more episodes")
     model = WorldModel(hidden, controller=controller, inputs=inputs)
     model.input_mean.copy_(xt.mean(0))
     model.input_std.copy_(xt.std(0).clamp_min(1e-6))
@@ -125,6 +142,8 @@ def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, l
         model.eval()
         with th.inference_mode():
             val_loss = float(loss_fn(model(xv), yv)) if len(xv) else float("nan")
+        guards.check_finite(f"world_model.fit: the training loss at epoch {epoch} (learning_rate = "
+                            f"{learning_rate:g})", total, then="training stops, nothing is saved")
         history.append({"epoch": epoch, "train_mse": total / len(xt), "validation_mse": val_loss})
     return model, pd.DataFrame(history)
 

@@ -58,9 +58,9 @@ class DatasetJob:
 
 def run_dataset_job(job: DatasetJob) -> Artifact:
     def build(folder):
-        df, rejected = datasets.collect(_policy(job.controller, job.model), **job.params)
+        df = datasets.collect(_policy(job.controller, job.model), **job.params)
         df.to_parquet(folder / "transitions.parquet", index=False)
-        return {"rows": len(df), "rejected_rows": rejected, "episodes": job.params["episodes"]}
+        return {"rows": len(df), "episodes": job.params["episodes"]}
 
     return job.store.build_spec(job.spec, build)
 
@@ -139,7 +139,7 @@ def run_validation_job(job: ValidationJob) -> Artifact:
         model = wm.load(job.world_model.file("model.pt"), controller=job.controller)
         p = job.params
         if job.test == "one_step":
-            df, _ = datasets.collect(policy, p["episodes"], p["steps"], p["seed"], stop_on_success=False)
+            df = datasets.collect(policy, p["episodes"], p["steps"], p["seed"], stop_on_success=False)
             pred = model.predict_delta(df[datasets.STATE].to_numpy(), df[datasets.ACTION].to_numpy())
             df[["pred_dx", "pred_dy", "pred_dz"]] = pred
             df.to_csv(folder / "one_step.csv", index=False)
@@ -240,7 +240,6 @@ def dataset_table(w: WorldModels) -> pd.DataFrame:
     for c, art in w.datasets.items():
         df = pd.read_parquet(art.file("transitions.parquet"))
         rows.append({"controller": c, "episodes": art.manifest["episodes"], "transitions": len(df),
-                     "rejected_rows": art.manifest["rejected_rows"],
                      "mean_steps_per_episode": len(df) / max(art.manifest["episodes"], 1),
                      "stop_on_success": art.manifest["params"]["stop_on_success"],
                      "mean_abs_delta_m": float(np.abs(df[datasets.DELTA].to_numpy()).mean())})
