@@ -11,23 +11,23 @@ from hr import framework, profiles, reference, scorecard
 @pytest.fixture(scope="module")
 def smoke_tables(smoke_reference):
     root, _, _ = smoke_reference
-    return scorecard.read_tables(root / "data" / "smoke" / "tables")
+    return root / "data" / "smoke" / "tables"
 
 
 def test_every_reference_entry_lands_on_the_scorecard(smoke_tables):
     ref = reference.load()
     card = scorecard.build(ref, smoke_tables, profiles.load("smoke"))
-    entries = {q.split(":")[0] for q in card.quantity}
-    assert entries == set(ref) - {"inconsistencies"}  # configuration rows included
+    assert set(card.entry) == set(ref) - {"inconsistencies"}  # configuration and stated rows included
     assert list(card.columns) == scorecard.COLUMNS and set(card.verdict) <= set(scorecard.VERDICTS)
-    assert card.section.str.match(r"^\d\. ").all()  # every row names the report section that produced it
+    assert card.report_section.str.match(r"^\d\. ").all()  # every row names the report section that produced it
     for name, entry in ref.items():  # every number of every row is on the card
         if name in reference.META or name == "statistics":
             continue
         numbers = sum(1 for row in entry["rows"] for k, v in row.items()
                       if k not in entry["keys"] and k != reference.NOT_COMPARABLE and isinstance(v, (int, float)))
-        assert (card.quantity.str.startswith(f"{name}:")).sum() == numbers, name
-    assert (card.quantity.str.startswith("statistics:")).sum() == 2 * len(ref["statistics"]["rows"])
+        assert (card.entry == name).sum() == numbers, name
+    assert (card.entry == "statistics").sum() == 2 * len(ref["statistics"]["rows"])
+    assert (card.entry == "configuration").sum() == len(ref["configuration"]["rows"])
 
 
 def test_a_changed_reference_number_flips_its_verdict(smoke_tables):
@@ -37,11 +37,7 @@ def test_a_changed_reference_number_flips_its_verdict(smoke_tables):
     q = "controller_evaluation: ppo deterministic episodes"
     assert card.loc[q, "verdict"] == "not reproduced"  # smoke runs 5 episodes, the paper 300
     ref["controller_evaluation"]["rows"][0]["episodes"] = int(card.loc[q, "this_run"])
-    tables = dict(smoke_tables)
-    t = tables["controller_evaluation_vs_paper"].copy()
-    t.loc[(t.controller == "ppo") & (t.quantity == "episodes"), "paper"] = card.loc[q, "this_run"]
-    tables["controller_evaluation_vs_paper"] = t
-    assert scorecard.build(ref, tables, cfg).set_index("quantity").loc[q, "verdict"] == "reproduced"
+    assert scorecard.build(ref, smoke_tables, cfg).set_index("quantity").loc[q, "verdict"] == "reproduced"
 
 
 @pytest.mark.parametrize("quantity, paper, mine, expected", [
@@ -65,21 +61,24 @@ def test_budget_cuts_and_paper_inconsistencies_are_not_comparable(smoke_tables):
     assert counts["count"].sum() == len(card) and list(counts.verdict) == list(scorecard.VERDICTS)
 
 
-def test_a_missing_table_gives_its_rows_with_the_reason(smoke_tables):
-    tables = {k: v for k, v in smoke_tables.items() if k != "drift_vs_paper"}
+def test_a_missing_table_gives_its_rows_with_the_reason(smoke_tables, tmp_path):
+    import shutil
+
+    tables = tmp_path / "tables"
+    shutil.copytree(smoke_tables, tables)
+    (tables / "measured" / "drift.csv").unlink()
     card = scorecard.build(reference.load(), tables, profiles.load("smoke"))
-    rows = card[card.quantity.str.startswith("drift:")]
-    assert len(rows) == len(scorecard.build(reference.load(), smoke_tables, profiles.load("smoke")).query(
-        "quantity.str.startswith('drift:')", engine="python"))  # no row dropped
-    assert (rows.verdict == "not comparable").all()
-    assert rows.note.str.contains("not run: this run wrote no table 'drift_vs_paper'").all()
+    rows = card[card.entry == "drift"]
+    assert len(rows) == (scorecard.build(reference.load(), smoke_tables, profiles.load("smoke")).entry == "drift").sum()
+    assert (rows.verdict == "not comparable").all()  # no row dropped, each with the reason
+    assert rows.note.str.contains("not run: 02_world_models wrote no measured/drift.csv").all()
 
 
 def test_rows_of_a_left_out_controller_carry_its_reason(smoke_tables):
     why = "SAC failed the gate: its best seed (0 of 2) reached success 0.00"
     card = scorecard.build(reference.load(), smoke_tables, profiles.load("smoke"), {"sac": why})
-    sac = card[card.quantity.str.contains(r"\bsac\b") & ~card.quantity.str.startswith("configuration:")]
-    assert len(sac) > 10 and (sac.verdict == "not comparable").all() and (sac.note == why).all()
+    sac = card[card.quantity.str.contains(r"\bsac\b") & ~card.entry.isin(["configuration", "stated"])]
+    assert len(sac) > 10 and (sac.verdict == "not comparable").all() and sac.note.str.startswith(why).all()
     others = card[card.quantity.str.startswith("controller_evaluation: ppo")]
     assert not others.note.str.contains("SAC failed").any()
 

@@ -146,6 +146,12 @@ def main(argv: list[str] | None = None) -> int:
         _fail("--ray-address: only with --executor ray")
     if args.force and os.environ.get("HR_CACHE_ONLY", "") not in ("", "0"):
         _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
+    try:
+        from . import reference
+
+        reference.load()  # the paper's numbers: a YAML or schema error stops here, naming file and line
+    except reference.ReferenceFileError as e:
+        _fail(str(e))
     selected = select_notebooks(args.only)
     if not selected:
         _fail(f"no notebooks found under {paths.NOTEBOOKS_DIR}")

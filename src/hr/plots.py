@@ -61,7 +61,7 @@ def checkpoint_curves(table: pd.DataFrame) -> plt.Figure:
 
 def evaluation_bars(table: pd.DataFrame, paper: pd.DataFrame | None = None) -> plt.Figure:
     """Success rate and mean reward per controller and mode, this run beside the paper."""
-    labels = [f"{c}\n{m}" for c, m in zip(table["controller"], table["mode"])]
+    labels = [f"{c.replace('_', chr(10))}\n{m}" for c, m in zip(table["controller"], table["mode"])]  # 3 short lines
     xs = np.arange(len(table))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, metric, err in ((axes[0], "success_rate", None), (axes[1], "reward_mean", "reward_std")):
@@ -74,8 +74,9 @@ def evaluation_bars(table: pd.DataFrame, paper: pd.DataFrame | None = None) -> p
         ax.set_xticks(xs, labels, fontsize=8)
         ax.set_ylabel(metric)
     axes[0].set_ylim(0, 1.05)
-    axes[0].legend(loc="lower left")
+    handles, names = axes[0].get_legend_handles_labels()
     fig.tight_layout()
+    fig.legend(handles, names, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=2, fontsize=8, frameon=False)
     return fig
 
 
@@ -314,11 +315,12 @@ def sync_timeline(record, sync_interval: int, controller: str) -> plt.Figure:
     ax.axhline(0.05, color="0.5", ls=":", lw=1, label="success radius 0.05 m")
     ax.set(ylabel="distance to goal (m)", yscale="log",
            title=f"Figure 2: hybrid rollout with periodic synchronization, {controller.upper()}, N = {sync_interval}")
-    ax.legend(fontsize=7, loc="upper right")
     strip.imshow(record.real[None, :].astype(float), aspect="auto", cmap="RdYlGn_r", vmin=0, vmax=1,
                  extent=(-0.5, len(record.real) - 0.5, 0, 1))
     strip.set(yticks=[], xlabel="step t (red: simulator step, t mod N == 0; green: world-model step)")
     fig.tight_layout()
+    fig.legend(*ax.get_legend_handles_labels(), loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4, fontsize=7,
+               frameon=False)  # below the figure: inside, it covered the lines
     return fig
 
 

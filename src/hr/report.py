@@ -38,14 +38,39 @@ def _markdown(text: str) -> None:
     _display(Markdown(text))
 
 
-def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_format: str = "{:.4g}") -> None:
-    """Write ``df`` to ``data/<profile>/tables/<name>.csv`` and show it with its caption."""
+def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_format: str = "{:.4g}",
+          show: bool = True) -> None:
+    """Write ``df`` to ``data/<profile>/tables/<name>.csv`` and show it with its caption (``show=False``:
+    only say where it was written, for a table the notebook shows another way)."""
     path = ctx.tables_dir / f"{name}.csv"
     write_text_atomic(path, df.to_csv(index=False))
     _markdown(f"**Table `{name}`** — {caption} _({_provenance(ctx)}; `{path.relative_to(path.parents[3])}`)_")
+    if show:
+        view(df, float_format)
+
+
+def view(df: pd.DataFrame, float_format: str = "{:.4g}") -> None:
+    """Show a table without writing it (numbers with 4 significant digits, no index)."""
     styled = df.style.hide(axis="index").format(
         {c: float_format.format for c in df.columns if pd.api.types.is_float_dtype(df[c])})
     _display(styled)
+
+
+def text(markdown: str) -> None:
+    """Show a paragraph of markdown (computed text: a summary in words)."""
+    _markdown(markdown)
+
+
+def versus_paper(ctx: Context, name: str, measured: pd.DataFrame, caption: str = "") -> pd.DataFrame:
+    """Save what this section measured for the reference entry ``name`` (``tables/measured/<name>.csv``,
+    which the scorecard compares with ``data/paper_reference.yaml`` every time it is built) and show it
+    beside the paper's numbers (the entry's comparison table). Returns the comparison."""
+    from . import reference
+
+    write_text_atomic(ctx.tables_dir / "measured" / f"{name}.csv", measured.to_csv(index=False))
+    compared = reference.compare(name, measured)
+    table(ctx, compared, reference.entry(name)["table"], caption or f"paper vs this run, {name}")
+    return compared
 
 
 def figure(ctx: Context, fig, name: str, caption: str = "") -> None:

@@ -1,8 +1,10 @@
 """The reproduction scorecard: every number of ``data/paper_reference.yaml`` against this run.
 
-Each section notebook writes its ``*_vs_paper`` table through :func:`hr.reference.compare` (long format:
-key columns, ``quantity``, ``paper``, ``this_run``). The scorecard reads those tables, picks a tolerance
-by the kind of number (:data:`RULES`, first match on the quantity's name) and gives a verdict:
+The card is built from the reference file every time (:func:`build`): each section saves what it
+compared (``tables/measured/<entry>.csv``, :func:`hr.report.versus_paper`), and the scorecard compares
+the file's current numbers with it, so a corrected paper number, a new entry or a removed one shows on the
+next ``--only 07``. It picks a tolerance by the kind of number (:data:`RULES`, first match on the
+quantity's name) and gives a verdict:
 
 - ``reproduced``: |this run - paper| within the tolerance;
 - ``not reproduced``: outside it;
@@ -30,7 +32,8 @@ from .reference import META, NOT_COMPARABLE
 
 REPRODUCED, NOT_REPRODUCED, NOT_COMPARABLE_VERDICT = "reproduced", "not reproduced", "not comparable"
 VERDICTS = (REPRODUCED, NOT_REPRODUCED, NOT_COMPARABLE_VERDICT)
-COLUMNS = ["section", "quantity", "paper", "this_run", "tolerance", "verdict", "note"]
+COLUMNS = ["report_section", "paper_section", "entry", "quantity", "paper", "this_run", "tolerance", "verdict",
+           "note"]
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,7 @@ RULES: tuple[Rule, ...] = (
     Rule(r"first_step", "step index", "within 3 steps", _abs(3)),
     Rule(r"distance|drift|reduction", "distance (m)", "within 50 % or 0.01 m; factor 10 above 1 m", _distance),
     Rule(r"speedup", "speedup", "within 25 %", _rel(0.25)),
+    Rule(r"_over_|ratio", "ratio of costs", "within 50 %", _rel(0.5)),
     Rule(r"episodes|transitions|interval|^value$", "count / setting", "exact", _abs(1e-9)),
 )
 
@@ -90,21 +94,60 @@ def verdict(quantity: str, paper: float, this_run: float) -> tuple[str, str, str
     rule = rule_for(quantity)
     if rule.within is None:
         return NOT_COMPARABLE_VERDICT, rule.tolerance, rule.reason
-    if this_run is None or (isinstance(this_run, float) and math.isnan(this_run)):
+    if this_run is None or (isinstance(this_run, float) and math.isnan(this_run)) or pd.isna(this_run):
         return NOT_COMPARABLE_VERDICT, rule.tolerance, "not measured by this profile"
     ok = rule.within(float(paper), float(this_run))
     return (REPRODUCED if ok else NOT_REPRODUCED), rule.tolerance, ""
+
+
+# Which section writes the measured table of each comparison entry (``tables/measured/<entry>.csv``, through
+# :func:`hr.report.versus_paper`). An entry of the reference file that no section produces is a row that
+# says so; a measured table with no entry in the file (an entry removed) is a row that says so too.
+PRODUCED_BY: dict[str, str] = {
+    "controller_evaluation": "01_controllers", "ppo_sweep": "01_controllers", "sac_sweep": "01_controllers",
+    "datasets": "02_world_models", "world_model_one_step": "02_world_models", "drift": "02_world_models",
+    "imagination": "02_world_models", "step_cost": "03_hybrid_rollout", "hybrid_runtime": "03_hybrid_rollout",
+    "table2": "03_hybrid_rollout", "frame_skip": "03_hybrid_rollout", "table5": "03_hybrid_rollout",
+    "hybrid_reward": "03_hybrid_rollout", "statistics": "03_hybrid_rollout",
+}
+MEASURED = "measured"  # subfolder of tables/ holding what each section compared
 
 
 def _budget_note(entry: dict, cfg: Profile, paper: dict) -> str:
     """Why an entry is not comparable under this profile: the budgets it depends on that differ from the
     paper profile's (``paper``: its parameters), or '' when it runs the paper's."""
     mine = cfg.as_dict()
-    cut = [f"{k} = {mine[k]} (paper: {paper[k]})" for k in entry.get("depends_on", []) if mine[k] != paper[k]]
+    cut = [f"{k} = {_fmt(mine[k])} (paper: {_fmt(paper[k])})" for k in entry.get("depends_on", []) if mine[k] != paper[k]]
     return f"profile {cfg.name} cuts its budget: {'; '.join(cut)}" if cut else ""
 
 
-def _label(keys: list[str], row: pd.Series) -> str:
+def _fmt(v: Any) -> str:
+    """A value as the scorecard prints it: numbers with up to 4 significant digits, lists in brackets."""
+    if isinstance(v, bool):
+        return str(v)
+    if isinstance(v, str):
+        try:
+            v = float(v)
+        except ValueError:
+            return v
+    if isinstance(v, (int,)) or (isinstance(v, float) and v.is_integer() and abs(v) < 1e15):
+        return f"{int(v)}"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, dict) and set(v) == {"low", "high"}:
+        return f"{_fmt(v['low'])} to {_fmt(v['high'])}"
+    return str(v)
+
+
+def _fill(text: str, cfg: Profile) -> str:
+    """``{section.parameter}`` in a note replaced by this run's value."""
+    values = cfg.as_dict()
+    return re.sub(r"\{([a-z_]+\.[a-z_0-9]+)\}", lambda m: _fmt(values.get(m.group(1), m.group(0))), text)
+
+
+def _label(keys: list[str], row: Any) -> str:
     return " ".join(str(row[k]) for k in keys)
 
 
@@ -129,116 +172,337 @@ def _mentions(label: str, controllers: dict[str, str]) -> str:
     return next((why for c, why in controllers.items() if c in words), "")
 
 
-def build(reference: dict[str, Any], tables: dict[str, pd.DataFrame], cfg: Profile,
-          excluded: dict[str, str] | None = None) -> pd.DataFrame:
-    """The scorecard rows for every entry of ``reference`` (the parsed YAML), from ``tables`` (the
-    comparison tables by name) and the profile ``cfg`` of the run. Every number lands on the scorecard:
-    a row about a controller in ``excluded`` (:func:`left_out`) is "not comparable" with that reason,
-    and an entry whose table this run did not write gives its paper rows with the reason."""
+def read_measured(tables_dir: Path) -> dict[str, pd.DataFrame]:
+    """What each section compared with the paper (``tables/measured/<entry>.csv``), by entry name."""
+    folder = Path(tables_dir) / MEASURED
+    return {p.stem: pd.read_csv(p) for p in sorted(folder.glob("*.csv"))} if folder.is_dir() else {}
+
+
+def _row(entry_name: str, entry: dict, quantity: str, paper: str, this_run: Any, tolerance: str, verdict_: str,
+         note: str) -> dict:
+    return {"report_section": entry["report"], "paper_section": entry.get("section", ""), "entry": entry_name,
+            "quantity": quantity, "paper": paper,
+            "this_run": float(this_run) if isinstance(this_run, (int, float)) and not isinstance(this_run, bool)
+            else this_run, "tolerance": tolerance, "verdict": verdict_, "note": note}
+
+
+def build(reference: dict[str, Any], tables_dir: Path, cfg: Profile, excluded: dict[str, str] | None = None
+          ) -> pd.DataFrame:
+    """The scorecard, built from ``reference`` (the parsed, validated reference file) every time: each
+    entry's paper numbers against what its section measured (``tables/measured/``), the stated settings
+    against the profile ``cfg`` of the run (and the paper profile) or the code, the stated results against
+    this run's tables. Every number of the file lands on the card: a row about a controller in ``excluded``
+    (:func:`left_out`) is "not comparable" with that reason; an entry its section did not measure in this
+    run, or that no section produces, gives its paper rows with the reason."""
     from .reference import compare
 
+    tables_dir = Path(tables_dir)
     excluded = excluded or {}
-    rows = []
+    measured = read_measured(tables_dir)
     paper_profile = load_profile("paper").as_dict()
+    rows: list[dict] = []
     for name, entry in reference.items():
         if name in META:
             continue
-        table = entry.get("table")
-        missing = ""
-        if table not in tables and name != "statistics":
-            missing = f"not run: this run wrote no table {table!r}"
-            tables = {**tables, table: compare(name, pd.DataFrame(columns=list(entry["keys"])))}
-        elif table not in tables:
-            missing = f"not run: this run wrote no table {table!r}"
-            tables = {**tables, table: pd.DataFrame(columns=["pair", "test", "paper", "this_run_p",
-                                                             "same_conclusion_at_0.05"])}
-        section = f"{entry['report']}: {entry['section']}"
-        budget = _budget_note(entry, cfg, paper_profile)
-        paper_rows = pd.DataFrame(entry["rows"])
+        if name not in PRODUCED_BY:
+            missing = f"produced by no section: no notebook measures entry {name!r} (hr.scorecard.PRODUCED_BY)"
+        elif name not in measured:
+            missing = f"not run: {PRODUCED_BY[name]} wrote no {MEASURED}/{name}.csv in this output root"
+        else:
+            missing = ""
         keys = list(entry["keys"])
         if name == "statistics":
-            rows += _statistics_rows(section, tables[table], excluded)
-            if missing:
-                rows += [{"section": section, "quantity": f"statistics: {r['pair']} {q}", "paper": float(value),
-                          "this_run": "not measured", "tolerance": "same conclusion at alpha = 0.05",
-                          "verdict": NOT_COMPARABLE_VERDICT, "note": missing}
-                         for r in entry["rows"] for q, value in r.items() if q != "pair"]
+            rows += _statistics_rows(name, entry, compare(name, measured.get(name, pd.DataFrame()), reference),
+                                     excluded, missing)
             continue
-        compared = tables[table]
-        for _, c in compared.iterrows():
-            prow = paper_rows
-            for k in keys:
-                prow = prow[prow[k].astype(str) == str(c[k])]
-            marked = prow[NOT_COMPARABLE].iloc[0] if NOT_COMPARABLE in prow and len(prow) else None
-            mine = pd.to_numeric(c.this_run, errors="coerce")
-            v, tol, reason = verdict(c.quantity, c.paper, mine)
-            if pd.isna(mine) and isinstance(c.this_run, str) and v == NOT_COMPARABLE_VERDICT and rule_for(c.quantity).within:
-                reason = c.this_run
-            if isinstance(marked, list) and c.quantity in marked:
+        compared = compare(name, measured.get(name, pd.DataFrame(columns=keys)), reference)
+        budget = _budget_note(entry, cfg, paper_profile)
+        for c, prow in zip(compared.itertuples(index=False), _paper_rows(entry, compared, keys)):
+            c = c._asdict()
+            q = c["quantity"]
+            mine = pd.to_numeric(c["this_run"], errors="coerce")
+            v, tol, reason = verdict(q, float(prow[q]), mine)
+            if pd.isna(mine) and isinstance(c["this_run"], str) and v == NOT_COMPARABLE_VERDICT and rule_for(q).within:
+                reason = c["this_run"]
+            if q in prow.get(NOT_COMPARABLE, []):
                 v, reason = NOT_COMPARABLE_VERDICT, "the paper's number is inconsistent: " + "; ".join(entry.get("notes", []))[:300]
             elif budget and v != NOT_COMPARABLE_VERDICT:
                 v, reason = NOT_COMPARABLE_VERDICT, budget
             why = _mentions(_label(keys, c), excluded) or missing
             if why:
                 v, reason = NOT_COMPARABLE_VERDICT, why
-            rows.append({"section": section, "quantity": f"{name}: {_label(keys, c)} {c.quantity}".strip(),
-                         "paper": float(c.paper), "this_run": float(mine) if pd.notna(mine) else "not measured",
-                         "tolerance": tol, "verdict": v,
-                         "note": reason})
+            choice = "; ".join(_fill(ch["note"], cfg) for ch in entry.get("choices", [])
+                               if all(str(prow[k]) == str(val) for k, val in ch.get("rows", {}).items()))
+            rows.append(_row(name, entry, f"{name}: {_label(keys, c)} {q}".strip(), c["paper"],
+                             float(mine) if pd.notna(mine) else "not measured", tol, v,
+                             _join(reason or _default_reason(v, tol, c["paper"], mine), choice)))
+    for name in sorted(set(measured) - set(reference)):
+        rows.append(_row(name, {"report": "?. Unknown"}, f"{name}: (every quantity)", "not in the file", "measured",
+                         "none", NOT_COMPARABLE_VERDICT,
+                         f"measured by {PRODUCED_BY.get(name, 'a section')}, but data/paper_reference.yaml has no entry "
+                         f"{name!r} (removed?): nothing to compare it with"))
     rows += _configuration_rows(reference["configuration"], cfg, paper_profile)
-    card = pd.DataFrame(rows, columns=COLUMNS)
-    card["note"] = [n if isinstance(n, str) and n else _default_note(r) for n, r in zip(card.note, card.itertuples())]
-    return card
+    rows += _stated_rows(reference.get("stated", []), tables_dir, cfg, paper_profile, excluded)
+    return pd.DataFrame(rows, columns=COLUMNS)
 
 
-def _default_note(r) -> str:
-    """Every row says why it has its verdict (the rows without a specific reason)."""
-    if r.verdict == REPRODUCED:
-        return f"within the tolerance ({r.tolerance})"
-    if r.verdict == NOT_REPRODUCED:
-        paper = f"{r.paper:g}" if isinstance(r.paper, (int, float)) else str(r.paper)
-        mine = f"{r.this_run:g}" if isinstance(r.this_run, (int, float)) else str(r.this_run)
-        return f"outside the tolerance ({r.tolerance}): this run {mine}, the paper {paper}"
-    return "not comparable"
-
-
-def _statistics_rows(section: str, table: pd.DataFrame, excluded: dict[str, str]) -> list[dict]:
+def _paper_rows(entry: dict, compared: pd.DataFrame, keys: list[str]) -> list[dict]:
+    """The reference row behind each compared row (same key values)."""
     out = []
-    for _, r in table.iterrows():
-        same = r["same_conclusion_at_0.05"]
-        why = _mentions(str(r.pair), excluded)
-        p = pd.to_numeric(r.this_run_p, errors="coerce")
-        if why:
-            v, note = NOT_COMPARABLE_VERDICT, why
-        elif pd.isna(p):
-            v, note = NOT_COMPARABLE_VERDICT, str(r.this_run_p) if isinstance(r.this_run_p, str) else "test not run by this profile"
-        else:
-            v, note = (REPRODUCED if str(same) == "True" else NOT_REPRODUCED), ""
-        out.append({"section": section, "quantity": f"statistics: {r.pair} {r.test} p-value", "paper": r.paper,
-                    "this_run": p if pd.notna(p) else "not measured", "tolerance": "same conclusion at alpha = 0.05", "verdict": v,
-                    "note": note})
+    for c in compared.itertuples(index=False):
+        c = c._asdict()
+        out.append(next(r for r in entry["rows"] if all(str(r[k]) == str(c[k]) for k in keys)))
     return out
 
 
+def _join(*parts: str) -> str:
+    return "; ".join(p for p in parts if p)
+
+
+def _default_reason(v: str, tol: str, paper: Any, mine: Any) -> str:
+    """Why a row has its verdict, where nothing more specific applies."""
+    if v == REPRODUCED:
+        return f"within the tolerance ({tol})"
+    if v == NOT_REPRODUCED:
+        return f"outside the tolerance ({tol}): this run {_fmt(mine)}, the paper {paper}"
+    return "not comparable"
+
+
+def _statistics_rows(name: str, entry: dict, compared: pd.DataFrame, excluded: dict[str, str], missing: str) -> list[dict]:
+    out = []
+    tol = "same conclusion at alpha = 0.05"
+    for r in compared.to_dict("records"):
+        why = _mentions(str(r["pair"]), excluded) or missing
+        p = pd.to_numeric(r["this_run_p"], errors="coerce")
+        if why:
+            v, note = NOT_COMPARABLE_VERDICT, why
+        elif pd.isna(p):
+            v, note = NOT_COMPARABLE_VERDICT, str(r["this_run_p"])
+        elif r["same_conclusion_at_0.05"] is True:
+            v, note = REPRODUCED, f"same conclusion: this run p = {_fmt(float(p))}, the paper {r['paper']}"
+        else:
+            v, note = NOT_REPRODUCED, f"opposite conclusion at 0.05: this run p = {_fmt(float(p))}, the paper {r['paper']}"
+        out.append(_row(name, entry, f"statistics: {r['pair']} {r['test']} p-value", r["paper"],
+                        float(p) if pd.notna(p) else "not measured", tol, v, note))
+    return out
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Settings equal: numbers within float rounding, lists element by element, texts exactly."""
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
+    return a == b
+
+
+def _matches_paper(paper: Any, value: Any) -> bool:
+    if isinstance(paper, dict):  # a stated range: the setting's smallest and largest entries
+        vals = list(value) if isinstance(value, (list, tuple)) else [value]
+        return _same(min(vals), paper["low"]) and _same(max(vals), paper["high"])
+    if isinstance(paper, list) and isinstance(value, str):
+        return False
+    return _same(paper, list(value) if isinstance(value, tuple) else value)
+
+
 def _configuration_rows(entry: dict, cfg: Profile, paper: dict) -> list[dict]:
+    from .reference import printed
+
     mine = cfg.as_dict()
     out = []
     for r in entry["rows"]:
         value = mine[r["parameter"]]
-        if value == r["value"]:
-            v, note = REPRODUCED, ""
-        else:
-            v, note = NOT_COMPARABLE_VERDICT, f"profile {cfg.name} sets {value} (the paper profile sets the paper's value)"
-            if paper[r["parameter"]] != r["value"]:
-                v, note = NOT_REPRODUCED, "the paper profile differs from the paper"
-        out.append({"section": f"{entry['report']}: {entry['section']}", "quantity": f"configuration: {r['parameter']}",
-                    "paper": float(r["value"]), "this_run": float(value), "tolerance": "exact", "verdict": v,
-                    "note": note})
+        v, note = _setting_verdict(r["value"], value, paper[r["parameter"]], cfg.name)
+        section = {**entry, "report": _section_of_parameter(r["parameter"])}
+        out.append(_row("configuration", section, f"configuration: {r['parameter']}", printed(r, "value"), _fmt(value),
+                        "exact", v, note))
     return out
 
 
-def read_tables(folder: Path) -> dict[str, pd.DataFrame]:
-    return {p.stem: pd.read_csv(p) for p in sorted(folder.glob("*_vs_paper.csv"))}
+def _setting_verdict(stated: Any, value: Any, paper_profile_value: Any, profile: str) -> tuple[str, str]:
+    if _matches_paper(stated, value):
+        return REPRODUCED, "this run uses the paper's setting"
+    if not _matches_paper(stated, paper_profile_value):
+        return NOT_REPRODUCED, f"the paper profile sets {_fmt(paper_profile_value)}, not the paper's value"
+    return NOT_COMPARABLE_VERDICT, f"profile {profile} sets {_fmt(value)} (the paper profile sets the paper's value)"
+
+
+def _code_value(spec: str) -> Any:
+    import importlib
+
+    module, _, expression = spec.partition(":")
+    return eval(expression, vars(importlib.import_module(module)))  # noqa: S307 - from the reference file
+
+
+def _select(df: pd.DataFrame, where: dict, cfg: Profile) -> pd.DataFrame:
+    for col, want in where.items():
+        want = _fill(want, cfg) if isinstance(want, str) else want  # "{hybrid.reference_horizon}"
+        if col not in df:
+            return df.iloc[0:0]
+        if isinstance(want, dict):
+            num = pd.to_numeric(df[col], errors="coerce")
+            df = df[(num >= want["low"]) & (num <= want["high"])]
+        else:
+            df = df[df[col].astype(str) == str(want)]
+    return df
+
+
+def _stated_rows(items: list[dict], tables_dir: Path, cfg: Profile, paper: dict, excluded: dict[str, str]
+                 ) -> list[dict]:
+    mine = cfg.as_dict()
+    out = []
+    for it in items:
+        entry = {"report": it["report"], "section": f"stated at line {it['line']}: \"{it['quote']}\""}
+        q = f"stated: {it['id']}"
+        stated = _fmt(it["paper"])
+        choice = _fill(it.get("choice", ""), cfg)
+        if "unmapped" in it:
+            out.append(_row("stated", entry, q, stated, "not measured", "none", NOT_COMPARABLE_VERDICT,
+                            "carried by nothing in this project: " + it["unmapped"]))
+            continue
+        if it["kind"] == "setting":
+            if "parameter" in it:
+                value = mine[it["parameter"]]
+                v, note = _setting_verdict(it["paper"], value, paper[it["parameter"]], cfg.name)
+                note = _join(f"{it['parameter']} = {_fmt(value)}", note, choice)
+            else:
+                try:
+                    value = _code_value(it["code"])
+                except Exception as e:  # a stale reference to the code is a row that says so
+                    out.append(_row("stated", entry, q, stated, "not measured", "exact", NOT_COMPARABLE_VERDICT,
+                                    f"{it['code']} cannot be evaluated ({type(e).__name__}: {e})"))
+                    continue
+                ok = _matches_paper(it["paper"], list(value) if isinstance(value, tuple) else value)
+                v = REPRODUCED if ok else NOT_REPRODUCED
+                note = _join(f"{it['code']} = {_fmt(value)}", choice)
+            out.append(_row("stated", entry, q, stated, _fmt(value), "exact", v, note))
+            continue
+        out.append(_stated_result(it, entry, q, stated, tables_dir, cfg, paper, excluded, choice))
+    return out
+
+
+def _stated_result(it, entry, q, stated, tables_dir, cfg, paper, excluded, choice) -> dict:
+    path = tables_dir / f"{it['table']}.csv"
+    column = it["column"]
+    rule = _rule_or_none(it["id"]) or _rule_or_none(column)
+    tol = rule.tolerance if rule else "within the stated range"
+    if isinstance(it["paper"], dict):
+        tol = f"inside {stated}, else {tol}"
+    why = _mentions(" ".join(str(v) for v in it.get("where", {}).values()), excluded)
+    if not path.exists():
+        return _row("stated", entry, q, stated, "not measured", tol, NOT_COMPARABLE_VERDICT,
+                    _join(why or f"not run: this run wrote no table {it['table']!r}", choice))
+    where = {k: _fill(v, cfg) if isinstance(v, str) else v for k, v in it.get("where", {}).items()}
+    df = _select(pd.read_csv(path), where, cfg)
+    vals = pd.to_numeric(df[column], errors="coerce").dropna() if column in df else pd.Series(dtype=float)
+    agg = it.get("aggregate", "one")
+    if why:
+        return _row("stated", entry, q, stated, "not measured", tol, NOT_COMPARABLE_VERDICT, _join(why, choice))
+    if vals.empty or (agg == "one" and len(vals) != 1):
+        what = "no row" if vals.empty else f"{len(vals)} rows"
+        return _row("stated", entry, q, stated, "not measured", tol, NOT_COMPARABLE_VERDICT,
+                    _join(f"not measured: {what} of {it['table']} match {_fmt_where(where)} "
+                          f"with a number in {column}", choice))
+    value = float({"one": vals.iloc[0], "min": vals.min(), "max": vals.max(), "mean": vals.mean()}[agg])
+    p = it["paper"]
+    if isinstance(p, dict):
+        inside = p["low"] <= value <= p["high"]
+        near = min((p["low"], p["high"]), key=lambda end: abs(end - value))
+        ok = inside or (rule is not None and rule.within is not None and rule.within(float(near), value))
+        v = REPRODUCED if ok else NOT_REPRODUCED
+    elif rule is None or rule.within is None:
+        v = NOT_COMPARABLE_VERDICT
+    else:
+        v = REPRODUCED if rule.within(float(p), value) else NOT_REPRODUCED
+    note = f"{agg} of {column} over {it['table']} rows {_fmt_where(where)}".replace("one of ", "")
+    budget = _budget_note(it, cfg, paper)
+    if budget and v != NOT_COMPARABLE_VERDICT:
+        v, note = NOT_COMPARABLE_VERDICT, _join(budget, note)
+    elif v == NOT_COMPARABLE_VERDICT and rule is not None:
+        note = _join(rule.reason, note)
+    return _row("stated", entry, q, stated, value, tol, v, _join(note, choice))
+
+
+def _rule_or_none(name: str) -> Rule | None:
+    try:
+        return rule_for(name)
+    except ValueError:
+        return None
+
+
+def _fmt_where(where: dict) -> str:
+    return "(" + ", ".join(f"{k} = {_fmt(v)}" for k, v in where.items()) + ")" if where else "(all)"
+
+
+_REASONS = (  # (how the summary names a group of not-comparable rows, what its notes start with or contain)
+    ("absolute times measured on another machine", "absolute time"),
+    ("budgets this profile cuts", "cuts its budget"),
+    ("numbers the paper itself gets inconsistent", "inconsistent"),
+    ("controllers left out of this run", "not run: run.controllers"),
+    ("controllers below the gate", "gate"),
+    ("values the paper states that this project carries nowhere", "carried by nothing"),
+    ("settings this profile changes", "(the paper profile sets the paper's value)"),
+    ("sections not run in this output root", "not run:"),
+    ("quantities this run does not measure", "not measured"),
+    ("quantities this run does not measure", "not computed"),
+    ("quantities this run does not measure", "not assessed"),
+)
+
+
+def _reason_group(note: str) -> str:
+    return next((label for label, key in _REASONS if key in note), "other reasons")
+
+
+def _section_of_parameter(name: str) -> str:
+    """The report section a profile parameter belongs to (for the configuration rows)."""
+    head = name.split(".")[0]
+    if head in ("ppo", "sac", "grpo", "run", "evaluation"):
+        return "1. Controllers"
+    if head in ("datasets", "world_model", "validation"):
+        return "2. World models"
+    return {"hybrid": "3. Hybrid rollout", "engine": "4. The fast engine", "fidelity": "5. Fidelity"}.get(
+        head, "6. The framework")
+
+
+def summary(card: pd.DataFrame, cfg: Profile) -> str:
+    """A few sentences in words: what reproduced, what did not, and why (markdown)."""
+    n = len(card)
+    c = card.verdict.value_counts()
+    rep, nrep, nc = (int(c.get(v, 0)) for v in VERDICTS)
+    lines = [f"This run (profile `{cfg.name}`) puts **{n} numbers and settings** the paper states beside its own: "
+             f"**{rep} reproduced**, **{nrep} not reproduced** and **{nc} not comparable**."]
+    by_section = []
+    for section, g in card.groupby("report_section", sort=True):
+        gc = g.verdict.value_counts()
+        by_section.append(f"{section}: {int(gc.get(REPRODUCED, 0))} of {len(g)} reproduced"
+                          + (f", {int(gc.get(NOT_REPRODUCED, 0))} not" if gc.get(NOT_REPRODUCED, 0) else ""))
+    lines.append("By section: " + "; ".join(by_section) + ".")
+    misses = card[card.verdict == NOT_REPRODUCED]
+    if len(misses):
+        shown = [f"{r.quantity} (paper {r.paper}, this run {_fmt(r.this_run)})" for r in misses.head(6).itertuples()]
+        lines.append("Not reproduced" + (f" (the first 6 of {len(misses)})" if len(misses) > 6 else "") + ": "
+                     + "; ".join(shown) + ". Each row's note gives the tolerance it misses.")
+    groups = card[card.verdict == NOT_COMPARABLE_VERDICT].note.map(_reason_group).value_counts()
+    if len(groups):
+        lines.append("Not comparable, by reason: " + "; ".join(f"{k} {label}" for label, k in groups.items()) + ".")
+    if cfg.name != "paper":
+        lines.append(f"The `{cfg.name}` profile cuts budgets (episodes, timesteps, grids) to fit its time; "
+                     "`python run_all.py --profile paper` runs the paper's, under which those rows are judged.")
+    return "\n\n".join(lines)
+
+
+def by_section(card: pd.DataFrame) -> list[tuple[str, str, pd.DataFrame]]:
+    """The card grouped for reading: (report section, the paper sections its rows come from, its rows with
+    the columns a reader needs and numbers printed with up to 4 significant digits)."""
+    out = []
+    for section, g in card.groupby("report_section", sort=True):
+        sources = "; ".join(f"{e}: {ps}" for e, ps in dict(zip(g.entry, g.paper_section)).items()
+                            if e != "stated") or ""
+        view = g[["quantity", "paper", "this_run", "tolerance", "verdict", "note"]].copy()
+        view["this_run"] = view.this_run.map(_fmt)
+        view["paper"] = view.paper.map(_fmt)
+        out.append((section, sources, view.reset_index(drop=True)))
+    return out
 
 
 def counts(card: pd.DataFrame) -> pd.DataFrame:

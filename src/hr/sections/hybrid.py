@@ -365,27 +365,6 @@ def measured_vs_implied(runtime: pd.DataFrame, costs: pd.DataFrame) -> pd.DataFr
     return pd.DataFrame(rows)
 
 
-def statistics_vs_paper(table: pd.DataFrame, reference_rows: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
-    """The paper's conclusions (significant or not) beside this run's p-values."""
-    rows = []
-    for _, ref in reference_rows.iterrows():
-        mine = table[table.pair == ref.pair]
-        for test, col in (("welch", "welch_p"), ("mannwhitney", "mannwhitney_p")):
-            if pd.notna(ref.get(f"{test}_p_below")):
-                paper_text, paper_sig = f"p < {ref[f'{test}_p_below']:g}", True
-            else:
-                paper_text, paper_sig = f"p = {ref[f'{test}_p']:g}", bool(ref[f"{test}_p"] < alpha)
-            p = float(mine[col].iloc[0]) if len(mine) else float("nan")
-            if np.isfinite(p):
-                rows.append({"pair": ref.pair, "test": test, "paper": paper_text, "this_run_p": p,
-                             "same_conclusion_at_0.05": bool((p < alpha) == paper_sig)})
-            else:
-                why = "not run: this run has no such pair" if not len(mine) else "not run: too few samples"
-                rows.append({"pair": ref.pair, "test": test, "paper": paper_text, "this_run_p": why,
-                             "same_conclusion_at_0.05": why})
-    return pd.DataFrame(rows)
-
-
 def episodes(res: HybridResults, kind: str = "success") -> pd.DataFrame:
     """The raw per-episode rows of every controller, with a ``controller`` column."""
     return pd.concat([res.frame(c, kind).assign(controller=c) for c in res.controllers], ignore_index=True)

@@ -361,10 +361,28 @@ def imagination_table(w: WorldModels) -> pd.DataFrame:
 
 
 def one_step_filter_effect(w: WorldModels, filters=(0.0, 0.005, 0.05)) -> pd.DataFrame:
-    """R² and the number of kept transitions per axis at each small-delta filter, side by side."""
+    """R², the number of kept transitions and the share kept (of the unfiltered count) per axis at each
+    small-delta filter, side by side: the evidence for the choice of filter."""
     tables = {f: one_step_table(w, f).set_index(["controller", "axis"]) for f in filters}
+    unfiltered = one_step_table(w, 0.0).set_index(["controller", "axis"])["n"]
     out = pd.DataFrame(index=next(iter(tables.values())).index)
     for f, t in tables.items():
         out[f"r2_filter_{f:g}"] = t["r2"]
         out[f"n_filter_{f:g}"] = t["n"]
+        out[f"kept_filter_{f:g}"] = t["n"] / unfiltered.where(unfiltered > 0)
     return out.reset_index()
+
+
+def filter_evidence(effect: pd.DataFrame, filters=(0.005, 0.05)) -> str:
+    """One sentence per filter from :func:`one_step_filter_effect`: the share of transitions it keeps
+    (range over controllers and axes) and the R² range it gives."""
+    parts = []
+    for f in filters:
+        kept = pd.to_numeric(effect[f"kept_filter_{f:g}"], errors="coerce").dropna()
+        r2 = pd.to_numeric(effect[f"r2_filter_{f:g}"], errors="coerce").dropna()
+        if kept.empty:
+            parts.append(f"a {f:g} m filter: no transitions to count")
+            continue
+        fit = f" (R² {r2.min():.3f} to {r2.max():.3f})" if len(r2) else " (R² not assessable)"
+        parts.append(f"a {f:g} m filter keeps {kept.min():.0%}-{kept.max():.0%} of the transitions{fit}")
+    return "Measured in this run: " + "; ".join(parts) + "."
