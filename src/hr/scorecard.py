@@ -224,6 +224,15 @@ def build(reference: dict[str, Any], tables_dir: Path, cfg: Profile, excluded: d
             v, tol, reason = verdict(q, float(prow[q]), mine)
             if pd.isna(mine) and isinstance(c["this_run"], str) and v == NOT_COMPARABLE_VERDICT and rule_for(q).within:
                 reason = c["this_run"]
+                never = re.match(r"never within (\d+) steps", c["this_run"])
+                if never and rule_for(q).kind == "step index":  # a crossing the paper sees and this run never does
+                    horizon = int(never.group(1))
+                    if rule_for(q).within(float(prow[q]), horizon + 1):
+                        reason = f"this run never crosses within {horizon} steps: too close to the horizon to judge"
+                    else:
+                        v = NOT_REPRODUCED
+                        reason = (f"outside the tolerance ({tol}): this run never crosses within {horizon} steps, "
+                                  f"the paper at step {c['paper']}")
             if q in prow.get(NOT_COMPARABLE, []):
                 v, reason = NOT_COMPARABLE_VERDICT, "the paper's number is inconsistent: " + "; ".join(entry.get("notes", []))[:300]
             elif budget and v != NOT_COMPARABLE_VERDICT:
@@ -234,7 +243,8 @@ def build(reference: dict[str, Any], tables_dir: Path, cfg: Profile, excluded: d
             choice = "; ".join(_fill(ch["note"], cfg) for ch in entry.get("choices", [])
                                if all(str(prow[k]) == str(val) for k, val in ch.get("rows", {}).items()))
             rows.append(_row(name, entry, f"{name}: {_label(keys, c)} {q}".strip(), c["paper"],
-                             float(mine) if pd.notna(mine) else "not measured", tol, v,
+                             float(mine) if pd.notna(mine) else
+                             c["this_run"] if str(c["this_run"]).startswith("never within") else "not measured", tol, v,
                              _join(reason or _default_reason(v, tol, c["paper"], mine), choice)))
     for name in sorted(set(measured) - set(reference)):
         rows.append(_row(name, {"report": "?. Unknown"}, f"{name}: (every quantity)", "not in the file", "measured",
@@ -414,7 +424,8 @@ def _stated_result(it, entry, q, stated, tables_dir, cfg, paper, excluded, choic
         v = NOT_COMPARABLE_VERDICT
     else:
         v = REPRODUCED if rule.within(float(p), value) else NOT_REPRODUCED
-    note = f"{agg} of {column} over {it['table']} rows {_fmt_where(where)}".replace("one of ", "")
+    note = _join(_default_reason(v, tol, stated, value) if v != NOT_COMPARABLE_VERDICT else "",
+                 f"{agg} of {column} over {it['table']} rows {_fmt_where(where)}".replace("one of ", ""))
     budget = _budget_note(it, cfg, paper)
     if budget and v != NOT_COMPARABLE_VERDICT:
         v, note = NOT_COMPARABLE_VERDICT, _join(budget, note)
