@@ -20,8 +20,9 @@ TIMING = re.compile(r"wall|_ms|^ms_|runtime|speedup|welch|implied|simulator_over
 TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts"}
 
 
-def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
+def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900, profile: str = "smoke"
+            ) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", profile,
                            "--output-root", str(root), *args], capture_output=True, text=True, timeout=timeout,
                           env=env if env is not None else clean_env())
 

@@ -5,12 +5,10 @@ traceback. (More of the same kind: tests/test_bad_inputs.py, tests/test_profiles
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -433,3 +431,23 @@ def test_the_scorecard_opens_in_words_and_reads_by_section(smoke_reference):
     html = (root / "reports" / "smoke" / "report.html").read_text()
     assert "numbers and settings</strong>" in html and "### " not in html
     assert "300.000000" not in html
+
+
+def test_saved_models_with_nan_weights_are_refused(tmp_path):
+    import torch as th
+
+    from hr.controllers import load_model, make_model
+
+    model = wm.WorldModel((8,))
+    with th.no_grad():
+        model.net[0].weight[0, 0] = float("nan")
+    wm.save(model, tmp_path / "wm.pt")
+    with pytest.raises(ValueError, match=r"world model file .*wm\.pt: 1 tensor\(s\) hold NaN") as e:
+        wm.load(tmp_path / "wm.pt")
+    assert "\n" not in str(e.value)
+    ppo = make_model("ppo", {"n_steps": 64, "batch_size": 32}, seed=0)
+    with th.no_grad():
+        next(ppo.policy.parameters()).fill_(float("inf"))
+    ppo.save(tmp_path / "ppo.zip")
+    with pytest.raises(ValueError, match=r"controller file .*ppo\.zip: \d+ parameter tensor\(s\) hold NaN or infinite"):
+        load_model("ppo", tmp_path / "ppo.zip")

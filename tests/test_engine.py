@@ -1,7 +1,6 @@
 """The fast engine (hr.engine): compiled networks equal the originals, batched rollouts equal single
 ones, and both follow the reference engine's semantics."""
 
-import copy
 import math
 
 import numpy as np

@@ -102,7 +102,7 @@ def test_plan_shows_every_stage_cached_after_a_run(smoke_reference):
 
 def test_plan_of_the_paper_profile_is_fast_and_costs_everything(tmp_path):
     t0 = time.perf_counter()
-    r = run_all(tmp_path, "--profile", "paper", "--plan", timeout=60)  # the later --profile wins
+    r = run_all(tmp_path, "--plan", timeout=60, profile="paper")
     assert r.returncode == 0, r.stderr
     assert time.perf_counter() - t0 < 20
     assert "total:" in r.stdout and " no " in r.stdout and " yes " not in r.stdout

@@ -291,11 +291,12 @@ class BatchRecord:
         return [self.member(b).summary() for b in range(len(self.goal))]
 
 
-def check_simulator(envs: Sequence, pv: np.ndarray, t: int) -> None:
-    """After a batched simulator step: a non-finite observation poisons that environment (hr.guards)."""
+def check_simulator(envs: Sequence, pv: np.ndarray, t: int, first: int = 0) -> None:
+    """After a batched simulator step: a non-finite observation poisons that environment (hr.guards);
+    ``first``: the batch index of ``envs[0]`` (for the message)."""
     if not np.isfinite(pv).all():
         b = int(np.flatnonzero(~np.isfinite(pv).all(axis=1))[0])
-        why = f"step {t}: the simulator's observation of rollout {b} is not finite"
+        why = f"step {t}: the simulator's observation of rollout {b + first} is not finite"
         poison(envs[b], why)
         raise NonFiniteError(f"{why}; that environment cannot be used again")
 

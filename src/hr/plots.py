@@ -61,7 +61,7 @@ def checkpoint_curves(table: pd.DataFrame) -> plt.Figure:
 
 def evaluation_bars(table: pd.DataFrame, paper: pd.DataFrame | None = None) -> plt.Figure:
     """Success rate and mean reward per controller and mode, this run beside the paper."""
-    labels = [f"{c.replace('_', chr(10))}\n{m}" for c, m in zip(table["controller"], table["mode"])]  # 3 short lines
+    labels = [f"{c} {m}" for c, m in zip(table["controller"], table["mode"])]  # one line each, slanted
     xs = np.arange(len(table))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, metric, err in ((axes[0], "success_rate", None), (axes[1], "reward_mean", "reward_std")):
@@ -71,7 +71,7 @@ def evaluation_bars(table: pd.DataFrame, paper: pd.DataFrame | None = None) -> p
             ref = table.merge(paper, on=["controller", "mode"], how="left", suffixes=("", "_paper"))
             col = f"{metric}_paper" if f"{metric}_paper" in ref else metric
             ax.bar(xs + 0.2, ref[col], 0.4, label="paper", color="none", edgecolor="k", hatch="//")
-        ax.set_xticks(xs, labels, fontsize=8)
+        ax.set_xticks(xs, labels, fontsize=7.5, rotation=30, ha="right", rotation_mode="anchor")
         ax.set_ylabel(metric)
     axes[0].set_ylim(0, 1.05)
     handles, names = axes[0].get_legend_handles_labels()
@@ -393,7 +393,12 @@ def fidelity_frontier(table: pd.DataFrame) -> plt.Figure:
         axes[row][1].set(xscale="log", xlabel="speedup (fast engine, measured)",
                          ylabel="|final-state success - simulator's|", title=f"{name.upper()}: fidelity",
                          ylim=(0, max(sub.final_state_error.max() * 1.05, 0.1)))
-    axes[0][0].legend(fontsize=6)
-    axes[0][1].legend(fontsize=6)
+    handles, names = [], []
+    for ax in (axes[0][0], axes[0][1]):  # one legend for both columns, below the figure (inside it hid points)
+        for h, n in zip(*ax.get_legend_handles_labels()):
+            if n not in names:
+                handles.append(h)
+                names.append(n)
     fig.tight_layout()
+    fig.legend(handles, names, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4, fontsize=7, frameon=False)
     return fig

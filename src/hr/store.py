@@ -19,6 +19,7 @@ import contextlib
 import fcntl
 import hashlib
 import json
+import math
 import os
 import platform
 import shutil
@@ -303,6 +304,8 @@ def _manifest_problem(manifest: Any, folder: Path) -> str | None:
             return f"manifest has no {name!r}"
         if not isinstance(manifest[name], types) or isinstance(manifest[name], bool):
             return f"manifest {name!r} is a {type(manifest[name]).__name__}"
+    if not math.isfinite(manifest["created_unix"]):
+        return "manifest 'created_unix' is not a finite number"
     if not folder.name.endswith(f"-{manifest['key']}"):
         return f"manifest key {manifest['key']!r} does not match the folder name"
     if not manifest["files"]:

@@ -128,7 +128,7 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
             sim.step()
             pv[b] = robot.get_obs().astype(F32)
             if not np.isfinite(pv[b]).all():
-                check_simulator(envs, pv[real], t)
+                check_simulator(envs[b:b + 1], pv[b:b + 1], t, first=b)  # poisons envs[b], raises
             state[b] = pv[b, :3]
             sim_pos[b] = state[b]
         imagined = ~real

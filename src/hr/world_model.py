@@ -161,6 +161,10 @@ def load(path: Path, controller: str | None = None) -> WorldModel:
         model.load_state_dict(blob["state_dict"])
     except Exception as e:  # wrong file, wrong shapes
         raise ValueError(f"world model file {path}: cannot be loaded ({type(e).__name__}: {str(e).splitlines()[0]})") from None
+    bad = [name for name, t in model.state_dict().items() if t.is_floating_point() and not t.isfinite().all()]
+    if bad:
+        raise ValueError(f"world model file {path}: {len(bad)} tensor(s) hold NaN or infinite values "
+                         f"(first: {bad[0]}); refused")
     model.eval()
     if controller is not None:
         model.check_controller(controller)

@@ -40,9 +40,14 @@ def make_model(algo: str, hyper: dict[str, Any], seed: int, env=None) -> BaseAlg
 def load_model(algo: str, path) -> BaseAlgorithm:
     """Load a saved controller; a corrupt or foreign file gives a one-line error."""
     try:
-        return ALGORITHMS[algo].load(str(path), device="cpu")
+        model = ALGORITHMS[algo].load(str(path), device="cpu")
     except Exception as e:  # SB3 raises zipfile, pickle or key errors for damaged files
         raise ValueError(f"controller file {path}: cannot be loaded as {algo} ({type(e).__name__}: {e})") from None
+    bad = [name for name, t in model.policy.state_dict().items() if t.is_floating_point() and not t.isfinite().all()]
+    if bad:
+        raise ValueError(f"controller file {path}: {len(bad)} parameter tensor(s) hold NaN or infinite values "
+                         f"(first: {bad[0]}); refused")
+    return model
 
 
 class _Progress(BaseCallback):
