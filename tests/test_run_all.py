@@ -8,7 +8,8 @@ import pandas as pd
 
 from conftest import clean_env, run_all
 
-EXPECTED_TABLES = {"controller_training", "controller_seeds", "controller_seed_summary", "controller_gate", "ppo_sweep", "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
+EXPECTED_TABLES = {"controller_training", "controller_seeds", "controller_seed_summary", "controller_gate", "ppo_sweep",
+                   "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
                    "controller_checkpoints", "grpo_penalty_probe", "controller_evaluation",
                    "controller_evaluation_vs_paper",
                    "world_model_datasets", "world_model_datasets_vs_paper", "table1_model_configuration",

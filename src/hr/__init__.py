@@ -1,13 +1,57 @@
 """hr: hybrid rollout for robotic simulation.
 
 A reproducible report of "Evaluating Hybrid Rollout for Efficient Robotic Simulation" and the library
-behind it. Modules are named for what they hold: ``profiles`` (every parameter), ``store`` (cached
-artifacts), ``executor`` (independent trials), ``envs`` (PandaReach), ``controllers`` (PPO, SAC, GRPO),
-``plots``, ``report`` (tables, figures, the HTML report) and ``cli`` (``run_all.py``).
+behind it. The names below are the public API (``import hr``); each loads its module on first use, so
+``import hr`` stays light::
+
+    env = hr.make_env(100)
+    record = hr.hybrid_rollout(env, policy, world_model, sync_interval=10, horizon=100, seed=0)
+    fast = hr.fast_rollout([hr.make_env() for _ in range(8)], hr.CompiledPolicy.from_sb3(sb3_model),
+                           hr.CompiledWorldModel(world_model), sync_interval=10, horizon=100, seeds=range(8))
+
+Modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid rollout,
+frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batched loop),
+``sync`` (adaptive schedules, teleport sync, ensembles), ``world_model`` (the MLP, its training, the
+:class:`DeltaModel` protocol), ``datasets`` (transitions), ``controllers`` (PPO, SAC, GRPO, the evaluation
+protocol), ``metrics``, ``guards`` (non-finite values, argument checks), ``seeds``, ``numerics`` (the same
+numbers on every CPU), ``profiles`` (every parameter), ``store`` (cached artifacts), ``executor``
+(independent trials, local or Ray), ``housekeeping``, ``progress``, ``reference`` and ``scorecard`` (the
+paper's numbers), ``plots``, ``report``, ``plan``, ``framework``, ``bench`` and ``cli`` (``run_all.py``);
+``sections`` assemble the report's jobs and tables.
 """
+
+from importlib import import_module
+from typing import Any
 
 from . import numerics as _numerics
 
 _numerics.apply()  # before anything imports torch: the same seed gives the same numbers on every x86-64 CPU
 
 __version__ = "0.1.0"
+
+_EXPORTS = {  # public name -> (module, attribute)
+    "make_env": ("envs", "make_env"), "SUCCESS_THRESHOLD": ("envs", "SUCCESS_THRESHOLD"),
+    "hybrid_rollout": ("rollout", "hybrid_rollout"), "frame_skip_rollout": ("rollout", "frame_skip_rollout"),
+    "drift": ("rollout", "drift"), "imagination": ("rollout", "imagination"), "HybridRecord": ("rollout", "HybridRecord"),
+    "WorldModel": ("world_model", "WorldModel"), "DeltaModel": ("world_model", "DeltaModel"),
+    "fit_world_model": ("world_model", "fit"), "load_world_model": ("world_model", "load"),
+    "save_world_model": ("world_model", "save"), "collect_transitions": ("datasets", "collect"),
+    "CompiledPolicy": ("engine", "CompiledPolicy"), "CompiledWorldModel": ("engine", "CompiledWorldModel"),
+    "fast_rollout": ("engine", "fast_rollout"), "BatchRecord": ("engine", "BatchRecord"),
+    "sync_rollout": ("sync", "sync_rollout"), "SyncRecord": ("sync", "SyncRecord"),
+    "NonFiniteError": ("guards", "NonFiniteError"), "load_profile": ("profiles", "load"),
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        module, attribute = _EXPORTS[name]
+        value = getattr(import_module(f".{module}", __name__), attribute)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'hr' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

@@ -39,7 +39,7 @@ class _Once(argparse.Action):
     """A flag that takes one non-empty value and may be given once: a second or an empty value is refused
     (argparse would keep the last one silently)."""
 
-    def __call__(self, parser, namespace, values, option_string=None):
+    def __call__(self, _parser, namespace, values, option_string=None):
         if getattr(namespace, self.dest) is not None:
             _fail(f"{option_string}: given twice ({getattr(namespace, self.dest)!r}, then {values!r}); give it once")
         if not str(values).strip():
@@ -50,7 +50,7 @@ class _Once(argparse.Action):
 class _Each(argparse.Action):
     """A repeatable flag whose values must be non-empty and distinct."""
 
-    def __call__(self, parser, namespace, values, option_string=None):
+    def __call__(self, _parser, namespace, values, option_string=None):
         seen = list(getattr(namespace, self.dest) or [])
         if not str(values).strip():
             _fail(f"{option_string}: empty value; {self.help}")

@@ -29,12 +29,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .envs import SUCCESS_THRESHOLD
-from .guards import NonFiniteError, check_finite, check_record, finite_float, poison, check_usable
+from .guards import NonFiniteError, check_finite, check_record, check_usable, finite_float, poison
 from .rollout import HybridRecord, check_interval
 
 F32 = np.float32  # panda-gym's observations
@@ -51,20 +51,41 @@ def _linear(module) -> tuple[np.ndarray, np.ndarray]:
             module.bias.detach().cpu().numpy().astype(DT).copy())
 
 
-def _mlp(sequential) -> list[tuple[np.ndarray, np.ndarray, str]]:
-    """An SB3 / hr MLP (Linear and activation modules in a Sequential) as [(W^T, b, activation)]."""
+def _activation(module):
+    """A torch activation module as ``f(x, out)`` writing into ``out``, or None if it is not one we compile."""
+    from torch import nn
+
+    if isinstance(module, nn.Tanh):
+        return np.tanh
+    if isinstance(module, nn.ReLU):
+        return _relu
+    if isinstance(module, nn.ELU):
+        alpha = float(module.alpha)
+        return lambda x, out: np.copyto(out, np.where(x > 0, x, alpha * np.expm1(np.minimum(x, 0))))
+    if isinstance(module, nn.LeakyReLU):
+        slope = float(module.negative_slope)
+        return lambda x, out: np.copyto(out, np.where(x > 0, x, slope * x))
+    return None
+
+
+def _mlp(sequential, what: str = "policy") -> list[tuple[np.ndarray, np.ndarray, Any]]:
+    """An MLP (Linear and activation modules, in order) as [(W^T, b, activation or None)]. Activations:
+    Tanh, ReLU, ELU, LeakyReLU; anything else is refused with one line."""
     from torch import nn
 
     layers: list[list] = []
     for m in sequential:
         if isinstance(m, nn.Linear):
-            layers.append([*_linear(m), "none"])
-        elif isinstance(m, (nn.Tanh, nn.ReLU)):
-            if not layers or layers[-1][2] != "none":
-                raise ValueError(f"policy: cannot compile {type(m).__name__} without a Linear before it")
-            layers[-1][2] = "tanh" if isinstance(m, nn.Tanh) else "relu"
+            layers.append([*_linear(m), None])
+        elif _activation(m) is not None:
+            if not layers or layers[-1][2] is not None:
+                raise ValueError(f"{what}: cannot compile {type(m).__name__} without a Linear before it")
+            layers[-1][2] = _activation(m)
+        elif isinstance(m, (nn.Identity, nn.Flatten)):
+            continue
         else:
-            raise ValueError(f"policy: cannot compile a {type(m).__name__} layer (Linear, Tanh, ReLU only)")
+            raise ValueError(f"{what}: cannot compile a {type(m).__name__} layer (Linear, Tanh, ReLU, ELU, "
+                             "LeakyReLU only)")
     return [tuple(layer) for layer in layers]
 
 
@@ -72,12 +93,14 @@ class _MLP:
     """Linear layers with their biases folded into the weights: each layer's input lives in a buffer
     whose last column is 1, and each activation writes straight into the next layer's buffer."""
 
-    def __init__(self, layers, dtype=DT):
+    def __init__(self, layers, dtype=DT, what: str = "policy"):
         self.dtype = dtype
+        if not layers:
+            raise ValueError(f"{what}: no Linear layer to compile")
         self.weights = [np.vstack([w, b[None]]).astype(dtype) for w, b, _ in layers]
-        self.acts = [{"tanh": np.tanh, "relu": _relu, "none": None}[a] for _, _, a in layers]
+        self.acts = [a for _, _, a in layers]
         if self.acts[-1] is not None:
-            raise ValueError("policy: the last layer must be linear")
+            raise ValueError(f"{what}: the last layer must be linear (no activation after it)")
         self.widths = [w.shape[0] - 1 for w in self.weights]
         self._buffers: dict[int, list[np.ndarray]] = {}
 
@@ -157,52 +180,111 @@ def _columns(batch: int) -> np.ndarray:
     return _COLS[batch]
 
 
-class CompiledPolicy:
-    """An SB3 actor (PPO, SAC, GRPO) as numpy. Call :meth:`goal_bias` once per rollout, then :meth:`act`."""
+# Where each column of an observation comes from, per observation part of PandaReach-like tasks: the
+# end-effector position and velocity (robot.get_obs()) and the goal.
+_PARTS = {("observation", 6): (("position", 3), ("velocity", 3)), ("observation", 3): (("position", 3),),
+          ("achieved_goal", 3): (("position", 3),), ("desired_goal", 3): (("goal", 3),)}
+# gymnasium's FlattenObservation of PandaReach's Dict (keys sorted): achieved_goal, desired_goal, observation
+_FLAT_12 = (("position", 3), ("goal", 3), ("position", 3), ("velocity", 3))
 
-    def __init__(self, first: tuple[np.ndarray, np.ndarray, np.ndarray, str], rest, squash: bool,
+
+def algo_of(model) -> str:
+    """The controller family of an SB3 model, from its class: ``grpo`` (hr's grouped PPO), ``ppo`` (any
+    on-policy actor-critic: PPO, A2C), ``sac``; anything else is refused with one line."""
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from .controllers.grpo import GRPO
+
+    if isinstance(model, GRPO):
+        return "grpo"
+    if isinstance(model, SAC):
+        return "sac"
+    if isinstance(getattr(model, "policy", None), ActorCriticPolicy):
+        return "ppo"
+    raise ValueError(f"model: cannot compile a {type(model).__name__} (PPO, A2C, SAC or hr's GRPO only)")
+
+
+def _layout(model, extractor) -> list[tuple[str, int]]:
+    """The observation's columns in the order the actor's first layer reads them, as (source, width)."""
+    from gymnasium import spaces
+    from stable_baselines3.common.torch_layers import CombinedExtractor, FlattenExtractor
+
+    space = model.observation_space
+    if isinstance(space, spaces.Dict) and isinstance(extractor, CombinedExtractor):
+        layout = []
+        for key, sub in extractor.extractors.items():  # the order CombinedExtractor concatenates in
+            size = int(np.prod(space[key].shape))
+            if not isinstance(sub, __import__("torch").nn.Flatten) or (key, size) not in _PARTS:
+                raise ValueError(f"policy: cannot compile the observation part {key!r} of size {size} "
+                                 f"(allowed: {', '.join(f'{k} ({n})' for k, n in _PARTS)})")
+            layout += _PARTS[(key, size)]
+        return layout
+    if isinstance(space, spaces.Box) and isinstance(extractor, FlattenExtractor) and space.shape == (12,):
+        return list(_FLAT_12)
+    raise ValueError(f"policy: cannot compile observations of {space} with a {type(extractor).__name__} (a Dict of "
+                     "observation / achieved_goal / desired_goal, or their 12-value flattening)")
+
+
+class CompiledPolicy:
+    """An SB3 actor (PPO, A2C, SAC, hr's GRPO) as numpy. Call :meth:`goal_bias` once per rollout, then
+    :meth:`mean` (or :meth:`predict` on observation dictionaries)."""
+
+    def __init__(self, first: tuple[np.ndarray, np.ndarray, np.ndarray, Any], rest, squash: bool,
                  grouped: GroupedSelection | None, algo: str):
-        self.w_pv, self.w_goal, self.b1, act1 = first
-        if act1 not in ("tanh", "relu"):
-            raise ValueError(f"policy: the first layer needs a tanh or ReLU activation, got {act1!r}")
-        self.act1 = np.tanh if act1 == "tanh" else _relu
-        self.rest, self.squash, self.grouped, self.algo = _MLP(rest), squash, grouped, algo
+        self.w_pv, self.w_goal, self.b1, self.act1 = first
+        self.rest = _MLP(rest) if rest else None
+        if (self.act1 is None) != (self.rest is None):
+            raise ValueError("policy: a hidden layer needs an activation")
+        self.squash, self.grouped, self.algo = squash, grouped, algo
 
     @classmethod
-    def from_sb3(cls, model, algo: str, grouped: bool | None = None) -> "CompiledPolicy":
-        """Compile a trained SB3 model. ``grouped`` (GRPO only; default True for GRPO, as the pipeline acts)."""
-        if algo in ("ppo", "grpo"):
+    def from_sb3(cls, model, algo: str | None = None, grouped: bool | None = None) -> "CompiledPolicy":
+        """Compile a trained SB3 model: the family from its class (:func:`algo_of`; ``algo``, if given, must
+        agree), the observation layout from its observation space, any MLP actor of Linear and Tanh / ReLU
+        / ELU / LeakyReLU layers, shared or separate features extractors. ``grouped``: GRPO only (default
+        True, as the pipeline acts). What cannot be compiled is refused with one line."""
+        found = algo_of(model)
+        if algo is not None and algo != found:
+            raise ValueError(f"algo: {algo!r} given, but the model is a {type(model).__name__} ({found})")
+        if found in ("ppo", "grpo"):
             policy = model.policy
-            if getattr(policy, "share_features_extractor", True) is False and policy.pi_features_extractor is None:
-                raise ValueError("policy: no actor features extractor")
-            extractor = policy.pi_features_extractor
-            layers = _mlp(policy.mlp_extractor.policy_net) + [(*_linear(policy.action_net), "none")]
+            if getattr(policy, "use_sde", False):
+                raise ValueError("policy: an actor with gSDE cannot be compiled")
+            extractor = policy.pi_features_extractor if policy.pi_features_extractor is not None \
+                else policy.features_extractor
+            layers = _mlp(policy.mlp_extractor.policy_net) + [(*_linear(policy.action_net), None)]
             squash = False
-        elif algo == "sac":
+            from gymnasium import spaces
+
+            if not isinstance(model.action_space, spaces.Box):
+                raise ValueError(f"policy: needs a continuous (Box) action space, got {model.action_space}")
+        else:
             actor = model.actor
             if getattr(actor, "use_sde", False):
                 raise ValueError("policy: SAC with gSDE cannot be compiled")
             extractor = actor.features_extractor
-            layers = _mlp(actor.latent_pi) + [(*_linear(actor.mu), "none")]
+            layers = _mlp(actor.latent_pi) + [(*_linear(actor.mu), None)]
             squash = True
-        else:
-            raise ValueError(f"algo: unknown controller {algo!r}; allowed: ppo, sac, grpo")
-        keys = list(extractor.extractors.keys())  # the order CombinedExtractor concatenates in
-        sizes = {k: int(np.prod(model.observation_space[k].shape)) for k in keys}
-        if sizes != {"achieved_goal": 3, "desired_goal": 3, "observation": 6}:
-            raise ValueError(f"policy: expected PandaReach observations, got parts {sizes}")
-        offsets = dict(zip(keys, np.cumsum([0] + [sizes[k] for k in keys])))
+        if layers[-1][0].shape[1] != 3:
+            raise ValueError(f"policy: needs 3 actions (end-effector displacement), the actor gives {layers[-1][0].shape[1]}")
         w, b, act = layers[0]
-        o, a, g = offsets["observation"], offsets["achieved_goal"], offsets["desired_goal"]
-        w_pv = w[o:o + 6].copy()
-        w_pv[:3] += w[a:a + 3]  # the position enters as observation[:3] and as achieved_goal
-        first = (w_pv, w[g:g + 3].copy(), b, act)
+        layout = _layout(model, extractor)
+        if sum(n for _, n in layout) != w.shape[0]:
+            raise ValueError(f"policy: the first layer reads {w.shape[0]} values, the observation has "
+                             f"{sum(n for _, n in layout)}")
+        w_pv, w_goal = np.zeros((6, w.shape[1]), DT), np.zeros((3, w.shape[1]), DT)
+        at = 0
+        for source, n in layout:  # fold every part into (position, velocity) and goal weights
+            target = {"position": w_pv[:3], "velocity": w_pv[3:6], "goal": w_goal}[source]
+            target += w[at:at + n]
+            at += n
         selection = None
-        if algo == "grpo" and (grouped is None or grouped):
+        if found == "grpo" and (grouped is None or grouped):
             p = model.policy
             selection = GroupedSelection(np.exp(p.log_std.detach().cpu().numpy().astype(DT)), p.group_size,
                                          p.top_k, p.step_scale, p.action_penalty)
-        return cls(first, layers[1:], squash, selection, algo)
+        return cls((w_pv, w_goal, b, act), layers[1:], squash, selection, found)
 
     def goal_bias(self, goal: np.ndarray) -> np.ndarray:
         """The first layer's goal term plus its bias, (B, H), constant over a rollout."""
@@ -212,9 +294,10 @@ class CompiledPolicy:
         """The deterministic action before clipping for observations ``pv`` (B, 6: position, velocity)."""
         x = pv @ self.w_pv
         x += bias
-        bufs = self.rest.buffers(len(pv))
-        self.act1(x, out=bufs[0][:, :-1])
-        x = self.rest.run(bufs)
+        if self.rest is not None:
+            bufs = self.rest.buffers(len(pv))
+            self.act1(x, out=bufs[0][:, :-1])
+            x = self.rest.run(bufs)
         return np.tanh(x) if self.squash else x
 
     def predict(self, obs: dict) -> np.ndarray:
@@ -226,20 +309,61 @@ class CompiledPolicy:
         return _clip(self.mean(position, self.goal_bias(goal)), -1.0, 1.0)
 
 
-class CompiledWorldModel:
-    """A :class:`hr.world_model.WorldModel` as numpy, normalization folded into the first layer."""
+WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # inputs -> width: [pos, (vel,) action]
 
-    def __init__(self, model):
-        layers = _mlp(model.net)
-        mean = model.input_mean.detach().cpu().numpy().astype(np.float64)
-        std = model.input_std.detach().cpu().numpy().astype(np.float64)
-        w, b, act = layers[0]
-        w64 = w.astype(np.float64) / std[:, None]
-        b64 = b.astype(np.float64) - mean / std @ w.astype(np.float64)
-        self.mlp = _MLP([(w64, b64, act)] + layers[1:], dtype=F32)  # float32, as the torch model
-        self.inputs = model.inputs
-        self.markov = model.inputs == "position_velocity"
-        self.controller = model.controller
+
+class CompiledWorldModel:
+    """A world model for the fast loops: a batched delta from position, (velocity,) and action.
+
+    ``CompiledWorldModel(model)`` compiles an :class:`hr.world_model.WorldModel` (its normalization folded
+    into the first layer), any torch MLP of Linear and Tanh / ReLU / ELU / LeakyReLU layers (``inputs``
+    from its first layer's width: 6 = position and action, 9 = position, velocity and action), or a numpy
+    callable ``f(x) -> delta`` on (B, 6) or (B, 9) float32 inputs (give ``inputs``). Inputs are always
+    [position, (velocity,) action], outputs the position delta in metres."""
+
+    def __init__(self, model, inputs: str | None = None, controller: str = ""):
+        from torch import nn
+
+        from .world_model import WorldModel
+
+        self.fn: Callable | None = None
+        if isinstance(model, WorldModel):
+            layers = _mlp(model.net, "world model")
+            mean = model.input_mean.detach().cpu().numpy().astype(np.float64)
+            std = model.input_std.detach().cpu().numpy().astype(np.float64)
+            w, b, act = layers[0]
+            w64 = w.astype(np.float64) / std[:, None]
+            b64 = b.astype(np.float64) - mean / std @ w.astype(np.float64)
+            layers = [(w64, b64, act)] + layers[1:]
+            inputs, controller = model.inputs, controller or model.controller
+        elif isinstance(model, nn.Module):
+            modules = model if isinstance(model, nn.Sequential) else list(model.children())
+            layers = _mlp(modules, "world model")
+            if not layers:
+                raise ValueError(f"world model: {type(model).__name__} has no Linear layer to compile")
+            width = layers[0][0].shape[0]
+            found = {v: k for k, v in WORLD_MODEL_INPUTS.items()}.get(width)
+            if found is None or (inputs is not None and inputs != found):
+                raise ValueError(f"world model: its first layer reads {width} values; need 6 (position, action) "
+                                 "or 9 (position, velocity, action)")
+            inputs = found
+        elif callable(model):
+            layers = None
+            self.fn = model
+            inputs = inputs or "position"
+        else:
+            raise ValueError(f"world model: cannot compile a {type(model).__name__} (hr.WorldModel, a torch MLP "
+                             "or a numpy callable)")
+        if inputs not in WORLD_MODEL_INPUTS:
+            raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(WORLD_MODEL_INPUTS)}")
+        if layers is not None:
+            if layers[-1][0].shape[1] != 3:
+                raise ValueError(f"world model: needs 3 outputs (the position delta), has {layers[-1][0].shape[1]}")
+            self.mlp = _MLP(layers, dtype=F32, what="world model")  # float32, as the torch model
+        self.inputs = inputs
+        self.markov = inputs == "position_velocity"
+        self.controller = controller
+        self._width = WORLD_MODEL_INPUTS[inputs]
 
     def predict_delta(self, state: np.ndarray, action: np.ndarray, velocity: np.ndarray | None = None) -> np.ndarray:
         """Eq. 10 for (B, 3) arrays, as :meth:`WorldModel.predict_delta`."""
@@ -258,6 +382,12 @@ class CompiledWorldModel:
     def delta(self, position: np.ndarray, velocity: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The rollout's hot path: float32 (B, 3) arrays, no checks (the velocity is ignored by the
         paper's model)."""
+        if self.fn is not None:
+            parts = [position, velocity, action] if self.markov else [position, action]
+            out = np.asarray(self.fn(np.concatenate(parts, axis=1).astype(F32)), dtype=F32)
+            if out.shape != position.shape:
+                raise ValueError(f"world model: the callable returned shape {out.shape}, need {position.shape}")
+            return out
         bufs = self.mlp.buffers(len(position))
         x = bufs[0]
         x[:, :3] = position

@@ -601,7 +601,7 @@ def _literal(text: str) -> Any:
         if "," in inner or inner != text:
             parts = [t.strip() for t in inner.split(",")]
             if inner.strip() and any(not t for t in parts):
-                raise ProfileError(f"empty entry in the list {text!r}")
+                raise ProfileError(f"empty entry in the list {text!r}") from None
             return [_literal(t) for t in parts if t]
         return text
 

@@ -50,14 +50,14 @@ _TEXTS: dict[int, dict[str, str]] = {}  # id(mapping) -> {key: the scalar's text
 
 
 class _Loader(yaml.SafeLoader):
-    def construct_mapping(self, node, deep=False):
+    def construct_mapping(self, node, deep=False):  # noqa: ARG002 - always deep: rows are built whole
         mapping = super().construct_mapping(node, deep=True)
         _LINES[id(mapping)] = node.start_mark.line + 1
         _TEXTS[id(mapping)] = {k.value: v.value for k, v in node.value
                                if isinstance(k, yaml.ScalarNode) and isinstance(v, yaml.ScalarNode)}
         return mapping
 
-    def construct_sequence(self, node, deep=False):
+    def construct_sequence(self, node, deep=False):  # noqa: ARG002
         seq = super().construct_sequence(node, deep=True)
         _LINES[id(seq)] = node.start_mark.line + 1
         return seq

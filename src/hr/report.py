@@ -100,6 +100,13 @@ _EXTERNAL_SCRIPT = re.compile(r'<script[^>]*src="https?://[^"]*"[^>]*>\s*</scrip
 TOC_MARKER = "HR-TABLE-OF-CONTENTS"
 
 
+def _seeds_row(ctx: Context) -> str:
+    c = ctx.cfg
+    return (f"final controllers: PPO {_seeds(c.ppo.final_seeds)}, SAC {_seeds(c.sac.final_seeds)}, GRPO "
+            f"{_seeds(c.grpo.final_seeds)} (the kept seed per controller: section 1); sweeps and the untrained control: "
+            f"seed {c.run.seed}; evaluation episode i reset with seed {c.evaluation.seed} + i (see `hr.seeds`)")
+
+
 def _seeds(values) -> str:
     return ", ".join(str(v) for v in values)
 
@@ -125,7 +132,7 @@ def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> s
 |---|---|
 | profile | **{ctx.profile}** |
 | parameter overrides | {changed} |
-| seeds | final controllers: PPO {_seeds(ctx.cfg.ppo.final_seeds)}, SAC {_seeds(ctx.cfg.sac.final_seeds)}, GRPO {_seeds(ctx.cfg.grpo.final_seeds)} (the kept seed per controller: section 1); sweeps and the untrained control: seed {ctx.cfg.run.seed}; evaluation episode i reset with seed {ctx.cfg.evaluation.seed} + i (see `hr.seeds`) |
+| seeds | {_seeds_row(ctx)} |
 | numerical setting | {_numerics_row(ctx)} |
 | git revision | `{git_revision()}` |
 | generated | {started} |

@@ -13,8 +13,9 @@ said in its name: ``imagined`` (the model's state), ``simulator`` (PyBullet's).
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 import pandas as pd
@@ -25,11 +26,23 @@ from .guards import check_finite
 from .world_model import WorldModel
 
 
-def seed_controller(seed: int) -> None:
-    """Seed torch's generator, from which GRPO's grouped selection draws, so every rollout repeats."""
+@contextlib.contextmanager
+def seed_controller(seed: int) -> Iterator[None]:
+    """Within the block, torch's generator (from which GRPO's grouped selection draws) is seeded with
+    ``seed``, so every rollout repeats; the caller's generator state is restored afterwards."""
     import torch
 
-    torch.manual_seed(seed)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield
+
+
+def check_time_limit(env, horizon: int) -> None:
+    """A rollout of ``horizon`` steps needs an environment that allows them (its TimeLimit)."""
+    limit = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+    if limit is not None and limit < horizon:
+        raise ValueError(f"env: its time limit is {limit} steps, the rollout needs {horizon}; "
+                         f"make it with hr.make_env({horizon})")
 
 
 def synthetic_observation(obs: dict, position: np.ndarray) -> dict:
@@ -58,16 +71,16 @@ def drift(policy: Callable, model: WorldModel, trials: int, horizon: int, seed: 
     out = np.zeros((trials, horizon))
     for i in range(trials):
         obs, _ = env.reset(seed=seed + i)
-        seed_controller(seed + i)
-        imagined = np.asarray(obs["observation"][:3], dtype=np.float64)
-        imagined_obs = obs
-        for t in range(horizon):
-            action = np.clip(policy(imagined_obs), -1, 1)
-            real_obs, *_ = env.step(action)  # termination ignored: fixed horizon
-            imagined = imagined + model.predict_delta(imagined, action)
-            check_finite("world-model state", imagined, t)
-            imagined_obs = synthetic_observation(obs, imagined)  # the last real observation is the reset
-            out[i, t] = np.linalg.norm(np.asarray(real_obs["observation"][:3]) - imagined)
+        with seed_controller(seed + i):
+            imagined = np.asarray(obs["observation"][:3], dtype=np.float64)
+            imagined_obs = obs
+            for t in range(horizon):
+                action = np.clip(policy(imagined_obs), -1, 1)
+                real_obs, *_ = env.step(action)  # termination ignored: fixed horizon
+                imagined = imagined + model.predict_delta(imagined, action)
+                check_finite("world-model state", imagined, t)
+                imagined_obs = synthetic_observation(obs, imagined)  # the last real observation is the reset
+                out[i, t] = np.linalg.norm(np.asarray(real_obs["observation"][:3]) - imagined)
     return out
 
 
@@ -89,29 +102,29 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
     rows = []
     for i in range(trials):
         obs, _ = env.reset(seed=seed + i)
-        seed_controller(seed + i)
-        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
-        start = np.asarray(obs["observation"][:3], dtype=np.float64)
-        state, state_obs, actions, dist = start.copy(), obs, [], []
-        for _ in range(longest):
-            action = np.clip(policy(state_obs), -1, 1)
-            check_finite("action", action, len(actions))
-            actions.append(action)
-            state = state + model.predict_delta(state, action)
-            check_finite("world-model state", state, len(actions) - 1)
-            state_obs = synthetic_observation(obs, state)
-            dist.append(np.linalg.norm(state - goal))
-        sim_dist = []
-        if replay:
-            for action in actions:
-                real_obs, *_ = env.step(action)
-                sim_dist.append(np.linalg.norm(np.asarray(real_obs["achieved_goal"]) - goal))
-        initial = float(np.linalg.norm(start - goal))
-        for h in horizons:
-            row = {"trial": i, "horizon": h, "initial_distance": initial, "final_distance": float(dist[h - 1])}
+        with seed_controller(seed + i):
+            goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+            start = np.asarray(obs["observation"][:3], dtype=np.float64)
+            state, state_obs, actions, dist = start.copy(), obs, [], []
+            for _ in range(longest):
+                action = np.clip(policy(state_obs), -1, 1)
+                check_finite("action", action, len(actions))
+                actions.append(action)
+                state = state + model.predict_delta(state, action)
+                check_finite("world-model state", state, len(actions) - 1)
+                state_obs = synthetic_observation(obs, state)
+                dist.append(np.linalg.norm(state - goal))
+            sim_dist = []
             if replay:
-                row["simulator_final_distance"] = float(sim_dist[h - 1])
-            rows.append(row)
+                for action in actions:
+                    real_obs, *_ = env.step(action)
+                    sim_dist.append(np.linalg.norm(np.asarray(real_obs["achieved_goal"]) - goal))
+            initial = float(np.linalg.norm(start - goal))
+            for h in horizons:
+                row = {"trial": i, "horizon": h, "initial_distance": initial, "final_distance": float(dist[h - 1])}
+                if replay:
+                    row["simulator_final_distance"] = float(sim_dist[h - 1])
+                rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -173,39 +186,40 @@ def hybrid_rollout(env, policy: Callable, model, sync_interval: int, horizon: in
     """
     n = check_interval("sync_interval", sync_interval)
     t_max = check_interval("horizon", horizon)
+    check_time_limit(env, -(-t_max // n))  # the simulator is stepped at t = 0, N, 2N, ...
     obs = start if start is not None else env.reset(seed=seed)[0]
-    seed_controller(seed)
-    last_real = obs
-    state = np.asarray(obs["observation"][:3], dtype=np.float64)
-    if record:
-        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
-        real = np.zeros(t_max, dtype=bool)
-        observed = np.empty((t_max + 1, 3))
-        simulator = np.empty((t_max + 1, 3))
-        actions = np.empty((t_max, 3))
-        rewards = np.empty(t_max)
-        observed[0] = simulator[0] = state
-    for t in range(t_max):
-        action = np.clip(policy(obs), -1.0, 1.0)
-        check_finite("action", action, t)
-        if t % n == 0:
-            obs, reward, *_ = env.step(action)
-            last_real = obs
-            state = np.asarray(obs["observation"][:3], dtype=np.float64)
-        else:
-            state = state + model.predict_delta(state, action)
-            check_finite("world-model state", state, t)
-            obs = synthetic_observation(last_real, state)
-            reward = None
+    with seed_controller(seed):
+        last_real = obs
+        state = np.asarray(obs["observation"][:3], dtype=np.float64)
         if record:
-            real[t] = t % n == 0
-            observed[t + 1] = state
-            simulator[t + 1] = np.asarray(last_real["observation"][:3], dtype=np.float64)
-            actions[t] = action
-            rewards[t] = float(reward) if reward is not None else sparse_reward(np.linalg.norm(state - goal))
-    if not record:
-        return None
-    return HybridRecord(real, observed, simulator, actions, rewards, goal)
+            goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+            real = np.zeros(t_max, dtype=bool)
+            observed = np.empty((t_max + 1, 3))
+            simulator = np.empty((t_max + 1, 3))
+            actions = np.empty((t_max, 3))
+            rewards = np.empty(t_max)
+            observed[0] = simulator[0] = state
+        for t in range(t_max):
+            action = np.clip(policy(obs), -1.0, 1.0)
+            check_finite("action", action, t)
+            if t % n == 0:
+                obs, reward, *_ = env.step(action)
+                last_real = obs
+                state = np.asarray(obs["observation"][:3], dtype=np.float64)
+            else:
+                state = state + model.predict_delta(state, action)
+                check_finite("world-model state", state, t)
+                obs = synthetic_observation(last_real, state)
+                reward = None
+            if record:
+                real[t] = t % n == 0
+                observed[t + 1] = state
+                simulator[t + 1] = np.asarray(last_real["observation"][:3], dtype=np.float64)
+                actions[t] = action
+                rewards[t] = float(reward) if reward is not None else sparse_reward(np.linalg.norm(state - goal))
+        if not record:
+            return None
+        return HybridRecord(real, observed, simulator, actions, rewards, goal)
 
 
 def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, seed: int,
@@ -220,21 +234,22 @@ def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, see
 
     k = check_interval("frame_skip", frame_skip)
     t_max = check_interval("horizon", horizon)
+    check_time_limit(env, t_max)
     wrapped = ActionRepeat(env, k)
     obs = start if start is not None else wrapped.reset(seed=seed)[0]
-    seed_controller(seed)
-    goal = np.asarray(obs["desired_goal"], dtype=np.float64)
-    distances, closest, reward, steps = [], np.inf, 0.0, 0
-    while steps < t_max:
-        action = np.clip(policy(obs), -1.0, 1.0)
-        wrapped.frame_skip = min(k, t_max - steps)
-        obs, r, _, _, info = wrapped.step(action)
-        steps += wrapped.frame_skip
-        reward += r
-        closest = min(closest, info["closest_distance"])
-        distances.append(np.linalg.norm(np.asarray(obs["achieved_goal"], dtype=np.float64) - goal))
-    d = np.asarray(distances)
-    return {"any_time_success": bool((d < SUCCESS_THRESHOLD).any()),
-            "any_time_success_every_step": bool(closest < SUCCESS_THRESHOLD),
-            "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(reward), "length": steps,
-            "final_distance": float(d[-1]), "policy_calls": int(len(d))}
+    with seed_controller(seed):
+        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+        distances, closest, reward, steps = [], np.inf, 0.0, 0
+        while steps < t_max:
+            action = np.clip(policy(obs), -1.0, 1.0)
+            wrapped.frame_skip = min(k, t_max - steps)
+            obs, r, _, _, info = wrapped.step(action)
+            steps += wrapped.frame_skip
+            reward += r
+            closest = min(closest, info["closest_distance"])
+            distances.append(np.linalg.norm(np.asarray(obs["achieved_goal"], dtype=np.float64) - goal))
+        d = np.asarray(distances)
+        return {"any_time_success": bool((d < SUCCESS_THRESHOLD).any()),
+                "any_time_success_every_step": bool(closest < SUCCESS_THRESHOLD),
+                "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(reward), "length": steps,
+                "final_distance": float(d[-1]), "policy_calls": int(len(d))}

@@ -29,8 +29,17 @@ from typing import Sequence
 
 import numpy as np
 
-from .engine import (F32, BatchRecord, CompiledPolicy, CompiledWorldModel, act, batch_start, check_simulator,
-                     handles, reset_batch)
+from .engine import (
+    F32,
+    BatchRecord,
+    CompiledPolicy,
+    CompiledWorldModel,
+    act,
+    batch_start,
+    check_simulator,
+    handles,
+    reset_batch,
+)
 from .guards import check_finite, check_record
 from .rollout import check_interval
 
@@ -74,8 +83,8 @@ def place(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS, thr
     return float(np.linalg.norm(robot.get_ee_position() - np.asarray(position)))
 
 
-def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], horizon: int,
-                 seeds: Sequence[int], max_interval: int, tau: float | None = None, mode: str = "reset",
+def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], max_interval: int,
+                 horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
                  starts: Sequence[dict] | None = None) -> SyncRecord:
     """B = len(envs) hybrid rollouts with a fixed or adaptive schedule and a sync mode (module docstring)."""
     n_max = check_interval("max_interval", max_interval)

@@ -15,7 +15,7 @@ asking it about a state that is not an end-effector position, is a one-line erro
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Protocol, Sequence
 
 import numpy as np
 import pandas as pd
@@ -26,6 +26,16 @@ from . import guards
 from .datasets import ACTION, DELTA, STATE, VELOCITY, check_transitions
 
 FEATURES = STATE + ACTION  # the paper's inputs, eq. 8
+
+
+class DeltaModel(Protocol):
+    """What a world model must provide for hr's rollouts: the position delta for a state and an action,
+    arrays (3,) or (B, 3) (``velocity`` only for a model that reads it). :class:`WorldModel` is one; any
+    object with this method runs on the reference loops (:func:`hr.hybrid_rollout`), and any torch MLP
+    or numpy callable runs on the fast ones through :class:`hr.CompiledWorldModel`."""
+
+    def predict_delta(self, state: np.ndarray, action: np.ndarray,
+                      velocity: np.ndarray | None = None) -> np.ndarray: ...
 INPUTS = {"position": FEATURES, "position_velocity": STATE + VELOCITY + ACTION}
 
 

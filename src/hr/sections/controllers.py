@@ -21,11 +21,10 @@ import pandas as pd
 
 from .. import progress, seeds
 from ..context import Context
-from ..executor import map_trials
-from ..store import cached
-from ..store import Artifact, Spec, Store
 from ..controllers.evaluation import check_mode, run_episodes, summarize
 from ..controllers.training import load_model, make_model, train
+from ..executor import map_trials
+from ..store import Artifact, Spec, Store, cached
 
 # measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
 # numerics); orders jobs, longest first, and feeds --plan

@@ -89,7 +89,6 @@ class FidelityJob:
 def run_fidelity_job(job: FidelityJob) -> Artifact:
     def build(folder):
         import torch
-
         from threadpoolctl import threadpool_limits
 
         torch.set_num_threads(1)
@@ -120,8 +119,8 @@ def measure(job: FidelityJob) -> dict[str, pd.DataFrame]:
             members = envs[:len(chunk)]
             starts = engine.reset_batch(members, chunk)
             t0 = time.perf_counter()
-            rec = sync.sync_rollout(members, policy, models[c["model"]], horizon, chunk, c["sync_interval"],
-                                    c["tau"], c["mode"], starts=starts)
+            rec = sync.sync_rollout(members, policy, models[c["model"]], c["sync_interval"], horizon, chunk,
+                                    tau=c["tau"], mode=c["mode"], starts=starts)
             elapsed += time.perf_counter() - t0
             for b, s in enumerate(chunk):
                 summary = rec.member(b).summary()

@@ -28,8 +28,7 @@ from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..envs import make_env
 from ..executor import map_trials
-from ..store import cached
-from ..store import Artifact, Spec, Store
+from ..store import Artifact, Spec, Store, cached
 from .controllers import Controllers
 from .world_models import WorldModels
 

@@ -21,8 +21,7 @@ from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..executor import map_trials
-from ..store import cached
-from ..store import Artifact, Spec, Store
+from ..store import Artifact, Spec, Store, cached
 from .controllers import Controllers
 
 VERSION = 2  # 2: datasets carry the end-effector velocity
