@@ -2,7 +2,6 @@
 browser tests."""
 
 import os
-import re
 import subprocess
 import sys
 import time
@@ -12,12 +11,7 @@ import pandas as pd
 import pytest
 
 from hr import paths
-
-# Columns and rows that measure time on this machine; everything else must repeat exactly for a seed.
-TIMING = re.compile(r"wall|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s")
-# Tables whose rows are chosen by measured speedups (which configuration is fastest or dominates), or
-# count verdicts that include speedups.
-TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts"}
+from hr.compare import TIMED_TABLES, untimed  # one place for the timing rules
 
 
 def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900, profile: str = "smoke"
@@ -33,17 +27,8 @@ def clean_env() -> dict:
 
 def tables(root: Path) -> dict[str, pd.DataFrame]:
     """Every table of a run with its timing columns and rows left out."""
-    out = {}
-    for p in sorted((root / "data" / "smoke" / "tables").glob("*.csv")):
-        if p.stem in TIMED_TABLES:
-            continue
-        df = pd.read_csv(p)
-        df = df[[c for c in df.columns if not TIMING.search(c)]]
-        text = df.select_dtypes(include="object")
-        if len(text.columns):
-            df = df[~text.apply(lambda col: col.astype(str).str.contains(TIMING)).any(axis=1)]
-        out[p.stem] = df.reset_index(drop=True)
-    return out
+    return {p.stem: untimed(pd.read_csv(p)) for p in sorted((root / "data" / "smoke" / "tables").glob("*.csv"))
+            if p.stem not in TIMED_TABLES}
 
 
 @pytest.fixture(scope="session")
