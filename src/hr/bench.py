@@ -111,11 +111,11 @@ def _trained(profile: str):
     ctx = Context.create(profile, {"run.workers": 1})
     jobs = [j for j in controller_section.training_jobs(ctx) if j.stage == "controllers"]  # no sweeps needed
     controllers = controller_section.collect_controllers(
-        jobs, {i: controller_section.run_train_job(j) for i, j in enumerate(jobs)}, ctx.cfg.evaluation.min_success)
+        jobs, {i: j.run() for i, j in enumerate(jobs)}, ctx.cfg.evaluation.min_success)
     ds_jobs = world_model_section.dataset_jobs(ctx, controllers.usable)  # models only, no validation needed
-    data = {j.controller: world_model_section.run_dataset_job(j) for j in ds_jobs}
+    data = {j.controller: j.run() for j in ds_jobs}
     wm_jobs = world_model_section.world_model_jobs(ctx, data)
-    models, markov = world_model_section.split_models(wm_jobs, [world_model_section.run_world_model_job(j)
+    models, markov = world_model_section.split_models(wm_jobs, [j.run()
                                                                 for j in wm_jobs])
     return ctx, controllers, world_model_section.WorldModels(data, models, {}, markov)
 

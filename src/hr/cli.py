@@ -120,19 +120,27 @@ def select_notebooks(only: list[str]) -> list[Path]:
     return [nb for nb in allnb if nb in chosen]
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    args.executor = args.executor or "local"
+def _overrides(params: list[str]) -> dict[str, str]:
+    pairs = [profiles.parse_assignment(a) for a in params]
+    names = [k for k, _ in pairs]
+    twice = sorted({k for k in names if names.count(k) > 1})
+    if twice:
+        raise profiles.ProfileError(f"-p: {twice[0]} given more than once; give each parameter once")
+    return dict(pairs)
+
+
+def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
+    """Every check of the command line, before any work: (profile, overrides, notebooks); a problem is
+    one line and exit status 2."""
     try:
-        pairs = [profiles.parse_assignment(a) for a in args.param]
-        names = [k for k, _ in pairs]
-        twice = sorted({k for k in names if names.count(k) > 1})
-        if twice:
-            raise profiles.ProfileError(f"-p: {twice[0]} given more than once; give each parameter once")
-        overrides = dict(pairs)
+        overrides = _overrides(args.param)
         if args.show_profile:
-            print(profiles.load(args.show_profile, overrides).describe())
-            return 0
+            text = profiles.load(args.show_profile, overrides).describe()
+            try:
+                print(text)
+            except BrokenPipeError:  # `run_all.py --show-profile paper | head`
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise SystemExit(0)
         cfg = profiles.load(args.profile, overrides)
     except profiles.ProfileError as e:
         _fail(str(e))
@@ -155,13 +163,20 @@ def main(argv: list[str] | None = None) -> int:
     selected = select_notebooks(args.only)
     if not selected:
         _fail(f"no notebooks found under {paths.NOTEBOOKS_DIR}")
-
     if args.output_root:
         os.environ["HR_OUTPUT_ROOT"] = str(_writable_root(args.output_root))
     elif not args.plan:
         _writable_root(str(paths.output_root()))
+    return cfg, overrides, selected
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    args.executor = args.executor or "local"
+    cfg, overrides, selected = _checked(args)
+    from .context import Context
+
     if args.plan:
-        from .context import Context
         from .plan import describe, plan
 
         ctx = Context.create(cfg.name, overrides)
@@ -175,10 +190,24 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["HR_RAY_ADDRESS"] = args.ray_address
     if args.force:
         os.environ["HR_FORCE_SINCE"] = repr(time.time())
+    code = _run_notebooks(cfg, overrides, selected)
+    if code or args.no_report:
+        return code
+    from .report import build_html
+
     reports = paths.reports_dir(cfg.name)
-    reports.mkdir(parents=True, exist_ok=True)
+    executed = [reports / nb.name for nb in notebooks() if (reports / nb.name).exists()]
+    print(build_html(Context.create(cfg.name, overrides), executed, reports / "report.html", overrides, started))
+    return 0
+
+
+def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path]) -> int:
+    """Execute the notebooks in order, progress in this terminal; Ctrl-C stops with one line (130).
+    What dead runs left is removed first, what this run made at the end."""
     from . import housekeeping
 
+    reports = paths.reports_dir(cfg.name)
+    reports.mkdir(parents=True, exist_ok=True)
     litter = [reports, paths.data_dir(cfg.name), paths.figures_dir(cfg.name), housekeeping.kernels_dir()]
     cleaned = housekeeping.clean(litter)
     if cleaned:
@@ -187,7 +216,6 @@ def main(argv: list[str] | None = None) -> int:
     progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
     progress_file.write_text("")
     os.environ["HR_PROGRESS_FILE"] = str(progress_file)
-
     print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {paths.output_root()}", flush=True)
     t_all = time.perf_counter()
     offset = 0  # one progress file for the whole run: each notebook's lines are shown once
@@ -203,14 +231,6 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         housekeeping.clean_own(litter)
     print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s", flush=True)
-    if args.no_report:
-        return 0
-    from .context import Context
-    from .report import build_html
-
-    executed = [reports / nb.name for nb in notebooks() if (reports / nb.name).exists()]
-    out = build_html(Context.create(cfg.name, overrides), executed, reports / "report.html", overrides, started)
-    print(out)
     return 0
 
 

@@ -26,7 +26,7 @@ TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts"}
 def untimed(df: pd.DataFrame) -> pd.DataFrame:
     """A table without its timing columns and the rows that name a timing quantity."""
     df = df[[c for c in df.columns if not TIMING.search(str(c))]]
-    text = df.select_dtypes(include="object")
+    text = df.select_dtypes(include=["object", "str"])
     if len(text.columns):
         df = df[~text.apply(lambda col: col.astype(str).str.contains(TIMING)).any(axis=1)]
     return df.reset_index(drop=True)

@@ -118,7 +118,6 @@ def _number(v: Any) -> bool:
 def validate(data: Any, path: Path | str) -> None:
     """Check the shape of every entry; raise a one-line :class:`ReferenceFileError` at the first problem."""
     from .profiles import load as load_profile
-    from .scorecard import rule_for
 
     def fail(obj, where: str, problem: str):
         n = line(obj)
@@ -142,71 +141,82 @@ def validate(data: Any, path: Path | str) -> None:
         if name == "stated":
             _validate_stated(entry, known_params, fail)
             continue
-        if not isinstance(entry, dict):
-            fail(data, name, "must be a mapping")
-        for field in ("report", "section"):
-            if not isinstance(entry.get(field), str) or not entry[field].strip():
-                fail(entry, name, f"needs a non-empty text {field!r}")
-        if not str(entry["report"])[:1].isdigit():
-            fail(entry, name, f"report must name a report section ('1. Controllers'), got {entry['report']!r}")
-        keys = entry.get("keys")
-        if not isinstance(keys, list) or not keys or not all(isinstance(k, str) for k in keys):
-            fail(entry, name, "needs keys: a non-empty list of column names")
-        rows = entry.get("rows")
-        if not isinstance(rows, list) or not rows:
-            fail(entry, name, "needs rows: a non-empty list")
-        allowed = {"table", "report", "section", "keys", "rows", "notes", "depends_on", "selected", "choices"}
-        extra = set(entry) - allowed - ({"table"} if name == "configuration" else set())
-        if extra:
-            fail(entry, name, f"unknown field {sorted(extra)[0]!r}; allowed: {', '.join(sorted(allowed))}")
-        if name != "configuration" and (not isinstance(entry.get("table"), str) or not entry["table"]):
-            fail(entry, name, "needs table: the name of the comparison table its section writes")
-        for field in ("notes", "depends_on"):
-            if field in entry and (not isinstance(entry[field], list) or not all(isinstance(v, str) for v in entry[field])):
-                fail(entry, name, f"{field} must be a list of texts")
-        for p in entry.get("depends_on", []):
-            if p not in known_params:
-                fail(entry, name, f"depends_on names {p!r}, which is not a profile parameter")
-        for c in entry.get("choices", []):
-            if not isinstance(c, dict) or not isinstance(c.get("note"), str) or set(c) - {"note", "rows"} or \
-                    not isinstance(c.get("rows", {}), dict) or set(c.get("rows", {})) - set(keys):
-                fail(c if isinstance(c, dict) else entry, name,
-                     "each of choices needs a note and optionally rows: {key column: value}")
-        seen = set()
-        for i, row in enumerate(rows):
-            where = f"{name} row {i + 1}"
-            if not isinstance(row, dict):
-                fail(rows, where, f"must be a mapping, got {type(row).__name__}")
-            missing = [k for k in keys if k not in row]
-            if missing:
-                fail(row, where, f"has no key column {missing[0]!r}")
-            ident = tuple(str(row[k]) for k in keys)
-            if ident in seen:
-                fail(row, where, f"repeats the key {', '.join(ident)}")
-            seen.add(ident)
-            if name == "configuration":
-                if row["parameter"] not in known_params:
-                    fail(row, where, f"{row['parameter']!r} is not a profile parameter (run_all.py --show-profile)")
-                if set(row) != {"parameter", "value"} or not (_number(row["value"]) or isinstance(row["value"], (str, list))):
-                    fail(row, where, "needs exactly parameter and value (a number, a text or a list)")
-                continue
-            quantities = [q for q in row if q not in keys and q != NOT_COMPARABLE]
-            if not quantities:
-                fail(row, where, "states no number")
-            for q in quantities:
-                if not _number(row[q]):
-                    fail(row, where, f"{q} must be a finite number, got {row[q]!r}")
-                if name != STATISTICS:
-                    try:
-                        rule_for(q)
-                    except ValueError as e:
-                        fail(row, where, str(e))
-                elif not any(q in (t + "_p", t + "_p_below") for t in STATISTICS_TESTS):
-                    fail(row, where, f"{q}: a statistics row states <test>_p or <test>_p_below, "
-                         f"tests: {', '.join(STATISTICS_TESTS)}")
-            marked = row.get(NOT_COMPARABLE, [])
-            if not isinstance(marked, list) or any(m not in quantities for m in marked):
-                fail(row, where, f"{NOT_COMPARABLE} must list quantities of this row ({', '.join(quantities)})")
+        _validate_entry(name, entry, known_params, fail)
+
+
+def _validate_entry(name: str, entry: Any, known_params: set[str], fail) -> None:
+    """A comparison entry (or ``configuration``): its fields, then its rows."""
+    if not isinstance(entry, dict):
+        fail(entry, name, "must be a mapping")
+    for field in ("report", "section"):
+        if not isinstance(entry.get(field), str) or not entry[field].strip():
+            fail(entry, name, f"needs a non-empty text {field!r}")
+    if not str(entry["report"])[:1].isdigit():
+        fail(entry, name, f"report must name a report section ('1. Controllers'), got {entry['report']!r}")
+    keys = entry.get("keys")
+    if not isinstance(keys, list) or not keys or not all(isinstance(k, str) for k in keys):
+        fail(entry, name, "needs keys: a non-empty list of column names")
+    rows = entry.get("rows")
+    if not isinstance(rows, list) or not rows:
+        fail(entry, name, "needs rows: a non-empty list")
+    allowed = {"table", "report", "section", "keys", "rows", "notes", "depends_on", "selected", "choices"}
+    extra = set(entry) - allowed - ({"table"} if name == "configuration" else set())
+    if extra:
+        fail(entry, name, f"unknown field {sorted(extra)[0]!r}; allowed: {', '.join(sorted(allowed))}")
+    if name != "configuration" and (not isinstance(entry.get("table"), str) or not entry["table"]):
+        fail(entry, name, "needs table: the name of the comparison table its section writes")
+    for field in ("notes", "depends_on"):
+        if field in entry and (not isinstance(entry[field], list) or not all(isinstance(v, str) for v in entry[field])):
+            fail(entry, name, f"{field} must be a list of texts")
+    for p in entry.get("depends_on", []):
+        if p not in known_params:
+            fail(entry, name, f"depends_on names {p!r}, which is not a profile parameter")
+    for c in entry.get("choices", []):
+        if not isinstance(c, dict) or not isinstance(c.get("note"), str) or set(c) - {"note", "rows"} or \
+                not isinstance(c.get("rows", {}), dict) or set(c.get("rows", {})) - set(keys):
+            fail(c if isinstance(c, dict) else entry, name,
+                 "each of choices needs a note and optionally rows: {key column: value}")
+    _validate_rows(name, rows, keys, known_params, fail)
+
+
+def _validate_rows(name: str, rows: list, keys: list[str], known_params: set[str], fail) -> None:
+    from .scorecard import rule_for
+
+    seen = set()
+    for i, row in enumerate(rows):
+        where = f"{name} row {i + 1}"
+        if not isinstance(row, dict):
+            fail(rows, where, f"must be a mapping, got {type(row).__name__}")
+        missing = [k for k in keys if k not in row]
+        if missing:
+            fail(row, where, f"has no key column {missing[0]!r}")
+        ident = tuple(str(row[k]) for k in keys)
+        if ident in seen:
+            fail(row, where, f"repeats the key {', '.join(ident)}")
+        seen.add(ident)
+        if name == "configuration":
+            if row["parameter"] not in known_params:
+                fail(row, where, f"{row['parameter']!r} is not a profile parameter (run_all.py --show-profile)")
+            if set(row) != {"parameter", "value"} or not (_number(row["value"]) or isinstance(row["value"], (str, list))):
+                fail(row, where, "needs exactly parameter and value (a number, a text or a list)")
+            continue
+        quantities = [q for q in row if q not in keys and q != NOT_COMPARABLE]
+        if not quantities:
+            fail(row, where, "states no number")
+        for q in quantities:
+            if not _number(row[q]):
+                fail(row, where, f"{q} must be a finite number, got {row[q]!r}")
+            if name != STATISTICS:
+                try:
+                    rule_for(q)
+                except ValueError as e:
+                    fail(row, where, str(e))
+            elif not any(q in (t + "_p", t + "_p_below") for t in STATISTICS_TESTS):
+                fail(row, where, f"{q}: a statistics row states <test>_p or <test>_p_below, "
+                     f"tests: {', '.join(STATISTICS_TESTS)}")
+        marked = row.get(NOT_COMPARABLE, [])
+        if not isinstance(marked, list) or any(m not in quantities for m in marked):
+            fail(row, where, f"{NOT_COMPARABLE} must list quantities of this row ({', '.join(quantities)})")
 
 
 STATED_KINDS = ("setting", "result")

@@ -24,6 +24,7 @@ from ..context import Context
 from ..controllers.evaluation import check_mode, run_episodes, summarize
 from ..controllers.training import load_model, make_model, train
 from ..executor import map_trials
+from ..jobs import Job, run_job
 from ..store import Artifact, Spec, Store, cached
 
 # measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
@@ -38,7 +39,7 @@ EVAL_VERSION = 1
 
 
 @dataclass(frozen=True)
-class TrainJob:
+class TrainJob(Job):
     store: Store
     stage: str  # "sweeps" or "controllers"
     label: str
@@ -69,8 +70,8 @@ class TrainJob:
         return self.timesteps / THROUGHPUT[self.algo] + episodes * EPISODE_COST_S
 
 
-def run_train_job(job: TrainJob) -> Artifact:
-    def build(folder):
+    def build(self, folder):
+        job = self
         if job.timesteps == 0:  # the untrained control: the initial policy of this seed
             make_model(job.algo, job.hyper, job.seed).save(folder / "model.zip")
             return {}
@@ -85,11 +86,9 @@ def run_train_job(job: TrainJob) -> Artifact:
             (folder / "metrics.json").write_text(json.dumps(summarize(episodes), indent=2))
         return {}
 
-    return job.store.build_spec(job.spec, build)
-
 
 @dataclass(frozen=True)
-class EvalJob:
+class EvalJob(Job):
     store: Store
     controller: str  # table name: ppo, sac, grpo, grpo_untrained
     algo: str
@@ -117,18 +116,16 @@ class EvalJob:
         return self.episodes * EPISODE_COST_S * (3 if self.mode == "deterministic" and self.algo == "grpo" else 1)
 
 
-def run_eval_job(job: EvalJob) -> Artifact:
-    check_mode(job.algo, job.mode)
+    def check(self) -> None:
+        check_mode(self.algo, self.mode)
 
-    def build(folder):
-        model = load_model(job.algo, job.model.file("model.zip"))
-        for name, value in job.policy_overrides.items():
+    def build(self, folder):
+        model = load_model(self.algo, self.model.file("model.zip"))
+        for name, value in self.policy_overrides.items():
             setattr(model.policy, name, value)
-        run_episodes(model, job.mode, job.episodes, job.seed, job.max_episode_steps).to_csv(
+        run_episodes(model, self.mode, self.episodes, self.seed, self.max_episode_steps).to_csv(
             folder / "episodes.csv", index=False)
         return {}
-
-    return job.store.build_spec(job.spec, build)
 
 
 # --- hyperparameters from the profile -----------------------------------------------------------------
@@ -235,7 +232,7 @@ def build_controllers(ctx: Context) -> Controllers:
     """Build or load every training of the section, in parallel workers, longest first."""
     jobs = training_jobs(ctx)
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
-    done = map_trials(run_train_job, [jobs[i] for i in order], ctx.cfg.run.workers, label="train controllers",
+    done = map_trials(run_job, [jobs[i] for i in order], ctx.cfg.run.workers, label="train controllers",
                       cached=cached)
     return collect_controllers(jobs, {order[j]: a for j, a in enumerate(done)}, ctx.cfg.evaluation.min_success)
 
@@ -388,7 +385,7 @@ def penalty_probe_jobs(ctx: Context, controllers: Controllers) -> list[EvalJob]:
 
 
 def run_evaluations(ctx: Context, jobs: list[EvalJob]) -> list[Artifact]:
-    return map_trials(run_eval_job, jobs, ctx.cfg.run.workers, label="evaluate controllers", cached=cached)
+    return map_trials(run_job, jobs, ctx.cfg.run.workers, label="evaluate controllers", cached=cached)
 
 
 def evaluation_table(jobs: list[EvalJob], arts: list[Artifact]) -> pd.DataFrame:

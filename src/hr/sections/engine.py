@@ -17,20 +17,19 @@ CSVs of raw measurements, upstream the controller and its world model.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
 
 from .. import engine, rollout, seeds
-from .. import world_model as wm
 from ..context import Context
 from ..controllers.evaluation import policy_fn
-from ..controllers.training import load_model
 from ..envs import make_env
 from ..executor import map_trials
-from ..store import Artifact, Spec, Store, cached
+from ..jobs import PairJob, run_job
+from ..store import Artifact, cached
 from .controllers import Controllers
 from .hybrid import implied_speedup as paper_implied_speedup
 from .hybrid import measure_step_cost
@@ -45,18 +44,10 @@ RATIO_TARGET = 0.8
 
 
 @dataclass(frozen=True)
-class EngineJob:
-    store: Store
-    controller: str
-    kind: str
-    model: Artifact
-    world_model: Artifact
-    params: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def spec(self) -> Spec:
-        return Spec("engine", f"{self.controller}-{self.kind}", self.params,
-                    {"controller": self.model, "world_model": self.world_model}, VERSION, self.params.get("seed"))
+class EngineJob(PairJob):
+    STAGE: ClassVar[str] = "engine"
+    VERSION: ClassVar[int] = VERSION
+    KINDS: ClassVar[tuple[str, ...]] = KINDS
 
     @property
     def cost(self) -> float:
@@ -68,27 +59,14 @@ class EngineJob:
         return p["episodes"] * p["horizon"] * sim * 3 * sum(max(1 / n, 0.3) for n in p["sync_intervals"])
 
 
-def _load(job: EngineJob):
-    algo = job.controller.split("_")[0]
-    sb3 = load_model(algo, job.model.file("model.zip"))
-    model = wm.load(job.world_model.file("model.pt"), controller=job.controller)
-    return algo, sb3, model
-
-
-def run_engine_job(job: EngineJob) -> Artifact:
-    if job.kind not in KINDS:
-        raise ValueError(f"kind: unknown {job.kind!r}; allowed: {', '.join(KINDS)}")
-
-    def build(folder):
+    def build(self, folder):
         import torch
 
         torch.set_num_threads(1)
-        algo, sb3, model = _load(job)
-        measure = measure_timing if job.kind == "timing" else measure_accuracy
-        measure(sb3, algo, model, **job.params).to_csv(folder / f"{job.kind}.csv", index=False)
+        measure = measure_timing if self.kind == "timing" else measure_accuracy
+        measure(self.load_sb3(), self.algo, self.load_world_model(), **self.params).to_csv(
+            folder / f"{self.kind}.csv", index=False)
         return {}
-
-    return job.store.build_spec(job.spec, build)
 
 
 # --- measurements ---------------------------------------------------------------------------------------
@@ -222,9 +200,9 @@ def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
 
 def build_engine(ctx: Context, controllers: Controllers, models: WorldModels) -> EngineResults:
     accuracy, timing = engine_jobs(ctx, controllers.usable, models.models)
-    arts = map_trials(run_engine_job, accuracy, ctx.cfg.run.workers, label="engine accuracy", cached=cached)
+    arts = map_trials(run_job, accuracy, ctx.cfg.run.workers, label="engine accuracy", cached=cached)
     # timing: one job at a time in this process, nothing running beside it
-    arts += map_trials(run_engine_job, timing, 1, label="engine timing", cached=cached)
+    arts += map_trials(run_job, timing, 1, label="engine timing", cached=cached)
     return EngineResults({(j.controller, j.kind): a for j, a in zip(accuracy + timing, arts)}, ctx.cfg.engine.horizon)
 
 

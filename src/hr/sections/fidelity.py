@@ -28,9 +28,10 @@ from ..context import Context
 from ..controllers.training import load_model
 from ..envs import make_env
 from ..executor import map_trials
+from ..jobs import Job, run_job
 from ..store import Artifact, Spec, Store, cached
 from .controllers import Controllers
-from .world_models import WorldModels, ensemble_jobs, run_world_model_job
+from .world_models import WorldModels, ensemble_jobs
 
 VERSION = 2  # 2: measured on one core (BLAS limited to one thread, as torch)
 PAPER_BEST_SPEEDUP = 3.34  # SAC at N = 100, T = 500 (the paper's best)
@@ -63,7 +64,7 @@ def label(c: dict) -> str:
 
 
 @dataclass(frozen=True)
-class FidelityJob:
+class FidelityJob(Job):
     store: Store
     controller: str
     model: Artifact
@@ -86,19 +87,16 @@ class FidelityJob:
                    for c in p["configurations"]) + p["drift_trials"] * p["drift_horizon"] * 2 * 1.3e-3
 
 
-def run_fidelity_job(job: FidelityJob) -> Artifact:
-    def build(folder):
+    def build(self, folder):
         import torch
         from threadpoolctl import threadpool_limits
 
         torch.set_num_threads(1)
         with threadpool_limits(limits=1):  # one core, as the engine timings of section 4
-            frames = measure(job)
+            frames = measure(self)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}
-
-    return job.store.build_spec(job.spec, build)
 
 
 def measure(job: FidelityJob) -> dict[str, pd.DataFrame]:
@@ -199,7 +197,7 @@ def fidelity_jobs(ctx: Context, finals: dict[str, Artifact], models: WorldModels
 
 def build_ensembles(ctx: Context, models: WorldModels) -> dict[str, tuple[Artifact, ...]]:
     jobs = ensemble_jobs(ctx, models.datasets)
-    arts = map_trials(run_world_model_job, jobs, ctx.cfg.run.workers, label="train ensembles", cached=cached)
+    arts = map_trials(run_job, jobs, ctx.cfg.run.workers, label="train ensembles", cached=cached)
     out: dict[str, list[Artifact]] = {}
     for j, a in zip(jobs, arts):
         out.setdefault(j.controller, []).append(a)
@@ -213,7 +211,7 @@ def build_fidelity(ctx: Context, controllers: Controllers, models: WorldModels) 
     jobs = fidelity_jobs(ctx, controllers.usable, models, ensembles)
     # Speedups here are ratios within one job (each configuration against N = 1 of the same job), so the jobs
     # run side by side, one core each (BLAS and torch limited to one thread), unlike section 4's timings.
-    arts = map_trials(run_fidelity_job, jobs, ctx.cfg.run.workers, label="fidelity", cached=cached)
+    arts = map_trials(run_job, jobs, ctx.cfg.run.workers, label="fidelity", cached=cached)
     return FidelityResults({j.controller: a for j, a in zip(jobs, arts)})
 
 

@@ -14,21 +14,21 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
 from .. import rollout, seeds
-from .. import world_model as wm
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..envs import make_env
 from ..executor import map_trials
-from ..store import Artifact, Spec, Store, cached
+from ..jobs import PairJob, run_job
+from ..store import Artifact, cached
 from .controllers import Controllers
 from .world_models import WorldModels
 
@@ -37,18 +37,10 @@ KINDS = ("step_cost", "timing", "success", "frame_skip")
 
 
 @dataclass(frozen=True)
-class HybridJob:
-    store: Store
-    controller: str
-    kind: str
-    model: Artifact
-    world_model: Artifact
-    params: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def spec(self) -> Spec:
-        return Spec("hybrid", f"{self.controller}-{self.kind}", self.params,
-                    {"controller": self.model, "world_model": self.world_model}, VERSION, self.params.get("seed"))
+class HybridJob(PairJob):
+    STAGE: ClassVar[str] = "hybrid"
+    VERSION: ClassVar[int] = VERSION
+    KINDS: ClassVar[tuple[str, ...]] = KINDS
 
     @property
     def cost(self) -> float:
@@ -65,27 +57,15 @@ class HybridJob:
         return p["episodes"] * per
 
 
-def _load(job: HybridJob):
-    algo = job.controller.split("_")[0]
-    policy = policy_fn(load_model(algo, job.model.file("model.zip")), algo)
-    return policy, wm.load(job.world_model.file("model.pt"), controller=job.controller)
-
-
-def run_hybrid_job(job: HybridJob) -> Artifact:
-    if job.kind not in KINDS:
-        raise ValueError(f"kind: unknown {job.kind!r}; allowed: {', '.join(KINDS)}")
-
-    def build(folder):
+    def build(self, folder):
         import torch
 
         torch.set_num_threads(1)
-        policy, model = _load(job)
-        frame = {"step_cost": measure_step_cost, "timing": _timing, "success": _success, "frame_skip": _frame_skip}[job.kind](
-            policy, model, **job.params)
-        frame.to_csv(folder / f"{job.kind}.csv", index=False)
+        measure = {"step_cost": measure_step_cost, "timing": _timing, "success": _success,
+                   "frame_skip": _frame_skip}[self.kind]
+        measure(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.params).to_csv(
+            folder / f"{self.kind}.csv", index=False)
         return {}
-
-    return job.store.build_spec(job.spec, build)
 
 
 # --- measurements ---------------------------------------------------------------------------------------
@@ -206,9 +186,9 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
 
 def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
     untimed, timed = hybrid_jobs(ctx, controllers.usable, models.models)
-    arts = map_trials(run_hybrid_job, untimed, ctx.cfg.run.workers, label="hybrid success", cached=cached)
+    arts = map_trials(run_job, untimed, ctx.cfg.run.workers, label="hybrid success", cached=cached)
     # timing: one job at a time in this process, nothing running beside it
-    arts += map_trials(run_hybrid_job, timed, 1, label="hybrid timing", cached=cached)
+    arts += map_trials(run_job, timed, 1, label="hybrid timing", cached=cached)
     return HybridResults({(j.controller, j.kind): a for j, a in zip(untimed + timed, arts)})
 
 

@@ -10,7 +10,7 @@ Artifacts (under ``data/<profile>/``), each keyed by its parameters and upstream
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -21,6 +21,7 @@ from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..executor import map_trials
+from ..jobs import Job, PairJob, run_job
 from ..store import Artifact, Spec, Store, cached
 from .controllers import Controllers
 
@@ -39,12 +40,11 @@ def _policy(controller: str, art: Artifact):
 
 
 @dataclass(frozen=True)
-class DatasetJob:
+class DatasetJob(Job):
     store: Store
     controller: str
     model: Artifact
     params: dict[str, Any]  # episodes, max_steps, seed, stop_on_success
-
 
     @property
     def spec(self) -> Spec:
@@ -55,17 +55,14 @@ class DatasetJob:
         return self.params["episodes"] * self.params["max_steps"] * STEP_COST_S
 
 
-def run_dataset_job(job: DatasetJob) -> Artifact:
-    def build(folder):
-        df = datasets.collect(_policy(job.controller, job.model), **job.params)
+    def build(self, folder):
+        df = datasets.collect(_policy(self.controller, self.model), **self.params)
         df.to_parquet(folder / "transitions.parquet", index=False)
-        return {"rows": len(df), "episodes": job.params["episodes"]}
-
-    return job.store.build_spec(job.spec, build)
+        return {"rows": len(df), "episodes": self.params["episodes"]}
 
 
 @dataclass(frozen=True)
-class WorldModelJob:
+class WorldModelJob(Job):
     store: Store
     controller: str
     dataset: Artifact
@@ -89,35 +86,29 @@ class WorldModelJob:
         return rows * self.params["epochs"] * WM_SAMPLE_EPOCH_S
 
 
-def run_world_model_job(job: WorldModelJob) -> Artifact:
-    def build(folder):
-        df = pd.read_parquet(job.dataset.file("transitions.parquet"))
-        params = dict(job.params)
+    def build(self, folder):
+        df = pd.read_parquet(self.dataset.file("transitions.parquet"))
+        params = dict(self.params)
         member = params.pop("bootstrap", None)
         if member is not None:  # an ensemble member: its own bootstrap resample of whole episodes and seed
             df = wm.bootstrap_episodes(df, seed=params["seed"] + 7919 * (member + 1))
-        model, history = wm.fit(df, controller=job.controller, **params)
+        model, history = wm.fit(df, controller=self.controller, **params)
         wm.save(model, folder / "model.pt")
         history.to_csv(folder / "history.csv", index=False)
         return {"train_rows": int(len(df))}
 
-    return job.store.build_spec(job.spec, build)
-
 
 @dataclass(frozen=True)
-class ValidationJob:
-    store: Store
-    controller: str
-    test: str
-    model: Artifact
-    world_model: Artifact
-    params: dict[str, Any] = field(default_factory=dict)
+class ValidationJob(PairJob):
+    """One validation test (``kind``: one_step, drift, imagination) of a controller's world model."""
 
+    STAGE: ClassVar[str] = "validation"
+    VERSION: ClassVar[int] = VERSION
+    KINDS: ClassVar[tuple[str, ...]] = TESTS
 
     @property
-    def spec(self) -> Spec:
-        return Spec("validation", f"{self.controller}-{self.test}", self.params,
-                    {"controller": self.model, "world_model": self.world_model}, VERSION, self.params.get("seed"))
+    def test(self) -> str:
+        return self.kind
 
     @property
     def cost(self) -> float:
@@ -128,14 +119,10 @@ class ValidationJob:
             return p["trials"] * p["horizon"] * STEP_COST_S
         return p["trials"] * max(p["horizons"]) * 1.3 * STEP_COST_S  # imagined steps, then the replay
 
-
-def run_validation_job(job: ValidationJob) -> Artifact:
-    if job.test not in TESTS:
-        raise ValueError(f"test: unknown {job.test!r}; allowed: {', '.join(TESTS)}")
-
-    def build(folder):
+    def build(self, folder):
+        job = self
         policy = _policy(job.controller, job.model)
-        model = wm.load(job.world_model.file("model.pt"), controller=job.controller)
+        model = job.load_world_model()
         p = job.params
         if job.test == "one_step":
             df = datasets.collect(policy, p["episodes"], p["steps"], p["seed"], stop_on_success=False)
@@ -150,8 +137,6 @@ def run_validation_job(job: ValidationJob) -> Artifact:
             rollout.imagination(policy, model, p["trials"], p["horizons"], p["seed"]).to_csv(
                 folder / "imagination.csv", index=False)
         return {}
-
-    return job.store.build_spec(job.spec, build)
 
 
 # --- building the section -----------------------------------------------------------------------------
@@ -221,13 +206,13 @@ def split_models(jobs: list[WorldModelJob], arts: list[Artifact]) -> tuple[dict[
 def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
     workers = ctx.cfg.run.workers
     ds_jobs = dataset_jobs(ctx, controllers.usable)
-    data = {j.controller: a for j, a in zip(ds_jobs, map_trials(run_dataset_job, ds_jobs, workers,
+    data = {j.controller: a for j, a in zip(ds_jobs, map_trials(run_job, ds_jobs, workers,
                                                                 label="collect datasets", cached=cached))}
     wm_jobs = world_model_jobs(ctx, data)
-    models, markov = split_models(wm_jobs, map_trials(run_world_model_job, wm_jobs, workers,
+    models, markov = split_models(wm_jobs, map_trials(run_job, wm_jobs, workers,
                                                       label="train world models", cached=cached))
     v_jobs = validation_jobs(ctx, controllers.usable, models)
-    arts = map_trials(run_validation_job, v_jobs, workers, label="validate world models", cached=cached)
+    arts = map_trials(run_job, v_jobs, workers, label="validate world models", cached=cached)
     return WorldModels(data, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)}, markov)
 
 
