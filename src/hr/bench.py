@@ -238,7 +238,7 @@ def numerics_cost(ppo_steps: int, sac_steps: int, repeats: int) -> list[dict]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m hr.bench", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="which", required=True)
     t = sub.add_parser("training", help="training throughput through hr vs plain SB3 (ratio >= 0.95 expected)")
@@ -264,71 +264,98 @@ def main(argv: list[str] | None = None) -> int:
     en.add_argument("--batch", type=int, default=64)
     en.add_argument("--runs", type=int, default=1)
     en.add_argument("--intervals", default="1,2,5,10,20,50,100")
+    return ap
+
+
+def _positive_flags(ap, args, names: tuple[str, ...]) -> None:
+    for name in names:
+        v = getattr(args, name.lstrip("-").replace("-", "_"))
+        if v <= 0:
+            ap.error(f"{name}: must be > 0, got {v}")
+
+
+def _print_engine(ap, args) -> None:
+    try:
+        intervals = [int(x) for x in args.intervals.split(",")]
+    except ValueError:
+        ap.error(f"--intervals: comma-separated integers >= 1, got {args.intervals!r}")
+    _positive_flags(ap, args, ("--horizon", "--batch", "--runs"))
+    if min(intervals) <= 0 or 1 not in intervals:
+        ap.error(f"--intervals: integers >= 1 including 1 (each path's pure-simulator baseline), got {args.intervals}")
+    speed, costs = engine(args.profile, args.horizon, intervals, args.batch, args.runs)
+    print(f"hybrid rollout paths, T = {args.horizon}, {args.runs} run(s), one process; speedup against each "
+          f"path's own N = 1 (batched: {args.batch} pure-simulator rollouts run the same way)")
+    print(f"{'ctrl':5} {'path':9} {'B':>3} {'N':>4} {'runtime ms':>11} {'speedup':>8} {'implied':>8} "
+          f"{'meas/impl':>9} {'env-steps/s':>12}")
+    for _, r in speed.iterrows():
+        print(f"{r.controller:5} {r.path:9} {r.batch:3d} {r.sync_interval:4d} {r.runtime_ms_mean:11.1f} "
+              f"{r.speedup:7.2f}x {r.implied_speedup:7.2f}x {r.measured_over_implied:9.2f} {r.env_steps_per_s:12.0f}")
+    print("\ncomponent costs (ms per step; simulator: all B) and the rest (measured minus components)")
+    print(costs.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
+
+
+def _paper_speedups(horizon: int) -> dict[str, float]:
+    """The paper's N = 100 speedups at this T (data/paper_reference.yaml), by controller."""
+    from . import reference
+
+    return {r["controller"]: float(r["speedup"]) for r in reference.entry("hybrid_runtime")["rows"]
+            if r.get("sync_interval") == 100 and r.get("horizon") == horizon and "speedup" in r}
+
+
+def _print_hybrid(ap, args) -> None:
+    _positive_flags(ap, args, ("--horizon", "--runs"))
+    paper = _paper_speedups(args.horizon)
+    rows = hybrid(args.profile, args.horizon, [1, 10, 100], args.runs)
+    print(f"paper-faithful path (SB3 predict every step), T = {args.horizon}, {args.runs} runs, one process")
+    print(f"{'ctrl':5} {'N':>4} {'runtime ms':>11} {'speedup':>8} {'implied':>8} {'measured/implied':>17} "
+          f"{'cap (N=inf)':>12} {'paper N=100':>12}")
+    for r in rows:
+        ref = f"{paper[r['controller']]:.2f}x" if r["sync_interval"] == 100 and r["controller"] in paper else ""
+        print(f"{r['controller']:5} {r['sync_interval']:4d} {r['runtime_ms']:11.1f} {r['speedup']:7.2f}x "
+              f"{r['implied']:7.2f}x {r['ratio']:17.2f} {r['cap']:11.2f}x {ref:>12}")
+
+
+def _print_world_model(ap, args) -> None:
+    _positive_flags(ap, args, ("--transitions", "--epochs", "--repeats"))
+    r = world_model(args.transitions, args.epochs, args.repeats)
+    print(f"world-model training: {r['transitions']} transitions x {r['epochs']} epochs, MLP 6-256-256-3, "
+          f"batch 256, 1 thread: {r['train_s']:.1f} s (goal <= 120 s)")
+    print(f"batch-1 world-model step (WorldModel.predict_delta, the rollouts' path): {r['model_step_us']:.1f} us")
+    print(f"one PandaReach-v3 step (same run):                                 {r['simulator_step_us']:.1f} us")
+    print(f"simulator step / model step: {r['simulator_over_model']:.1f}x (paper: 1.53 ms / 0.085 ms = 18x)")
+
+
+def _print_numerics(ap, args) -> None:
+    _positive_flags(ap, args, ("--ppo-steps", "--sac-steps", "--repeats"))
+    rows = numerics_cost(args.ppo_steps, args.sac_steps, args.repeats)
+    print("training throughput through hr, fresh process per run, alternating; seed 0, the paper's settings")
+    print(f"{'algo':5} {'steps':>6} {'native steps/s':>15} {'portable steps/s':>17} {'portable/native':>16}")
+    for r in rows:
+        print(f"{r['algo']:5} {r['timesteps']:6d} {r['native_steps_per_s']:15.1f} {r['portable_steps_per_s']:17.1f} "
+              f"{r['ratio_portable_over_native']:16.3f}")
+    print("\nweights after training (sha256 of the policy's parameters, first 16 hex digits)")
+    for r in rows:
+        same = len({r["portable_hash"], *r["portable_hashes_emulated"].values()}) == 1
+        print(f"{r['algo']}: portable {r['portable_hash']} (emulated: "
+              + ", ".join(f"{k} {v}" for k, v in r["portable_hashes_emulated"].items())
+              + f"; {'identical' if same else 'NOT identical'}); native on this CPU (MKL auto branch "
+              f"{r['mkl_auto_branch']}) {r['native_hash']}, native with MKL capped at AVX2 {r['native_hash_mkl_avx2']}")
+
+
+def _print_training(ap, args) -> None:
+    _positive_flags(ap, args, ("--ppo-steps", "--sac-steps", "--repeats"))
+    rows = training(args.ppo_steps, args.sac_steps, args.repeats)
+    print(f"{'algo':5} {'steps':>7} {'plain SB3 steps/s':>18} {'hr steps/s':>11} {'ratio hr/SB3':>13}")
+    for r in rows:
+        print(f"{r['algo']:5} {r['timesteps']:7d} {r['plain_sb3_steps_per_s']:18.1f} {r['hr_steps_per_s']:11.1f} "
+              f"{r['ratio_hr_over_sb3']:13.3f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = _parser()
     args = ap.parse_args(argv)
-    if args.which == "engine":
-        try:
-            intervals = [int(x) for x in args.intervals.split(",")]
-        except ValueError:
-            ap.error(f"--intervals: comma-separated integers >= 1, got {args.intervals!r}")
-        for name, v in (("--horizon", args.horizon), ("--batch", args.batch), ("--runs", args.runs),
-                        ("--intervals", min(intervals))):
-            if v <= 0:
-                ap.error(f"{name}: must be >= 1, got {v}")
-        if 1 not in intervals:
-            ap.error(f"--intervals: must contain 1 (each path's pure-simulator baseline), got {args.intervals}")
-        speed, costs = engine(args.profile, args.horizon, intervals, args.batch, args.runs)
-        print(f"hybrid rollout paths, T = {args.horizon}, {args.runs} run(s), one process; speedup against each "
-              f"path's own N = 1 (batched: {args.batch} pure-simulator rollouts run the same way)")
-        print(f"{'ctrl':5} {'path':9} {'B':>3} {'N':>4} {'runtime ms':>11} {'speedup':>8} {'implied':>8} "
-              f"{'meas/impl':>9} {'env-steps/s':>12}")
-        for _, r in speed.iterrows():
-            print(f"{r.controller:5} {r.path:9} {r.batch:3d} {r.sync_interval:4d} {r.runtime_ms_mean:11.1f} "
-                  f"{r.speedup:7.2f}x {r.implied_speedup:7.2f}x {r.measured_over_implied:9.2f} {r.env_steps_per_s:12.0f}")
-        print("\ncomponent costs (ms per step; simulator: all B) and the rest (measured minus components)")
-        print(costs.to_string(index=False, float_format=lambda v: f"{v:.4f}"))
-    if args.which == "hybrid":
-        paper = {"ppo": 2.63, "sac": 3.34, "grpo": 2.39}
-        rows = hybrid(args.profile, args.horizon, [1, 10, 100], args.runs)
-        print(f"paper-faithful path (SB3 predict every step), T = {args.horizon}, {args.runs} runs, one process")
-        print(f"{'ctrl':5} {'N':>4} {'runtime ms':>11} {'speedup':>8} {'implied':>8} {'measured/implied':>17} "
-              f"{'cap (N=inf)':>12} {'paper N=100':>12}")
-        for r in rows:
-            ref = f"{paper[r['controller']]:.2f}x" if r["sync_interval"] == 100 and r["controller"] in paper else ""
-            print(f"{r['controller']:5} {r['sync_interval']:4d} {r['runtime_ms']:11.1f} {r['speedup']:7.2f}x "
-                  f"{r['implied']:7.2f}x {r['ratio']:17.2f} {r['cap']:11.2f}x {ref:>12}")
-    if args.which == "world-model":
-        r = world_model(args.transitions, args.epochs, args.repeats)
-        print(f"world-model training: {r['transitions']} transitions x {r['epochs']} epochs, MLP 6-256-256-3, "
-              f"batch 256, 1 thread: {r['train_s']:.1f} s (goal <= 120 s)")
-        print(f"batch-1 world-model step (WorldModel.predict_delta, the rollouts' path): {r['model_step_us']:.1f} us")
-        print(f"one PandaReach-v3 step (same run):                                 {r['simulator_step_us']:.1f} us")
-        print(f"simulator step / model step: {r['simulator_over_model']:.1f}x (paper: 1.53 ms / 0.085 ms = 18x)")
-    if args.which == "numerics":
-        for name, v in (("--ppo-steps", args.ppo_steps), ("--sac-steps", args.sac_steps), ("--repeats", args.repeats)):
-            if v <= 0:
-                ap.error(f"{name}: must be > 0, got {v}")
-        rows = numerics_cost(args.ppo_steps, args.sac_steps, args.repeats)
-        print("training throughput through hr, fresh process per run, alternating; seed 0, the paper's settings")
-        print(f"{'algo':5} {'steps':>6} {'native steps/s':>15} {'portable steps/s':>17} {'portable/native':>16}")
-        for r in rows:
-            print(f"{r['algo']:5} {r['timesteps']:6d} {r['native_steps_per_s']:15.1f} {r['portable_steps_per_s']:17.1f} "
-                  f"{r['ratio_portable_over_native']:16.3f}")
-        print("\nweights after training (sha256 of the policy's parameters, first 16 hex digits)")
-        for r in rows:
-            same = len({r["portable_hash"], *r["portable_hashes_emulated"].values()}) == 1
-            print(f"{r['algo']}: portable {r['portable_hash']} (emulated: "
-                  + ", ".join(f"{k} {v}" for k, v in r["portable_hashes_emulated"].items())
-                  + f"; {'identical' if same else 'NOT identical'}); native on this CPU (MKL auto branch "
-                  f"{r['mkl_auto_branch']}) {r['native_hash']}, native with MKL capped at AVX2 {r['native_hash_mkl_avx2']}")
-    if args.which == "training":
-        for name, v in (("--ppo-steps", args.ppo_steps), ("--sac-steps", args.sac_steps), ("--repeats", args.repeats)):
-            if v <= 0:
-                ap.error(f"{name}: must be > 0, got {v}")
-        rows = training(args.ppo_steps, args.sac_steps, args.repeats)
-        print(f"{'algo':5} {'steps':>7} {'plain SB3 steps/s':>18} {'hr steps/s':>11} {'ratio hr/SB3':>13}")
-        for r in rows:
-            print(f"{r['algo']:5} {r['timesteps']:7d} {r['plain_sb3_steps_per_s']:18.1f} {r['hr_steps_per_s']:11.1f} "
-                  f"{r['ratio_hr_over_sb3']:13.3f}")
+    {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,
+     "numerics": _print_numerics, "training": _print_training}[args.which](ap, args)
     return 0
 
 

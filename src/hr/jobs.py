@@ -66,6 +66,12 @@ class PairJob(Job):
     VERSION: ClassVar[int] = 1
     KINDS: ClassVar[tuple[str, ...]] = ()
 
+    def __init_subclass__(cls, stage: str = "", version: int = 1, kinds: tuple[str, ...] = (), **kwargs):
+        """``class HybridJob(PairJob, stage="hybrid", version=3, kinds=KINDS)``: the artifact's stage, its code
+        version (part of the key) and the allowed kinds."""
+        super().__init_subclass__(**kwargs)
+        cls.STAGE, cls.VERSION, cls.KINDS = stage or cls.STAGE, version, tuple(kinds) or cls.KINDS
+
     @property
     def spec(self) -> Spec:
         return Spec(self.STAGE, f"{self.controller}-{self.kind}", self.params,
@@ -74,6 +80,12 @@ class PairJob(Job):
     @property
     def algo(self) -> str:
         return algo_of_controller(self.controller)
+
+    @classmethod
+    def factory(cls, ctx, finals: Mapping[str, Artifact], models: Mapping[str, Artifact]):
+        """(the run's controllers that have a world model, in profile order; ``job(controller, kind, params)``)."""
+        names = [c for c in ctx.cfg.run.controllers if c in models]
+        return names, lambda c, kind, params: cls(ctx.store, c, kind, finals[c], models[c], params)
 
     def check(self) -> None:
         if self.kind not in self.KINDS:
@@ -89,3 +101,23 @@ class PairJob(Job):
         from . import world_model as wm
 
         return wm.load(self.world_model.file("model.pt"), controller=self.controller)
+
+
+@dataclass
+class PairResults:
+    """The artifacts of a section's (controller, kind) jobs, read back as tables (``<kind>.csv``)."""
+
+    artifacts: dict[tuple[str, str], Artifact]
+
+    def frame(self, controller: str, kind: str):
+        import pandas as pd
+
+        return pd.read_csv(self.artifacts[(controller, kind)].file(f"{kind}.csv"))
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(dict.fromkeys(c for c, _ in self.artifacts))
+
+    def frames(self, kind: str) -> dict:
+        """{controller: table} for every controller with a ``kind`` artifact."""
+        return {c: self.frame(c, kind) for c in self.controllers if (c, kind) in self.artifacts}

@@ -133,53 +133,55 @@ class Run:
 
 
 @dataclass(frozen=True)
-class PPOConfig:
+class _Sweep:
+    """The sweep grid fields PPO and SAC share (each adds its third axis)."""
+
     sweep_learning_rates: tuple[float, ...] = _p((1e-4, 3e-4, 1e-3), "sweep grid: learning rate", _each(_positive))
     sweep_gammas: tuple[float, ...] = _p((0.95, 0.98, 0.99), "sweep grid: discount factor", _each(_unit_open))
-    sweep_n_steps: tuple[int, ...] = _p((1024, 2048, 4096), "sweep grid: rollout length n_steps", _each(_positive))
     sweep_timesteps: int = _p(200_000, "training budget of one sweep configuration", _positive)
     sweep_eval_episodes: int = _p(100, "evaluation episodes per sweep configuration (paper: not stated)", _positive)
+
+
+@dataclass(frozen=True)
+class _FinalTraining:
+    """How every final controller trains: its seeds, checkpoints, early stop and numerical setting."""
+
+    final_seeds: tuple[int, ...] = _p((0, 1, 2, 3, 4), "training seeds of the final controller, one independent "
+                                      "training each; the seed with the best checkpoint success is used (the paper: "
+                                      "one run)", _seeds)
+    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps and at the end; the best is kept "
+                        "(0 = at the end only; GRPO: the paper's)", _non_negative)
+    eval_episodes: int = _p(25, "episodes per checkpoint evaluation (GRPO: the paper's)", _positive)
+    stop_after_perfect: int = _p(0, "stop a final training once this many checkpoints in a row solved every checkpoint "
+                                 "episode (0 = train the whole budget, as the paper)", _non_negative)
+    numerics: str = _p("portable", "numerical setting of its trainings (hr.numerics): portable, the same "
+                       "weights on every x86-64 CPU, at no measured cost for PPO and GRPO", _numerics)
+
+
+@dataclass(frozen=True)
+class PPOConfig(_FinalTraining, _Sweep):
+    sweep_n_steps: tuple[int, ...] = _p((1024, 2048, 4096), "sweep grid: rollout length n_steps", _each(_positive))
     learning_rate: float = _p(3e-4, "final configuration: learning rate", _positive)
     gamma: float = _p(0.98, "final configuration: discount factor", _unit_open)
     n_steps: int = _p(1024, "final configuration: rollout length", _positive)
     batch_size: int = _p(64, "minibatch size (SB3 default; the paper does not state it)", _positive)
     final_timesteps: int = _p(500_000, "training budget of the final controller", _positive)
-    final_seeds: tuple[int, ...] = _p((0, 1, 2, 3, 4), "training seeds of the final controller, one independent "
-                                      "training each; the seed with the best checkpoint success is used", _seeds)
-    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps and at the end; the best is kept "
-                        "(0 = at the end only)", _non_negative)
-    eval_episodes: int = _p(25, "episodes per checkpoint evaluation", _positive)
-    stop_after_perfect: int = _p(0, "stop a final training once this many checkpoints in a row solved every checkpoint "
-                                 "episode (0 = train the whole budget, as the paper)", _non_negative)
-    numerics: str = _p("portable", "numerical setting of its trainings (hr.numerics): portable, the same "
-                       "weights on every x86-64 CPU, at no measured cost for PPO", _numerics)
 
 
 @dataclass(frozen=True)
-class SACConfig:
-    sweep_learning_rates: tuple[float, ...] = _p((1e-4, 3e-4, 1e-3), "sweep grid: learning rate", _each(_positive))
-    sweep_gammas: tuple[float, ...] = _p((0.95, 0.98, 0.99), "sweep grid: discount factor", _each(_unit_open))
+class SACConfig(_FinalTraining, _Sweep):
     sweep_batch_sizes: tuple[int, ...] = _p((128, 256, 512), "sweep grid: batch size", _each(_positive))
-    sweep_timesteps: int = _p(200_000, "training budget of one sweep configuration", _positive)
-    sweep_eval_episodes: int = _p(100, "evaluation episodes per sweep configuration (paper: not stated)", _positive)
     learning_rate: float = _p(1e-3, "final configuration: learning rate", _positive)
     gamma: float = _p(0.98, "final configuration: discount factor", _unit_open)
     batch_size: int = _p(256, "final configuration: batch size", _positive)
     learning_starts: int = _p(100, "steps of random actions before learning (SB3 default)", _non_negative)
     final_timesteps: int = _p(500_000, "training budget of the final controller", _positive)
-    final_seeds: tuple[int, ...] = _p((0, 1, 2, 3, 4), "training seeds of the final controller, one independent "
-                                      "training each; the seed with the best checkpoint success is used", _seeds)
-    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps and at the end; the best is kept "
-                        "(0 = at the end only)", _non_negative)
-    eval_episodes: int = _p(25, "episodes per checkpoint evaluation", _positive)
-    stop_after_perfect: int = _p(0, "stop a final training once this many checkpoints in a row solved every checkpoint "
-                                 "episode (0 = train the whole budget, as the paper)", _non_negative)
     numerics: str = _p("native", "numerical setting of its trainings (hr.numerics): native, since the "
                        "portable MKL branch halves SAC's speed (python -m hr.bench numerics)", _numerics)
 
 
 @dataclass(frozen=True)
-class GRPOConfig:
+class GRPOConfig(_FinalTraining):
     learning_rate: float = _p(1e-4, "learning rate (paper, final GRPO configuration)", _positive)
     n_steps: int = _p(4096, "rollout length (paper)", _positive)
     batch_size: int = _p(512, "minibatch size (paper)", _positive)
@@ -192,19 +194,12 @@ class GRPOConfig:
     group_size: int = _p(16, "K: candidate actions sampled per decision (paper)", _positive)
     top_k: int = _p(3, "k: one action is drawn at random among the k best candidates (paper)", _positive)
     step_scale: float = _p(0.05, "STEP_SCALE of the first-order next-state estimate, eq. 6 (paper)", _positive)
-    action_penalty: float = _p(0.01, "lambda of eq. 5 (paper: not stated; chosen by the probe in 01_controllers)", _non_negative)
-    penalty_probe_grid: tuple[float, ...] = _p((0.0, 0.01, 0.05, 0.1, 0.5), "lambda values of the probe", _each(_non_negative))
+    action_penalty: float = _p(0.01, "lambda of eq. 5 (paper: not stated; chosen by the probe in 01_controllers)",
+                               _non_negative)
+    penalty_probe_grid: tuple[float, ...] = _p((0.0, 0.01, 0.05, 0.1, 0.5), "lambda values of the probe",
+                                               _each(_non_negative))
     penalty_probe_episodes: int = _p(100, "episodes per lambda value in the probe", _positive)
     final_timesteps: int = _p(100_000, "training budget (paper)", _positive)
-    final_seeds: tuple[int, ...] = _p((0, 1, 2, 3, 4), "training seeds, one independent training each; the seed "
-                                      "with the best checkpoint success is used (the paper: one run)", _seeds)
-    eval_freq: int = _p(10_000, "checkpoint evaluation every this many steps and at the end; the best is kept "
-                        "(paper)", _non_negative)
-    eval_episodes: int = _p(25, "episodes per checkpoint evaluation (paper)", _positive)
-    stop_after_perfect: int = _p(0, "stop a final training once this many checkpoints in a row solved every checkpoint "
-                                 "episode (0 = train the whole budget, as the paper)", _non_negative)
-    numerics: str = _p("portable", "numerical setting of its trainings (hr.numerics): portable, the same "
-                       "weights on every x86-64 CPU", _numerics)
 
 
 @dataclass(frozen=True)

@@ -216,36 +216,7 @@ def build(reference: dict[str, Any], tables_dir: Path, cfg: Profile, excluded: d
                                      excluded, missing)
             continue
         compared = compare(name, measured.get(name, pd.DataFrame(columns=keys)), reference)
-        budget = _budget_note(entry, cfg, paper_profile)
-        for c, prow in zip(compared.itertuples(index=False), _paper_rows(entry, compared, keys)):
-            c = c._asdict()
-            q = c["quantity"]
-            mine = pd.to_numeric(c["this_run"], errors="coerce")
-            v, tol, reason = verdict(q, float(prow[q]), mine)
-            if pd.isna(mine) and isinstance(c["this_run"], str) and v == NOT_COMPARABLE_VERDICT and rule_for(q).within:
-                reason = c["this_run"]
-                never = re.match(r"never within (\d+) steps", c["this_run"])
-                if never and rule_for(q).kind == "step index":  # a crossing the paper sees and this run never does
-                    horizon = int(never.group(1))
-                    if rule_for(q).within(float(prow[q]), horizon + 1):
-                        reason = f"this run never crosses within {horizon} steps: too close to the horizon to judge"
-                    else:
-                        v = NOT_REPRODUCED
-                        reason = (f"outside the tolerance ({tol}): this run never crosses within {horizon} steps, "
-                                  f"the paper at step {c['paper']}")
-            if q in prow.get(NOT_COMPARABLE, []):
-                v, reason = NOT_COMPARABLE_VERDICT, "the paper's number is inconsistent: " + "; ".join(entry.get("notes", []))[:300]
-            elif budget and v != NOT_COMPARABLE_VERDICT:
-                v, reason = NOT_COMPARABLE_VERDICT, budget
-            why = _mentions(_label(keys, c), excluded) or missing
-            if why:
-                v, reason = NOT_COMPARABLE_VERDICT, why
-            choice = "; ".join(_fill(ch["note"], cfg) for ch in entry.get("choices", [])
-                               if all(str(prow[k]) == str(val) for k, val in ch.get("rows", {}).items()))
-            rows.append(_row(name, entry, f"{name}: {_label(keys, c)} {q}".strip(), c["paper"],
-                             float(mine) if pd.notna(mine) else
-                             c["this_run"] if str(c["this_run"]).startswith("never within") else "not measured", tol, v,
-                             _join(reason or _default_reason(v, tol, c["paper"], mine), choice)))
+        rows += _entry_rows(name, entry, compared, cfg, _budget_note(entry, cfg, paper_profile), excluded, missing)
     for name in sorted(set(measured) - set(reference)):
         rows.append(_row(name, {"report": "?. Unknown"}, f"{name}: (every quantity)", "not in the file", "measured",
                          "none", NOT_COMPARABLE_VERDICT,
@@ -254,6 +225,44 @@ def build(reference: dict[str, Any], tables_dir: Path, cfg: Profile, excluded: d
     rows += _configuration_rows(reference["configuration"], cfg, paper_profile)
     rows += _stated_rows(reference.get("stated", []), tables_dir, cfg, paper_profile, excluded)
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def _never_crossed(q: str, paper: Any, this_run: str, tol: str) -> tuple[str, str] | None:
+    """A crossing the paper sees and this run never does ("never within H steps"): (verdict, reason)."""
+    never = re.match(r"never within (\d+) steps", this_run)
+    if not never or rule_for(q).kind != "step index":
+        return None
+    horizon = int(never.group(1))
+    if rule_for(q).within(float(paper), horizon + 1):
+        return NOT_COMPARABLE_VERDICT, f"this run never crosses within {horizon} steps: too close to the horizon to judge"
+    return NOT_REPRODUCED, f"outside the tolerance ({tol}): this run never crosses within {horizon} steps, the paper at step {paper}"
+
+
+def _entry_rows(name: str, entry: dict, compared: pd.DataFrame, cfg: Profile, budget: str,
+                excluded: dict[str, str], missing: str) -> list[dict]:
+    """The scorecard rows of one comparison entry, from its comparison with what the section measured."""
+    keys, rows = list(entry["keys"]), []
+    for c, prow in zip(compared.itertuples(index=False), _paper_rows(entry, compared, keys)):
+        c = c._asdict()
+        q = c["quantity"]
+        mine = pd.to_numeric(c["this_run"], errors="coerce")
+        v, tol, reason = verdict(q, float(prow[q]), mine)
+        if pd.isna(mine) and isinstance(c["this_run"], str) and v == NOT_COMPARABLE_VERDICT and rule_for(q).within:
+            v, reason = _never_crossed(q, c["paper"], c["this_run"], tol) or (v, c["this_run"])
+        if q in prow.get(NOT_COMPARABLE, []):
+            v, reason = NOT_COMPARABLE_VERDICT, "the paper's number is inconsistent: " + "; ".join(entry.get("notes", []))[:300]
+        elif budget and v != NOT_COMPARABLE_VERDICT:
+            v, reason = NOT_COMPARABLE_VERDICT, budget
+        why = _mentions(_label(keys, c), excluded) or missing
+        if why:
+            v, reason = NOT_COMPARABLE_VERDICT, why
+        choice = "; ".join(_fill(ch["note"], cfg) for ch in entry.get("choices", [])
+                           if all(str(prow[k]) == str(val) for k, val in ch.get("rows", {}).items()))
+        shown = float(mine) if pd.notna(mine) else c["this_run"] if str(c["this_run"]).startswith("never within") \
+            else "not measured"
+        rows.append(_row(name, entry, f"{name}: {_label(keys, c)} {q}".strip(), c["paper"], shown, tol, v,
+                         _join(reason or _default_reason(v, tol, c["paper"], mine), choice)))
+    return rows
 
 
 def _paper_rows(entry: dict, compared: pd.DataFrame, keys: list[str]) -> list[dict]:

@@ -83,19 +83,46 @@ def place(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS, thr
     return float(np.linalg.norm(robot.get_ee_position() - np.asarray(position)))
 
 
-def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], max_interval: int,
-                 horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
-                 starts: Sequence[dict] | None = None) -> SyncRecord:
-    """B = len(envs) hybrid rollouts with a fixed or adaptive schedule and a sync mode (module docstring)."""
-    n_max = check_interval("max_interval", max_interval)
-    t_max = check_interval("horizon", horizon)
-    tau = check_tau(tau)
+def _check_sync(models, max_interval, horizon, tau, mode) -> tuple[int, int, float | None]:
     if mode not in SYNC_MODES:
         raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
     if not models:
         raise ValueError("models: need at least one world model")
     if len({m.inputs for m in models}) != 1:
         raise ValueError("models: every ensemble member needs the same inputs")
+    return check_interval("max_interval", max_interval), check_interval("horizon", horizon), check_tau(tau)
+
+
+def ensemble_delta(models: Sequence[CompiledWorldModel], position, velocity, action) -> tuple[np.ndarray, np.ndarray]:
+    """The members' mean delta (B, 3) and their disagreement (B,): the norm of the per-axis standard
+    deviation of their deltas (zero for one model)."""
+    if len(models) == 1:
+        return models[0].delta(position, velocity, action), np.zeros(len(position))
+    preds = np.stack([m.delta(position, velocity, action) for m in models])  # (E, B, 3)
+    return preds.mean(axis=0), np.linalg.norm(preds.std(axis=0), axis=1)
+
+
+def _real_step(envs, sims, b: int, t: int, action, pv, state, teleport: bool, errors: list, costs: list) -> None:
+    """Member b's simulator step: placed at its imagined state first when teleporting (timed), then
+    stepped with its action; its observation and state are the simulator's afterwards."""
+    robot, sim = sims[b]
+    if teleport:  # only after imagined steps: otherwise it is already there
+        t0 = time.perf_counter()
+        errors.append(place(robot, sim, state[b]))
+        costs.append((time.perf_counter() - t0) * 1e3)
+    robot.set_action(action[b])
+    sim.step()
+    pv[b] = robot.get_obs().astype(F32)
+    if not np.isfinite(pv[b]).all():
+        check_simulator(envs[b:b + 1], pv[b:b + 1], t, first=b)  # poisons envs[b], raises
+    state[b] = pv[b, :3]
+
+
+def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], max_interval: int,
+                 horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
+                 starts: Sequence[dict] | None = None) -> SyncRecord:
+    """B = len(envs) hybrid rollouts with a fixed or adaptive schedule and a sync mode (module docstring)."""
+    n_max, t_max, tau = _check_sync(models, max_interval, horizon, tau, mode)
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     sims = handles(envs)
     dt = envs[0].unwrapped.sim.dt
@@ -116,29 +143,13 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
     position, velocity = pv[:, :3], pv[:, 3:]
     for t in range(t_max):
         action = act(policy, pv, bias, goal, noise, picks, t)
-        if len(models) == 1:
-            delta = models[0].delta(position, velocity, action)
-            spread = np.zeros(batch)
-        else:
-            preds = np.stack([m.delta(position, velocity, action) for m in models])  # (E, B, 3)
-            delta = preds.mean(axis=0)
-            spread = np.linalg.norm(preds.std(axis=0), axis=1)
+        delta, spread = ensemble_delta(models, position, velocity, action)
         real = (since >= n_max - 1) if t else np.ones(batch, dtype=bool)
         if tau is not None:
             real |= accumulated + spread > tau
         check_finite("action", action[real], t)  # before PyBullet sees it (hr.guards)
         for b in np.flatnonzero(real):
-            robot, sim = sims[b]
-            if mode == "teleport" and since[b] > 0:  # only after imagined steps: otherwise it is already there
-                t0 = time.perf_counter()
-                errors.append(place(robot, sim, state[b]))
-                costs.append((time.perf_counter() - t0) * 1e3)
-            robot.set_action(action[b])
-            sim.step()
-            pv[b] = robot.get_obs().astype(F32)
-            if not np.isfinite(pv[b]).all():
-                check_simulator(envs[b:b + 1], pv[b:b + 1], t, first=b)  # poisons envs[b], raises
-            state[b] = pv[b, :3]
+            _real_step(envs, sims, b, t, action, pv, state, mode == "teleport" and since[b] > 0, errors, costs)
             sim_pos[b] = state[b]
         imagined = ~real
         if imagined.any():

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -28,7 +27,7 @@ from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..envs import make_env
 from ..executor import map_trials
-from ..jobs import PairJob, run_job
+from ..jobs import PairJob, PairResults, run_job
 from ..store import Artifact, cached
 from .controllers import Controllers
 from .hybrid import implied_speedup as paper_implied_speedup
@@ -44,11 +43,7 @@ RATIO_TARGET = 0.8
 
 
 @dataclass(frozen=True)
-class EngineJob(PairJob):
-    STAGE: ClassVar[str] = "engine"
-    VERSION: ClassVar[int] = VERSION
-    KINDS: ClassVar[tuple[str, ...]] = KINDS
-
+class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
     @property
     def cost(self) -> float:
         """Estimated core-seconds: simulator steps dominate (about 1.2 ms each), N = 1 of each path."""
@@ -164,29 +159,17 @@ def measure_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episod
 
 
 @dataclass
-class EngineResults:
-    artifacts: dict[tuple[str, str], Artifact]
-    horizon: int
+class EngineResults(PairResults):
+    """Section 4's artifacts by (controller, kind), and the timing horizon."""
 
-    def frame(self, controller: str, kind: str) -> pd.DataFrame:
-        return pd.read_csv(self.artifacts[(controller, kind)].file(f"{kind}.csv"))
-
-    @property
-    def controllers(self) -> list[str]:
-        return list(dict.fromkeys(c for c, _ in self.artifacts))
-
-    def frames(self, kind: str) -> dict[str, pd.DataFrame]:
-        return {c: self.frame(c, kind) for c in self.controllers}
+    horizon: int = 0
 
 
 def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]
                 ) -> tuple[list[EngineJob], list[EngineJob]]:
     """(accuracy jobs, timing jobs). Accuracy uses the seeds of section 3's success runs."""
     cfg, e = ctx.cfg, ctx.cfg.engine
-    names = [c for c in cfg.run.controllers if c in models]
-
-    def job(c, kind, params):
-        return EngineJob(ctx.store, c, kind, finals[c], models[c], params)
+    names, job = EngineJob.factory(ctx, finals, models)
 
     accuracy = [job(c, "accuracy", {"sync_intervals": sorted(e.accuracy_intervals),
                                     "horizon": cfg.hybrid.reference_horizon, "episodes": e.accuracy_episodes,

@@ -15,7 +15,6 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -27,7 +26,7 @@ from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..envs import make_env
 from ..executor import map_trials
-from ..jobs import PairJob, run_job
+from ..jobs import PairJob, PairResults, run_job
 from ..store import Artifact, cached
 from .controllers import Controllers
 from .world_models import WorldModels
@@ -37,11 +36,7 @@ KINDS = ("step_cost", "timing", "success", "frame_skip")
 
 
 @dataclass(frozen=True)
-class HybridJob(PairJob):
-    STAGE: ClassVar[str] = "hybrid"
-    VERSION: ClassVar[int] = VERSION
-    KINDS: ClassVar[tuple[str, ...]] = KINDS
-
+class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
     @property
     def cost(self) -> float:
         """Estimated core-seconds: simulator-priced steps for N = 1 and k = 1, cheaper ones otherwise."""
@@ -149,25 +144,15 @@ def _frame_skip(policy, model, horizon: int, frame_skips, episodes: int, seed: i
 
 
 @dataclass
-class HybridResults:
-    artifacts: dict[tuple[str, str], Artifact]
-
-    def frame(self, controller: str, kind: str) -> pd.DataFrame:
-        return pd.read_csv(self.artifacts[(controller, kind)].file(f"{kind}.csv"))
-
-    @property
-    def controllers(self) -> list[str]:
-        return list(dict.fromkeys(c for c, _ in self.artifacts))
+class HybridResults(PairResults):
+    """Section 3's artifacts by (controller, kind)."""
 
 
 def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]
                 ) -> tuple[list[HybridJob], list[HybridJob]]:
     """(untimed jobs, timed jobs): success and frame-skip runs, then the timing measurements."""
     cfg, h = ctx.cfg, ctx.cfg.hybrid
-    names = [c for c in cfg.run.controllers if c in models]
-
-    def job(c, kind, params):
-        return HybridJob(ctx.store, c, kind, finals[c], models[c], params)
+    names, job = HybridJob.factory(ctx, finals, models)
 
     timing_seed = seeds.episode_base(cfg, "timing")
     timed = [job(c, "step_cost", {"samples": h.step_cost_samples, "seed": timing_seed}) for c in names]

@@ -10,7 +10,7 @@ Artifacts (under ``data/<profile>/``), each keyed by its parameters and upstream
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -99,12 +99,8 @@ class WorldModelJob(Job):
 
 
 @dataclass(frozen=True)
-class ValidationJob(PairJob):
+class ValidationJob(PairJob, stage="validation", version=VERSION, kinds=TESTS):
     """One validation test (``kind``: one_step, drift, imagination) of a controller's world model."""
-
-    STAGE: ClassVar[str] = "validation"
-    VERSION: ClassVar[int] = VERSION
-    KINDS: ClassVar[tuple[str, ...]] = TESTS
 
     @property
     def test(self) -> str:
