@@ -99,25 +99,18 @@ def world_model(transitions: int, epochs: int, repeats: int) -> dict:
 
 
 def _trained(profile: str):
-    """The final controllers and world models of ``profile``, from the cache only."""
+    """The final controllers and world models of ``profile``, from the cache only (hr.pipeline)."""
     import os
 
     from .context import Context
-    from .sections import controllers as controller_section
-    from .sections import world_models as world_model_section
+    from .pipeline import load_cached
+    from .sections.world_models import WorldModels
 
-    os.environ["HR_CACHE_ONLY"] = "1"
     os.environ.pop("HR_PROGRESS_FILE", None)
-    ctx = Context.create(profile, {"run.workers": 1})
-    jobs = [j for j in controller_section.training_jobs(ctx) if j.stage == "controllers"]  # no sweeps needed
-    controllers = controller_section.collect_controllers(
-        jobs, {i: j.run() for i, j in enumerate(jobs)}, ctx.cfg.evaluation.min_success)
-    ds_jobs = world_model_section.dataset_jobs(ctx, controllers.usable)  # models only, no validation needed
-    data = {j.controller: j.run() for j in ds_jobs}
-    wm_jobs = world_model_section.world_model_jobs(ctx, data)
-    models, markov = world_model_section.split_models(wm_jobs, [j.run()
-                                                                for j in wm_jobs])
-    return ctx, controllers, world_model_section.WorldModels(data, models, {}, markov)
+    ctx = Context.create(profile, {"run.workers": 1}, cache_only=True)
+    got = load_cached(ctx, ["controllers", "datasets", "world_models"])  # no sweeps' results or validation needed
+    models, markov = got["world_models"]
+    return ctx, got["controllers"], WorldModels(got["datasets"], models, {}, markov)
 
 
 def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: int):

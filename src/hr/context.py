@@ -26,10 +26,12 @@ class Context:
 
     @classmethod
     def create(cls, profile: str | None = None, overrides: Mapping[str, Any] | None = None,
-               force: bool = False) -> "Context":
+               force: bool = False, cache_only: bool | None = None) -> "Context":
+        """``cache_only``: never build (default: ``HR_CACHE_ONLY``)."""
         cfg = profiles.load(profile, overrides)
         force_since = time.time() if force else _env_float("HR_FORCE_SINCE")
-        cache_only = os.environ.get("HR_CACHE_ONLY", "") not in ("", "0")
+        if cache_only is None:
+            cache_only = os.environ.get("HR_CACHE_ONLY", "") not in ("", "0")
         return cls(cfg, Store(paths.data_dir(cfg.name), force_since=force_since, cache_only=cache_only))
 
     @property

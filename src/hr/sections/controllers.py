@@ -23,9 +23,8 @@ from .. import progress, seeds
 from ..context import Context
 from ..controllers.evaluation import check_mode, run_episodes, summarize
 from ..controllers.training import load_model, make_model, train
-from ..executor import map_trials
-from ..jobs import Job, run_job
-from ..store import Artifact, Spec, Store, cached
+from ..jobs import Job
+from ..store import Artifact, Spec, Store
 
 # measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
 # numerics); orders jobs, longest first, and feeds --plan
@@ -229,12 +228,10 @@ class Controllers:
 
 
 def build_controllers(ctx: Context) -> Controllers:
-    """Build or load every training of the section, in parallel workers, longest first."""
-    jobs = training_jobs(ctx)
-    order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
-    done = map_trials(run_job, [jobs[i] for i in order], ctx.cfg.run.workers, label="train controllers",
-                      cached=cached)
-    return collect_controllers(jobs, {order[j]: a for j, a in enumerate(done)}, ctx.cfg.evaluation.min_success)
+    """Build or load every training of the section, in parallel workers, longest first (hr.pipeline)."""
+    from ..pipeline import build
+
+    return build(ctx, "controllers")
 
 
 def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact], min_success: float = 0.0) -> Controllers:
@@ -384,10 +381,6 @@ def penalty_probe_jobs(ctx: Context, controllers: Controllers) -> list[EvalJob]:
     return jobs
 
 
-def run_evaluations(ctx: Context, jobs: list[EvalJob]) -> list[Artifact]:
-    return map_trials(run_job, jobs, ctx.cfg.run.workers, label="evaluate controllers", cached=cached)
-
-
 def evaluation_table(jobs: list[EvalJob], arts: list[Artifact]) -> pd.DataFrame:
     """``controller_evaluation``: one row per controller and mode."""
     rows = []
@@ -514,11 +507,8 @@ class Evaluations:
 
 
 def evaluate(ctx: Context, controllers: Controllers) -> Evaluations:
-    groups = {"evaluation": evaluation_jobs(ctx, controllers), "probe": penalty_probe_jobs(ctx, controllers),
-              "seeds": seed_evaluation_jobs(ctx, controllers)}
-    unique: dict[str, EvalJob] = {}
-    for jobs in groups.values():  # the selected seed's protocol run is one artifact, built once
-        for j in jobs:
-            unique.setdefault(j.spec.key, j)
-    built = dict(zip(unique, run_evaluations(ctx, list(unique.values()))))
-    return Evaluations(**{k: (jobs, [built[j.spec.key] for j in jobs]) for k, jobs in groups.items()})
+    """Every evaluation of the section, run together (hr.pipeline); the selected seed's protocol run is one
+    artifact, built once."""
+    from ..pipeline import build
+
+    return build(ctx, "evaluations", controllers=controllers)

@@ -26,9 +26,8 @@ from .. import engine, rollout, seeds
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..envs import make_env
-from ..executor import map_trials
-from ..jobs import PairJob, PairResults, run_job
-from ..store import Artifact, cached
+from ..jobs import PairJob, PairResults
+from ..store import Artifact
 from .controllers import Controllers
 from .hybrid import implied_speedup as paper_implied_speedup
 from .hybrid import measure_step_cost
@@ -182,11 +181,11 @@ def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
 
 
 def build_engine(ctx: Context, controllers: Controllers, models: WorldModels) -> EngineResults:
-    accuracy, timing = engine_jobs(ctx, controllers.usable, models.models)
-    arts = map_trials(run_job, accuracy, ctx.cfg.run.workers, label="engine accuracy", cached=cached)
-    # timing: one job at a time in this process, nothing running beside it
-    arts += map_trials(run_job, timing, 1, label="engine timing", cached=cached)
-    return EngineResults({(j.controller, j.kind): a for j, a in zip(accuracy + timing, arts)}, ctx.cfg.engine.horizon)
+    """The accuracy check in parallel, then the timings one at a time (hr.pipeline)."""
+    from ..pipeline import build
+
+    return build(ctx, "engine_timing", controllers=controllers, datasets=models.datasets,
+                 world_models=(models.models, models.markov))
 
 
 def implied(path: str, costs: dict, horizon: int, sync_interval: int) -> float:

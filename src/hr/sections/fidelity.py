@@ -27,11 +27,10 @@ from .. import world_model as wm
 from ..context import Context
 from ..controllers.training import load_model
 from ..envs import make_env
-from ..executor import map_trials
-from ..jobs import Job, run_job
-from ..store import Artifact, Spec, Store, cached
+from ..jobs import Job
+from ..store import Artifact, Spec, Store
 from .controllers import Controllers
-from .world_models import WorldModels, ensemble_jobs
+from .world_models import WorldModels
 
 VERSION = 2  # 2: measured on one core (BLAS limited to one thread, as torch)
 PAPER_BEST_SPEEDUP = 3.34  # SAC at N = 100, T = 500 (the paper's best)
@@ -196,23 +195,18 @@ def fidelity_jobs(ctx: Context, finals: dict[str, Artifact], models: WorldModels
 
 
 def build_ensembles(ctx: Context, models: WorldModels) -> dict[str, tuple[Artifact, ...]]:
-    jobs = ensemble_jobs(ctx, models.datasets)
-    arts = map_trials(run_job, jobs, ctx.cfg.run.workers, label="train ensembles", cached=cached)
-    out: dict[str, list[Artifact]] = {}
-    for j, a in zip(jobs, arts):
-        out.setdefault(j.controller, []).append(a)
-    return {c: tuple(v) for c, v in out.items()}
+    """E bootstrapped world models per controller (hr.pipeline)."""
+    from ..pipeline import build
+
+    return build(ctx, "ensembles", datasets=models.datasets)
 
 
 def build_fidelity(ctx: Context, controllers: Controllers, models: WorldModels) -> FidelityResults:
-    if not models.markov:
-        raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
-    ensembles = build_ensembles(ctx, models)
-    jobs = fidelity_jobs(ctx, controllers.usable, models, ensembles)
-    # Speedups here are ratios within one job (each configuration against N = 1 of the same job), so the jobs
-    # run side by side, one core each (BLAS and torch limited to one thread), unlike section 4's timings.
-    arts = map_trials(run_job, jobs, ctx.cfg.run.workers, label="fidelity", cached=cached)
-    return FidelityResults({j.controller: a for j, a in zip(jobs, arts)})
+    """Every configuration of the study per controller, jobs side by side: speedups here are ratios within
+    one job, one core each (hr.pipeline)."""
+    from ..pipeline import build
+
+    return build(ctx, "fidelity", controllers=controllers, datasets=models.datasets, validation=models)
 
 
 def fidelity_table(res: FidelityResults) -> pd.DataFrame:

@@ -25,9 +25,8 @@ from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..envs import make_env
-from ..executor import map_trials
-from ..jobs import PairJob, PairResults, run_job
-from ..store import Artifact, cached
+from ..jobs import PairJob, PairResults
+from ..store import Artifact
 from .controllers import Controllers
 from .world_models import WorldModels
 
@@ -170,11 +169,11 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
 
 
 def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
-    untimed, timed = hybrid_jobs(ctx, controllers.usable, models.models)
-    arts = map_trials(run_job, untimed, ctx.cfg.run.workers, label="hybrid success", cached=cached)
-    # timing: one job at a time in this process, nothing running beside it
-    arts += map_trials(run_job, timed, 1, label="hybrid timing", cached=cached)
-    return HybridResults({(j.controller, j.kind): a for j, a in zip(untimed + timed, arts)})
+    """Success and frame-skip runs in parallel, then the timings one at a time (hr.pipeline)."""
+    from ..pipeline import build
+
+    return build(ctx, "hybrid_timing", controllers=controllers, datasets=models.datasets,
+                 world_models=(models.models, models.markov))
 
 
 def step_cost_table(res: HybridResults) -> pd.DataFrame:

@@ -20,9 +20,8 @@ from .. import world_model as wm
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
-from ..executor import map_trials
-from ..jobs import Job, PairJob, run_job
-from ..store import Artifact, Spec, Store, cached
+from ..jobs import Job, PairJob
+from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 
 VERSION = 2  # 2: datasets carry the end-effector velocity
@@ -200,16 +199,10 @@ def split_models(jobs: list[WorldModelJob], arts: list[Artifact]) -> tuple[dict[
 
 
 def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
-    workers = ctx.cfg.run.workers
-    ds_jobs = dataset_jobs(ctx, controllers.usable)
-    data = {j.controller: a for j, a in zip(ds_jobs, map_trials(run_job, ds_jobs, workers,
-                                                                label="collect datasets", cached=cached))}
-    wm_jobs = world_model_jobs(ctx, data)
-    models, markov = split_models(wm_jobs, map_trials(run_job, wm_jobs, workers,
-                                                      label="train world models", cached=cached))
-    v_jobs = validation_jobs(ctx, controllers.usable, models)
-    arts = map_trials(run_job, v_jobs, workers, label="validate world models", cached=cached)
-    return WorldModels(data, models, {(j.controller, j.test): a for j, a in zip(v_jobs, arts)}, markov)
+    """Datasets, world models and their validation (hr.pipeline)."""
+    from ..pipeline import build
+
+    return build(ctx, "validation", controllers=controllers)
 
 
 # --- tables -------------------------------------------------------------------------------------------

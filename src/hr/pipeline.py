@@ -1,0 +1,206 @@
+"""The report's pipeline, declared once: every stage, what it needs, its jobs and what it yields.
+
+A :class:`Stage` names the report section (notebook) it belongs to, the stages whose results it needs,
+how to make its jobs from the run's context and those results (the profile values each job reads are in
+its job factory in ``hr.sections``), and how to turn the jobs' artifacts into the result later stages and
+the notebooks use. Three readers walk the same declaration:
+
+- :func:`build`: the notebooks ask for a stage's result; what it needs is resolved first, every stage's
+  jobs run on the executor (in parallel workers, or one at a time where it times something);
+- :func:`plan` (``run_all.py --plan``): nothing runs; each job's artifact is looked up, or given the key it
+  will have, so downstream keys are exact, and its estimated cost is listed;
+- :func:`load_cached`: the benchmarks take trained controllers and world models from the cache, never
+  building anything.
+
+A new job is one entry in :data:`STAGES` (and its factory); a new profile value reaches the jobs through
+the factory that reads it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
+
+import pandas as pd
+
+from .context import Context
+from .jobs import run_job
+from .sections import controllers as s1
+from .sections import engine as s4
+from .sections import fidelity as s5
+from .sections import hybrid as s3
+from .sections import world_models as s2
+from .store import Artifact, Store, cached
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    section: str  # the notebook whose artifacts these are
+    label: str  # the progress label
+    needs: tuple[str, ...]
+    jobs: Callable[[Context, Mapping[str, Any]], Sequence]  # (ctx, results of ``needs``) -> jobs
+    collect: Callable[[Context, Sequence, Sequence[Artifact], Mapping[str, Any]], Any]  # -> the stage's result
+    parallel: bool = True  # False: one job at a time in this process (timings)
+    longest_first: bool = False
+
+
+def _controllers(ctx, jobs, arts, up):
+    return s1.collect_controllers(list(jobs), dict(enumerate(arts)), ctx.cfg.evaluation.min_success)
+
+
+def _evaluation_groups(ctx, up) -> dict[str, list]:
+    c = up["controllers"]
+    return {"evaluation": s1.evaluation_jobs(ctx, c), "probe": s1.penalty_probe_jobs(ctx, c),
+            "seeds": s1.seed_evaluation_jobs(ctx, c)}
+
+
+def _evaluations(ctx, jobs, arts, up):
+    by_key = {j.spec.key: a for j, a in zip(jobs, arts)}
+    return s1.Evaluations(**{k: (g, [by_key[j.spec.key] for j in g]) for k, g in _evaluation_groups(ctx, up).items()})
+
+
+def _by_controller(ctx, jobs, arts, up):
+    return {j.controller: a for j, a in zip(jobs, arts)}
+
+
+def _world_models(ctx, jobs, arts, up):
+    return s2.split_models(list(jobs), list(arts))
+
+
+def _validated(ctx, jobs, arts, up):
+    models, markov = up["world_models"]
+    return s2.WorldModels(up["datasets"], models, {(j.controller, j.test): a for j, a in zip(jobs, arts)}, markov)
+
+
+def _pairs(ctx, jobs, arts, up):
+    return {(j.controller, j.kind): a for j, a in zip(jobs, arts)}
+
+
+def _ensembles(ctx, jobs, arts, up):
+    out: dict[str, list[Artifact]] = {}
+    for j, a in zip(jobs, arts):
+        out.setdefault(j.controller, []).append(a)
+    return {c: tuple(v) for c, v in out.items()}
+
+
+def _fidelity_jobs(ctx, up):
+    models = up["validation"]
+    if not models.markov:
+        raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
+    return s5.fidelity_jobs(ctx, up["controllers"].usable, models, up["ensembles"])
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("controllers", "01_controllers", "train controllers", (), lambda ctx, up: s1.training_jobs(ctx),
+          _controllers, longest_first=True),
+    Stage("evaluations", "01_controllers", "evaluate controllers", ("controllers",),
+          lambda ctx, up: [j for g in _evaluation_groups(ctx, up).values() for j in g], _evaluations),
+    Stage("datasets", "02_world_models", "collect datasets", ("controllers",),
+          lambda ctx, up: s2.dataset_jobs(ctx, up["controllers"].usable), _by_controller),
+    Stage("world_models", "02_world_models", "train world models", ("datasets",),
+          lambda ctx, up: s2.world_model_jobs(ctx, up["datasets"]), _world_models),
+    Stage("validation", "02_world_models", "validate world models", ("controllers", "datasets", "world_models"),
+          lambda ctx, up: s2.validation_jobs(ctx, up["controllers"].usable, up["world_models"][0]), _validated),
+    Stage("hybrid_success", "03_hybrid_rollout", "hybrid success", ("controllers", "world_models"),
+          lambda ctx, up: s3.hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], _pairs),
+    Stage("hybrid_timing", "03_hybrid_rollout", "hybrid timing", ("controllers", "world_models", "hybrid_success"),
+          lambda ctx, up: s3.hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
+          lambda ctx, jobs, arts, up: s3.HybridResults({**up["hybrid_success"], **_pairs(ctx, jobs, arts, up)}),
+          parallel=False),
+    Stage("engine_accuracy", "04_fast_engine", "engine accuracy", ("controllers", "world_models"),
+          lambda ctx, up: s4.engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], _pairs),
+    Stage("engine_timing", "04_fast_engine", "engine timing", ("controllers", "world_models", "engine_accuracy"),
+          lambda ctx, up: s4.engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
+          lambda ctx, jobs, arts, up: s4.EngineResults({**up["engine_accuracy"], **_pairs(ctx, jobs, arts, up)},
+                                                        ctx.cfg.engine.horizon), parallel=False),
+    Stage("ensembles", "05_fidelity", "train ensembles", ("datasets",),
+          lambda ctx, up: s2.ensemble_jobs(ctx, up["datasets"]), _ensembles),
+    # fidelity speedups are ratios within one job, so its jobs run side by side (one core each)
+    Stage("fidelity", "05_fidelity", "fidelity", ("controllers", "validation", "ensembles"), _fidelity_jobs,
+          lambda ctx, jobs, arts, up: s5.FidelityResults({j.controller: a for j, a in zip(jobs, arts)})),
+)
+BY_NAME = {s.name: s for s in STAGES}
+
+Runner = Callable[[Context, Stage, Sequence], list]
+
+
+def resolve(ctx: Context, names: Sequence[str], runner: Runner, given: Mapping[str, Any] | None = None) -> dict:
+    """The results of the stages ``names`` (and of everything they need), their jobs run by ``runner``;
+    ``given``: results already in hand (not recomputed)."""
+    done: dict[str, Any] = dict(given or {})
+
+    def get(name: str):
+        if name not in done:
+            if name not in BY_NAME:
+                raise KeyError(f"stage: unknown {name!r}; stages: {', '.join(BY_NAME)}")
+            stage = BY_NAME[name]
+            up = {n: get(n) for n in stage.needs}
+            jobs = list(stage.jobs(ctx, up))
+            done[name] = stage.collect(ctx, jobs, runner(ctx, stage, jobs), up)
+        return done[name]
+
+    return {n: get(n) for n in names}
+
+
+def _unique(jobs: Sequence) -> tuple[list, list[int]]:
+    """Jobs with one entry per artifact key (the same artifact asked twice is built once), and for each
+    job the index of its representative."""
+    first: dict[str, int] = {}
+    unique, index = [], []
+    for job in jobs:
+        key = job.spec.key
+        if key not in first:
+            first[key] = len(unique)
+            unique.append(job)
+        index.append(first[key])
+    return unique, index
+
+
+def build_runner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
+    """Run a stage's jobs on the executor: ``run.workers`` at once, or one at a time for a timing stage."""
+    from .executor import map_trials
+
+    unique, index = _unique(jobs)
+    order = sorted(range(len(unique)), key=lambda i: -unique[i].cost) if stage.longest_first else list(range(len(unique)))
+    arts = map_trials(run_job, [unique[i] for i in order], ctx.cfg.run.workers if stage.parallel else 1,
+                      label=stage.label, cached=cached)
+    by_position = {order[k]: a for k, a in enumerate(arts)}
+    return [by_position[i] for i in index]
+
+
+def build(ctx: Context, name: str, **given: Any) -> Any:
+    """A stage's result, building what is missing (the notebooks' entry point)."""
+    return resolve(ctx, [name], build_runner, given)[name]
+
+
+def plan(ctx: Context) -> pd.DataFrame:
+    """Every job of every stage: section, stage, artifact, whether it is cached, its estimated core-seconds
+    (0 when cached) and whether it runs in parallel. Builds nothing."""
+    store: Store = ctx.store
+    rows: list[dict] = []
+
+    def planner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
+        unique, index = _unique(jobs)
+        arts = []
+        for job in unique:
+            spec = job.spec
+            found = store.lookup(spec)
+            arts.append(found or store.planned(spec))
+            rows.append({"section": stage.section, "stage": spec.stage, "artifact": f"{spec.label}-{spec.key}",
+                         "cached": found is not None, "estimated_core_s": 0.0 if found else float(job.cost),
+                         "parallel": stage.parallel})
+        return [arts[i] for i in index]
+
+    done = resolve(ctx, [s.name for s in STAGES if s.name != "fidelity"], planner)
+    if done["validation"].markov:  # section 5 needs the Markov world models; without them it is left out
+        resolve(ctx, ["fidelity"], planner, given=done)
+    return pd.DataFrame(rows, columns=["section", "stage", "artifact", "cached", "estimated_core_s", "parallel"])
+
+
+def load_cached(ctx: Context, names: Sequence[str]) -> dict:
+    """Stage results from the cache only (``ctx``'s store must be cache-only): a missing artifact is an
+    :class:`hr.store.ArtifactMissing` naming it."""
+    if not ctx.store.cache_only:
+        raise ValueError("ctx: load_cached needs a cache-only store (Context.create(..., cache_only=True))")
+    return resolve(ctx, names, lambda ctx, stage, jobs: [j.run() for j in jobs])
