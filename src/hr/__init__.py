@@ -16,8 +16,9 @@ frame skip, drift, imagination), ``engine`` (compiled policies and world models,
 protocol), ``metrics``, ``guards`` (non-finite values, argument checks), ``seeds``, ``numerics`` (the same
 numbers on every CPU), ``profiles`` (every parameter), ``store`` (cached artifacts), ``executor``
 (independent trials, local or Ray), ``housekeeping``, ``progress``, ``reference`` and ``scorecard`` (the
-paper's numbers), ``plots``, ``report``, ``plan``, ``framework``, ``bench`` and ``cli`` (``run_all.py``);
-``sections`` assemble the report's jobs and tables.
+paper's numbers), ``jobs`` (the one shape of a unit of work), ``pipeline`` (every stage of the report,
+declared once), ``plots``, ``report``, ``plan``, ``framework``, ``compare`` (two runs' tables), ``bench``
+and ``cli`` (``run_all.py``); ``sections`` assemble the report's jobs and tables.
 """
 
 from importlib import import_module

@@ -142,8 +142,9 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     from . import rollout
     from .controllers.evaluation import policy_fn
     from .controllers.training import load_model
+    from .engine import implied_speedup, speedup_cap
     from .envs import make_env
-    from .sections.hybrid import implied_speedup, measure_step_cost
+    from .sections.hybrid import as_ms, measure_step_cost
 
     torch.set_num_threads(1)
     ctx, controllers, models = _trained(profile)
@@ -163,17 +164,14 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
                 times[n].append(time.perf_counter() - t0)
             costs_runs.append(measure_step_cost(policy, model, samples=300, seed=r))
         cost = pd.concat(costs_runs).groupby("component")["ms"].median()
-        costs = pd.Series({"policy_ms": cost["policy_call"], "simulator_ms": cost["simulator_step"],
-                           "world_model_ms": cost["world_model_step"],
-                           "synthetic_observation_ms": cost["synthetic_observation"]})
+        costs = pd.Series(as_ms(cost))
         base = statistics.mean(times[1])
         for n in intervals:
             speedup = base / statistics.mean(times[n])
-            implied = implied_speedup(costs, horizon, n)
+            implied = implied_speedup(costs.to_dict(), horizon, n)
             rows.append({"controller": c, "sync_interval": n, "runtime_ms": 1e3 * statistics.mean(times[n]),
                          "speedup": speedup, "implied": implied, "ratio": speedup / implied,
-                         "cap": (costs.policy_ms + costs.simulator_ms) / (
-                             costs.policy_ms + costs.world_model_ms + costs.synthetic_observation_ms)})
+                         "cap": speedup_cap(costs.to_dict())})
     return rows
 
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -562,18 +562,43 @@ def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     return {k: float(np.median(v)) for k, v in rounds.items()}
 
 
-def implied_speedup(costs: dict, horizon: int, sync_interval: int) -> float:
-    """What the component costs imply: every step one policy call; real steps the simulator (all B),
-    imagined ones one model call. The Python around them is the rest that measured / implied shows."""
-    horizon = check_interval("horizon", horizon)
-    sync_interval = check_interval("sync_interval", sync_interval)
-    for name in ("policy_ms", "simulator_ms", "world_model_ms"):
+COST_COMPONENTS = ("policy_ms", "simulator_ms", "world_model_ms")  # + synthetic_observation_ms where separate
+
+
+def _checked_costs(costs: Mapping[str, float]) -> dict[str, float]:
+    for name in COST_COMPONENTS:
         if name not in costs:
             raise ValueError(f"costs: needs {name} (have {', '.join(costs) or 'nothing'})")
         finite_float(f"costs[{name!r}]", costs[name], low=0.0)
     if costs["simulator_ms"] <= 0:
         raise ValueError(f"costs['simulator_ms']: must be > 0, got {costs['simulator_ms']!r}")
+    synthetic = costs.get("synthetic_observation_ms", 0.0)
+    synthetic = 0.0 if synthetic is None or not np.isfinite(float(synthetic)) else float(synthetic)
+    return {**{n: float(costs[n]) for n in COST_COMPONENTS}, "synthetic_observation_ms": synthetic}
+
+
+def modeled_ms(costs: Mapping[str, float], horizon: int, sync_interval: int) -> tuple[float, float]:
+    """The cost model, the one place it is written: (pure-simulator ms, hybrid ms) of a T-step rollout. Every
+    step pays a policy call; real steps (ceil(T / N) of them) a simulator step; imagined ones a world-model
+    step and, where it is a separate step, a synthetic observation (``synthetic_observation_ms``)."""
+    horizon = check_interval("horizon", horizon)
+    sync_interval = check_interval("sync_interval", sync_interval)
+    c = _checked_costs(costs)
     real = -(-horizon // sync_interval)
-    base = horizon * (costs["policy_ms"] + costs["simulator_ms"])
-    hybrid = horizon * costs["policy_ms"] + real * costs["simulator_ms"] + (horizon - real) * costs["world_model_ms"]
+    base = horizon * (c["policy_ms"] + c["simulator_ms"])
+    hybrid = horizon * c["policy_ms"] + real * c["simulator_ms"] + (horizon - real) * (
+        c["world_model_ms"] + c["synthetic_observation_ms"])
+    return base, hybrid
+
+
+def implied_speedup(costs: Mapping[str, float], horizon: int, sync_interval: int) -> float:
+    """The speedup the component costs imply at (T, N) (:func:`modeled_ms`). The Python around the
+    components is the rest that measured / implied shows."""
+    base, hybrid = modeled_ms(costs, horizon, sync_interval)
     return base / hybrid
+
+
+def speedup_cap(costs: Mapping[str, float]) -> float:
+    """The implied speedup as N grows without bound: no simulator step at all."""
+    c = _checked_costs(costs)
+    return (c["policy_ms"] + c["simulator_ms"]) / (c["policy_ms"] + c["world_model_ms"] + c["synthetic_observation_ms"])

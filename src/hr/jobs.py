@@ -18,6 +18,11 @@ from typing import Any, ClassVar, Mapping
 
 from .store import Artifact, Spec, Store
 
+# What the cost estimates (``Job.cost``, for --plan) price a step at, measured on a 2-core machine:
+GYM_STEP_S = 1.5e-3  # a gym PandaReach step with an SB3 predict (the paper-faithful path)
+DIRECT_STEP_S = 1.2e-3  # a PyBullet step through the robot directly, compiled policy (the fast loops)
+MODEL_STEP_S = 0.4e-3  # an imagined step of the paper-faithful path (SB3 predict, a batch-1 torch model call)
+
 
 class Job:
     store: Store

@@ -11,6 +11,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 
+from .envs import SUCCESS_THRESHOLD  # noqa: E402
+
 STYLE = {"figure.dpi": 110, "savefig.dpi": 110, "axes.grid": True, "grid.alpha": 0.3, "font.size": 9}
 CONTROLLER_COLORS = {"ppo": "#1f77b4", "sac": "#ff7f0e", "grpo": "#2ca02c", "grpo_untrained": "#7f7f7f"}
 plt.rcParams.update(STYLE)
@@ -132,7 +134,7 @@ def imagination_bars(table: pd.DataFrame, horizon: int) -> plt.Figure:
     axes[0].bar(xs + 0.27, sub["simulator_final_distance"], 0.27, label="final (simulator replay)", color="none",
                 edgecolor="k", hatch="//")
     axes[0].set_yscale("log")
-    axes[0].axhline(0.05, color="r", lw=0.8, ls=":")
+    axes[0].axhline(SUCCESS_THRESHOLD, color="r", lw=0.8, ls=":")
     axes[0].set_xticks(xs, sub["controller"])
     axes[0].set(ylabel="mean goal distance (m)", title=f"imagination-only, H = {horizon}")
     axes[0].legend(fontsize=7)
@@ -312,7 +314,7 @@ def sync_timeline(record, sync_interval: int, controller: str) -> plt.Figure:
     ax.vlines(real_t + 1, np.minimum(observed[real_t], observed[real_t + 1]),
               np.maximum(observed[real_t], observed[real_t + 1]), color="#d62728", lw=2.2, alpha=0.5,
               label="correction at a real step")
-    ax.axhline(0.05, color="0.5", ls=":", lw=1, label="success radius 0.05 m")
+    ax.axhline(SUCCESS_THRESHOLD, color="0.5", ls=":", lw=1, label=f"success radius {SUCCESS_THRESHOLD:g} m")
     ax.set(ylabel="distance to goal (m)", yscale="log",
            title=f"Figure 2: hybrid rollout with periodic synchronization, {controller.upper()}, N = {sync_interval}")
     strip.imshow(record.real[None, :].astype(float), aspect="auto", cmap="RdYlGn_r", vmin=0, vmax=1,
@@ -355,14 +357,14 @@ def final_distance_distribution(success: pd.DataFrame, horizon: int) -> plt.Figu
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     sns.boxplot(data=sub, x="sync_interval", y="final_distance", hue="controller", ax=ax, fliersize=2,
                 palette=CONTROLLER_COLORS)
-    ax.axhline(0.05, color="0.4", ls=":", lw=1)
+    ax.axhline(SUCCESS_THRESHOLD, color="0.4", ls=":", lw=1)
     ax.set(yscale="log", xlabel="sync interval N", ylabel="final distance to goal (m, observed state)",
            title=f"final-distance distribution per N, T = {horizon}")
     fig.tight_layout()
     return fig
 
 
-def fidelity_frontier(table: pd.DataFrame) -> plt.Figure:
+def fidelity_frontier(table: pd.DataFrame, goal_speedup: float, tolerance: float) -> plt.Figure:
     """Speedup against final-state success (left) and against its error from the simulator's (right),
     per controller: the paper's schedule (fixed N, reset, paper model) as a line, every other
     configuration as a marker; the goal region shaded on the right."""
@@ -388,8 +390,9 @@ def fidelity_frontier(table: pd.DataFrame) -> plt.Figure:
         axes[row][0].axhline(sim.final_state_success, color="0.4", ls=":", lw=1, label="pure simulator")
         axes[row][0].set(xscale="log", xlabel="speedup (fast engine, measured)", ylabel="final-state success",
                          title=f"{name.upper()}: final-state success", ylim=(-0.03, 1.03))
-        axes[row][1].axvspan(3.34, max(sub.speedup.max() * 1.1, 4), ymax=0.05 / max(sub.final_state_error.max() * 1.05, 0.1),
-                             color="#2ca02c", alpha=0.12, label="goal: >= 3.34x, error <= 0.05")
+        top = max(sub.final_state_error.max() * 1.05, 0.1)
+        axes[row][1].axvspan(goal_speedup, max(sub.speedup.max() * 1.1, goal_speedup * 1.2), ymax=tolerance / top,
+                             color="#2ca02c", alpha=0.12, label=f"goal: >= {goal_speedup:g}x, error <= {tolerance:g}")
         axes[row][1].set(xscale="log", xlabel="speedup (fast engine, measured)",
                          ylabel="|final-state success - simulator's|", title=f"{name.upper()}: fidelity",
                          ylim=(0, max(sub.final_state_error.max() * 1.05, 0.1)))

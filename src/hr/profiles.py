@@ -260,6 +260,10 @@ class HybridConfig:
     reference_horizon: int = _p(100, "T of Tables 2 and 5, the frame-skip baseline and the statistics "
                                      "(paper: not stated)", _positive)
     success_episodes: int = _p(300, "episodes per success configuration (paper)", _positive)
+    trajectory_intervals: tuple[int, ...] = _p((1, 10, 100), "N of the trajectory figures (section 6; those <= "
+                                               "reference_horizon are drawn)", _each(_positive))
+    trajectory_episodes: int = _p(3, "episodes drawn per N in the trajectory figures", _positive)
+    timeline_interval: int = _p(10, "N of Figure 2's synchronization timeline (capped at reference_horizon)", _positive)
     frame_skips: tuple[int, ...] = _p((1, 2, 5, 10, 20), "frame skips k of the coarse-timestep baseline (paper)",
                                       _each(_positive))
     frame_skip_episodes: int = _p(300, "episodes per frame skip", _positive)

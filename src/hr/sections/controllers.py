@@ -259,6 +259,44 @@ def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact], min_suc
     return Controllers(finals, sweeps, per_seed, selection, gate_table(selection, min_success))
 
 
+def sweep_by_learning_rate(sweep: pd.DataFrame) -> pd.DataFrame:
+    """Mean sweep success per learning rate (what the paper states about the PPO sweep)."""
+    return sweep.groupby("learning_rate", as_index=False)["success_rate"].mean()
+
+
+def sweep_minimum(sweep: pd.DataFrame) -> pd.DataFrame:
+    """The lowest success over the grid (the paper: SAC reached 100% in every configuration)."""
+    return pd.DataFrame([{"statistic": "min_over_grid", "success_rate": float(sweep["success_rate"].min())}])
+
+
+def sweep_budget_note(cfg, controllers: "Controllers", algo: str) -> str:
+    """Why the sweep is not comparable under a profile that cuts its budget ('' under the paper's)."""
+    from ..profiles import load
+
+    mine, paper = getattr(cfg, algo).sweep_timesteps, getattr(load("paper"), algo).sweep_timesteps
+    if mine >= paper:
+        return ""
+    reached = [checkpoint_record(a)["steps_to_100"] for _, a in controllers.seeds.get(algo, [])
+               if not a.manifest.get("planned") and a.file("checkpoints.csv").exists()]
+    steps = sorted(s for s in reached if isinstance(s, int))
+    here = (f" (the final {algo.upper()}'s seeds first solved every checkpoint episode at {steps[0]:,}-{steps[-1]:,} "
+            "steps here)") if steps else ""
+    return (f"Not comparable in this profile: each configuration trained {mine:,} steps, the paper's {paper:,}{here}. "
+            "At this budget the sweep shows early learning speed only; `--profile paper` runs the paper's sweep.")
+
+
+def penalty_probe_note(probe: pd.DataFrame, action_penalty: float) -> str:
+    """The lambda this run uses beside the probe's best on the trained actor."""
+    trained = probe[probe.actor == "trained"]
+    best = trained.sort_values(["success_rate", "reward_mean"]).iloc[-1]
+    used = trained[trained.action_penalty == action_penalty]
+    used_text = (f"mean reward {used.reward_mean.iloc[0]:.2f} +- {used.reward_sem.iloc[0]:.2f} (s.e.)" if len(used)
+                 else "not in the probe grid")
+    return (f"This run trains and evaluates GRPO with lambda = {action_penalty:g} ({used_text}); on the trained actor "
+            f"the probe's best is lambda = {best.action_penalty:g} (success {best.success_rate:.2f}, mean reward "
+            f"{best.reward_mean:.2f} +- {best.reward_sem:.2f}).")
+
+
 def checkpoint_record(art: Artifact) -> dict[str, Any]:
     """What a final training's checkpoint evaluations say: the kept checkpoint's success and reward, and the
     training steps at which the checkpoint episodes were first all solved."""

@@ -26,11 +26,10 @@ from .. import engine, rollout, seeds
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..envs import make_env
-from ..jobs import PairJob, PairResults
+from ..jobs import DIRECT_STEP_S, PairJob, PairResults
 from ..store import Artifact
 from .controllers import Controllers
-from .hybrid import implied_speedup as paper_implied_speedup
-from .hybrid import measure_step_cost
+from .hybrid import as_ms, measure_step_cost
 from .world_models import WorldModels
 
 VERSION = 1
@@ -46,7 +45,7 @@ class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
     @property
     def cost(self) -> float:
         """Estimated core-seconds: simulator steps dominate (about 1.2 ms each), N = 1 of each path."""
-        p, sim = self.params, 1.2e-3
+        p, sim = self.params, DIRECT_STEP_S
         if self.kind == "timing":
             steps = p["horizon"] * sum(1 / n for n in p["sync_intervals"])
             return p["runs"] * sim * (steps * (2 + p["batch_size"]) + 3 * p["horizon"] * 5)
@@ -120,9 +119,7 @@ def _measure_timing(sb3, algo, model, sync_intervals, horizon, batch_size, runs,
 
 def _component_costs(path, policy, model, compiled, fast_model, envs, horizon, seed) -> dict[str, float]:
     if path == "paper":
-        med = measure_step_cost(policy, model, samples=300, seed=seed).groupby("component")["ms"].median()
-        return {"policy_ms": med["policy_call"], "simulator_ms": med["simulator_step"],
-                "world_model_ms": med["world_model_step"], "synthetic_observation_ms": med["synthetic_observation"]}
+        return as_ms(measure_step_cost(policy, model, samples=300, seed=seed).groupby("component")["ms"].median())
     members = envs[:1] if path == "compiled" else envs
     return engine.component_costs(members, compiled, fast_model, horizon,
                                   [seed * len(members) + i for i in range(len(members))])
@@ -188,13 +185,6 @@ def build_engine(ctx: Context, controllers: Controllers, models: WorldModels) ->
                  world_models=(models.models, models.markov))
 
 
-def implied(path: str, costs: dict, horizon: int, sync_interval: int) -> float:
-    """The speedup a path's component costs imply at (T, N)."""
-    if path == "paper":
-        return paper_implied_speedup(pd.Series(costs), horizon, sync_interval)
-    return engine.implied_speedup(costs, horizon, sync_interval)
-
-
 def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
     """``engine_costs``: per path, the median component costs over runs (ms per step, all B for the
     simulator), and the rest: measured ms per step minus the components, at N = 1 and at the largest N.
@@ -209,11 +199,8 @@ def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
             row = {"controller": c, "path": path, "batch": int(r.batch.iloc[0]), **costs}
             for n in (1, n_max):
                 step_ms = r[r.sync_interval == n].runtime_ms.mean() / horizon
-                real = -(-horizon // n) / horizon
-                parts = costs["policy_ms"] + real * costs["simulator_ms"] + (1 - real) * (
-                    costs["world_model_ms"] + costs.get("synthetic_observation_ms", 0.0))
                 row[f"measured_ms_per_step_N{n}"] = step_ms
-                row[f"rest_ms_per_step_N{n}"] = step_ms - parts
+                row[f"rest_ms_per_step_N{n}"] = step_ms - engine.modeled_ms(costs, horizon, n)[1] / horizon
             rows.append(row)
     out = pd.DataFrame(rows)
     if "synthetic_observation_ms" in out:  # the compiled paths build observations inside the loop
@@ -234,7 +221,7 @@ def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame
             base = sub[sub.sync_interval == 1].runtime_ms.mean()
             for n, s in sub.groupby("sync_interval"):
                 speed = base / s.runtime_ms.mean()
-                imp = implied(path, pc, horizon, int(n))
+                imp = engine.implied_speedup(pc, horizon, int(n))
                 rows.append({"controller": c, "path": path, "batch": int(s.batch.iloc[0]), "horizon": horizon,
                              "sync_interval": int(n), "runtime_ms_mean": s.runtime_ms.mean(),
                              "runtime_ms_std": s.runtime_ms.std(ddof=1) if len(s) > 1 else "one run: no spread",

@@ -27,13 +27,20 @@ from .. import world_model as wm
 from ..context import Context
 from ..controllers.training import load_model
 from ..envs import make_env
-from ..jobs import Job
+from ..jobs import DIRECT_STEP_S, Job
 from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 from .world_models import WorldModels
 
 VERSION = 2  # 2: measured on one core (BLAS limited to one thread, as torch)
-PAPER_BEST_SPEEDUP = 3.34  # SAC at N = 100, T = 500 (the paper's best)
+def _paper_best_speedup() -> float:
+    """The paper's best speedup (SAC at N = 100, T = 500: 3.34x), from data/paper_reference.yaml."""
+    from .. import reference
+
+    return max(float(r["speedup"]) for r in reference.entry("hybrid_runtime")["rows"] if "speedup" in r)
+
+
+PAPER_BEST_SPEEDUP = _paper_best_speedup()
 GOAL_TOLERANCE = 0.05  # final-state success within 0.05 of the pure simulator's
 
 
@@ -82,8 +89,8 @@ class FidelityJob(Job):
     def cost(self) -> float:
         p = self.params
         steps = p["episodes"] * p["horizon"]
-        return sum(steps * (1.2e-3 / c["sync_interval"] + 3e-5 * (5 if c["model"] == "ensemble" else 1))
-                   for c in p["configurations"]) + p["drift_trials"] * p["drift_horizon"] * 2 * 1.3e-3
+        return sum(steps * (DIRECT_STEP_S / c["sync_interval"] + 3e-5 * (5 if c["model"] == "ensemble" else 1))
+                   for c in p["configurations"]) + p["drift_trials"] * p["drift_horizon"] * 2 * DIRECT_STEP_S
 
 
     def build(self, folder):

@@ -24,8 +24,9 @@ from .. import rollout, seeds
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
+from ..engine import implied_speedup
 from ..envs import make_env
-from ..jobs import PairJob, PairResults
+from ..jobs import GYM_STEP_S, MODEL_STEP_S, PairJob, PairResults
 from ..store import Artifact
 from .controllers import Controllers
 from .world_models import WorldModels
@@ -39,7 +40,7 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
     @property
     def cost(self) -> float:
         """Estimated core-seconds: simulator-priced steps for N = 1 and k = 1, cheaper ones otherwise."""
-        p, sim, cheap = self.params, 1.5e-3, 0.4e-3
+        p, sim, cheap = self.params, GYM_STEP_S, MODEL_STEP_S
         if self.kind == "step_cost":
             return 5 * p["samples"] * (sim + 2 * cheap)
         if self.kind == "frame_skip":
@@ -176,16 +177,27 @@ def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) ->
                  world_models=(models.models, models.markov))
 
 
+# measure_step_cost's component names -> the cost model's (hr.engine.modeled_ms): the one renaming
+COMPONENT_MS = {"policy_call": "policy_ms", "simulator_step": "simulator_ms", "world_model_step": "world_model_ms",
+                "synthetic_observation": "synthetic_observation_ms"}
+
+
+def as_ms(medians) -> dict[str, float]:
+    """Per-component costs (``component -> ms``, as :func:`measure_step_cost` names them) in the cost
+    model's names: ``policy_ms``, ``simulator_ms``, ``world_model_ms``, ``synthetic_observation_ms``."""
+    return {COMPONENT_MS[k]: float(medians[k]) for k in COMPONENT_MS}
+
+
 def step_cost_table(res: HybridResults) -> pd.DataFrame:
     """``step_cost``: median per-call cost of each component, and simulator / world model."""
     rows = []
     for c in res.controllers:
         df = res.frame(c, "step_cost").groupby("component")["ms"]
-        med, std = df.median(), df.std(ddof=0)
-        rows.append({"controller": c, "world_model_ms": med["world_model_step"], "world_model_ms_std": std["world_model_step"],
-                     "simulator_ms": med["simulator_step"], "simulator_ms_std": std["simulator_step"],
-                     "policy_ms": med["policy_call"], "synthetic_observation_ms": med["synthetic_observation"],
-                     "simulator_over_world_model": med["simulator_step"] / med["world_model_step"]})
+        med, std = as_ms(df.median()), as_ms(df.std(ddof=0))
+        rows.append({"controller": c, "world_model_ms": med["world_model_ms"], "world_model_ms_std": std["world_model_ms"],
+                     "simulator_ms": med["simulator_ms"], "simulator_ms_std": std["simulator_ms"],
+                     "policy_ms": med["policy_ms"], "synthetic_observation_ms": med["synthetic_observation_ms"],
+                     "simulator_over_world_model": med["simulator_ms"] / med["world_model_ms"]})
     return pd.DataFrame(rows)
 
 
@@ -202,17 +214,6 @@ def runtime_table(res: HybridResults) -> pd.DataFrame:
                              "runtime_ms_mean": s.runtime_ms.mean(), "runtime_ms_std": s.runtime_ms.std(ddof=1),
                              "runs": int(len(s)), "speedup": base / s.runtime_ms.mean()})
     return pd.DataFrame(rows)
-
-
-def implied_speedup(costs: pd.Series, horizon: int, sync_interval: int) -> float:
-    """The speedup the measured component costs imply: every step pays a policy call; real steps a
-    simulator step, imagined ones a world-model step and a synthetic observation."""
-    real = -(-horizon // sync_interval)
-    imagined = horizon - real
-    base = horizon * (costs.policy_ms + costs.simulator_ms)
-    hybrid = horizon * costs.policy_ms + real * costs.simulator_ms + imagined * (
-        costs.world_model_ms + costs.synthetic_observation_ms)
-    return base / hybrid
 
 
 def success_table(res: HybridResults) -> pd.DataFrame:
@@ -307,13 +308,14 @@ def _final_distances(res, c, interval, horizon):
 
 def timing_costs(res: HybridResults) -> pd.DataFrame:
     """Per-call component costs measured between the timing runs (median over runs), one row per controller,
-    in the columns :func:`implied_speedup` reads."""
+    in the columns :func:`hr.engine.implied_speedup` reads."""
     rows = []
     for c in res.controllers:
         df = res.frame(c, "timing")
         med = df[df.method == "component"].groupby("component")["runtime_ms"].median()
-        rows.append({"controller": c, "policy_ms": med["policy_call"], "simulator_ms": med["simulator_step"],
-                     "world_model_ms": med["world_model_step"], "synthetic_observation_ms": med["synthetic_observation"]})
+        costs = as_ms(med)
+        rows.append({"controller": c, **{k: costs[k] for k in ("policy_ms", "simulator_ms", "world_model_ms",
+                                                               "synthetic_observation_ms")}})
     return pd.DataFrame(rows)
 
 
@@ -322,7 +324,7 @@ def measured_vs_implied(runtime: pd.DataFrame, costs: pd.DataFrame) -> pd.DataFr
     rows = []
     for _, r in runtime.iterrows():
         c = costs[costs.controller == r.controller].iloc[0]
-        implied = implied_speedup(c, int(r.horizon), int(r.sync_interval))
+        implied = implied_speedup(c.to_dict(), int(r.horizon), int(r.sync_interval))
         rows.append({"controller": r.controller, "horizon": r.horizon, "sync_interval": r.sync_interval,
                      "speedup": r.speedup, "implied_speedup": implied, "measured_over_implied": r.speedup / implied})
     return pd.DataFrame(rows)
@@ -331,6 +333,16 @@ def measured_vs_implied(runtime: pd.DataFrame, costs: pd.DataFrame) -> pd.DataFr
 def episodes(res: HybridResults, kind: str = "success") -> pd.DataFrame:
     """The raw per-episode rows of every controller, with a ``controller`` column."""
     return pd.concat([res.frame(c, kind).assign(controller=c) for c in res.controllers], ignore_index=True)
+
+
+def trajectory_intervals(cfg) -> list[int]:
+    """The N of the trajectory figures that fit the reference horizon."""
+    return [n for n in cfg.hybrid.trajectory_intervals if n <= cfg.hybrid.reference_horizon]
+
+
+def timeline_interval(cfg) -> int:
+    """Figure 2's N, at most the reference horizon."""
+    return min(cfg.hybrid.timeline_interval, cfg.hybrid.reference_horizon)
 
 
 def trajectories(controllers: Controllers, models: WorldModels, controller: str, intervals, horizon: int,

@@ -20,13 +20,13 @@ from .. import world_model as wm
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
-from ..jobs import Job, PairJob
+from ..jobs import GYM_STEP_S, Job, PairJob
 from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 
 VERSION = 2  # 2: datasets carry the end-effector velocity
 TESTS = ("one_step", "drift", "imagination")
-STEP_COST_S = 1.5e-3  # one simulator step with a policy call, on a 2-core machine
+STEP_COST_S = GYM_STEP_S  # one simulator step with a policy call
 WM_SAMPLE_EPOCH_S = 6e-6  # world-model training, per transition and epoch (python -m hr.bench world-model)
 
 
