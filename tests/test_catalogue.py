@@ -451,3 +451,10 @@ def test_saved_models_with_nan_weights_are_refused(tmp_path):
     ppo.save(tmp_path / "ppo.zip")
     with pytest.raises(ValueError, match=r"controller file .*ppo\.zip: \d+ parameter tensor\(s\) hold NaN or infinite"):
         load_model("ppo", tmp_path / "ppo.zip")
+
+
+def test_the_driver_leaves_the_environment_as_it_found_it(tmp_path, capsys):
+    before = dict(os.environ)
+    assert cli.main(["--profile", "smoke", "--plan", "--output-root", str(tmp_path)]) == 0
+    assert "plan for profile smoke" in capsys.readouterr().out
+    assert dict(os.environ) == before

@@ -100,15 +100,14 @@ def world_model(transitions: int, epochs: int, repeats: int) -> dict:
 
 def _trained(profile: str):
     """The final controllers and world models of ``profile``, from the cache only (hr.pipeline)."""
-    import os
-
+    from . import runenv
     from .context import Context
     from .pipeline import load_cached
     from .sections.world_models import WorldModels
 
-    os.environ.pop("HR_PROGRESS_FILE", None)
     ctx = Context.create(profile, {"run.workers": 1}, cache_only=True)
-    got = load_cached(ctx, ["controllers", "datasets", "world_models"])  # no sweeps' results or validation needed
+    with runenv.exported(HR_PROGRESS_FILE=None):  # the benchmark's own output, no driver's progress file
+        got = load_cached(ctx, ["controllers", "datasets", "world_models"])  # no sweeps' results or validation
     models, markov = got["world_models"]
     return ctx, got["controllers"], WorldModels(got["datasets"], models, {}, markov)
 

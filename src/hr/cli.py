@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import NoReturn
 
-from . import paths, profiles
+from . import paths, profiles, runenv
 
 
 class _Parser(argparse.ArgumentParser):
@@ -152,7 +152,7 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
         _fail(str(e))
     if args.ray_address and args.executor != "ray":
         _fail("--ray-address: only with --executor ray")
-    if args.force and os.environ.get("HR_CACHE_ONLY", "") not in ("", "0"):
+    if args.force and runenv.flag("HR_CACHE_ONLY"):
         _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
     try:
         from . import reference
@@ -164,7 +164,7 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
     if not selected:
         _fail(f"no notebooks found under {paths.NOTEBOOKS_DIR}")
     if args.output_root:
-        os.environ["HR_OUTPUT_ROOT"] = str(_writable_root(args.output_root))
+        args.output_root = str(_writable_root(args.output_root))
     elif not args.plan:
         _writable_root(str(paths.output_root()))
     return cfg, overrides, selected
@@ -174,22 +174,29 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     args.executor = args.executor or "local"
     cfg, overrides, selected = _checked(args)
+    root = {"HR_OUTPUT_ROOT": args.output_root} if args.output_root else {}
+    if args.plan:
+        with runenv.exported(**root):
+            return _plan(cfg, overrides)
+    # what the notebook kernels and their workers must know, for the length of this run only (hr.runenv)
+    with runenv.exported(**root, MPLBACKEND="Agg", HR_PROFILE=cfg.name, HR_EXECUTOR=args.executor,
+                         HR_RAY_ADDRESS=args.ray_address, HR_FORCE_SINCE=repr(time.time()) if args.force else None):
+        return _run(args, cfg, overrides, selected)
+
+
+def _plan(cfg: profiles.Profile, overrides: dict) -> int:
+    from .context import Context
+    from .plan import describe, plan
+
+    ctx = Context.create(cfg.name, overrides)
+    print(describe(ctx, plan(ctx)))
+    return 0
+
+
+def _run(args, cfg: profiles.Profile, overrides: dict, selected: list[Path]) -> int:
     from .context import Context
 
-    if args.plan:
-        from .plan import describe, plan
-
-        ctx = Context.create(cfg.name, overrides)
-        print(describe(ctx, plan(ctx)))
-        return 0
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
-    os.environ["MPLBACKEND"] = "Agg"
-    os.environ["HR_PROFILE"] = cfg.name
-    os.environ["HR_EXECUTOR"] = args.executor
-    if args.ray_address:
-        os.environ["HR_RAY_ADDRESS"] = args.ray_address
-    if args.force:
-        os.environ["HR_FORCE_SINCE"] = repr(time.time())
     code = _run_notebooks(cfg, overrides, selected)
     if code or args.no_report:
         return code
@@ -215,13 +222,13 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path])
               f"(e.g. {cleaned[0].name})", file=sys.stderr, flush=True)
     progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
     progress_file.write_text("")
-    os.environ["HR_PROGRESS_FILE"] = str(progress_file)
     print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {paths.output_root()}", flush=True)
     t_all = time.perf_counter()
     offset = 0  # one progress file for the whole run: each notebook's lines are shown once
     try:
-        for nb in selected:
-            offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset)
+        with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
+            for nb in selected:
+                offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset)
     except KeyboardInterrupt:
         housekeeping.stop_children()
         print(f"hr: interrupted; every artifact finished so far is kept under {paths.data_dir(cfg.name)} and the "

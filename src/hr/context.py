@@ -9,13 +9,12 @@ are reused by later ones. ``HR_CACHE_ONLY=1`` forbids building: a missing artifa
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import paths, profiles
+from . import paths, profiles, runenv
 from .store import Store
 
 
@@ -31,7 +30,7 @@ class Context:
         cfg = profiles.load(profile, overrides)
         force_since = time.time() if force else _env_float("HR_FORCE_SINCE")
         if cache_only is None:
-            cache_only = os.environ.get("HR_CACHE_ONLY", "") not in ("", "0")
+            cache_only = runenv.flag("HR_CACHE_ONLY")
         return cls(cfg, Store(paths.data_dir(cfg.name), force_since=force_since, cache_only=cache_only))
 
     @property
@@ -48,5 +47,5 @@ class Context:
 
 
 def _env_float(name: str) -> float | None:
-    v = os.environ.get(name)
+    v = runenv.get(name)
     return float(v) if v else None

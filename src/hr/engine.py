@@ -572,8 +572,11 @@ def _checked_costs(costs: Mapping[str, float]) -> dict[str, float]:
         finite_float(f"costs[{name!r}]", costs[name], low=0.0)
     if costs["simulator_ms"] <= 0:
         raise ValueError(f"costs['simulator_ms']: must be > 0, got {costs['simulator_ms']!r}")
-    synthetic = costs.get("synthetic_observation_ms", 0.0)
-    synthetic = 0.0 if synthetic is None or not np.isfinite(float(synthetic)) else float(synthetic)
+    try:  # absent, NaN or a reason ("not a separate step on this path"): inside the other components
+        synthetic = float(costs.get("synthetic_observation_ms", 0.0))
+    except (TypeError, ValueError):
+        synthetic = 0.0
+    synthetic = synthetic if np.isfinite(synthetic) else 0.0
     return {**{n: float(costs[n]) for n in COST_COMPONENTS}, "synthetic_observation_ms": synthetic}
 
 

@@ -20,13 +20,13 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Sequence
 
-from . import numerics, progress
+from . import numerics, progress, runenv
 
 EXECUTORS = ("local", "ray")
 
 
 def executor_name() -> str:
-    name = os.environ.get("HR_EXECUTOR", "local") or "local"
+    name = runenv.get("HR_EXECUTOR") or "local"
     if name not in EXECUTORS:
         raise ValueError(f"executor: unknown {name!r}; allowed: {', '.join(EXECUTORS)}")
     return name
@@ -56,7 +56,7 @@ def worker_count(requested: int) -> int:
 def _worker_env(mode: str | None = None) -> dict[str, str]:
     """What a worker must share with this process: the HR_ settings, and the numerical setting of ``mode``
     (default: this process's)."""
-    return {**{k: v for k, v in os.environ.items() if k.startswith("HR_")}, **numerics.environment(mode)}
+    return {**runenv.inherited(), **numerics.environment(mode)}
 
 
 def _init_worker(env: dict[str, str]) -> None:
@@ -208,7 +208,7 @@ def _map_ray(fn, jobs, workers: int, label: str) -> list[Any]:
     import ray
 
     if not ray.is_initialized():
-        address = os.environ.get("HR_RAY_ADDRESS") or None
+        address = runenv.get("HR_RAY_ADDRESS")
         kwargs = {"address": address} if address else {"num_cpus": workers}
         # MKL reads MKL_CBWR once, before its first call: Ray's worker processes get it when they start
         ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)

@@ -13,7 +13,6 @@ tests use it to build into a temporary folder):
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -23,7 +22,9 @@ PAPER_REFERENCE = REPO_ROOT / "data" / "paper_reference.yaml"
 
 def output_root() -> Path:
     """The folder under which data/, figures/ and reports/ are generated."""
-    return Path(os.environ.get("HR_OUTPUT_ROOT") or REPO_ROOT).resolve()
+    from . import runenv
+
+    return Path(runenv.get("HR_OUTPUT_ROOT") or REPO_ROOT).resolve()
 
 
 def data_dir(profile: str) -> Path:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import ast
 import dataclasses
 import math
-import os
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
@@ -484,7 +483,9 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
 
 def resolve_name(profile: str | None) -> str:
     """The profile to use: the given name, else ``$HR_PROFILE``, else the default (quick)."""
-    name = profile or os.environ.get("HR_PROFILE") or DEFAULT_PROFILE
+    from . import runenv
+
+    name = profile or runenv.get("HR_PROFILE") or DEFAULT_PROFILE
     if name not in PROFILE_NAMES:
         raise ProfileError(f"profile: unknown profile {name!r}; allowed: {', '.join(PROFILE_NAMES)}")
     return name

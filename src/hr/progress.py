@@ -9,18 +9,19 @@ bar over finished trials (see :mod:`hr.executor`).
 from __future__ import annotations
 
 import json
-import os
 import time
+
+from . import runenv
 
 ENV = "HR_PROGRESS_FILE"
 
 
 def enabled() -> bool:
-    return bool(os.environ.get(ENV))
+    return bool(runenv.get(ENV))
 
 
 def report(stage: str, done: int, total: int, note: str = "") -> None:
-    path = os.environ.get(ENV)
+    path = runenv.get(ENV)
     if not path:
         return
     line = json.dumps({"t": time.time(), "stage": stage, "done": int(done), "total": int(total), "note": note})
@@ -33,7 +34,7 @@ def notice(text: str) -> None:
     under ``run_all.py``, else on this process's stderr."""
     import sys
 
-    path = os.environ.get(ENV)
+    path = runenv.get(ENV)
     if path:
         with open(path, "a") as fh:
             fh.write(json.dumps({"t": time.time(), "notice": text}) + "\n")
