@@ -34,7 +34,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .envs import SUCCESS_THRESHOLD
-from .guards import NonFiniteError, check_finite, check_record, check_usable, finite_float, poison
+from .guards import NonFiniteError, check_usable, finite_float, poison
 from .rollout import HybridRecord, check_interval
 
 F32 = np.float32  # panda-gym's observations
@@ -472,56 +472,13 @@ def act(policy: CompiledPolicy, pv: np.ndarray, bias: np.ndarray, goal: np.ndarr
 def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, sync_interval: int,
                  horizon: int, seeds: Sequence[int], starts: Sequence[dict] | None = None,
                  record: bool = True) -> BatchRecord | None:
-    """B = len(envs) hybrid rollouts advanced together; ``starts`` are resets already made with ``seeds``.
+    """B = len(envs) hybrid rollouts advanced together with one world model and the paper's schedule (step t
+    real when t mod N == 0) and reset sync: :func:`hr.sync.batched_rollout`, the one batched loop, which
+    calls the model at imagined steps only here. ``starts`` are resets already made with ``seeds``; every
+    environment must have been made by :func:`hr.envs.make_env`."""
+    from .sync import batched_rollout
 
-    Every environment must have been made by :func:`hr.envs.make_env` (a time limit >= ``horizon`` is not
-    needed: the robot is stepped directly)."""
-    n = check_interval("sync_interval", sync_interval)
-    t_max = check_interval("horizon", horizon)
-    starts = list(starts) if starts is not None else reset_batch(envs, seeds)
-    if len(starts) != len(envs):
-        raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
-    sims = handles(envs)
-    batch = len(envs)
-    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
-    state = pv[:, :3].astype(np.float64)  # the observed position, accumulated in float64
-    grouped = policy.grouped
-    if record:
-        observed = np.empty((batch, t_max + 1, 3))
-        simulator = np.empty((batch, t_max + 1, 3))
-        actions = np.empty((batch, t_max, 3))
-        observed[:, 0] = simulator[:, 0] = state
-        sim_pos = state.copy()
-    position, velocity = pv[:, :3], pv[:, 3:]  # views into pv
-    act, delta = policy.mean, model.delta
-    select = grouped.select if grouped is not None else None
-    for t in range(t_max):
-        mean = act(pv, bias)
-        if select is not None:
-            mean = select(mean, position, goal, noise[t], picks[t])
-        action = _clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
-        if t % n == 0:
-            check_finite("action", action, t)  # before PyBullet sees it (hr.guards)
-            for b, (robot, sim) in enumerate(sims):
-                robot.set_action(action[b])
-                sim.step()
-                pv[b] = robot.get_obs().astype(F32)  # rounded to float32, as panda-gym's observation
-            check_simulator(envs, pv, t)
-            state = position.astype(np.float64)
-            if record:
-                sim_pos = state.copy()
-        else:
-            state = state + delta(position, velocity, action)
-            position[...] = state
-        if record:
-            observed[:, t + 1] = state
-            simulator[:, t + 1] = sim_pos
-            actions[:, t] = action
-    if not record:
-        check_finite("the final observed state", state, t_max - 1)
-        return None
-    check_record(actions, observed)
-    return BatchRecord(np.arange(t_max) % n == 0, observed, simulator, actions, goal.astype(np.float64))
+    return batched_rollout(envs, policy, [model], sync_interval, horizon, seeds, starts=starts, record=record)
 
 
 def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,

@@ -1,7 +1,7 @@
 """Drift-aware synchronization: when to take a simulator step, and what the simulator starts it from.
 
-:func:`sync_rollout` generalizes :func:`hr.engine.fast_rollout` (same compiled networks, same batched
-loop, same semantics) in three ways:
+:func:`batched_rollout` is the one batched loop: :func:`hr.engine.fast_rollout` (one model, fixed N, reset)
+and :func:`sync_rollout` are its two faces. Its options:
 
 - **schedule**: a member takes a simulator step when it has done ``max_interval - 1`` imagined steps
   since its last one (fixed N = ``max_interval``, the paper's schedule) or, with ``tau``, as soon as the
@@ -34,6 +34,7 @@ from .engine import (
     BatchRecord,
     CompiledPolicy,
     CompiledWorldModel,
+    _clip,
     act,
     batch_start,
     check_simulator,
@@ -118,55 +119,95 @@ def _real_step(envs, sims, b: int, t: int, action, pv, state, teleport: bool, er
     state[b] = pv[b, :3]
 
 
-def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], max_interval: int,
-                 horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
-                 starts: Sequence[dict] | None = None) -> SyncRecord:
-    """B = len(envs) hybrid rollouts with a fixed or adaptive schedule and a sync mode (module docstring)."""
-    n_max, t_max, tau = _check_sync(models, max_interval, horizon, tau, mode)
+def batched_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], sync_interval: int,
+                    horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
+                    starts: Sequence[dict] | None = None, record: bool = True) -> SyncRecord | None:
+    """The one batched hybrid rollout loop: B = len(envs) rollouts advanced together, one policy call and
+    one model call per step for the whole batch (module docstring for the options).
+
+    ``sync_interval`` is N of the fixed schedule, or with ``tau`` the largest interval of the adaptive one;
+    ``models``: one world model, or an ensemble (mean delta, disagreement); ``mode``: ``reset`` or
+    ``teleport``. With one model and the fixed schedule the model is called at imagined steps only (the
+    timed fast path, :func:`hr.engine.fast_rollout`); ``record=False`` keeps nothing (timings). Every
+    environment must come from :func:`hr.envs.make_env`."""
+    n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
+    if len(starts) != len(envs):
+        raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
     sims = handles(envs)
     dt = envs[0].unwrapped.sim.dt
     batch = len(envs)
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
-    state = pv[:, :3].astype(np.float64)
-    markov = models[0].markov
-    observed = np.empty((batch, t_max + 1, 3))
-    simulator = np.empty((batch, t_max + 1, 3))
-    actions = np.empty((batch, t_max, 3))
-    real_mask = np.zeros((batch, t_max), dtype=bool)
-    disagreement = np.zeros((batch, t_max))
-    observed[:, 0] = simulator[:, 0] = state
+    state = pv[:, :3].astype(np.float64)  # the observed position, accumulated in float64
+    markov, fixed, single, teleport = models[0].markov, tau is None, len(models) == 1, mode == "teleport"
+    every, none, zeros = np.ones(batch, dtype=bool), np.zeros(batch, dtype=bool), np.zeros(batch)
+    if record:
+        observed = np.empty((batch, t_max + 1, 3))
+        simulator = np.empty((batch, t_max + 1, 3))
+        actions = np.empty((batch, t_max, 3))
+        real_mask = np.zeros((batch, t_max), dtype=bool)
+        disagreement = np.zeros((batch, t_max))
+        observed[:, 0] = simulator[:, 0] = state
     sim_pos = state.copy()
     since = np.zeros(batch, dtype=int)  # imagined steps since the last simulator step
     accumulated = np.zeros(batch)
     errors, costs = [], []
-    position, velocity = pv[:, :3], pv[:, 3:]
+    position, velocity = pv[:, :3], pv[:, 3:]  # views into pv
+    mean_fn, delta_fn = policy.mean, models[0].delta  # the hot path: no attribute lookups per step
+    select = policy.grouped.select if policy.grouped is not None else None
     for t in range(t_max):
-        action = act(policy, pv, bias, goal, noise, picks, t)
-        delta, spread = ensemble_delta(models, position, velocity, action)
-        real = (since >= n_max - 1) if t else np.ones(batch, dtype=bool)
-        if tau is not None:
-            real |= accumulated + spread > tau
-        check_finite("action", action[real], t)  # before PyBullet sees it (hr.guards)
-        for b in np.flatnonzero(real):
-            _real_step(envs, sims, b, t, action, pv, state, mode == "teleport" and since[b] > 0, errors, costs)
-            sim_pos[b] = state[b]
-        imagined = ~real
-        if imagined.any():
+        mean = mean_fn(pv, bias)
+        if select is not None:
+            mean = select(mean, position, goal, noise[t], picks[t])
+        action = _clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
+        if fixed:
+            real = every if t % n == 0 else none
+            if single:
+                delta, spread = (None if real is every else delta_fn(position, velocity, action)), zeros
+            else:
+                delta, spread = ensemble_delta(models, position, velocity, action)
+        else:
+            delta, spread = ensemble_delta(models, position, velocity, action)
+            real = ((since >= n - 1) if t else every) | (accumulated + spread > tau)
+        if real is every or (real is not none and real.any()):
+            check_finite("action", action if real is every else action[real], t)  # before PyBullet sees it
+            for b in (range(batch) if real is every else np.flatnonzero(real)):
+                _real_step(envs, sims, b, t, action, pv, state, teleport and since[b] > 0, errors, costs)
+                sim_pos[b] = state[b]
+        if real is none:  # every member imagined: the unmasked update (the fast path's)
+            state = state + delta
+            position[...] = state
+            if markov:
+                velocity[...] = delta / dt
+        elif real is not every:
+            imagined = ~real
             state[imagined] = state[imagined] + delta[imagined]
             position[imagined] = state[imagined]
             if markov:
                 velocity[imagined] = delta[imagined] / dt
-        since = np.where(real, 0, since + 1)
-        accumulated = np.where(real, 0.0, accumulated + spread)
-        real_mask[:, t] = real
-        disagreement[:, t] = spread
-        observed[:, t + 1] = state
-        simulator[:, t + 1] = sim_pos
-        actions[:, t] = action
+        if teleport or not fixed:
+            since = np.where(real, 0, since + 1)
+        if not fixed:
+            accumulated = np.where(real, 0.0, accumulated + spread)
+        if record:
+            real_mask[:, t] = real
+            disagreement[:, t] = spread
+            observed[:, t + 1] = state
+            simulator[:, t + 1] = sim_pos
+            actions[:, t] = action
+    if not record:
+        check_finite("the final observed state", state, t_max - 1)
+        return None
     check_record(actions, observed)
     return SyncRecord(real_mask.any(axis=0), observed, simulator, actions, goal.astype(np.float64),
                       real_mask=real_mask, disagreement=disagreement, placement_error=errors, placement_ms=costs)
+
+
+def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], max_interval: int,
+                 horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
+                 starts: Sequence[dict] | None = None) -> SyncRecord:
+    """B hybrid rollouts with a fixed or adaptive schedule and a sync mode (:func:`batched_rollout`)."""
+    return batched_rollout(envs, policy, models, max_interval, horizon, seeds, tau=tau, mode=mode, starts=starts)
 
 
 def open_loop_drift(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,
