@@ -91,7 +91,7 @@ def _check_sync(models, max_interval, horizon, tau, mode) -> tuple[int, int, flo
         raise ValueError("models: need at least one world model")
     if len({m.inputs for m in models}) != 1:
         raise ValueError("models: every ensemble member needs the same inputs")
-    return check_interval("max_interval", max_interval), check_interval("horizon", horizon), check_tau(tau)
+    return check_interval("sync_interval", max_interval), check_interval("horizon", horizon), check_tau(tau)
 
 
 def ensemble_delta(models: Sequence[CompiledWorldModel], position, velocity, action) -> tuple[np.ndarray, np.ndarray]:
@@ -207,6 +207,7 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
                  horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
                  starts: Sequence[dict] | None = None) -> SyncRecord:
     """B hybrid rollouts with a fixed or adaptive schedule and a sync mode (:func:`batched_rollout`)."""
+    check_interval("max_interval", max_interval)
     return batched_rollout(envs, policy, models, max_interval, horizon, seeds, tau=tau, mode=mode, starts=starts)
 
 
