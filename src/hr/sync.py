@@ -119,17 +119,55 @@ def _real_step(envs, sims, b: int, t: int, action, pv, state, teleport: bool, er
     state[b] = pv[b, :3]
 
 
+class _Recorder:
+    """What a recorded batched rollout keeps, step by step."""
+
+    def __init__(self, batch: int, t_max: int, state: np.ndarray):
+        self.observed = np.empty((batch, t_max + 1, 3))
+        self.simulator = np.empty((batch, t_max + 1, 3))
+        self.actions = np.empty((batch, t_max, 3))
+        self.real_mask = np.zeros((batch, t_max), dtype=bool)
+        self.disagreement = np.zeros((batch, t_max))
+        self.observed[:, 0] = self.simulator[:, 0] = state
+
+    def write(self, t: int, real, spread, state, sim_pos, action) -> None:
+        self.real_mask[:, t] = real
+        self.disagreement[:, t] = spread
+        self.observed[:, t + 1] = state
+        self.simulator[:, t + 1] = sim_pos
+        self.actions[:, t] = action
+
+    def result(self, goal, errors: list, costs: list) -> SyncRecord:
+        check_record(self.actions, self.observed)
+        return SyncRecord(self.real_mask.any(axis=0), self.observed, self.simulator, self.actions,
+                          goal.astype(np.float64), real_mask=self.real_mask, disagreement=self.disagreement,
+                          placement_error=errors, placement_ms=costs)
+
+
+def _imagine(state, position, velocity, delta, imagined, dt) -> np.ndarray:
+    """The imagined members' step: state + delta, into the observation (and, for a Markov model, ``dt`` given,
+    its finite-difference velocity); ``imagined`` None: every member (the fast path's unmasked update)."""
+    if imagined is None:
+        state = state + delta
+        position[...] = state
+        if dt is not None:
+            velocity[...] = delta / dt
+        return state
+    state[imagined] = state[imagined] + delta[imagined]
+    position[imagined] = state[imagined]
+    if dt is not None:
+        velocity[imagined] = delta[imagined] / dt
+    return state
+
+
 def batched_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], sync_interval: int,
                     horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
                     starts: Sequence[dict] | None = None, record: bool = True) -> SyncRecord | None:
-    """The one batched hybrid rollout loop: B = len(envs) rollouts advanced together, one policy call and
-    one model call per step for the whole batch (module docstring for the options).
-
-    ``sync_interval`` is N of the fixed schedule, or with ``tau`` the largest interval of the adaptive one;
-    ``models``: one world model, or an ensemble (mean delta, disagreement); ``mode``: ``reset`` or
-    ``teleport``. With one model and the fixed schedule the model is called at imagined steps only (the
-    timed fast path, :func:`hr.engine.fast_rollout`); ``record=False`` keeps nothing (timings). Every
-    environment must come from :func:`hr.envs.make_env`."""
+    """The one batched hybrid rollout loop: B = len(envs) rollouts advanced together, one policy and one model
+    call per step for the batch. ``sync_interval``: N of the fixed schedule, or with ``tau`` the largest of
+    the adaptive one; ``models``: one world model or an ensemble; ``mode``: reset or teleport (module
+    docstring). One model on the fixed schedule is called at imagined steps only (the timed fast path,
+    :func:`hr.engine.fast_rollout`); ``record=False`` keeps nothing. Environments from :func:`hr.make_env`."""
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
@@ -141,13 +179,7 @@ def batched_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Com
     state = pv[:, :3].astype(np.float64)  # the observed position, accumulated in float64
     markov, fixed, single, teleport = models[0].markov, tau is None, len(models) == 1, mode == "teleport"
     every, none, zeros = np.ones(batch, dtype=bool), np.zeros(batch, dtype=bool), np.zeros(batch)
-    if record:
-        observed = np.empty((batch, t_max + 1, 3))
-        simulator = np.empty((batch, t_max + 1, 3))
-        actions = np.empty((batch, t_max, 3))
-        real_mask = np.zeros((batch, t_max), dtype=bool)
-        disagreement = np.zeros((batch, t_max))
-        observed[:, 0] = simulator[:, 0] = state
+    rec = _Recorder(batch, t_max, state) if record else None
     sim_pos = state.copy()
     since = np.zeros(batch, dtype=int)  # imagined steps since the last simulator step
     accumulated = np.zeros(batch)
@@ -174,33 +206,18 @@ def batched_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Com
             for b in (range(batch) if real is every else np.flatnonzero(real)):
                 _real_step(envs, sims, b, t, action, pv, state, teleport and since[b] > 0, errors, costs)
                 sim_pos[b] = state[b]
-        if real is none:  # every member imagined: the unmasked update (the fast path's)
-            state = state + delta
-            position[...] = state
-            if markov:
-                velocity[...] = delta / dt
-        elif real is not every:
-            imagined = ~real
-            state[imagined] = state[imagined] + delta[imagined]
-            position[imagined] = state[imagined]
-            if markov:
-                velocity[imagined] = delta[imagined] / dt
+        if real is not every:
+            state = _imagine(state, position, velocity, delta, None if real is none else ~real, dt if markov else None)
         if teleport or not fixed:
             since = np.where(real, 0, since + 1)
         if not fixed:
             accumulated = np.where(real, 0.0, accumulated + spread)
-        if record:
-            real_mask[:, t] = real
-            disagreement[:, t] = spread
-            observed[:, t + 1] = state
-            simulator[:, t + 1] = sim_pos
-            actions[:, t] = action
-    if not record:
+        if rec is not None:
+            rec.write(t, real, spread, state, sim_pos, action)
+    if rec is None:
         check_finite("the final observed state", state, t_max - 1)
         return None
-    check_record(actions, observed)
-    return SyncRecord(real_mask.any(axis=0), observed, simulator, actions, goal.astype(np.float64),
-                      real_mask=real_mask, disagreement=disagreement, placement_error=errors, placement_ms=costs)
+    return rec.result(goal, errors, costs)
 
 
 def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], max_interval: int,
