@@ -9,9 +9,12 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch as th
 
 from hr import paths
+from hr import world_model as wm
 from hr.compare import TIMED_TABLES, untimed  # one place for the timing rules
+from hr.controllers import make_model
 
 
 def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900, profile: str = "smoke"
@@ -38,3 +41,31 @@ def smoke_reference(tmp_path_factory):
     r = run_all(root)
     assert r.returncode == 0, r.stderr[-4000:]
     return root, r, time.perf_counter() - t0
+
+
+# --- helpers shared by the engine and sync tests ---------------------------------------------------------
+
+HYPER = {"ppo": {"n_steps": 64, "batch_size": 32}, "sac": {"buffer_size": 1000, "learning_starts": 10},
+         "grpo": {"n_steps": 64, "batch_size": 32, "action_penalty": 0.01}}
+
+
+def scaled_model(algo: str, action_scale: float, hidden_scale: float):
+    """An untrained SB3 model whose weights are scaled up so that its actions span the action range (SB3
+    starts the action layer at gain 0.01)."""
+    th.manual_seed(0)
+    model = make_model(algo, HYPER[algo], seed=0)
+    with th.no_grad():
+        for name, p in model.policy.named_parameters():
+            p.mul_(action_scale if name.startswith(("action_net", "actor.mu")) else hidden_scale)
+    return model
+
+
+def random_world_model(inputs: str = "position", seed: int = 0) -> wm.WorldModel:
+    th.manual_seed(seed)
+    model = wm.WorldModel((64, 64), inputs=inputs)
+    with th.no_grad():
+        model.input_mean.uniform_(-0.2, 0.2)
+        model.input_std.uniform_(0.1, 0.5)
+        for p in model.net.parameters():
+            p.mul_(0.3)
+    return model.eval()

@@ -7,26 +7,12 @@ import numpy as np
 import pytest
 import torch as th
 
+from conftest import HYPER, random_world_model, scaled_model  # noqa: F401 - shared helpers
 from hr import engine, rollout
-from hr import world_model as wm
 from hr.controllers.evaluation import policy_fn
 from hr.controllers.grpo import score_candidates
 from hr.controllers.training import make_model
 from hr.envs import make_env
-
-HYPER = {"ppo": {"n_steps": 64, "batch_size": 32}, "sac": {"buffer_size": 1000, "learning_starts": 10},
-         "grpo": {"n_steps": 64, "batch_size": 32, "action_penalty": 0.01}}
-
-
-def scaled_model(algo: str, action_scale: float, hidden_scale: float):
-    """An untrained SB3 model whose weights are scaled up so that its actions span the action range (SB3
-    starts the action layer at gain 0.01)."""
-    th.manual_seed(0)
-    model = make_model(algo, HYPER[algo], seed=0)
-    with th.no_grad():
-        for name, p in model.policy.named_parameters():
-            p.mul_(action_scale if name.startswith(("action_net", "actor.mu")) else hidden_scale)
-    return model
 
 
 @pytest.fixture(scope="module", params=["ppo", "sac", "grpo"])
@@ -56,17 +42,6 @@ def observations(n: int, seed: int = 0) -> list[dict]:
         out.append({"observation": np.concatenate([p, rng.normal(0, 0.3, 3).astype(np.float32)]),
                     "achieved_goal": p, "desired_goal": rng.uniform(-0.3, 0.3, 3).astype(np.float32)})
     return out
-
-
-def random_world_model(inputs: str = "position", seed: int = 0) -> wm.WorldModel:
-    th.manual_seed(seed)
-    model = wm.WorldModel((64, 64), inputs=inputs)
-    with th.no_grad():
-        model.input_mean.uniform_(-0.2, 0.2)
-        model.input_std.uniform_(0.1, 0.5)
-        for p in model.net.parameters():
-            p.mul_(0.3)
-    return model.eval()
 
 
 U32 = 2.0 ** -24  # float32's unit roundoff

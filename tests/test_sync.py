@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from test_engine import random_world_model, scaled_model
 
+from conftest import random_world_model, scaled_model
 from hr import engine, sync
 from hr.envs import make_env
 

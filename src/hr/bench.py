@@ -16,6 +16,8 @@ import statistics
 import sys
 import time
 
+from .jobs import algo_of_controller
+
 
 def _plain_sb3(algo: str, hyper: dict, timesteps: int, seed: int) -> float:
     import gymnasium as gym
@@ -123,7 +125,7 @@ def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: i
     ctx, controllers, models = _trained(profile)
     timing = {}
     for c in controllers.usable:
-        algo = c.split("_")[0]
+        algo = algo_of_controller(c)
         sb3 = load_model(algo, controllers.usable[c].file("model.zip"))
         timing[c] = engine_section.measure_timing(sb3, algo, models.model(c), intervals, horizon, batch, runs,
                                                   seed=0)
@@ -149,7 +151,7 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     ctx, controllers, models = _trained(profile)
     rows = []
     for c in controllers.usable:
-        algo = c.split("_")[0]
+        algo = algo_of_controller(c)
         policy = policy_fn(load_model(algo, controllers.usable[c].file("model.zip")), algo)
         model = models.model(c)
         env = make_env(horizon)

@@ -330,8 +330,6 @@ class Profile:
         lines += [f"{k} = {_format(v)}" for k, v in self.items()]
         return "\n".join(lines)
 
-    def docs(self) -> dict[str, str]:
-        return {f"{sec.name}.{f.name}": f.metadata["doc"] for sec in _sections() for f in dataclasses.fields(sec.type_)}
 
 
 def _sections():

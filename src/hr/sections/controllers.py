@@ -23,7 +23,7 @@ from .. import progress, seeds
 from ..context import Context
 from ..controllers.evaluation import check_mode, run_episodes, summarize
 from ..controllers.training import load_model, make_model, train
-from ..jobs import Job
+from ..jobs import Job, algo_of_controller
 from ..store import Artifact, Spec, Store
 
 # measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
@@ -210,7 +210,7 @@ class Controllers:
     gate: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     def model(self, controller: str):
-        algo = controller.split("_")[0]
+        algo = algo_of_controller(controller)
         return load_model(algo, self.finals[controller].file("model.zip"))
 
     @property
@@ -397,7 +397,7 @@ def evaluation_jobs(ctx: Context, controllers: Controllers) -> list[EvalJob]:
     for name in ("ppo", "sac", "grpo", "grpo_untrained"):
         if name not in controllers.finals:
             continue
-        algo = name.split("_")[0]
+        algo = algo_of_controller(name)
         modes = ("deterministic", "grouped") if algo == "grpo" else ("deterministic",)
         for mode in modes:
             jobs.append(EvalJob(controller=name, algo=algo, model=controllers.finals[name], mode=mode, **base))

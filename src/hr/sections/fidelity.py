@@ -27,7 +27,7 @@ from .. import world_model as wm
 from ..context import Context
 from ..controllers.training import load_model
 from ..envs import make_env
-from ..jobs import DIRECT_STEP_S, Job
+from ..jobs import DIRECT_STEP_S, Job, algo_of_controller
 from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 from .world_models import WorldModels
@@ -107,7 +107,7 @@ class FidelityJob(Job):
 
 def measure(job: FidelityJob) -> dict[str, pd.DataFrame]:
     p = job.params
-    algo = job.controller.split("_")[0]
+    algo = algo_of_controller(job.controller)
     policy = engine.CompiledPolicy.from_sb3(load_model(algo, job.model.file("model.zip")), algo)
     models = {"paper": [engine.CompiledWorldModel(wm.load(job.world_model.file("model.pt"), job.controller))],
               "markov": [engine.CompiledWorldModel(wm.load(job.markov.file("model.pt"), job.controller))],

@@ -26,7 +26,7 @@ from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
 from ..engine import implied_speedup
 from ..envs import make_env
-from ..jobs import GYM_STEP_S, MODEL_STEP_S, PairJob, PairResults
+from ..jobs import GYM_STEP_S, MODEL_STEP_S, PairJob, PairResults, algo_of_controller
 from ..store import Artifact
 from .controllers import Controllers
 from .world_models import WorldModels
@@ -349,7 +349,7 @@ def trajectories(controllers: Controllers, models: WorldModels, controller: str,
                  episodes: int, seed: int) -> dict[int, list]:
     """Recorded rollouts of the paper-faithful engine for the trajectory analysis: {N: [HybridRecord]},
     episode i reset with seed + i (the first episodes of the success benchmark)."""
-    algo = controller.split("_")[0]
+    algo = algo_of_controller(controller)
     policy = policy_fn(load_model(algo, controllers.usable[controller].file("model.zip")), algo)
     model = models.model(controller)
     env = make_env(horizon)

@@ -20,7 +20,7 @@ from .. import world_model as wm
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
-from ..jobs import GYM_STEP_S, Job, PairJob
+from ..jobs import GYM_STEP_S, Job, PairJob, algo_of_controller
 from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 
@@ -31,7 +31,7 @@ WM_SAMPLE_EPOCH_S = 6e-6  # world-model training, per transition and epoch (pyth
 
 
 def _algo(controller: str) -> str:
-    return controller.split("_")[0]
+    return algo_of_controller(controller)
 
 
 def _policy(controller: str, art: Artifact):
