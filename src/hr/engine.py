@@ -9,8 +9,9 @@ physics as ``env.step`` without its reward, dictionaries and wrappers).
 
 The semantics are those of :func:`hr.rollout.hybrid_rollout`, member by member: step t is a simulator
 step when t mod N == 0, else a world-model step; the observed position is replaced, the velocity stays
-the last real one, the goal never changes; the position accumulates in float64, the networks run in
-float32 like SB3's and the world model's torch code, actions are handed to panda-gym as float32.
+the last real one (a Markov world model gets its finite-difference velocity, :mod:`hr.sync`), the goal
+never changes; the position accumulates in float64, the networks run in float32 like SB3's and the world
+model's torch code, actions are handed to panda-gym as float32.
 Deterministic controllers follow the reference engine's trajectories to float rounding (tested; panda-gym's
 iterative IK can grow a 1e-7 action difference to ~1e-5 m). GRPO's grouped selection draws its candidates
 from a numpy generator per rollout, seeded with the rollout's seed, so it matches the reference in
