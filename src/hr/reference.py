@@ -45,21 +45,21 @@ class ReferenceFileError(ValueError):
 
 # --- loading, with line numbers and the numbers' printed text ------------------------------------------
 
-_LINES: dict[int, int] = {}  # id(mapping or list) -> line in the file
-_TEXTS: dict[int, dict[str, str]] = {}  # id(mapping) -> {key: the scalar's text as written}
+# id(mapping or list) -> (the object, its line, {key: the scalar's text as written}); the object is kept so
+# that its id cannot be reused by another while the entry exists
+_SOURCE: dict[int, tuple[Any, int, dict[str, str]]] = {}
 
 
 class _Loader(yaml.SafeLoader):
     def construct_mapping(self, node, deep=False):  # noqa: ARG002 - always deep: rows are built whole
         mapping = super().construct_mapping(node, deep=True)
-        _LINES[id(mapping)] = node.start_mark.line + 1
-        _TEXTS[id(mapping)] = {k.value: v.value for k, v in node.value
-                               if isinstance(k, yaml.ScalarNode) and isinstance(v, yaml.ScalarNode)}
+        _SOURCE[id(mapping)] = (mapping, node.start_mark.line + 1, {
+            k.value: v.value for k, v in node.value if isinstance(k, yaml.ScalarNode) and isinstance(v, yaml.ScalarNode)})
         return mapping
 
     def construct_sequence(self, node, deep=False):  # noqa: ARG002
         seq = super().construct_sequence(node, deep=True)
-        _LINES[id(seq)] = node.start_mark.line + 1
+        _SOURCE[id(seq)] = (seq, node.start_mark.line + 1, {})
         return seq
 
 
@@ -96,12 +96,14 @@ def load() -> dict[str, Any]:
 
 def line(obj: Any) -> int | None:
     """The line of a mapping or list of the loaded file (None for one built elsewhere)."""
-    return _LINES.get(id(obj))
+    found = _SOURCE.get(id(obj))
+    return found[1] if found is not None and found[0] is obj else None
 
 
 def printed(row: dict, quantity: str) -> str:
     """A number of the reference as the file (and the paper) writes it: ``1.00``, not ``1.0``."""
-    text = _TEXTS.get(id(row), {}).get(quantity)
+    found = _SOURCE.get(id(row))
+    text = found[2].get(quantity) if found is not None and found[0] is row else None
     if text is not None:
         return text
     v = row[quantity]
