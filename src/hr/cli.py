@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from . import paths, profiles, runenv
+from .runenv import RunSettings
 
 
 class _Parser(argparse.ArgumentParser):
@@ -166,7 +167,7 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
     if args.output_root:
         args.output_root = str(_writable_root(args.output_root))
     elif not args.plan:
-        _writable_root(str(paths.output_root()))
+        _writable_root(str(paths.REPO_ROOT))
     return cfg, overrides, selected
 
 
@@ -174,55 +175,55 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     args.executor = args.executor or "local"
     cfg, overrides, selected = _checked(args)
-    root = {"HR_OUTPUT_ROOT": args.output_root} if args.output_root else {}
+    # the run's state, one object; the notebook kernels and their workers are told it for this run only
+    run = RunSettings(output_root=Path(args.output_root) if args.output_root else None, executor=args.executor,
+                      ray_address=args.ray_address, force_since=time.time() if args.force else None,
+                      cache_only=runenv.flag("HR_CACHE_ONLY"), profile=cfg.name)
     if args.plan:
-        with runenv.exported(**root):
-            return _plan(cfg, overrides)
-    # what the notebook kernels and their workers must know, for the length of this run only (hr.runenv)
-    with runenv.exported(**root, MPLBACKEND="Agg", HR_PROFILE=cfg.name, HR_EXECUTOR=args.executor,
-                         HR_RAY_ADDRESS=args.ray_address, HR_FORCE_SINCE=repr(time.time()) if args.force else None):
-        return _run(args, cfg, overrides, selected)
+        return _plan(cfg, overrides, run)
+    with runenv.exported(MPLBACKEND="Agg", **run.variables()):
+        return _run(args, cfg, overrides, selected, run)
 
 
-def _plan(cfg: profiles.Profile, overrides: dict) -> int:
+def _plan(cfg: profiles.Profile, overrides: dict, run: RunSettings) -> int:
     from .context import Context
     from .plan import describe, plan
 
-    ctx = Context.create(cfg.name, overrides)
+    ctx = Context.create(cfg.name, overrides, run=run)
     print(describe(ctx, plan(ctx)))
     return 0
 
 
-def _run(args, cfg: profiles.Profile, overrides: dict, selected: list[Path]) -> int:
+def _run(args, cfg: profiles.Profile, overrides: dict, selected: list[Path], run: RunSettings) -> int:
     from .context import Context
 
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
-    code = _run_notebooks(cfg, overrides, selected)
+    code = _run_notebooks(cfg, overrides, selected, run)
     if code or args.no_report:
         return code
     from .report import build_html
 
-    reports = paths.reports_dir(cfg.name)
+    reports = paths.reports_dir(cfg.name, run.root)
     executed = [reports / nb.name for nb in notebooks() if (reports / nb.name).exists()]
-    print(build_html(Context.create(cfg.name, overrides), executed, reports / "report.html", overrides, started))
+    print(build_html(Context.create(cfg.name, overrides, run=run), executed, reports / "report.html", overrides, started))
     return 0
 
 
-def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path]) -> int:
+def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path], run: RunSettings) -> int:
     """Execute the notebooks in order, progress in this terminal; Ctrl-C stops with one line (130).
     What dead runs left is removed first, what this run made at the end."""
     from . import housekeeping
 
-    reports = paths.reports_dir(cfg.name)
+    reports = paths.reports_dir(cfg.name, run.root)
     reports.mkdir(parents=True, exist_ok=True)
-    litter = [reports, paths.data_dir(cfg.name), paths.figures_dir(cfg.name), housekeeping.kernels_dir()]
+    litter = [reports, paths.data_dir(cfg.name, run.root), paths.figures_dir(cfg.name, run.root), housekeeping.kernels_dir()]
     cleaned = housekeeping.clean(litter)
     if cleaned:
         print(f"hr: removed {len(cleaned)} temporary file(s) or folder(s) left by runs that no longer exist "
               f"(e.g. {cleaned[0].name})", file=sys.stderr, flush=True)
     progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
     progress_file.write_text("")
-    print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {paths.output_root()}", flush=True)
+    print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {run.root}", flush=True)
     t_all = time.perf_counter()
     offset = 0  # one progress file for the whole run: each notebook's lines are shown once
     try:
@@ -231,7 +232,7 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path])
                 offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset)
     except KeyboardInterrupt:
         housekeeping.stop_children()
-        print(f"hr: interrupted; every artifact finished so far is kept under {paths.data_dir(cfg.name)} and the "
+        print(f"hr: interrupted; every artifact finished so far is kept under {paths.data_dir(cfg.name, run.root)} and the "
               "previous executed notebooks and report are unchanged; run the same command again to resume",
               file=sys.stderr, flush=True)
         return 130

@@ -1,10 +1,12 @@
 """What a notebook (or the driver) works in: a validated profile and its artifact store.
 
-``Context.create(profile, overrides, force)`` is the first thing every notebook calls. The profile comes
-from the notebook's ``profile`` parameter, else ``$HR_PROFILE`` (the notebook tests set it), else quick.
-``force`` rebuilds every artifact created before this moment; ``run_all.py --force`` instead sets
-``HR_FORCE_SINCE`` to the start of the whole run, so artifacts rebuilt by an earlier notebook of that run
-are reused by later ones. ``HR_CACHE_ONLY=1`` forbids building: a missing artifact is an error.
+``Context.create(profile, overrides, force)`` is the first thing every notebook calls. It carries the run
+state as one object, ``ctx.run`` (:class:`hr.runenv.RunSettings`): given by the caller, else what this
+process was told by the driver (``RunSettings.from_environment``, read here once). The profile comes from
+the notebook's ``profile`` parameter, else the run's (``HR_PROFILE``: the notebook tests set it), else
+quick. ``force`` rebuilds every artifact created before this moment; ``run_all.py --force`` instead gives
+the start of the whole run (``run.force_since``), so artifacts rebuilt by an earlier notebook of that run
+are reused by later ones. ``cache_only`` forbids building: a missing artifact is an error.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-from . import paths, profiles, runenv
+from . import paths, profiles
+from .runenv import RunSettings
 from .store import Store
 
 
@@ -22,16 +25,20 @@ from .store import Store
 class Context:
     cfg: profiles.Profile
     store: Store
+    run: RunSettings = RunSettings()
 
     @classmethod
     def create(cls, profile: str | None = None, overrides: Mapping[str, Any] | None = None,
-               force: bool = False, cache_only: bool | None = None) -> "Context":
-        """``cache_only``: never build (default: ``HR_CACHE_ONLY``)."""
-        cfg = profiles.load(profile, overrides)
-        force_since = time.time() if force else _env_float("HR_FORCE_SINCE")
+               force: bool = False, cache_only: bool | None = None, run: RunSettings | None = None) -> "Context":
+        """``run``: the run's settings (default: what the driver told this process); ``cache_only``: never
+        build (default: the run's)."""
+        run = run if run is not None else RunSettings.from_environment()
+        cfg = profiles.load(profile or run.profile, overrides)
+        force_since = time.time() if force else run.force_since
         if cache_only is None:
-            cache_only = runenv.flag("HR_CACHE_ONLY")
-        return cls(cfg, Store(paths.data_dir(cfg.name), force_since=force_since, cache_only=cache_only))
+            cache_only = run.cache_only
+        store = Store(paths.data_dir(cfg.name, run.root), force_since=force_since, cache_only=cache_only)
+        return cls(cfg, store, run)
 
     @property
     def profile(self) -> str:
@@ -39,13 +46,8 @@ class Context:
 
     @property
     def tables_dir(self) -> Path:
-        return paths.tables_dir(self.profile)
+        return paths.tables_dir(self.profile, self.run.root)
 
     @property
     def figures_dir(self) -> Path:
-        return paths.figures_dir(self.profile)
-
-
-def _env_float(name: str) -> float | None:
-    v = runenv.get(name)
-    return float(v) if v else None
+        return paths.figures_dir(self.profile, self.run.root)

@@ -5,10 +5,11 @@ module-level function (it is pickled to the workers) and each job should build o
 artifact, so a run that was killed resumes where it stopped. Workers have one torch thread each (SB3's
 advice for small MLP policies on CPU).
 
-The executor is chosen by ``HR_EXECUTOR`` (``run_all.py --executor``): ``local`` (default; fresh ``spawn``
-processes, as many as ``run.workers``) or ``ray`` (``pip install -e .[ray]``; each trial a Ray task on the
-cluster at ``HR_RAY_ADDRESS``, or on a local one). The executor never changes results: a trial's seeds
-come from its job. With Ray on several machines the output root must be on storage they all share.
+The executor is the run's (``run: hr.runenv.RunSettings``, from ``run_all.py --executor``): ``local``
+(default; fresh ``spawn`` processes, as many as ``run.workers``) or ``ray`` (``pip install -e .[ray]``; each
+trial a Ray task on the cluster at ``run.ray_address``, or on a local one). Workers are told the run's
+settings as environment variables (:meth:`~hr.runenv.RunSettings.variables`). The executor never changes
+results: a trial's seeds come from its job. With Ray on several machines the output root must be on storage they all share.
 """
 
 from __future__ import annotations
@@ -20,16 +21,10 @@ import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Callable, Sequence
 
-from . import numerics, progress, runenv
+from . import numerics, progress
+from .runenv import RunSettings
 
 EXECUTORS = ("local", "ray")
-
-
-def executor_name() -> str:
-    name = runenv.get("HR_EXECUTOR") or "local"
-    if name not in EXECUTORS:
-        raise ValueError(f"executor: unknown {name!r}; allowed: {', '.join(EXECUTORS)}")
-    return name
 
 
 def check_executor(name: str) -> None:
@@ -53,10 +48,10 @@ def worker_count(requested: int) -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _worker_env(mode: str | None = None) -> dict[str, str]:
-    """What a worker must share with this process: the HR_ settings, and the numerical setting of ``mode``
-    (default: this process's)."""
-    return {**runenv.inherited(), **numerics.environment(mode)}
+def _worker_env(run: RunSettings, mode: str | None = None) -> dict[str, str]:
+    """What a worker must be told: the run's settings, and the numerical setting of ``mode`` (default: this
+    process's)."""
+    return {**{k: v for k, v in run.variables().items() if v is not None}, **numerics.environment(mode)}
 
 
 def _init_worker(env: dict[str, str]) -> None:
@@ -131,8 +126,11 @@ atexit.register(shutdown)
 
 
 def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, label: str = "trials",
-               cached: Callable[[Any], Any] | None = None) -> list[Any]:
+               cached: Callable[[Any], Any] | None = None, run: RunSettings | None = None) -> list[Any]:
     """Run ``fn`` over ``jobs`` in parallel worker processes; results in job order.
+
+    ``run``: the run's settings (executor, Ray address; what workers are told); default an interactive
+    session's: local processes.
 
     ``cached(job)``, if given, returns a job's result when it is already available (a cached artifact) or
     None; such jobs are answered here without starting a worker. With one worker, or one job left, the
@@ -146,8 +144,11 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
     n = min(worker_count(workers), len(todo))
     if n == 0:
         return results
-    if executor_name() == "ray" and n > 1:
-        for i, r in zip(todo, _map_ray(fn, [jobs[i] for i in todo], n, label)):
+    run = run if run is not None else RunSettings()
+    if run.executor not in EXECUTORS:
+        raise ValueError(f"executor: unknown {run.executor!r}; allowed: {', '.join(EXECUTORS)}")
+    if run.executor == "ray" and n > 1:
+        for i, r in zip(todo, _map_ray(fn, [jobs[i] for i in todo], n, label, run)):
             results[i] = r
         return results
     here = numerics.describe()["mode"] if todo else None
@@ -169,7 +170,7 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
         by_mode.setdefault(job_mode(jobs[i]), []).append(i)
     futures = {}
     for mode, idx in by_mode.items():
-        pool = _pool(min(n, len(idx)) if len(by_mode) > 1 else n, _worker_env(mode))
+        pool = _pool(min(n, len(idx)) if len(by_mode) > 1 else n, _worker_env(run, mode))
         futures.update({pool.submit(fn, jobs[i]): i for i in idx})
     try:
         for fut in as_completed(futures):
@@ -204,18 +205,18 @@ def _ray_call(fn, job, env):
     return fn(job)
 
 
-def _map_ray(fn, jobs, workers: int, label: str) -> list[Any]:
+def _map_ray(fn, jobs, workers: int, label: str, run: RunSettings) -> list[Any]:
     import ray
 
     if not ray.is_initialized():
-        address = runenv.get("HR_RAY_ADDRESS")
+        address = run.ray_address
         kwargs = {"address": address} if address else {"num_cpus": workers}
         # MKL reads MKL_CBWR once, before its first call: Ray's worker processes get it when they start
         ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
     remote = ray.remote(num_cpus=1)(_ray_call)
     # a worker process per numerical mode: Ray starts separate workers for separate runtime environments
-    refs = [remote.options(runtime_env={"env_vars": _worker_env(job_mode(job))}).remote(fn, job, _worker_env(job_mode(job)))
-            for job in jobs]
+    refs = [remote.options(runtime_env={"env_vars": _worker_env(run, job_mode(job))})
+            .remote(fn, job, _worker_env(run, job_mode(job))) for job in jobs]
     pending, done = list(refs), 0
     while pending:
         ready, pending = ray.wait(pending, num_returns=1)

@@ -164,7 +164,7 @@ def build_runner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
     unique, index = _unique(jobs)
     order = sorted(range(len(unique)), key=lambda i: -unique[i].cost) if stage.longest_first else list(range(len(unique)))
     arts = map_trials(run_job, [unique[i] for i in order], ctx.cfg.run.workers if stage.parallel else 1,
-                      label=stage.label, cached=cached)
+                      label=stage.label, cached=cached, run=ctx.run)
     by_position = {order[k]: a for k, a in enumerate(arts)}
     return [by_position[i] for i in index]
 

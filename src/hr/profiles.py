@@ -480,10 +480,8 @@ _PROFILE_CHANGES: dict[str, dict[str, Any]] = {
 
 
 def resolve_name(profile: str | None) -> str:
-    """The profile to use: the given name, else ``$HR_PROFILE``, else the default (quick)."""
-    from . import runenv
-
-    name = profile or runenv.get("HR_PROFILE") or DEFAULT_PROFILE
+    """The profile to use: the given name, else the default (quick)."""
+    name = profile or DEFAULT_PROFILE
     if name not in PROFILE_NAMES:
         raise ProfileError(f"profile: unknown profile {name!r}; allowed: {', '.join(PROFILE_NAMES)}")
     return name

@@ -1,17 +1,24 @@
-"""The run's settings that must cross process boundaries, in one place.
+"""The run's settings, passed as one object; environment variables only where a process must be told.
+
+:class:`RunSettings` is the run state (output root, executor, Ray address, force time, cache-only, progress
+file, default profile). The driver builds it from its arguments; library code receives it through
+:class:`hr.context.Context` (``ctx.run``) and never reads the environment itself.
 
 ``run_all.py`` runs each notebook in a kernel process, and the kernel runs trials in pool or Ray worker
-processes; what they must know about the run travels as these environment variables, set by the driver
-for the length of the run only (:func:`exported`: calling :func:`hr.cli.main` in a process leaves nothing
-set) and read through :func:`get`. Everything else is passed explicitly: the profile and overrides as
-papermill parameters, the store in each job. (``HR_NUMERICS`` belongs to :mod:`hr.numerics`: it must be
-in place before MKL starts.)
+processes; those processes are told the settings as the ``HR_*`` variables below, set by the driver for the
+length of the run only (:func:`exported`: calling :func:`hr.cli.main` in a process leaves nothing set).
+A process reads them once, in :meth:`RunSettings.from_environment` (a notebook's ``Context.create``, a
+worker's progress lines). Everything else is passed explicitly: the profile and overrides as papermill
+parameters, the store in each job. (``HR_NUMERICS`` belongs to :mod:`hr.numerics`: it must be in place
+before MKL starts.)
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Iterator
 
 VARIABLES = {
@@ -25,6 +32,47 @@ VARIABLES = {
 }
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """The state of one run; ``RunSettings()`` is an interactive session's (outputs under the repository)."""
+
+    output_root: Path | None = None  # None: the repository root
+    executor: str = "local"
+    ray_address: str | None = None
+    force_since: float | None = None
+    cache_only: bool = False
+    progress_file: str | None = None
+    profile: str | None = None  # the profile a notebook uses when its profile parameter is None
+
+    @property
+    def root(self) -> Path:
+        """The folder under which data/, figures/ and reports/ are generated."""
+        from .paths import REPO_ROOT
+
+        return Path(self.output_root or REPO_ROOT).resolve()
+
+    @classmethod
+    def from_environment(cls) -> "RunSettings":
+        """What this process was told (the one reader of the HR_ variables)."""
+        force = get("HR_FORCE_SINCE")
+        root = get("HR_OUTPUT_ROOT")
+        return cls(output_root=Path(root) if root else None, executor=get("HR_EXECUTOR") or "local",
+                   ray_address=get("HR_RAY_ADDRESS"), force_since=float(force) if force else None,
+                   cache_only=flag("HR_CACHE_ONLY"), progress_file=get("HR_PROGRESS_FILE"),
+                   profile=get("HR_PROFILE"))
+
+    def variables(self) -> dict[str, str | None]:
+        """The HR_ variables that tell a kernel or worker process these settings (None: unset)."""
+        return {"HR_OUTPUT_ROOT": str(self.output_root) if self.output_root else None,
+                "HR_EXECUTOR": self.executor if self.executor != "local" else None,
+                "HR_RAY_ADDRESS": self.ray_address, "HR_FORCE_SINCE": repr(self.force_since) if self.force_since else None,
+                "HR_CACHE_ONLY": "1" if self.cache_only else None, "HR_PROGRESS_FILE": self.progress_file,
+                "HR_PROFILE": self.profile}
+
+    def with_(self, **changes) -> "RunSettings":
+        return replace(self, **changes)
+
+
 def get(name: str) -> str | None:
     """The value of one run variable, None when unset or empty."""
     if name not in VARIABLES:
@@ -34,11 +82,6 @@ def get(name: str) -> str | None:
 
 def flag(name: str) -> bool:
     return (get(name) or "0") != "0"
-
-
-def inherited() -> dict[str, str]:
-    """The run variables of this process, for a worker to start with."""
-    return {k: v for k in VARIABLES if (v := os.environ.get(k))}
 
 
 @contextlib.contextmanager
