@@ -6,6 +6,7 @@ import pandas as pd
 import pytest
 
 from hr import framework, profiles, reference, scorecard
+from hr.runenv import RunSettings
 
 
 @pytest.fixture(scope="module")
@@ -87,8 +88,15 @@ def test_tables_3_and_4_come_from_the_code(smoke_reference):
     t3 = framework.table3()
     assert (t3.definition.str.len() > 0).all()  # every metric's function documents what it computes
     assert t3.computed_by.str.startswith("hr.").all()
-    framework.check_tests_covered()
+    from hr.context import Context
+    from hr.plan import plan
+
     root, _, _ = smoke_reference
+    smoke_plan = plan(Context.create("smoke", run=RunSettings(output_root=root)))
+    framework.check_tests_covered(smoke_plan)
+    assert {"validation", "hybrid", "engine"} <= set(smoke_plan.stage)
+    with pytest.raises(AssertionError, match="stages without a row: \\['novel'\\]"):
+        framework.check_tests_covered(pd.DataFrame({"stage": ["validation"], "artifact": ["ppo-novel-abc"]}))
     t4 = pd.read_csv(root / "data" / "smoke" / "tables" / "table4_stages.csv")
     assert list(t4.experiment_type[:4]) == ["One-step validation", "Drift evaluation", "Imagination-only rollout",
                                             "Hybrid benchmark"]

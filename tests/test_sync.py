@@ -109,3 +109,18 @@ def test_bad_sync_input_is_refused(parts, kwargs, message):
     args = {"max_interval": 5, **kwargs}
     with pytest.raises(ValueError, match=message):
         sync.sync_rollout(envs(1), policy, ensemble, horizon=10, seeds=[0], **args)
+
+
+def test_batched_drift_is_the_reference_drift():
+    """sync.open_loop_drift is rollout.drift batched: the same trials (seed + i), the same numbers to float
+    rounding (the compiled policy and model against SB3 predict and torch)."""
+    from hr import rollout
+    from hr.controllers.evaluation import policy_fn
+
+    sb3 = scaled_model("ppo", 30.0, 1.0)
+    model = random_world_model(seed=1)
+    ref = rollout.drift(policy_fn(sb3, "ppo"), model, trials=3, horizon=20, seed=11)
+    ours = sync.open_loop_drift(envs(3, 20), engine.CompiledPolicy.from_sb3(sb3), engine.CompiledWorldModel(model),
+                                20, [11, 12, 13])
+    assert ours.shape == ref.shape == (3, 20) and ref[:, -1].min() > 1e-3  # the model drifts: not vacuous
+    np.testing.assert_allclose(ours, ref, rtol=1e-4, atol=1e-5)

@@ -118,6 +118,7 @@ def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: i
     """The three paths of report section 4, measured side by side in this process for every controller."""
     import torch
 
+    from . import measure
     from .controllers.training import load_model
     from .sections import engine as engine_section
 
@@ -127,25 +128,22 @@ def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: i
     for c in controllers.usable:
         algo = algo_of_controller(c)
         sb3 = load_model(algo, controllers.usable[c].file("model.zip"))
-        timing[c] = engine_section.measure_timing(sb3, algo, models.model(c), intervals, horizon, batch, runs,
-                                                  seed=0)
+        timing[c] = measure.engine_timing(sb3, algo, models.model(c), intervals, horizon, batch, runs, seed=0)
     return engine_section.speedup_table(timing, horizon), engine_section.cost_table(timing, horizon)
 
 
 def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[dict]:
-    """Speedups of the paper-faithful path, measured side by side, and the cap the component costs imply.
+    """Speedups of the paper-faithful path, measured side by side (:func:`hr.measure.hybrid_timing`), and
+    the cap the component costs imply.
 
     Uses the trained controllers and world models of ``profile`` from the cache (build them first with
     ``python run_all.py --profile PROFILE``)."""
-    import pandas as pd
     import torch
 
-    from . import rollout
+    from . import measure
     from .controllers.evaluation import policy_fn
     from .controllers.training import load_model
     from .engine import implied_speedup, speedup_cap
-    from .envs import make_env
-    from .sections.hybrid import as_ms, measure_step_cost
 
     torch.set_num_threads(1)
     ctx, controllers, models = _trained(profile)
@@ -153,26 +151,15 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     for c in controllers.usable:
         algo = algo_of_controller(c)
         policy = policy_fn(load_model(algo, controllers.usable[c].file("model.zip")), algo)
-        model = models.model(c)
-        env = make_env(horizon)
-        times = {n: [] for n in intervals}
-        costs_runs = []
-        for r in range(runs):  # rollouts and component costs alternate, so load drifts hit both alike
-            for n in intervals:
-                start, _ = env.reset(seed=r)
-                t0 = time.perf_counter()
-                rollout.hybrid_rollout(env, policy, model, n, horizon, r, record=False, start=start)
-                times[n].append(time.perf_counter() - t0)
-            costs_runs.append(measure_step_cost(policy, model, samples=300, seed=r))
-        cost = pd.concat(costs_runs).groupby("component")["ms"].median()
-        costs = pd.Series(as_ms(cost))
-        base = statistics.mean(times[1])
+        # rollouts and component costs alternate, so load drifts hit both alike
+        df = measure.hybrid_timing(policy, models.model(c), [horizon], intervals, [], runs, seed=0)
+        costs = measure.as_ms(df[df.method == "component"].groupby("component")["runtime_ms"].median())
+        times = df[df.method == "hybrid"].groupby("interval")["runtime_ms"].mean()
         for n in intervals:
-            speedup = base / statistics.mean(times[n])
-            implied = implied_speedup(costs.to_dict(), horizon, n)
-            rows.append({"controller": c, "sync_interval": n, "runtime_ms": 1e3 * statistics.mean(times[n]),
-                         "speedup": speedup, "implied": implied, "ratio": speedup / implied,
-                         "cap": speedup_cap(costs.to_dict())})
+            speedup = times[1] / times[n]
+            implied = implied_speedup(costs, horizon, n)
+            rows.append({"controller": c, "sync_interval": n, "runtime_ms": float(times[n]), "speedup": speedup,
+                         "implied": implied, "ratio": speedup / implied, "cap": speedup_cap(costs)})
     return rows
 
 

@@ -14,11 +14,8 @@ from typing import Callable
 
 import pandas as pd
 
-from . import envs, metrics, rollout
+from . import envs, measure, metrics, rollout
 from .controllers import evaluation
-from .sections import engine as engine_section
-from .sections import hybrid as hybrid_section
-from .sections import world_models as world_model_section
 
 
 @dataclass(frozen=True)
@@ -39,8 +36,8 @@ METRICS: tuple[Metric, ...] = (
     Metric("Prediction Accuracy", "MSE", "Absolute prediction error", metrics.mse_per_axis),
     Metric("Prediction Accuracy", "R^2 (x, y, z)", "Variance explained per axis", metrics.r2_per_axis),
     Metric("Prediction Accuracy", "Drift", "Error accumulation over time", rollout.drift),
-    Metric("Efficiency", "Inference Time", "Runtime cost", hybrid_section.measure_step_cost),
-    Metric("Efficiency", "Speedup", "Efficiency gain vs baseline", hybrid_section.runtime_table),
+    Metric("Efficiency", "Inference Time", "Runtime cost", measure.step_costs),
+    Metric("Efficiency", "Speedup", "Efficiency gain vs baseline", measure.hybrid_speedups),
 )
 
 STAGES = {  # the paper's Table 4 (purpose in its words) -> the artifacts that realize it
@@ -80,9 +77,11 @@ def table4(plan: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def check_tests_covered() -> None:
-    """Every validation test and hybrid / engine job kind has a stage in Table 4 (raises otherwise)."""
-    missing = [t for t in world_model_section.TESTS if ("validation", t) not in STAGES]
-    if missing or ("hybrid", None) not in STAGES or ("engine", None) not in STAGES:
+def check_tests_covered(plan: pd.DataFrame) -> None:
+    """Every validation test and every hybrid and engine stage that the plan builds has a row in Table 4
+    (raises otherwise)."""
+    kinds = {a.split("-")[-2] for a in plan[plan.stage == "validation"].artifact}
+    missing = sorted(k for k in kinds if ("validation", k) not in STAGES)
+    missing += [s for s in ("hybrid", "engine") if s in set(plan.stage) and (s, None) not in STAGES]
+    if missing:
         raise AssertionError(f"Table 4: stages without a row: {missing}")
-    assert hybrid_section.KINDS and engine_section.KINDS

@@ -15,18 +15,16 @@ placement records, open-loop drift of both world-model variants).
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from .. import engine, seeds, sync
+from .. import engine, measure, seeds, sync
 from .. import world_model as wm
 from ..context import Context
 from ..controllers.training import load_model
-from ..envs import make_env
 from ..jobs import DIRECT_STEP_S, Job, algo_of_controller
 from ..store import Artifact, Spec, Store
 from .controllers import Controllers
@@ -63,12 +61,6 @@ def configurations(cfg) -> list[dict]:
     return out
 
 
-def label(c: dict) -> str:
-    if c["schedule"] == "fixed":
-        return "simulator (N = 1)" if c["sync_interval"] == 1 else f"N = {c['sync_interval']}, {c['mode']}, {c['model']}"
-    return f"adaptive tau = {c['tau']:g}, N_max = {c['sync_interval']}, {c['mode']}"
-
-
 @dataclass(frozen=True)
 class FidelityJob(Job):
     store: Store
@@ -98,82 +90,19 @@ class FidelityJob(Job):
         from threadpoolctl import threadpool_limits
 
         torch.set_num_threads(1)
+        algo = algo_of_controller(self.controller)
+        policy = engine.CompiledPolicy.from_sb3(load_model(algo, self.model.file("model.zip")), algo)
+
+        def compiled(art):
+            return engine.CompiledWorldModel(wm.load(art.file("model.pt"), self.controller))
+
+        models = {"paper": [compiled(self.world_model)], "markov": [compiled(self.markov)],
+                  "ensemble": [compiled(a) for a in self.ensemble]}
         with threadpool_limits(limits=1):  # one core, as the engine timings of section 4
-            frames = measure(self)
+            frames = measure.fidelity_study(policy, models, self.params)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}
-
-
-def measure(job: FidelityJob) -> dict[str, pd.DataFrame]:
-    p = job.params
-    algo = algo_of_controller(job.controller)
-    policy = engine.CompiledPolicy.from_sb3(load_model(algo, job.model.file("model.zip")), algo)
-    models = {"paper": [engine.CompiledWorldModel(wm.load(job.world_model.file("model.pt"), job.controller))],
-              "markov": [engine.CompiledWorldModel(wm.load(job.markov.file("model.pt"), job.controller))],
-              "ensemble": [engine.CompiledWorldModel(wm.load(a.file("model.pt"), job.controller)) for a in job.ensemble]}
-    episodes, horizon = p["episodes"], p["horizon"]
-    envs = [make_env(horizon) for _ in range(min(p["batch_size"], episodes))]
-    ep_seeds = [p["seed"] + i for i in range(episodes)]
-    rows, runs, placements = [], [], []
-    for k, c in enumerate(p["configurations"]):
-        elapsed = 0.0
-        for lo in range(0, episodes, len(envs)):
-            chunk = ep_seeds[lo:lo + len(envs)]
-            members = envs[:len(chunk)]
-            starts = engine.reset_batch(members, chunk)
-            t0 = time.perf_counter()
-            rec = sync.sync_rollout(members, policy, models[c["model"]], c["sync_interval"], horizon, chunk,
-                                    tau=c["tau"], mode=c["mode"], starts=starts)
-            elapsed += time.perf_counter() - t0
-            for b, s in enumerate(chunk):
-                summary = rec.member(b).summary()
-                rows.append({"configuration": k, "episode": lo + b, "seed": s, **summary})
-            placements += [{"configuration": k, "error_m": e, "ms": ms}
-                           for e, ms in zip(rec.placement_error, rec.placement_ms)]
-        runs.append({"configuration": k, **c, "label": label(c), "runtime_ms": elapsed * 1e3})
-    ik = _ik_comparison(envs[0], ep_seeds[0])
-    drift = []
-    for variant in ("paper", "markov"):
-        d = _drift(policy, models[variant][0], p)
-        drift += [{"model": variant, "step": t + 1, "drift_mean": float(d[:, t].mean()), "drift_std": float(d[:, t].std())}
-                  for t in range(d.shape[1])]
-    return {"episodes": pd.DataFrame(rows), "configurations": pd.DataFrame(runs),
-            "placements": pd.DataFrame(placements, columns=["configuration", "error_m", "ms"]), "ik": ik,
-            "drift": pd.DataFrame(drift)}
-
-
-def _drift(policy, model, p) -> np.ndarray:
-    trials = p["drift_trials"]
-    envs = [make_env(p["drift_horizon"]) for _ in range(min(16, trials))]
-    out = []
-    for lo in range(0, trials, len(envs)):
-        chunk = [p["drift_seed"] + i for i in range(lo, min(lo + len(envs), trials))]
-        out.append(sync.open_loop_drift(envs[:len(chunk)], policy, model, p["drift_horizon"], chunk))
-    return np.concatenate(out)
-
-
-def _ik_comparison(env, seed: int) -> pd.DataFrame:
-    """panda-gym's IK call (PyBullet defaults) against the tuned one, on targets around the workspace."""
-    rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    robot, sim = env.unwrapped.robot, env.unwrapped.sim
-    start = robot.get_ee_position()
-    targets = start + rng.uniform(-0.15, 0.15, (100, 3))
-    rows = []
-    for name, iterations, threshold in (("pybullet defaults (panda-gym)", 20, 1e-4),
-                                        (f"{sync.IK_ITERATIONS} iterations, threshold {sync.IK_THRESHOLD:g}",
-                                         sync.IK_ITERATIONS, sync.IK_THRESHOLD)):
-        errors, ms = [], []
-        for target in targets:
-            env.reset(seed=seed)
-            t0 = time.perf_counter()
-            errors.append(sync.place(robot, sim, target, iterations, threshold))
-            ms.append((time.perf_counter() - t0) * 1e3)
-        rows.append({"ik": name, "targets": len(targets), "error_mm_mean": 1e3 * np.mean(errors),
-                     "error_mm_p95": 1e3 * np.percentile(errors, 95), "error_mm_max": 1e3 * np.max(errors),
-                     "ms_mean": float(np.mean(ms))})
-    return pd.DataFrame(rows)
 
 
 # --- the section ----------------------------------------------------------------------------------------

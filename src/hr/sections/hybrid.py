@@ -13,14 +13,13 @@ controller and its world model. Timing artifacts are measured one at a time in t
 from __future__ import annotations
 
 import itertools
-import time
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .. import rollout, seeds
+from .. import measure, rollout, seeds
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
@@ -56,88 +55,11 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
         import torch
 
         torch.set_num_threads(1)
-        measure = {"step_cost": measure_step_cost, "timing": _timing, "success": _success,
-                   "frame_skip": _frame_skip}[self.kind]
-        measure(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.params).to_csv(
+        fn = {"step_cost": measure.step_costs, "timing": measure.hybrid_timing, "success": measure.hybrid_success,
+              "frame_skip": measure.frame_skip_episodes}[self.kind]
+        fn(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.params).to_csv(
             folder / f"{self.kind}.csv", index=False)
         return {}
-
-
-# --- measurements ---------------------------------------------------------------------------------------
-
-
-def measure_step_cost(policy, model, samples: int, seed: int) -> pd.DataFrame:
-    """Per-call cost of each component of a step, interleaved in rounds so load drifts hit all alike."""
-    env = make_env(10 * samples + 10)
-    obs, _ = env.reset(seed=seed)
-    state = np.asarray(obs["observation"][:3], dtype=np.float64)
-    action = np.clip(policy(obs), -1, 1)
-    rows = []
-    for r in range(5):
-        t0 = time.perf_counter()
-        for _ in range(samples):
-            model.predict_delta(state, action)
-        t1 = time.perf_counter()
-        for _ in range(samples):
-            env.step(action)
-        t2 = time.perf_counter()
-        for _ in range(samples):
-            policy(obs)
-        t3 = time.perf_counter()
-        for _ in range(samples):
-            rollout.synthetic_observation(obs, state)
-        t4 = time.perf_counter()
-        rows += [{"round": r, "component": c, "ms": dt / samples * 1e3} for c, dt in
-                 (("world_model_step", t1 - t0), ("simulator_step", t2 - t1), ("policy_call", t3 - t2),
-                  ("synthetic_observation", t4 - t3))]
-        env.reset(seed=seed)
-    return pd.DataFrame(rows)
-
-
-def _timing(policy, model, horizons, sync_intervals, frame_skips, runs: int, seed: int) -> pd.DataFrame:
-    """Wall time of whole rollouts (reset excluded), hybrid at every (T, N) and frame skip at every k
-    (at the longest T); run r of every configuration uses seed + r, configurations interleaved per run."""
-    env = make_env(max(horizons))
-    rows = []
-    for r in range(runs):
-        for horizon, n in itertools.product(horizons, sync_intervals):
-            start, _ = env.reset(seed=seed + r)  # resets are left out of the timing
-            t0 = time.perf_counter()
-            rollout.hybrid_rollout(env, policy, model, n, horizon, seed + r, record=False, start=start)
-            rows.append({"method": "hybrid", "horizon": horizon, "interval": n, "run": r,
-                         "runtime_ms": (time.perf_counter() - t0) * 1e3})
-        for k in frame_skips:
-            start, _ = env.reset(seed=seed + r)
-            t0 = time.perf_counter()
-            rollout.frame_skip_rollout(env, policy, k, max(horizons), seed + r, start=start)
-            rows.append({"method": "frame_skip", "horizon": max(horizons), "interval": k, "run": r,
-                         "runtime_ms": (time.perf_counter() - t0) * 1e3})
-        # component costs between the runs, so the implied speedup sees the same machine load
-        cost = measure_step_cost(policy, model, samples=300, seed=seed + r).groupby("component")["ms"].median()
-        rows += [{"method": "component", "horizon": 0, "interval": 0, "run": r, "component": k, "runtime_ms": v}
-                 for k, v in cost.items()]
-    return pd.DataFrame(rows)
-
-
-def _success(policy, model, horizons, sync_intervals, episodes: int, seed: int) -> pd.DataFrame:
-    env = make_env(max(horizons))
-    rows = []
-    for horizon, n in itertools.product(horizons, sync_intervals):
-        for i in range(episodes):
-            rec = rollout.hybrid_rollout(env, policy, model, n, horizon, seed + i)
-            rows.append({"horizon": horizon, "sync_interval": n, "episode": i, "seed": seed + i, **rec.summary()})
-    return pd.DataFrame(rows)
-
-
-def _frame_skip(policy, model, horizon: int, frame_skips, episodes: int, seed: int) -> pd.DataFrame:
-    del model  # the baseline uses no world model
-    env = make_env(horizon)
-    rows = []
-    for k in frame_skips:
-        for i in range(episodes):
-            rows.append({"frame_skip": k, "episode": i, "seed": seed + i,
-                         **rollout.frame_skip_rollout(env, policy, k, horizon, seed + i)})
-    return pd.DataFrame(rows)
 
 
 # --- the section ----------------------------------------------------------------------------------------
@@ -177,23 +99,12 @@ def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) ->
                  world_models=(models.models, models.markov))
 
 
-# measure_step_cost's component names -> the cost model's (hr.engine.modeled_ms): the one renaming
-COMPONENT_MS = {"policy_call": "policy_ms", "simulator_step": "simulator_ms", "world_model_step": "world_model_ms",
-                "synthetic_observation": "synthetic_observation_ms"}
-
-
-def as_ms(medians) -> dict[str, float]:
-    """Per-component costs (``component -> ms``, as :func:`measure_step_cost` names them) in the cost
-    model's names: ``policy_ms``, ``simulator_ms``, ``world_model_ms``, ``synthetic_observation_ms``."""
-    return {COMPONENT_MS[k]: float(medians[k]) for k in COMPONENT_MS}
-
-
 def step_cost_table(res: HybridResults) -> pd.DataFrame:
     """``step_cost``: median per-call cost of each component, and simulator / world model."""
     rows = []
     for c in res.controllers:
         df = res.frame(c, "step_cost").groupby("component")["ms"]
-        med, std = as_ms(df.median()), as_ms(df.std(ddof=0))
+        med, std = measure.as_ms(df.median()), measure.as_ms(df.std(ddof=0))
         rows.append({"controller": c, "world_model_ms": med["world_model_ms"], "world_model_ms_std": std["world_model_ms"],
                      "simulator_ms": med["simulator_ms"], "simulator_ms_std": std["simulator_ms"],
                      "policy_ms": med["policy_ms"], "synthetic_observation_ms": med["synthetic_observation_ms"],
@@ -202,18 +113,11 @@ def step_cost_table(res: HybridResults) -> pd.DataFrame:
 
 
 def runtime_table(res: HybridResults) -> pd.DataFrame:
-    """``hybrid_runtime``: mean and std of rollout runtime per (controller, T, N); speedup against N = 1."""
-    rows = []
-    for c in res.controllers:
-        df = res.frame(c, "timing")
-        df = df[df.method == "hybrid"]
-        for horizon, sub in df.groupby("horizon"):
-            base = sub[sub.interval == 1].runtime_ms.mean()
-            for n, s in sub.groupby("interval"):
-                rows.append({"controller": c, "horizon": int(horizon), "sync_interval": int(n),
-                             "runtime_ms_mean": s.runtime_ms.mean(), "runtime_ms_std": s.runtime_ms.std(ddof=1),
-                             "runs": int(len(s)), "speedup": base / s.runtime_ms.mean()})
-    return pd.DataFrame(rows)
+    """``hybrid_runtime``: mean and std of rollout runtime per (controller, T, N); speedup against N = 1
+    (:func:`hr.measure.hybrid_speedups`)."""
+    return pd.concat([measure.hybrid_speedups(res.frame(c, "timing")).assign(controller=c) for c in res.controllers],
+                     ignore_index=True)[["controller", "horizon", "sync_interval", "runtime_ms_mean", "runtime_ms_std",
+                                         "runs", "speedup"]]
 
 
 def success_table(res: HybridResults) -> pd.DataFrame:
@@ -313,7 +217,7 @@ def timing_costs(res: HybridResults) -> pd.DataFrame:
     for c in res.controllers:
         df = res.frame(c, "timing")
         med = df[df.method == "component"].groupby("component")["runtime_ms"].median()
-        costs = as_ms(med)
+        costs = measure.as_ms(med)
         rows.append({"controller": c, **{k: costs[k] for k in ("policy_ms", "simulator_ms", "world_model_ms",
                                                                "synthetic_observation_ms")}})
     return pd.DataFrame(rows)
