@@ -35,8 +35,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .envs import SUCCESS_THRESHOLD
-from .guards import NonFiniteError, check_usable, finite_float, poison
-from .rollout import HybridRecord, check_interval
+from .guards import NonFiniteError, check_usable, finite_float, poison, positive_int
+from .rollout import HybridRecord
 
 F32 = np.float32  # panda-gym's observations
 DT = np.float32  # the policy's precision: float32, as SB3 computes
@@ -542,8 +542,8 @@ def modeled_ms(costs: Mapping[str, float], horizon: int, sync_interval: int) -> 
     """The cost model, the one place it is written: (pure-simulator ms, hybrid ms) of a T-step rollout. Every
     step pays a policy call; real steps (ceil(T / N) of them) a simulator step; imagined ones a world-model
     step and, where it is a separate step, a synthetic observation (``synthetic_observation_ms``)."""
-    horizon = check_interval("horizon", horizon)
-    sync_interval = check_interval("sync_interval", sync_interval)
+    horizon = positive_int("horizon", horizon)
+    sync_interval = positive_int("sync_interval", sync_interval)
     c = _checked_costs(costs)
     real = -(-horizon // sync_interval)
     base = horizon * (c["policy_ms"] + c["simulator_ms"])

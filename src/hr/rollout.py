@@ -131,7 +131,6 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
 # --- hybrid rollout (paper, "Hybrid Rollout Control Framework") ---------------------------------------
 
 
-check_interval = guards.positive_int  # an integer >= minimum, else a one-line ValueError naming it
 
 
 def sparse_reward(distance: float) -> float:
@@ -184,8 +183,8 @@ def hybrid_rollout(env, policy: Callable, model, sync_interval: int, horizon: in
     With ``record=False`` nothing is kept (the timing path); ``start`` is the observation of a reset the
     caller already made with ``seed`` (so that timing can leave the reset out).
     """
-    n = check_interval("sync_interval", sync_interval)
-    t_max = check_interval("horizon", horizon)
+    n = guards.positive_int("sync_interval", sync_interval)
+    t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, -(-t_max // n))  # the simulator is stepped at t = 0, N, 2N, ...
     obs = start if start is not None else env.reset(seed=seed)[0]
     with seed_controller(seed):
@@ -232,8 +231,8 @@ def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, see
     """
     from .envs import ActionRepeat
 
-    k = check_interval("frame_skip", frame_skip)
-    t_max = check_interval("horizon", horizon)
+    k = guards.positive_int("frame_skip", frame_skip)
+    t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, t_max)
     wrapped = ActionRepeat(env, k)
     obs = start if start is not None else wrapped.reset(seed=seed)[0]

@@ -570,6 +570,17 @@ def paper_figure(kind: str, controller: str) -> tuple[str, str]:
     raise KeyError(f"paper figure: none of kind {kind!r} for controller {controller!r}")
 
 
+def imagination_figures(horizons) -> dict[int, tuple[str, str]]:
+    """{H: (file stem, "Figure N")} of the paper's imagination-only figures (Figures 6-8: H = 5, 10, 30) for
+    the horizons among ``horizons``, from :data:`PAPER_ITEMS`."""
+    out = {}
+    for item, stem, _ in PAPER_ITEMS:
+        m = re.fullmatch(r"fig\d+_imagination_H(\d+)", stem)
+        if m and int(m.group(1)) in {int(h) for h in horizons}:
+            out[int(m.group(1))] = (stem, item)
+    return dict(sorted(out.items()))
+
+
 def paper_items(tables_dir: Path, figures_dir: Path) -> pd.DataFrame:
     """Where each of the paper's tables and figures is regenerated, and whether this run wrote it (Figures 7
     and 8 need imagination horizons 10 and 30, which the smoke profile does not run)."""

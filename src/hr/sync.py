@@ -41,8 +41,7 @@ from .engine import (
     handles,
     reset_batch,
 )
-from .guards import check_finite, check_record
-from .rollout import check_interval
+from .guards import check_finite, check_record, positive_int
 
 SYNC_MODES = ("reset", "teleport")
 IK_ITERATIONS, IK_THRESHOLD = 100, 1e-6
@@ -91,7 +90,7 @@ def _check_sync(models, max_interval, horizon, tau, mode) -> tuple[int, int, flo
         raise ValueError("models: need at least one world model")
     if len({m.inputs for m in models}) != 1:
         raise ValueError("models: every ensemble member needs the same inputs")
-    return check_interval("sync_interval", max_interval), check_interval("horizon", horizon), check_tau(tau)
+    return positive_int("sync_interval", max_interval), positive_int("horizon", horizon), check_tau(tau)
 
 
 def ensemble_delta(models: Sequence[CompiledWorldModel], position, velocity, action) -> tuple[np.ndarray, np.ndarray]:
@@ -224,7 +223,7 @@ def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Compil
                  horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
                  starts: Sequence[dict] | None = None) -> SyncRecord:
     """B hybrid rollouts with a fixed or adaptive schedule and a sync mode (:func:`batched_rollout`)."""
-    check_interval("max_interval", max_interval)
+    positive_int("max_interval", max_interval)
     return batched_rollout(envs, policy, models, max_interval, horizon, seeds, tau=tau, mode=mode, starts=starts)
 
 
@@ -234,7 +233,7 @@ def open_loop_drift(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     every action goes to both the simulator and the model from the same reset (as
     :func:`hr.rollout.drift`, batched, and for either world-model variant: the Markov one is fed the
     finite-difference velocity of its own imagined path)."""
-    t_max = check_interval("horizon", horizon)
+    t_max = positive_int("horizon", horizon)
     starts = reset_batch(envs, seeds)
     sims = handles(envs)
     dt = envs[0].unwrapped.sim.dt

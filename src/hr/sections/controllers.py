@@ -509,6 +509,15 @@ def _interval(values, statistic, seed: int) -> tuple[float, float]:
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def paper_success() -> dict[str, float]:
+    """The paper's evaluation success of each controller in the mode it reports (:data:`PRIMARY_MODE`), from
+    ``data/paper_reference.yaml``."""
+    from .. import reference
+
+    return {r.controller: float(r.success_rate) for r in reference.frame("controller_evaluation").itertuples()
+            if PRIMARY_MODE.get(r.controller) == r.mode}
+
+
 def seed_summary(seed_table: pd.DataFrame, paper_success: dict[str, float], seed: int = 0) -> pd.DataFrame:
     """``controller_seed_summary``: across seeds, per controller: mean and interquartile mean (IQM, as the
     rliable library recommends for few-run RL results) of the evaluation-protocol success, each with a 95%

@@ -179,6 +179,16 @@ def table5(success: pd.DataFrame, horizon: int, intervals=(10, 100)) -> pd.DataF
               "final_distance_median"]].rename(columns={"sync_interval": "N"}).reset_index(drop=True)
 
 
+def at_horizon(success: pd.DataFrame, horizon: int) -> pd.DataFrame:
+    """The rows of a per-(T, N) table at one horizon T (the paper's reward and Table 5 are at one T)."""
+    return success[success.horizon == horizon]
+
+
+def table5_measured(t5: pd.DataFrame) -> pd.DataFrame:
+    """Table 5 with the reference file's column names (``N`` is ``sync_interval`` there)."""
+    return t5.rename(columns={"N": "sync_interval"})
+
+
 def statistics_table(res: HybridResults, interval: int, horizon: int) -> pd.DataFrame:
     """Welch's t-test on runtime (longest timing T) and Mann-Whitney U on final distance (at ``horizon``),
     per controller pair, at N = ``interval``."""

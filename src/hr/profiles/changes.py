@@ -1,0 +1,127 @@
+"""The three profiles, as their differences from the paper's protocol (the schema's defaults), each with
+its reason."""
+
+from __future__ import annotations
+
+from typing import Any
+
+# --- the three profiles -------------------------------------------------------------------------------
+# Only differences from the paper's protocol are written out; everything else is the schema default.
+
+CHANGES: dict[str, dict[str, Any]] = {
+    "paper": {},
+    # quick: final budgets from measured learning curves on a 2-core machine (seed 0: PPO's checkpoint
+    # success reached 1.0 at 70k steps, SAC's at 16k), with margin; the controllers section takes about
+    # 11 minutes on 2 cores, the SAC final training (~510 s) being the longest single job.
+    "quick": {
+        # Sweeps: the learning-rate axis at the paper's gamma and n_steps / batch size, at budgets far
+        # below the paper's 200k; they show early learning speed, not converged success (the paper
+        # profile runs the full grids).
+        "ppo.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
+        "ppo.sweep_gammas": (0.98,),
+        "ppo.sweep_n_steps": (1024,),
+        "ppo.sweep_timesteps": 25_000,
+        "ppo.sweep_eval_episodes": 50,
+        "ppo.final_timesteps": 100_000,
+        "ppo.final_seeds": (0, 1, 2),
+        "ppo.stop_after_perfect": 2,
+        "sac.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
+        "sac.sweep_gammas": (0.98,),
+        "sac.sweep_batch_sizes": (256,),
+        "sac.sweep_timesteps": 2_000,
+        "sac.sweep_eval_episodes": 50,
+        "sac.final_timesteps": 24_000,
+        "sac.final_seeds": (0, 1),
+        "sac.stop_after_perfect": 2,
+        "sac.eval_freq": 2_000,
+        "grpo.final_timesteps": 32_768,
+        "grpo.final_seeds": (0, 1, 2),
+        "grpo.stop_after_perfect": 2,
+        "grpo.eval_freq": 8_192,
+        "grpo.penalty_probe_episodes": 50,
+        # world models: 300 episodes per dataset (37,500 transitions) instead of 1000 (125,000)
+        "datasets.episodes": 300,
+        # imagination-only test: 500 trials instead of 1000
+        "validation.imagination_trials": 500,
+        # hybrid benchmark: 4 timing runs instead of 10; success on a sub-grid of N, 40 episodes (300 in the
+        # paper); 40 frame-skip episodes; 500 calls per component for the step costs
+        "hybrid.timing_runs": 4,
+        "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
+        "hybrid.success_episodes": 40,
+        "hybrid.frame_skip_episodes": 40,
+        "hybrid.step_cost_samples": 500,
+        # fast engine: 8 rollouts a batch instead of 64 (the benchmark uses 64), 2 timing runs; accuracy on 30 episodes
+        "engine.batch_size": 8,
+        "engine.timing_runs": 2,
+        "engine.accuracy_episodes": 30,
+        # fidelity: 40 episodes per configuration (300 in the paper profile), N >= 5, ensemble members 25 epochs
+        "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
+        "fidelity.episodes": 40,
+        "fidelity.ensemble_epochs": 25,
+    },
+    "smoke": {
+        "ppo.sweep_learning_rates": (3e-4, 1e-3),
+        "ppo.sweep_gammas": (0.98,),
+        "ppo.sweep_n_steps": (128,),
+        "ppo.sweep_timesteps": 256,
+        "ppo.sweep_eval_episodes": 3,
+        "ppo.n_steps": 128,
+        "ppo.final_timesteps": 512,
+        "ppo.final_seeds": (0, 1),
+        "ppo.eval_freq": 256,
+        "ppo.eval_episodes": 2,
+        "sac.sweep_learning_rates": (1e-3,),
+        "sac.sweep_gammas": (0.98,),
+        "sac.sweep_batch_sizes": (64, 128),
+        "sac.sweep_timesteps": 150,
+        "sac.sweep_eval_episodes": 3,
+        "sac.batch_size": 64,
+        "sac.final_timesteps": 200,
+        "sac.final_seeds": (0, 1),
+        "sac.eval_freq": 100,
+        "sac.eval_episodes": 2,
+        "grpo.n_steps": 128,
+        "grpo.batch_size": 64,
+        "grpo.final_timesteps": 256,
+        "grpo.final_seeds": (0, 1),
+        "grpo.eval_freq": 128,
+        "grpo.eval_episodes": 2,
+        "grpo.penalty_probe_grid": (0.0, 0.01),
+        "grpo.penalty_probe_episodes": 3,
+        "evaluation.episodes": 5,
+        "evaluation.min_success": 0.0,
+        "evaluation.max_episode_steps": 20,
+        "datasets.episodes": 6,
+        "datasets.grpo_episodes": 6,
+        "datasets.max_steps": 20,
+        "world_model.hidden": (32, 32),
+        "world_model.epochs": 2,
+        "validation.one_step_episodes": 6,
+        "validation.drift_trials": 3,
+        "validation.drift_horizon": 6,
+        "validation.imagination_trials": 4,
+        "validation.imagination_horizons": (2, 5),
+        "hybrid.sync_intervals": (1, 20, 100),
+        "hybrid.timing_horizons": (20,),
+        "hybrid.timing_runs": 2,
+        "hybrid.success_sync_intervals": (1, 20, 100),
+        "hybrid.success_horizons": (20,),
+        "hybrid.reference_horizon": 20,
+        "hybrid.success_episodes": 3,
+        "hybrid.frame_skips": (1, 5, 20),
+        "hybrid.frame_skip_episodes": 3,
+        "hybrid.step_cost_samples": 50,
+        "engine.sync_intervals": (1, 10),
+        "engine.horizon": 20,
+        "engine.batch_size": 3,
+        "engine.timing_runs": 1,
+        "engine.accuracy_intervals": (1, 10),
+        "engine.accuracy_episodes": 4,
+        "fidelity.sync_intervals": (1, 5),
+        "fidelity.taus": (0.0, 0.01),
+        "fidelity.max_interval": 10,
+        "fidelity.ensemble_size": 2,
+        "fidelity.ensemble_epochs": 2,
+        "fidelity.episodes": 4,
+    },
+}
