@@ -29,6 +29,7 @@ from .sections import controllers as s1
 from .sections import engine as s4
 from .sections import fidelity as s5
 from .sections import hybrid as s3
+from .sections import hybrid_training as s8
 from .sections import world_models as s2
 from .store import Artifact, Store, cached
 
@@ -119,6 +120,9 @@ STAGES: tuple[Stage, ...] = (
     # fidelity speedups are ratios within one job, so its jobs run side by side (one core each)
     Stage("fidelity", "05_fidelity", "fidelity", ("controllers", "validation", "ensembles"), _fidelity_jobs,
           lambda ctx, jobs, arts, up: s5.FidelityResults({j.controller: a for j, a in zip(jobs, arts)})),
+    # training in the hybrid environment: independent runs, each timing itself on one core
+    Stage("hybrid_training", "08_hybrid_training", "hybrid training", (), lambda ctx, up: s8.hybrid_training_jobs(ctx),
+          lambda ctx, jobs, arts, up: s8.HybridTrainingResults(list(jobs), list(arts)), longest_first=True),
 )
 BY_NAME = {s.name: s for s in STAGES}
 

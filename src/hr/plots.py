@@ -405,3 +405,24 @@ def fidelity_frontier(table: pd.DataFrame, goal_speedup: float, tolerance: float
     fig.tight_layout()
     fig.legend(handles, names, loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=4, fontsize=7, frameon=False)
     return fig
+
+
+def hybrid_training_curves(curves: pd.DataFrame, algo: str, target: float) -> plt.Figure:
+    """Pure-simulator success of every run against simulator steps and against wall seconds (evaluations
+    left out), one colour per sync interval N; ``target`` the success line."""
+    sub = curves[curves.algo == algo]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    palette = dict(zip(sorted(sub.sync_interval.unique()), sns.color_palette("viridis", sub.sync_interval.nunique())))
+    for (n, model, seed), c in sub.groupby(["sync_interval", "model", "seed"]):
+        label = f"N = {n}" + ("" if n == 1 else f", {model}") + f", seed {seed}"
+        ls = "-" if model in ("none", "position_velocity") else "--"
+        for ax, x in zip(axes, ("simulator_steps", "wall_s")):
+            ax.plot(c[x], c.success, marker="o", ms=3, ls=ls, color=palette[n], label=label)
+    for ax, x in zip(axes, ("simulator steps", "training wall time (s, evaluations left out)")):
+        ax.axhline(target, color="0.5", ls=":", lw=1)
+        ax.set_xlabel(x)
+    axes[0].set_ylabel("pure-simulator success")
+    axes[1].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"{algo.upper()} trained in the hybrid environment")
+    fig.tight_layout()
+    return fig

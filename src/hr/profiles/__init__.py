@@ -127,5 +127,12 @@ def _check_consistency(p: Profile) -> None:
                            f"{p.evaluation.seed} derive seeds up to {largest}, above numpy's {SEED_MAX}")
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:
         raise ProfileError(f"grpo.n_steps: must be >= 2, got {p.grpo.n_steps}")
+    t = p.hybrid_training
+    if 1 not in t.sync_intervals:
+        raise ProfileError(f"hybrid_training.sync_intervals: must contain 1 (plain simulation, the baseline), "
+                           f"got {_format(t.sync_intervals)}")
+    if "ppo" in t.algos and p.ppo.n_steps % t.ppo_batch:
+        raise ProfileError(f"hybrid_training.ppo_batch: must divide ppo.n_steps ({p.ppo.n_steps}: the rollout is "
+                           f"split over the members), got {t.ppo_batch}")
     # an eval_freq above the budget is allowed: every final training is also evaluated at its end, which is
     # what selection and the gate read (e.g. -p ppo.final_timesteps=2048 to force PPO below the gate)

@@ -58,6 +58,15 @@ CHANGES: dict[str, dict[str, Any]] = {
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
         "fidelity.episodes": 40,
         "fidelity.ensemble_epochs": 25,
+        # hybrid training (beyond the paper): PPO only, the Markov model, 2 seeds, 50 evaluation episodes, a
+        # run stops after two evaluations in a row at >= 0.95 (SAC's cost is its gradient steps, not the
+        # simulator: the paper profile runs it)
+        "hybrid_training.algos": ("ppo",),
+        "hybrid_training.models": ("position_velocity",),
+        "hybrid_training.seeds": (0, 1),
+        "hybrid_training.ppo_timesteps": 120_000,
+        "hybrid_training.eval_episodes": 50,
+        "hybrid_training.stop_after": 2,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -123,5 +132,16 @@ CHANGES: dict[str, dict[str, Any]] = {
         "fidelity.ensemble_size": 2,
         "fidelity.ensemble_epochs": 2,
         "fidelity.episodes": 4,
+        "hybrid_training.sync_intervals": (1, 5),
+        "hybrid_training.seeds": (0,),
+        "hybrid_training.ppo_timesteps": 1024,
+        "hybrid_training.sac_timesteps": 300,
+        "hybrid_training.ppo_batch": 4,
+        "hybrid_training.ppo_eval_freq": 512,
+        "hybrid_training.sac_eval_freq": 150,
+        "hybrid_training.eval_episodes": 3,
+        "hybrid_training.warmup": 200,
+        "hybrid_training.refresh_every": 200,
+        "hybrid_training.fit_epochs": 2,
     },
 }

@@ -283,6 +283,45 @@ class FidelityConfig:
     episodes: int = _p(300, "episodes per configuration (the same seeds for every configuration)", _positive)
 
 
+def _training_models(values: tuple) -> str | None:
+    bad = [v for v in values if v not in ("position", "position_velocity")]
+    if bad:
+        return f"unknown world-model inputs {bad[0]!r}; allowed: position, position_velocity"
+    return None if values else "need at least one world model"
+
+
+def _training_algos(values: tuple) -> str | None:
+    bad = [v for v in values if v not in ("ppo", "sac")]
+    if bad:
+        return f"unknown {bad[0]!r}; allowed: ppo, sac"
+    return None if values else "need at least one algorithm"
+
+
+@dataclass(frozen=True)
+class HybridTrainingConfig:
+    algos: tuple[str, ...] = _p(("ppo", "sac"), "learners trained in the hybrid environment (ppo, sac)", _training_algos)
+    sync_intervals: tuple[int, ...] = _p((1, 2, 5, 10), "N of the training environment (1 = plain simulation)",
+                                         _each(_positive))
+    models: tuple[str, ...] = _p(("position", "position_velocity"), "world-model inputs: position (the paper's) "
+                                 "and position_velocity (the Markov variant)", _training_models)
+    seeds: tuple[int, ...] = _p((0, 1, 2), "training seeds of every configuration", _seeds)
+    ppo_timesteps: int = _p(200_000, "PPO's budget of learner steps", _positive)
+    sac_timesteps: int = _p(50_000, "SAC's budget of learner steps", _positive)
+    ppo_batch: int = _p(8, "PPO: members of the vectorized environment (n_steps split over them)", _positive)
+    sac_batch: int = _p(1, "SAC: members of the vectorized environment (one gradient step per member step)",
+                        _positive)
+    ppo_eval_freq: int = _p(8192, "PPO: pure-simulator evaluation every this many learner steps", _positive)
+    sac_eval_freq: int = _p(2000, "SAC: pure-simulator evaluation every this many learner steps", _positive)
+    eval_episodes: int = _p(300, "episodes of each pure-simulator evaluation (the protocol's first episodes)",
+                            _positive)
+    warmup: int = _p(2000, "real transitions before the first world-model fit (every step is real until then)",
+                     _positive)
+    refresh_every: int = _p(5000, "refit the world model after this many more real transitions", _positive)
+    fit_epochs: int = _p(20, "epochs of each world-model fit (the other settings: world_model.*)", _positive)
+    stop_after: int = _p(0, "stop a run after this many evaluations in a row at >= 0.95 success (0: whole budget)",
+                         _non_negative)
+
+
 @dataclass(frozen=True)
 class Profile:
     name: str
@@ -297,6 +336,7 @@ class Profile:
     hybrid: HybridConfig = field(default_factory=HybridConfig)
     engine: EngineConfig = field(default_factory=EngineConfig)
     fidelity: FidelityConfig = field(default_factory=FidelityConfig)
+    hybrid_training: HybridTrainingConfig = field(default_factory=HybridTrainingConfig)
 
     def items(self) -> list[tuple[str, Any]]:
         """Every parameter as (dotted name, value), in schema order."""

@@ -1,0 +1,192 @@
+"""Beyond the paper: hybrid rollout as a training environment (report section 8).
+
+PPO and SAC with the paper's final hyperparameters train in :class:`hr.hybrid_env.HybridVecEnv` at every N
+of ``hybrid_training.sync_intervals`` (N = 1: plain simulation) with each world model of
+``hybrid_training.models`` and every seed of ``hybrid_training.seeds``; each run is an independent trial
+(:func:`hr.hybrid_training.train_hybrid`). Success is always measured on the pure simulator.
+
+Artifacts: ``data/<profile>/hybrid_training/<algo>-N<n>-<model>-s<seed>`` with ``curve.csv`` (one row per
+evaluation) and ``refresh.csv`` (one row per world-model fit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .. import seeds
+from ..context import Context
+from ..hybrid_training import first_reaching, train_hybrid
+from ..jobs import DIRECT_STEP_S, Job
+from ..store import Artifact, Spec, Store
+from .controllers import EPISODE_COST_S, THROUGHPUT, final_hyper
+
+VERSION = 1
+NO_MODEL = "none"  # N = 1 trains on the simulator alone
+
+
+@dataclass(frozen=True)
+class HybridTrainJob(Job):
+    store: Store
+    algo: str
+    sync_interval: int
+    model: str  # world-model inputs, or "none" at N = 1
+    seed: int
+    params: dict
+    numerics: str | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.algo}-N{self.sync_interval}-{self.model}-s{self.seed}"
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("hybrid_training", self.label, {"algo": self.algo, "sync_interval": self.sync_interval,
+                                                    "model": self.model, **self.params}, {}, VERSION, self.seed,
+                    self.numerics)
+
+    @property
+    def cost(self) -> float:
+        """Estimated core-seconds: the learner's own cost, the simulator's share saved at 1 - 1/N (PPO;
+        SAC's gradient steps dominate), and the evaluations."""
+        p = self.params
+        steps = p["timesteps"]
+        saved = steps * (1 - 1 / self.sync_interval) * DIRECT_STEP_S * (1.0 if self.algo == "ppo" else 0.0)
+        evals = steps // p["eval_freq"] + 1
+        return steps / THROUGHPUT[self.algo] - saved + evals * p["eval_episodes"] * EPISODE_COST_S
+
+    def build(self, folder):
+        p = self.params
+        out = train_hybrid(self.algo, p["hyper"], self.sync_interval, "position" if self.model == NO_MODEL else self.model,
+                           self.seed, p["timesteps"], p["batch"], p["eval_freq"], p["eval_episodes"], p["eval_seed"],
+                           p["warmup"], p["refresh_every"], p["fit"], p["max_episode_steps"], p["stop_after"],
+                           stage=f"hybrid_training/{self.label}")
+        for name, df in out.items():
+            df.to_csv(folder / f"{name}.csv", index=False)
+        return {}
+
+
+def hybrid_training_jobs(ctx: Context) -> list[HybridTrainJob]:
+    """The grid: every algorithm x N x world model (one run at N = 1, which needs none) x seed."""
+    cfg, t = ctx.cfg, ctx.cfg.hybrid_training
+    wm = cfg.world_model
+    fit = {"hidden": wm.hidden, "epochs": t.fit_epochs, "batch_size": wm.batch_size, "learning_rate": wm.learning_rate,
+           "validation_fraction": wm.validation_fraction}
+    jobs = []
+    for algo in t.algos:
+        common = {"hyper": final_hyper(ctx, algo), "timesteps": getattr(t, f"{algo}_timesteps"),
+                  "batch": getattr(t, f"{algo}_batch"), "eval_freq": getattr(t, f"{algo}_eval_freq"),
+                  "eval_episodes": t.eval_episodes, "eval_seed": seeds.episode_base(cfg, "evaluation"),
+                  "warmup": t.warmup, "refresh_every": t.refresh_every, "fit": fit,
+                  "max_episode_steps": cfg.evaluation.max_episode_steps, "stop_after": t.stop_after}
+        for n in sorted(t.sync_intervals):
+            for model in ((NO_MODEL,) if n == 1 else t.models):
+                for seed in t.seeds:
+                    jobs.append(HybridTrainJob(ctx.store, algo, n, model, seed, common,
+                                               getattr(cfg, algo).numerics))
+    return jobs
+
+
+@dataclass
+class HybridTrainingResults:
+    jobs: list[HybridTrainJob]
+    artifacts: list[Artifact]
+
+    def frames(self, name: str) -> pd.DataFrame:
+        """Every run's ``curve`` or ``refresh`` rows, with the run's algo, N, model and seed in front."""
+        out = []
+        for j, a in zip(self.jobs, self.artifacts):
+            df = pd.read_csv(a.file(f"{name}.csv"))
+            out.append(df.assign(algo=j.algo, sync_interval=j.sync_interval, model=j.model, seed=j.seed))
+        df = pd.concat(out, ignore_index=True)
+        return df[["algo", "sync_interval", "model", "seed"] + [c for c in df.columns
+                                                               if c not in ("algo", "sync_interval", "model", "seed")]]
+
+
+def build_hybrid_training(ctx: Context) -> HybridTrainingResults:
+    from ..pipeline import build
+
+    return build(ctx, "hybrid_training")
+
+
+def summary_table(res: HybridTrainingResults) -> pd.DataFrame:
+    """``hybrid_training``: one row per run: simulator steps and wall seconds (evaluations left out) to the
+    first evaluation at >= 0.95 pure-simulator success (NaN: never), final success, and the run's totals."""
+    curves = res.frames("curve")
+    rows = []
+    for (algo, n, model, seed), c in curves.groupby(["algo", "sync_interval", "model", "seed"], sort=False):
+        last = c.iloc[-1]
+        rows.append({"algo": algo, "sync_interval": int(n), "model": model, "seed": int(seed),
+                     "simulator_steps_to_095": first_reaching(c, "simulator_steps"),
+                     "wall_s_to_095": first_reaching(c, "wall_s"),
+                     "learner_steps_to_095": first_reaching(c, "learner_steps"),
+                     "final_success": float(last.success), "learner_steps": int(last.learner_steps),
+                     "simulator_steps": int(last.simulator_steps), "wall_s": float(last.wall_s)})
+    return pd.DataFrame(rows)
+
+
+def gains_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per (algo, N, model): how many seeds reached 0.95, their median simulator steps and wall seconds to
+    it, and those medians over N = 1's (below 1: fewer than plain simulation)."""
+    rows = []
+    for (algo, n, model), g in summary.groupby(["algo", "sync_interval", "model"], sort=False):
+        base = summary[(summary.algo == algo) & (summary.sync_interval == 1)]
+        reached = g.dropna(subset=["wall_s_to_095"])
+        med_wall, med_sim = reached.wall_s_to_095.median(), reached.simulator_steps_to_095.median()
+        base_wall = base.wall_s_to_095.dropna().median()
+        base_sim = base.simulator_steps_to_095.dropna().median()
+        rows.append({"algo": algo, "sync_interval": int(n), "model": model, "seeds": int(len(g)),
+                     "seeds_reaching_095": int(len(reached)), "median_simulator_steps_to_095": med_sim,
+                     "median_wall_s_to_095": med_wall, "simulator_steps_vs_n1": med_sim / base_sim,
+                     "wall_s_vs_n1": med_wall / base_wall, "final_success_mean": float(g.final_success.mean())})
+    return pd.DataFrame(rows)
+
+
+def misled_table(res: HybridTrainingResults, hybrid_at: float = 0.9, simulator_below: float = 0.5) -> pd.DataFrame:
+    """Where imagined steps mislead the learner: evaluations at which the hybrid environment's own episodes
+    succeeded at >= ``hybrid_at`` (observed state) while the same policy reached < ``simulator_below`` on the
+    pure simulator; per (algo, N, model), their count and share of the evaluations."""
+    curves = res.frames("curve")
+    curves = curves[curves.sync_interval > 1]
+    rows = []
+    for (algo, n, model), c in curves.groupby(["algo", "sync_interval", "model"], sort=False):
+        bad = (c.hybrid_success >= hybrid_at) & (c.success < simulator_below)
+        rows.append({"algo": algo, "sync_interval": int(n), "model": model, "evaluations": int(len(c)),
+                     "misled": int(bad.sum()), "misled_share": float(bad.mean()),
+                     "hybrid_success_mean": float(c.hybrid_success.mean()),
+                     "hybrid_simulator_success_mean": float(c.hybrid_simulator_success.mean()),
+                     "simulator_success_mean": float(c.success.mean())})
+    return pd.DataFrame(rows)
+
+
+def answer(gains: pd.DataFrame, misled: pd.DataFrame) -> str:
+    """The section's answer in words, from the measured tables."""
+    faster = gains[(gains.sync_interval > 1) & (gains.wall_s_vs_n1 < 1.0)]
+    parts = []
+    for algo, g in gains.groupby("algo", sort=False):
+        base = g[g.sync_interval == 1].iloc[0]
+        if not base.seeds_reaching_095:
+            parts.append(f"{algo.upper()} at N = 1 reached 0.95 on no seed, so no configuration can be compared "
+                         "with it")
+            continue
+        best = g[g.sync_interval > 1].sort_values("wall_s_vs_n1").head(1)
+        if best.empty or np.isnan(best.wall_s_vs_n1.iloc[0]):
+            parts.append(f"{algo.upper()}: no hybrid configuration reached 0.95 pure-simulator success "
+                         f"(N = 1: {base.seeds_reaching_095} of {base.seeds} seeds, median {base.median_wall_s_to_095:.0f} s)")
+            continue
+        b = best.iloc[0]
+        verdict = "faster" if b.wall_s_vs_n1 < 1 else "slower"
+        parts.append(f"{algo.upper()}: the best hybrid configuration, N = {b.sync_interval} with the {b.model} model, "
+                     f"reached 0.95 on {b.seeds_reaching_095} of {b.seeds} seeds in a median {b.median_wall_s_to_095:.0f} s "
+                     f"and {b.median_simulator_steps_to_095:.0f} simulator steps: {b.wall_s_vs_n1:.2f}x the wall time and "
+                     f"{b.simulator_steps_vs_n1:.2f}x the simulator steps of N = 1 ({base.median_wall_s_to_095:.0f} s, "
+                     f"{base.median_simulator_steps_to_095:.0f} steps; {verdict})")
+    misled_runs = int(misled.misled.sum()) if len(misled) else 0
+    evaluations = int(misled.evaluations.sum()) if len(misled) else 0
+    tail = (f"Imagined steps misled the learner at {misled_runs} of {evaluations} hybrid evaluations (the hybrid "
+            "environment's episodes at >= 0.9 success while the pure simulator gave < 0.5).")
+    head = (f"{len(faster)} hybrid configuration(s) reached 0.95 in less wall time than plain simulation. "
+            if len(faster) else "No hybrid configuration reached 0.95 in less wall time than plain simulation. ")
+    return head + "; ".join(parts) + ". " + tail
