@@ -7,6 +7,7 @@ Absolute times on a shared machine are noise; ratios of alternating measurements
     python -m hr.bench world-model         # world-model training time; inference vs one simulator step
     python -m hr.bench hybrid              # paper-faithful hybrid rollout speedups at T = 500, N = 1, 10, 100
     python -m hr.bench engine              # paper-faithful vs compiled vs batched (B = 64) paths, N = 1..100
+    python -m hr.bench hybrid-training     # PPO's training throughput in the hybrid environment (N = 10, B = 8)
 """
 
 from __future__ import annotations
@@ -59,6 +60,54 @@ def training(ppo_steps: int, sac_steps: int, repeats: int) -> list[dict]:
         rows.append({"algo": algo, "timesteps": steps, "repeats": repeats, "plain_sb3_steps_per_s": steps / p,
                      "hr_steps_per_s": steps / o, "ratio_hr_over_sb3": p / o})
     return rows
+
+
+def hybrid_training(steps: int, batch: int, sync_interval: int, repeats: int) -> dict:
+    """PPO (the paper's final settings) learning in the plain environment, in the vectorized environment at
+    N = 1 (B members, plain simulation) and at N = ``sync_interval`` with a fitted world model; the three
+    alternate ``repeats`` times in this process. Environment steps per second of ``model.learn``."""
+    import numpy as np
+    import torch
+
+    from . import world_model as wm
+    from .context import Context
+    from .controllers.training import make_model
+    from .envs import make_env
+    from .hybrid_env import HybridVecEnv
+    from .hybrid_training import learner_hyper
+    from .sections.controllers import final_hyper
+
+    torch.set_num_threads(1)
+    hyper = final_hyper(Context.create("paper"), "ppo")
+    warm = HybridVecEnv(batch, 1)  # real transitions of random actions, for the world model
+    warm.seed(0)
+    warm.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(4000 // batch):
+        warm.step(rng.uniform(-1, 1, (batch, 3)))
+    fitted, _ = wm.fit(warm.members.replay.train_frame(), hidden=(256, 256), epochs=20, batch_size=256,
+                       learning_rate=1e-3, validation_fraction=0.1, seed=0, inputs="position_velocity")
+
+    def plain() -> object:
+        return make_env()
+
+    def vec(n: int):
+        def make():
+            v = HybridVecEnv(batch, n, fitted if n > 1 else None)
+            v.seed(0)
+            return v
+        return make
+
+    makers = {"plain": (plain, hyper), "vectorized N=1": (vec(1), learner_hyper("ppo", hyper, batch)),
+              f"vectorized N={sync_interval}": (vec(sync_interval), learner_hyper("ppo", hyper, batch))}
+    times: dict[str, list[float]] = {k: [] for k in makers}
+    for r in range(repeats):  # alternate, so drifts in machine load hit all alike
+        for name, (make, h) in makers.items():
+            model = make_model("ppo", h, seed=r, env=make())
+            t0 = time.perf_counter()
+            model.learn(total_timesteps=steps)
+            times[name].append(time.perf_counter() - t0)
+    return {name: steps / statistics.median(t) for name, t in times.items()}
 
 
 def world_model(transitions: int, epochs: int, repeats: int) -> dict:
@@ -243,6 +292,11 @@ def _parser() -> argparse.ArgumentParser:
     en.add_argument("--batch", type=int, default=64)
     en.add_argument("--runs", type=int, default=1)
     en.add_argument("--intervals", default="1,2,5,10,20,50,100")
+    ht = sub.add_parser("hybrid-training", help="PPO's training throughput in the hybrid environment vs the plain one")
+    ht.add_argument("--steps", type=int, default=16_384)
+    ht.add_argument("--batch", type=int, default=8)
+    ht.add_argument("--interval", type=int, default=10)
+    ht.add_argument("--repeats", type=int, default=3)
     return ap
 
 
@@ -321,6 +375,17 @@ def _print_numerics(ap, args) -> None:
               f"{r['mkl_auto_branch']}) {r['native_hash']}, native with MKL capped at AVX2 {r['native_hash_mkl_avx2']}")
 
 
+def _print_hybrid_training(ap, args) -> None:
+    _positive_flags(ap, args, ("--steps", "--batch", "--interval", "--repeats"))
+    rates = hybrid_training(args.steps, args.batch, args.interval, args.repeats)
+    base = rates["plain"]
+    print(f"PPO (paper's final settings) learning {args.steps} steps, {args.repeats} alternating repeats, one process; "
+          f"vectorized: B = {args.batch}, n_steps split over the members")
+    print(f"{'environment':22} {'env-steps/s':>12} {'vs plain':>9}")
+    for name, rate in rates.items():
+        print(f"{name:22} {rate:12.0f} {rate / base:8.2f}x")
+
+
 def _print_training(ap, args) -> None:
     _positive_flags(ap, args, ("--ppo-steps", "--sac-steps", "--repeats"))
     rows = training(args.ppo_steps, args.sac_steps, args.repeats)
@@ -334,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
     {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,
-     "numerics": _print_numerics, "training": _print_training}[args.which](ap, args)
+     "numerics": _print_numerics, "training": _print_training, "hybrid-training": _print_hybrid_training}[args.which](ap, args)
     return 0
 
 

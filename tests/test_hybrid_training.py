@@ -1,0 +1,138 @@
+"""Hybrid rollout as a training environment (hr.hybrid_env, hr.hybrid_training, report section 8)."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import random_world_model
+from hr.envs import make_env
+from hr.hybrid_env import HybridReach, HybridVecEnv
+from hr.hybrid_training import first_reaching, learner_hyper, train_hybrid
+
+
+def _random_actions(n, seed=0):
+    return np.random.default_rng(seed).uniform(-1, 1, (n, 3)).astype(np.float32)
+
+
+def test_n1_is_the_plain_environment_step_for_step():
+    plain, hybrid = make_env(50), HybridReach(1, random_world_model())  # N = 1: the model is never asked
+    for seed in (3, 4):
+        o1, _ = plain.reset(seed=seed)
+        o2, _ = hybrid.reset(seed=seed)
+        assert all(np.array_equal(o1[k], o2[k]) for k in o1)
+        for t, a in enumerate(_random_actions(50, seed)):
+            s1, s2 = plain.step(a), hybrid.step(a)
+            assert all(np.array_equal(s1[0][k], s2[0][k]) for k in s1[0]), t
+            assert s1[1:4] == s2[1:4], t
+            assert s2[4]["is_real"] and s2[4]["is_success"] == s1[4]["is_success"]
+            if s1[2] or s1[3]:
+                break
+
+
+@pytest.mark.parametrize("n", [1, 3, 7, 20])
+def test_simulator_steps_are_ceil_t_over_n_per_episode(n):
+    horizon = 20
+    env = HybridReach(n, random_world_model(), max_episode_steps=horizon)
+    env.reset(seed=1)
+    real, steps, truncated = 0, 0, False
+    while not truncated:
+        _, _, terminated, truncated, info = env.step(np.array([0.0, 0.0, -1.0], np.float32))  # into the table
+        assert not terminated
+        real += info["is_real"]
+        steps += 1
+    assert steps == horizon and real == math.ceil(horizon / n) == env.members.simulator_steps
+    assert env.members.replay.count == real  # only real transitions are kept
+
+
+def test_it_passes_gymnasium_and_sb3_check_env():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    check_env(HybridReach(5, random_world_model()), skip_render_check=True)
+    sb3_check_env(HybridReach(5, random_world_model()), warn=False)
+
+
+def test_imagined_steps_follow_the_model_and_the_real_ones_the_simulator():
+    model = random_world_model(inputs="position_velocity", seed=2)
+    env = HybridReach(4, model)
+    obs, _ = env.reset(seed=0)
+    a = np.array([0.3, -0.2, 0.1], np.float32)
+    sim_before = env.members.sim_pv[0].copy()
+    first, *_ = env.step(a)  # t = 0: real
+    assert not np.allclose(first["observation"][:3], sim_before[:3])
+    second, _, _, _, info = env.step(a)  # t = 1: imagined
+    expected = first["observation"][:3].astype(np.float64) + model.predict_delta(
+        first["observation"][:3], a, first["observation"][3:6])
+    assert not info["is_real"]
+    np.testing.assert_allclose(second["observation"][:3], expected, atol=1e-6)
+    np.testing.assert_allclose(second["achieved_goal"], second["observation"][:3])
+    np.testing.assert_allclose(second["observation"][3:], (expected - first["observation"][:3]) / env.members.dt,
+                               rtol=1e-4)  # the Markov model's imagined velocity
+    np.testing.assert_array_equal(env.members.sim_pv[0], first["observation"])  # the simulator did not move
+    assert info["simulator_is_success"] == (np.linalg.norm(first["observation"][:3] - obs["desired_goal"]) < 0.05)
+
+
+def test_the_vectorized_env_is_b_single_envs():
+    model = random_world_model(seed=3)
+    vec = HybridVecEnv(3, 4, model)
+    vec.seed(10)
+    obs = vec.reset()
+    singles = [HybridReach(4, model) for _ in range(3)]
+    for b, s in enumerate(singles):
+        o, _ = s.reset(seed=10 + b)
+        np.testing.assert_array_equal(o["observation"], obs["observation"][b])
+    actions = _random_actions(12, 5).reshape(4, 3, 3)
+    for step in actions:
+        obs, rewards, dones, infos = vec.step(step)
+        for b, s in enumerate(singles):
+            o, r, term, trunc, info = s.step(step[b])
+            assert not (term or trunc) or dones[b]
+            if not dones[b]:
+                np.testing.assert_allclose(o["observation"], obs["observation"][b], atol=1e-6)
+            assert r == rewards[b] and info["is_real"] == infos[b]["is_real"]
+
+
+def test_train_hybrid_fits_the_model_from_real_transitions_and_evaluates_on_the_simulator():
+    hyper = {"learning_rate": 3e-4, "gamma": 0.98, "n_steps": 64, "batch_size": 32}
+    fit = {"hidden": (32, 32), "epochs": 2, "batch_size": 64, "learning_rate": 1e-3, "validation_fraction": 0.1}
+    out = train_hybrid("ppo", hyper, 5, "position_velocity", 0, 512, 2, eval_freq=256, eval_episodes=2,
+                       eval_seed=10_000, warmup=100, refresh_every=40, fit=fit)
+    curve, refresh = out["curve"], out["refresh"]
+    assert list(curve.learner_steps) == [256, 512]
+    assert (curve.simulator_steps < curve.learner_steps).all()  # imagined steps after the warm-up
+    assert (curve.simulator_steps + curve.imagined_steps == curve.learner_steps).all()
+    assert len(refresh) >= 2 and refresh.real_transitions.iloc[0] >= 100
+    assert refresh.held_out.iloc[-1] > 0 and refresh[["r2_x", "r2_y", "r2_z"]].notna().all().all()
+    plain = train_hybrid("ppo", hyper, 1, "position", 0, 256, 2, eval_freq=256, eval_episodes=2, eval_seed=10_000,
+                         warmup=100, refresh_every=150, fit=fit)
+    assert plain["refresh"].empty and (plain["curve"].simulator_steps == plain["curve"].learner_steps).all()
+
+
+def test_bad_training_input_is_refused_on_one_line():
+    with pytest.raises(ValueError, match="algo: hybrid training supports ppo, sac, got 'grpo'"):
+        train_hybrid("grpo", {}, 5, "position", 0, 10, 1, 10, 1, 0, 10, 10, {})
+    with pytest.raises(ValueError, match="inputs: unknown 'velocity'"):
+        train_hybrid("ppo", {}, 5, "velocity", 0, 10, 1, 10, 1, 0, 10, 10, {})
+    with pytest.raises(ValueError, match="batch: PPO's n_steps 100 must split evenly over 8 members"):
+        learner_hyper("ppo", {"n_steps": 100}, 8)
+    with pytest.raises(ValueError, match="sync_interval: must be an integer >= 1"):
+        HybridReach(0)
+
+
+def test_first_reaching_and_the_tables():
+    from hr.sections import hybrid_training as section
+
+    curve = pd.DataFrame({"learner_steps": [1, 2, 3], "simulator_steps": [10, 20, 30], "wall_s": [1.0, 2.0, 3.0],
+                          "success": [0.5, 0.96, 1.0]})
+    assert first_reaching(curve, "simulator_steps") == 20 and first_reaching(curve, "wall_s") == 2.0
+    assert math.isnan(first_reaching(curve.assign(success=0.9), "wall_s"))
+    summary = pd.DataFrame({"algo": "ppo", "sync_interval": [1, 1, 10, 10], "model": ["none", "none", "m", "m"],
+                            "seed": [0, 1, 0, 1], "simulator_steps_to_095": [100.0, 120.0, 30.0, np.nan],
+                            "wall_s_to_095": [10.0, 12.0, 6.0, np.nan], "final_success": [1.0, 1.0, 1.0, 0.2]})
+    gains = section.gains_table(summary).set_index("sync_interval")
+    assert gains.loc[10, "seeds_reaching_095"] == 1 and gains.loc[10, "wall_s_vs_n1"] == pytest.approx(6 / 11)
+    assert gains.loc[1, "wall_s_vs_n1"] == 1.0
+    text = section.answer(gains.reset_index(), pd.DataFrame(columns=["misled", "evaluations"]))
+    assert text.startswith("1 hybrid configuration(s) reached 0.95 in less wall time") and "0.55x the wall time" in text
