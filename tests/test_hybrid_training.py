@@ -136,3 +136,12 @@ def test_first_reaching_and_the_tables():
     assert gains.loc[1, "wall_s_vs_n1"] == 1.0
     text = section.answer(gains.reset_index(), pd.DataFrame(columns=["misled", "evaluations"]))
     assert text.startswith("1 hybrid configuration(s) reached 0.95 in less wall time") and "0.55x the wall time" in text
+
+
+def test_every_run_of_the_grid_is_its_own_artifact():
+    from hr.context import Context
+    from hr.sections import hybrid_training as section
+
+    jobs = section.hybrid_training_jobs(Context.create("quick"))
+    assert len({j.spec.key for j in jobs}) == len(jobs) == 6  # N = 1, 5, 10 x seeds 0, 1 (one model)
+    assert {j.label for j in jobs} >= {"ppo-N1-none-s0", "ppo-N1-none-s1", "ppo-N10-position_velocity-s1"}

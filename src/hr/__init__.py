@@ -11,7 +11,8 @@ behind it. The names below are the public API (``import hr``); each loads its mo
 
 Modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid rollout,
 frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batched loop),
-``sync`` (adaptive schedules, teleport sync, ensembles), ``world_model`` (the MLP, its training, the
+``sync`` (adaptive schedules, teleport sync, ensembles), ``measure`` (the report's experiments),
+``hybrid_env`` and ``hybrid_training`` (hybrid rollout as a training environment), ``world_model`` (the MLP, its training, the
 :class:`DeltaModel` protocol), ``datasets`` (transitions), ``controllers`` (PPO, SAC, GRPO, the evaluation
 protocol), ``metrics``, ``guards`` (non-finite values, argument checks), ``seeds``, ``numerics`` (the same
 numbers on every CPU), ``profiles`` (every parameter), ``store`` (cached artifacts), ``executor``
@@ -41,6 +42,8 @@ _EXPORTS = {  # public name -> (module, attribute)
     "fast_rollout": ("engine", "fast_rollout"), "BatchRecord": ("engine", "BatchRecord"),
     "sync_rollout": ("sync", "sync_rollout"), "SyncRecord": ("sync", "SyncRecord"),
     "NonFiniteError": ("guards", "NonFiniteError"), "load_profile": ("profiles", "load"),
+    "HybridReach": ("hybrid_env", "HybridReach"), "HybridVecEnv": ("hybrid_env", "HybridVecEnv"),
+    "train_hybrid": ("hybrid_training", "train_hybrid"),
 }
 __all__ = sorted(_EXPORTS)
 

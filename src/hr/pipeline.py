@@ -25,6 +25,7 @@ import pandas as pd
 
 from .context import Context
 from .jobs import run_job
+from .sections import contact as s9
 from .sections import controllers as s1
 from .sections import engine as s4
 from .sections import fidelity as s5
@@ -123,6 +124,9 @@ STAGES: tuple[Stage, ...] = (
     # training in the hybrid environment: independent runs, each timing itself on one core
     Stage("hybrid_training", "08_hybrid_training", "hybrid training", (), lambda ctx, up: s8.hybrid_training_jobs(ctx),
           lambda ctx, jobs, arts, up: s8.HybridTrainingResults(list(jobs), list(arts)), longest_first=True),
+    # contact: one job per task (controller, dataset, models, validation, benchmark), side by side
+    Stage("contact", "09_contact", "contact", (), lambda ctx, up: s9.contact_jobs(ctx),
+          lambda ctx, jobs, arts, up: s9.ContactResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
 )
 BY_NAME = {s.name: s for s in STAGES}
 

@@ -426,3 +426,41 @@ def hybrid_training_curves(curves: pd.DataFrame, algo: str, target: float) -> pl
     fig.suptitle(f"{algo.upper()} trained in the hybrid environment")
     fig.tight_layout()
     return fig
+
+
+def contact_drift(drift: pd.DataFrame, leave: pd.DataFrame, leave_m: float) -> plt.Figure:
+    """Open-loop drift of the arm and the cube per world-model family (PandaPush), and the step at which the
+    imagined cube first lies ``leave_m`` from the real one (episodes that never leave at the right)."""
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    push = drift[drift.task == "push"]
+    for model, g in push.groupby("model", sort=False):
+        axes[0].plot(g.step, g.arm_drift_mean, marker="o", ms=3, label=model)
+        axes[1].plot(g.step, g.object_drift_mean, marker="o", ms=3, label=model)
+    axes[1].axhline(leave_m, color="0.5", ls=":", lw=1)
+    axes[0].set(xlabel="imagined step", ylabel="arm drift (m)", title="arm")
+    axes[1].set(xlabel="imagined step", ylabel="cube drift (m)", title="cube", yscale="log")
+    horizon = int(push.step.max()) if len(push) else 1
+    for model, g in leave.groupby("model", sort=False):
+        steps = g.leaves_at_step.fillna(horizon + 1)
+        axes[2].hist(steps, bins=np.arange(0.5, horizon + 2.5), histtype="step", lw=1.5, label=model)
+    axes[2].set(xlabel=f"step where the imagined cube leaves the real one (> {leave_m:g} m; {horizon + 1}: never)",
+                ylabel="episodes")
+    for ax in axes:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def contact_success(table: pd.DataFrame) -> plt.Figure:
+    """Simulator final-state success against N per world-model family and sync mode, one panel per task."""
+    envs = list(table.env.unique())
+    fig, axes = plt.subplots(1, len(envs), figsize=(6 * len(envs), 3.8), squeeze=False)
+    for ax, env in zip(axes[0], envs):
+        sub = table[table.env == env]
+        for (model, mode), g in sub.groupby(["model", "sync_mode"], sort=False):
+            ax.plot(g.sync_interval, g.simulator_final_state_success, marker="o", ms=3,
+                    ls="-" if mode == "reset" else "--", label=f"{model}, {mode}")
+        ax.set(xscale="log", xlabel="sync interval N", ylabel="simulator final-state success", title=env, ylim=(-0.05, 1.05))
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig

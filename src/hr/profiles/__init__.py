@@ -134,5 +134,11 @@ def _check_consistency(p: Profile) -> None:
     if "ppo" in t.algos and p.ppo.n_steps % t.ppo_batch:
         raise ProfileError(f"hybrid_training.ppo_batch: must divide ppo.n_steps ({p.ppo.n_steps}: the rollout is "
                            f"split over the members), got {t.ppo_batch}")
+    if 1 not in p.contact.sync_intervals:
+        raise ProfileError(f"contact.sync_intervals: must contain 1 (the pure simulator), got "
+                           f"{_format(p.contact.sync_intervals)}")
+    if p.contact.drift_horizon > p.contact.steps:
+        raise ProfileError(f"contact.drift_horizon: must be <= contact.steps ({p.contact.steps}), "
+                           f"got {p.contact.drift_horizon}")
     # an eval_freq above the budget is allowed: every final training is also evaluated at its end, which is
     # what selection and the gate read (e.g. -p ppo.final_timesteps=2048 to force PPO below the gate)

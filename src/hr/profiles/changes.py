@@ -58,15 +58,22 @@ CHANGES: dict[str, dict[str, Any]] = {
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
         "fidelity.episodes": 40,
         "fidelity.ensemble_epochs": 25,
-        # hybrid training (beyond the paper): PPO only, the Markov model, 2 seeds, 50 evaluation episodes, a
-        # run stops after two evaluations in a row at >= 0.95 (SAC's cost is its gradient steps, not the
-        # simulator: the paper profile runs it)
+        # hybrid training (beyond the paper): PPO only at N = 1, 5, 10, the Markov model, 2 seeds, 50 evaluation
+        # episodes, a run stops after two evaluations in a row at >= 0.95 (SAC's cost is its gradient steps,
+        # not the simulator: the paper profile runs it, and N = 2)
         "hybrid_training.algos": ("ppo",),
+        "hybrid_training.sync_intervals": (1, 5, 10),
         "hybrid_training.models": ("position_velocity",),
         "hybrid_training.seeds": (0, 1),
         "hybrid_training.ppo_timesteps": 120_000,
         "hybrid_training.eval_episodes": 50,
         "hybrid_training.stop_after": 2,
+        # contact (beyond the paper): 150 dataset episodes, 60 benchmark episodes per configuration
+        "contact.dataset_episodes": 150,
+        "contact.validation_episodes": 30,
+        "contact.episodes": 60,
+        "contact.controller_episodes": 100,
+        "contact.faithful_episodes": 10,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -143,5 +150,16 @@ CHANGES: dict[str, dict[str, Any]] = {
         "hybrid_training.warmup": 200,
         "hybrid_training.refresh_every": 200,
         "hybrid_training.fit_epochs": 2,
+        "contact.dataset_episodes": 6,
+        "contact.validation_episodes": 3,
+        "contact.steps": 20,
+        "contact.hidden": 16,
+        "contact.epochs": 2,
+        "contact.drift_horizon": 10,
+        "contact.sync_intervals": (1, 5),
+        "contact.episodes": 4,
+        "contact.batch": 4,
+        "contact.controller_episodes": 4,
+        "contact.faithful_episodes": 2,
     },
 }

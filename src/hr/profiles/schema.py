@@ -283,27 +283,22 @@ class FidelityConfig:
     episodes: int = _p(300, "episodes per configuration (the same seeds for every configuration)", _positive)
 
 
-def _training_models(values: tuple) -> str | None:
-    bad = [v for v in values if v not in ("position", "position_velocity")]
-    if bad:
-        return f"unknown world-model inputs {bad[0]!r}; allowed: position, position_velocity"
-    return None if values else "need at least one world model"
-
-
-def _training_algos(values: tuple) -> str | None:
-    bad = [v for v in values if v not in ("ppo", "sac")]
-    if bad:
-        return f"unknown {bad[0]!r}; allowed: ppo, sac"
-    return None if values else "need at least one algorithm"
+def _choices_each(allowed: tuple[str, ...]) -> Callable[[Any], str | None]:
+    def check(values: tuple) -> str | None:
+        bad = [v for v in values if v not in allowed]
+        if bad:
+            return f"unknown {bad[0]!r}; allowed: {', '.join(allowed)}"
+        return None if values else "need at least one entry"
+    return check
 
 
 @dataclass(frozen=True)
 class HybridTrainingConfig:
-    algos: tuple[str, ...] = _p(("ppo", "sac"), "learners trained in the hybrid environment (ppo, sac)", _training_algos)
+    algos: tuple[str, ...] = _p(("ppo", "sac"), "learners trained in the hybrid environment (ppo, sac)", _choices_each(("ppo", "sac")))
     sync_intervals: tuple[int, ...] = _p((1, 2, 5, 10), "N of the training environment (1 = plain simulation)",
                                          _each(_positive))
     models: tuple[str, ...] = _p(("position", "position_velocity"), "world-model inputs: position (the paper's) "
-                                 "and position_velocity (the Markov variant)", _training_models)
+                                 "and position_velocity (the Markov variant)", _choices_each(("position", "position_velocity")))
     seeds: tuple[int, ...] = _p((0, 1, 2), "training seeds of every configuration", _seeds)
     ppo_timesteps: int = _p(200_000, "PPO's budget of learner steps", _positive)
     sac_timesteps: int = _p(50_000, "SAC's budget of learner steps", _positive)
@@ -323,6 +318,33 @@ class HybridTrainingConfig:
 
 
 @dataclass(frozen=True)
+class ContactConfig:
+    tasks: tuple[str, ...] = _p(("reach", "push"), "tasks: reach (PandaReach-v3, no contact), push (PandaPush-v3)",
+                                _choices_each(("reach", "push")))
+    models: tuple[str, ...] = _p(("mlp", "markov", "gru"), "world-model families: mlp (positions, action), markov "
+                                 "(positions, velocities, action), gru (the last 4 steps of positions and actions)",
+                                 _choices_each(("mlp", "markov", "gru")))
+    dataset_episodes: int = _p(300, "episodes of the scripted controller collected for the world models", _positive)
+    validation_episodes: int = _p(50, "further episodes held out for validation", _positive)
+    action_noise: float = _p(0.3, "std of the Gaussian noise added to the scripted actions while collecting",
+                             _non_negative)
+    steps: int = _p(50, "steps per episode (the tasks' time limit)", _positive)
+    hidden: int = _p(128, "hidden width of every family (two layers for the MLPs, one GRU layer)", _positive)
+    epochs: int = _p(30, "training epochs of every model", _positive)
+    batch_size: int = _p(256, "minibatch size", _positive)
+    learning_rate: float = _p(1e-3, "Adam learning rate", _positive)
+    drift_horizon: int = _p(30, "open-loop drift over this many steps (validation episodes)", _positive)
+    sync_intervals: tuple[int, ...] = _p((1, 2, 5, 10, 20), "N of the hybrid benchmark on contact", _each(_positive))
+    sync_modes: tuple[str, ...] = _p(("reset", "teleport"), "sync modes (teleport places the cube as well as the arm)",
+                                     _choices_each(("reset", "teleport")))
+    episodes: int = _p(300, "episodes per configuration of the hybrid benchmark (the same seeds for all)", _positive)
+    batch: int = _p(25, "rollouts advanced together (the compiled path)", _positive)
+    controller_episodes: int = _p(300, "episodes of the scripted controllers' evaluation protocol", _positive)
+    faithful_episodes: int = _p(20, "episodes of the paper-faithful path's timing (batch-1 torch calls), N of "
+                                "the grid, reset sync", _positive)
+
+
+@dataclass(frozen=True)
 class Profile:
     name: str
     run: Run = field(default_factory=Run)
@@ -337,6 +359,7 @@ class Profile:
     engine: EngineConfig = field(default_factory=EngineConfig)
     fidelity: FidelityConfig = field(default_factory=FidelityConfig)
     hybrid_training: HybridTrainingConfig = field(default_factory=HybridTrainingConfig)
+    contact: ContactConfig = field(default_factory=ContactConfig)
 
     def items(self) -> list[tuple[str, Any]]:
         """Every parameter as (dotted name, value), in schema order."""

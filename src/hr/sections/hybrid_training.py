@@ -44,8 +44,8 @@ class HybridTrainJob(Job):
     @property
     def spec(self) -> Spec:
         return Spec("hybrid_training", self.label, {"algo": self.algo, "sync_interval": self.sync_interval,
-                                                    "model": self.model, **self.params}, {}, VERSION, self.seed,
-                    self.numerics)
+                                                    "model": self.model, "seed": self.seed, **self.params}, {},
+                    VERSION, self.seed, self.numerics)
 
     @property
     def cost(self) -> float:
@@ -147,7 +147,8 @@ def gains_table(summary: pd.DataFrame) -> pd.DataFrame:
 def misled_table(res: HybridTrainingResults, hybrid_at: float = 0.9, simulator_below: float = 0.5) -> pd.DataFrame:
     """Where imagined steps mislead the learner: evaluations at which the hybrid environment's own episodes
     succeeded at >= ``hybrid_at`` (observed state) while the same policy reached < ``simulator_below`` on the
-    pure simulator; per (algo, N, model), their count and share of the evaluations."""
+    pure simulator; per (algo, N, model), their count and share of the evaluations, and the largest gap
+    between the hybrid environment's success and the pure simulator's at one evaluation."""
     curves = res.frames("curve")
     curves = curves[curves.sync_interval > 1]
     rows = []
@@ -155,6 +156,7 @@ def misled_table(res: HybridTrainingResults, hybrid_at: float = 0.9, simulator_b
         bad = (c.hybrid_success >= hybrid_at) & (c.success < simulator_below)
         rows.append({"algo": algo, "sync_interval": int(n), "model": model, "evaluations": int(len(c)),
                      "misled": int(bad.sum()), "misled_share": float(bad.mean()),
+                     "largest_gap": float((c.hybrid_success - c.success).max()),
                      "hybrid_success_mean": float(c.hybrid_success.mean()),
                      "hybrid_simulator_success_mean": float(c.hybrid_simulator_success.mean()),
                      "simulator_success_mean": float(c.success.mean())})
@@ -185,8 +187,10 @@ def answer(gains: pd.DataFrame, misled: pd.DataFrame) -> str:
                      f"{base.median_simulator_steps_to_095:.0f} steps; {verdict})")
     misled_runs = int(misled.misled.sum()) if len(misled) else 0
     evaluations = int(misled.evaluations.sum()) if len(misled) else 0
+    gap = float(misled.largest_gap.max()) if len(misled) else float("nan")
     tail = (f"Imagined steps misled the learner at {misled_runs} of {evaluations} hybrid evaluations (the hybrid "
-            "environment's episodes at >= 0.9 success while the pure simulator gave < 0.5).")
+            "environment's episodes at >= 0.9 success while the pure simulator gave < 0.5); the largest gap between "
+            f"the success the hybrid environment reported and the pure simulator's at one evaluation was {gap:.2f}.")
     head = (f"{len(faster)} hybrid configuration(s) reached 0.95 in less wall time than plain simulation. "
             if len(faster) else "No hybrid configuration reached 0.95 in less wall time than plain simulation. ")
     return head + "; ".join(parts) + ". " + tail

@@ -1,0 +1,398 @@
+"""World models that see the object, and hybrid rollout on contact (beyond the paper; report section 9).
+
+Two tasks share everything here: ``reach`` (PandaReach-v3, no contact: the state is the end effector) and
+``push`` (PandaPush-v3: the state is the end effector and the cube). Each has a scripted controller
+(:func:`scripted_reach`, :func:`hr.push.scripted_push`) that reads observations only.
+
+Three world-model families predict the change of every position of the state (:data:`FAMILIES`):
+
+- ``mlp``: the paper's MLP on positions and action;
+- ``markov``: the MLP on positions, velocities and action (section 5's Markov variant);
+- ``gru``: a GRU over the last :data:`HISTORY` steps of positions and actions, no velocities (the paper's
+  future-work proposal).
+
+Inputs and outputs are normalized by the training set (the cube's deltas are mostly zero; normalizing the
+outputs weighs the arm and the cube alike). Each model runs two ways: :class:`TorchStep`, one batch-1 torch
+call per rollout per imagined step (the paper-faithful path), and :class:`CompiledContactModel`, numpy, the
+batch at once (the fast path; the GRU too). :func:`rollout` is the one hybrid loop for both tasks: step t
+is a simulator step when t mod N == 0; ``reset`` sync (the simulator continues from its own state) or
+``teleport`` (the arm placed at the imagined end effector by IK and the cube at the imagined cube, then
+the real step).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+import torch as th
+from torch import nn
+
+from . import guards
+from .envs import SUCCESS_THRESHOLD, make_env
+from .push import STEP, make_push_env, scripted_push
+
+FAMILIES = ("mlp", "markov", "gru")
+HISTORY = 4  # the GRU's window, steps
+SYNC_MODES = ("reset", "teleport")
+CONTACT_SPEED = 1e-3  # a cube that moves more than this per step (m) is in contact
+
+
+def scripted_reach(obs: dict) -> np.ndarray:
+    """PandaReach's scripted controller: straight to the goal, proportional, clipped."""
+    o = np.asarray(obs["observation"], dtype=np.float64)
+    return np.clip((np.asarray(obs["desired_goal"], dtype=np.float64) - o[:3]) / STEP, -1.0, 1.0).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class Task:
+    name: str
+    make: Callable[[int], object]
+    positions: tuple[int, ...]  # indices of the state's positions in the observation
+    velocities: tuple[int, ...]
+    controller: Callable[[dict], np.ndarray]
+    goal_of: tuple[int, ...]  # the positions (indices into the state) that must reach the goal
+
+    @property
+    def width(self) -> int:
+        return len(self.positions)
+
+
+TASKS = {
+    "reach": Task("reach", make_env, (0, 1, 2), (3, 4, 5), scripted_reach, (0, 1, 2)),
+    "push": Task("push", make_push_env, (0, 1, 2, 6, 7, 8), (3, 4, 5, 12, 13, 14), scripted_push, (3, 4, 5)),
+}
+
+
+def task(name: str) -> Task:
+    if name not in TASKS:
+        raise ValueError(f"task: unknown {name!r}; allowed: {', '.join(TASKS)}")
+    return TASKS[name]
+
+
+# --- data ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Episodes:
+    """Recorded episodes: positions and velocities (E, T + 1, P), actions (E, T, 3)."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    actions: np.ndarray
+
+    def subset(self, idx) -> "Episodes":
+        return Episodes(self.positions[idx], self.velocities[idx], self.actions[idx])
+
+    @property
+    def deltas(self) -> np.ndarray:
+        return np.diff(self.positions, axis=1)
+
+
+def collect(t: Task, episodes: int, steps: int, seed: int, noise: float) -> Episodes:
+    """Episodes of the task's controller with Gaussian action noise of std ``noise`` (coverage), each
+    ``steps`` long (termination on success ignored), each in a fresh environment (:func:`hr.push.make_push_env`:
+    PyBullet's contact state would carry over)."""
+    episodes, steps = guards.positive_int("episodes", episodes), guards.positive_int("steps", steps)
+    noise = guards.finite_float("noise", noise, low=0.0)
+    rng = np.random.default_rng(seed)
+    pos = np.empty((episodes, steps + 1, t.width))
+    vel = np.empty_like(pos)
+    act = np.empty((episodes, steps, 3))
+    for e in range(episodes):
+        env = t.make(steps)
+        obs, _ = env.reset(seed=seed + e)
+        for s in range(steps + 1):
+            o = np.asarray(obs["observation"], dtype=np.float64)
+            pos[e, s], vel[e, s] = o[list(t.positions)], o[list(t.velocities)]
+            if s == steps:
+                break
+            a = np.clip(t.controller(obs) + noise * rng.standard_normal(3), -1.0, 1.0)
+            act[e, s] = a
+            obs, *_ = env.step(a.astype(np.float32))
+        env.close()
+    return Episodes(pos, vel, act)
+
+
+def windows(positions: np.ndarray, actions: np.ndarray, k: int = HISTORY) -> np.ndarray:
+    """For every step t of every episode, the last ``k`` (positions, action) pairs ending at t, (E, T, k,
+    P + 3); before the episode's start the first position is repeated with a zero action."""
+    e, t_max, p = actions.shape[0], actions.shape[1], positions.shape[2]
+    steps = np.concatenate([positions[:, :t_max], actions], axis=2)  # (E, T, P + 3)
+    pad = np.concatenate([np.repeat(positions[:, :1], k - 1, axis=1), np.zeros((e, k - 1, 3))], axis=2)
+    padded = np.concatenate([pad, steps], axis=1)
+    return np.stack([padded[:, i:i + t_max] for i in range(k)], axis=2).reshape(e, t_max, k, p + 3)
+
+
+def inputs(family: str, data: Episodes) -> np.ndarray:
+    """Model inputs for every transition, flattened: (E * T, features) or, for the GRU, (E * T, k, P + 3)."""
+    t_max = data.actions.shape[1]
+    pos, vel, act = data.positions[:, :t_max], data.velocities[:, :t_max], data.actions
+    if family == "mlp":
+        x = np.concatenate([pos, act], axis=2)
+    elif family == "markov":
+        x = np.concatenate([pos, vel, act], axis=2)
+    elif family == "gru":
+        w = windows(data.positions, act)
+        return w.reshape(-1, *w.shape[2:])
+    else:
+        raise ValueError(f"family: unknown {family!r}; allowed: {', '.join(FAMILIES)}")
+    return x.reshape(-1, x.shape[2])
+
+
+# --- models -------------------------------------------------------------------------------------------
+
+
+class ContactModel(nn.Module):
+    """One world-model family (module docstring): normalized inputs in, normalized position deltas out."""
+
+    def __init__(self, family: str, width: int, hidden: int = 128):
+        super().__init__()
+        if family not in FAMILIES:
+            raise ValueError(f"family: unknown {family!r}; allowed: {', '.join(FAMILIES)}")
+        self.family, self.width = family, width
+        features = {"mlp": width + 3, "markov": 2 * width + 3, "gru": width + 3}[family]
+        if family == "gru":
+            self.gru = nn.GRU(features, hidden, batch_first=True)
+            self.head = nn.Linear(hidden, width)
+        else:
+            self.net = nn.Sequential(nn.Linear(features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                     nn.Linear(hidden, width))
+        self.register_buffer("in_mean", th.zeros(features))
+        self.register_buffer("in_std", th.ones(features))
+        self.register_buffer("out_std", th.ones(width))
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        x = (x - self.in_mean) / self.in_std
+        if self.family == "gru":
+            out, _ = self.gru(x)
+            return self.head(out[:, -1])
+        return self.net(x)
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """Position deltas in metres for a batch of inputs (as :func:`inputs` lays them out)."""
+        with th.inference_mode():
+            return (self.forward(th.as_tensor(np.asarray(x, np.float32))) * self.out_std).numpy().astype(np.float64)
+
+
+def fit(family: str, data: Episodes, hidden: int, epochs: int, batch_size: int, learning_rate: float,
+        seed: int) -> ContactModel:
+    """Train one family on every transition of ``data`` (MSE on normalized deltas, Adam)."""
+    epochs, batch_size = guards.positive_int("epochs", epochs), guards.positive_int("batch_size", batch_size)
+    th.set_num_threads(1)
+    th.manual_seed(seed)
+    gen = th.Generator().manual_seed(seed)
+    x = th.as_tensor(inputs(family, data), dtype=th.float32)
+    y = th.as_tensor(data.deltas.reshape(-1, data.positions.shape[2]), dtype=th.float32)
+    model = ContactModel(family, y.shape[1], hidden)
+    flat = x.reshape(-1, x.shape[-1])
+    model.in_mean.copy_(flat.mean(0))
+    model.in_std.copy_(flat.std(0).clamp_min(1e-6))
+    model.out_std.copy_(y.std(0).clamp_min(1e-6))
+    target = y / model.out_std
+    opt = th.optim.Adam(model.parameters(), lr=learning_rate)
+    for epoch in range(epochs):
+        perm = th.randperm(len(x), generator=gen)
+        for lo in range(0, len(x), batch_size):
+            idx = perm[lo:lo + batch_size]
+            opt.zero_grad()
+            loss = nn.functional.mse_loss(model(x[idx]), target[idx])
+            loss.backward()
+            opt.step()
+        guards.check_finite(f"contact.fit: the {family} model's loss at epoch {epoch + 1}", float(loss.detach()))
+    return model.eval()
+
+
+class TorchStep:
+    """The paper-faithful way to call a model in a rollout: one batch-1 torch call per rollout."""
+
+    def __init__(self, model: ContactModel):
+        self.model, self.family = model, model.family
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.model.predict(x[b:b + 1]) for b in range(len(x))])
+
+
+class CompiledContactModel:
+    """The same model in numpy, the batch at once: the MLPs as matrix products, the GRU cell unrolled over
+    the window (gates r, z, n in torch's order)."""
+
+    def __init__(self, model: ContactModel):
+        def np32(t):
+            return t.detach().numpy().astype(np.float32)
+
+        self.family = model.family
+        self.mean, self.std, self.out_std = np32(model.in_mean), np32(model.in_std), np32(model.out_std)
+        if self.family == "gru":
+            g = model.gru
+            self.w_ih, self.w_hh = np32(g.weight_ih_l0).T, np32(g.weight_hh_l0).T
+            self.b_ih, self.b_hh = np32(g.bias_ih_l0), np32(g.bias_hh_l0)
+            self.head_w, self.head_b = np32(model.head.weight).T, np32(model.head.bias)
+            self.hidden = g.hidden_size
+        else:
+            self.layers = [(np32(m.weight).T, np32(m.bias)) for m in model.net if isinstance(m, nn.Linear)]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = (np.asarray(x, np.float32) - self.mean) / self.std
+        if self.family != "gru":
+            for i, (w, b) in enumerate(self.layers):
+                x = x @ w + b
+                if i < len(self.layers) - 1:
+                    np.maximum(x, 0.0, out=x)
+            return (x * self.out_std).astype(np.float64)
+        h = np.zeros((x.shape[0], self.hidden), np.float32)
+        hd = self.hidden
+        for k in range(x.shape[1]):
+            gi = x[:, k] @ self.w_ih + self.b_ih
+            gh = h @ self.w_hh + self.b_hh
+            r = 1.0 / (1.0 + np.exp(-(gi[:, :hd] + gh[:, :hd])))
+            z = 1.0 / (1.0 + np.exp(-(gi[:, hd:2 * hd] + gh[:, hd:2 * hd])))
+            n = np.tanh(gi[:, 2 * hd:] + r * gh[:, 2 * hd:])
+            h = (1.0 - z) * n + z * h
+        return ((h @ self.head_w + self.head_b) * self.out_std).astype(np.float64)
+
+
+# --- validation -----------------------------------------------------------------------------------------
+
+
+def one_step(t: Task, family: str, step: Callable, data: Episodes) -> dict:
+    """One-step R² per axis of the arm and (push) the cube on ``data``, the share of transitions in contact
+    (the cube moving faster than :data:`CONTACT_SPEED`) and the cube's MSE in and out of contact."""
+    from .metrics import r2_per_axis
+
+    y = data.deltas.reshape(-1, t.width)
+    pred = step(inputs(family, data))
+    r2 = r2_per_axis(y, pred)
+    out = {"task": t.name, "model": family, "transitions": int(len(y)),
+           **{f"arm_r2_{a}": float(v) for a, v in zip("xyz", r2[:3])}}
+    if t.width > 3:
+        moving = np.linalg.norm(y[:, 3:], axis=1) > CONTACT_SPEED
+        err = ((pred[:, 3:] - y[:, 3:]) ** 2).sum(axis=1)
+        out.update({**{f"object_r2_{a}": float(v) for a, v in zip("xyz", r2[3:])},
+                    "contact_share": float(moving.mean()),
+                    "object_mse_in_contact": float(err[moving].mean()) if moving.any() else np.nan,
+                    "object_mse_free": float(err[~moving].mean()) if (~moving).any() else np.nan})
+    return out
+
+
+def open_loop(family: str, step: Callable, data: Episodes, horizon: int, dt: float) -> np.ndarray:
+    """Imagined positions from each episode's first state under its recorded actions, (E, horizon + 1, P);
+    the Markov model starts from the real velocity and is then fed its own finite-difference velocity
+    (delta / ``dt``, the simulator's control step)."""
+    e = len(data.positions)
+    pos = np.empty((e, horizon + 1, data.positions.shape[2]))
+    pos[:, 0] = data.positions[:, 0]
+    vel = data.velocities[:, 0].copy()
+    hist_pos = np.repeat(data.positions[:, :1], HISTORY, axis=1)
+    hist_act = np.zeros((e, HISTORY, 3))
+    for s in range(horizon):
+        a = data.actions[:, s]
+        hist_pos = np.concatenate([hist_pos[:, 1:], pos[:, s][:, None]], axis=1)
+        hist_act = np.concatenate([hist_act[:, 1:], a[:, None]], axis=1)
+        delta = step(_model_inputs(family, pos[:, s], vel, a, hist_pos, hist_act))
+        pos[:, s + 1] = pos[:, s] + delta
+        vel = delta / dt
+    return pos
+
+
+def _model_inputs(family, pos, vel, act, hist_pos, hist_act) -> np.ndarray:
+    if family == "mlp":
+        return np.concatenate([pos, act], axis=1)
+    if family == "markov":
+        return np.concatenate([pos, vel, act], axis=1)
+    return np.concatenate([hist_pos, hist_act], axis=2)
+
+
+# --- hybrid rollout on either task ---------------------------------------------------------------------
+
+
+@dataclass
+class ContactRecord:
+    observed: np.ndarray  # (B, T + 1, P) what the controller saw
+    simulator: np.ndarray  # (B, T + 1, P) the simulator's state
+    real: np.ndarray  # (B, T) bool
+    goal: np.ndarray  # (B, 3)
+    seconds: float  # wall time of the steps (resets left out)
+
+    def summaries(self, t: Task) -> pd.DataFrame:
+        g = list(t.goal_of)
+        d_obs = np.linalg.norm(self.observed[:, 1:, g] - self.goal[:, None], axis=2)
+        d_sim = np.linalg.norm(self.simulator[:, 1:, g] - self.goal[:, None], axis=2)
+        return pd.DataFrame({"any_time_success": (d_obs < SUCCESS_THRESHOLD).any(axis=1),
+                             "final_state_success": d_obs[:, -1] < SUCCESS_THRESHOLD,
+                             "simulator_any_time_success": (d_sim < SUCCESS_THRESHOLD).any(axis=1),
+                             "simulator_final_state_success": d_sim[:, -1] < SUCCESS_THRESHOLD,
+                             "simulator_steps": self.real.sum(axis=1)})
+
+
+def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, horizon: int, seeds: Sequence[int],
+            mode: str = "reset") -> ContactRecord:
+    """B = len(seeds) hybrid rollouts of the task's controller advanced together (module docstring), each
+    in a fresh environment (created and reset outside the timing); ``step``: the model, called on the
+    imagined members' inputs; None only with N = 1."""
+    n, t_max = guards.positive_int("sync_interval", sync_interval), guards.positive_int("horizon", horizon)
+    if mode not in SYNC_MODES:
+        raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
+    if step is None and n != 1:
+        raise ValueError("step: a world model is needed for N > 1")
+    envs = [t.make(t_max) for _ in seeds]
+    b_n, p = len(envs), t.width
+    obs = [e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]
+    units = [e.unwrapped for e in envs]
+    ix_p, ix_v = list(t.positions), list(t.velocities)
+    full = np.stack([np.asarray(o["observation"], np.float64) for o in obs])  # the observations the controller sees
+    goal = np.stack([np.asarray(o["desired_goal"], np.float64) for o in obs])
+    observed, simulator = np.empty((b_n, t_max + 1, p)), np.empty((b_n, t_max + 1, p))
+    observed[:, 0] = simulator[:, 0] = full[:, ix_p]
+    real_mask = np.zeros((b_n, t_max), dtype=bool)
+    hist_pos = np.repeat(full[:, None, ix_p], HISTORY, axis=1)
+    hist_act = np.zeros((b_n, HISTORY, 3))
+    since = np.zeros(b_n, dtype=int)
+    dt = units[0].sim.dt
+    t0 = time.perf_counter()
+    for s in range(t_max):
+        act = np.stack([t.controller({"observation": full[b], "desired_goal": goal[b]}) for b in range(b_n)])
+        guards.check_finite("action", act, s)
+        hist_pos = np.concatenate([hist_pos[:, 1:], full[:, None, ix_p]], axis=1)
+        hist_act = np.concatenate([hist_act[:, 1:], act[:, None]], axis=1)
+        if s % n == 0:
+            for b, u in enumerate(units):
+                if mode == "teleport" and since[b]:
+                    _teleport(u, t, full[b, ix_p])
+                u.robot.set_action(act[b].astype(np.float32))
+                u.sim.step()
+                full[b] = u._get_obs()["observation"]
+            since[:] = 0
+            real_mask[:, s] = True
+            simulator[:, s + 1] = full[:, ix_p]
+        else:
+            delta = step(_model_inputs(family, full[:, ix_p], full[:, ix_v], act, hist_pos, hist_act))
+            guards.check_finite("world-model state", delta, s)
+            full[:, ix_p] = full[:, ix_p] + delta
+            if family == "markov":
+                full[:, ix_v] = delta / dt
+            since += 1
+            simulator[:, s + 1] = simulator[:, s]
+        observed[:, s + 1] = full[:, ix_p]
+    seconds = time.perf_counter() - t0
+    for e in envs:
+        e.close()
+    return ContactRecord(observed, simulator, real_mask, goal, seconds)
+
+
+def _teleport(u, t: Task, positions: np.ndarray) -> None:
+    """Place the arm (IK) and, on push, the cube (at rest, its orientation kept) at the imagined state."""
+    from .sync import place
+
+    place(u.robot, u.sim, positions[:3])
+    if t.width > 3:
+        sim = u.sim
+        body = sim._bodies_idx["object"]
+        orientation = sim.physics_client.getBasePositionAndOrientation(body)[1]
+        cube = np.array(positions[3:6], dtype=float)
+        cube[2] = max(cube[2], 0.02)  # never inside the table
+        sim.physics_client.resetBasePositionAndOrientation(body, cube, orientation)
+        sim.physics_client.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
