@@ -6,7 +6,8 @@ velocity (12:15) and angular velocity (15:18). Success is the cube within 5 cm o
 
 :func:`scripted_push` approaches the cube from behind along the goal direction at hover height, lowers to
 the cube's centre height, and pushes through it toward the goal, correcting its line as it goes; it
-never reads the simulator, only the observation, so it runs on imagined observations as well.
+never reads the simulator, only the observation, so it runs on imagined observations as well; it stops once the cube
+is within 1.5 cm of the goal.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ CUBE_HALF = 0.02  # the cube's half size, m
 HOVER = 0.10  # approach height of the end effector, m (the fingers reach below it)
 PUSH_HEIGHT = 0.022  # the end effector at the cube's centre height while pushing
 STEP = 0.05  # metres per unit action (panda-gym's end-effector control)
+HOLD = 0.015  # the cube this close to the goal (m): the controller stops
 PUSH_SPEED = 0.5  # the largest action while pushing: the cube must not slide past the goal
 
 
@@ -51,6 +53,8 @@ def scripted_push(obs: dict, gain: float = 1.0) -> np.ndarray:
     normal = np.array([-direction[1], direction[0]])
     rel = ee[:2] - cube[:2]
     along, across = rel @ direction, rel @ normal
+    if dist < HOLD:
+        return np.zeros(3, np.float32)  # the cube is at the goal: stop (a fixed horizon would push it past)
     behind = CUBE_HALF + 0.03  # where the push starts, behind the cube's centre
     start = cube[:2] - direction * behind
     if along < -CUBE_HALF and abs(across) < 0.015:

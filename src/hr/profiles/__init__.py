@@ -92,32 +92,35 @@ def _build(name: str, values: Mapping[str, Any]) -> Profile:
     return profile
 
 
+_BASELINE_GRIDS = (
+    ("hybrid.sync_intervals", "the pure-simulator baseline"),
+    ("hybrid.success_sync_intervals", "the pure-simulator baseline"),
+    ("hybrid.frame_skips", "the plain rollout"),
+    ("engine.sync_intervals", "the pure-simulator baseline"),
+    ("engine.accuracy_intervals", "the pure-simulator baseline"),
+    ("fidelity.sync_intervals", "the pure-simulator estimate"),
+    ("hybrid_training.sync_intervals", "plain simulation, the baseline"),
+    ("contact.sync_intervals", "the pure simulator"),
+)
+
+
 def _check_consistency(p: Profile) -> None:
     h = p.hybrid
-    for name, grid in (("hybrid.sync_intervals", h.sync_intervals), ("hybrid.success_sync_intervals",
-                                                                    h.success_sync_intervals)):
-        if 1 not in grid:
-            raise ProfileError(f"{name}: must contain 1 (the pure-simulator baseline), got {_format(grid)}")
+    for name, why in _BASELINE_GRIDS:  # every grid whose N = 1 (or k = 1) is what the rest is compared with
+        values = getattr(getattr(p, name.split(".")[0]), name.split(".")[1])
+        if 1 not in values:
+            raise ProfileError(f"{name}: must contain 1 ({why}), got {_format(values)}")
     if h.reference_horizon not in h.success_horizons:
         raise ProfileError(f"hybrid.reference_horizon: must be one of hybrid.success_horizons "
                            f"{_format(h.success_horizons)}, got {h.reference_horizon}")
-    if 1 not in h.frame_skips:
-        raise ProfileError(f"hybrid.frame_skips: must contain 1 (the plain rollout), got {_format(h.frame_skips)}")
     for name, n in (("hybrid.comparison_interval", h.comparison_interval),
                     ("hybrid.statistics_interval", h.statistics_interval)):
         if n not in h.success_sync_intervals:
             raise ProfileError(f"{name}: must be one of hybrid.success_sync_intervals "
                                f"{_format(h.success_sync_intervals)}, got {n}")
-    for name, grid in (("engine.sync_intervals", p.engine.sync_intervals),
-                       ("engine.accuracy_intervals", p.engine.accuracy_intervals)):
-        if 1 not in grid:
-            raise ProfileError(f"{name}: must contain 1 (the pure-simulator baseline), got {_format(grid)}")
     if p.fidelity.ensemble_size < 2:
         raise ProfileError(f"fidelity.ensemble_size: must be >= 2 (disagreement needs two models), "
                            f"got {p.fidelity.ensemble_size}")
-    if 1 not in p.fidelity.sync_intervals:
-        raise ProfileError(f"fidelity.sync_intervals: must contain 1 (the pure-simulator estimate), "
-                           f"got {_format(p.fidelity.sync_intervals)}")
     if p.grpo.top_k > p.grpo.group_size:
         raise ProfileError(f"grpo.top_k: must be <= grpo.group_size ({p.grpo.group_size}), got {p.grpo.top_k}")
     e = p.engine
@@ -128,15 +131,9 @@ def _check_consistency(p: Profile) -> None:
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:
         raise ProfileError(f"grpo.n_steps: must be >= 2, got {p.grpo.n_steps}")
     t = p.hybrid_training
-    if 1 not in t.sync_intervals:
-        raise ProfileError(f"hybrid_training.sync_intervals: must contain 1 (plain simulation, the baseline), "
-                           f"got {_format(t.sync_intervals)}")
     if "ppo" in t.algos and p.ppo.n_steps % t.ppo_batch:
         raise ProfileError(f"hybrid_training.ppo_batch: must divide ppo.n_steps ({p.ppo.n_steps}: the rollout is "
                            f"split over the members), got {t.ppo_batch}")
-    if 1 not in p.contact.sync_intervals:
-        raise ProfileError(f"contact.sync_intervals: must contain 1 (the pure simulator), got "
-                           f"{_format(p.contact.sync_intervals)}")
     if p.contact.drift_horizon > p.contact.steps:
         raise ProfileError(f"contact.drift_horizon: must be <= contact.steps ({p.contact.steps}), "
                            f"got {p.contact.drift_horizon}")
