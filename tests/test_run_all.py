@@ -23,7 +23,8 @@ EXPECTED_TABLES = {"controller_training", "controller_seeds", "controller_seed_s
                    "table3_metrics", "table4_stages", "scorecard", "scorecard_counts", "scorecard_tolerances",
                    "paper_inconsistencies", "fidelity", "fidelity_dominating", "fidelity_goal", "fidelity_ik",
                    "fidelity_drift_markov", "hybrid_training", "hybrid_training_gains", "hybrid_training_misled",
-                   "hybrid_training_refresh"}
+                   "hybrid_training_refresh", "contact_keeps_up_to", "contact_controllers", "contact_one_step",
+                   "contact_hybrid", "contact_paths"}
 EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkpoints", "grpo_penalty_probe",
                     "controller_evaluation", "world_model_loss", "fig3_one_step_ppo", "fig4_one_step_sac",
                     "fig5_one_step_grpo", "fig9_drift_ppo", "fig10_drift_sac", "fig11_drift_grpo",
@@ -31,7 +32,8 @@ EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkp
                     "fig14_runtime_vs_success_ppo", "fig15_runtime_vs_success_sac", "fig16_runtime_vs_success_grpo",
                     "frame_skip", "engine_speedup", "engine_throughput", "fig1_framework", "fig2_synchronization",
                     "trajectories_ppo", "trajectories_sac", "trajectories_grpo", "final_distance_distribution",
-                    "fidelity_frontier", "hybrid_training_ppo", "hybrid_training_sac"}
+                    "fidelity_frontier", "hybrid_training_ppo", "hybrid_training_sac",
+                    "contact_drift", "contact_success"}
 
 
 def test_report_holds_every_table_and_figure(smoke_reference):

@@ -17,7 +17,7 @@ from pathlib import Path
 import pandas as pd
 
 # Columns and rows that measure time on this machine; everything else must repeat exactly for a seed.
-TIMING = re.compile(r"wall|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s|fit_s")
+TIMING = re.compile(r"wall|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s|fit_s|seconds")
 # Tables whose rows are chosen by measured speedups (which configuration is fastest or dominates), or
 # count verdicts that include speedups.
 TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts"}

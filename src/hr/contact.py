@@ -260,7 +260,8 @@ class CompiledContactModel:
 
 def one_step(t: Task, family: str, step: Callable, data: Episodes) -> dict:
     """One-step R² per axis of the arm and (push) the cube on ``data``, the share of transitions in contact
-    (the cube moving faster than :data:`CONTACT_SPEED`) and the cube's MSE in and out of contact."""
+    (the cube moving faster than :data:`CONTACT_SPEED`) and the cube's squared error (mm², summed over its
+    axes) in and out of contact."""
     from .metrics import r2_per_axis
 
     y = data.deltas.reshape(-1, t.width)
@@ -273,8 +274,8 @@ def one_step(t: Task, family: str, step: Callable, data: Episodes) -> dict:
         err = ((pred[:, 3:] - y[:, 3:]) ** 2).sum(axis=1)
         out.update({**{f"object_r2_{a}": float(v) for a, v in zip("xyz", r2[3:])},
                     "contact_share": float(moving.mean()),
-                    "object_mse_in_contact": float(err[moving].mean()) if moving.any() else np.nan,
-                    "object_mse_free": float(err[~moving].mean()) if (~moving).any() else np.nan})
+                    "object_mse_mm2_in_contact": 1e6 * float(err[moving].mean()) if moving.any() else np.nan,
+                    "object_mse_mm2_free": 1e6 * float(err[~moving].mean()) if (~moving).any() else np.nan})
     return out
 
 

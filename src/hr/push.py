@@ -25,6 +25,7 @@ PUSH_HEIGHT = 0.022  # the end effector at the cube's centre height while pushin
 STEP = 0.05  # metres per unit action (panda-gym's end-effector control)
 HOLD = 0.015  # the cube this close to the goal (m): the controller stops
 PUSH_SPEED = 0.5  # the largest action while pushing: the cube must not slide past the goal
+SLOW_WITHIN = 0.08  # closer than this to the goal (m), the push slows in proportion
 
 
 def make_push_env(max_episode_steps: int | None = None) -> gym.Env:
@@ -65,7 +66,8 @@ def scripted_push(obs: dict, gain: float = 1.0) -> np.ndarray:
         target_xy = cube[:2] + direction * min(0.05, dist) - normal * across * 2.0
         target = np.array([*target_xy, PUSH_HEIGHT])
         step = np.clip(gain * (target - ee) / STEP, -1.0, 1.0)
-        return (step * min(1.0, PUSH_SPEED / max(np.linalg.norm(step), 1e-9))).astype(np.float32)
+        speed = PUSH_SPEED * min(1.0, dist / SLOW_WITHIN)  # slower as the cube nears the goal
+        return (step * min(1.0, speed / max(np.linalg.norm(step), 1e-9))).astype(np.float32)
     if ee[2] < HOVER - 0.03 and np.linalg.norm(rel) < behind + 0.04:
         target = np.array([*ee[:2], HOVER])  # low beside or in front of the cube: lift before moving over
     else:

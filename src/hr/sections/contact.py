@@ -24,7 +24,7 @@ from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job
 from ..store import Artifact, Spec, Store
 
-VERSION = 1
+VERSION = 2  # 2: the push controller slows near the goal and stops there
 LEAVE_M = 0.02  # the imagined cube "leaves" the real one once they are a cube's half size apart
 CONTROLLER_NAMES = {"reach": "scripted reach", "push": "scripted push"}
 ENV_NAMES = {"reach": "PandaReach-v3", "push": "PandaPush-v3"}
@@ -180,23 +180,26 @@ def faithful_table(res: ContactResults) -> pd.DataFrame:
 
 def keeps_up_to(table: pd.DataFrame, tolerance: float = 0.05) -> pd.DataFrame:
     """Per (env, model, sync mode): the largest N of the grid up to which the simulator's final-state success
-    stays within ``tolerance`` of the pure simulator's at every N (1: not even the smallest hybrid N)."""
+    stays at least the pure simulator's minus ``tolerance`` at every N (1: not even the smallest hybrid N);
+    beside it the largest deviation in either direction up to there (teleporting places the simulator at
+    imagined states, which can also raise its success: a different process, not a faithful estimate)."""
     rows = []
     for (env, model, mode), g in table.groupby(["env", "model", "sync_mode"], sort=False):
         base = float(g[g.sync_interval == 1].simulator_final_state_success.iloc[0])
-        n_max = 1
+        n_max, deviation = 1, 0.0
         for _, r in g[g.sync_interval > 1].sort_values("sync_interval").iterrows():
-            if abs(r.simulator_final_state_success - base) > tolerance:
+            if r.simulator_final_state_success < base - tolerance:
                 break
-            n_max = int(r.sync_interval)
+            n_max, deviation = int(r.sync_interval), max(deviation, abs(r.simulator_final_state_success - base))
         speed = g[g.sync_interval == n_max].speedup.iloc[0]
         rows.append({"env": env, "model": model, "sync_mode": mode, "simulator_success_n1": base,
-                     "keeps_up_to_n": n_max, "speedup_there": float(speed)})
+                     "keeps_up_to_n": n_max, "largest_deviation_up_to_there": deviation,
+                     "speedup_there": float(speed)})
     return pd.DataFrame(rows)
 
 
-def answer(keeps: pd.DataFrame, tolerance: float = 0.05) -> str:
-    """The section's one-paragraph answer, from :func:`keeps_up_to`."""
+def answer(keeps: pd.DataFrame, table: pd.DataFrame, tolerance: float = 0.05) -> str:
+    """The section's one-paragraph answer, from :func:`keeps_up_to` and the benchmark table."""
     push = keeps[keeps.env == ENV_NAMES["push"]]
     if push.empty:
         return "PandaPush was not run in this profile, so this run has no answer on contact."
@@ -209,7 +212,18 @@ def answer(keeps: pd.DataFrame, tolerance: float = 0.05) -> str:
         head = (f"On PandaPush no world model keeps the simulator's final-state success within {tolerance:g} of the "
                 f"pure simulator's ({best.simulator_success_n1:.2f}) at any N > 1 of the grid")
     else:
-        head = (f"On PandaPush, hybrid rollout keeps the simulator's final-state success within {tolerance:g} of the "
-                f"pure simulator's ({best.simulator_success_n1:.2f}) up to N = {best.keeps_up_to_n}, with the "
+        head = (f"On PandaPush, hybrid rollout keeps the simulator's final-state success no more than {tolerance:g} "
+                f"below the pure simulator's ({best.simulator_success_n1:.2f}) up to N = {best.keeps_up_to_n}, with the "
                 f"{best.model} model and {best.sync_mode} sync ({best.speedup_there:.2f}x on the compiled path)")
-    return head + "; per model and sync mode: " + ", ".join(parts) + "." + reach_text
+    hybrid_ns = sorted(int(n) for n in table.sync_interval.unique() if n > 1)
+    shown = 5 if 5 in hybrid_ns else (hybrid_ns[0] if hybrid_ns else 1)
+    reset = table[(table.sync_mode == "reset") & (table.sync_interval == shown)]
+    reset_text = ""
+    if len(reset) and (reset.sync_interval > 1).all():
+        by_env = reset.groupby("env").simulator_final_state_success.max()
+        reset_text = (f" With reset sync the simulator executes only one action in N, so within the horizon it falls "
+                      f"short: at N = {shown} its final-state success is at best "
+                      + ", ".join(f"{v:.2f} on {e}" for e, v in by_env.items()) + ". Teleport sync keeps the simulator "
+                      "moving, but it places the simulator at imagined states, a different process from the pure "
+                      "simulator's (it can even raise its success).")
+    return head + "; per model and sync mode: " + ", ".join(parts) + "." + reach_text + reset_text
