@@ -145,3 +145,12 @@ def test_every_run_of_the_grid_is_its_own_artifact():
     jobs = section.hybrid_training_jobs(Context.create("quick"))
     assert len({j.spec.key for j in jobs}) == len(jobs) == 6  # N = 1, 5, 10 x seeds 0, 1 (one model)
     assert {j.label for j in jobs} >= {"ppo-N1-none-s0", "ppo-N1-none-s1", "ppo-N10-position_velocity-s1"}
+
+
+def test_an_empty_number_in_the_report_says_why():
+    from hr.sections import hybrid_training as section
+
+    summary = pd.DataFrame({"algo": ["ppo"], "sync_interval": [5], "wall_s_to_095": [np.nan], "final_success": [0.2]})
+    out = section.shown(summary)
+    assert out.wall_s_to_095.iloc[0] == "not reached" and out.final_success.iloc[0] == 0.2
+    assert not out.isna().any().any()

@@ -152,6 +152,15 @@ def controller_table(res: ContactResults) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def one_step_tables(res: ContactResults) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One-step accuracy: the arm on both tasks, and the cube (PandaPush only: Reach has no object)."""
+    df = res.frames("one_step")
+    arm = df[["task", "model", "transitions", "arm_r2_x", "arm_r2_y", "arm_r2_z"]]
+    cube = df.dropna(subset=["object_r2_x"])[["task", "model", "object_r2_x", "object_r2_y", "object_r2_z",
+                                               "contact_share", "object_mse_mm2_in_contact", "object_mse_mm2_free"]]
+    return arm.reset_index(drop=True), cube.reset_index(drop=True)
+
+
 def hybrid_table(res: ContactResults) -> pd.DataFrame:
     """``contact_hybrid``: every (env, model, sync mode, N) on the compiled path; N = 1 (the pure simulator)
     listed once per model and mode so each block reads on its own."""

@@ -163,6 +163,23 @@ def misled_table(res: HybridTrainingResults, hybrid_at: float = 0.9, simulator_b
     return pd.DataFrame(rows)
 
 
+NOT_REACHED = {  # what an empty number means, written in its place in the report's tables
+    "simulator_steps_to_095": "not reached", "wall_s_to_095": "not reached", "learner_steps_to_095": "not reached",
+    "median_simulator_steps_to_095": "no seed reached 0.95", "median_wall_s_to_095": "no seed reached 0.95",
+    "simulator_steps_vs_n1": "not comparable: no seed reached 0.95 here or at N = 1",
+    "wall_s_vs_n1": "not comparable: no seed reached 0.95 here or at N = 1",
+}
+
+
+def shown(table: pd.DataFrame) -> pd.DataFrame:
+    """A summary or gains table as the report writes it: an empty number says why (:data:`NOT_REACHED`)."""
+    out = table.copy()
+    for col, why in NOT_REACHED.items():
+        if col in out and out[col].isna().any():
+            out[col] = out[col].astype(object).where(out[col].notna(), why)
+    return out
+
+
 def answer(gains: pd.DataFrame, misled: pd.DataFrame) -> str:
     """The section's answer in words, from the measured tables."""
     faster = gains[(gains.sync_interval > 1) & (gains.wall_s_vs_n1 < 1.0)]
