@@ -32,6 +32,7 @@ import torch as th
 from torch import nn
 
 from . import guards
+from .engine import _MLP, F32, _mlp
 from .envs import SUCCESS_THRESHOLD, make_env
 from .push import STEP, make_push_env, scripted_push
 
@@ -217,8 +218,9 @@ class TorchStep:
 
 
 class CompiledContactModel:
-    """The same model in numpy, the batch at once: the MLPs as matrix products, the GRU cell unrolled over
-    the window (gates r, z, n in torch's order)."""
+    """The same model in numpy, the batch at once: the MLPs on the engine's compiled MLP
+    (:class:`hr.engine.CompiledWorldModel`'s), the GRU cell unrolled over the window (gates r, z, n in
+    torch's order)."""
 
     def __init__(self, model: ContactModel):
         def np32(t):
@@ -233,16 +235,12 @@ class CompiledContactModel:
             self.head_w, self.head_b = np32(model.head.weight).T, np32(model.head.bias)
             self.hidden = g.hidden_size
         else:
-            self.layers = [(np32(m.weight).T, np32(m.bias)) for m in model.net if isinstance(m, nn.Linear)]
+            self.mlp = _MLP(_mlp(model.net, "contact model"), dtype=F32, what="contact model")  # the engine's MLP
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = (np.asarray(x, np.float32) - self.mean) / self.std
         if self.family != "gru":
-            for i, (w, b) in enumerate(self.layers):
-                x = x @ w + b
-                if i < len(self.layers) - 1:
-                    np.maximum(x, 0.0, out=x)
-            return (x * self.out_std).astype(np.float64)
+            return (self.mlp(x) * self.out_std).astype(np.float64)
         h = np.zeros((x.shape[0], self.hidden), np.float32)
         hd = self.hidden
         for k in range(x.shape[1]):

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -68,9 +68,6 @@ class RunSettings:
                 "HR_RAY_ADDRESS": self.ray_address, "HR_FORCE_SINCE": repr(self.force_since) if self.force_since else None,
                 "HR_CACHE_ONLY": "1" if self.cache_only else None, "HR_PROGRESS_FILE": self.progress_file,
                 "HR_PROFILE": self.profile}
-
-    def with_(self, **changes) -> "RunSettings":
-        return replace(self, **changes)
 
 
 def get(name: str) -> str | None:

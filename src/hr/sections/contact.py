@@ -72,7 +72,9 @@ def study(task_name: str, p: dict) -> dict[str, pd.DataFrame]:
     models = {f: contact.fit(f, train, p["hidden"], p["epochs"], p["batch_size"], p["learning_rate"], p["seed"])
               for f in p["models"]}
     compiled = {f: contact.CompiledContactModel(m) for f, m in models.items()}
-    dt = t.make(1).unwrapped.sim.dt
+    probe = t.make(1)
+    dt = probe.unwrapped.sim.dt  # the control step, for the Markov model's finite-difference velocity
+    probe.close()
     one_step, drift, leave = [], [], []
     for f, step in compiled.items():
         one_step.append(contact.one_step(t, f, step, val))

@@ -68,6 +68,16 @@ class HybridTrainJob(Job):
         return {}
 
 
+def describe(cfg, target: float) -> str:
+    """What this profile runs in section 8, in words."""
+    t = cfg.hybrid_training
+    stop = (f"a run stops after {t.stop_after} evaluations in a row at >= {target}" if t.stop_after
+            else "every run trains its whole budget")
+    return (f"Profile **{cfg.name}**: {', '.join(a.upper() for a in t.algos)} at N in {list(t.sync_intervals)}, "
+            f"world models {', '.join(t.models)}, seeds {list(t.seeds)}; budgets PPO {t.ppo_timesteps:,} and SAC "
+            f"{t.sac_timesteps:,} learner steps; {t.eval_episodes} pure-simulator episodes per evaluation; {stop}.")
+
+
 def hybrid_training_jobs(ctx: Context) -> list[HybridTrainJob]:
     """The grid: every algorithm x N x world model (one run at N = 1, which needs none) x seed."""
     cfg, t = ctx.cfg, ctx.cfg.hybrid_training
