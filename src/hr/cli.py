@@ -226,10 +226,14 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
     print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {run.root}", flush=True)
     t_all = time.perf_counter()
     offset = 0  # one progress file for the whole run: each notebook's lines are shown once
+    costs: list[dict] = []  # the stages' cost lines (hr.costs), collected from the progress file
+    timed: list[dict] = []
     try:
         with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
             for nb in selected:
-                offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset)
+                t0 = time.perf_counter()
+                offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset, costs)
+                timed.append({"section": nb.stem, "wall_s": time.perf_counter() - t0})
     except KeyboardInterrupt:
         housekeeping.stop_children()
         print(f"hr: interrupted; every artifact finished so far is kept under {paths.data_dir(cfg.name, run.root)} and the "
@@ -238,11 +242,16 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
         return 130
     finally:
         housekeeping.clean_own(litter)
-    print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s", flush=True)
+    from . import costs as run_costs
+
+    written = run_costs.write(paths.tables_dir(cfg.name, run.root), paths.figures_dir(cfg.name, run.root),
+                              run_costs.table(costs, timed))
+    print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s; where the time went: {written}", flush=True)
     return 0
 
 
-def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int = 0) -> int:
+def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int = 0,
+             costs: list | None = None) -> int:
     import papermill
 
     running = reports / f".running-{os.getpid()}"  # executed copies move into place only on success
@@ -264,7 +273,7 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
 
     worker = threading.Thread(target=target, daemon=True)
     worker.start()
-    offset = _show_progress(worker, progress_file, offset)
+    offset = _show_progress(worker, progress_file, offset, costs)
     if error:
         failed = reports / f"failed-{nb.name}"
         if tmp_out.exists():
@@ -283,9 +292,9 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
     return offset
 
 
-def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 0) -> int:
+def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 0, costs: list | None = None) -> int:
     """Show the progress lines the notebook's stages append after ``offset``: bars on a terminal, sparse lines
-    in a log; returns the offset read up to."""
+    in a log; stages' cost lines go to ``costs``; returns the offset read up to."""
     from tqdm import tqdm
 
     tty = sys.stderr.isatty()
@@ -302,6 +311,10 @@ def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 
             try:
                 ev = json.loads(line)
             except ValueError:
+                continue
+            if "cost" in ev:
+                if costs is not None:
+                    costs.append(ev["cost"])
                 continue
             if "notice" in ev:
                 print(f"hr:   {ev['notice']}", file=sys.stderr, flush=True)

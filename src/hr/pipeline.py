@@ -18,6 +18,7 @@ the factory that reads it.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
@@ -167,12 +168,16 @@ def _unique(jobs: Sequence) -> tuple[list, list[int]]:
 
 def build_runner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
     """Run a stage's jobs on the executor: ``run.workers`` at once, or one at a time for a timing stage."""
-    from .executor import map_trials
+    from . import costs
+    from .executor import map_trials, worker_count
 
     unique, index = _unique(jobs)
     order = sorted(range(len(unique)), key=lambda i: -unique[i].cost) if stage.longest_first else list(range(len(unique)))
-    arts = map_trials(run_job, [unique[i] for i in order], ctx.cfg.run.workers if stage.parallel else 1,
-                      label=stage.label, cached=cached, run=ctx.run)
+    workers = worker_count(ctx.cfg.run.workers) if stage.parallel else 1
+    started, t0 = time.time(), time.perf_counter()
+    arts = map_trials(run_job, [unique[i] for i in order], workers, label=stage.label, cached=cached, run=ctx.run)
+    costs.record(stage.section, stage.name, [unique[i] for i in order], arts, started, time.perf_counter() - t0,
+                 min(workers, len(unique)) or 1)
     by_position = {order[k]: a for k, a in enumerate(arts)}
     return [by_position[i] for i in index]
 

@@ -40,3 +40,12 @@ def notice(text: str) -> None:
             fh.write(json.dumps({"t": time.time(), "notice": text}) + "\n")
     else:
         print(text, file=sys.stderr)
+
+
+def cost(line: dict) -> None:
+    """One stage's cost line (:mod:`hr.costs`) for the driver's ``run_costs`` table; nothing when no driver
+    listens."""
+    path = runenv.get(ENV)
+    if path:
+        with open(path, "a") as fh:
+            fh.write(json.dumps({"t": time.time(), "cost": line}) + "\n")

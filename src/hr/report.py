@@ -18,6 +18,7 @@ from typing import Any, Sequence
 
 import pandas as pd
 
+from . import costs
 from .context import Context
 from .store import git_revision, package_versions, write_bytes_atomic, write_text_atomic
 
@@ -155,6 +156,8 @@ Where this project differs from the paper, a note says so beside the number.
 <pre>{html.escape(ctx.cfg.describe())}</pre>
 
 </details>
+
+{costs.appendix_markdown(ctx.tables_dir, ctx.figures_dir)}
 
 ## Contents
 

@@ -54,6 +54,12 @@ class Artifact:
     def wall_time_s(self) -> float:
         return float(self.manifest.get("wall_time_s", 0.0))
 
+    @property
+    def cpu_time_s(self) -> float:
+        """CPU seconds its build took in the process that built it (NaN for artifacts built before this was
+        recorded)."""
+        return float(self.manifest.get("cpu_time_s", float("nan")))
+
 
 @dataclass(frozen=True)
 class Spec:
@@ -244,9 +250,9 @@ class Store:
         tmp = final.parent / f".tmp-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         tmp.mkdir()
         try:
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), _cpu_seconds()
             extra = build(tmp) or {}
-            wall = time.perf_counter() - t0
+            wall, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
             files = {
                 p.relative_to(tmp).as_posix(): {"sha256": sha256_file(p), "bytes": p.stat().st_size}
                 for p in sorted(tmp.rglob("*")) if p.is_file()
@@ -267,6 +273,7 @@ class Store:
                 "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now)),
                 "created_unix": now,
                 "wall_time_s": round(wall, 3),
+                "cpu_time_s": round(cpu, 3),
                 "files": files,
                 **_canonical(dict(extra)),
             }
@@ -276,6 +283,14 @@ class Store:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         return Artifact(final, key, manifest)
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds of this process (every thread) and of its children that ended, so far."""
+    import resource
+
+    child = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + child.ru_utime + child.ru_stime
 
 
 def _swap_in(ready: Path, final: Path) -> None:

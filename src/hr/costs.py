@@ -1,0 +1,140 @@
+"""Where a run's time went: per stage, artifacts built and loaded, wall and CPU seconds, and ``--plan``'s
+estimate beside them (``data/<profile>/tables/run_costs.csv``, and the report header's appendix).
+
+Each stage's runner (:func:`hr.pipeline.build_runner`) reports one line when its jobs are done
+(:func:`record`): the artifacts it built in this call and those it loaded from the cache, the stage's wall
+seconds in the notebook, the CPU seconds of the processes that built its artifacts (each build measures
+its own process and the children that ended, whichever process it ran in: the notebook kernel, a pool
+worker or a Ray worker; recorded in the artifact's manifest as ``cpu_time_s``) and the core-seconds
+``--plan`` estimated for the artifacts built (``Job.cost``). Under ``run_all.py`` the lines travel through
+the run's progress file to the driver, which adds each notebook's own wall time and writes the table once
+the notebooks are done (:func:`write`); a run that fails or is interrupted leaves the last table as it was.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import pandas as pd
+
+from . import progress
+
+COLUMNS = ["section", "stage", "artifacts_built", "artifacts_loaded", "wall_s", "cpu_s", "build_wall_s",
+           "plan_core_s", "plan_wall_s", "workers", "measured_over_plan"]
+
+
+def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, started: float, wall_s: float,
+           workers: int) -> dict[str, Any]:
+    """The cost line of one stage's call (``started``: its start, unix time; an artifact whose manifest was
+    created since then was built by this call) and report it to the driver."""
+    built = [(j, a) for j, a in zip(jobs, artifacts) if float(a.manifest.get("created_unix", 0.0)) >= started]
+    cores = [float(j.cost) for j, _ in built]
+    plan_core = sum(cores)
+    plan_wall = max(max(cores, default=0.0), plan_core / max(workers, 1))
+    line = {"section": section, "stage": stage, "artifacts_built": len(built),
+            "artifacts_loaded": len(jobs) - len(built), "wall_s": round(wall_s, 3),
+            "cpu_s": round(sum(a.cpu_time_s for _, a in built), 3),
+            "build_wall_s": round(sum(a.wall_time_s for _, a in built), 3),
+            "plan_core_s": round(plan_core, 1), "plan_wall_s": round(plan_wall, 1), "workers": int(workers)}
+    progress.cost(line)
+    return line
+
+
+def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame:
+    """The run's cost table: one row per stage (a stage asked for twice in one run, by two notebooks, is
+    one row: the second call only loads), then one ``notebook`` row per notebook with its whole wall time
+    (kernel start, stages, tables and figures)."""
+    rows: dict[tuple[str, str], dict] = {}
+    for ln in lines:
+        key = (ln["section"], ln["stage"])
+        if key not in rows:
+            rows[key] = dict(ln)
+            continue
+        r = rows[key]
+        for k in ("artifacts_built", "wall_s", "cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s"):
+            r[k] = r[k] + ln[k]
+        r["artifacts_loaded"] = min(r["artifacts_loaded"], ln["artifacts_loaded"]) if r["artifacts_built"] else ln["artifacts_loaded"]
+    out = list(rows.values())
+    for nb in notebooks:
+        out.append({"section": nb["section"], "stage": "notebook", "artifacts_built": sum(
+            r["artifacts_built"] for r in rows.values() if r["section"] == nb["section"]),
+            "artifacts_loaded": sum(r["artifacts_loaded"] for r in rows.values() if r["section"] == nb["section"]),
+            "wall_s": round(nb["wall_s"], 3), "cpu_s": float("nan"), "build_wall_s": float("nan"),
+            "plan_core_s": float("nan"), "plan_wall_s": float("nan"), "workers": 0})
+    df = pd.DataFrame(out, columns=[c for c in COLUMNS if c != "measured_over_plan"])
+    df["measured_over_plan"] = (df.wall_s / df.plan_wall_s).where(df.plan_wall_s > 0)
+    return df[COLUMNS]
+
+
+def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
+    """``run_costs.csv`` and its bar figure ``run_costs.png``."""
+    from .store import write_bytes_atomic, write_text_atomic
+
+    path = Path(tables_dir) / "run_costs.csv"
+    write_text_atomic(path, df.to_csv(index=False))
+    write_bytes_atomic(Path(figures_dir) / "run_costs.png", _figure_png(df))
+    return path
+
+
+def _figure_png(df: pd.DataFrame) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    stages = df[df.stage != "notebook"]
+    labels = [f"{r.section[:2]} {r.stage}" for r in stages.itertuples()]
+    y = range(len(stages))
+    fig, ax = plt.subplots(figsize=(8, 0.35 * len(stages) + 1.2))
+    h = 0.27
+    ax.barh([i - h for i in y], stages.wall_s, h, label="wall s (measured)")
+    ax.barh(list(y), stages.cpu_s.fillna(0), h, label="CPU s of the builds (measured)")
+    ax.barh([i + h for i in y], stages.plan_wall_s.fillna(0), h, label="wall s (--plan's estimate)")
+    ax.set_yticks(list(y), labels)
+    ax.invert_yaxis()
+    ax.set_xlabel("seconds")
+    ax.legend(loc="lower right", fontsize=8)
+    total = df[df.stage == "notebook"].wall_s.sum()
+    ax.set_title(f"where this run's time went (notebooks: {total:.0f} s wall)", fontsize=10)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
+    """The report header's appendix: the run's cost table and its figure ('' when this run wrote none)."""
+    import base64
+
+    path, png = Path(tables_dir) / "run_costs.csv", Path(figures_dir) / "run_costs.png"
+    if not path.exists():
+        return ""
+    df = pd.read_csv(path)
+    stages = df[df.stage != "notebook"]
+    nbs = df[df.stage == "notebook"]
+
+    def num(v, fmt="{:.0f}"):
+        return "" if pd.isna(v) else fmt.format(v)
+
+    rows = "\n".join(
+        f"| {r.section} | {r.stage} | {r.artifacts_built} | {r.artifacts_loaded} | {num(r.wall_s)} | {num(r.cpu_s)} | "
+        f"{num(r.plan_wall_s)} | {num(r.measured_over_plan, '{:.2f}')} |" for r in stages.itertuples())
+    nb_rows = ", ".join(f"{r.section} {r.wall_s:.0f} s" for r in nbs.itertuples())
+    img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(png.read_bytes()).decode()})\n"
+           if png.exists() else "")
+    modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
+    return f"""<details><summary>Where the time went (this run: {nbs.wall_s.sum():.0f} s of notebooks)</summary>
+
+Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built and loaded,
+its wall seconds, the CPU seconds of the processes that built them, and `--plan`'s estimated wall seconds
+for what was built (empty where nothing was built). Notebooks, whole: {nb_rows}.
+
+| section | stage | built | loaded | wall s | CPU s | plan wall s | measured / plan |
+|---|---|---|---|---|---|---|---|
+{rows}
+{img}
+</details>
+"""
