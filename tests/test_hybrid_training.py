@@ -99,15 +99,31 @@ def test_train_hybrid_fits_the_model_from_real_transitions_and_evaluates_on_the_
     fit = {"hidden": (32, 32), "epochs": 2, "batch_size": 64, "learning_rate": 1e-3, "validation_fraction": 0.1}
     out = train_hybrid("ppo", hyper, 5, "position_velocity", 0, 512, 2, eval_freq=256, eval_episodes=2,
                        eval_seed=10_000, warmup=100, refresh_every=40, fit=fit)
-    curve, refresh = out["curve"], out["refresh"]
-    assert list(curve.learner_steps) == [256, 512]
-    assert (curve.simulator_steps < curve.learner_steps).all()  # imagined steps after the warm-up
-    assert (curve.simulator_steps + curve.imagined_steps == curve.learner_steps).all()
+    curve, refresh = out["checkpoints"], out["refresh"]
+    assert list(curve.timesteps) == [256, 512]
+    assert (curve.simulator_steps < curve.timesteps).all()  # imagined steps after the warm-up
+    assert (curve.simulator_steps + curve.imagined_steps == curve.timesteps).all()
+    assert (curve.cpu_s > 0).all() and (curve.wall_s > 0).all()
     assert len(refresh) >= 2 and refresh.real_transitions.iloc[0] >= 100
     assert refresh.held_out.iloc[-1] > 0 and refresh[["r2_x", "r2_y", "r2_z"]].notna().all().all()
     plain = train_hybrid("ppo", hyper, 1, "position", 0, 256, 2, eval_freq=256, eval_episodes=2, eval_seed=10_000,
                          warmup=100, refresh_every=150, fit=fit)
-    assert plain["refresh"].empty and (plain["curve"].simulator_steps == plain["curve"].learner_steps).all()
+    assert plain["refresh"].empty and (plain["checkpoints"].simulator_steps == plain["checkpoints"].timesteps).all()
+
+
+def test_section_1s_ppo_is_the_hybrid_environment_at_n_1_step_for_step():
+    """Section 8's N = 1 is section 1's final training (one artifact): train(n_envs = B) and train_hybrid at
+    N = 1 with B members are the same training (the same checkpoints and the same weights)."""
+    from hr.controllers import train
+
+    hyper = {"learning_rate": 3e-4, "gamma": 0.98, "n_steps": 64, "batch_size": 32}
+    fit = {"hidden": (32,), "epochs": 1, "batch_size": 64, "learning_rate": 1e-3, "validation_fraction": 0.1}
+    a = train("ppo", hyper, 256, 3, eval_freq=128, eval_episodes=2, eval_seed=110_000, n_envs=2)
+    b = train_hybrid("ppo", hyper, 1, "position", 3, 256, 2, eval_freq=128, eval_episodes=2, eval_seed=110_000,
+                     warmup=100, refresh_every=100, fit=fit, stop_at=1.0)["checkpoints"]
+    same = ["timesteps", "success_rate", "reward_mean", "final_distance_mean", "simulator_steps"]
+    pd.testing.assert_frame_equal(a.checkpoints[same], b[same])
+    assert (a.checkpoints.simulator_steps == a.checkpoints.timesteps).all()
 
 
 def test_bad_training_input_is_refused_on_one_line():
@@ -115,7 +131,7 @@ def test_bad_training_input_is_refused_on_one_line():
         train_hybrid("grpo", {}, 5, "position", 0, 10, 1, 10, 1, 0, 10, 10, {})
     with pytest.raises(ValueError, match="inputs: unknown 'velocity'"):
         train_hybrid("ppo", {}, 5, "velocity", 0, 10, 1, 10, 1, 0, 10, 10, {})
-    with pytest.raises(ValueError, match="batch: PPO's n_steps 100 must split evenly over 8 members"):
+    with pytest.raises(ValueError, match="n_envs: PPO's n_steps 100 must split evenly over 8 environments"):
         learner_hyper("ppo", {"n_steps": 100}, 8)
     with pytest.raises(ValueError, match="sync_interval: must be an integer >= 1"):
         HybridReach(0)
@@ -126,8 +142,9 @@ def test_first_reaching_and_the_tables():
 
     curve = pd.DataFrame({"learner_steps": [1, 2, 3], "simulator_steps": [10, 20, 30], "wall_s": [1.0, 2.0, 3.0],
                           "success": [0.5, 0.96, 1.0]})
-    assert first_reaching(curve, "simulator_steps") == 20 and first_reaching(curve, "wall_s") == 2.0
-    assert math.isnan(first_reaching(curve.assign(success=0.9), "wall_s"))
+    assert first_reaching(curve, "simulator_steps", success="success") == 20
+    assert first_reaching(curve, "wall_s", success="success") == 2.0
+    assert math.isnan(first_reaching(curve.assign(success=0.9), "wall_s", success="success"))
     summary = pd.DataFrame({"algo": "ppo", "sync_interval": [1, 1, 10, 10], "model": ["none", "none", "m", "m"],
                             "seed": [0, 1, 0, 1], "simulator_steps_to_095": [100.0, 120.0, 30.0, np.nan],
                             "wall_s_to_095": [10.0, 12.0, 6.0, np.nan], "final_success": [1.0, 1.0, 1.0, 0.2]})
@@ -142,9 +159,19 @@ def test_every_run_of_the_grid_is_its_own_artifact():
     from hr.context import Context
     from hr.sections import hybrid_training as section
 
-    jobs = section.hybrid_training_jobs(Context.create("quick"))
+    from hr.sections import controllers
+
+    ctx = Context.create("quick")
+    jobs = section.hybrid_training_jobs(ctx)
     assert len({j.spec.key for j in jobs}) == len(jobs) == 6  # N = 1, 5, 10 x seeds 0, 1 (one model)
-    assert {j.label for j in jobs} >= {"ppo-N1-none-s0", "ppo-N1-none-s1", "ppo-N10-position_velocity-s1"}
+    assert {j.label for j in jobs} >= {"ppo-final-s0", "ppo-final-s1", "ppo-N10-position_velocity-s1"}
+    # N = 1 is section 1's final training of the seed: the same artifact, built once for both sections
+    finals = {j.spec.key for j in controllers.training_jobs(ctx) if j.stage == "controllers"}
+    assert {j.spec.key for j in jobs if section.run_of(j)["sync_interval"] == 1} <= finals
+    hybrid = [j for j in jobs if isinstance(j, section.HybridTrainJob)]
+    assert {(j.params["timesteps"], j.params["batch"], j.params["eval_freq"], j.params["eval_episodes"])
+            for j in hybrid} == {(ctx.cfg.ppo.final_timesteps, ctx.cfg.ppo.n_envs, ctx.cfg.ppo.eval_freq,
+                                  ctx.cfg.ppo.eval_episodes)}
 
 
 def test_an_empty_number_in_the_report_says_why():

@@ -139,9 +139,12 @@ class GroupedSelection:
 
     def draws(self, rng: np.random.Generator, steps: int) -> tuple[np.ndarray, np.ndarray]:
         """One rollout's random numbers for ``steps`` decisions: the candidates' offsets from the mean,
-        std * N(0, 1), shape (steps, K, 3), and the picks among the top k, shape (steps,)."""
+        std * N(0, 1), shape (steps, K, 3), and the picks among the top k, shape (steps,). The picks come
+        from a stream of their own (spawned from ``rng``), so the first t decisions' numbers do not depend
+        on ``steps``: a shorter rollout is the start of a longer one."""
+        picker = rng.spawn(1)[0]
         return (self.std * rng.standard_normal((steps, self.group_size, 3), dtype=DT),
-                rng.integers(self.top_k, size=steps))
+                picker.integers(self.top_k, size=steps))
 
     def select(self, mean: np.ndarray, position: np.ndarray, goal: np.ndarray, offsets: np.ndarray,
                pick: np.ndarray) -> np.ndarray:

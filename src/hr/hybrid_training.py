@@ -4,7 +4,7 @@
 world model that keeps up (:class:`ModelRefresh`: every step is real until ``warmup`` real transitions
 are in the replay, then the model is fitted on the real transitions and refitted every ``refresh_every``
 real steps; N = 1 never fits one), and evaluates the policy on the **pure simulator** every ``eval_freq``
-learner steps (:func:`hr.controllers.evaluation.run_episodes`, the protocol's episodes). Evaluation time
+learner steps (:class:`hr.controllers.training.Checkpoints`, the checkpoint episodes). Evaluation time
 is left out of the wall clock; model fitting is in it, since it is a cost of the method.
 """
 
@@ -20,10 +20,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from . import metrics
 from . import world_model as wm
-from .controllers.evaluation import run_episodes, summarize
-from .controllers.training import _Progress, make_model
+from .controllers.training import Checkpoints, TrainingClock, _Progress, learner_hyper, make_model, training_env
 from .datasets import DELTA
-from .envs import make_env
 from .hybrid_env import HybridVecEnv
 
 ALGOS = ("ppo", "sac")
@@ -36,7 +34,7 @@ class ModelRefresh(BaseCallback):
     transitions (every tenth) and its cost in seconds."""
 
     def __init__(self, venv: HybridVecEnv, inputs: str, warmup: int, refresh_every: int, fit: dict[str, Any],
-                 seed: int, clock: "_Clock"):
+                 seed: int, clock: TrainingClock):
         super().__init__()
         self.venv, self.inputs, self.warmup, self.every = venv, inputs, warmup, refresh_every
         self.fit_params, self.seed, self.clock = fit, seed, clock
@@ -70,109 +68,43 @@ class ModelRefresh(BaseCallback):
                          "fit_s": time.perf_counter() - t0, "wall_s": self.clock.elapsed()})
 
 
-class _Clock:
-    """Training wall time with evaluations left out."""
-
-    def __init__(self):
-        self.start, self.paused = time.perf_counter(), 0.0
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self.start - self.paused
-
-
-class _SimulatorCheckpoints(BaseCallback):
-    """Every ``eval_freq`` learner steps: success on the pure simulator, and what the hybrid environment's
-    own finished episodes said meanwhile (observed and simulator success). Stops after ``stop_after``
-    checkpoints in a row at or above :data:`SUCCESS_TARGET` (0: never)."""
-
-    def __init__(self, venv: HybridVecEnv, eval_freq: int, episodes: int, seed: int, max_episode_steps: int,
-                 stop_after: int, clock: _Clock):
-        super().__init__()
-        self.venv, self.eval_freq, self.episodes, self.seed = venv, eval_freq, episodes, seed
-        self.stop_after, self.clock = stop_after, clock
-        self.env = make_env(max_episode_steps)
-        self.max_episode_steps = max_episode_steps
-        self.next_at = eval_freq
-        self.in_a_row = 0
-        self.seen = 0
-        self.history: list[dict[str, Any]] = []
-
-    def _evaluate(self) -> None:
-        wall = self.clock.elapsed()
-        t0 = time.perf_counter()
-        rng = th.get_rng_state()
-        s = summarize(run_episodes(self.model, "deterministic", self.episodes, self.seed, self.max_episode_steps,
-                                   self.env))
-        th.set_rng_state(rng)
-        finished = self.venv.finished[self.seen:]
-        self.seen = len(self.venv.finished)
-        m = self.venv.members
-        self.history.append({"learner_steps": int(self.num_timesteps), "simulator_steps": int(m.simulator_steps),
-                             "imagined_steps": int(m.imagined_steps), "wall_s": wall,
-                             "success": s["success_rate"], "reward_mean": s["reward_mean"],
-                             "hybrid_episodes": len(finished),
-                             "hybrid_success": float(np.mean([f["success"] for f in finished])) if finished else np.nan,
-                             "hybrid_simulator_success": (float(np.mean([f["simulator_success"] for f in finished]))
-                                                          if finished else np.nan)})
-        self.in_a_row = self.in_a_row + 1 if s["success_rate"] >= SUCCESS_TARGET else 0
-        self.clock.paused += time.perf_counter() - t0
-
-    def _on_step(self) -> bool:
-        if self.num_timesteps >= self.next_at:
-            self.next_at += self.eval_freq
-            self._evaluate()
-            if self.stop_after and self.in_a_row >= self.stop_after:
-                return False
-        return True
-
-    def _on_training_end(self) -> None:
-        if not self.history or self.history[-1]["learner_steps"] != self.num_timesteps:
-            self._evaluate()
-
-
-def learner_hyper(algo: str, hyper: dict[str, Any], batch: int) -> dict[str, Any]:
-    """The final hyperparameters for B parallel members: PPO's rollout of ``n_steps`` is split over them
-    (n_steps / B each, the same update size); SAC keeps one gradient step per member step."""
-    out = dict(hyper)
-    if algo == "ppo":
-        if out["n_steps"] % batch:
-            raise ValueError(f"batch: PPO's n_steps {out['n_steps']} must split evenly over {batch} members")
-        out["n_steps"] = out["n_steps"] // batch
-    elif algo == "sac":
-        out["gradient_steps"] = batch
-    return out
-
-
 def train_hybrid(algo: str, hyper: dict[str, Any], sync_interval: int, inputs: str, seed: int, timesteps: int,
                  batch: int, eval_freq: int, eval_episodes: int, eval_seed: int, warmup: int, refresh_every: int,
                  fit: dict[str, Any], max_episode_steps: int = 50, stop_after: int = 0,
-                 stage: str = "") -> dict[str, pd.DataFrame]:
-    """One training run; returns ``curve`` (one row per simulator checkpoint) and ``refresh`` (one row per
-    world-model fit)."""
+                 stage: str = "", stop_at: float = 1.0) -> dict[str, pd.DataFrame]:
+    """One training run; returns ``checkpoints`` (one row per pure-simulator evaluation,
+    :class:`hr.controllers.training.Checkpoints`; it stops after ``stop_after`` in a row at success >=
+    ``stop_at``) and ``refresh`` (one row per world-model fit). At N = 1 this is
+    :func:`hr.controllers.train` with ``n_envs = batch`` (batch > 1), the same training step for step."""
     if algo not in ALGOS:
         raise ValueError(f"algo: hybrid training supports {', '.join(ALGOS)}, got {algo!r}")
     if inputs not in wm.INPUTS:
         raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(wm.INPUTS)}")
     th.set_num_threads(1)
-    venv = HybridVecEnv(batch, sync_interval, None, max_episode_steps)
-    venv.seed(seed)
+    venv = training_env(algo, batch, seed, sync_interval, max_episode_steps)
+    if not isinstance(venv, HybridVecEnv):  # one member at N = 1: still the hybrid environment, for its counts
+        venv = HybridVecEnv(1, 1, None, max_episode_steps)
+        venv.seed(seed)
     model = make_model(algo, learner_hyper(algo, hyper, batch), seed, env=venv)
-    clock = _Clock()
+    clock = TrainingClock()
     refresh = ModelRefresh(venv, inputs, warmup, refresh_every, fit, seed, clock)
-    checkpoints = _SimulatorCheckpoints(venv, eval_freq, eval_episodes, eval_seed, max_episode_steps, stop_after, clock)
+    checkpoints = Checkpoints(eval_freq, eval_episodes, eval_seed, "deterministic", max_episode_steps, stop_after,
+                              stop_at, clock)
     callbacks: list[BaseCallback] = [refresh, checkpoints]
     if stage:
         callbacks.append(_Progress(stage, timesteps))
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks))
-    return {"curve": pd.DataFrame(checkpoints.history), "refresh": pd.DataFrame(refresh.log, columns=REFRESH_COLUMNS)}
+    return {"checkpoints": pd.DataFrame(checkpoints.history),
+            "refresh": pd.DataFrame(refresh.log, columns=REFRESH_COLUMNS)}
 
 
 REFRESH_COLUMNS = ["learner_steps", "real_transitions", "trained_on", "held_out", "r2_x", "r2_y", "r2_z", "r2_mean",
                    "fit_s", "wall_s"]
 
 
-def first_reaching(curve: pd.DataFrame, column: str, target: float = SUCCESS_TARGET) -> float:
-    """``column`` (simulator steps, wall seconds) at the first checkpoint whose success reached ``target``;
-    NaN when none did."""
-    hit = curve[curve.success >= target]
+def first_reaching(curve: pd.DataFrame, column: str, target: float = SUCCESS_TARGET,
+                   success: str = "success_rate") -> float:
+    """``column`` (simulator steps, wall seconds) at the first checkpoint whose ``success`` column reached
+    ``target``; NaN when none did. ``curve``: checkpoint rows (:class:`~hr.controllers.training.Checkpoints`)."""
+    hit = curve[curve[success] >= target]
     return float(hit[column].iloc[0]) if len(hit) else float("nan")

@@ -22,6 +22,7 @@ from .store import Artifact, Spec, Store
 GYM_STEP_S = 1.5e-3  # a gym PandaReach step with an SB3 predict (the paper-faithful path)
 DIRECT_STEP_S = 1.2e-3  # a PyBullet step through the robot directly, compiled policy (the fast loops)
 MODEL_STEP_S = 0.4e-3  # an imagined step of the paper-faithful path (SB3 predict, a batch-1 torch model call)
+BATCHED_STEP_S = 0.03e-3  # a member's share of one batched-engine step besides the simulator (B = 8)
 
 
 class Job:

@@ -77,9 +77,12 @@ def step_costs(policy, model, samples: int, seed: int) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def hybrid_timing(policy, model, horizons, sync_intervals, frame_skips, runs: int, seed: int) -> pd.DataFrame:
+def hybrid_timing(policy, model, horizons, sync_intervals, frame_skips, runs: int, seed: int,
+                  statistics_interval: int | None = None, statistics_runs: int = 0) -> pd.DataFrame:
     """Wall time of whole rollouts (reset excluded), hybrid at every (T, N) and frame skip at every k
-    (at the longest T); run r of every configuration uses seed + r, configurations interleaved per run."""
+    (at the longest T); run r of every configuration uses seed + r, configurations interleaved per run.
+    Then ``statistics_runs`` more rollouts at (the longest T, N = ``statistics_interval``), seeds following
+    the runs', for the statistical comparison (method ``statistics``)."""
     env = make_env(max(horizons))
     rows = []
     for r in range(runs):
@@ -99,17 +102,59 @@ def hybrid_timing(policy, model, horizons, sync_intervals, frame_skips, runs: in
         cost = step_costs(policy, model, samples=300, seed=seed + r).groupby("component")["ms"].median()
         rows += [{"method": "component", "horizon": 0, "interval": 0, "run": r, "component": k, "runtime_ms": v}
                  for k, v in cost.items()]
+    rows += _statistics_runs(env, policy, model, max(horizons), statistics_interval, statistics_runs, seed + runs)
     return pd.DataFrame(rows)
 
 
-def hybrid_success(policy, model, horizons, sync_intervals, episodes: int, seed: int) -> pd.DataFrame:
-    env = make_env(max(horizons))
+def _statistics_runs(env, policy, model, horizon: int, interval, runs: int, seed: int) -> list[dict]:
     rows = []
-    for horizon, n in itertools.product(horizons, sync_intervals):
-        for i in range(episodes):
-            rec = rollout.hybrid_rollout(env, policy, model, n, horizon, seed + i)
-            rows.append({"horizon": horizon, "sync_interval": n, "episode": i, "seed": seed + i, **rec.summary()})
-    return pd.DataFrame(rows)
+    for r in range(runs if interval else 0):
+        start, _ = env.reset(seed=seed + r)
+        t0 = time.perf_counter()
+        rollout.hybrid_rollout(env, policy, model, interval, horizon, seed + r, record=False, start=start)
+        rows.append({"method": "statistics", "horizon": horizon, "interval": interval, "run": r,
+                     "runtime_ms": (time.perf_counter() - t0) * 1e3})
+    return rows
+
+
+def hybrid_success(policy: engine.CompiledPolicy, model: engine.CompiledWorldModel, horizons, sync_intervals,
+                   episodes: int, curve_episodes: int, reference_horizon: int, batch_size: int,
+                   seed: int) -> dict[str, pd.DataFrame]:
+    """Success, reward and final distance of hybrid rollouts at every (T, N), on the batched engine (episode
+    i reset with seed + i; B rollouts at a time, :func:`hr.engine.fast_rollout`).
+
+    Neither the schedule (step t real when t mod N == 0) nor the controller depends on T, so a rollout of T
+    steps is the first T steps of a longer one: per N, ``episodes`` rollouts run to ``reference_horizon``
+    and give every T up to it, and the first ``curve_episodes`` run to the longest T and give the longer
+    ones. Returns ``success`` (one row per (T, N, episode); metrics on the observed state) and ``timing``
+    (per N and run length: episodes, CPU and wall seconds of the rollouts, resets excluded; one thread).
+    """
+    from threadpoolctl import threadpool_limits
+
+    short = sorted({int(h) for h in horizons if h <= reference_horizon} | {int(reference_horizon)})
+    long = sorted(int(h) for h in horizons if h > reference_horizon)
+    parts = [(int(reference_horizon), short, int(episodes))] + ([(long[-1], long, int(curve_episodes))] if long else [])
+    envs = [make_env(max(p[0] for p in parts)) for _ in range(min(batch_size, max(p[2] for p in parts)))]
+    rows, timing = [], []
+    with threadpool_limits(limits=1):
+        for n in sorted(sync_intervals):
+            for length, hs, count in parts:
+                cpu = wall = 0.0
+                for lo in range(0, count, len(envs)):
+                    chunk = [seed + i for i in range(lo, min(lo + len(envs), count))]
+                    members = envs[:len(chunk)]
+                    starts = engine.reset_batch(members, chunk)
+                    c0, t0 = time.process_time(), time.perf_counter()
+                    rec = engine.fast_rollout(members, policy, model, n, length, chunk, starts=starts)
+                    cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
+                    for b, s in enumerate(chunk):
+                        member = rec.member(b)
+                        rows += [{"horizon": h, "sync_interval": n, "episode": s - seed, "seed": s,
+                                  **member.prefix(h).summary()} for h in hs]
+                timing.append({"sync_interval": n, "horizon": length, "episodes": count, "batch": len(envs),
+                               "cpu_s": cpu, "wall_s": wall})
+    success = pd.DataFrame(rows).sort_values(["horizon", "sync_interval", "episode"], kind="stable")
+    return {"success": success.reset_index(drop=True), "success_timing": pd.DataFrame(timing)}
 
 
 def frame_skip_episodes(policy, model, horizon: int, frame_skips, episodes: int, seed: int) -> pd.DataFrame:
@@ -216,31 +261,43 @@ def configuration_label(c: dict) -> str:
     return f"adaptive tau = {c['tau']:g}, N_max = {c['sync_interval']}, {c['mode']}"
 
 
-def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: dict) -> dict[str, pd.DataFrame]:
+def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: dict,
+                   reuse: dict[str, pd.DataFrame] | None = None) -> dict[str, pd.DataFrame]:
     """Section 5's measurements for one controller: every configuration of ``p["configurations"]`` on the
-    same episodes (batched, :func:`hr.sync.sync_rollout`; wall time per configuration), the IK placement
-    comparison, and the open-loop drift of the ``paper`` and ``markov`` models. ``models``: compiled world
-    models by name (``paper``, ``markov``, ``ensemble``: a list each)."""
+    same episodes (batched, :func:`hr.sync.sync_rollout`; CPU and wall seconds per configuration, resets
+    excluded), the IK placement comparison, and the open-loop drift of the ``paper`` and ``markov`` models.
+    ``models``: compiled world models by name (``paper``, ``markov``, ``ensemble``: a list each).
+
+    ``reuse``: section 3's success grid (:func:`hybrid_success`'s frames). A configuration of the paper's
+    schedule (fixed N, reset, the paper's model) that it ran on the same episodes, horizon and batch is
+    taken from there, rows and clock, instead of being run again: the same loop on the same seeds."""
     episodes, horizon = p["episodes"], p["horizon"]
     envs = [make_env(horizon) for _ in range(min(p["batch_size"], episodes))]
     ep_seeds = [p["seed"] + i for i in range(episodes)]
     rows, runs, placements = [], [], []
     for k, c in enumerate(p["configurations"]):
-        elapsed = 0.0
+        found = _reused(reuse, c, p, len(envs))
+        if found is not None:
+            eps, clock = found
+            rows += [{"configuration": k, **r} for r in eps.to_dict("records")]
+            runs.append({"configuration": k, **c, "label": configuration_label(c), **clock, "reused": True})
+            continue
+        cpu = wall = 0.0
         for lo in range(0, episodes, len(envs)):
             chunk = ep_seeds[lo:lo + len(envs)]
             members = envs[:len(chunk)]
             starts = engine.reset_batch(members, chunk)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             rec = sync.sync_rollout(members, policy, models[c["model"]], c["sync_interval"], horizon, chunk,
                                     tau=c["tau"], mode=c["mode"], starts=starts)
-            elapsed += time.perf_counter() - t0
+            cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
             for b, s in enumerate(chunk):
                 summary = rec.member(b).summary()
                 rows.append({"configuration": k, "episode": lo + b, "seed": s, **summary})
             placements += [{"configuration": k, "error_m": e, "ms": ms}
                            for e, ms in zip(rec.placement_error, rec.placement_ms)]
-        runs.append({"configuration": k, **c, "label": configuration_label(c), "runtime_ms": elapsed * 1e3})
+        runs.append({"configuration": k, **c, "label": configuration_label(c), "runtime_ms": wall * 1e3,
+                     "cpu_s": cpu, "reused": False})
     ik = ik_comparison(envs[0], ep_seeds[0])
     drift = []
     for variant in ("paper", "markov"):
@@ -250,6 +307,24 @@ def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: di
     return {"episodes": pd.DataFrame(rows), "configurations": pd.DataFrame(runs),
             "placements": pd.DataFrame(placements, columns=["configuration", "error_m", "ms"]), "ik": ik,
             "drift": pd.DataFrame(drift)}
+
+
+def _reused(reuse, c: dict, p: dict, batch: int):
+    """(episode rows, clock) of configuration ``c`` from section 3's success grid, or None if it did not run
+    exactly this (fixed N, reset, the paper's model; the same seeds, horizon, episode count and batch)."""
+    if reuse is None or c["schedule"] != "fixed" or c["mode"] != "reset" or c["model"] != "paper":
+        return None
+    timing = reuse["success_timing"]
+    t = timing[(timing.sync_interval == c["sync_interval"]) & (timing.horizon == p["horizon"])
+               & (timing.episodes == p["episodes"]) & (timing.batch == batch)]
+    if not len(t):
+        return None
+    s = reuse["success"]
+    s = s[(s.sync_interval == c["sync_interval"]) & (s.horizon == p["horizon"])].sort_values("episode")
+    if list(s.seed) != [p["seed"] + i for i in range(p["episodes"])]:
+        return None
+    eps = s.drop(columns=["horizon", "sync_interval"])
+    return eps, {"runtime_ms": float(t.wall_s.iloc[0]) * 1e3, "cpu_s": float(t.cpu_s.iloc[0])}
 
 
 def batched_drift(policy, model, p) -> np.ndarray:

@@ -91,7 +91,8 @@ def _fidelity_jobs(ctx, up):
     models = up["validation"]
     if not models.markov:
         raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
-    return s5.fidelity_jobs(ctx, up["controllers"].usable, models, up["ensembles"])
+    success = {c: a for (c, kind), a in up["hybrid_success"].items() if kind == "success"}
+    return s5.fidelity_jobs(ctx, up["controllers"].usable, models, up["ensembles"], success)
 
 
 STAGES: tuple[Stage, ...] = (
@@ -120,7 +121,8 @@ STAGES: tuple[Stage, ...] = (
     Stage("ensembles", "05_fidelity", "train ensembles", ("datasets",),
           lambda ctx, up: s2.ensemble_jobs(ctx, up["datasets"]), _ensembles),
     # fidelity speedups are ratios within one job, so its jobs run side by side (one core each)
-    Stage("fidelity", "05_fidelity", "fidelity", ("controllers", "validation", "ensembles"), _fidelity_jobs,
+    Stage("fidelity", "05_fidelity", "fidelity", ("controllers", "validation", "ensembles", "hybrid_success"),
+          _fidelity_jobs,
           lambda ctx, jobs, arts, up: s5.FidelityResults({j.controller: a for j, a in zip(jobs, arts)})),
     # training in the hybrid environment: independent runs, each timing itself on one core
     Stage("hybrid_training", "08_hybrid_training", "hybrid training", (), lambda ctx, up: s8.hybrid_training_jobs(ctx),

@@ -161,6 +161,15 @@ class HybridRecord:
         """Goal distance of the observed state after each step, (T,)."""
         return np.linalg.norm(self.observed[1:] - self.goal, axis=1)
 
+    def prefix(self, horizon: int) -> "HybridRecord":
+        """The first ``horizon`` steps: the rollout of length ``horizon`` from the same start (neither the
+        schedule nor the controller depends on the length)."""
+        h = guards.positive_int("horizon", horizon)
+        if h > len(self.real):
+            raise ValueError(f"horizon: at most the rollout's {len(self.real)} steps, got {h}")
+        return HybridRecord(self.real[:h], self.observed[:h + 1], self.simulator[:h + 1], self.actions[:h],
+                            self.rewards[:h], self.goal)
+
     def summary(self) -> dict:
         """Any-time success (within 0.05 m at some step), final-state success (after the last step),
         return, length and final distance, all on the observed state; the simulator's final distance."""

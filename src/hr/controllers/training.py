@@ -7,10 +7,13 @@ the policy is evaluated on fixed episodes and the best one is kept, as the paper
 
 from __future__ import annotations
 
+import contextlib
 import io
+import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import torch as th
 from stable_baselines3 import PPO, SAC
@@ -62,45 +65,130 @@ class _Progress(BaseCallback):
         return True
 
 
-class _BestCheckpoint(BaseCallback):
-    """Evaluate every ``eval_freq`` steps (and at the end) and keep the best policy's parameters."""
+class TrainingClock:
+    """A training's wall and CPU seconds with its evaluations left out (they are pauses)."""
+
+    def __init__(self):
+        self.start, self.cpu_start = time.perf_counter(), time.process_time()
+        self.paused = self.cpu_paused = 0.0
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start - self.paused
+
+    def cpu(self) -> float:
+        return time.process_time() - self.cpu_start - self.cpu_paused
+
+    @contextlib.contextmanager
+    def pause(self):
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            self.paused += time.perf_counter() - t0
+            self.cpu_paused += time.process_time() - c0
+
+
+class Checkpoints(BaseCallback):
+    """Every ``eval_freq`` learner steps (and at the end) the policy runs fixed episodes on the pure
+    simulator (:func:`run_episodes`); the best checkpoint is kept (success, then reward; ties: the later,
+    more trained one). Each evaluation is a row: the learner's and the simulator's steps so far, the
+    training's wall and CPU seconds with the evaluations left out (:class:`TrainingClock`), the episodes'
+    summary and, in a hybrid training environment, what its own finished episodes said meanwhile (observed
+    and simulator success). Stops after ``stop_after`` evaluations in a row at success >= ``stop_at``
+    (0: never)."""
 
     def __init__(self, eval_freq: int, episodes: int, seed: int, mode: str, max_episode_steps: int,
-                 stop_after_perfect: int = 0):
+                 stop_after: int = 0, stop_at: float = 1.0, clock: TrainingClock | None = None):
         super().__init__()
         self.eval_freq, self.episodes, self.seed, self.mode = eval_freq, episodes, seed, mode
-        self.stop_after_perfect = stop_after_perfect
-        self.perfect_in_a_row = 0
+        self.stop_after, self.stop_at = stop_after, stop_at
+        self.clock = clock or TrainingClock()
+        self.in_a_row = 0
+        self.next_at = eval_freq
+        self.seen = 0  # the hybrid environment's finished episodes already summarised
         self.env = make_env(max_episode_steps)
         self.max_episode_steps = max_episode_steps
         self.history: list[dict[str, Any]] = []
         self.best_score: tuple[float, float] | None = None
         self.best_state: bytes | None = None
 
+    def _counts(self) -> dict[str, Any]:
+        members = getattr(self.training_env, "members", None)  # hr.HybridVecEnv: real and imagined steps
+        if members is None:
+            return {"simulator_steps": int(self.num_timesteps), "imagined_steps": 0}
+        return {"simulator_steps": int(members.simulator_steps), "imagined_steps": int(members.imagined_steps)}
+
+    def _hybrid_episodes(self) -> dict[str, Any]:
+        finished = getattr(self.training_env, "finished", None)
+        if finished is None:
+            return {"hybrid_episodes": 0, "hybrid_success": float("nan"), "hybrid_simulator_success": float("nan")}
+        new, self.seen = finished[self.seen:], len(finished)
+        return {"hybrid_episodes": len(new),
+                "hybrid_success": float(np.mean([f["success"] for f in new])) if new else float("nan"),
+                "hybrid_simulator_success": float(np.mean([f["simulator_success"] for f in new])) if new else float("nan")}
+
     def _evaluate(self) -> None:
-        rng_state = th.get_rng_state()  # checkpoint evaluation must not change training's random stream
-        s = summarize(run_episodes(self.model, self.mode, self.episodes, self.seed, self.max_episode_steps, self.env))
-        th.set_rng_state(rng_state)
-        score = (s["success_rate"], s["reward_mean"])
-        better = self.best_score is None or score >= self.best_score  # ties: the later, more trained one
-        self.history.append({"timesteps": self.num_timesteps, **s, "kept": better})
-        self.perfect_in_a_row = self.perfect_in_a_row + 1 if s["success_rate"] >= 1.0 else 0
-        if better:
-            self.best_score = score
-            buf = io.BytesIO()
-            th.save(self.model.policy.state_dict(), buf)
-            self.best_state = buf.getvalue()
+        clock = {"wall_s": self.clock.elapsed(), "cpu_s": self.clock.cpu()}
+        with self.clock.pause():
+            rng_state = th.get_rng_state()  # checkpoint evaluation must not change training's random stream
+            s = summarize(run_episodes(self.model, self.mode, self.episodes, self.seed, self.max_episode_steps,
+                                       self.env))
+            th.set_rng_state(rng_state)
+            score = (s["success_rate"], s["reward_mean"])
+            better = self.best_score is None or score >= self.best_score
+            self.history.append({"timesteps": int(self.num_timesteps), **s, "kept": better, **self._counts(), **clock,
+                                 **self._hybrid_episodes()})
+            self.in_a_row = self.in_a_row + 1 if s["success_rate"] >= self.stop_at else 0
+            if better:
+                self.best_score = score
+                buf = io.BytesIO()
+                th.save(self.model.policy.state_dict(), buf)
+                self.best_state = buf.getvalue()
 
     def _on_step(self) -> bool:
-        if self.num_timesteps % self.eval_freq == 0:
+        if self.num_timesteps >= self.next_at:
+            self.next_at += self.eval_freq
             self._evaluate()
-            if self.stop_after_perfect and self.perfect_in_a_row >= self.stop_after_perfect:
-                return False  # every checkpoint episode solved this many times in a row: stop early
+            if self.stop_after and self.in_a_row >= self.stop_after:
+                return False  # this many evaluations in a row at the target: stop early
         return True
 
     def _on_training_end(self) -> None:
         if not self.history or self.history[-1]["timesteps"] != self.num_timesteps:
             self._evaluate()
+
+
+def learner_hyper(algo: str, hyper: dict[str, Any], n_envs: int) -> dict[str, Any]:
+    """The hyperparameters for ``n_envs`` environments collected side by side: PPO's rollout of ``n_steps``
+    is split over them (n_steps / n_envs each: the same update size); SAC keeps one gradient step per
+    environment step."""
+    out = dict(hyper)
+    if n_envs == 1:
+        return out
+    if algo in ("ppo", "grpo"):
+        if out["n_steps"] % n_envs:
+            raise ValueError(f"n_envs: {algo.upper()}'s n_steps {out['n_steps']} must split evenly over {n_envs} "
+                             "environments")
+        out["n_steps"] = out["n_steps"] // n_envs
+    elif algo == "sac":
+        out["gradient_steps"] = n_envs
+    return out
+
+
+def training_env(algo: str, n_envs: int, seed: int, sync_interval: int = 1, max_episode_steps: int = 50):
+    """Where a controller trains: PandaReach-v3 (one environment), or ``n_envs`` of them side by side in
+    :class:`hr.hybrid_env.HybridVecEnv` at ``sync_interval`` (N = 1 is plain PandaReach, step for step),
+    seeded with ``seed``. Section 1's PPO and section 8's N = 1 are the same training this way."""
+    from ..hybrid_env import HybridVecEnv
+
+    if n_envs == 1 and sync_interval == 1:
+        return make_env()  # the registered 50-step limit, as SB3 trains it
+
+    if algo == "grpo":
+        raise ValueError("n_envs: GRPO's grouped selection collects from one environment")
+    venv = HybridVecEnv(n_envs, sync_interval, None, max_episode_steps)
+    venv.seed(seed)
+    return venv
 
 
 @dataclass
@@ -111,19 +199,21 @@ class TrainResult:
 
 def train(algo: str, hyper: dict[str, Any], timesteps: int, seed: int, *, eval_freq: int = 0,
           eval_episodes: int = 0, eval_seed: int = 0, eval_mode: str = "deterministic",
-          max_episode_steps: int = 50, stage: str = "", stop_after_perfect: int = 0) -> TrainResult:
+          max_episode_steps: int = 50, stage: str = "", stop_after_perfect: int = 0, n_envs: int = 1) -> TrainResult:
     """Train one controller. With ``eval_episodes`` > 0 the policy is evaluated every ``eval_freq`` steps
     (0: only at the end) and at the end, and the best evaluated checkpoint is returned; with
-    ``stop_after_perfect`` > 0 training stops once that many checkpoints in a row solved every episode."""
+    ``stop_after_perfect`` > 0 training stops once that many checkpoints in a row solved every episode.
+    ``n_envs`` > 1: PPO collects from that many environments side by side (:func:`training_env`)."""
     th.set_num_threads(1)
-    model = make_model(algo, hyper, seed)
+    env = training_env(algo, n_envs, seed, max_episode_steps=max_episode_steps)
+    model = make_model(algo, learner_hyper(algo, hyper, n_envs), seed, env=env)
     callbacks: list[BaseCallback] = []
     if stage:
         callbacks.append(_Progress(stage, timesteps))
     best = None
     if eval_episodes > 0:
-        best = _BestCheckpoint(eval_freq or timesteps + 1, eval_episodes, eval_seed, eval_mode, max_episode_steps,
-                               stop_after_perfect)
+        best = Checkpoints(eval_freq or timesteps + 1, eval_episodes, eval_seed, eval_mode, max_episode_steps,
+                           stop_after_perfect)
         callbacks.append(best)
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks) if callbacks else None)
     if best is not None and best.best_state is not None:

@@ -130,10 +130,10 @@ def _check_consistency(p: Profile) -> None:
                            f"{p.evaluation.seed} derive seeds up to {largest}, above numpy's {SEED_MAX}")
     if "grpo" in p.run.controllers and p.grpo.n_steps < 2:
         raise ProfileError(f"grpo.n_steps: must be >= 2, got {p.grpo.n_steps}")
-    t = p.hybrid_training
-    if "ppo" in t.algos and p.ppo.n_steps % t.ppo_batch:
-        raise ProfileError(f"hybrid_training.ppo_batch: must divide ppo.n_steps ({p.ppo.n_steps}: the rollout is "
-                           f"split over the members), got {t.ppo_batch}")
+    for n_steps in (p.ppo.n_steps, *p.ppo.sweep_n_steps):
+        if n_steps % p.ppo.n_envs:
+            raise ProfileError(f"ppo.n_envs: must divide ppo.n_steps and every ppo.sweep_n_steps (the rollout is "
+                               f"split over the environments), got {p.ppo.n_envs} for n_steps {n_steps}")
     if p.contact.drift_horizon > p.contact.steps:
         raise ProfileError(f"contact.drift_horizon: must be <= contact.steps ({p.contact.steps}), "
                            f"got {p.contact.drift_horizon}")

@@ -22,7 +22,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         "ppo.sweep_n_steps": (1024,),
         "ppo.sweep_timesteps": 25_000,
         "ppo.sweep_eval_episodes": 50,
-        "ppo.final_timesteps": 100_000,
+        "ppo.final_timesteps": 120_000,  # early stop: a seed trains only until two perfect checkpoints
         "ppo.final_seeds": (0, 1, 2),
         "ppo.stop_after_perfect": 2,
         "sac.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
@@ -43,31 +43,31 @@ CHANGES: dict[str, dict[str, Any]] = {
         "datasets.episodes": 300,
         # imagination-only test: 500 trials instead of 1000
         "validation.imagination_trials": 500,
-        # hybrid benchmark: 4 timing runs instead of 10; success on a sub-grid of N, 40 episodes (300 in the
-        # paper); 40 frame-skip episodes; 500 calls per component for the step costs
+        # hybrid benchmark: 4 timing runs instead of 10 (the Welch test has its own 30 runs at N = 100);
+        # success on a sub-grid of N with the paper's 300 episodes up to the reference horizon (Table 5, the
+        # statistics, section 5's baseline) and 100 at the longer T of Figure 13 (N = 1 at T = 500 costs
+        # 0.5 s of simulator per episode on any path); 40 frame-skip episodes; 500 calls per component for the step costs
         "hybrid.timing_runs": 4,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
-        "hybrid.success_episodes": 40,
+        "hybrid.curve_episodes": 100,
         "hybrid.frame_skip_episodes": 40,
         "hybrid.step_cost_samples": 500,
-        # fast engine: 8 rollouts a batch instead of 64 (the benchmark uses 64), 2 timing runs; accuracy on 30 episodes
+        # fast engine: 8 rollouts a batch instead of 64 (the benchmark uses 64), 2 timing runs; accuracy on 100
+        # episodes (enough to see a verdict change rate of 1 in 100)
         "engine.batch_size": 8,
         "engine.timing_runs": 2,
-        "engine.accuracy_episodes": 30,
-        # fidelity: 40 episodes per configuration (300 in the paper profile), N >= 5, ensemble members 25 epochs
+        "engine.accuracy_episodes": 100,
+        # fidelity: the paper's 300 episodes per configuration (the goal's interval is then narrower than its
+        # 0.05 margin, section 5), N >= 5, ensemble members 25 epochs
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
-        "fidelity.episodes": 40,
         "fidelity.ensemble_epochs": 25,
-        # hybrid training (beyond the paper): PPO only at N = 1, 5, 10, the Markov model, 2 seeds, 50 evaluation
-        # episodes, a run stops after two evaluations in a row at >= 0.95 (SAC's cost is its gradient steps,
-        # not the simulator: the paper profile runs it, and N = 2)
+        # hybrid training (beyond the paper): PPO only at N = 1, 5, 10, the Markov model, 2 seeds; N = 1 is
+        # section 1's final PPO of the seed; budget, environments, checkpoints and the early stop are PPO's
+        # (SAC's cost is its gradient steps, not the simulator: the paper profile runs it, and N = 2)
         "hybrid_training.algos": ("ppo",),
         "hybrid_training.sync_intervals": (1, 5, 10),
         "hybrid_training.models": ("position_velocity",),
         "hybrid_training.seeds": (0, 1),
-        "hybrid_training.ppo_timesteps": 120_000,
-        "hybrid_training.eval_episodes": 50,
-        "hybrid_training.stop_after": 2,
         # contact (beyond the paper): 150 dataset episodes, 60 benchmark episodes per configuration
         "contact.dataset_episodes": 150,
         "contact.validation_episodes": 30,
@@ -82,6 +82,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         "ppo.sweep_timesteps": 256,
         "ppo.sweep_eval_episodes": 3,
         "ppo.n_steps": 128,
+        "ppo.n_envs": 4,
         "ppo.final_timesteps": 512,
         "ppo.final_seeds": (0, 1),
         "ppo.eval_freq": 256,
@@ -124,6 +125,8 @@ CHANGES: dict[str, dict[str, Any]] = {
         "hybrid.success_horizons": (20,),
         "hybrid.reference_horizon": 20,
         "hybrid.success_episodes": 3,
+        "hybrid.curve_episodes": 2,
+        "hybrid.statistics_runs": 2,
         "hybrid.frame_skips": (1, 5, 20),
         "hybrid.frame_skip_episodes": 3,
         "hybrid.step_cost_samples": 50,
@@ -138,15 +141,9 @@ CHANGES: dict[str, dict[str, Any]] = {
         "fidelity.max_interval": 10,
         "fidelity.ensemble_size": 2,
         "fidelity.ensemble_epochs": 2,
-        "fidelity.episodes": 4,
+        "fidelity.episodes": 3,  # = hybrid.success_episodes: section 3's configurations are reused, as in quick
         "hybrid_training.sync_intervals": (1, 5),
         "hybrid_training.seeds": (0,),
-        "hybrid_training.ppo_timesteps": 1024,
-        "hybrid_training.sac_timesteps": 300,
-        "hybrid_training.ppo_batch": 4,
-        "hybrid_training.ppo_eval_freq": 512,
-        "hybrid_training.sac_eval_freq": 150,
-        "hybrid_training.eval_episodes": 3,
         "hybrid_training.warmup": 200,
         "hybrid_training.refresh_every": 200,
         "hybrid_training.fit_epochs": 2,

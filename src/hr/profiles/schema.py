@@ -150,6 +150,8 @@ class PPOConfig(_FinalTraining, _Sweep):
     gamma: float = _p(0.98, "final configuration: discount factor", _unit_open)
     n_steps: int = _p(1024, "final configuration: rollout length", _positive)
     batch_size: int = _p(64, "minibatch size (SB3 default; the paper does not state it)", _positive)
+    n_envs: int = _p(8, "environments collected side by side, n_steps split over them (the same rollout size; "
+                        "the paper does not state it); section 8 trains with the same", _positive)
     final_timesteps: int = _p(500_000, "training budget of the final controller", _positive)
 
 
@@ -244,7 +246,10 @@ class HybridConfig:
                                            _each(_positive))
     reference_horizon: int = _p(100, "T of Tables 2 and 5, the frame-skip baseline and the statistics "
                                      "(paper: not stated)", _positive)
-    success_episodes: int = _p(300, "episodes per success configuration (paper)", _positive)
+    success_episodes: int = _p(300, "episodes per success configuration at every T up to reference_horizon "
+                                    "(Table 5, the statistics, section 5's fidelity baseline; paper: 300)", _positive)
+    curve_episodes: int = _p(300, "episodes per success configuration at the T above reference_horizon "
+                                  "(Figure 13's longer curves; the first of the success episodes, run longer)", _positive)
     trajectory_intervals: tuple[int, ...] = _p((1, 10, 100), "N of the trajectory figures (section 6; those <= "
                                                "reference_horizon are drawn)", _each(_positive))
     trajectory_episodes: int = _p(3, "episodes drawn per N in the trajectory figures", _positive)
@@ -254,6 +259,8 @@ class HybridConfig:
     frame_skip_episodes: int = _p(300, "episodes per frame skip", _positive)
     comparison_interval: int = _p(20, "N of the hybrid rows of Table 2 (paper)", _positive)
     statistics_interval: int = _p(100, "N of the statistical comparison (paper)", _positive)
+    statistics_runs: int = _p(30, "timing runs at N = statistics_interval and the longest timing T for the Welch "
+                                  "test (beside the timing runs)", _positive)
     step_cost_samples: int = _p(2000, "calls per component in the per-step cost measurement", _positive)
 
 
@@ -299,22 +306,13 @@ class HybridTrainingConfig:
                                          _each(_positive))
     models: tuple[str, ...] = _p(("position", "position_velocity"), "world-model inputs: position (the paper's) "
                                  "and position_velocity (the Markov variant)", _choices_each(("position", "position_velocity")))
-    seeds: tuple[int, ...] = _p((0, 1, 2), "training seeds of every configuration", _seeds)
-    ppo_timesteps: int = _p(200_000, "PPO's budget of learner steps", _positive)
-    sac_timesteps: int = _p(50_000, "SAC's budget of learner steps", _positive)
-    ppo_batch: int = _p(8, "PPO: members of the vectorized environment (n_steps split over them)", _positive)
-    sac_batch: int = _p(1, "SAC: members of the vectorized environment (one gradient step per member step)",
-                        _positive)
-    ppo_eval_freq: int = _p(8192, "PPO: pure-simulator evaluation every this many learner steps", _positive)
-    sac_eval_freq: int = _p(2000, "SAC: pure-simulator evaluation every this many learner steps", _positive)
-    eval_episodes: int = _p(300, "episodes of each pure-simulator evaluation (the protocol's first episodes)",
-                            _positive)
+    seeds: tuple[int, ...] = _p((0, 1, 2), "training seeds of every configuration (N = 1: section 1's final "
+                                "trainings of these seeds; budgets, environments, checkpoints and the stop rule: "
+                                "the learner's own ppo.* / sac.* settings)", _seeds)
     warmup: int = _p(2000, "real transitions before the first world-model fit (every step is real until then)",
                      _positive)
     refresh_every: int = _p(5000, "refit the world model after this many more real transitions", _positive)
     fit_epochs: int = _p(20, "epochs of each world-model fit (the other settings: world_model.*)", _positive)
-    stop_after: int = _p(0, "stop a run after this many evaluations in a row at >= 0.95 success (0: whole budget)",
-                         _non_negative)
 
 
 @dataclass(frozen=True)

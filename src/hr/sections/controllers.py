@@ -50,11 +50,14 @@ class TrainJob(Job):
     score: dict[str, Any] = field(default_factory=dict)  # sweep scoring: episodes, seed, max_episode_steps
     max_episode_steps: int = 50
     numerics: str | None = None  # the training's numerical mode (hr.numerics); None: the run's
+    n_envs: int = 1  # environments collected side by side (PPO: ppo.n_envs)
 
     @property
     def params(self) -> dict[str, Any]:
+        extra = {"n_envs": self.n_envs} if self.n_envs != 1 else {}  # one environment: the key as before
         return {"algo": self.algo, "hyper": self.hyper, "timesteps": self.timesteps, "seed": self.seed,
-                "checkpoint": self.checkpoint, "score": self.score, "max_episode_steps": self.max_episode_steps}
+                "checkpoint": self.checkpoint, "score": self.score, "max_episode_steps": self.max_episode_steps,
+                **extra}
 
     @property
     def spec(self) -> Spec:
@@ -75,7 +78,7 @@ class TrainJob(Job):
             make_model(job.algo, job.hyper, job.seed).save(folder / "model.zip")
             return {}
         result = train(job.algo, job.hyper, job.timesteps, job.seed, max_episode_steps=job.max_episode_steps,
-                       stage=f"{job.stage}/{job.label}", **job.checkpoint)
+                       stage=f"{job.stage}/{job.label}", n_envs=job.n_envs, **job.checkpoint)
         result.model.save(folder / "model.zip")
         if len(result.checkpoints):
             result.checkpoints.to_csv(folder / "checkpoints.csv", index=False)
@@ -164,6 +167,25 @@ def _sweep_label(algo: str, hyper: dict[str, Any]) -> str:
     return f"{algo}-lr{hyper[a]:g}-g{hyper[b]:g}-{'ns' if c == 'n_steps' else 'bs'}{hyper[c]}"
 
 
+def n_envs(cfg, algo: str) -> int:
+    """Environments an algorithm's trainings collect from side by side: PPO ``ppo.n_envs``, else one."""
+    return cfg.ppo.n_envs if algo == "ppo" else 1
+
+
+def final_training_job(ctx: Context, algo: str, seed: int) -> TrainJob:
+    """The final training of ``algo`` with ``seed``: the final hyperparameters and budget, checkpoint
+    evaluations (best kept, early stop) on the checkpoint episodes. Section 8's N = 1 is this same job."""
+    cfg = ctx.cfg
+    c = getattr(cfg, algo)
+    checkpoint = {"eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
+                  "eval_seed": seeds.episode_base(cfg, "checkpoint"),
+                  "eval_mode": "grouped" if algo == "grpo" else "deterministic",
+                  "stop_after_perfect": c.stop_after_perfect}
+    return TrainJob(ctx.store, "controllers", f"{algo}-final-s{seed}", algo, final_hyper(ctx, algo), c.final_timesteps,
+                    seed, checkpoint=checkpoint, max_episode_steps=cfg.evaluation.max_episode_steps,
+                    numerics=c.numerics, n_envs=n_envs(cfg, algo))
+
+
 def training_jobs(ctx: Context) -> list[TrainJob]:
     """Every training of the section: sweep configurations, one final training per seed of
     ``<controller>.final_seeds``, the untrained control."""
@@ -177,15 +199,8 @@ def training_jobs(ctx: Context) -> list[TrainJob]:
             for hyper in sweep_grid(ctx, algo):
                 jobs.append(TrainJob(store, "sweeps", _sweep_label(algo, hyper), algo, hyper, c.sweep_timesteps, seed,
                                      score=score, max_episode_steps=cfg.evaluation.max_episode_steps,
-                                     numerics=c.numerics))
-        checkpoint = {"eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
-                      "eval_seed": seeds.episode_base(cfg, "checkpoint"),
-                      "eval_mode": "grouped" if algo == "grpo" else "deterministic",
-                      "stop_after_perfect": c.stop_after_perfect}
-        for s in c.final_seeds:
-            jobs.append(TrainJob(store, "controllers", f"{algo}-final-s{s}", algo, final_hyper(ctx, algo),
-                                 c.final_timesteps, s, checkpoint=checkpoint,
-                                 max_episode_steps=cfg.evaluation.max_episode_steps, numerics=c.numerics))
+                                     numerics=c.numerics, n_envs=n_envs(cfg, algo)))
+        jobs += [final_training_job(ctx, algo, s) for s in c.final_seeds]
         if algo == "grpo":
             jobs.append(TrainJob(store, "controllers", "grpo-untrained", algo, final_hyper(ctx, algo), 0, seed,
                                  max_episode_steps=cfg.evaluation.max_episode_steps, numerics=c.numerics))

@@ -171,15 +171,43 @@ def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
 
 def accuracy_table(res: EngineResults) -> pd.DataFrame:
     """``engine_accuracy``: per (controller, N, path) the success and distance metrics on the same seeds,
-    and the largest observed-position difference from the paper path over all episodes and steps."""
+    how many episodes change verdict against the paper path (any-time, final-state success), and the largest
+    observed-position difference from the paper path over all episodes and steps."""
     rows = []
     for c in res.controllers:
         df = res.frame(c, "accuracy")
         for (n, path), s in df.groupby(["sync_interval", "path"], sort=False):
+            paper = df[(df.sync_interval == n) & (df.path == "paper")].set_index("seed")
+            mine = s.set_index("seed")
+            changed = {m: int((mine[m] != paper[m].reindex(mine.index)).sum())
+                       for m in ("any_time_success", "final_state_success")}
             rows.append({"controller": c, "sync_interval": int(n), "path": path, "episodes": int(len(s)),
+                         "any_time_verdict_changes": changed["any_time_success"],
+                         "final_state_verdict_changes": changed["final_state_success"],
                          "any_time_success": s.any_time_success.mean(),
                          "final_state_success": s.final_state_success.mean(), "reward_mean": s.reward.mean(),
                          "final_distance_mean": s.final_distance.mean(),
                          "max_position_difference_m": s.max_position_difference.max(),
                          "episodes_within_1mm": float((s.max_position_difference < 1e-3).mean())})
     return pd.DataFrame(rows)
+
+
+def verdict_changes(res: EngineResults) -> pd.DataFrame:
+    """``engine_verdict_changes``: every episode whose any-time or final-state success differs between the
+    paper path and a fast path on the same seed, with what shows its cause: both final distances beside
+    the 0.05 m threshold and the largest position difference between the two trajectories."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "accuracy")
+        paper = df[df.path == "paper"].set_index(["sync_interval", "seed"])
+        for _, r in df[df.path != "paper"].iterrows():
+            p = paper.loc[(r.sync_interval, r.seed)]
+            for m in ("any_time_success", "final_state_success"):
+                if bool(r[m]) != bool(p[m]):
+                    rows.append({"controller": c, "sync_interval": int(r.sync_interval), "path": r.path,
+                                 "seed": int(r.seed), "verdict": m, "paper": bool(p[m]), "fast_path": bool(r[m]),
+                                 "paper_final_distance_m": float(p.final_distance),
+                                 "fast_final_distance_m": float(r.final_distance),
+                                 "max_position_difference_m": float(r.max_position_difference)})
+    return pd.DataFrame(rows, columns=["controller", "sync_interval", "path", "seed", "verdict", "paper", "fast_path",
+                                       "paper_final_distance_m", "fast_final_distance_m", "max_position_difference_m"])

@@ -30,7 +30,8 @@ from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 from .world_models import WorldModels
 
-VERSION = 2  # 2: measured on one core (BLAS limited to one thread, as torch)
+VERSION = 3  # 2: measured on one core (BLAS limited to one thread, as torch); 3: CPU seconds, section 3's
+# configurations of the paper's schedule reused
 def _paper_best_speedup() -> float:
     """The paper's best speedup (SAC at N = 100, T = 500: 3.34x), from data/paper_reference.yaml."""
     from .. import reference
@@ -70,11 +71,14 @@ class FidelityJob(Job):
     markov: Artifact
     ensemble: tuple[Artifact, ...]
     params: dict[str, Any] = field(default_factory=dict)
+    success: Artifact | None = None  # section 3's success grid, whose paper-schedule configurations are reused
 
     @property
     def spec(self) -> Spec:
         up = {"controller": self.model, "world_model": self.world_model, "markov": self.markov}
         up.update({f"ensemble{i}": a for i, a in enumerate(self.ensemble)})
+        if self.success is not None:
+            up["success"] = self.success
         return Spec("fidelity", f"{self.controller}-fidelity", self.params, up, VERSION, self.params["seed"])
 
     @property
@@ -98,8 +102,11 @@ class FidelityJob(Job):
 
         models = {"paper": [compiled(self.world_model)], "markov": [compiled(self.markov)],
                   "ensemble": [compiled(a) for a in self.ensemble]}
+        reuse = None
+        if self.success is not None:
+            reuse = {n: pd.read_csv(self.success.file(f"{n}.csv")) for n in ("success", "success_timing")}
         with threadpool_limits(limits=1):  # one core, as the engine timings of section 4
-            frames = measure.fidelity_study(policy, models, self.params)
+            frames = measure.fidelity_study(policy, models, self.params, reuse)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}
@@ -120,13 +127,16 @@ class FidelityResults:
 
 
 def fidelity_jobs(ctx: Context, finals: dict[str, Artifact], models: WorldModels,
-                  ensembles: dict[str, tuple[Artifact, ...]]) -> list[FidelityJob]:
+                  ensembles: dict[str, tuple[Artifact, ...]], success: dict | None = None) -> list[FidelityJob]:
+    """One job per controller; ``success``: section 3's success artifacts by controller (reused where they
+    ran the same configuration on the same episodes)."""
     cfg = ctx.cfg
     params = {"configurations": configurations(cfg), "episodes": cfg.fidelity.episodes,
               "horizon": cfg.hybrid.reference_horizon, "batch_size": cfg.engine.batch_size,
               "seed": seeds.episode_base(cfg, "hybrid"), "drift_trials": cfg.validation.drift_trials,
               "drift_horizon": cfg.validation.drift_horizon, "drift_seed": seeds.episode_base(cfg, "drift")}
-    return [FidelityJob(ctx.store, c, finals[c], models.models[c], models.markov[c], ensembles[c], params)
+    success = success or {}
+    return [FidelityJob(ctx.store, c, finals[c], models.models[c], models.markov[c], ensembles[c], params, success.get(c))
             for c in cfg.run.controllers if c in models.models and c in models.markov]
 
 
@@ -152,7 +162,7 @@ def fidelity_table(res: FidelityResults) -> pd.DataFrame:
     for c in res.artifacts:
         eps, confs = res.frame(c, "episodes"), res.frame(c, "configurations")
         sim = eps[eps.configuration == 0].set_index("episode")
-        base_ms = float(confs.loc[confs.configuration == 0, "runtime_ms"].iloc[0])
+        base_cpu = float(confs.loc[confs.configuration == 0, "cpu_s"].iloc[0])
         for _, conf in confs.iterrows():
             e = eps[eps.configuration == conf.configuration].set_index("episode")
             d_err = (e.final_distance - sim.final_distance.reindex(e.index)).abs()
@@ -163,7 +173,8 @@ def fidelity_table(res: FidelityResults) -> pd.DataFrame:
                          "tau": conf.tau if pd.notna(conf.tau) else "none (fixed N)", "mode": conf["mode"],
                          "model": conf.model, "episodes": int(len(e)),
                          "simulator_step_share": e.simulator_steps.sum() / (len(e) * e.length.iloc[0]),
-                         "speedup": base_ms / conf.runtime_ms,
+                         "speedup": base_cpu / conf.cpu_s, "cpu_s": conf.cpu_s,
+                         "reused_from_section_3": bool(conf.reused),
                          "any_time_success": e.any_time_success.mean(), "final_state_success": e.final_state_success.mean(),
                          "reward_mean": e.reward.mean(), "final_distance_median": e.final_distance.median(),
                          "any_time_error": abs(e.any_time_success.mean() - sim.any_time_success.mean()),

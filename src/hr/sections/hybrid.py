@@ -23,14 +23,15 @@ from .. import measure, rollout, seeds
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
-from ..engine import implied_speedup
+from ..engine import CompiledPolicy, CompiledWorldModel, implied_speedup
 from ..envs import make_env
-from ..jobs import GYM_STEP_S, MODEL_STEP_S, PairJob, PairResults, algo_of_controller
+from ..jobs import BATCHED_STEP_S, DIRECT_STEP_S, GYM_STEP_S, MODEL_STEP_S, PairJob, PairResults, algo_of_controller
 from ..store import Artifact
 from .controllers import Controllers
 from .world_models import WorldModels
 
-VERSION = 3  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs
+VERSION = 4  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
+# 4: success on the batched engine (300 episodes at the reference horizon), statistics runs for the Welch test
 KINDS = ("step_cost", "timing", "success", "frame_skip")
 
 
@@ -38,24 +39,34 @@ KINDS = ("step_cost", "timing", "success", "frame_skip")
 class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
     @property
     def cost(self) -> float:
-        """Estimated core-seconds: simulator-priced steps for N = 1 and k = 1, cheaper ones otherwise."""
+        """Estimated core-seconds: simulator-priced steps for N = 1 and k = 1, cheaper ones otherwise; the
+        success grid on the batched engine, where the simulator steps are what costs."""
         p, sim, cheap = self.params, GYM_STEP_S, MODEL_STEP_S
         if self.kind == "step_cost":
             return 5 * p["samples"] * (sim + 2 * cheap)
         if self.kind == "frame_skip":
             return p["episodes"] * p["horizon"] * len(p["frame_skips"]) * sim
         horizons, intervals = p["horizons"], p["sync_intervals"]
+        if self.kind == "success":
+            longest = max(horizons)
+            steps = p["episodes"] * p["reference_horizon"] + (
+                p["curve_episodes"] * longest if longest > p["reference_horizon"] else 0)
+            return steps * sum(DIRECT_STEP_S / n + BATCHED_STEP_S for n in intervals)
         per = sum(sum(sim if n == 1 else cheap for n in intervals) * t for t in horizons)
-        if self.kind == "timing":
-            return p["runs"] * (per + len(p["frame_skips"]) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap))
-        return p["episodes"] * per
-
+        stats = p["statistics_runs"] * max(horizons) * (sim / p["statistics_interval"] + cheap)
+        return p["runs"] * (per + len(p["frame_skips"]) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap)) + stats
 
     def build(self, folder):
         import torch
 
         torch.set_num_threads(1)
-        fn = {"step_cost": measure.step_costs, "timing": measure.hybrid_timing, "success": measure.hybrid_success,
+        if self.kind == "success":  # the batched engine: the same numbers as the paper-faithful loop (section 4)
+            frames = measure.hybrid_success(CompiledPolicy.from_sb3(self.load_sb3(), self.algo),
+                                            CompiledWorldModel(self.load_world_model()), **self.params)
+            for name, df in frames.items():
+                df.to_csv(folder / f"{name}.csv", index=False)
+            return {}
+        fn = {"step_cost": measure.step_costs, "timing": measure.hybrid_timing,
               "frame_skip": measure.frame_skip_episodes}[self.kind]
         fn(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.params).to_csv(
             folder / f"{self.kind}.csv", index=False)
@@ -79,16 +90,23 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
     timing_seed = seeds.episode_base(cfg, "timing")
     timed = [job(c, "step_cost", {"samples": h.step_cost_samples, "seed": timing_seed}) for c in names]
     timed += [job(c, "timing", {"horizons": sorted(h.timing_horizons), "sync_intervals": sorted(h.sync_intervals),
-                                "frame_skips": sorted(h.frame_skips), "runs": h.timing_runs, "seed": timing_seed})
+                                "frame_skips": sorted(h.frame_skips), "runs": h.timing_runs, "seed": timing_seed,
+                                "statistics_interval": h.statistics_interval, "statistics_runs": h.statistics_runs})
               for c in names]
-    untimed = [job(c, "success", {"horizons": sorted(h.success_horizons),
-                                  "sync_intervals": sorted(h.success_sync_intervals),
-                                  "episodes": h.success_episodes, "seed": seeds.episode_base(cfg, "hybrid")})
-               for c in names]
+    untimed = [job(c, "success", success_params(cfg)) for c in names]
     untimed += [job(c, "frame_skip", {"horizon": h.reference_horizon, "frame_skips": sorted(h.frame_skips),
                                       "episodes": h.frame_skip_episodes, "seed": seeds.episode_base(cfg, "frame_skip")})
                 for c in names]
     return untimed, timed
+
+
+def success_params(cfg) -> dict:
+    """The success grid's parameters (section 5 reuses its reference-horizon rows: same seeds, same batch)."""
+    h = cfg.hybrid
+    return {"horizons": sorted(h.success_horizons), "sync_intervals": sorted(h.success_sync_intervals),
+            "episodes": h.success_episodes, "curve_episodes": h.curve_episodes,
+            "reference_horizon": h.reference_horizon, "batch_size": cfg.engine.batch_size,
+            "seed": seeds.episode_base(cfg, "hybrid")}
 
 
 def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
@@ -210,8 +228,10 @@ def statistics_table(res: HybridResults, interval: int, horizon: int) -> pd.Data
 
 
 def _runtimes(res, c, interval):
+    """Runtimes at N = ``interval`` and the longest timing T: the statistics runs, else the timing runs."""
     t = res.frame(c, "timing")
-    t = t[(t.method == "hybrid") & (t.interval == interval)]
+    t = t[t.interval == interval]
+    t = t[t.method == "statistics"] if (t.method == "statistics").any() else t[t.method == "hybrid"]
     return t[t.horizon == t.horizon.max()].runtime_ms.to_numpy()
 
 

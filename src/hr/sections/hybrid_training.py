@@ -1,12 +1,16 @@
 """Beyond the paper: hybrid rollout as a training environment (report section 8).
 
 PPO and SAC with the paper's final hyperparameters train in :class:`hr.hybrid_env.HybridVecEnv` at every N
-of ``hybrid_training.sync_intervals`` (N = 1: plain simulation) with each world model of
-``hybrid_training.models`` and every seed of ``hybrid_training.seeds``; each run is an independent trial
-(:func:`hr.hybrid_training.train_hybrid`). Success is always measured on the pure simulator.
+of ``hybrid_training.sync_intervals`` with each world model of ``hybrid_training.models`` and every seed of
+``hybrid_training.seeds``; each run is an independent trial (:func:`hr.hybrid_training.train_hybrid`).
+N = 1 is plain simulation, and it is section 1's final training of that seed (the same job, so one
+artifact serves both sections): the hybrid runs take the learner's own budget, environments side by side
+(``ppo.n_envs``), checkpoint episodes and cadence, and early stop, so they differ from it in N alone.
+Success is always measured on the pure simulator.
 
-Artifacts: ``data/<profile>/hybrid_training/<algo>-N<n>-<model>-s<seed>`` with ``curve.csv`` (one row per
-evaluation) and ``refresh.csv`` (one row per world-model fit).
+Artifacts: ``data/<profile>/hybrid_training/<algo>-N<n>-<model>-s<seed>`` with ``checkpoints.csv`` (one row
+per evaluation, as section 1's) and ``refresh.csv`` (one row per world-model fit); N = 1:
+``data/<profile>/controllers/<algo>-final-s<seed>``.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from ..context import Context
 from ..hybrid_training import first_reaching, train_hybrid
 from ..jobs import DIRECT_STEP_S, Job
 from ..store import Artifact, Spec, Store
-from .controllers import EPISODE_COST_S, THROUGHPUT, final_hyper
+from .controllers import EPISODE_COST_S, THROUGHPUT, final_hyper, final_training_job, n_envs
 
 VERSION = 1
 NO_MODEL = "none"  # N = 1 trains on the simulator alone
@@ -50,7 +54,7 @@ class HybridTrainJob(Job):
     @property
     def cost(self) -> float:
         """Estimated core-seconds: the learner's own cost, the simulator's share saved at 1 - 1/N (PPO;
-        SAC's gradient steps dominate), and the evaluations."""
+        SAC's gradient steps dominate), and the evaluations (an early stop is not foreseen)."""
         p = self.params
         steps = p["timesteps"]
         saved = steps * (1 - 1 / self.sync_interval) * DIRECT_STEP_S * (1.0 if self.algo == "ppo" else 0.0)
@@ -59,9 +63,9 @@ class HybridTrainJob(Job):
 
     def build(self, folder):
         p = self.params
-        out = train_hybrid(self.algo, p["hyper"], self.sync_interval, "position" if self.model == NO_MODEL else self.model,
-                           self.seed, p["timesteps"], p["batch"], p["eval_freq"], p["eval_episodes"], p["eval_seed"],
-                           p["warmup"], p["refresh_every"], p["fit"], p["max_episode_steps"], p["stop_after"],
+        out = train_hybrid(self.algo, p["hyper"], self.sync_interval, self.model, self.seed, p["timesteps"],
+                           p["batch"], p["eval_freq"], p["eval_episodes"], p["eval_seed"], p["warmup"],
+                           p["refresh_every"], p["fit"], p["max_episode_steps"], p["stop_after"],
                            stage=f"hybrid_training/{self.label}")
         for name, df in out.items():
             df.to_csv(folder / f"{name}.csv", index=False)
@@ -71,45 +75,73 @@ class HybridTrainJob(Job):
 def describe(cfg, target: float) -> str:
     """What this profile runs in section 8, in words."""
     t = cfg.hybrid_training
-    stop = (f"a run stops after {t.stop_after} evaluations in a row at >= {target}" if t.stop_after
-            else "every run trains its whole budget")
+    parts = []
+    for algo in t.algos:
+        c = getattr(cfg, algo)
+        stop = (f"stops after {c.stop_after_perfect} checkpoints in a row solved every episode" if c.stop_after_perfect
+                else "trains its whole budget")
+        parts.append(f"{algo.upper()}: {c.final_timesteps:,} learner steps, {n_envs(cfg, algo)} environment(s) side "
+                     f"by side, {c.eval_episodes} pure-simulator checkpoint episodes every {c.eval_freq:,} steps, "
+                     f"a run {stop}")
     return (f"Profile **{cfg.name}**: {', '.join(a.upper() for a in t.algos)} at N in {list(t.sync_intervals)}, "
-            f"world models {', '.join(t.models)}, seeds {list(t.seeds)}; budgets PPO {t.ppo_timesteps:,} and SAC "
-            f"{t.sac_timesteps:,} learner steps; {t.eval_episodes} pure-simulator episodes per evaluation; {stop}.")
+            f"world models {', '.join(t.models)}, seeds {list(t.seeds)}; N = 1 is section 1's final training of "
+            f"the seed; {'; '.join(parts)} (section 1's settings, so that the runs differ in N alone). The "
+            f"target is {target} pure-simulator success.")
 
 
-def hybrid_training_jobs(ctx: Context) -> list[HybridTrainJob]:
-    """The grid: every algorithm x N x world model (one run at N = 1, which needs none) x seed."""
+def hybrid_training_jobs(ctx: Context) -> list[Job]:
+    """The grid: every algorithm x N x world model (N = 1 needs none) x seed. N = 1 is section 1's final
+    training job of the seed (:func:`hr.sections.controllers.final_training_job`: the same artifact)."""
     cfg, t = ctx.cfg, ctx.cfg.hybrid_training
     wm = cfg.world_model
     fit = {"hidden": wm.hidden, "epochs": t.fit_epochs, "batch_size": wm.batch_size, "learning_rate": wm.learning_rate,
            "validation_fraction": wm.validation_fraction}
-    jobs = []
+    jobs: list[Job] = []
     for algo in t.algos:
-        common = {"hyper": final_hyper(ctx, algo), "timesteps": getattr(t, f"{algo}_timesteps"),
-                  "batch": getattr(t, f"{algo}_batch"), "eval_freq": getattr(t, f"{algo}_eval_freq"),
-                  "eval_episodes": t.eval_episodes, "eval_seed": seeds.episode_base(cfg, "evaluation"),
-                  "warmup": t.warmup, "refresh_every": t.refresh_every, "fit": fit,
-                  "max_episode_steps": cfg.evaluation.max_episode_steps, "stop_after": t.stop_after}
+        c = getattr(cfg, algo)
+        common = {"hyper": final_hyper(ctx, algo), "timesteps": c.final_timesteps, "batch": n_envs(cfg, algo),
+                  "eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
+                  "eval_seed": seeds.episode_base(cfg, "checkpoint"), "warmup": t.warmup,
+                  "refresh_every": t.refresh_every, "fit": fit, "max_episode_steps": cfg.evaluation.max_episode_steps,
+                  "stop_after": c.stop_after_perfect}
         for n in sorted(t.sync_intervals):
             for model in ((NO_MODEL,) if n == 1 else t.models):
                 for seed in t.seeds:
-                    jobs.append(HybridTrainJob(ctx.store, algo, n, model, seed, common,
-                                               getattr(cfg, algo).numerics))
+                    jobs.append(final_training_job(ctx, algo, seed) if n == 1 else
+                                HybridTrainJob(ctx.store, algo, n, model, seed, common, c.numerics))
     return jobs
+
+
+def run_of(job) -> dict:
+    """(algo, N, model, seed) of a section 8 job: a hybrid run, or section 1's final training (N = 1)."""
+    if isinstance(job, HybridTrainJob):
+        return {"algo": job.algo, "sync_interval": job.sync_interval, "model": job.model, "seed": job.seed}
+    return {"algo": job.algo, "sync_interval": 1, "model": NO_MODEL, "seed": job.seed}
 
 
 @dataclass
 class HybridTrainingResults:
-    jobs: list[HybridTrainJob]
+    jobs: list[Job]
     artifacts: list[Artifact]
 
     def frames(self, name: str) -> pd.DataFrame:
-        """Every run's ``curve`` or ``refresh`` rows, with the run's algo, N, model and seed in front."""
+        """Every run's ``curve`` (its checkpoints, the learner's steps as ``learner_steps`` and the pure
+        simulator's success as ``success``) or ``refresh`` rows (none at N = 1), with the run's algo, N, model
+        and seed in front."""
         out = []
         for j, a in zip(self.jobs, self.artifacts):
-            df = pd.read_csv(a.file(f"{name}.csv"))
-            out.append(df.assign(algo=j.algo, sync_interval=j.sync_interval, model=j.model, seed=j.seed))
+            if name == "curve":
+                df = pd.read_csv(a.file("checkpoints.csv")).rename(
+                    columns={"timesteps": "learner_steps", "success_rate": "success"})
+            elif a.file(f"{name}.csv").exists():
+                df = pd.read_csv(a.file(f"{name}.csv"))
+            else:  # section 1's training fits no world model
+                continue
+            out.append(df.assign(**run_of(j)))
+        if not out:
+            from ..hybrid_training import REFRESH_COLUMNS
+
+            return pd.DataFrame(columns=["algo", "sync_interval", "model", "seed", *REFRESH_COLUMNS])
         df = pd.concat(out, ignore_index=True)
         return df[["algo", "sync_interval", "model", "seed"] + [c for c in df.columns
                                                                if c not in ("algo", "sync_interval", "model", "seed")]]
@@ -129,11 +161,13 @@ def summary_table(res: HybridTrainingResults) -> pd.DataFrame:
     for (algo, n, model, seed), c in curves.groupby(["algo", "sync_interval", "model", "seed"], sort=False):
         last = c.iloc[-1]
         rows.append({"algo": algo, "sync_interval": int(n), "model": model, "seed": int(seed),
-                     "simulator_steps_to_095": first_reaching(c, "simulator_steps"),
-                     "wall_s_to_095": first_reaching(c, "wall_s"),
-                     "learner_steps_to_095": first_reaching(c, "learner_steps"),
+                     "simulator_steps_to_095": first_reaching(c, "simulator_steps", success="success"),
+                     "wall_s_to_095": first_reaching(c, "wall_s", success="success"),
+                     "cpu_s_to_095": first_reaching(c, "cpu_s", success="success"),
+                     "learner_steps_to_095": first_reaching(c, "learner_steps", success="success"),
                      "final_success": float(last.success), "learner_steps": int(last.learner_steps),
-                     "simulator_steps": int(last.simulator_steps), "wall_s": float(last.wall_s)})
+                     "simulator_steps": int(last.simulator_steps), "wall_s": float(last.wall_s),
+                     "cpu_s": float(last.cpu_s)})
     return pd.DataFrame(rows)
 
 
@@ -174,7 +208,8 @@ def misled_table(res: HybridTrainingResults, hybrid_at: float = 0.9, simulator_b
 
 
 NOT_REACHED = {  # what an empty number means, written in its place in the report's tables
-    "simulator_steps_to_095": "not reached", "wall_s_to_095": "not reached", "learner_steps_to_095": "not reached",
+    "simulator_steps_to_095": "not reached", "wall_s_to_095": "not reached", "cpu_s_to_095": "not reached",
+    "learner_steps_to_095": "not reached",
     "median_simulator_steps_to_095": "no seed reached 0.95", "median_wall_s_to_095": "no seed reached 0.95",
     "simulator_steps_vs_n1": "not comparable: no seed reached 0.95 here or at N = 1",
     "wall_s_vs_n1": "not comparable: no seed reached 0.95 here or at N = 1",
