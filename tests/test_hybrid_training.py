@@ -157,9 +157,8 @@ def test_first_reaching_and_the_tables():
 
 def test_every_run_of_the_grid_is_its_own_artifact():
     from hr.context import Context
-    from hr.sections import hybrid_training as section
-
     from hr.sections import controllers
+    from hr.sections import hybrid_training as section
 
     ctx = Context.create("quick")
     jobs = section.hybrid_training_jobs(ctx)

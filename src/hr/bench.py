@@ -8,6 +8,7 @@ Absolute times on a shared machine are noise; ratios of alternating measurements
     python -m hr.bench hybrid              # paper-faithful hybrid rollout speedups at T = 500, N = 1, 10, 100
     python -m hr.bench engine              # paper-faithful vs compiled vs batched (B = 64) paths, N = 1..100
     python -m hr.bench hybrid-training     # PPO's training throughput in the hybrid environment (N = 10, B = 8)
+    python -m hr.bench profile             # where one PPO and one SAC training spend their time (cProfile)
 """
 
 from __future__ import annotations
@@ -32,12 +33,12 @@ def _plain_sb3(algo: str, hyper: dict, timesteps: int, seed: int) -> float:
     return time.perf_counter() - t0
 
 
-def _through_hr_train(algo: str, hyper: dict, timesteps: int, seed: int) -> float:
+def _through_hr_train(algo: str, hyper: dict, timesteps: int, seed: int, n_envs: int = 1) -> float:
     """hr's full ``train`` entry point (progress reporting on, checkpoint evaluation off)."""
     from .controllers.training import train
 
     t0 = time.perf_counter()
-    train(algo, hyper, timesteps, seed, stage="bench")
+    train(algo, hyper, timesteps, seed, stage="bench", n_envs=n_envs)
     return time.perf_counter() - t0
 
 
@@ -52,13 +53,18 @@ def training(ppo_steps: int, sac_steps: int, repeats: int) -> list[dict]:
     rows = []
     for algo, steps in (("ppo", ppo_steps), ("sac", sac_steps)):
         hyper = final_hyper(ctx, algo)
-        plain, ours = [], []
+        plain, ours, vec = [], [], []
+        n = ctx.cfg.ppo.n_envs if algo == "ppo" else 1
         for r in range(repeats):  # alternate, so drifts in machine load hit both sides alike
             plain.append(_plain_sb3(algo, hyper, steps, seed=r))
             ours.append(_through_hr_train(algo, hyper, steps, seed=r))
+            if n > 1:  # what section 1 trains: ppo.n_envs environments side by side, the same rollout size
+                vec.append(_through_hr_train(algo, hyper, steps, seed=r, n_envs=n))
         p, o = statistics.median(plain), statistics.median(ours)
+        v = statistics.median(vec) if vec else float("nan")
         rows.append({"algo": algo, "timesteps": steps, "repeats": repeats, "plain_sb3_steps_per_s": steps / p,
-                     "hr_steps_per_s": steps / o, "ratio_hr_over_sb3": p / o})
+                     "hr_steps_per_s": steps / o, "ratio_hr_over_sb3": p / o, "n_envs": n,
+                     "hr_vectorized_steps_per_s": steps / v, "ratio_vectorized_over_sb3": p / v})
     return rows
 
 
@@ -266,6 +272,63 @@ def numerics_cost(ppo_steps: int, sac_steps: int, repeats: int) -> list[dict]:
     return rows
 
 
+# where a training's time goes: (category, file suffix, function); cumulative times, the gradient steps'
+# replay sampling shown apart from them
+_SPLIT = {
+    "ppo": (("evaluation callbacks", "controllers/training.py", "_evaluate"),
+            ("simulator (env steps)", "", "step_wait"),
+            ("policy forward", "common/policies.py", "forward"),
+            ("buffer", "common/buffers.py", "add"),
+            ("buffer", "common/buffers.py", "compute_returns_and_advantage"),
+            ("gradient steps", "ppo/ppo.py", "train")),
+    "sac": (("evaluation callbacks", "controllers/training.py", "_evaluate"),
+            ("simulator (env steps)", "", "step_wait"),
+            ("policy forward", "common/off_policy_algorithm.py", "_sample_action"),
+            ("buffer", "common/buffers.py", "add"),
+            ("gradient steps", "sac/sac.py", "train"),
+            ("buffer sampling (in the gradient steps)", "common/buffers.py", "sample")),
+}
+
+
+def profile_training(algo: str, steps: int, n_envs: int) -> dict:
+    """cProfile one final training (the quick profile's hyperparameters and checkpoint evaluations, a
+    shorter budget): seconds per category (:data:`_SPLIT`) and their share of the whole."""
+    import cProfile
+    import pstats
+
+    import torch
+
+    from . import seeds
+    from .context import Context
+    from .controllers.training import train
+    from .sections.controllers import final_hyper
+
+    torch.set_num_threads(1)
+    ctx = Context.create("quick")
+    c = getattr(ctx.cfg, algo)
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    train(algo, final_hyper(ctx, algo), steps, 0, eval_freq=c.eval_freq, eval_episodes=c.eval_episodes,
+          eval_seed=seeds.episode_base(ctx.cfg, "checkpoint"), n_envs=n_envs)
+    prof.disable()
+    total = time.perf_counter() - t0
+    stats = pstats.Stats(prof).stats
+    split: dict[str, float] = {}
+    for category, suffix, func in _SPLIT[algo]:
+        cum = sum(v[3] for (f, _, name), v in stats.items() if name == func and f.replace("\\", "/").endswith(suffix)
+                  and ("stable_baselines3" in f or "hr" in f))
+        split[category] = split.get(category, 0.0) + cum
+    inner = split.pop("buffer sampling (in the gradient steps)", None)
+    rest = total - sum(split.values())
+    if inner is not None:
+        split["gradient steps"] -= inner
+        split["buffer"] += inner
+    split["other (SB3 loop, logging, callbacks)"] = rest
+    return {"algo": algo, "steps": steps, "n_envs": n_envs, "total_s": total, "steps_per_s": steps / total,
+            "split": split}
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m hr.bench", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="which", required=True)
@@ -297,7 +360,24 @@ def _parser() -> argparse.ArgumentParser:
     ht.add_argument("--batch", type=int, default=8)
     ht.add_argument("--interval", type=int, default=10)
     ht.add_argument("--repeats", type=int, default=3)
+    pr = sub.add_parser("profile", help="where one PPO and one SAC training spend their time (cProfile; profiling "
+                        "itself slows them by about a third)")
+    pr.add_argument("--ppo-steps", type=int, default=20_480)
+    pr.add_argument("--sac-steps", type=int, default=2_000)
     return ap
+
+
+def _print_profile(ap, args) -> None:
+    from .context import Context
+
+    _positive_flags(ap, args, ("--ppo-steps", "--sac-steps"))
+    n = Context.create("quick").cfg.ppo.n_envs
+    for algo, steps, envs in (("ppo", args.ppo_steps, n), ("ppo", args.ppo_steps, 1), ("sac", args.sac_steps, 1)):
+        r = profile_training(algo, steps, envs)
+        print(f"{algo.upper()}, {steps} steps, {envs} environment(s): {r['total_s']:.1f} s under cProfile "
+              f"({r['steps_per_s']:.0f} steps/s)")
+        for k, v in r["split"].items():
+            print(f"  {k:42} {v:8.1f} s {100 * v / r['total_s']:6.1f} %")
 
 
 def _positive_flags(ap, args, names: tuple[str, ...]) -> None:
@@ -389,17 +469,21 @@ def _print_hybrid_training(ap, args) -> None:
 def _print_training(ap, args) -> None:
     _positive_flags(ap, args, ("--ppo-steps", "--sac-steps", "--repeats"))
     rows = training(args.ppo_steps, args.sac_steps, args.repeats)
-    print(f"{'algo':5} {'steps':>7} {'plain SB3 steps/s':>18} {'hr steps/s':>11} {'ratio hr/SB3':>13}")
+    print(f"{'algo':5} {'steps':>7} {'plain SB3 steps/s':>18} {'hr steps/s':>11} {'ratio hr/SB3':>13} "
+          f"{'hr, n_envs':>11} {'steps/s':>8} {'ratio':>6}")
     for r in rows:
+        vec = (f"{r['n_envs']:11d} {r['hr_vectorized_steps_per_s']:8.1f} {r['ratio_vectorized_over_sb3']:6.3f}"
+               if r["n_envs"] > 1 else f"{'':11} {'':8} {'':6}")
         print(f"{r['algo']:5} {r['timesteps']:7d} {r['plain_sb3_steps_per_s']:18.1f} {r['hr_steps_per_s']:11.1f} "
-              f"{r['ratio_hr_over_sb3']:13.3f}")
+              f"{r['ratio_hr_over_sb3']:13.3f} {vec}")
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
     {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,
-     "numerics": _print_numerics, "training": _print_training, "hybrid-training": _print_hybrid_training}[args.which](ap, args)
+     "numerics": _print_numerics, "training": _print_training, "hybrid-training": _print_hybrid_training,
+     "profile": _print_profile}[args.which](ap, args)
     return 0
 
 

@@ -49,6 +49,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         # 0.5 s of simulator per episode on any path); 40 frame-skip episodes; 500 calls per component for the step costs
         "hybrid.timing_runs": 4,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
+        "hybrid.success_episodes": 320,  # the paper's 300 rounded up to what section 5's goal needs (308)
         "hybrid.curve_episodes": 100,
         "hybrid.frame_skip_episodes": 40,
         "hybrid.step_cost_samples": 500,
@@ -57,9 +58,11 @@ CHANGES: dict[str, dict[str, Any]] = {
         "engine.batch_size": 8,
         "engine.timing_runs": 2,
         "engine.accuracy_episodes": 100,
-        # fidelity: the paper's 300 episodes per configuration (the goal's interval is then narrower than its
-        # 0.05 margin, section 5), N >= 5, ensemble members 25 epochs
+        # fidelity: 320 episodes per configuration, the success grid's (its configurations of the paper's
+        # schedule are reused): from 308 the goal's interval is narrower than its 0.05 margin (section 5);
+        # N >= 5, ensemble members 25 epochs
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
+        "fidelity.episodes": 320,
         "fidelity.ensemble_epochs": 25,
         # hybrid training (beyond the paper): PPO only at N = 1, 5, 10, the Markov model, 2 seeds; N = 1 is
         # section 1's final PPO of the seed; budget, environments, checkpoints and the early stop are PPO's

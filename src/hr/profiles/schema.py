@@ -287,7 +287,8 @@ class FidelityConfig:
                            _positive)
     ensemble_size: int = _p(5, "E bootstrapped world models per controller (adaptive sync)", _positive)
     ensemble_epochs: int = _p(50, "training epochs of each ensemble member (the paper's model: 50)", _positive)
-    episodes: int = _p(300, "episodes per configuration (the same seeds for every configuration)", _positive)
+    episodes: int = _p(320, "episodes per configuration (the same seeds for every configuration; from 308 the "
+                            "goal's interval is narrower than its 0.05 margin)", _positive)
 
 
 def _choices_each(allowed: tuple[str, ...]) -> Callable[[Any], str | None]:

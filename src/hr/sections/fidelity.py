@@ -220,6 +220,47 @@ def paired_error_interval(hybrid: np.ndarray, simulator: np.ndarray) -> tuple[fl
     return max(diff - 1.96 * se, 0.0), high
 
 
+def sample_size(margin: float = GOAL_TOLERANCE, confidence: float = 0.95) -> dict[str, float]:
+    """What the goal's episode count must be for its interval to decide at ``margin``, from the interval of
+    :func:`paired_error_interval`: ``fewest_to_meet``, the fewest episodes whose high end can fall below the
+    margin at all (no disagreement: 1 - (alpha / 2)^(1/n) <= margin), and ``for_width``, the episodes at which
+    the interval's width (about 2 z sqrt(d / n) for a share d of disagreeing episodes) is below the margin
+    for every d up to the margin itself."""
+    import math
+
+    from scipy.stats import norm
+
+    alpha = 1 - confidence
+    z = float(norm.ppf(1 - alpha / 2))
+    return {"margin": margin, "confidence": confidence,
+            "fewest_to_meet": math.ceil(math.log(alpha / 2) / math.log(1 - margin)),
+            "for_width": math.ceil((2 * z) ** 2 * margin / margin ** 2)}
+
+
+def decided_up_to(episodes: int, margin: float = GOAL_TOLERANCE) -> float:
+    """The largest share of disagreeing episodes at which ``episodes`` still decide "met" (the high end of
+    the interval at or below ``margin``)."""
+    from scipy.stats import beta
+
+    ok = [k for k in range(episodes + 1) if float(beta.ppf(0.975, k + 1, episodes - k)) <= margin]
+    return max(ok) / episodes if ok else float("nan")
+
+
+def sample_note(episodes: int) -> str:
+    """The goal's sample size in words, computed from the margin."""
+    n = sample_size()
+    share = decided_up_to(episodes)
+    state = ("enough" if episodes >= n["for_width"] else
+             f"too few: `-p fidelity.episodes={n['for_width']} -p hybrid.success_episodes={n['for_width']}` decides it")
+    met = (f"a configuration is \"met\" when at most {share:.1%} of its episodes disagree with the simulator"
+           if share == share else "no configuration can be \"met\"")
+    return (f"**Sample size, from the margin.** The goal's margin is {n['margin']}; at 95 % the interval can fall "
+            f"below it only from {n['fewest_to_meet']} episodes (with no disagreement at all), and its width "
+            f"(about 2·1.96·√(d/n) for a share d of disagreeing episodes) stays under the margin for every d up to "
+            f"the margin from {n['for_width']} episodes. This run: **{episodes} episodes per configuration**, "
+            f"{state}; {met}.")
+
+
 def goal_verdict(r) -> str:
     """met / not met / open for one configuration: decided only where the interval is clear of the tolerance,
     and never on a simulator that does not succeed (a goal met because both sides are 0 is not met)."""
