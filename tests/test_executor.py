@@ -22,6 +22,33 @@ def test_local_pool_keeps_job_order_and_uses_the_cache_shortcut():
     assert out == [100, 4, 300] and seen == [1, 2, 3]
 
 
+class _Timed:
+    """A job of a numerical mode that records when it ran (a pool per mode)."""
+
+    def __init__(self, numerics: str):
+        self.numerics = numerics
+
+
+def _interval(job):
+    import time
+
+    t0 = time.time()
+    time.sleep(0.6)
+    return (t0, time.time())
+
+
+def test_two_numerical_modes_never_run_more_trials_than_workers():
+    """Jobs of two modes go to two pools; together they keep at most ``workers`` trials in flight (a pool
+    each would put 2n processes on n cores and lose the longest-first order)."""
+    spans = map_trials(_interval, [_Timed(m) for m in ("native", "portable") * 3], workers=2)
+    events = sorted([(a, 1) for a, _ in spans] + [(b, -1) for _, b in spans], key=lambda e: (e[0], e[1]))
+    running = peak = 0
+    for _, step in events:
+        running += step
+        peak = max(peak, running)
+    assert peak == 2
+
+
 def test_unknown_or_missing_executor_is_refused():
     with pytest.raises(ValueError, match="--executor: unknown 'dask'; allowed: local, ray"):
         check_executor("dask")

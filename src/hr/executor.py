@@ -18,7 +18,7 @@ import atexit
 import multiprocessing as mp
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Sequence
 
 from . import numerics, progress
@@ -168,17 +168,29 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
     by_mode: dict[str, list[int]] = {}
     for i in todo:
         by_mode.setdefault(job_mode(jobs[i]), []).append(i)
-    futures = {}
-    for mode, idx in by_mode.items():
-        pool = _pool(min(n, len(idx)) if len(by_mode) > 1 else n, _worker_env(run, mode))
-        futures.update({pool.submit(fn, jobs[i]): i for i in idx})
+    pools = {mode: _pool(min(n, len(idx)) if len(by_mode) > 1 else n, _worker_env(run, mode))
+             for mode, idx in by_mode.items()}
+    # at most n trials in flight over all pools, in the order given (longest first where a stage asks): a
+    # pool per numerical mode must not put 2n processes on n cores
+    pending, futures = list(todo), {}
+
+    def submit_next() -> None:
+        i = pending.pop(0)
+        futures[pools[job_mode(jobs[i])].submit(fn, jobs[i])] = i
+
+    for _ in range(min(n, len(pending))):
+        submit_next()
     try:
-        for fut in as_completed(futures):
-            results[futures[fut]] = fut.result()  # re-raises a worker's exception here
-            done += 1
-            progress.report(label, done, len(jobs))
-            if bar is not None:
-                bar.update(1)
+        while futures:
+            finished, _ = wait(futures, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                results[futures.pop(fut)] = fut.result()  # re-raises a worker's exception here
+                done += 1
+                progress.report(label, done, len(jobs))
+                if bar is not None:
+                    bar.update(1)
+                if pending:
+                    submit_next()
     except BaseException:
         shutdown(kill=True)
         raise
