@@ -6,6 +6,7 @@ import re
 
 import pandas as pd
 import pytest
+import torch
 
 from conftest import run_all
 from hr.sections import controllers as section
@@ -138,3 +139,26 @@ def test_the_seed_table_and_manifests_record_seeds_and_numerics(gated_run):
         assert m["numerics"]["mkl_cbwr"] == ("COMPATIBLE" if expected == "portable" else "OFF")
     html = (root / "reports" / "smoke" / "report.html").read_text()
     assert re.search(r"numerical setting.{0,200}portable", html, re.S) and "MKL branch COMPATIBLE" in html
+
+
+@pytest.mark.parametrize("algo,hyper,sweep,final", [
+    ("ppo", {"learning_rate": 3e-4, "gamma": 0.98, "n_steps": 64, "batch_size": 32}, 300, 600),
+    ("sac", {"learning_rate": 1e-3, "gamma": 0.98, "batch_size": 32, "learning_starts": 40}, 120, 240),
+])
+def test_a_sweep_configuration_read_from_a_final_training_is_that_configuration_trained_alone(algo, hyper, sweep, final):
+    """The sweep configuration with the final hyperparameters at the final's seed is not trained twice: the
+    final training's model at the sweep budget (hr.controllers.training.Snapshot) has exactly the weights of
+    the configuration trained alone, checkpoint evaluations and all."""
+    import io
+
+    from hr.controllers.training import ALGORITHMS, train
+
+    envs = 2 if algo == "ppo" else 1
+    alone = train(algo, hyper, sweep, 0, n_envs=envs).model
+    long = train(algo, hyper, final, 0, eval_freq=40, eval_episodes=2, eval_seed=110_000, n_envs=envs,
+                 snapshot_at=sweep, stop_after_perfect=1)
+    snap = ALGORITHMS[algo].load(io.BytesIO(long.snapshot.saved), device="cpu")
+    a, b = alone.policy.state_dict(), snap.policy.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert snap.num_timesteps == alone.num_timesteps >= sweep
+    assert not all(torch.equal(a[k], long.model.policy.state_dict()[k]) for k in a)  # the final trained on

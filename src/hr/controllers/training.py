@@ -88,6 +88,33 @@ class TrainingClock:
             self.cpu_paused += time.process_time() - c0
 
 
+class Snapshot(BaseCallback):
+    """The model as it is once ``at`` learner steps are done (at the next rollout's start, after the updates
+    so far, or at the end): what a training of ``at`` steps with the same settings and seed returns, so a
+    sweep configuration equal to a final training is read from it instead of trained again."""
+
+    def __init__(self, at: int, clock: "TrainingClock"):
+        super().__init__()
+        self.at, self.clock = at, clock
+        self.saved: bytes | None = None
+        self.wall_s = self.cpu_s = float("nan")
+
+    def _take(self) -> None:
+        if self.saved is None and self.num_timesteps >= self.at:
+            buf = io.BytesIO()
+            self.model.save(buf)
+            self.saved, self.wall_s, self.cpu_s = buf.getvalue(), self.clock.elapsed(), self.clock.cpu()
+
+    def _on_rollout_start(self) -> None:
+        self._take()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self._take()
+
+
 class Checkpoints(BaseCallback):
     """Every ``eval_freq`` learner steps (and at the end) the policy runs fixed episodes on the pure
     simulator (:func:`run_episodes`); the best checkpoint is kept (success, then reward; ties: the later,
@@ -98,10 +125,12 @@ class Checkpoints(BaseCallback):
     (0: never)."""
 
     def __init__(self, eval_freq: int, episodes: int, seed: int, mode: str, max_episode_steps: int,
-                 stop_after: int = 0, stop_at: float = 1.0, clock: TrainingClock | None = None):
+                 stop_after: int = 0, stop_at: float = 1.0, clock: TrainingClock | None = None,
+                 hold: Snapshot | None = None):
         super().__init__()
         self.eval_freq, self.episodes, self.seed, self.mode = eval_freq, episodes, seed, mode
         self.stop_after, self.stop_at = stop_after, stop_at
+        self.hold = hold  # no early stop before this snapshot is taken
         self.clock = clock or TrainingClock()
         self.in_a_row = 0
         self.next_at = eval_freq
@@ -149,7 +178,7 @@ class Checkpoints(BaseCallback):
         if self.num_timesteps >= self.next_at:
             self.next_at += self.eval_freq
             self._evaluate()
-            if self.stop_after and self.in_a_row >= self.stop_after:
+            if self.stop_after and self.in_a_row >= self.stop_after and (self.hold is None or self.hold.saved):
                 return False  # this many evaluations in a row at the target: stop early
         return True
 
@@ -195,28 +224,35 @@ def training_env(algo: str, n_envs: int, seed: int, sync_interval: int = 1, max_
 class TrainResult:
     model: BaseAlgorithm
     checkpoints: pd.DataFrame  # one row per checkpoint evaluation (empty when eval_freq = 0)
+    snapshot: Snapshot | None = None  # the model after ``snapshot_at`` steps, if asked
 
 
 def train(algo: str, hyper: dict[str, Any], timesteps: int, seed: int, *, eval_freq: int = 0,
           eval_episodes: int = 0, eval_seed: int = 0, eval_mode: str = "deterministic",
-          max_episode_steps: int = 50, stage: str = "", stop_after_perfect: int = 0, n_envs: int = 1) -> TrainResult:
+          max_episode_steps: int = 50, stage: str = "", stop_after_perfect: int = 0, n_envs: int = 1,
+          snapshot_at: int = 0) -> TrainResult:
     """Train one controller. With ``eval_episodes`` > 0 the policy is evaluated every ``eval_freq`` steps
     (0: only at the end) and at the end, and the best evaluated checkpoint is returned; with
     ``stop_after_perfect`` > 0 training stops once that many checkpoints in a row solved every episode.
-    ``n_envs`` > 1: PPO collects from that many environments side by side (:func:`training_env`)."""
+    ``n_envs`` > 1: PPO collects from that many environments side by side (:func:`training_env`).
+    ``snapshot_at`` > 0: also the model after that many steps (:class:`Snapshot`; no early stop before it)."""
     th.set_num_threads(1)
     env = training_env(algo, n_envs, seed, max_episode_steps=max_episode_steps)
     model = make_model(algo, learner_hyper(algo, hyper, n_envs), seed, env=env)
+    clock = TrainingClock()
     callbacks: list[BaseCallback] = []
     if stage:
         callbacks.append(_Progress(stage, timesteps))
+    snap = Snapshot(snapshot_at, clock) if snapshot_at > 0 else None
+    if snap is not None:
+        callbacks.append(snap)
     best = None
     if eval_episodes > 0:
         best = Checkpoints(eval_freq or timesteps + 1, eval_episodes, eval_seed, eval_mode, max_episode_steps,
-                           stop_after_perfect)
+                           stop_after_perfect, clock=clock, hold=snap)
         callbacks.append(best)
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks) if callbacks else None)
     if best is not None and best.best_state is not None:
         model.policy.load_state_dict(th.load(io.BytesIO(best.best_state)))
     history = pd.DataFrame(best.history if best else [])
-    return TrainResult(model, history)
+    return TrainResult(model, history, snap)

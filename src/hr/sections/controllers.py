@@ -51,10 +51,15 @@ class TrainJob(Job):
     max_episode_steps: int = 50
     numerics: str | None = None  # the training's numerical mode (hr.numerics); None: the run's
     n_envs: int = 1  # environments collected side by side (PPO: ppo.n_envs)
+    # a final training that is also a sweep configuration (the same settings and seed): {"hyper", "timesteps",
+    # "score"}; the configuration's result is read from the model at the sweep budget (sweep_metrics.json)
+    sweep: dict[str, Any] = field(default_factory=dict)
 
     @property
     def params(self) -> dict[str, Any]:
         extra = {"n_envs": self.n_envs} if self.n_envs != 1 else {}  # one environment: the key as before
+        if self.sweep:
+            extra["sweep"] = {"timesteps": self.sweep["timesteps"], "score": self.sweep["score"]}
         return {"algo": self.algo, "hyper": self.hyper, "timesteps": self.timesteps, "seed": self.seed,
                 "checkpoint": self.checkpoint, "score": self.score, "max_episode_steps": self.max_episode_steps,
                 **extra}
@@ -78,8 +83,16 @@ class TrainJob(Job):
             make_model(job.algo, job.hyper, job.seed).save(folder / "model.zip")
             return {}
         result = train(job.algo, job.hyper, job.timesteps, job.seed, max_episode_steps=job.max_episode_steps,
-                       stage=f"{job.stage}/{job.label}", n_envs=job.n_envs, **job.checkpoint)
+                       stage=f"{job.stage}/{job.label}", n_envs=job.n_envs,
+                       snapshot_at=job.sweep.get("timesteps", 0), **job.checkpoint)
         result.model.save(folder / "model.zip")
+        if job.sweep:  # the sweep configuration this training also is: its model at the sweep budget, scored
+            (folder / "sweep-model.zip").write_bytes(result.snapshot.saved)
+            swept = load_model(job.algo, folder / "sweep-model.zip")
+            s = job.sweep["score"]
+            m = summarize(run_episodes(swept, "deterministic", s["episodes"], s["seed"], job.max_episode_steps))
+            (folder / "sweep_metrics.json").write_text(json.dumps(
+                {**m, "timesteps": job.sweep["timesteps"], "train_wall_s": result.snapshot.wall_s}, indent=2))
         if len(result.checkpoints):
             result.checkpoints.to_csv(folder / "checkpoints.csv", index=False)
         if job.score:
@@ -172,9 +185,24 @@ def n_envs(cfg, algo: str) -> int:
     return cfg.ppo.n_envs if algo == "ppo" else 1
 
 
+def _shared_sweep(ctx: Context, algo: str, seed: int) -> dict[str, Any]:
+    """The sweep configuration that the final training of ``seed`` also is (the final hyperparameters at the
+    sweep's seed, budget within the final's), as ``TrainJob.sweep``; {} when none is."""
+    cfg = ctx.cfg
+    c = getattr(cfg, algo)
+    if algo not in SWEEP_AXES or seed != seeds.training_seed(cfg) or c.sweep_timesteps > c.final_timesteps:
+        return {}
+    final = final_hyper(ctx, algo)
+    if final not in sweep_grid(ctx, algo):
+        return {}
+    return {"hyper": final, "timesteps": c.sweep_timesteps,
+            "score": {"episodes": c.sweep_eval_episodes, "seed": seeds.episode_base(cfg, "sweep")}}
+
+
 def final_training_job(ctx: Context, algo: str, seed: int) -> TrainJob:
     """The final training of ``algo`` with ``seed``: the final hyperparameters and budget, checkpoint
-    evaluations (best kept, early stop) on the checkpoint episodes. Section 8's N = 1 is this same job."""
+    evaluations (best kept, early stop) on the checkpoint episodes. Section 8's N = 1 is this same job; so is
+    the sweep configuration with the final hyperparameters at the sweep's seed (read at the sweep budget)."""
     cfg = ctx.cfg
     c = getattr(cfg, algo)
     checkpoint = {"eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
@@ -183,24 +211,28 @@ def final_training_job(ctx: Context, algo: str, seed: int) -> TrainJob:
                   "stop_after_perfect": c.stop_after_perfect}
     return TrainJob(ctx.store, "controllers", f"{algo}-final-s{seed}", algo, final_hyper(ctx, algo), c.final_timesteps,
                     seed, checkpoint=checkpoint, max_episode_steps=cfg.evaluation.max_episode_steps,
-                    numerics=c.numerics, n_envs=n_envs(cfg, algo))
+                    numerics=c.numerics, n_envs=n_envs(cfg, algo), sweep=_shared_sweep(ctx, algo, seed))
 
 
 def training_jobs(ctx: Context) -> list[TrainJob]:
-    """Every training of the section: sweep configurations, one final training per seed of
-    ``<controller>.final_seeds``, the untrained control."""
+    """Every training of the section: sweep configurations (but the one a final training also is), one final
+    training per seed of ``<controller>.final_seeds``, the untrained control."""
     cfg, store = ctx.cfg, ctx.store
     seed = seeds.training_seed(cfg)
     jobs = []
     for algo in cfg.run.controllers:
         c = getattr(cfg, algo)
+        finals = [final_training_job(ctx, algo, s) for s in c.final_seeds]
+        shared = [f.sweep["hyper"] for f in finals if f.sweep]
         if algo in SWEEP_AXES:
             score = {"episodes": c.sweep_eval_episodes, "seed": seeds.episode_base(cfg, "sweep")}
             for hyper in sweep_grid(ctx, algo):
+                if hyper in shared:
+                    continue
                 jobs.append(TrainJob(store, "sweeps", _sweep_label(algo, hyper), algo, hyper, c.sweep_timesteps, seed,
                                      score=score, max_episode_steps=cfg.evaluation.max_episode_steps,
                                      numerics=c.numerics, n_envs=n_envs(cfg, algo)))
-        jobs += [final_training_job(ctx, algo, s) for s in c.final_seeds]
+        jobs += finals
         if algo == "grpo":
             jobs.append(TrainJob(store, "controllers", "grpo-untrained", algo, final_hyper(ctx, algo), 0, seed,
                                  max_episode_steps=cfg.evaluation.max_episode_steps, numerics=c.numerics))
@@ -257,6 +289,8 @@ def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact], min_suc
     sweeps: dict[str, list] = {}
     per_seed: dict[str, list[tuple[int, Artifact]]] = {}
     for i, job in enumerate(jobs):
+        if job.sweep:  # also a sweep configuration
+            sweeps.setdefault(job.algo, []).append((job.sweep["hyper"], arts[i]))
         if job.stage == "sweeps":
             sweeps.setdefault(job.algo, []).append((job.hyper, arts[i]))
         elif job.timesteps == 0:
@@ -365,11 +399,17 @@ def announce_gate(controllers: Controllers) -> None:
 def sweep_table(controllers: Controllers, algo: str) -> pd.DataFrame:
     rows = []
     for hyper, art in controllers.sweeps.get(algo, []):
-        m = json.loads(art.file("metrics.json").read_text())
-        rows.append({**{k: hyper[k] for k in SWEEP_AXES[algo]}, "timesteps": art.manifest["params"]["timesteps"],
+        shared = art.file("sweep_metrics.json")  # a final training that is also this configuration
+        m = json.loads((shared if shared.exists() else art.file("metrics.json")).read_text())
+        rows.append({**{k: hyper[k] for k in SWEEP_AXES[algo]},
+                     "timesteps": m["timesteps"] if shared.exists() else art.manifest["params"]["timesteps"],
                      "eval_episodes": m["episodes"], "success_rate": m["success_rate"],
-                     "reward_mean": m["reward_mean"], "train_wall_s": art.wall_time_s})
-    return pd.DataFrame(rows)
+                     "reward_mean": m["reward_mean"],
+                     "train_wall_s": m["train_wall_s"] if shared.exists() else art.wall_time_s,
+                     "trained_as": f"final seed {art.manifest['seed']} (read at the sweep budget)" if shared.exists()
+                     else "sweep run"})
+    df = pd.DataFrame(rows)
+    return df.sort_values(list(SWEEP_AXES[algo]), kind="stable").reset_index(drop=True) if len(df) else df
 
 
 def checkpoint_table(controllers: Controllers) -> pd.DataFrame:
