@@ -6,7 +6,8 @@ its job factory in ``hr.sections``), and how to turn the jobs' artifacts into th
 the notebooks use. Three readers walk the same declaration:
 
 - :func:`build`: the notebooks ask for a stage's result; what it needs is resolved first, every stage's
-  jobs run on the executor (in parallel workers, or one at a time where it times something);
+  jobs run on the executor (in parallel workers, one core each; a timing job interleaves every configuration
+  it compares within each of its runs, so a neighbour on the other core slows both sides of a ratio alike);
 - :func:`plan` (``run_all.py --plan``): nothing runs; each job's artifact is looked up, or given the key it
   will have, so downstream keys are exact, and its estimated cost is listed;
 - :func:`load_cached`: the benchmarks take trained controllers and world models from the cache, never
@@ -110,14 +111,13 @@ STAGES: tuple[Stage, ...] = (
           lambda ctx, up: s3.hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], _pairs),
     Stage("hybrid_timing", "03_hybrid_rollout", "hybrid timing", ("controllers", "world_models", "hybrid_success"),
           lambda ctx, up: s3.hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
-          lambda ctx, jobs, arts, up: s3.HybridResults({**up["hybrid_success"], **_pairs(ctx, jobs, arts, up)}),
-          parallel=False),
+          lambda ctx, jobs, arts, up: s3.HybridResults({**up["hybrid_success"], **_pairs(ctx, jobs, arts, up)})),
     Stage("engine_accuracy", "04_fast_engine", "engine accuracy", ("controllers", "world_models"),
           lambda ctx, up: s4.engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], _pairs),
     Stage("engine_timing", "04_fast_engine", "engine timing", ("controllers", "world_models", "engine_accuracy"),
           lambda ctx, up: s4.engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
           lambda ctx, jobs, arts, up: s4.EngineResults({**up["engine_accuracy"], **_pairs(ctx, jobs, arts, up)},
-                                                        ctx.cfg.engine.horizon), parallel=False),
+                                                        ctx.cfg.engine.horizon)),
     Stage("ensembles", "05_fidelity", "train ensembles", ("datasets",),
           lambda ctx, up: s2.ensemble_jobs(ctx, up["datasets"]), _ensembles),
     # fidelity speedups are ratios within one job, so its jobs run side by side (one core each)
@@ -169,7 +169,7 @@ def _unique(jobs: Sequence) -> tuple[list, list[int]]:
 
 
 def build_runner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
-    """Run a stage's jobs on the executor: ``run.workers`` at once, or one at a time for a timing stage."""
+    """Run a stage's jobs on the executor: ``run.workers`` at once (one at a time where a stage says so)."""
     from . import costs
     from .executor import map_trials, worker_count
 

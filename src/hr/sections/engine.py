@@ -84,7 +84,7 @@ def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
 
 
 def build_engine(ctx: Context, controllers: Controllers, models: WorldModels) -> EngineResults:
-    """The accuracy check in parallel, then the timings one at a time (hr.pipeline)."""
+    """The accuracy check, then the timings, each stage's jobs side by side, one core each (hr.pipeline)."""
     from ..pipeline import build
 
     return build(ctx, "engine_timing", controllers=controllers, datasets=models.datasets,

@@ -6,8 +6,9 @@ model's batch-1 ``predict_delta`` on imagined steps, PyBullet on real steps, dic
 
 Artifacts (under ``data/<profile>/hybrid/``): ``<controller>-step_cost``, ``<controller>-timing``,
 ``<controller>-success``, ``<controller>-frame_skip``, each a CSV of raw measurements, upstream the
-controller and its world model. Timing artifacts are measured one at a time in the notebook's process
-(never beside other work), with one torch thread.
+controller and its world model. Timing artifacts are measured with one torch thread, one core each (the
+controllers' jobs side by side on the executor; every configuration a speedup compares is interleaved within
+each run, so a neighbour slows both sides of the ratio alike).
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ def success_params(cfg) -> dict:
 
 
 def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
-    """Success and frame-skip runs in parallel, then the timings one at a time (hr.pipeline)."""
+    """Success and frame-skip runs, then the timings, each stage's jobs side by side (hr.pipeline)."""
     from ..pipeline import build
 
     return build(ctx, "hybrid_timing", controllers=controllers, datasets=models.datasets,
