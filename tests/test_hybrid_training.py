@@ -162,7 +162,7 @@ def test_every_run_of_the_grid_is_its_own_artifact():
 
     ctx = Context.create("quick")
     jobs = section.hybrid_training_jobs(ctx)
-    assert len({j.spec.key for j in jobs}) == len(jobs) == 6  # N = 1, 5, 10 x seeds 0, 1 (one model)
+    assert len({j.spec.key for j in jobs}) == len(jobs) == 4  # N = 1, 10 x seeds 0, 1 (one model)
     assert {j.label for j in jobs} >= {"ppo-final-s0", "ppo-final-s1", "ppo-N10-position_velocity-s1"}
     # N = 1 is section 1's final training of the seed: the same artifact, built once for both sections
     finals = {j.spec.key for j in controllers.training_jobs(ctx) if j.stage == "controllers"}

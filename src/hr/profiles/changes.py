@@ -45,12 +45,12 @@ CHANGES: dict[str, dict[str, Any]] = {
         "validation.imagination_trials": 500,
         # hybrid benchmark: 4 timing runs instead of 10 (the Welch test has its own 30 runs at N = 100);
         # success on a sub-grid of N with the paper's 300 episodes up to the reference horizon (Table 5, the
-        # statistics, section 5's baseline) and 100 at the longer T of Figure 13 (N = 1 at T = 500 costs
+        # statistics, section 5's baseline) and 64 at the longer T of Figures 14-16 (N = 1 at T = 500 costs
         # 0.5 s of simulator per episode on any path); 40 frame-skip episodes; 500 calls per component for the step costs
         "hybrid.timing_runs": 4,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
         "hybrid.success_episodes": 320,  # the paper's 300 rounded up to what section 5's goal needs (308)
-        "hybrid.curve_episodes": 100,
+        "hybrid.curve_episodes": 64,  # only Figures 14-16 use T = 200, 500 (a rate near 0.5: +-0.12 at 95%)
         "hybrid.frame_skip_episodes": 40,
         "hybrid.step_cost_samples": 500,
         # fast engine: 8 rollouts a batch instead of 64 (the benchmark uses 64), 2 timing runs; accuracy on 100
@@ -64,11 +64,11 @@ CHANGES: dict[str, dict[str, Any]] = {
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
         "fidelity.episodes": 320,
         "fidelity.ensemble_epochs": 25,
-        # hybrid training (beyond the paper): PPO only at N = 1, 5, 10, the Markov model, 2 seeds; N = 1 is
+        # hybrid training (beyond the paper): PPO only at N = 1 and 10, the Markov model, 2 seeds; N = 1 is
         # section 1's final PPO of the seed; budget, environments, checkpoints and the early stop are PPO's
         # (SAC's cost is its gradient steps, not the simulator: the paper profile runs it, and N = 2)
         "hybrid_training.algos": ("ppo",),
-        "hybrid_training.sync_intervals": (1, 5, 10),
+        "hybrid_training.sync_intervals": (1, 10),  # N = 5 (paper profile) cost about 500 core-s more here
         "hybrid_training.models": ("position_velocity",),
         "hybrid_training.seeds": (0, 1),
         # contact (beyond the paper): 150 dataset episodes, 60 benchmark episodes per configuration

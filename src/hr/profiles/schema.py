@@ -215,6 +215,9 @@ class WorldModelConfig:
     learning_rate: float = _p(1e-3, "Adam learning rate (paper)", _positive)
     validation_fraction: float = _p(0.1, "share of dataset episodes held out for the validation loss", _fraction)
     markov_variant: bool = _p(True, "also train the position + velocity + action variant (beyond the paper)")
+    numerics: str = _p("native", "numerical setting of its trainings and the ensembles' (hr.numerics): native, "
+                       "since the portable MKL branch takes 1.8x as long here; their weights are then the same "
+                       "only on CPUs that take the same MKL path", _numerics)
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,7 @@ class WorldModelJob(Job):
     controller: str
     dataset: Artifact
     params: dict[str, Any]  # hidden, epochs, batch_size, learning_rate, validation_fraction, seed, inputs
+    numerics: str | None = None  # the fit's numerical mode (world_model.numerics); None: the run's
 
     @property
     def label(self) -> str:
@@ -76,7 +77,7 @@ class WorldModelJob(Job):
     @property
     def spec(self) -> Spec:
         return Spec("world_models", self.label, self.params, {"dataset": self.dataset}, VERSION,
-                    self.params["seed"])
+                    self.params["seed"], self.numerics)
 
     @property
     def cost(self) -> float:
@@ -162,9 +163,10 @@ def world_model_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModel
     params = {"hidden": list(w.hidden), "epochs": w.epochs, "batch_size": w.batch_size,
               "learning_rate": w.learning_rate, "validation_fraction": w.validation_fraction,
               "seed": seeds.training_seed(ctx.cfg), "inputs": "position"}
-    jobs = [WorldModelJob(ctx.store, c, a, params) for c, a in data.items()]
+    jobs = [WorldModelJob(ctx.store, c, a, params, w.numerics) for c, a in data.items()]
     if w.markov_variant:
-        jobs += [WorldModelJob(ctx.store, c, a, {**params, "inputs": "position_velocity"}) for c, a in data.items()]
+        jobs += [WorldModelJob(ctx.store, c, a, {**params, "inputs": "position_velocity"}, w.numerics)
+                 for c, a in data.items()]
     return jobs
 
 
@@ -174,7 +176,7 @@ def ensemble_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModelJob
     base = world_model_jobs(ctx, data)
     epochs = ctx.cfg.fidelity.ensemble_epochs
     return [WorldModelJob(ctx.store, j.controller, j.dataset,
-                          {**j.params, "epochs": epochs, "seed": j.params["seed"] + i, "bootstrap": i})
+                          {**j.params, "epochs": epochs, "seed": j.params["seed"] + i, "bootstrap": i}, j.numerics)
             for j in base if j.params["inputs"] == "position" for i in range(ctx.cfg.fidelity.ensemble_size)]
 
 
