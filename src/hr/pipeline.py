@@ -194,6 +194,7 @@ def plan(ctx: Context) -> pd.DataFrame:
     (0 when cached) and whether it runs in parallel. Builds nothing."""
     store: Store = ctx.store
     rows: list[dict] = []
+    planned: set[str] = set()  # an artifact two stages ask for (section 8's N = 1 is section 1's) is built once
 
     def planner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
         unique, index = _unique(jobs)
@@ -202,8 +203,11 @@ def plan(ctx: Context) -> pd.DataFrame:
             spec = job.spec
             found = store.lookup(spec)
             arts.append(found or store.planned(spec))
+            again = spec.key in planned
+            planned.add(spec.key)
             rows.append({"section": stage.section, "stage": spec.stage, "artifact": f"{spec.label}-{spec.key}",
-                         "cached": found is not None, "estimated_core_s": 0.0 if found else float(job.cost),
+                         "cached": found is not None,
+                         "estimated_core_s": 0.0 if found or again else float(job.cost),
                          "parallel": stage.parallel})
         return [arts[i] for i in index]
 

@@ -27,8 +27,12 @@ from ..jobs import Job, algo_of_controller
 from ..store import Artifact, Spec, Store
 
 # measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
-# numerics); orders jobs, longest first, and feeds --plan
-THROUGHPUT = {"ppo": 250.0, "sac": 28.0, "grpo": 300.0}  # SAC: native numerics (portable: ~14)
+# numerics; PPO with ppo.n_envs = 8 environments); orders jobs, longest first, and feeds --plan
+THROUGHPUT = {"ppo": 450.0, "sac": 33.0, "grpo": 300.0}  # SAC: native numerics (portable: ~14)
+# training steps at which the final controllers first solved every checkpoint episode in the quick profile's
+# cold runs (the largest over seeds): with an early stop, --plan prices a training at this plus the checkpoints
+# it then waits for, not at its whole budget
+SOLVED_AT = {"ppo": 70_000, "sac": 16_000, "grpo": 8_192}
 EPISODE_COST_S = 0.03  # one evaluation episode, ~20 steps of simulator + policy
 TRAIN_VERSION = 2  # 2: reproducible resets (hr.envs.ReproducibleResets)
 EVAL_VERSION = 1
@@ -69,12 +73,23 @@ class TrainJob(Job):
         return Spec(self.stage, self.label, self.params, {}, TRAIN_VERSION, self.seed, self.numerics)
 
     @property
+    def steps_expected(self) -> int:
+        """The steps this training is expected to run: its budget, or with an early stop (and the quick
+        profile's checkpoint cadence) about where the quick profile's seeds stopped (:data:`SOLVED_AT`)."""
+        stop, freq = self.checkpoint.get("stop_after_perfect", 0), self.checkpoint.get("eval_freq", 0)
+        if not (stop and freq):
+            return self.timesteps
+        return min(self.timesteps, max(SOLVED_AT[self.algo] + (stop - 1) * freq, self.sweep.get("timesteps", 0)))
+
+    @property
     def cost(self) -> float:
         """Estimated core-seconds on a 2-core machine like the one the profiles were sized on."""
         freq = self.checkpoint.get("eval_freq", 0)
-        evals = (self.timesteps // freq if freq else 1) if self.checkpoint else 0
-        episodes = evals * self.checkpoint.get("eval_episodes", 0) + self.score.get("episodes", 0)
-        return self.timesteps / THROUGHPUT[self.algo] + episodes * EPISODE_COST_S
+        steps = self.steps_expected
+        evals = (steps // freq if freq else 1) if self.checkpoint else 0
+        episodes = evals * self.checkpoint.get("eval_episodes", 0) + self.score.get("episodes", 0) + (
+            self.sweep["score"]["episodes"] if self.sweep else 0)
+        return steps / THROUGHPUT[self.algo] + episodes * EPISODE_COST_S
 
 
     def build(self, folder):
