@@ -33,7 +33,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         "sac.final_timesteps": 24_000,
         "sac.final_seeds": (0, 1),
         "sac.stop_after_perfect": 2,
-        "sac.eval_freq": 2_000,
+        "sac.eval_freq": 1_000,  # the early stop one checkpoint sooner: SAC is the longest training
         "grpo.final_timesteps": 32_768,
         "grpo.final_seeds": (0, 1, 2),
         "grpo.stop_after_perfect": 2,
