@@ -87,11 +87,11 @@ drift:
     # GRPO: crosses 0.05 m near step 12 and 0.10 m near step 22, 0.1558 m at step 30 (std 0.2035).
     # Early values: PPO "initial drift ~0.003 m (steps 1-3)", SAC "initial drift ~0.0025 m"; GRPO 0.0073 m at
     # step 1, 0.0259 m at step 3, std 0.0035 m at step 1 and 0.2035 m at step 30.
-    - {controller: ppo, drift_at_step_1: 0.003, drift_at_last_step: 0.009}
-    - {controller: sac, drift_at_step_1: 0.0025, drift_at_last_step: 0.008}
+    - {controller: ppo, drift_at_step_1: 0.003}
+    - {controller: sac, drift_at_step_1: 0.0025}
     - {controller: grpo, first_step_above_0.05m: 12, first_step_above_0.10m: 22, drift_at_step_1: 0.0073, drift_at_step_3: 0.0259, drift_at_last_step: 0.1558, drift_std_at_step_1: 0.0035, drift_std_at_last_step: 0.2035}
   notes:
-    - "For PPO and SAC the paper gives the plateau as a range (0.006-0.009 m, 0.005-0.008 m); its upper end is used as the step-30 value. Neither crosses 0.05 m or 0.10 m in the paper."
+    - "For PPO and SAC the paper gives the plateau as a range (0.006-0.009 m over steps 6-30, 0.005-0.008 m over steps 4-30), not a step-30 value: the stated items ppo_drift_plateau and sac_drift_plateau score this run's span over those steps against the range. Neither crosses 0.05 m or 0.10 m in the paper."
 
 imagination:
   table: imagination_vs_paper
@@ -196,7 +196,7 @@ hybrid_reward:
   keys: [controller, sync_interval]
   rows:
     - {controller: ppo, sync_interval: 10, reward_mean: -1.05}
-    - {controller: ppo, sync_interval: 100, reward_mean: -1060}
+    - {controller: ppo, sync_interval: 100, reward_mean: -1060, not_comparable: [reward_mean]}
 
 statistics:
   table: hybrid_statistics_vs_paper
@@ -671,10 +671,10 @@ stated:
     code: hr.sections.world_models:drift_crossings.__defaults__[0]
     comment: drift_crossings(drift, thresholds=(0.05, 0.10)) writes drift_crossings' first_step_above_0.05m / first_step_above_0.10m
       columns; notebooks/02_world_models.ipynb calls it with the default. Evaluates to (0.05, 0.1).
-  - id: ppo_drift_plateau_low
+  - id: ppo_drift_plateau
     kind: result
     report: 2. World models
-    paper: 0.006
+    paper: {low: 0.006, high: 0.009}
     quote: a plateau between 0.006–0.009 m across steps 6–30
     line: 646
     table: drift
@@ -682,9 +682,9 @@ stated:
       controller: ppo
       step: {low: 6, high: 30}
     column: drift_mean
-    aggregate: min
-    comment: Low end of the plateau over steps 6-30 (the high end 0.009 is scored as drift_at_last_step). Fig. 9's caption
-      (line 644) restates 0.006-0.009 m.
+    aggregate: span
+    comment: A range over steps 6-30, scored as one (this run's lowest and highest mean drift over those steps against
+      both ends), not as a point at step 30. Fig. 9's caption (line 644) restates 0.006-0.009 m.
   - id: ppo_drift_below_thresholds
     kind: result
     report: 2. World models
@@ -727,10 +727,10 @@ stated:
     aggregate: max
     choice: the paper does not say which steps the early growth covers; steps 2-3 are read
     comment: See sac_drift_early_growth_low (steps 2-3 are this file's reading).
-  - id: sac_drift_plateau_low
+  - id: sac_drift_plateau
     kind: result
     report: 2. World models
-    paper: 0.005
+    paper: {low: 0.005, high: 0.008}
     quote: a stable plateau between 0.005–0.008 m over steps 4–30
     line: 648
     table: drift
@@ -738,9 +738,9 @@ stated:
       controller: sac
       step: {low: 4, high: 30}
     column: drift_mean
-    aggregate: min
-    comment: Low end of the plateau (the high end 0.008 is scored as drift_at_last_step). Fig. 10's caption (line 657)
-      restates 0.005-0.008 m.
+    aggregate: span
+    comment: A range over steps 4-30, scored as one (both ends of this run's span), not as a point at step 30. Fig. 10's
+      caption (line 657) restates 0.005-0.008 m.
   - id: sac_drift_below_thresholds
     kind: result
     report: 2. World models
@@ -915,14 +915,17 @@ inconsistencies:
   - {issue: "GRPO grouped reward sign", paper: "-4.420 +- 2.961 (GRPO Hyperparameter Selection) and 4.420 +- 2.961 (GRPO Policy Performance)", this_project: "-4.420: a positive return is impossible with PandaReach's -1-per-step sparse reward"}
   - {issue: "Table 7", paper: "the text cites 'Table 7' for final-state success; the paper has no Table 7", this_project: "Table 5 is the only final-state success table; it is compared in section 3"}
   - {issue: "Table 2 hybrid speedups", paper: "Table 2's hybrid rollout speedups at N = 20 (2.63x, 3.34x, 2.39x) equal the text's N = 100 speedups at T = 500", this_project: "this run reports its own N = 20 speedups in Table 2; the scorecard marks those three numbers not comparable and compares the N = 100 values in hybrid_runtime"}
-  - {issue: "dataset sizes", paper: "~125,000 transitions for PPO/SAC (1000 episodes x 125 steps: no end on success) vs ~1,600 for GRPO (300 episodes: ~5 steps, ends on success)", this_project: "one rule for every controller, datasets.stop_on_success = False (every episode runs max_steps), because hybrid rollouts run past the goal; GRPO's count is therefore not comparable"}
-  - {issue: "success-benchmark horizon", paper: "the rollout length T of Tables 2 and 5 and Figure 13 is not stated, although X in {50, 100, 200, 500} is (line 438); 'at T = 500 and N = 100 ... while maintaining 100 percent success' (line 713) hints at T = 500", this_project: "hybrid.reference_horizon = 100; every row read at that T says so on the scorecard"}
+  - {issue: "dataset sizes", paper: "~125,000 transitions for PPO/SAC (line 200: 1000 episodes x 125 steps = 125,000, so no episode ended early) vs ~1,600 for GRPO (300 episodes: ~5 steps, ends on success), while episodes 'terminate when the target is reached' (line 52), which for controllers at 100 % success (lines 86, 158) would give a few steps per episode, not 125", this_project: "one rule for every controller, datasets.stop_on_success = False (every episode runs max_steps), because hybrid rollouts run past the goal; GRPO's count is therefore not comparable"}
+  - {issue: "success-benchmark horizon", paper: "the rollout length T of Tables 2 and 5 and Figure 13 is not stated, although X in {50, 100, 200, 500} is (line 438); hints at T = 500: PPO 'at T = 500 and N = 100 ... while maintaining near-perfect task success' (line 711), SAC 'at T = 500 and N = 100 ... while maintaining 100 percent success' (line 713), GRPO at T = 500 and N = 100 (line 715), and Figures 14-16, 'high task success across all rollout horizons' with their T = 500 runtimes (lines 758-764)", this_project: "hybrid.reference_horizon = 100; every row read at that T says so on the scorecard"}
   - {issue: "GRPO's lambda", paper: "the symbol lambda names both GAE lambda = 0.95 (line 154) and the candidate score's action-penalty weight (eq. 5, line 134; eq. 12, line 313), whose value is never stated; eq. 5 penalizes the L2 norm of the action, eq. 12 an unspecified norm", this_project: "grpo.gae_lambda = 0.95; grpo.action_penalty = 0.01 (L2 norm), chosen by the probe in 01_controllers (grpo_penalty_probe)"}
   - {issue: "k and K in GRPO", paper: "k is the candidate group size at lines 70 and 74 and in eq. 4 ('where K is the group size', lines 128-130); lines 146 and 152 make K the group size and k the number of top candidates kept", this_project: "grpo.group_size (K = 16) and grpo.top_k (k = 3), the reading of lines 146-152"}
   - {issue: "GRPO at frame skip 1", paper: "'between 2 percent and 5 percent success' at every tested frame skip (line 327), k = 1 included (line 323), while grouped GRPO reaches 100 % in plain execution (lines 158, 513)", this_project: "frame skip 1 is plain execution; the rows 'GRPO frame-skip success 2-5 %' are scored over every k and are expected to fail at k = 1"}
-  - {issue: "SAC up to N = 45", paper: "'100% task success' (line 627) and 'near-perfect any-time success' (line 726) at N up to 45, while Table 5 gives SAC any-time success 1.0 at N = 100 (line 746) and Fig. 13's caption 'minor degradation at very high N' (line 722)", this_project: "scored as any-time success at T = hybrid.reference_horizon over N <= 45"}
+  - {issue: "success at very high N", paper: "Fig. 13's caption has 'minor degradation at very high N' (line 722) while Table 5 gives any-time success 1.0 at N = 100 for all three controllers (lines 743-748); the same SAC claim is '100% task success' at N up to 45 (line 627) and 'near-perfect any-time success' (line 726). 'Up to N = 45' itself claims no failure above 45", this_project: "SAC's claim is scored as any-time success at T = hybrid.reference_horizon over N <= 45 (1.0 expected); Table 5 is scored at N = 10 and 100"}
   - {issue: "N = 125", paper: "the grid is N in {1, 2, 5, 10, ..., 100} (line 439), yet 'observed at larger synchronization intervals such as N = 125' (line 724)", this_project: "the grid ends at 100 (hybrid.sync_intervals); N = 125 is on the scorecard as unmapped"}
   - {issue: "imagination arithmetic", paper: "reduction = initial - final does not add up for GRPO at H = 10 (0.1525 - 0.0565 = 0.0960, stated +0.0995, line 601) and H = 30 (-0.0288, stated -0.0283, line 615), and for SAC at H = 10 (-0.268, stated -0.270, line 599)", this_project: "each number is compared as stated; this run computes reduction from its own distances"}
-  - {issue: "drift protocol", paper: "'the same action is applied to both the real environment and world model' (line 416) vs 'the policy acts only on imagined states' (line 639)", this_project: "both hold: the policy acts on the imagined state and its action goes to both (hr.rollout.drift)"}
+  - {issue: "drift against imagination", paper: "with the same world model and the policy acting on imagined states in both tests (lines 416, 639), PPO's drift stays on a 0.006-0.009 m plateau over 30 steps (line 646) while imagination-only control reaches a mean final distance of 41.639 m at H = 30 (line 597); both cannot describe the same open-loop process: a 0.009 m drift from the simulator cannot put the imagined arm 41 m from a goal within 0.3 m of the start", this_project: "both tests run as the paper describes them (hr.rollout.drift, hr.rollout.imagination) and are scored separately; section 2 shows what this run's model does in each"}
+  - {issue: "runtimes against the per-step costs", paper: "PPO at T = 500: 796.87 ms at N = 1 (line 699) is 1.594 ms per step, of which the simulator's 1.536 ms (line 695) leaves 0.058 ms; at N = 100, 303.20 ms less 5 real steps (5 x 1.536 = 7.68 ms) and 495 imagined ones (495 x 0.087 = 43.07 ms, line 695) leaves 252.45 ms, 0.505 ms per step: the 'fixed overheads' that line 697 blames would have to grow ninefold as the simulator is called less", this_project: "section 3 sets this run's measured speedups beside those its own measured step costs imply (hybrid_speedup_vs_implied), and section 4 splits a step into its parts"}
+  - {issue: "hybrid rewards under the sparse reward", paper: "PPO's reward falls 'from -1.05 at N = 10 to -1060 at N = 100' (line 717), but the sparse reward is -1 per step (eq. 1, line 54) over at most T = 500 steps, so no return is below -500; and -1.05 at N = 10, with final-state success 0.18 (line 743), beats PPO's own real-environment return of -1.680 with success 1.00 (lines 98, 505)", this_project: "-1060 is not comparable (below the -500 any return can reach); -1.05 is compared as stated; this run's rewards are sums of PandaReach's sparse reward on the observed state"}
+  - {issue: "GRPO's final-state success", paper: "'final-state success remained low across all evaluated horizons, ranging from approximately 10-16 percent' (line 715) while Table 5 gives 0.10 at both N = 10 and N = 100 (lines 747-748)", this_project: "Table 5's 0.10 values are scored; the 10-16 % range is not"}
   - {issue: "safe imagination horizon", paper: "'approximately <= 10-12 steps across all methods' (line 674) while PPO and SAC diverge at H = 10 (lines 597, 619, 627)", this_project: "the horizons are unmapped on the scorecard; the imagination and drift rows carry the underlying numbers"}
   - {issue: "PPO drift phases", paper: "'initial drift (steps 1-3), small early growth (steps 2-6), and a plateau ... across steps 6-30' (line 646) overlap", this_project: "drift at step 1 and at the last step are compared, and the plateau's low end over steps 6-30"}

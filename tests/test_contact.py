@@ -75,3 +75,113 @@ def test_bad_contact_input_is_refused_on_one_line(push_data):
         contact.rollout(contact.task("reach"), None, "mlp", 1, 5, [0], mode="ik")
     with pytest.raises(ValueError, match="step: a world model is needed for N > 1"):
         contact.rollout(contact.task("reach"), None, "mlp", 5, 5, [0])
+
+
+def test_teleport_puts_arm_and_cube_where_the_model_imagined_them():
+    """Read back from PyBullet: the arm's end effector at the imagined position (IK, within a millimetre) and
+    the cube exactly there, at rest; an imagined cube inside the table is lifted onto it, and said so."""
+    t = contact.task("push")
+    env = make_push_env(10)
+    obs, _ = env.reset(seed=7300)
+    u = env.unwrapped
+    start = contact.simulator_state(u, t)
+    target = start + np.array([0.03, -0.02, 0.04, 0.05, 0.04, 0.0])
+    rec = contact._teleport(u, t, target)
+    after = contact.simulator_state(u, t)
+    assert np.linalg.norm(after[:3] - target[:3]) < 1e-3 and rec["arm_error_m"] < 1e-3
+    np.testing.assert_allclose(after[3:], target[3:], atol=1e-9)
+    assert np.allclose(u.sim.get_base_velocity("object"), 0.0)
+    assert rec["cube_jump_m"] == pytest.approx(np.linalg.norm(target[3:] - start[3:])) and rec["cube_lifted_m"] == 0.0
+    sunk = target.copy()
+    sunk[5] = -0.01
+    rec = contact._teleport(u, t, sunk)
+    assert contact.simulator_state(u, t)[5] == pytest.approx(0.02) and rec["cube_lifted_m"] == pytest.approx(0.03)
+    env.close()
+
+
+class _Push:
+    """A world model that pushes the imagined arm +1 cm in x per step and leaves the cube."""
+
+    def __call__(self, x):
+        out = np.zeros((len(x), 6))
+        out[:, 0] = 0.01
+        return out
+
+
+def test_the_simulator_does_not_move_at_imagined_steps_read_from_pybullet():
+    t = contact.task("push")
+    rec = contact.rollout(t, _Push(), "mlp", 4, 9, [7400, 7401])
+    for s in (1, 2, 3, 5, 6, 7):  # after the imagined steps 1-3 and 5-7 PyBullet still holds the last real state
+        np.testing.assert_array_equal(rec.simulator[:, s + 1], rec.simulator[:, s])
+    assert not np.array_equal(rec.simulator[:, 5], rec.simulator[:, 4])  # the real step at t = 4 moved it
+    np.testing.assert_allclose(rec.observed[:, 2, 0] - rec.observed[:, 1, 0], 0.01)  # the model's imagined step
+    tele = contact.rollout(t, _Push(), "mlp", 4, 9, [7400, 7401], mode="teleport")
+    assert len(tele.placements) == 4 and all(p["arm_error_m"] < 0.01 for p in tele.placements)
+    assert {p["step"] for p in tele.placements} == {4, 8}
+
+
+def test_the_batched_engine_leaves_pybullet_alone_at_imagined_steps():
+    from conftest import random_world_model, scaled_model
+    from hr import engine
+    from hr.envs import make_env
+
+    policy = engine.CompiledPolicy.from_sb3(scaled_model("ppo", 30.0, 1.0), "ppo")
+    envs = [make_env(10) for _ in range(2)]
+    rec = engine.fast_rollout(envs, policy, engine.CompiledWorldModel(random_world_model()), 6, 4, [7500, 7501])
+    for b, e in enumerate(envs):  # one real step (t = 0), then three imagined ones: the arm is where t = 0 left it
+        np.testing.assert_allclose(e.unwrapped.robot.get_ee_position(), rec.simulator[b, 1], atol=1e-6)
+        assert not np.allclose(rec.observed[b, 4], rec.simulator[b, 1])
+
+
+def _table(rows):
+    import pandas as pd
+
+    out = []
+    for mode, n, verdict, err, own, speed in rows:
+        out.append({"env": "PandaPush-v3", "model": "gru", "sync_mode": mode, "sync_interval": n, "estimate_verdict": verdict,
+                    "final_state_error": err, "pure_simulator_final_state_success": 0.9,
+                    "simulator_own_final_state_success": own, "speedup": speed, "teleports": 0,
+                    "arm_error_mm_max": float("nan"), "placements_beyond_tolerance": 0, "cubes_lifted": 0})
+    return pd.DataFrame(out)
+
+
+def test_keeps_up_to_and_the_answer_read_the_estimate_not_the_simulators_own_success():
+    from hr.sections import contact as section
+
+    table = _table([("reset", 1, "within", 0.0, 0.9, 1.0), ("reset", 2, "within", 0.02, 0.4, 1.8),
+                    ("reset", 5, "open: [0.01, 0.08] on 60 episodes straddles 0.05", 0.03, 0.02, 3.5),
+                    ("reset", 10, "within", 0.0, 0.0, 6.0),
+                    ("teleport", 1, "within", 0.0, 0.9, 1.0), ("teleport", 2, "not within", 0.3, 0.95, 1.5)])
+    keeps = section.keeps_up_to(table).set_index("sync_mode")
+    # reset: the estimate holds at N = 2 although the simulator's own success collapsed; N = 10 does not count
+    # once N = 5 is open; teleport: the simulator's own success stays high but the estimate is off at N = 2
+    assert keeps.loc["reset", "keeps_up_to_n"] == 2 and keeps.loc["reset", "stopped_by"].startswith("N = 5: open")
+    assert keeps.loc["reset", "largest_error_up_to_there"] == 0.02 and keeps.loc["reset", "speedup_there"] == 1.8
+    assert keeps.loc["teleport", "keeps_up_to_n"] == 1 and keeps.loc["teleport", "stopped_by"] == "N = 2: not within"
+    text = section.answer(keeps.reset_index(), table)
+    assert "with reset sync the estimate stays within 0.05 up to N = 2 for the gru model (1.80x" in text
+    assert "with teleport sync no model's estimate is decided within 0.05" in text
+    assert section.verdict(0.0, 0.04, 300) == "within" and section.verdict(0.06, 0.2, 300) == "not within"
+    assert section.verdict(0.0, 0.06, 60).startswith("open")
+
+
+def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(monkeypatch):
+    from hr.sections import contact as section
+
+    cost = {1: [4.0, 5.0, 100.0], 5: [1.0, 1.0, 2.0]}  # per run; one slow run at N = 1 must not move the median
+
+    def fake(t, step, family, n, horizon, seeds, mode="reset", faithful=False):
+        k = len(calls.setdefault((n, faithful), []))
+        calls[(n, faithful)].append(1)
+        sec = cost[n][k % 3] * len(seeds)
+        b = len(seeds)
+        return contact.ContactRecord(np.zeros((b, horizon + 1, 6)), np.zeros((b, horizon + 1, 6)),
+                                     np.ones((b, horizon), bool), np.ones((b, 3)), sec, sec, [])
+
+    calls = {}
+    monkeypatch.setattr(contact, "rollout", fake)
+    p = {"batch": 2, "steps": 3, "faithful_episodes": 3, "sync_modes": ("reset",), "sync_intervals": (1, 5)}
+    df, eps = section._benchmark(contact.task("push"), {"gru": object()}, {"gru": object()}, list(range(6)), p)
+    row = df[(df.path == "compiled") & (df.sync_interval == 5)].iloc[0]
+    assert row.runs == 3 and row.speedup == pytest.approx(5.0 / 1.0)
+    assert len(eps) == 12 and set(eps.sync_interval) == {1, 5}

@@ -137,22 +137,48 @@ def test_bad_training_input_is_refused_on_one_line():
         HybridReach(0)
 
 
-def test_first_reaching_and_the_tables():
+def test_first_reaching_interpolates_between_checkpoints():
+    curve = pd.DataFrame({"learner_steps": [10, 20, 30], "simulator_steps": [10, 20, 30], "wall_s": [1.0, 2.0, 3.0],
+                          "success": [0.5, 0.9, 1.0]})
+    # 0.95 lies halfway between the checkpoints at 0.9 (20 steps) and 1.0 (30 steps)
+    assert first_reaching(curve, "simulator_steps", success="success") == pytest.approx(25.0)
+    assert first_reaching(curve, "wall_s", success="success") == pytest.approx(2.5)
+    assert first_reaching(curve.assign(success=[0.96, 1.0, 1.0]), "wall_s", success="success") == 1.0
+    assert math.isnan(first_reaching(curve.assign(success=0.9), "wall_s", success="success"))
+
+
+def _summary(rows):
+    out = []
+    for n, seed, reached, at, total in rows:
+        r = {"algo": "ppo", "sync_interval": n, "model": "none" if n == 1 else "m", "seed": seed, "reached_095": reached,
+             "last_checkpoint_success": 1.0 if reached else 0.2}
+        for q, scale in (("learner_steps", 1000), ("simulator_steps", 1000 / n), ("cpu_s", 1.0), ("wall_s", 1.2)):
+            r[f"{q}_to_095"] = at * scale if reached else np.nan
+            r[q] = total * scale
+        out.append(r)
+    return pd.DataFrame(out)
+
+
+def test_a_seed_that_never_reaches_095_is_censored_not_dropped():
+    """A configuration that reached 0.95 on 1 seed of 2 (the other ended at 0.2) is not decided faster, however
+    fast its one seed was; where every seed reached, the ratio is on CPU seconds."""
     from hr.sections import hybrid_training as section
 
-    curve = pd.DataFrame({"learner_steps": [1, 2, 3], "simulator_steps": [10, 20, 30], "wall_s": [1.0, 2.0, 3.0],
-                          "success": [0.5, 0.96, 1.0]})
-    assert first_reaching(curve, "simulator_steps", success="success") == 20
-    assert first_reaching(curve, "wall_s", success="success") == 2.0
-    assert math.isnan(first_reaching(curve.assign(success=0.9), "wall_s", success="success"))
-    summary = pd.DataFrame({"algo": "ppo", "sync_interval": [1, 1, 10, 10], "model": ["none", "none", "m", "m"],
-                            "seed": [0, 1, 0, 1], "simulator_steps_to_095": [100.0, 120.0, 30.0, np.nan],
-                            "wall_s_to_095": [10.0, 12.0, 6.0, np.nan], "final_success": [1.0, 1.0, 1.0, 0.2]})
+    summary = _summary([(1, 0, True, 100, 120), (1, 1, True, 120, 120), (10, 0, True, 30, 120), (10, 1, False, 0, 120),
+                        (5, 0, True, 50, 90), (5, 1, True, 70, 90)])
     gains = section.gains_table(summary).set_index("sync_interval")
-    assert gains.loc[10, "seeds_reaching_095"] == 1 and gains.loc[10, "wall_s_vs_n1"] == pytest.approx(6 / 11)
-    assert gains.loc[1, "wall_s_vs_n1"] == 1.0
+    assert gains.loc[10, "seeds_reaching_095"] == 1 and gains.loc[10, "seeds"] == 2
+    assert math.isnan(gains.loc[10, "cpu_s_vs_n1"]) and math.isnan(gains.loc[10, "median_cpu_s_to_095"])
+    assert gains.loc[5, "cpu_s_vs_n1"] == pytest.approx(60 / 110)
+    assert gains.loc[1, "cpu_s_vs_n1"] == 1.0
+    shown = section.shown(gains.reset_index()).set_index("sync_interval")
+    assert shown.loc[10, "cpu_s_vs_n1"].startswith("not decided")
     text = section.answer(gains.reset_index(), pd.DataFrame(columns=["misled", "evaluations"]))
-    assert text.startswith("1 hybrid configuration(s) reached 0.95 in less wall time") and "0.55x the wall time" in text
+    assert text.startswith("1 hybrid configuration(s) reached 0.95 on every seed in less CPU time")
+    assert "N = 5" in text and "0.55x the CPU time" in text
+    only_censored = section.gains_table(summary[summary.sync_interval != 5]).reset_index()
+    text = section.answer(only_censored, pd.DataFrame(columns=["misled", "evaluations"]))
+    assert text.startswith("No hybrid configuration is decided") and "N = 10 1 of 2" in text
 
 
 def test_every_run_of_the_grid_is_its_own_artifact():

@@ -72,6 +72,13 @@ def test_across_seed_summary_has_intervals_and_no_empty_numbers():
     assert s.loc["sac", "mean_ci_low"] == s.loc["sac", "mean_ci_high"] == 1.0
     assert "every seed equal" in s.loc["sac", "note"]
     assert not s.drop(columns="note").isna().any().any()
+    # below 4 seeds the IQM trims nothing: the columns say so instead of repeating the mean
+    assert s.loc["ppo", "success_iqm"] == "n = 3: IQM = mean" and s.loc["sac", "iqm_ci_low"] == "n = 2: IQM = mean"
+    five = pd.DataFrame({"controller": "ppo", "mode": "deterministic", "seed": range(5),
+                         "evaluation_success": [0.0, 0.5, 0.9, 1.0, 1.0], "selected": [True] + [False] * 4})
+    r = section.seed_summary(five, {"ppo": 1.0}).iloc[0]
+    assert r.success_iqm == pytest.approx((0.5 + 0.9 + 1.0) / 3) and r.success_iqm != r.success_mean
+    assert "IQM 0.800" in section.seed_summary_note(r, "kept")
 
 
 @pytest.mark.parametrize("hybrid, sim, verdict", [

@@ -17,10 +17,10 @@ from pathlib import Path
 import pandas as pd
 
 # Columns and rows that measure time on this machine; everything else must repeat exactly for a seed.
-TIMING = re.compile(r"wall|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s|fit_s|seconds")
+TIMING = re.compile(r"wall|cpu|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s|fit_s|seconds")
 # Tables whose rows are chosen by measured speedups (which configuration is fastest or dominates), or
-# count verdicts that include speedups.
-TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts"}
+# count verdicts that include speedups, and the run's own cost table.
+TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts", "run_costs"}
 
 
 def untimed(df: pd.DataFrame) -> pd.DataFrame:

@@ -308,13 +308,18 @@ def _model_inputs(family, pos, vel, act, hist_pos, hist_act) -> np.ndarray:
 # --- hybrid rollout on either task ---------------------------------------------------------------------
 
 
+PLACEMENT_TOLERANCE = 0.01  # m: a teleport whose arm lands farther from the imagined end effector is counted
+
+
 @dataclass
 class ContactRecord:
     observed: np.ndarray  # (B, T + 1, P) what the controller saw
-    simulator: np.ndarray  # (B, T + 1, P) the simulator's state
+    simulator: np.ndarray  # (B, T + 1, P) the simulator's state, read from PyBullet after every step
     real: np.ndarray  # (B, T) bool
     goal: np.ndarray  # (B, 3)
-    seconds: float  # wall time of the steps (resets left out)
+    seconds: float  # wall time of the steps (resets and the simulator reads for the record left out)
+    cpu_seconds: float = 0.0  # CPU time of the same
+    placements: list = None  # one dict per teleport: member, step, arm error, cube jump, cube lifted (m)
 
     def summaries(self, t: Task) -> pd.DataFrame:
         g = list(t.goal_of)
@@ -327,11 +332,21 @@ class ContactRecord:
                              "simulator_steps": self.real.sum(axis=1)})
 
 
+def simulator_state(u, t: Task) -> np.ndarray:
+    """The task's positions as PyBullet has them now: end effector, and the cube on push."""
+    ee = np.asarray(u.robot.get_ee_position(), dtype=np.float64)
+    if t.width == 3:
+        return ee
+    return np.concatenate([ee, np.asarray(u.sim.get_base_position("object"), dtype=np.float64)])
+
+
 def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, horizon: int, seeds: Sequence[int],
-            mode: str = "reset") -> ContactRecord:
+            mode: str = "reset", faithful: bool = False) -> ContactRecord:
     """B = len(seeds) hybrid rollouts of the task's controller advanced together (module docstring), each
     in a fresh environment (created and reset outside the timing); ``step``: the model, called on the
-    imagined members' inputs; None only with N = 1."""
+    imagined members' inputs; None only with N = 1. ``faithful``: real steps through ``env.step`` (the
+    paper-faithful path, as section 3's), else PyBullet stepped through the robot directly. The simulator's
+    state is read back from PyBullet after every step, outside the timing."""
     n, t_max = guards.positive_int("sync_interval", sync_interval), guards.positive_int("horizon", horizon)
     if mode not in SYNC_MODES:
         raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
@@ -351,8 +366,10 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
     hist_act = np.zeros((b_n, HISTORY, 3))
     since = np.zeros(b_n, dtype=int)
     dt = units[0].sim.dt
-    t0 = time.perf_counter()
+    placements: list[dict] = []
+    wall = cpu = 0.0
     for s in range(t_max):
+        t0, c0 = time.perf_counter(), time.process_time()
         act = np.stack([t.controller({"observation": full[b], "desired_goal": goal[b]}) for b in range(b_n)])
         guards.check_finite("action", act, s)
         hist_pos = np.concatenate([hist_pos[:, 1:], full[:, None, ix_p]], axis=1)
@@ -360,13 +377,15 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
         if s % n == 0:
             for b, u in enumerate(units):
                 if mode == "teleport" and since[b]:
-                    _teleport(u, t, full[b, ix_p])
-                u.robot.set_action(act[b].astype(np.float32))
-                u.sim.step()
-                full[b] = u._get_obs()["observation"]
+                    placements.append({"member": b, "step": s, **_teleport(u, t, full[b, ix_p])})
+                if faithful:
+                    full[b] = envs[b].step(act[b].astype(np.float32))[0]["observation"]
+                else:
+                    u.robot.set_action(act[b].astype(np.float32))
+                    u.sim.step()
+                    full[b] = u._get_obs()["observation"]
             since[:] = 0
             real_mask[:, s] = True
-            simulator[:, s + 1] = full[:, ix_p]
         else:
             delta = step(_model_inputs(family, full[:, ix_p], full[:, ix_v], act, hist_pos, hist_act))
             guards.check_finite("world-model state", delta, s)
@@ -374,24 +393,30 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
             if family == "markov":
                 full[:, ix_v] = delta / dt
             since += 1
-            simulator[:, s + 1] = simulator[:, s]
+        wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
         observed[:, s + 1] = full[:, ix_p]
-    seconds = time.perf_counter() - t0
+        simulator[:, s + 1] = [simulator_state(u, t) for u in units]
     for e in envs:
         e.close()
-    return ContactRecord(observed, simulator, real_mask, goal, seconds)
+    return ContactRecord(observed, simulator, real_mask, goal, wall, cpu, placements)
 
 
-def _teleport(u, t: Task, positions: np.ndarray) -> None:
-    """Place the arm (IK) and, on push, the cube (at rest, its orientation kept) at the imagined state."""
+def _teleport(u, t: Task, positions: np.ndarray) -> dict:
+    """Place the arm (IK) and, on push, the cube (at rest, its orientation kept) at the imagined state; what
+    the placement did: the arm's distance from the imagined end effector after IK, how far the cube jumped,
+    and how far an imagined cube inside the table was lifted onto it (m)."""
     from .sync import place
 
-    place(u.robot, u.sim, positions[:3])
+    arm_error = place(u.robot, u.sim, positions[:3])
+    out = {"arm_error_m": arm_error, "cube_jump_m": 0.0, "cube_lifted_m": 0.0}
     if t.width > 3:
         sim = u.sim
         body = sim._bodies_idx["object"]
-        orientation = sim.physics_client.getBasePositionAndOrientation(body)[1]
+        before, orientation = sim.physics_client.getBasePositionAndOrientation(body)
         cube = np.array(positions[3:6], dtype=float)
-        cube[2] = max(cube[2], 0.02)  # never inside the table
+        out["cube_lifted_m"] = float(max(0.0, 0.02 - cube[2]))
+        cube[2] = max(cube[2], 0.02)  # never inside the table: lifted onto it, and counted above
+        out["cube_jump_m"] = float(np.linalg.norm(cube - np.asarray(before)))
         sim.physics_client.resetBasePositionAndOrientation(body, cube, orientation)
         sim.physics_client.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    return out

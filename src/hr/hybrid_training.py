@@ -104,7 +104,18 @@ REFRESH_COLUMNS = ["learner_steps", "real_transitions", "trained_on", "held_out"
 
 def first_reaching(curve: pd.DataFrame, column: str, target: float = SUCCESS_TARGET,
                    success: str = "success_rate") -> float:
-    """``column`` (simulator steps, wall seconds) at the first checkpoint whose ``success`` column reached
-    ``target``; NaN when none did. ``curve``: checkpoint rows (:class:`~hr.controllers.training.Checkpoints`)."""
-    hit = curve[curve[success] >= target]
-    return float(hit[column].iloc[0]) if len(hit) else float("nan")
+    """``column`` (learner or simulator steps, wall or CPU seconds) where the ``success`` column first reached
+    ``target``, interpolated linearly between the last checkpoint below it and the first at or above it (the
+    first checkpoint itself if it is already there); NaN when none did. The resolution is one checkpoint
+    interval: without the interpolation the crossing would be late by up to a whole interval, which is more
+    learner steps at N = 1 than at large N for the same cadence in simulator steps.
+    ``curve``: checkpoint rows (:class:`~hr.controllers.training.Checkpoints`)."""
+    s = curve[success].to_numpy(float)
+    x = curve[column].to_numpy(float)
+    hit = np.flatnonzero(s >= target)
+    if not len(hit):
+        return float("nan")
+    i = int(hit[0])
+    if i == 0:
+        return float(x[0])
+    return float(x[i - 1] + (target - s[i - 1]) / (s[i] - s[i - 1]) * (x[i] - x[i - 1]))

@@ -452,15 +452,19 @@ def contact_drift(drift: pd.DataFrame, leave: pd.DataFrame, leave_m: float) -> p
 
 
 def contact_success(table: pd.DataFrame) -> plt.Figure:
-    """Simulator final-state success against N per world-model family and sync mode, one panel per task."""
+    """The hybrid rollout's own final-state success estimate against N per world-model family and sync mode,
+    one panel per task, the pure simulator's (N = 1, the same episodes) as a band of the tolerance."""
     envs = list(table.env.unique())
     fig, axes = plt.subplots(1, len(envs), figsize=(6 * len(envs), 3.8), squeeze=False)
     for ax, env in zip(axes[0], envs):
         sub = table[table.env == env]
+        truth = float(sub.pure_simulator_final_state_success.iloc[0])
+        ax.axhspan(truth - 0.05, truth + 0.05, color="0.9", label="pure simulator +- 0.05")
         for (model, mode), g in sub.groupby(["model", "sync_mode"], sort=False):
-            ax.plot(g.sync_interval, g.simulator_final_state_success, marker="o", ms=3,
+            ax.plot(g.sync_interval, g.final_state_success, marker="o", ms=3,
                     ls="-" if mode == "reset" else "--", label=f"{model}, {mode}")
-        ax.set(xscale="log", xlabel="sync interval N", ylabel="simulator final-state success", title=env, ylim=(-0.05, 1.05))
+        ax.set(xscale="log", xlabel="sync interval N", ylabel="final-state success (hybrid estimate)", title=env,
+               ylim=(-0.05, 1.05))
         ax.legend(fontsize=7)
     fig.tight_layout()
     return fig

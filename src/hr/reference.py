@@ -276,8 +276,10 @@ def _validate_stated(entry: Any, known_params: set[str], fail) -> None:
                 fail(item, where, "a result read from a table needs column")
             if not isinstance(item.get("where", {}), dict):
                 fail(item, where, "where must be a mapping of column: value")
-            if item.get("aggregate", "one") not in ("one", "min", "max", "mean"):
-                fail(item, where, "aggregate must be one, min, max or mean")
+            if item.get("aggregate", "one") not in ("one", "min", "max", "mean", "span"):
+                fail(item, where, "aggregate must be one, min, max, mean or span")
+            if item.get("aggregate") == "span" and not isinstance(item.get("paper"), dict):
+                fail(item, where, "aggregate span needs a stated range as paper ({low: ..., high: ...})")
 
 
 # --- lookups -----------------------------------------------------------------------------------------

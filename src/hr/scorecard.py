@@ -422,8 +422,22 @@ def _stated_result(it, entry, q, stated, tables_dir, cfg, paper, excluded, choic
         return _row("stated", entry, q, stated, "not measured", tol, NOT_COMPARABLE_VERDICT,
                     _join(f"not measured: {what} of {it['table']} match {_fmt_where(where)} "
                           f"with a number in {column}", choice))
-    value = float({"one": vals.iloc[0], "min": vals.min(), "max": vals.max(), "mean": vals.mean()}[agg])
     p = it["paper"]
+    if agg == "span":  # a stated range of values (a plateau): both ends of this run's span against both of the paper's
+        lo, hi = float(vals.min()), float(vals.max())
+        inside = p["low"] <= lo and hi <= p["high"]
+        near = rule is not None and rule.within is not None and rule.within(float(p["low"]), lo) and \
+            rule.within(float(p["high"]), hi)
+        v = REPRODUCED if inside or near else NOT_REPRODUCED
+        shown = f"{_fmt(lo)}-{_fmt(hi)}"
+        note = _join("" if inside else (f"ends within {rule.tolerance} of the paper's" if near else
+                                        f"outside {stated}, ends not within {tol}"),
+                     f"span (min to max) of {column} over {it['table']} rows {_fmt_where(where)}")
+        budget = _budget_note(it, cfg, paper)
+        if budget:
+            v, note = NOT_COMPARABLE_VERDICT, _join(budget, note)
+        return _row("stated", entry, q, stated, shown, tol, v, _join(note, choice))
+    value = float({"one": vals.iloc[0], "min": vals.min(), "max": vals.max(), "mean": vals.mean()}[agg])
     if isinstance(p, dict):
         inside = p["low"] <= value <= p["high"]
         near = min((p["low"], p["high"]), key=lambda end: abs(end - value))

@@ -134,6 +134,11 @@ def _check_consistency(p: Profile) -> None:
         if n_steps % p.ppo.n_envs:
             raise ProfileError(f"ppo.n_envs: must divide ppo.n_steps and every ppo.sweep_n_steps (the rollout is "
                                f"split over the environments), got {p.ppo.n_envs} for n_steps {n_steps}")
+    from .. import seeds
+
+    overlap = seeds.check_disjoint(p)
+    if overlap:
+        raise ProfileError(overlap)
     if p.contact.drift_horizon > p.contact.steps:
         raise ProfileError(f"contact.drift_horizon: must be <= contact.steps ({p.contact.steps}), "
                            f"got {p.contact.drift_horizon}")

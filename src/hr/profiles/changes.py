@@ -75,6 +75,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         "contact.dataset_episodes": 150,
         "contact.validation_episodes": 30,
         "contact.episodes": 60,
+        "contact.batch": 20,  # three timing runs of 20 episodes per configuration
         "contact.controller_episodes": 100,
         "contact.faithful_episodes": 10,
     },
@@ -157,9 +158,9 @@ CHANGES: dict[str, dict[str, Any]] = {
         "contact.epochs": 2,
         "contact.drift_horizon": 10,
         "contact.sync_intervals": (1, 5),
-        "contact.episodes": 4,
-        "contact.batch": 4,
+        "contact.episodes": 6,
+        "contact.batch": 2,
         "contact.controller_episodes": 4,
-        "contact.faithful_episodes": 2,
+        "contact.faithful_episodes": 3,
     },
 }

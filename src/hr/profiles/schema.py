@@ -40,7 +40,7 @@ def _fraction(v: Any) -> str | None:
 
 SEED_MAX = 2**32 - 1  # numpy's and torch's seed range
 TRAIN_SEED_MAX = 2**31 - 1  # training seeds: room for the seeds derived from them (world-model members: + 7919 k)
-EPISODE_SEED_MAX = 10**7  # evaluation.seed: episode seeds add purpose offsets up to 1.1 million and an index
+EPISODE_SEED_MAX = 10**7  # evaluation.seed: episode seeds add purpose offsets up to 1.4 million and an index
 INT_MAX = 2**63 - 1  # any integer setting must fit numpy's int64
 
 
@@ -52,7 +52,7 @@ def _seed(v: Any) -> str | None:
 
 def _episode_seed(v: Any) -> str | None:
     return None if 0 <= v <= EPISODE_SEED_MAX else (
-        f"must be in [0, {EPISODE_SEED_MAX}] (episode seeds add offsets of up to 1.1 million and the episode "
+        f"must be in [0, {EPISODE_SEED_MAX}] (episode seeds add offsets of up to 1.4 million and the episode "
         f"index, and must stay below numpy's {SEED_MAX})")
 
 

@@ -559,6 +559,9 @@ def selection_reason(seed_table: pd.DataFrame, controller: str) -> str:
     return text
 
 
+IQM_MIN_SEEDS = 4  # below this the interquartile mean trims nothing: it is the mean
+
+
 def _iqm(x, axis=-1):
     from scipy.stats import trim_mean
 
@@ -592,7 +595,9 @@ def seed_summary(seed_table: pd.DataFrame, paper_success: dict[str, float], seed
     """``controller_seed_summary``: across seeds, per controller: mean and interquartile mean (IQM, as the
     rliable library recommends for few-run RL results) of the evaluation-protocol success, each with a 95%
     bootstrap interval over seeds, and how many seeds reached the paper's success (within 0.01). With a
-    handful of seeds the interval is wide: that is the honest answer, not a defect."""
+    handful of seeds the interval is wide: that is the honest answer, not a defect; with 2 seeds the mean's
+    percentile-bootstrap interval is [min, max]. Below :data:`IQM_MIN_SEEDS` seeds the IQM trims nothing and
+    its columns say so instead of repeating the mean (the paper profile's 5 seeds give real IQMs)."""
     import numpy as np
 
     rows = []
@@ -600,10 +605,14 @@ def seed_summary(seed_table: pd.DataFrame, paper_success: dict[str, float], seed
         x = g.evaluation_success.to_numpy()
         paper = paper_success.get(c, float("nan"))
         lo, hi = _interval(x, np.mean, seed)
-        ilo, ihi = _interval(x, _iqm, seed)
+        if len(x) >= IQM_MIN_SEEDS:
+            ilo, ihi = _interval(x, _iqm, seed)
+            iqm: dict[str, Any] = {"success_iqm": float(_iqm(x)), "iqm_ci_low": ilo, "iqm_ci_high": ihi}
+        else:  # the 25% trim of scipy's trim_mean removes int(0.25 n) seeds from each end: none for n <= 3
+            same = f"n = {len(x)}: IQM = mean"
+            iqm = {"success_iqm": same, "iqm_ci_low": same, "iqm_ci_high": same}
         rows.append({"controller": c, "mode": g["mode"].iloc[0], "seeds": len(x),
-                     "success_mean": float(x.mean()), "mean_ci_low": lo, "mean_ci_high": hi,
-                     "success_iqm": float(_iqm(x)), "iqm_ci_low": ilo, "iqm_ci_high": ihi,
+                     "success_mean": float(x.mean()), "mean_ci_low": lo, "mean_ci_high": hi, **iqm,
                      "success_min": float(x.min()), "success_max": float(x.max()),
                      "paper_success": paper, "seeds_at_paper_success": int((x >= paper - 0.01).sum()),
                      "selected_seed": int(g[g.selected].seed.iloc[0]),
@@ -611,6 +620,15 @@ def seed_summary(seed_table: pd.DataFrame, paper_success: dict[str, float], seed
                      "note": ("one seed: no spread can be estimated, the interval is the value itself" if len(x) < 2
                               else "every seed equal: the interval is that value" if np.ptp(x) == 0 else "")})
     return pd.DataFrame(rows)
+
+
+def seed_summary_note(r, reason: str) -> str:
+    """One controller's row of :func:`seed_summary` in words (``reason``: why its seed was kept)."""
+    iqm = (f"IQM {r.success_iqm:.3f} [{r.iqm_ci_low:.3f}, {r.iqm_ci_high:.3f}]" if not isinstance(r.success_iqm, str)
+           else f"IQM: {r.success_iqm} (too few seeds to trim)")
+    return (f"{r.controller.upper()}: {reason}; its protocol success {r.selected_success:.3f}. Across seeds: mean "
+            f"{r.success_mean:.3f} [{r.mean_ci_low:.3f}, {r.mean_ci_high:.3f}], {iqm}; {r.seeds_at_paper_success} of "
+            f"{r.seeds} seeds reached the paper's {r.paper_success:.2f}." + (f" ({r.note}.)" if r.note else ""))
 
 
 @dataclass

@@ -17,12 +17,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
 from .. import seeds
 from ..context import Context
-from ..hybrid_training import first_reaching, train_hybrid
+from ..hybrid_training import SUCCESS_TARGET, first_reaching, train_hybrid
 from ..jobs import DIRECT_STEP_S, Job
 from ..store import Artifact, Spec, Store
 from .controllers import EPISODE_COST_S, THROUGHPUT, final_hyper, final_training_job, n_envs
@@ -153,38 +152,52 @@ def build_hybrid_training(ctx: Context) -> HybridTrainingResults:
     return build(ctx, "hybrid_training")
 
 
+QUANTITIES = ("learner_steps", "simulator_steps", "cpu_s", "wall_s")  # what the crossing is measured in
+
+
 def summary_table(res: HybridTrainingResults) -> pd.DataFrame:
-    """``hybrid_training``: one row per run: simulator steps and wall seconds (evaluations left out) to the
-    first evaluation at >= 0.95 pure-simulator success (NaN: never), final success, and the run's totals."""
+    """``hybrid_training``: one row per run: learner and simulator steps, CPU and wall seconds (evaluations
+    left out) to 0.95 pure-simulator success (interpolated between checkpoints, :func:`first_reaching`; NaN:
+    never within the budget), whether it reached it, the success of its last checkpoint (with an early stop
+    that is where the run stopped, not the full budget) and the run's totals there."""
     curves = res.frames("curve")
     rows = []
     for (algo, n, model, seed), c in curves.groupby(["algo", "sync_interval", "model", "seed"], sort=False):
         last = c.iloc[-1]
-        rows.append({"algo": algo, "sync_interval": int(n), "model": model, "seed": int(seed),
-                     "simulator_steps_to_095": first_reaching(c, "simulator_steps", success="success"),
-                     "wall_s_to_095": first_reaching(c, "wall_s", success="success"),
-                     "cpu_s_to_095": first_reaching(c, "cpu_s", success="success"),
-                     "learner_steps_to_095": first_reaching(c, "learner_steps", success="success"),
-                     "final_success": float(last.success), "learner_steps": int(last.learner_steps),
-                     "simulator_steps": int(last.simulator_steps), "wall_s": float(last.wall_s),
-                     "cpu_s": float(last.cpu_s)})
+        row = {"algo": algo, "sync_interval": int(n), "model": model, "seed": int(seed)}
+        row.update({f"{q}_to_095": first_reaching(c, q, success="success") for q in QUANTITIES})
+        row.update({"reached_095": bool(c.success.max() >= SUCCESS_TARGET),
+                    "last_checkpoint_success": float(last.success)})
+        row.update({q: float(last[q]) for q in QUANTITIES})
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
+def _censored_median(g: pd.DataFrame, q: str) -> tuple[float, bool]:
+    """The median over seeds of ``q`` to 0.95, a seed that never reached it entered at its run's total (it
+    would have needed more); decided only where more than half of the seeds reached it (the median is then
+    a measured crossing, not a censored one)."""
+    values = g[f"{q}_to_095"].where(g.reached_095, g[q])
+    return float(values.median()), bool(g.reached_095.sum() * 2 > len(g))
+
+
 def gains_table(summary: pd.DataFrame) -> pd.DataFrame:
-    """Per (algo, N, model): how many seeds reached 0.95, their median simulator steps and wall seconds to
-    it, and those medians over N = 1's (below 1: fewer than plain simulation)."""
+    """Per (algo, N, model), a survival-style summary: seeds that reached 0.95 (k of n), the median simulator
+    steps, CPU and wall seconds to it with the censored seeds at their budget (:func:`_censored_median`),
+    and the ratio to N = 1 only where every seed here and at N = 1 reached it (else NaN, shown as "not
+    decided"). The comparison is made on CPU seconds: runs share the cores, two at a time."""
     rows = []
     for (algo, n, model), g in summary.groupby(["algo", "sync_interval", "model"], sort=False):
         base = summary[(summary.algo == algo) & (summary.sync_interval == 1)]
-        reached = g.dropna(subset=["wall_s_to_095"])
-        med_wall, med_sim = reached.wall_s_to_095.median(), reached.simulator_steps_to_095.median()
-        base_wall = base.wall_s_to_095.dropna().median()
-        base_sim = base.simulator_steps_to_095.dropna().median()
-        rows.append({"algo": algo, "sync_interval": int(n), "model": model, "seeds": int(len(g)),
-                     "seeds_reaching_095": int(len(reached)), "median_simulator_steps_to_095": med_sim,
-                     "median_wall_s_to_095": med_wall, "simulator_steps_vs_n1": med_sim / base_sim,
-                     "wall_s_vs_n1": med_wall / base_wall, "final_success_mean": float(g.final_success.mean())})
+        row = {"algo": algo, "sync_interval": int(n), "model": model, "seeds": int(len(g)),
+               "seeds_reaching_095": int(g.reached_095.sum())}
+        every = bool(g.reached_095.all() and len(base) and base.reached_095.all())
+        for q in ("simulator_steps", "cpu_s", "wall_s"):
+            med, decided = _censored_median(g, q)
+            row[f"median_{q}_to_095"] = med if decided else float("nan")
+            row[f"{q}_vs_n1"] = med / _censored_median(base, q)[0] if every else float("nan")
+        row["last_checkpoint_success_mean"] = float(g.last_checkpoint_success.mean())
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -208,11 +221,11 @@ def misled_table(res: HybridTrainingResults, hybrid_at: float = 0.9, simulator_b
 
 
 NOT_REACHED = {  # what an empty number means, written in its place in the report's tables
-    "simulator_steps_to_095": "not reached", "wall_s_to_095": "not reached", "cpu_s_to_095": "not reached",
-    "learner_steps_to_095": "not reached",
-    "median_simulator_steps_to_095": "no seed reached 0.95", "median_wall_s_to_095": "no seed reached 0.95",
-    "simulator_steps_vs_n1": "not comparable: no seed reached 0.95 here or at N = 1",
-    "wall_s_vs_n1": "not comparable: no seed reached 0.95 here or at N = 1",
+    **{f"{q}_to_095": "not reached within the budget" for q in QUANTITIES},
+    **{f"median_{q}_to_095": "not decided: half of the seeds or more never reached 0.95"
+       for q in ("simulator_steps", "cpu_s", "wall_s")},
+    **{f"{q}_vs_n1": "not decided: a seed here or at N = 1 never reached 0.95" for q in ("simulator_steps", "cpu_s",
+                                                                                          "wall_s")},
 }
 
 
@@ -226,33 +239,37 @@ def shown(table: pd.DataFrame) -> pd.DataFrame:
 
 
 def answer(gains: pd.DataFrame, misled: pd.DataFrame) -> str:
-    """The section's answer in words, from the measured tables."""
-    faster = gains[(gains.sync_interval > 1) & (gains.wall_s_vs_n1 < 1.0)]
+    """The section's answer in words, from the measured tables: a configuration is faster only where its
+    CPU-seconds ratio to N = 1 is decided (every seed of both reached 0.95) and below 1."""
+    decided = gains[(gains.sync_interval > 1) & gains.cpu_s_vs_n1.notna()]
+    faster = decided[decided.cpu_s_vs_n1 < 1.0]
     parts = []
     for algo, g in gains.groupby("algo", sort=False):
         base = g[g.sync_interval == 1].iloc[0]
-        if not base.seeds_reaching_095:
-            parts.append(f"{algo.upper()} at N = 1 reached 0.95 on no seed, so no configuration can be compared "
-                         "with it")
+        if base.seeds_reaching_095 < base.seeds:
+            parts.append(f"{algo.upper()} at N = 1 reached 0.95 on {base.seeds_reaching_095} of {base.seeds} seeds, "
+                         "so no configuration's ratio to it is decided")
             continue
-        best = g[g.sync_interval > 1].sort_values("wall_s_vs_n1").head(1)
-        if best.empty or np.isnan(best.wall_s_vs_n1.iloc[0]):
-            parts.append(f"{algo.upper()}: no hybrid configuration reached 0.95 pure-simulator success "
-                         f"(N = 1: {base.seeds_reaching_095} of {base.seeds} seeds, median {base.median_wall_s_to_095:.0f} s)")
+        hybrid = g[g.sync_interval > 1]
+        ok = hybrid[hybrid.cpu_s_vs_n1.notna()].sort_values("cpu_s_vs_n1")
+        if ok.empty:
+            counts = ", ".join(f"N = {r.sync_interval} {r.seeds_reaching_095} of {r.seeds}" for r in hybrid.itertuples())
+            parts.append(f"{algo.upper()}: no hybrid configuration reached 0.95 pure-simulator success on every seed "
+                         f"({counts}), so none is decided faster (N = 1: median {base.median_cpu_s_to_095:.0f} CPU s)")
             continue
-        b = best.iloc[0]
-        verdict = "faster" if b.wall_s_vs_n1 < 1 else "slower"
+        b = ok.iloc[0]
+        verdict = "faster" if b.cpu_s_vs_n1 < 1 else "slower"
         parts.append(f"{algo.upper()}: the best hybrid configuration, N = {b.sync_interval} with the {b.model} model, "
-                     f"reached 0.95 on {b.seeds_reaching_095} of {b.seeds} seeds in a median {b.median_wall_s_to_095:.0f} s "
-                     f"and {b.median_simulator_steps_to_095:.0f} simulator steps: {b.wall_s_vs_n1:.2f}x the wall time and "
-                     f"{b.simulator_steps_vs_n1:.2f}x the simulator steps of N = 1 ({base.median_wall_s_to_095:.0f} s, "
-                     f"{base.median_simulator_steps_to_095:.0f} steps; {verdict})")
+                     f"reached 0.95 on {b.seeds_reaching_095} of {b.seeds} seeds in a median {b.median_cpu_s_to_095:.0f} "
+                     f"CPU s and {b.median_simulator_steps_to_095:.0f} simulator steps: {b.cpu_s_vs_n1:.2f}x the CPU time "
+                     f"({b.wall_s_vs_n1:.2f}x the wall time) and {b.simulator_steps_vs_n1:.2f}x the simulator steps of "
+                     f"N = 1 ({base.median_cpu_s_to_095:.0f} CPU s, {base.median_simulator_steps_to_095:.0f} steps; {verdict})")
     misled_runs = int(misled.misled.sum()) if len(misled) else 0
     evaluations = int(misled.evaluations.sum()) if len(misled) else 0
     gap = float(misled.largest_gap.max()) if len(misled) else float("nan")
     tail = (f"Imagined steps misled the learner at {misled_runs} of {evaluations} hybrid evaluations (the hybrid "
             "environment's episodes at >= 0.9 success while the pure simulator gave < 0.5); the largest gap between "
             f"the success the hybrid environment reported and the pure simulator's at one evaluation was {gap:.2f}.")
-    head = (f"{len(faster)} hybrid configuration(s) reached 0.95 in less wall time than plain simulation. "
-            if len(faster) else "No hybrid configuration reached 0.95 in less wall time than plain simulation. ")
+    head = (f"{len(faster)} hybrid configuration(s) reached 0.95 on every seed in less CPU time than plain simulation. "
+            if len(faster) else "No hybrid configuration is decided to reach 0.95 in less CPU time than plain simulation. ")
     return head + "; ".join(parts) + ". " + tail

@@ -1,0 +1,158 @@
+"""The default run's budget (issue 21): where the time goes, no work done twice, the fast path where it
+gives the same numbers, and questions decided at their own margin."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import random_world_model, scaled_model
+from hr import costs, engine, measure
+from hr.envs import make_env
+from hr.sections import engine as engine_section
+from hr.sections import fidelity
+from hr.sections import hybrid as hybrid_section
+
+
+def _line(section, stage, built, loaded, wall, cpu, plan):
+    return {"section": section, "stage": stage, "artifacts_built": built, "artifacts_loaded": loaded,
+            "wall_s": wall, "cpu_s": cpu, "build_wall_s": wall, "plan_core_s": plan, "plan_wall_s": plan, "workers": 2}
+
+
+def test_run_costs_has_a_row_per_stage_and_per_notebook():
+    lines = [_line("01_controllers", "controllers", 3, 0, 100.0, 190.0, 150.0),
+             _line("02_world_models", "datasets", 2, 0, 10.0, 19.0, 8.0),
+             _line("03_hybrid_rollout", "controllers", 0, 3, 0.5, 0.0, 0.0)]  # an upstream stage, loaded
+    df = costs.table(lines, [{"section": "01_controllers", "wall_s": 120.0}])
+    assert list(df.columns) == costs.COLUMNS
+    stages = df[df.stage != "notebook"]
+    assert len(stages) == 3 and stages.artifacts_built.sum() == 5
+    assert stages.measured_over_plan.iloc[0] == pytest.approx(100 / 150)
+    assert math.isnan(stages.measured_over_plan.iloc[2])  # nothing built, no estimate: no ratio, not 0
+    nb = df[df.stage == "notebook"].iloc[0]
+    assert nb.wall_s == 120.0 and nb.artifacts_built == 3
+
+
+def test_plan_prices_an_artifact_two_stages_share_once(tmp_path):
+    from hr.context import Context
+    from hr.pipeline import plan
+    from hr.runenv import RunSettings
+
+    table = plan(Context.create("smoke", run=RunSettings(output_root=tmp_path)))
+    shared = table[table.duplicated("artifact", keep=False)]
+    assert len(shared) and set(shared.section) >= {"01_controllers", "08_hybrid_training"}
+    for _, rows in shared.groupby("artifact"):
+        assert (rows.estimated_core_s > 0).sum() == 1  # section 8's N = 1 is section 1's training
+
+
+@pytest.mark.parametrize("algo", ["ppo", "grpo"])
+def test_a_shorter_rollout_is_the_start_of_a_longer_one(algo):
+    """Section 3's success grid runs each episode once per N at the longest T it needs: every shorter T is a
+    prefix, so its summary must be what a rollout of that length gives (GRPO's draws included)."""
+    policy = engine.CompiledPolicy.from_sb3(scaled_model(algo, 30.0, 1.0), algo)
+    model = engine.CompiledWorldModel(random_world_model())
+    seeds = [5, 6, 7]
+    long = engine.fast_rollout([make_env(40) for _ in seeds], policy, model, 4, 40, seeds)
+    short = engine.fast_rollout([make_env(40) for _ in seeds], policy, model, 4, 15, seeds)
+    for b in range(len(seeds)):
+        p = long.member(b).prefix(15)
+        np.testing.assert_array_equal(p.observed, short.member(b).observed)
+        assert p.summary() == short.member(b).summary()
+    with pytest.raises(ValueError, match="horizon: at most the rollout's 40 steps, got 41"):
+        long.member(0).prefix(41)
+
+
+def test_success_grid_sizes_its_samples_and_section_5_reuses_it_exactly():
+    """300-odd episodes up to the reference T, fewer above it; fidelity takes the paper-schedule
+    configurations from that grid only when it ran exactly them, and they equal what it would run itself."""
+    policy = engine.CompiledPolicy.from_sb3(scaled_model("ppo", 30.0, 1.0), "ppo")
+    model = engine.CompiledWorldModel(random_world_model())
+    grid = measure.hybrid_success(policy, model, horizons=[6, 12, 30], sync_intervals=[1, 4], episodes=5,
+                                  curve_episodes=2, reference_horizon=12, batch_size=3, seed=900)
+    s = grid["success"]
+    counts = s.groupby("horizon").episode.nunique().to_dict()
+    assert counts == {6: 5, 12: 5, 30: 2}
+    assert set(grid["success_timing"].horizon) == {12, 30} and (grid["success_timing"].cpu_s > 0).all()
+    confs = [{"schedule": "fixed", "sync_interval": n, "tau": None, "mode": "reset", "model": "paper"} for n in (1, 4)]
+    confs.append({"schedule": "fixed", "sync_interval": 4, "tau": None, "mode": "teleport", "model": "paper"})
+    p = {"configurations": confs, "episodes": 5, "horizon": 12, "batch_size": 3, "seed": 900, "drift_trials": 2,
+         "drift_horizon": 3, "drift_seed": 600}
+    models = {"paper": [model], "markov": [model], "ensemble": [model, model]}
+    reused = measure.fidelity_study(policy, models, p, grid)
+    alone = measure.fidelity_study(policy, models, p, None)
+    assert list(reused["configurations"].reused) == [True, True, False]
+    assert not alone["configurations"].reused.any()
+    cols = ["configuration", "episode", "seed", "any_time_success", "final_state_success", "final_distance", "reward"]
+    pd.testing.assert_frame_equal(reused["episodes"][cols].reset_index(drop=True),
+                                  alone["episodes"][cols].reset_index(drop=True))
+    other = measure.fidelity_study(policy, models, {**p, "episodes": 4}, grid)  # not the grid's episodes
+    assert not other["configurations"].reused.any()
+
+
+def test_the_goals_sample_size_follows_from_its_margin():
+    n = fidelity.sample_size(0.05)
+    assert n["fewest_to_meet"] == 72  # 0.95^72 < 0.025 <= 0.95^71
+    assert 0.95 ** 72 < 0.025 <= 0.95 ** 71
+    assert n["for_width"] == math.ceil(4 * 1.959964 ** 2 / 0.05)
+    share = fidelity.decided_up_to(320)
+    k = round(share * 320)
+    hyb, sim = np.ones(320, bool), np.ones(320, bool)
+    hyb[:k] = False
+    assert fidelity.paired_error_interval(hyb, sim)[1] <= 0.05
+    hyb[:k + 1] = False
+    assert fidelity.paired_error_interval(hyb, sim)[1] > 0.05
+    assert math.isnan(fidelity.decided_up_to(40))  # 40 episodes can never decide "met"
+    assert "enough" in fidelity.sample_note(320) and "too few" in fidelity.sample_note(40)
+
+
+class _Frames:
+    def __init__(self, frames):
+        self.frames_ = frames
+        self.controllers = list(frames)
+
+    def frame(self, controller, kind):
+        return self.frames_[controller]
+
+
+def test_verdict_changes_lists_every_changed_episode_with_its_distances():
+    rows = []
+    for path, success, dist, diff in (("paper", [True, False], [0.049, 0.2], [0.0, 0.0]),
+                                      ("batched", [False, False], [0.0502, 0.2], [3e-4, 1e-6])):
+        for i in range(2):
+            rows.append({"path": path, "sync_interval": 10, "episode": i, "seed": 800 + i,
+                         "any_time_success": success[i], "final_state_success": success[i], "reward": -1.0,
+                         "final_distance": dist[i], "max_position_difference": diff[i]})
+    res = _Frames({"ppo": pd.DataFrame(rows)})
+    changes = engine_section.verdict_changes(res)
+    assert len(changes) == 2 and set(changes.verdict) == {"any_time_success", "final_state_success"}
+    assert (changes.seed == 800).all() and changes.paper_final_distance_m.iloc[0] == 0.049
+    acc = engine_section.accuracy_table(res)
+    assert list(acc[acc.path == "batched"].any_time_verdict_changes) == [1]
+    assert list(acc[acc.path == "paper"].final_state_verdict_changes) == [0]
+
+
+def test_the_welch_test_uses_its_own_timing_runs():
+    timing = pd.DataFrame([{"method": "hybrid", "horizon": 500, "interval": 100, "run": r, "runtime_ms": 100.0 + r}
+                           for r in range(4)] +
+                          [{"method": "statistics", "horizon": 500, "interval": 100, "run": r, "runtime_ms": 200.0 + r}
+                           for r in range(30)])
+    res = _Frames({"ppo": timing})
+    runs = hybrid_section._runtimes(res, "ppo", 100)
+    assert len(runs) == 30 and runs.min() == 200.0
+    only_timing = _Frames({"ppo": timing[timing.method == "hybrid"]})
+    assert len(hybrid_section._runtimes(only_timing, "ppo", 100)) == 4
+
+
+def test_no_two_seed_purposes_overlap_for_the_paper_profiles_counts():
+    from hr import profiles, seeds
+
+    cfg = profiles.load("paper")
+    ranges = sorted(seeds.extents(cfg).values())
+    assert len(ranges) == len(seeds.PURPOSES)
+    assert all(hi <= lo2 for (_, hi, _), (lo2, _, _) in zip(ranges, ranges[1:]))
+    assert seeds.extents(cfg)["contact_benchmark"][0] == cfg.evaluation.seed + 1_400_000  # section 9's own
+    assert seeds.check_disjoint(cfg) is None
+    with pytest.raises(profiles.ProfileError, match="evaluation.episodes: 150000 seeds from the evaluation purpose "
+                                                     "would reach the checkpoint purpose's seeds"):
+        profiles.load("quick", {"evaluation.episodes": 150_000})
