@@ -92,18 +92,22 @@ def test_success_grid_sizes_its_samples_and_section_5_reuses_it_exactly():
 
 def test_the_goals_sample_size_follows_from_its_margin():
     n = fidelity.sample_size(0.05)
-    assert n["fewest_to_meet"] == 72  # 0.95^72 < 0.025 <= 0.95^71
-    assert 0.95 ** 72 < 0.025 <= 0.95 ** 71
+    assert n["fewest_to_meet"] == 38  # no disagreement: the high end is 1.96 / (n + 2)
+    ones = np.ones(38, bool)
+    assert fidelity.paired_error_interval(ones, ones)[1] <= 0.05 < fidelity.paired_error_interval(ones[1:], ones[1:])[1]
     assert n["for_width"] == math.ceil(4 * 1.959964 ** 2 / 0.05)
     share = fidelity.decided_up_to(320)
-    k = round(share * 320)
-    hyb, sim = np.ones(320, bool), np.ones(320, bool)
-    hyb[:k] = False
-    assert fidelity.paired_error_interval(hyb, sim)[1] <= 0.05
-    hyb[:k + 1] = False
-    assert fidelity.paired_error_interval(hyb, sim)[1] > 0.05
-    assert math.isnan(fidelity.decided_up_to(40))  # 40 episodes can never decide "met"
+    k = round(share * 320) // 2  # disagreements each way at the largest share that still decides "met"
+    def split(k):
+        hyb = np.r_[np.zeros(k, bool), np.ones(320 - k, bool)]
+        sim = np.r_[np.ones(k, bool), np.zeros(k, bool), np.ones(320 - 2 * k, bool)]
+        return fidelity.paired_error_interval(hyb, sim)[1]
+    assert split(k) <= 0.05 < split(k + 1)
+    assert 0.15 < share < 0.25  # a balanced fifth of the episodes may disagree at 320
     assert "enough" in fidelity.sample_note(320) and "too few" in fidelity.sample_note(40)
+    # an open configuration says how many episodes would decide it, were its numbers to stay
+    assert fidelity.episodes_to_decide(0.28, 0.02) == math.ceil(1.959964 ** 2 * 0.28 / 0.03 ** 2)
+    assert fidelity.episodes_to_decide(0.1, 0.05) == float("inf")
 
 
 class _Frames:

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 
 import numpy as np
 import pandas as pd
@@ -313,23 +314,35 @@ def test_bad_flags_are_refused_on_one_line(tmp_path, args, fragment):
 
 
 def test_ctrl_c_is_one_line_and_leaves_nothing_behind(tmp_path):
+    from test_signals import MARK, _processes_with  # every process of the run carries the mark
+
     root = tmp_path / "root"
+    tag = uuid.uuid4().hex
     proc = subprocess.Popen([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
                              "--output-root", str(root)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=clean_env())
-    deadline = time.time() + 120
-    reports = root / "reports" / "smoke"
-    while time.time() < deadline and not list(reports.glob(".running-*")):
-        time.sleep(0.2)
-    time.sleep(3)  # the kernel is up and training
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err[-2000:]
-    assert "Traceback" not in err and "KeyboardInterrupt" not in err
-    assert [line for line in err.splitlines() if "interrupted" in line] == [err.strip().splitlines()[-1]]
-    assert not list(reports.glob(".running-*")) and not list(reports.glob(".progress-*"))
-    assert not list(housekeeping.kernels_dir().glob(f"{proc.pid}-*"))
-    assert not list((root / "data" / "smoke").glob("*/.tmp-*"))
+                            env={**clean_env(), MARK: tag})
+    try:
+        deadline = time.time() + 120
+        reports = root / "reports" / "smoke"
+        while time.time() < deadline and not list(housekeeping.kernels_dir().glob(f"{proc.pid}-*")):
+            time.sleep(0.2)
+        time.sleep(3)  # the kernel is up and running the notebook
+        proc.send_signal(signal.SIGINT)
+        sent = time.time()
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err[-2000:]
+        assert time.time() - sent < 3, time.time() - sent
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err
+        assert [line for line in err.splitlines() if "interrupted" in line] == [err.strip().splitlines()[-1]]
+        assert not list(reports.glob(".running-*")) and not list(reports.glob(".progress-*"))
+        assert not list(housekeeping.kernels_dir().glob(f"{proc.pid}-*"))
+        assert not list((root / "data" / "smoke").glob("*/.tmp-*"))
+        assert _processes_with(f"{MARK}={tag}\0".encode()) == []  # the kernel and its pool workers too
+    finally:
+        for pid in _processes_with(f"{MARK}={tag}\0".encode()):
+            os.kill(pid, signal.SIGKILL)
+        proc.kill()
+        proc.wait()
 
 
 def test_a_later_run_cleans_what_dead_runs_left_and_spares_live_ones(tmp_path):

@@ -30,8 +30,9 @@ def test_n1_is_the_plain_simulator_on_push():
         obs, _ = env.reset(seed=seed)
         for s in range(30):
             obs, *_ = env.step(scripted_push(obs))
-            np.testing.assert_array_equal(rec.simulator[b, s + 1], obs["observation"][[0, 1, 2, 6, 7, 8]])
-    np.testing.assert_array_equal(rec.observed, rec.simulator)
+            # the record reads PyBullet (float64), the observation is its float32 copy
+            np.testing.assert_allclose(rec.simulator[b, s + 1], obs["observation"][[0, 1, 2, 6, 7, 8]], atol=1e-6)
+    np.testing.assert_allclose(rec.observed, rec.simulator, atol=1e-6)
     assert rec.real.all()
 
 

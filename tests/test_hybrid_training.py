@@ -204,5 +204,5 @@ def test_an_empty_number_in_the_report_says_why():
 
     summary = pd.DataFrame({"algo": ["ppo"], "sync_interval": [5], "wall_s_to_095": [np.nan], "final_success": [0.2]})
     out = section.shown(summary)
-    assert out.wall_s_to_095.iloc[0] == "not reached" and out.final_success.iloc[0] == 0.2
+    assert out.wall_s_to_095.iloc[0] == "not reached within the budget" and out.final_success.iloc[0] == 0.2
     assert not out.isna().any().any()

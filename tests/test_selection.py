@@ -82,7 +82,11 @@ def test_across_seed_summary_has_intervals_and_no_empty_numbers():
 
 
 @pytest.mark.parametrize("hybrid, sim, verdict", [
-    ([1] * 40, [1] * 40, "open"),  # perfect agreement on 40 episodes still bounds the error only by ~0.09
+    ([1] * 20, [1] * 20, "open"),  # perfect agreement on 20 episodes still bounds the error only by 1.96 / 22
+    ([1] * 40, [1] * 40, "met"),  # ... on 40 by 1.96 / 42 < 0.05
+    ([1] * 145 + [0] * 15 + [1] * 160, [1] * 160 + [0] * 15 + [1] * 145, "met"),  # 30 of 320 disagree, evenly
+    ([1] * 290 + [0] * 30, [1] * 320, "not met"),  # 30 disagree one way: the difference 0.094, clear of 0.05
+    ([1] * 300 + [0] * 20, [1] * 320, "open"),  # 20 one way: 0.062, its interval straddles 0.05
     ([1] * 300, [1] * 300, "met"),
     ([0] * 20 + [1] * 20, [1] * 40, "not met"),
     ([0] * 40, [0] * 40, "not assessable"),  # both sides zero: never "met"

@@ -11,22 +11,202 @@ Everything the command line says is validated before any notebook starts: a bad 
 or value stops within seconds with a one-line message and exit status 2, and nothing cached is touched.
 A failing notebook stops the run (exit 1) with the error and the path of its executed copy; the previous
 report and executed notebooks stay as they were.
+
+SIGINT (Ctrl-C), SIGTERM (``kill``, a CI time limit, a scheduler) and SIGHUP (the terminal closed) stop a run
+in any phase the same way: the notebook kernels and their pool workers are killed, the run's temporary files
+removed, one line says what was kept, and the exit status is 128 + the signal (130, 143, 129).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
+import signal
 import sys
 import threading
 import time
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, Any, Callable, NoReturn
 
-from . import paths, profiles, runenv
+from . import paths, runenv
 from .runenv import RunSettings
+
+if TYPE_CHECKING:
+    from . import profiles
+
+# --- stopping a run ----------------------------------------------------------------------------------------
+# The handlers go in first thing in main(), before anything that takes time (profiles is imported there,
+# not above). The first stop signal is recorded and raised as Interrupted in the main thread, which only
+# waits while papermill (and the report) run in threads of their own; every wait loop also looks at the
+# record (_check_stop), so a stop cannot be lost where library code swallows the exception (an
+# ``except BaseException``, or a finalizer that Python runs in the main thread, where an exception is only
+# printed). _stopped() is the one way out after a signal, whatever the phase.
+
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+class Interrupted(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM or SIGHUP) reached the driver."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _Stop:
+    signum: int | None = None  # the first stop signal received
+    armed = False  # whether the handler raises (main() is running and its clean-up has not begun)
+    previous: dict | None = None  # the handlers ours replaced, while ours are installed
+    mask: set | None = None  # the signal mask before ours
+
+
+_stop = _Stop()
+
+
+class _RunState:
+    """What a stop must know about the run so far."""
+
+    def __init__(self) -> None:
+        self.phase = "start-up"
+        self.data: Path | None = None  # where the artifacts are kept
+        self.report: Path | None = None
+        self.litter: list[Path] = []  # the folders that hold the run's temporary files
+        self.marker: str | None = None  # NAME=value in the environment of every kernel and worker of the run
+        self.threads: list[threading.Thread] = []  # papermill's
+
+
+_state = _RunState()
+
+
+def _on_signal(signum: int, _frame: Any) -> None:
+    if _stop.signum is None:
+        _stop.signum = signum
+        runenv.log_phase(f"signal {signal.Signals(signum).name}")
+        if _stop.armed:
+            raise Interrupted(signum)
+    # a further signal while the run stops changes nothing: the stop is under way and takes a second or two
+
+
+def _check_stop() -> None:
+    """Raise Interrupted if a stop signal came and its exception did not get here."""
+    if _stop.signum is not None and _stop.armed:
+        raise Interrupted(_stop.signum)
+
+
+def _install_stop_handlers() -> bool:
+    """Handle the stop signals (SIGHUP not where it is ignored: ``nohup``) and unblock them (a launcher's
+    blocked mask would keep them pending for ever); False if ours are in place or this is not the main thread."""
+    if _stop.previous is not None or threading.current_thread() is not threading.main_thread():
+        return False
+    previous = {}
+    for name in STOP_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is not None and not (name == "SIGHUP" and signal.getsignal(sig) == signal.SIG_IGN):
+            previous[sig] = signal.signal(sig, _on_signal)
+    if hasattr(signal, "pthread_sigmask"):
+        _stop.mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, list(previous))
+    _stop.previous, _stop.signum = previous, None
+    return True
+
+
+def _restore_stop_handlers() -> None:
+    for sig, old in (_stop.previous or {}).items():
+        signal.signal(sig, old if old is not None else signal.SIG_DFL)
+    if _stop.mask is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, _stop.mask)
+    _stop.previous = _stop.mask = None
+
+
+@contextlib.contextmanager
+def _deferred():
+    """Statements that a stop must not cut in two (a file made and not yet removed): it takes effect after them."""
+    armed, _stop.armed = _stop.armed, False
+    try:
+        yield
+    finally:
+        _stop.armed = armed
+    _check_stop()
+
+
+def _phase(name: str) -> None:
+    _state.phase = name
+    runenv.log_phase(name)
+
+
+def _in_thread(fn: Callable[[], Any]) -> Any:
+    """``fn()`` in a thread of its own while this one waits, ready for a stop signal; its result or exception."""
+    out: list[Any] = []
+    error: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            out.append(fn())
+        except BaseException as e:  # re-raised below, in the main thread
+            error.append(e)
+
+    worker = threading.Thread(target=target, daemon=True)
+    worker.start()
+    while worker.is_alive():
+        _check_stop()
+        worker.join(timeout=0.25)
+    _check_stop()
+    if error:
+        raise error[0]
+    return out[0]
+
+
+def _stopped() -> int:
+    """The end of a run that a stop signal reached, in any phase: no kernel starts from now on, the run's
+    kernels and their pool workers (and Ray's processes) are killed and waited for, its temporary files are
+    removed (what the killed processes were writing too), one line on stderr; returns 128 + the signal."""
+    signum = _stop.signum
+    assert signum is not None
+    _stop.armed = False
+    import logging
+
+    logging.disable(logging.CRITICAL)  # papermill and jupyter_client would log the kernel's death: one line is ours
+    name = signal.Signals(signum).name
+    runenv.log_phase(f"stopping ({name}) in phase: {_state.phase}")
+    from . import housekeeping
+
+    deadline = time.monotonic() + 1.2
+    try:
+        housekeeping.refuse_new_processes()
+        if _state.marker:
+            housekeeping.stop_descendants(_state.marker)
+        kernel = sys.modules.get(f"{__package__}.kernel")  # imported in papermill's thread, maybe half-way
+        if getattr(kernel, "cancel_clients", None) is not None:
+            kernel.cancel_clients()  # papermill's thread ends now, not at its next look at the dead kernel
+        for worker in _state.threads:
+            worker.join(timeout=max(0.0, deadline - time.monotonic()))
+        if _state.litter:
+            housekeeping.clean_own(_state.litter)
+            housekeeping.clean(_state.litter)  # what the killed kernel and workers were building
+    except OSError:
+        pass
+    by = "" if signum == signal.SIGINT else f" by {name}"
+    if _state.phase in ("start-up", "arguments", "checks", "plan"):
+        line = f"hr: interrupted{by} before any notebook started; nothing was run or changed"
+    elif _state.phase == "report":
+        line = (f"hr: interrupted{by} while building the report; every artifact is kept under {_state.data} and the "
+                "previous report is unchanged; run the same command again to build it")
+    elif _state.phase == "report written":
+        line = f"hr: interrupted{by} after the report was written ({_state.report}); nothing is missing"
+    else:
+        line = (f"hr: interrupted{by}; every artifact finished so far is kept under {_state.data} and the "
+                "previous executed notebooks and report are unchanged; run the same command again to resume")
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):  # the terminal is gone (SIGHUP)
+        pass
+    runenv.log_phase("stopped")
+    return 128 + signum
+
+
+# --- the command line --------------------------------------------------------------------------------------
 
 
 class _Parser(argparse.ArgumentParser):
@@ -61,6 +241,8 @@ class _Each(argparse.Action):
 
 
 def _parser() -> argparse.ArgumentParser:
+    from . import profiles
+
     p = _Parser(prog="run_all.py", description=__doc__.split("\n\n")[0],
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--profile", default=None, action=_Once,
@@ -97,7 +279,7 @@ def _writable_root(text: str) -> Path:
         _fail(f"--output-root: {root} is a file, not a folder")
     try:
         root.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=root, prefix=".hr-write-probe-"):
+        with _deferred(), tempfile.NamedTemporaryFile(dir=root, prefix=".hr-write-probe-"):
             pass
     except OSError as e:
         _fail(f"--output-root: cannot write under {root} ({e.strerror or e})")
@@ -122,6 +304,8 @@ def select_notebooks(only: list[str]) -> list[Path]:
 
 
 def _overrides(params: list[str]) -> dict[str, str]:
+    from . import profiles
+
     pairs = [profiles.parse_assignment(a) for a in params]
     names = [k for k, _ in pairs]
     twice = sorted({k for k in names if names.count(k) > 1})
@@ -133,6 +317,8 @@ def _overrides(params: list[str]) -> dict[str, str]:
 def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
     """Every check of the command line, before any work: (profile, overrides, notebooks); a problem is
     one line and exit status 2."""
+    from . import profiles
+
     try:
         overrides = _overrides(args.param)
         if args.show_profile:
@@ -155,9 +341,10 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
         _fail("--ray-address: only with --executor ray")
     if args.force and runenv.flag("HR_CACHE_ONLY"):
         _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
-    try:
-        from . import reference
+    _phase("reference")
+    from . import reference  # outside the try below: its except clause names the module
 
+    try:
         reference.load()  # the paper's numbers: a YAML or schema error stops here, naming file and line
     except reference.ReferenceFileError as e:
         _fail(str(e))
@@ -172,14 +359,40 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The driver; ``argv`` None: ``sys.argv`` (run_all.py), and the stop handlers stay in place until the
+    process exits; a list: a call from other code, whose handlers are put back on return."""
+    ours = _install_stop_handlers()
+    global _state
+    _state = _RunState()
+    _stop.armed = True
+    try:
+        _check_stop()  # one that came before the line above
+        return _main(argv)
+    except BaseException:
+        if _stop.signum is None:
+            raise
+        return _stopped()  # whatever the exception: the stop's own, or one it caused on its way
+    finally:
+        _stop.armed = False
+        if ours and argv is not None:
+            _restore_stop_handlers()
+            import logging
+
+            logging.disable(logging.NOTSET)  # as before _stopped()
+
+
+def _main(argv: list[str] | None) -> int:
+    _phase("arguments")
     args = _parser().parse_args(argv)
     args.executor = args.executor or "local"
+    _phase("checks")
     cfg, overrides, selected = _checked(args)
     # the run's state, one object; the notebook kernels and their workers are told it for this run only
     run = RunSettings(output_root=Path(args.output_root) if args.output_root else None, executor=args.executor,
                       ray_address=args.ray_address, force_since=time.time() if args.force else None,
                       cache_only=runenv.flag("HR_CACHE_ONLY"), profile=cfg.name)
     if args.plan:
+        _phase("plan")
         return _plan(cfg, overrides, run)
     with runenv.exported(MPLBACKEND="Agg", **run.variables()):
         return _run(args, cfg, overrides, selected, run)
@@ -201,47 +414,58 @@ def _run(args, cfg: profiles.Profile, overrides: dict, selected: list[Path], run
     code = _run_notebooks(cfg, overrides, selected, run)
     if code or args.no_report:
         return code
-    from .report import build_html
-
+    _phase("report")
     reports = paths.reports_dir(cfg.name, run.root)
     executed = [reports / nb.name for nb in notebooks() if (reports / nb.name).exists()]
-    print(build_html(Context.create(cfg.name, overrides, run=run), executed, reports / "report.html", overrides, started))
+
+    def build() -> Path:
+        from .report import build_html
+
+        return build_html(Context.create(cfg.name, overrides, run=run), executed, reports / "report.html", overrides,
+                          started)
+
+    _state.report = _in_thread(build)  # a thread: nbconvert's code must not be where a stop signal lands
+    _phase("report written")
+    print(_state.report)
     return 0
 
 
 def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path], run: RunSettings) -> int:
-    """Execute the notebooks in order, progress in this terminal; Ctrl-C stops with one line (130).
-    What dead runs left is removed first, what this run made at the end."""
+    """Execute the notebooks in order, progress in this terminal; a stop signal ends the run in main()
+    (_stopped). What dead runs left (processes and files) is removed first, what this run made at the end."""
     from . import housekeeping
 
+    housekeeping.allow_new_processes()
+    _phase("housekeeping")
     reports = paths.reports_dir(cfg.name, run.root)
     reports.mkdir(parents=True, exist_ok=True)
     litter = [reports, paths.data_dir(cfg.name, run.root), paths.figures_dir(cfg.name, run.root), housekeeping.kernels_dir()]
+    progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
+    _state.litter, _state.data = litter, paths.data_dir(cfg.name, run.root)
+    _state.marker = f"HR_PROGRESS_FILE={progress_file}"  # every kernel and worker of this run has it
+    orphans = housekeeping.stop_orphans()
+    if orphans:
+        print(f"hr: stopped {sum(map(len, orphans.values()))} process(es) still running for run(s) whose driver is gone "
+              f"(driver pid {', '.join(map(str, sorted(orphans)))})", file=sys.stderr, flush=True)
     cleaned = housekeeping.clean(litter)
     if cleaned:
         print(f"hr: removed {len(cleaned)} temporary file(s) or folder(s) left by runs that no longer exist "
               f"(e.g. {cleaned[0].name})", file=sys.stderr, flush=True)
-    progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
-    progress_file.write_text("")
     print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {run.root}", flush=True)
     t_all = time.perf_counter()
     offset = 0  # one progress file for the whole run: each notebook's lines are shown once
     costs: list[dict] = []  # the stages' cost lines (hr.costs), collected from the progress file
     timed: list[dict] = []
     try:
+        progress_file.write_text("")
         with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
             for nb in selected:
                 t0 = time.perf_counter()
                 offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset, costs)
                 timed.append({"section": nb.stem, "wall_s": time.perf_counter() - t0})
-    except KeyboardInterrupt:
-        housekeeping.stop_children()
-        print(f"hr: interrupted; every artifact finished so far is kept under {paths.data_dir(cfg.name, run.root)} and the "
-              "previous executed notebooks and report are unchanged; run the same command again to resume",
-              file=sys.stderr, flush=True)
-        return 130
     finally:
-        housekeeping.clean_own(litter)
+        housekeeping.clean_own(litter)  # after a stop signal, _stopped() kills the kernel first and cleans again
+    _phase("costs")
     from . import costs as run_costs
 
     written = run_costs.write(paths.tables_dir(cfg.name, run.root), paths.figures_dir(cfg.name, run.root),
@@ -252,17 +476,18 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
 
 def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int = 0,
              costs: list | None = None) -> int:
-    import papermill
-
     running = reports / f".running-{os.getpid()}"  # executed copies move into place only on success
     running.mkdir(exist_ok=True)
     tmp_out = running / nb.name
     print(f"hr: [{nb.stem}] running", flush=True)
+    _phase(f"notebook {nb.stem}")
     t0 = time.perf_counter()
     error: list[BaseException] = []
 
     def target():
         try:
+            import papermill  # here: the main thread runs none of papermill's or jupyter_client's code
+
             papermill.execute_notebook(
                 str(nb), str(tmp_out), parameters={"profile": profile, "overrides": overrides},
                 kernel_name="python3", kernel_manager_class="hr.kernel.CurrentEnvKernelManager",
@@ -270,10 +495,15 @@ def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_fi
             )
         except BaseException as e:  # reported below, in the main thread
             error.append(e)
+        finally:
+            if _stop.signum is not None:  # stopped: what papermill saved on its way out goes too
+                shutil.rmtree(running, ignore_errors=True)
 
     worker = threading.Thread(target=target, daemon=True)
+    _state.threads.append(worker)
     worker.start()
     offset = _show_progress(worker, progress_file, offset, costs)
+    _check_stop()  # a stopped run is not a failed notebook
     if error:
         failed = reports / f"failed-{nb.name}"
         if tmp_out.exists():
@@ -301,6 +531,7 @@ def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 
     bars: dict[str, tqdm] = {}
     last_quarter: dict[str, int] = {}
     while True:
+        _check_stop()  # every half second: a stop whose exception was swallowed still ends the run
         alive = worker.is_alive()
         with open(progress_file) as fh:
             fh.seek(offset)
@@ -320,6 +551,8 @@ def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 
                 print(f"hr:   {ev['notice']}", file=sys.stderr, flush=True)
                 continue
             stage, done, total = ev["stage"], ev["done"], max(ev["total"], 1)
+            if stage not in last_quarter and stage not in bars:
+                runenv.log_phase(f"stage {stage}")
             if tty:
                 bar = bars.get(stage)
                 if bar is None:

@@ -33,7 +33,7 @@ def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, starte
     built = [(j, a) for j, a in zip(jobs, artifacts) if float(a.manifest.get("created_unix", 0.0)) >= started]
     cores = [float(j.cost) for j, _ in built]
     plan_core = sum(cores)
-    plan_wall = max(max(cores, default=0.0), plan_core / max(workers, 1))
+    plan_wall = makespan(cores, workers)
     line = {"section": section, "stage": stage, "artifacts_built": len(built),
             "artifacts_loaded": len(jobs) - len(built), "wall_s": round(wall_s, 3),
             "cpu_s": round(sum(a.cpu_time_s for _, a in built), 3),
@@ -41,6 +41,17 @@ def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, starte
             "plan_core_s": round(plan_core, 1), "plan_wall_s": round(plan_wall, 1), "workers": int(workers)}
     progress.cost(line)
     return line
+
+
+def makespan(costs: Sequence[float], workers: int) -> float:
+    """The wall time of jobs of these costs on ``workers`` workers, longest first, each to the first free
+    worker (as the executor runs them): three equal jobs on two workers take two jobs' time, not 1.5."""
+    import heapq
+
+    free = [0.0] * max(int(workers), 1)
+    for c in sorted(costs, reverse=True):
+        heapq.heappush(free, heapq.heappop(free) + c)
+    return max(free)
 
 
 def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame:

@@ -21,7 +21,7 @@ import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Sequence
 
-from . import numerics, progress
+from . import numerics, progress, runenv
 from .runenv import RunSettings
 
 EXECUTORS = ("local", "ray")
@@ -54,11 +54,15 @@ def _worker_env(run: RunSettings, mode: str | None = None) -> dict[str, str]:
     return {**{k: v for k, v in run.variables().items() if v is not None}, **numerics.environment(mode)}
 
 
-def _init_worker(env: dict[str, str]) -> None:
+def _init_worker(env: dict[str, str], parent: int | None = None) -> None:
+    """A pool worker's first steps; ``parent``: the pid of the process that made the pool."""
     import signal
 
+    # first, before the imports below (seconds on a busy machine): a worker whose parent died while it was
+    # starting would otherwise take the trials already queued to it and run them orphaned
+    _exit_with_parent(parent)
     # Ctrl-C and a kernel's shutdown reach the whole process group: the parent decides (it cancels the pool),
-    # a worker must not print a KeyboardInterrupt traceback of its own; it ends with its parent (below)
+    # a worker must not print a KeyboardInterrupt traceback of its own; it ends with its parent (above)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.update(env)  # spawn children start from this process's environment; this adds the job's mode
     numerics.use(env.get(numerics.ENV) or numerics.mode())  # before the first matrix product
@@ -66,7 +70,6 @@ def _init_worker(env: dict[str, str]) -> None:
 
     torch.set_num_threads(1)
     numerics.check()
-    _exit_with_parent()
 
 
 def job_mode(job: Any) -> str:
@@ -74,10 +77,14 @@ def job_mode(job: Any) -> str:
     return getattr(job, "numerics", None) or numerics.mode()
 
 
-def _exit_with_parent() -> None:
+def _exit_with_parent(parent: int | None = None) -> None:
     """A worker of a killed notebook kernel or driver would otherwise compute on, orphaned: on Linux ask
-    the kernel to end it with its parent; elsewhere, a thread that watches the parent."""
-    parent = os.getppid()
+    the kernel to end it with its parent; elsewhere, a thread that watches the parent. ``parent``: the pid
+    it must have (the pool's maker, known before this process started), default its parent now; a worker
+    whose parent is already another one (it was orphaned while it started) exits at once."""
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)
+    parent = parent if parent is not None else os.getppid()
     try:
         import ctypes
         import signal
@@ -108,7 +115,9 @@ def _pool(n: int, env: dict[str, str]) -> ProcessPoolExecutor:
         for other in [k for k in _POOLS if k[1] == sig[1]]:  # the same environment at another size: renew
             _POOLS.pop(other).shutdown(wait=True, cancel_futures=True)
         ctx = mp.get_context("spawn")
-        _POOLS[sig] = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(env,))
+        _POOLS[sig] = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
+                                          initargs=(env, os.getpid()))
+        runenv.log_phase(f"pool of {n} started")
     return _POOLS[sig]
 
 

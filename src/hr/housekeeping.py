@@ -7,15 +7,24 @@ progress file and running folder (``.progress-<pid>.jsonl``, ``.running-<pid>/``
 kernel's connection file and sockets (``<tmp>/hr-kernels/<pid>-<hex>/``). A run that ends normally removes
 its own; :func:`clean` removes those whose process is gone (a run killed by Ctrl-C, a crash, a power cut)
 and never touches another live run's.
+
+Processes are handled the same way. Every process of a run (the notebook kernels, their pool workers, Ray's
+processes) carries the run's progress file, ``HR_PROGRESS_FILE=.../.progress-<driver pid>.jsonl``, in its
+environment. A stopped driver kills its own (:func:`stop_descendants`); each of them also dies with its parent
+(``PR_SET_PDEATHSIG``, :mod:`hr.kernel` and :mod:`hr.executor`), and :func:`stop_orphans` stops what is left
+of a run whose driver is gone (whatever killed it), never a live run's.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
 import tempfile
+import threading
 from pathlib import Path
+from typing import Iterator
 
 _PID_PATTERNS = (
     re.compile(r"^\.tmp-.+-(\d+)-[0-9a-f]{8}$"),
@@ -32,7 +41,8 @@ def kernels_dir() -> Path:
 
 
 def alive(pid: int) -> bool:
-    """Whether a process with this id exists (on this machine)."""
+    """Whether a process with this id exists (on this machine) and is not a zombie (a dead process that its
+    parent has not reaped yet: a killed worker or kernel)."""
     if pid == os.getpid():
         return True
     try:
@@ -41,7 +51,17 @@ def alive(pid: int) -> bool:
         return False
     except PermissionError:
         return True
-    return True
+    stat = _stat(pid)
+    return stat is None or stat[0] != "Z"  # no /proc (not Linux): it exists
+
+
+def _stat(pid: int) -> list[str] | None:
+    """The fields of ``/proc/<pid>/stat`` after the command name (state, ppid, pgid, ...), None if gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
 
 
 def owner(name: str) -> int | None:
@@ -87,21 +107,151 @@ def clean_own(folders: list[Path]) -> None:
                     _remove(path)
 
 
-def stop_children() -> int:
-    """Kill this process's child processes (the notebook kernel of an interrupted run; its pool workers end
-    with it). Returns how many were signalled."""
+def _processes() -> dict[int, tuple[int, int, str]]:
+    """Every process of this machine: pid -> (parent pid, process group, state)."""
+    table = {}
+    for entry in os.scandir("/proc"):
+        if entry.name.isdigit():
+            st = _stat(int(entry.name))
+            if st is not None:
+                table[int(entry.name)] = (int(st[1]), int(st[2]), st[0])
+    return table
+
+
+def _environ(pid: int) -> bytes:
+    try:
+        with open(f"/proc/{pid}/environ", "rb") as fh:
+            return fh.read()
+    except OSError:
+        return b""
+
+
+def _start_ticks(pid: int) -> int | None:
+    st = _stat(pid)
+    return int(st[19]) if st is not None else None
+
+
+def _kill_all(victims: set[int], table: dict[int, tuple[int, int, str]]) -> None:
+    """SIGKILL ``victims``, the process groups they lead first (a kernel's group holds its pool workers,
+    including one being spawned right now); never this process's own group."""
     import signal
 
-    me, n = os.getpid(), 0
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if int(fields[1]) == me:
+    mine = os.getpgrp()
+    for pgid in {table[p][1] for p in victims if p in table}:
+        if pgid != mine and pgid in victims:
             try:
-                os.kill(int(stat.parent.name), signal.SIGKILL)
-                n += 1
-            except ProcessLookupError:
+                os.killpg(pgid, signal.SIGKILL)
+            except OSError:
                 pass
-    return n
+    for pid in victims:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except OSError:
+            pass
+
+
+def _wait_gone(pids: set[int], timeout: float) -> set[int]:
+    """Wait until every one of ``pids`` is gone or a zombie; returns those still running at the deadline."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    left = set(pids)
+    while left:
+        left = {p for p in left if alive(p) and p != os.getpid()}
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    return left
+
+
+def stop_descendants(marker: str | None = None, timeout: float = 1.5) -> list[int]:
+    """Kill this process's descendants (an interrupted run's notebook kernel, its pool workers, Ray's
+    processes) and wait until they are gone; returns their ids.
+
+    ``marker`` (``NAME=value``): only the children whose environment has it, with everything below them (a
+    driver called inside another program leaves that program's other children alone)."""
+    if not Path("/proc").is_dir():  # pragma: no cover - not Linux
+        return []
+    me, killed = os.getpid(), set()
+    want = f"{marker}\0".encode() if marker else None
+    for _ in range(3):  # again: a child forked while the first round was being killed
+        table = _processes()
+        below: dict[int, list[int]] = {}
+        for pid, (ppid, _pgid, _state) in table.items():
+            below.setdefault(ppid, []).append(pid)
+        roots = [p for p in below.get(me, []) if table[p][2] != "Z" and (want is None or want in _environ(p))]
+        victims, todo = set(), list(roots)
+        while todo:
+            pid = todo.pop()
+            if pid not in victims:
+                victims.add(pid)
+                todo.extend(below.get(pid, []))
+        victims = {p for p in victims if table[p][2] != "Z"} - killed
+        if not victims:
+            break
+        _kill_all(victims, table)
+        killed |= victims
+    _wait_gone(killed, timeout)
+    return sorted(killed)
+
+
+_stopping = threading.Event()
+_starting = threading.Lock()
+
+
+def refuse_new_processes(timeout: float = 2.0) -> None:
+    """This process stops its run: from now on it starts no kernel (:func:`starting`). Returns once a start
+    under way has finished, so that the new process is already a child, where :func:`stop_descendants` finds it."""
+    _stopping.set()
+    if _starting.acquire(timeout=timeout):
+        _starting.release()
+
+
+def allow_new_processes() -> None:
+    """A new run in this process (a driver called from other code again)."""
+    _stopping.clear()
+
+
+@contextlib.contextmanager
+def starting(what: str) -> Iterator[None]:
+    """Start a process of the run (a notebook kernel) in this block, unless the run is stopping (RuntimeError)."""
+    with _starting:
+        if _stopping.is_set():
+            raise RuntimeError(f"the run is stopping: no {what} starts")
+        yield
+
+
+def stop_children() -> int:
+    """Kill this process's child processes and everything below them (see :func:`stop_descendants`)."""
+    return len(stop_descendants())
+
+
+_RUN_MARK = re.compile(rb"(?:^|\0)HR_PROGRESS_FILE=[^\0]*/\.progress-(\d+)\.jsonl(?:\0|$)")
+
+
+def stop_orphans() -> dict[int, list[int]]:
+    """Stop the processes left running by runs whose driver is gone (a driver killed with SIGKILL whose kernel
+    or workers outlived it): {dead driver's pid: the ids killed}. A process belongs to the run of the driver
+    its ``HR_PROGRESS_FILE`` names; that driver counts as alive only if its pid is running and started before
+    the process did (a reused pid is another program). A live run's processes are never touched."""
+    if not Path("/proc").is_dir():  # pragma: no cover - not Linux
+        return {}
+    me, found = os.getpid(), {}
+    table = _processes()
+    for pid, (_ppid, _pgid, state) in table.items():
+        if pid == me or state == "Z":
+            continue
+        m = _RUN_MARK.search(_environ(pid))
+        if m is None:
+            continue
+        driver = int(m.group(1))
+        if driver == me or pid == driver:
+            continue
+        started, driver_started = _start_ticks(pid), _start_ticks(driver)
+        if alive(driver) and driver_started is not None and started is not None and driver_started <= started:
+            continue  # a live run's
+        found.setdefault(driver, []).append(pid)
+    for pids in found.values():
+        _kill_all(set(pids), table)
+    _wait_gone({p for pids in found.values() for p in pids}, 1.5)
+    return found

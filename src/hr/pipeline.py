@@ -205,7 +205,8 @@ def plan(ctx: Context) -> pd.DataFrame:
             arts.append(found or store.planned(spec))
             again = spec.key in planned
             planned.add(spec.key)
-            rows.append({"section": stage.section, "stage": spec.stage, "artifact": f"{spec.label}-{spec.key}",
+            rows.append({"section": stage.section, "stage": spec.stage, "pipeline_stage": stage.name,
+                         "artifact": f"{spec.label}-{spec.key}",
                          "cached": found is not None,
                          "estimated_core_s": 0.0 if found or again else float(job.cost),
                          "parallel": stage.parallel})
@@ -214,7 +215,25 @@ def plan(ctx: Context) -> pd.DataFrame:
     done = resolve(ctx, [s.name for s in STAGES if s.name != "fidelity"], planner)
     if done["validation"].markov:  # section 5 needs the Markov world models; without them it is left out
         resolve(ctx, ["fidelity"], planner, given=done)
-    return pd.DataFrame(rows, columns=["section", "stage", "artifact", "cached", "estimated_core_s", "parallel"])
+    return pd.DataFrame(rows, columns=["section", "stage", "pipeline_stage", "artifact", "cached", "estimated_core_s",
+                                       "parallel"])
+
+
+def plan_jobs(ctx: Context, name: str) -> list:
+    """The jobs of stage ``name`` as ``--plan`` sees them (upstream artifacts looked up, or given the keys they
+    will have), for pricing another budget; builds nothing."""
+    store: Store = ctx.store
+    captured: dict[str, list] = {}
+
+    def planner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
+        unique, index = _unique(jobs)
+        arts = [store.lookup(j.spec) or store.planned(j.spec) for j in unique]
+        if stage.name == name:
+            captured["jobs"] = list(jobs)
+        return [arts[i] for i in index]
+
+    resolve(ctx, [name], planner)
+    return captured["jobs"]
 
 
 def load_cached(ctx: Context, names: Sequence[str]) -> dict:

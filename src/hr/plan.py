@@ -30,14 +30,23 @@ def describe(ctx: Context, table: pd.DataFrame) -> str:
         lines.append(f"{r.section:18} {r.stage:13} {'yes' if r.cached else 'no':>6} "
                      f"{r.estimated_core_s / 3600:11.3f}  {r.artifact}")
     lines.append("")
+    total_wall = 0.0
     for section, sub in table.groupby("section"):
-        par = sub[sub.parallel].estimated_core_s.sum()
-        seq = sub[~sub.parallel].estimated_core_s.sum()
+        wall = _wall(sub, workers)
+        total_wall += wall
         lines.append(f"{section}: {sub.estimated_core_s.sum() / 3600:.2f} core-hours, about "
-                     f"{(par / workers + seq) / 3600:.2f} h wall with {workers} workers")
-    total_par = table[table.parallel].estimated_core_s.sum()
-    total_seq = table[~table.parallel].estimated_core_s.sum()
+                     f"{wall / 3600:.2f} h wall with {workers} workers")
     lines.append(f"total: {table.estimated_core_s.sum() / 3600:.2f} core-hours still to build, about "
-                 f"{(total_par / workers + total_seq) / 3600:.2f} h wall with {workers} workers "
-                 "(estimates from throughputs measured on a 2-core machine)")
+                 f"{total_wall / 3600:.2f} h wall with {workers} workers "
+                 "(estimates from throughputs measured on a 2-core machine; run_costs.csv of a run sets them beside the "
+                 "measurement)")
     return "\n".join(lines)
+
+
+def _wall(sub: pd.DataFrame, workers: int) -> float:
+    """A section's wall time: each stage's jobs longest first on the workers (:func:`hr.costs.makespan`), one
+    stage after the other."""
+    from .costs import makespan
+
+    return sum(makespan(list(g.estimated_core_s), workers if bool(g.parallel.iloc[0]) else 1)
+               for _, g in sub.groupby("pipeline_stage", sort=False))

@@ -29,6 +29,7 @@ VARIABLES = {
     "HR_FORCE_SINCE": "rebuild artifacts created before this unix time (--force: the run's start)",
     "HR_CACHE_ONLY": "1: never build, a missing artifact is an error",
     "HR_PROGRESS_FILE": "the driver's progress file, which stages and workers append to",
+    "HR_PHASE_LOG": "a file the driver, its kernels and pools append one line to per phase (tests of stopping a run)",
 }
 
 
@@ -79,6 +80,23 @@ def get(name: str) -> str | None:
 
 def flag(name: str) -> bool:
     return (get(name) or "0") != "0"
+
+
+def log_phase(text: str) -> None:
+    """Append ``<unix time> <pid> <text>`` to ``$HR_PHASE_LOG``, if set (one write: lines of processes
+    writing at once do not mix); never fails."""
+    path = get("HR_PHASE_LOG")
+    if path:
+        import time
+
+        try:
+            fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            try:
+                os.write(fd, f"{time.time():.3f} {os.getpid()} {text}\n".encode())
+            finally:
+                os.close(fd)
+        except OSError:
+            pass
 
 
 @contextlib.contextmanager

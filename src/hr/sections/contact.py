@@ -53,8 +53,8 @@ class ContactJob(Job):
         episodes = p["dataset_episodes"] + p["validation_episodes"] + p["controller_episodes"]
         configs = 1 + len(p["models"]) * len(p["sync_modes"]) * (len(p["sync_intervals"]) - 1)
         rollouts = configs * p["episodes"] * sum(1 / n for n in p["sync_intervals"]) / len(p["sync_intervals"])
-        return (episodes + rollouts) * p["steps"] * sim + 0.15 * (episodes + configs * p["episodes"]) + \
-            len(p["models"]) * p["epochs"] * p["dataset_episodes"] * p["steps"] * 2e-5
+        return 0.7 * ((episodes + rollouts) * p["steps"] * sim + 0.15 * (episodes + configs * p["episodes"]) +
+                      len(p["models"]) * p["epochs"] * p["dataset_episodes"] * p["steps"] * 2e-5)  # 0.7: quick cold run
 
     def build(self, folder):
         import torch
@@ -258,7 +258,8 @@ def sample_note(ctx: Context) -> str:
            else f"\"within\" needs at most {decided_up_to(episodes):.1%} of the episodes to disagree")
     return (f"**Sample size: a budget choice, not a result.** {episodes} episodes per configuration: {can}, and the "
             f"interval is narrower than the {TOLERANCE} margin only from {n['for_width']}, so a verdict \"open\" here "
-            f"is this profile's budget. `-p contact.episodes={n['for_width']}` makes the interval narrower than the margin; `--plan` prices this "
+            f"is this profile's budget. `-p contact.episodes={n['for_width']}` makes the interval narrower than the "
+            "margin; `--plan` prices this "
             f"section's jobs at {need:.2f} core-hours then, against {now:.2f} now (every episode runs in a fresh "
             "PyBullet environment, for each of the configurations).")
 

@@ -28,12 +28,12 @@ from ..store import Artifact, Spec, Store
 
 # measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
 # numerics; PPO with ppo.n_envs = 8 environments); orders jobs, longest first, and feeds --plan
-THROUGHPUT = {"ppo": 450.0, "sac": 33.0, "grpo": 300.0}  # SAC: native numerics (portable: ~14)
+THROUGHPUT = {"ppo": 550.0, "sac": 50.0, "grpo": 450.0}  # SAC: native numerics (portable: ~14); quick cold run
 # training steps at which the final controllers first solved every checkpoint episode in the quick profile's
 # cold runs (the largest over seeds): with an early stop, --plan prices a training at this plus the checkpoints
 # it then waits for, not at its whole budget
-SOLVED_AT = {"ppo": 70_000, "sac": 16_000, "grpo": 8_192}
-EPISODE_COST_S = 0.03  # one evaluation episode, ~20 steps of simulator + policy
+SOLVED_AT = {"ppo": 70_000, "sac": 15_000, "grpo": 8_192}
+EPISODE_COST_S = 0.02  # one evaluation episode, ~15 steps of simulator + policy (quick cold run)
 TRAIN_VERSION = 2  # 2: reproducible resets (hr.envs.ReproducibleResets)
 EVAL_VERSION = 1
 

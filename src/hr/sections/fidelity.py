@@ -30,6 +30,8 @@ from ..store import Artifact, Spec, Store
 from .controllers import Controllers
 from .world_models import WorldModels
 
+IK_STEP_S = 0.4e-3  # one teleport's IK placement (section 5's fidelity_ik table)
+
 VERSION = 3  # 2: measured on one core (BLAS limited to one thread, as torch); 3: CPU seconds, section 3's
 # configurations of the paper's schedule reused
 def _paper_best_speedup() -> float:
@@ -83,10 +85,19 @@ class FidelityJob(Job):
 
     @property
     def cost(self) -> float:
+        """Estimated core-seconds (calibrated on the quick cold run): simulator steps (an adaptive schedule
+        syncs about every sixth step), IK for teleports, the model calls; nothing for the configurations
+        taken from section 3's success grid."""
         p = self.params
         steps = p["episodes"] * p["horizon"]
-        return sum(steps * (DIRECT_STEP_S / c["sync_interval"] + 3e-5 * (5 if c["model"] == "ensemble" else 1))
-                   for c in p["configurations"]) + p["drift_trials"] * p["drift_horizon"] * 2 * DIRECT_STEP_S
+        total = p["drift_trials"] * p["drift_horizon"] * 2 * DIRECT_STEP_S
+        for c in p["configurations"]:
+            if self.success is not None and c["schedule"] == "fixed" and c["mode"] == "reset" and c["model"] == "paper":
+                continue  # reused (section 3 ran it)
+            every = 6 if c["schedule"] == "adaptive" else c["sync_interval"]
+            real = DIRECT_STEP_S + (IK_STEP_S if c["mode"] == "teleport" else 0.0)
+            total += steps * (real / every + 3e-5 * (5 if c["model"] in ("ensemble", "markov") else 1))
+        return total
 
 
     def build(self, folder):
@@ -166,8 +177,8 @@ def fidelity_table(res: FidelityResults) -> pd.DataFrame:
         for _, conf in confs.iterrows():
             e = eps[eps.configuration == conf.configuration].set_index("episode")
             d_err = (e.final_distance - sim.final_distance.reindex(e.index)).abs()
-            err = paired_error_interval(e.final_state_success.to_numpy(bool),
-                                        sim.final_state_success.reindex(e.index).to_numpy(bool))
+            hyb, truth = e.final_state_success.to_numpy(bool), sim.final_state_success.reindex(e.index).to_numpy(bool)
+            err = paired_error_interval(hyb, truth)
             rows.append({"controller": c, "configuration": conf.label, "schedule": conf.schedule,
                          "sync_interval": int(conf.sync_interval),
                          "tau": conf.tau if pd.notna(conf.tau) else "none (fixed N)", "mode": conf["mode"],
@@ -181,6 +192,8 @@ def fidelity_table(res: FidelityResults) -> pd.DataFrame:
                          "simulator_final_state_success": sim.final_state_success.mean(),
                          "final_state_error": abs(e.final_state_success.mean() - sim.final_state_success.mean()),
                          "final_state_error_low": err[0], "final_state_error_high": err[1],
+                         "hybrid_only_successes": int((hyb & ~truth).sum()),
+                         "simulator_only_successes": int((~hyb & truth).sum()),
                          "reward_error": abs(e.reward.mean() - sim.reward.mean()),
                          "final_distance_error_median": d_err.median(),
                          "final_state_agreement": float((e.final_state_success == sim.final_state_success.reindex(e.index)).mean())})
@@ -204,46 +217,59 @@ def frontier(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["controller", "configuration", "speedup", "final_state_error", "dominates"])
 
 
+Z95 = 1.959963984540054  # the two-sided 95% normal quantile
+
+
 def paired_error_interval(hybrid: np.ndarray, simulator: np.ndarray) -> tuple[float, float]:
     """A 95% interval for |hybrid success - simulator success| on the same episodes.
 
-    High end: the Clopper-Pearson upper bound of the share of episodes where the two disagree, which bounds
-    the difference whatever its sign. Low end: |difference| minus 1.96 standard errors of a paired difference
-    of proportions, at least 0."""
-    from scipy.stats import beta
-
+    The difference of two paired proportions is (b - c) / n, where b episodes succeed for the hybrid
+    estimate only and c for the simulator only; its interval is Agresti and Min's (2005) adjusted Wald
+    interval, the Wald interval of the 2x2 table with 0.5 added to every cell (no zero-width interval where
+    nothing disagrees: with no disagreement the high end is z / (n + 2)). The interval of the difference,
+    [lo, hi], becomes one for its size: [0, max(|lo|, |hi|)] where it contains 0, else [min, max]."""
     n = len(hybrid)
-    b, c = int((hybrid & ~simulator).sum()), int((~hybrid & simulator).sum())
-    high = 1.0 if b + c == n else float(beta.ppf(0.975, b + c + 1, n - b - c))
-    diff = abs(b - c) / n
-    se = np.sqrt(max(b + c - (b - c) ** 2 / n, 0.0)) / n
-    return max(diff - 1.96 * se, 0.0), high
+    b, c = int((hybrid & ~simulator).sum()) + 0.5, int((~hybrid & simulator).sum()) + 0.5
+    m = n + 2.0
+    diff = (b - c) / m
+    se = np.sqrt(max(b + c - (b - c) ** 2 / m, 0.0)) / m
+    lo, hi = diff - Z95 * se, diff + Z95 * se
+    high = float(min(max(abs(lo), abs(hi)), 1.0))
+    low = 0.0 if lo <= 0.0 <= hi else float(min(abs(lo), abs(hi)))
+    return low, high
 
 
 def sample_size(margin: float = GOAL_TOLERANCE, confidence: float = 0.95) -> dict[str, float]:
-    """What the goal's episode count must be for its interval to decide at ``margin``, from the interval of
-    :func:`paired_error_interval`: ``fewest_to_meet``, the fewest episodes whose high end can fall below the
-    margin at all (no disagreement: 1 - (alpha / 2)^(1/n) <= margin), and ``for_width``, the episodes at which
-    the interval's width (about 2 z sqrt(d / n) for a share d of disagreeing episodes) is below the margin
-    for every d up to the margin itself."""
+    """What the goal's episode count must be for its interval (:func:`paired_error_interval`) to decide at
+    ``margin``: ``fewest_to_meet``, the fewest episodes whose high end can fall below the margin at all (no
+    disagreement: z / (n + 2) <= margin), and ``for_width``, the episodes at which the interval's width
+    (about 2 z sqrt(d / n) for a share d of disagreeing episodes) is below the margin for every d up to the
+    margin itself."""
     import math
 
     from scipy.stats import norm
 
-    alpha = 1 - confidence
-    z = float(norm.ppf(1 - alpha / 2))
-    return {"margin": margin, "confidence": confidence,
-            "fewest_to_meet": math.ceil(math.log(alpha / 2) / math.log(1 - margin)),
+    z = float(norm.ppf(1 - (1 - confidence) / 2))
+    return {"margin": margin, "confidence": confidence, "fewest_to_meet": math.ceil(z / margin - 2),
             "for_width": math.ceil((2 * z) ** 2 * margin / margin ** 2)}
 
 
 def decided_up_to(episodes: int, margin: float = GOAL_TOLERANCE) -> float:
-    """The largest share of disagreeing episodes at which ``episodes`` still decide "met" (the high end of
-    the interval at or below ``margin``)."""
-    from scipy.stats import beta
-
-    ok = [k for k in range(episodes + 1) if float(beta.ppf(0.975, k + 1, episodes - k)) <= margin]
+    """The largest share of disagreeing episodes (split evenly between the two ways) at which ``episodes``
+    still decide "met" (the high end of the interval at or below ``margin``)."""
+    ok = [k for k in range(0, episodes + 1, 2)
+          if paired_error_interval(np.r_[np.zeros(k // 2, bool), np.ones(episodes - k // 2, bool)],
+                                   np.r_[np.ones(k // 2, bool), np.zeros(k // 2, bool),
+                                         np.ones(episodes - k, bool)])[1] <= margin]
     return max(ok) / episodes if ok else float("nan")
+
+
+def episodes_to_decide(share: float, difference: float, margin: float = GOAL_TOLERANCE) -> float:
+    """About how many episodes decide a configuration whose disagreeing share is ``share`` and whose
+    difference is ``difference``, were both to stay as measured: the interval's half width z sqrt(d / n)
+    must fit between the difference and the margin. Infinite where the difference is the margin."""
+    gap = abs(margin - abs(difference))
+    return float("inf") if gap == 0 else float(np.ceil(Z95 ** 2 * max(share, 1e-9) / gap ** 2))
 
 
 def sample_note(episodes: int) -> str:
@@ -251,14 +277,16 @@ def sample_note(episodes: int) -> str:
     n = sample_size()
     share = decided_up_to(episodes)
     state = ("enough" if episodes >= n["for_width"] else
-             f"too few: `-p fidelity.episodes={n['for_width']} -p hybrid.success_episodes={n['for_width']}` decides it")
-    met = (f"a configuration is \"met\" when at most {share:.1%} of its episodes disagree with the simulator"
-           if share == share else "no configuration can be \"met\"")
-    return (f"**Sample size, from the margin.** The goal's margin is {n['margin']}; at 95 % the interval can fall "
-            f"below it only from {n['fewest_to_meet']} episodes (with no disagreement at all), and its width "
-            f"(about 2·1.96·√(d/n) for a share d of disagreeing episodes) stays under the margin for every d up to "
-            f"the margin from {n['for_width']} episodes. This run: **{episodes} episodes per configuration**, "
-            f"{state}; {met}.")
+             f"too few: `-p fidelity.episodes={n['for_width']} -p hybrid.success_episodes={n['for_width']}` is enough")
+    met = (f"a configuration is \"met\" when at most {share:.1%} of its episodes disagree with the simulator (evenly "
+           "both ways) and its difference is near 0" if share == share else "no configuration can be \"met\"")
+    return (f"**Sample size, from the margin.** The goal's margin is {n['margin']}; the 95% interval of the paired "
+            f"difference can fall below it only from {n['fewest_to_meet']} episodes (with no disagreement at all), and "
+            f"its width (about 2·1.96·√(d/n) for a share d of disagreeing episodes) stays under the margin for every "
+            f"d up to the margin from {n['for_width']} episodes. This run: **{episodes} episodes per configuration**, "
+            f"{state}; {met}. A controller whose own final state is random from run to run (GRPO's grouped selection "
+            "draws new candidates every step) disagrees with itself in many episodes, and needs more: its row says how "
+            "many.")
 
 
 def goal_verdict(r) -> str:
@@ -296,8 +324,42 @@ def goal_table(table: pd.DataFrame) -> pd.DataFrame:
                          "simulator_final_state_success": r.simulator_final_state_success,
                          "final_state_error": r.final_state_error, "error_95_low": r.final_state_error_low,
                          "error_95_high": r.final_state_error_high, "goal": r.goal,
-                         "configurations_meeting_goal": int(len(ok)), "configurations_open": int(len(open_))})
+                         "configurations_meeting_goal": int(len(ok)), "configurations_open": int(len(open_)),
+                         "episodes_to_decide": (episodes_to_decide(
+                             (r.hybrid_only_successes + r.simulator_only_successes) / r.episodes, r.final_state_error)
+                             if r.goal.startswith("open") else "decided")})
     return pd.DataFrame(rows)
+
+
+def decide_note(ctx: Context, goal: pd.DataFrame) -> str:
+    """For every controller whose goal is still open: how many episodes would decide it (from its chosen
+    configuration's measured disagreement and difference) and what --plan prices that at ('' when every
+    controller is decided)."""
+    rows = goal[goal.goal.str.startswith("open")]
+    if rows.empty:
+        return ""
+    jobs = {j.controller: j for j in _planned_jobs(ctx)}
+    parts = []
+    for r in rows.itertuples():
+        n = r.episodes_to_decide
+        if not np.isfinite(n):
+            parts.append(f"{r.controller.upper()}: its difference sits on the margin, no episode count decides it")
+            continue
+        n = int(n)
+        j = jobs.get(r.controller)
+        priced = (f"; `--plan` prices its fidelity job at {j.cost * n / j.params['episodes'] / 3600:.2f} core-hours then "
+                  f"(now {j.cost / 3600:.2f}), plus section 3's success grid at that count"
+                  if j is not None else "")
+        parts.append(f"{r.controller.upper()}: about {n:,} episodes per configuration "
+                     f"(`-p fidelity.episodes={n} -p hybrid.success_episodes={n}`){priced}")
+    return ("**Open at this budget, not by nature.** " + "; ".join(parts) + ". The count follows from the chosen "
+            "configuration's measured share of disagreeing episodes and its difference, were both to stay as measured.")
+
+
+def _planned_jobs(ctx: Context) -> list:
+    from ..pipeline import plan_jobs
+
+    return plan_jobs(ctx, "fidelity")
 
 
 def ik_table(res: FidelityResults) -> pd.DataFrame:

@@ -26,8 +26,8 @@ from .controllers import Controllers
 
 VERSION = 2  # 2: datasets carry the end-effector velocity
 TESTS = ("one_step", "drift", "imagination")
-STEP_COST_S = GYM_STEP_S  # one simulator step with a policy call
-WM_SAMPLE_EPOCH_S = 6e-6  # world-model training, per transition and epoch (python -m hr.bench world-model)
+STEP_COST_S = 1.2 * GYM_STEP_S  # one simulator step with an SB3 predict, as measured in the quick cold run
+WM_SAMPLE_EPOCH_S = 1.0e-5  # world-model training, per transition and epoch, native numerics (quick cold run)
 
 
 def _algo(controller: str) -> str:

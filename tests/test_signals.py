@@ -1,0 +1,219 @@
+"""Stopping a run, as a user, a parent process or a scheduler does: one signal to the driver's pid at a spread
+of moments (start-up, housekeeping, papermill's and the kernel's start, the pool's start, training, evaluation,
+the report's build), beside a CPU burner. Each stop ends with 128 + the signal (130 SIGINT, 143 SIGTERM, 129
+SIGHUP) within seconds, one line, no temporary file and no process of the run left. SIGKILL of the driver
+leaves no process either, and the next run stops a dead run's orphans (never a live run's).
+
+The driver logs its phases (``HR_PHASE_LOG``): each signal is sent a set time after a phase began, so the
+sweep lands where it should on a loaded machine too, and each test prints where it landed."""
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from conftest import clean_env
+from hr import housekeeping, paths
+
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+MARK = "SIGNAL_TEST_RUN"  # in the driver's environment: every process of the run inherits it
+STOP_WITHIN_S = 3.0  # the driver's promise is 2 s; margin for a loaded machine
+LITTER = re.compile(r"^\.(tmp|stale|running|progress|hr-write-probe)-|\.part$")
+
+
+def _processes_with(mark: bytes) -> list[int]:
+    found = []
+    for entry in os.scandir("/proc"):
+        if entry.name.isdigit():
+            try:
+                with open(f"/proc/{entry.name}/environ", "rb") as fh:
+                    env = fh.read()
+                with open(f"/proc/{entry.name}/stat") as fh:
+                    zombie = fh.read().rsplit(")", 1)[1].split()[0] == "Z"
+            except (OSError, IndexError):
+                continue
+            if mark in env and not zombie:
+                found.append(int(entry.name))
+    return found
+
+
+class Run:
+    """A driver started for a test (its own session), with its phase log, its output and its processes."""
+
+    def __init__(self, root: Path, *args: str, env: dict | None = None):
+        self.root, self.out = root, root / "out"
+        root.mkdir(parents=True, exist_ok=True)
+        self.log, self.stderr_path = root / "phases.log", root / "stderr.txt"
+        tag = uuid.uuid4().hex
+        self.mark = f"{MARK}={tag}\0".encode()
+        environ = {**clean_env(), **(env or {}), MARK: tag, "HR_PHASE_LOG": str(self.log)}
+        self.t0 = time.time()
+        with open(root / "stdout.txt", "w") as out, open(self.stderr_path, "w") as err:
+            self.proc = subprocess.Popen([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
+                                          "--output-root", str(self.out), *args], stdout=out, stderr=err, env=environ,
+                                         start_new_session=True)
+        self.sent: float | None = None
+
+    def phases(self) -> list[tuple[float, int, str]]:
+        if not self.log.exists():
+            return []
+        rows = []
+        for line in self.log.read_text().splitlines():
+            t, pid, text = line.split(" ", 2)
+            rows.append((float(t), int(pid), text))
+        return rows
+
+    def wait_for(self, pattern: str, timeout: float = 240) -> float:
+        """The time the first phase line matching ``pattern`` was written (any process of the run)."""
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            hits = [t for t, _, text in self.phases() if re.search(pattern, text)]
+            if hits:
+                return hits[0]
+            assert self.proc.poll() is None, f"the run ended ({self.proc.returncode}) before {pattern!r}: {self.stderr()}"
+            time.sleep(0.05)
+        raise AssertionError(f"no phase {pattern!r} within {timeout} s; phases: {self.phases()[-5:]}")
+
+    def send(self, sig: int) -> None:
+        self.sent = time.time()
+        os.kill(self.proc.pid, sig)
+
+    def wait(self, timeout: float = 30) -> float:
+        """Seconds from the signal to the driver's exit."""
+        self.proc.wait(timeout=timeout)
+        return time.time() - (self.sent or self.t0)
+
+    def stderr(self) -> str:
+        return self.stderr_path.read_text()
+
+    def landed(self) -> str:
+        """Where the signal landed: the driver's phase, and what the kernel and its pool had reported last."""
+        rows = [r for r in self.phases() if self.sent is None or r[0] <= self.sent]
+        driver = [text for _, pid, text in rows if pid == self.proc.pid and not text.startswith(("stage ", "signal"))]
+        others = [text for _, pid, text in rows if pid != self.proc.pid or text.startswith("stage ")]
+        return f"{driver[-1] if driver else 'interpreter start-up'} | {others[-1] if others else '-'}"
+
+    def processes(self) -> list[int]:
+        return _processes_with(self.mark)
+
+    def litter(self) -> list[str]:
+        files = [str(p.relative_to(self.out)) for p in self.out.rglob("*") if LITTER.search(p.name)] if self.out.exists() else []
+        return files + [str(p) for p in housekeeping.kernels_dir().glob(f"{self.proc.pid}-*")]
+
+    def kill(self) -> None:
+        """Whatever the test found: no process of this run outlives it."""
+        for _ in range(3):
+            for pid in self.processes():
+                try:
+                    os.kill(pid, signal.SIGKILL)
+                except OSError:
+                    pass
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self.proc.wait()
+            time.sleep(0.1)
+
+
+@pytest.fixture(scope="module")
+def burner():
+    """Another job using the cores: one busy process (nice 0) for the module's length; it stops by itself."""
+    proc = subprocess.Popen([sys.executable, "-c", "import time\nend = time.time() + 300\nwhile time.time() < end:\n    pass"])
+    yield proc
+    proc.kill()
+    proc.wait()
+
+
+@pytest.fixture
+def runs():
+    started: list[Run] = []
+    yield started
+    for run in started:
+        run.kill()
+
+
+def _assert_stopped(run: Run, sig: int, seconds: float) -> None:
+    err = run.stderr()
+    where = run.landed()
+    print(f"{signal.Signals(sig).name} landed in [{where}]: exit {run.proc.returncode} after {seconds:.2f} s")
+    assert run.proc.returncode == 128 + sig, (where, err[-3000:])
+    assert seconds < STOP_WITHIN_S, (where, seconds)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err and "Exception ignored" not in err, err[-3000:]
+    lines = err.strip().splitlines()
+    assert [line for line in lines if "interrupted" in line] == lines[-1:], (where, err[-3000:])
+    if sig != signal.SIGINT:
+        assert f"interrupted by {signal.Signals(sig).name}" in lines[-1]
+    time.sleep(1.0)  # a process that outlived the driver would be writing by now
+    assert run.processes() == [], (where, run.processes())
+    assert run.litter() == [], (where, run.litter())
+
+
+# (signal, the phase to wait for (None: the driver's start), then this many seconds, extra arguments)
+SWEEP = [
+    ("SIGINT", r"^arguments$", 0.02, ()),  # start-up: the arguments, the profile
+    ("SIGTERM", r"^reference$", 0.0, ()),  # start-up: the reference file's validation
+    ("SIGTERM", r"^housekeeping$", 0.0, ()),  # dead runs' processes and files
+    ("SIGINT", r"^notebook 01", 0.4, ()),  # papermill's import, the kernel's start
+    ("SIGTERM", r"^kernel started", 0.5, ()),  # ipykernel and the notebook's first cells
+    ("SIGINT", r"^pool of", 0.0, ()),  # pool workers being spawned
+    ("SIGTERM", r"^pool of", 1.5, ()),  # pool workers importing torch, about to take their trials
+    ("SIGHUP", r"^stage controllers/", 1.0, ()),  # training (the terminal closed)
+    ("SIGINT", r"^report$", 0.4, ("--only", "07")),  # the report's build
+]
+
+
+@pytest.mark.parametrize("name, after, delay, args", SWEEP,
+                         ids=[f"{s}-{(a or 'start').strip('^$')}+{d}" for s, a, d, _ in SWEEP])
+def test_a_signal_stops_the_run_with_one_line_and_nothing_left(burner, runs, tmp_path, name, after, delay, args):
+    sig = getattr(signal, name)
+    run = Run(tmp_path, *args)
+    runs.append(run)
+    began = run.wait_for(after) if after else run.t0
+    time.sleep(max(0.0, began + delay - time.time()))
+    run.send(sig)
+    _assert_stopped(run, sig, run.wait())
+
+
+def test_sigkill_leaves_no_process_and_the_next_run_stops_orphans_and_resumes(burner, runs, tmp_path):
+    # a driver killed without warning mid-training: its kernel and pool workers die with it
+    first = Run(tmp_path / "first")
+    runs.append(first)
+    first.wait_for(r"^stage controllers/")
+    time.sleep(1.0)
+    assert first.processes(), "no kernel or worker was running"
+    first.send(signal.SIGKILL)
+    first.wait()
+    deadline = time.time() + 5
+    while time.time() < deadline and first.processes():
+        time.sleep(0.1)
+    assert first.processes() == [], "processes of the killed run still alive after 5 s"
+    # a live orphan of a dead run (as a kernel or worker of a driver killed on a machine without
+    # PR_SET_PDEATHSIG would be), and a process of a live run (this test's): the next run stops the first only
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    sleeper = [sys.executable, "-c", "import time; time.sleep(120)"]
+    reports = first.out / "reports" / "smoke"
+    orphan = subprocess.Popen(sleeper, env={**clean_env(), "HR_PROGRESS_FILE": str(reports / f".progress-{dead.pid}.jsonl")})
+    live = subprocess.Popen(sleeper, env={**clean_env(), "HR_PROGRESS_FILE": str(reports / f".progress-{os.getpid()}.jsonl")})
+    try:
+        second = Run(tmp_path / "first")  # the same output root: it resumes, and goes on to the evaluation
+        runs.append(second)
+        second.wait_for(r"^stage evaluate", timeout=300)
+        time.sleep(0.5)
+        second.send(signal.SIGTERM)
+        seconds = second.wait()
+        assert orphan.wait(timeout=5) == -signal.SIGKILL and live.poll() is None
+        err = second.stderr()
+        assert f"stopped 1 process(es) still running for run(s) whose driver is gone (driver pid {dead.pid})" in err
+        assert "removed" in err and "left by runs that no longer exist" in err  # what the killed run was building
+        _assert_stopped(second, signal.SIGTERM, seconds)
+    finally:
+        for proc in (orphan, live):
+            proc.kill()
+            proc.wait()
