@@ -29,7 +29,7 @@ def test_run_costs_has_a_row_per_stage_and_per_notebook():
     stages = df[df.stage != "notebook"]
     assert len(stages) == 3 and stages.artifacts_built.sum() == 5
     assert stages.measured_over_plan.iloc[0] == pytest.approx(100 / 150)
-    assert math.isnan(stages.measured_over_plan.iloc[2])  # nothing built, no estimate: no ratio, not 0
+    assert stages.measured_over_plan.iloc[2] == costs.NO_RATIO  # nothing built, no estimate: no ratio, not 0
     nb = df[df.stage == "notebook"].iloc[0]
     assert nb.wall_s == 120.0 and nb.artifacts_built == 3
 

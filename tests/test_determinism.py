@@ -21,4 +21,6 @@ def test_same_seed_same_controller(algo, steps):
               eval_mode="grouped" if algo == "grpo" else "deterministic")
     for (name, pa), pb in zip(a.model.policy.state_dict().items(), b.model.policy.state_dict().values()):
         assert th.equal(pa, pb), name
-    assert a.checkpoints.equals(b.checkpoints)
+    from hr.compare import untimed
+
+    assert untimed(a.checkpoints).equals(untimed(b.checkpoints))  # wall and CPU seconds aside

@@ -76,8 +76,17 @@ def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame
             "wall_s": round(nb["wall_s"], 3), "cpu_s": float("nan"), "build_wall_s": float("nan"),
             "plan_core_s": float("nan"), "plan_wall_s": float("nan"), "workers": 0})
     df = pd.DataFrame(out, columns=[c for c in COLUMNS if c != "measured_over_plan"])
-    df["measured_over_plan"] = (df.wall_s / df.plan_wall_s).where(df.plan_wall_s > 0)
+    ratio = (df.wall_s / df.plan_wall_s).where(df.plan_wall_s > 0)
+    df["measured_over_plan"] = ratio.astype(object).where(ratio.notna(), NO_RATIO)
+    notebook = df.stage == "notebook"
+    for c in ("cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s"):
+        df[c] = df[c].astype(object).where(~notebook, ON_STAGES)
+    df.loc[notebook, "measured_over_plan"] = ON_STAGES
     return df[COLUMNS]
+
+
+NO_RATIO = "nothing built: no estimate"  # what an empty ratio means, written in its place
+ON_STAGES = "per stage (rows above)"
 
 
 def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
@@ -96,7 +105,9 @@ def _figure_png(df: pd.DataFrame) -> bytes:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    stages = df[df.stage != "notebook"]
+    stages = df[df.stage != "notebook"].copy()
+    for c in ("cpu_s", "plan_wall_s"):
+        stages[c] = pd.to_numeric(stages[c], errors="coerce")
     labels = [f"{r.section[:2]} {r.stage}" for r in stages.itertuples()]
     y = range(len(stages))
     fig, ax = plt.subplots(figsize=(8, 0.35 * len(stages) + 1.2))
@@ -128,6 +139,7 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
     nbs = df[df.stage == "notebook"]
 
     def num(v, fmt="{:.0f}"):
+        v = pd.to_numeric(v, errors="coerce")
         return "" if pd.isna(v) else fmt.format(v)
 
     rows = "\n".join(

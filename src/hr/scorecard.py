@@ -430,8 +430,9 @@ def _stated_result(it, entry, q, stated, tables_dir, cfg, paper, excluded, choic
             rule.within(float(p["high"]), hi)
         v = REPRODUCED if inside or near else NOT_REPRODUCED
         shown = f"{_fmt(lo)}-{_fmt(hi)}"
-        note = _join("" if inside else (f"ends within {rule.tolerance} of the paper's" if near else
-                                        f"outside {stated}, ends not within {tol}"),
+        tolerance = rule.tolerance if rule is not None else "no tolerance"
+        note = _join("" if inside else (f"ends within {tolerance} of the paper's" if near else
+                                        f"outside {stated}, and its ends not within {tolerance} of the paper's"),
                      f"span (min to max) of {column} over {it['table']} rows {_fmt_where(where)}")
         budget = _budget_note(it, cfg, paper)
         if budget:

@@ -228,7 +228,11 @@ def hybrid_table(res: ContactResults) -> pd.DataFrame:
                         "cube_jump_mm_mean": r.cube_jump_mm_mean, "cubes_lifted": int(r.cubes_lifted),
                         "runs": int(r.runs), "speedup": r.speedup})
             rows.append(row)
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    for c in ("arm_error_mm_mean", "arm_error_mm_max", "cube_jump_mm_mean"):
+        if c in out:
+            out[c] = out[c].astype(object).where(out[c].notna(), "no teleport")
+    return out
 
 
 def verdict(low: float, high: float, episodes: int, tolerance: float = TOLERANCE) -> str:
@@ -323,7 +327,8 @@ def answer(keeps: pd.DataFrame, table: pd.DataFrame) -> str:
     teleport_text = ""
     if len(placed):
         teleport_text = (f" Teleports on PandaPush: {int(placed.teleports.sum())} placements, arm error up to "
-                         f"{placed.arm_error_mm_max.max():.1f} mm ({int(placed.placements_beyond_tolerance.sum())} beyond "
+                         f"{pd.to_numeric(placed.arm_error_mm_max).max():.1f} mm "
+                         f"({int(placed.placements_beyond_tolerance.sum())} beyond "
                          f"{1e3 * contact.PLACEMENT_TOLERANCE:.0f} mm), {int(placed.cubes_lifted.sum())} imagined cubes "
                          "lifted out of the table.")
     return ("Decided on the hybrid rollout's own estimate (final-state success on the observed state) against the "

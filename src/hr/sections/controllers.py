@@ -435,8 +435,13 @@ def checkpoint_table(controllers: Controllers) -> pd.DataFrame:
         for seed, art in runs:
             p = art.file("checkpoints.csv")
             if p.exists():
-                frames.append(pd.read_csv(p).assign(controller=algo, seed=seed, selected=art.key in chosen))
+                cp = pd.read_csv(p).drop(columns=list(HYBRID_ONLY), errors="ignore")  # section 8's, not section 1's
+                frames.append(cp.assign(controller=algo, seed=seed, selected=art.key in chosen))
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
+# checkpoint columns that only a hybrid training environment fills (section 8 reads them)
+HYBRID_ONLY = ("imagined_steps", "hybrid_episodes", "hybrid_success", "hybrid_simulator_success")
 
 
 def _trained_steps(art: Artifact) -> int:
