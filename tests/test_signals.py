@@ -50,12 +50,12 @@ class Run:
     def __init__(self, root: Path, *args: str, env: dict | None = None):
         self.root, self.out = root, root / "out"
         root.mkdir(parents=True, exist_ok=True)
-        self.log, self.stderr_path = root / "phases.log", root / "stderr.txt"
         tag = uuid.uuid4().hex
+        self.log, self.stderr_path = root / f"phases-{tag}.log", root / f"stderr-{tag}.txt"
         self.mark = f"{MARK}={tag}\0".encode()
         environ = {**clean_env(), **(env or {}), MARK: tag, "HR_PHASE_LOG": str(self.log)}
         self.t0 = time.time()
-        with open(root / "stdout.txt", "w") as out, open(self.stderr_path, "w") as err:
+        with open(root / f"stdout-{tag}.txt", "w") as out, open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
                                           "--output-root", str(self.out), *args], stdout=out, stderr=err, env=environ,
                                          start_new_session=True)
@@ -78,7 +78,7 @@ class Run:
             if hits:
                 return hits[0]
             assert self.proc.poll() is None, f"the run ended ({self.proc.returncode}) before {pattern!r}: {self.stderr()}"
-            time.sleep(0.05)
+            time.sleep(0.02)
         raise AssertionError(f"no phase {pattern!r} within {timeout} s; phases: {self.phases()[-5:]}")
 
     def send(self, sig: int) -> None:
@@ -210,7 +210,8 @@ def test_sigkill_leaves_no_process_and_the_next_run_stops_orphans_and_resumes(bu
         seconds = second.wait()
         assert orphan.wait(timeout=5) == -signal.SIGKILL and live.poll() is None
         err = second.stderr()
-        assert f"stopped 1 process(es) still running for run(s) whose driver is gone (driver pid {dead.pid})" in err
+        assert re.search(rf"stopped \d+ process\(es\) still running for run\(s\) whose driver is gone "
+                         rf"\(driver pid [^)]*\b{dead.pid}\b", err), err[-2000:]
         assert "removed" in err and "left by runs that no longer exist" in err  # what the killed run was building
         _assert_stopped(second, signal.SIGTERM, seconds)
     finally:

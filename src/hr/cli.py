@@ -178,17 +178,18 @@ def _stopped() -> int:
         if _state.marker:
             housekeeping.stop_descendants(_state.marker)
         kernel = sys.modules.get(f"{__package__}.kernel")  # imported in papermill's thread, maybe half-way
-        if getattr(kernel, "cancel_clients", None) is not None:
-            kernel.cancel_clients()  # papermill's thread ends now, not at its next look at the dead kernel
-        for worker in _state.threads:
-            worker.join(timeout=max(0.0, deadline - time.monotonic()))
+        if getattr(kernel, "cancel_clients", None) is not None and kernel.cancel_clients():
+            # papermill's thread ends now (not at its next look at the dead kernel), after its clean-up; one
+            # still importing papermill is not waited for: it can start no kernel any more
+            for worker in _state.threads:
+                worker.join(timeout=max(0.0, deadline - time.monotonic()))
         if _state.litter:
             housekeeping.clean_own(_state.litter)
             housekeeping.clean(_state.litter)  # what the killed kernel and workers were building
     except OSError:
         pass
     by = "" if signum == signal.SIGINT else f" by {name}"
-    if _state.phase in ("start-up", "arguments", "checks", "plan"):
+    if _state.data is None:  # start-up: the arguments, the checks, --plan
         line = f"hr: interrupted{by} before any notebook started; nothing was run or changed"
     elif _state.phase == "report":
         line = (f"hr: interrupted{by} while building the report; every artifact is kept under {_state.data} and the "

@@ -49,18 +49,22 @@ runpy.run_module("ipykernel_launcher", run_name="__main__", alter_sys=True)
 _loops: weakref.WeakSet[asyncio.AbstractEventLoop] = weakref.WeakSet()  # where papermill's clients run
 
 
-def cancel_clients() -> None:
+def cancel_clients() -> int:
     """Cancel what runs in the event loops of this module's kernel managers (papermill's, in its thread): after
-    its kernel was killed, papermill cleans up and returns at once instead of at its next check of the kernel."""
+    its kernel was killed, papermill cleans up and returns at once instead of at its next check of the kernel.
+    Returns how many loops were told."""
 
     def cancel(loop: asyncio.AbstractEventLoop) -> None:
         for task in asyncio.all_tasks(loop):
             task.cancel()
 
+    told = 0
     for loop in list(_loops):
         if not loop.is_closed():
             with contextlib.suppress(RuntimeError):  # closed meanwhile
                 loop.call_soon_threadsafe(cancel, loop)
+                told += 1
+    return told
 
 
 class _CurrentEnvSpecs(KernelSpecManager):
