@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from . import metrics
 from . import world_model as wm
-from .controllers.training import Checkpoints, TrainingClock, _Progress, learner_hyper, make_model, training_env
+from .controllers.training import Checkpoints, TrainingClock, _Progress, hybrid_venv, learner_hyper, make_model
 from .datasets import DELTA
 from .hybrid_env import HybridVecEnv
 
@@ -81,10 +81,7 @@ def train_hybrid(algo: str, hyper: dict[str, Any], sync_interval: int, inputs: s
     if inputs not in wm.INPUTS:
         raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(wm.INPUTS)}")
     th.set_num_threads(1)
-    venv = training_env(algo, batch, seed, sync_interval, max_episode_steps)
-    if not isinstance(venv, HybridVecEnv):  # one member at N = 1: still the hybrid environment, for its counts
-        venv = HybridVecEnv(1, 1, None, max_episode_steps)
-        venv.seed(seed)
+    venv = hybrid_venv(batch, sync_interval, seed, max_episode_steps)  # at N = 1 too, for its counts
     model = make_model(algo, learner_hyper(algo, hyper, batch), seed, env=venv)
     clock = TrainingClock()
     refresh = ModelRefresh(venv, inputs, warmup, refresh_every, fit, seed, clock)

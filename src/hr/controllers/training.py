@@ -208,13 +208,17 @@ def training_env(algo: str, n_envs: int, seed: int, sync_interval: int = 1, max_
     """Where a controller trains: PandaReach-v3 (one environment), or ``n_envs`` of them side by side in
     :class:`hr.hybrid_env.HybridVecEnv` at ``sync_interval`` (N = 1 is plain PandaReach, step for step),
     seeded with ``seed``. Section 1's PPO and section 8's N = 1 are the same training this way."""
-    from ..hybrid_env import HybridVecEnv
-
     if n_envs == 1 and sync_interval == 1:
         return make_env()  # the registered 50-step limit, as SB3 trains it
-
     if algo == "grpo":
         raise ValueError("n_envs: GRPO's grouped selection collects from one environment")
+    return hybrid_venv(n_envs, sync_interval, seed, max_episode_steps)
+
+
+def hybrid_venv(n_envs: int, sync_interval: int, seed: int, max_episode_steps: int = 50):
+    """:class:`hr.hybrid_env.HybridVecEnv` of ``n_envs`` members at ``sync_interval``, seeded with ``seed``."""
+    from ..hybrid_env import HybridVecEnv
+
     venv = HybridVecEnv(n_envs, sync_interval, None, max_episode_steps)
     venv.seed(seed)
     return venv
