@@ -40,7 +40,10 @@ def smoke_reference(tmp_path_factory):
     t0 = time.perf_counter()
     r = run_all(root)
     assert r.returncode == 0, r.stderr[-4000:]
-    return root, r, time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    costs = root / "data" / "smoke" / "tables" / "run_costs.csv"  # kept: later tests run again into this root
+    (root / "first_run_costs.csv").write_bytes(costs.read_bytes())
+    return root, r, wall
 
 
 # --- helpers shared by the engine and sync tests ---------------------------------------------------------

@@ -28,10 +28,20 @@ def test_run_costs_has_a_row_per_stage_and_per_notebook():
     assert list(df.columns) == costs.COLUMNS
     stages = df[df.stage != "notebook"]
     assert len(stages) == 3 and stages.artifacts_built.sum() == 5
-    assert stages.measured_over_plan.iloc[0] == pytest.approx(100 / 150)
+    assert stages.measured_over_plan.iloc[0] == pytest.approx(190 / 150)  # CPU s over --plan's core-s
     assert stages.measured_over_plan.iloc[2] == costs.NO_RATIO  # nothing built, no estimate: no ratio, not 0
     nb = df[df.stage == "notebook"].iloc[0]
     assert nb.wall_s == 120.0 and nb.artifacts_built == 3
+
+
+def test_build_phase_schedule_runs_stages_side_by_side():
+    """--plan's wall estimate is the build phase's order: a stage's jobs wait only for the stages it needs,
+    the stages others wait for go first, a free worker never idles while a job is ready."""
+    stages = [("a", (), [10.0, 10.0, 10.0]), ("c", (), [8.0]), ("b", ("a",), [5.0])]
+    # t=0: a, a; t=10: a and c (a first: b waits for it); t=20: b -> 25 (stage after stage: 20 + 8 + 5 = 33)
+    assert costs.schedule(stages, 2, {"a": 1, "b": 0, "c": 0}) == pytest.approx(25.0)
+    assert costs.schedule(stages, 1, {"a": 1}) == pytest.approx(43.0)  # one worker: the sum
+    assert costs.schedule([("x", ("cached",), [4.0])], 2) == pytest.approx(4.0)  # a need not listed is done
 
 
 def test_plan_prices_an_artifact_two_stages_share_once(tmp_path):

@@ -186,3 +186,22 @@ def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(m
     row = df[(df.path == "compiled") & (df.sync_interval == 5)].iloc[0]
     assert row.runs == 3 and row.speedup == pytest.approx(5.0 / 1.0)
     assert len(eps) == 12 and set(eps.sync_interval) == {1, 5}
+
+
+def test_reach_keeps_its_environments_and_gives_what_fresh_ones_give():
+    """Section 9 makes an environment per episode only where a used one would differ (PandaPush's contact
+    state); PandaReach's kept environments, used by other episodes first, give the same trajectories, bit
+    for bit, as fresh ones (the simulator's state read back from PyBullet every step)."""
+    import dataclasses
+
+    reach = contact.task("reach")
+    assert reach.reusable and not contact.task("push").reusable
+    seeds = [700, 701, 702]
+    fresh = contact.rollout(dataclasses.replace(reach, reusable=False), None, "mlp", 1, 30, seeds)
+    contact.rollout(reach, None, "mlp", 1, 30, [9, 8, 7], "teleport")  # the kept ones serve other episodes first
+    kept_envs = reach.environments(len(seeds), 30)
+    kept = contact.rollout(reach, None, "mlp", 1, 30, seeds)
+    assert reach.environments(len(seeds), 30) == kept_envs  # the same objects: not made again
+    np.testing.assert_array_equal(kept.simulator, fresh.simulator)
+    np.testing.assert_array_equal(kept.observed, fresh.observed)
+    assert fresh.simulator[:, -1].std() > 0  # the episodes differ: the comparison is not of one state

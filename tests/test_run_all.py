@@ -5,6 +5,7 @@ import re
 import time
 
 import pandas as pd
+import pytest
 
 from conftest import clean_env, run_all
 
@@ -67,6 +68,19 @@ def test_controller_evaluation_table_has_the_protocols_rows(smoke_reference):
     assert {("ppo", "deterministic"), ("sac", "deterministic"), ("grpo", "deterministic"), ("grpo", "grouped"),
             ("grpo_untrained", "grouped")} <= rows
     assert (df.episodes == 5).all() and df.success_rate.between(0, 1).all()
+
+
+def test_the_build_phase_builds_every_artifact_before_the_notebooks(smoke_reference):
+    """run_all.py builds every stage side by side first; the notebooks only load (run_costs.csv says so)."""
+    root, _, _ = smoke_reference
+    costs = pd.read_csv(root / "first_run_costs.csv")  # the cold run's (conftest keeps it)
+    phase = costs[costs.stage == "build phase"]
+    assert len(phase) == 1
+    manifests = list((root / "data" / "smoke").glob("*/*/manifest.json"))
+    assert int(phase.artifacts_built.iloc[0]) == len(manifests) > 0
+    stages = costs[~costs.stage.isin(["build phase", "notebook"])]
+    assert stages.artifacts_built.sum() == len(manifests)  # each built once, by one stage
+    assert float(phase.cpu_s.iloc[0]) == pytest.approx(pd.to_numeric(stages.cpu_s).sum(), rel=1e-3)
 
 
 def test_every_artifact_has_a_manifest_and_a_rerun_reuses_them(smoke_reference):

@@ -460,6 +460,8 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
     try:
         progress_file.write_text("")
         with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
+            if run.executor == "local" and not run.cache_only:
+                offset = _build_phase(cfg, overrides, selected, run, progress_file, offset, costs)
             for nb in selected:
                 t0 = time.perf_counter()
                 offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset, costs)
@@ -473,6 +475,45 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
                               run_costs.table(costs, timed))
     print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s; where the time went: {written}", flush=True)
     return 0
+
+
+def _build_phase(cfg: profiles.Profile, overrides: dict, selected: list[Path], run: RunSettings, progress_file: Path,
+                 offset: int, costs: list) -> int:
+    """Build every artifact the selected notebooks need before the first one starts, every stage side by side
+    on the run's workers (:func:`hr.pipeline.build_all`); the notebooks then load them. In a thread of its
+    own (the main thread waits, ready for a stop signal); a failed job ends the run here with its error."""
+    t0 = time.perf_counter()
+    sections = {nb.stem for nb in selected}
+    error: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            from . import pipeline
+            from .context import Context
+
+            names = [s.name for s in pipeline.STAGES if s.section in sections]
+            if names:
+                pipeline.build_all(Context.create(cfg.name, overrides, run=run), names)
+        except BaseException as e:  # reported below, in the main thread
+            error.append(e)
+
+    print("hr: [build] every stage the notebooks need, side by side", flush=True)
+    _phase("build phase")
+    worker = threading.Thread(target=target, daemon=True)
+    worker.start()
+    offset = _show_progress(worker, progress_file, offset, costs)
+    _check_stop()
+    if error:
+        import traceback
+
+        e = error[0]
+        traceback.print_exception(e, file=sys.stderr)
+        first = (f"{type(e).__name__}: {e}".splitlines() or [type(e).__name__])[0]
+        print(f"hr: [build] FAILED after {time.perf_counter() - t0:.0f} s: {first}", file=sys.stderr)
+        print("hr: every artifact finished so far is kept; run the same command again to resume", file=sys.stderr)
+        raise SystemExit(1)
+    print(f"hr: [build] done in {time.perf_counter() - t0:.0f} s", flush=True)
+    return offset
 
 
 def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int = 0,

@@ -56,14 +56,36 @@ class Task:
     velocities: tuple[int, ...]
     controller: Callable[[dict], np.ndarray]
     goal_of: tuple[int, ...]  # the positions (indices into the state) that must reach the goal
+    # an environment may serve episode after episode: a reset of a used one gives, step for step, what a fresh
+    # one gives (PandaReach: tested bit for bit; PandaPush: not so, PyBullet carries contact state over)
+    reusable: bool = False
 
     @property
     def width(self) -> int:
         return len(self.positions)
 
+    def environments(self, count: int, horizon: int) -> list:
+        """``count`` environments for episodes of ``horizon`` steps: fresh ones, or (a reusable task) this
+        process's kept ones, made once (an environment costs about 80 ms to make, mostly loading the arm);
+        give them back with :meth:`release`."""
+        if not self.reusable:
+            return [self.make(horizon) for _ in range(count)]
+        kept = _KEPT.setdefault((self.name, int(horizon)), [])
+        while len(kept) < count:
+            kept.append(self.make(horizon))
+        return kept[:count]
+
+    def release(self, envs: Sequence) -> None:
+        if not self.reusable:
+            for e in envs:
+                e.close()
+
+
+_KEPT: dict[tuple[str, int], list] = {}  # a reusable task's environments, by (task, horizon)
+
 
 TASKS = {
-    "reach": Task("reach", make_env, (0, 1, 2), (3, 4, 5), scripted_reach, (0, 1, 2)),
+    "reach": Task("reach", make_env, (0, 1, 2), (3, 4, 5), scripted_reach, (0, 1, 2), reusable=True),
     "push": Task("push", make_push_env, (0, 1, 2, 6, 7, 8), (3, 4, 5, 12, 13, 14), scripted_push, (3, 4, 5)),
 }
 
@@ -95,8 +117,8 @@ class Episodes:
 
 def collect(t: Task, episodes: int, steps: int, seed: int, noise: float) -> Episodes:
     """Episodes of the task's controller with Gaussian action noise of std ``noise`` (coverage), each
-    ``steps`` long (termination on success ignored), each in a fresh environment (:func:`hr.push.make_push_env`:
-    PyBullet's contact state would carry over)."""
+    ``steps`` long (termination on success ignored), each in a fresh environment where the task needs one
+    (:meth:`Task.environments`; PandaPush: PyBullet's contact state would carry over, :func:`hr.push.make_push_env`)."""
     episodes, steps = guards.positive_int("episodes", episodes), guards.positive_int("steps", steps)
     noise = guards.finite_float("noise", noise, low=0.0)
     rng = np.random.default_rng(seed)
@@ -104,7 +126,7 @@ def collect(t: Task, episodes: int, steps: int, seed: int, noise: float) -> Epis
     vel = np.empty_like(pos)
     act = np.empty((episodes, steps, 3))
     for e in range(episodes):
-        env = t.make(steps)
+        env = t.environments(1, steps)[0]
         obs, _ = env.reset(seed=seed + e)
         for s in range(steps + 1):
             o = np.asarray(obs["observation"], dtype=np.float64)
@@ -114,7 +136,7 @@ def collect(t: Task, episodes: int, steps: int, seed: int, noise: float) -> Epis
             a = np.clip(t.controller(obs) + noise * rng.standard_normal(3), -1.0, 1.0)
             act[e, s] = a
             obs, *_ = env.step(a.astype(np.float32))
-        env.close()
+        t.release([env])
     return Episodes(pos, vel, act)
 
 
@@ -343,7 +365,8 @@ def simulator_state(u, t: Task) -> np.ndarray:
 def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, horizon: int, seeds: Sequence[int],
             mode: str = "reset", faithful: bool = False) -> ContactRecord:
     """B = len(seeds) hybrid rollouts of the task's controller advanced together (module docstring), each
-    in a fresh environment (created and reset outside the timing); ``step``: the model, called on the
+    in a fresh environment, or a kept one where the task allows (:meth:`Task.environments`; made and reset
+    outside the timing); ``step``: the model, called on the
     imagined members' inputs; None only with N = 1. ``faithful``: real steps through ``env.step`` (the
     paper-faithful path, as section 3's), else PyBullet stepped through the robot directly. The simulator's
     state is read back from PyBullet after every step, outside the timing."""
@@ -352,7 +375,7 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
         raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
     if step is None and n != 1:
         raise ValueError("step: a world model is needed for N > 1")
-    envs = [t.make(t_max) for _ in seeds]
+    envs = t.environments(len(seeds), t_max)
     b_n, p = len(envs), t.width
     obs = [e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]
     units = [e.unwrapped for e in envs]
@@ -396,8 +419,7 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
         wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
         observed[:, s + 1] = full[:, ix_p]
         simulator[:, s + 1] = [simulator_state(u, t) for u in units]
-    for e in envs:
-        e.close()
+    t.release(envs)
     return ContactRecord(observed, simulator, real_mask, goal, wall, cpu, placements)
 
 

@@ -27,10 +27,13 @@ COLUMNS = ["section", "stage", "artifacts_built", "artifacts_loaded", "wall_s", 
 
 
 def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, started: float, wall_s: float,
-           workers: int) -> dict[str, Any]:
+           workers: int, built: set[str] | None = None) -> dict[str, Any]:
     """The cost line of one stage's call (``started``: its start, unix time; an artifact whose manifest was
-    created since then was built by this call) and report it to the driver."""
-    built = [(j, a) for j, a in zip(jobs, artifacts) if float(a.manifest.get("created_unix", 0.0)) >= started]
+    created since then was built by this call; ``built``: the keys of the artifacts it built, where another
+    stage may have built some of its artifacts meanwhile, as in the build phase) and report it to the driver."""
+    if built is None:
+        built = {j.spec.key for j, a in zip(jobs, artifacts) if float(a.manifest.get("created_unix", 0.0)) >= started}
+    built = [(j, a) for j, a in zip(jobs, artifacts) if j.spec.key in built]
     cores = [float(j.cost) for j, _ in built]
     plan_core = sum(cores)
     plan_wall = makespan(cores, workers)
@@ -52,6 +55,52 @@ def makespan(costs: Sequence[float], workers: int) -> float:
     for c in sorted(costs, reverse=True):
         heapq.heappush(free, heapq.heappop(free) + c)
     return max(free)
+
+
+def schedule(stages: Sequence[tuple[str, Sequence[str], Sequence[float]]], workers: int,
+             weight: dict[str, int] | None = None) -> float:
+    """The wall time of the build phase (:func:`hr.pipeline.build_all`) were every job to cost what is
+    estimated: ``stages`` in dependency order as (name, the names it needs, its jobs' costs); a stage's jobs
+    are ready once the stages it needs are done; each free worker takes the ready job of the stage with the
+    highest ``weight`` (how many stages wait for it), then the longest. A need not in ``stages`` is taken as
+    done (cached)."""
+    import heapq
+
+    names = [s[0] for s in stages]
+    needs = {n: [m for m in nd if m in names] for n, nd, _ in stages}
+    left = {n: len(c) for n, _, c in stages}
+    weight = weight or {}
+    ready: list[tuple] = []
+    finished_at: dict[str, float] = {}
+    started: set[str] = set()
+    events: list[tuple[float, int, str]] = []  # (end time, tie-break, stage)
+    free, t, tick = max(int(workers), 1), 0.0, 0
+
+    def release(now: float) -> None:
+        for n, _, c in stages:
+            if n not in started and all(m in finished_at for m in needs[n]):
+                started.add(n)
+                if not c:
+                    finished_at[n] = now
+                    release(now)
+                    return
+                for cost in c:
+                    heapq.heappush(ready, (-weight.get(n, 0), -float(cost), n))
+
+    release(0.0)
+    while ready or events:
+        while ready and free:
+            _, cost, n = heapq.heappop(ready)
+            tick += 1
+            heapq.heappush(events, (t - cost, tick, n))
+            free -= 1
+        t, _, n = heapq.heappop(events)
+        free += 1
+        left[n] -= 1
+        if not left[n]:
+            finished_at[n] = t
+            release(t)
+    return t
 
 
 def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame:
@@ -76,7 +125,11 @@ def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame
             "wall_s": round(nb["wall_s"], 3), "cpu_s": float("nan"), "build_wall_s": float("nan"),
             "plan_core_s": float("nan"), "plan_wall_s": float("nan"), "workers": 0})
     df = pd.DataFrame(out, columns=[c for c in COLUMNS if c != "measured_over_plan"])
-    ratio = (df.wall_s / df.plan_wall_s).where(df.plan_wall_s > 0)
+    # a stage's work against its estimate: CPU seconds over --plan's core-seconds (stages of the build phase
+    # overlap, so their wall seconds include waiting for each other's jobs); the build phase: wall over wall
+    phase = df.stage == BUILD_PHASE
+    ratio = (df.cpu_s / df.plan_core_s).where(df.plan_core_s > 0)
+    ratio[phase] = (df.wall_s / df.plan_wall_s).where(df.plan_wall_s > 0)[phase]
     df["measured_over_plan"] = ratio.astype(object).where(ratio.notna(), NO_RATIO)
     notebook = df.stage == "notebook"
     for c in ("cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s"):
@@ -85,6 +138,7 @@ def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame
     return df[COLUMNS]
 
 
+BUILD_PHASE = "build phase"  # the row of run_all.py's build phase (hr.pipeline.build_all), every stage side by side
 NO_RATIO = "nothing built: no estimate"  # what an empty ratio means, written in its place
 ON_STAGES = "per stage (rows above)"
 

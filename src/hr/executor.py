@@ -134,6 +134,19 @@ def shutdown(kill: bool = False) -> None:
 atexit.register(shutdown)
 
 
+class Pools:
+    """Local worker pools for a scheduler that submits trials one at a time (:func:`hr.pipeline.build_all`):
+    ``submit(fn, job)`` sends the job to the pool of its numerical mode (:func:`job_mode`), each pool
+    ``workers`` processes; the caller keeps at most ``workers`` trials in flight over all of them."""
+
+    def __init__(self, workers: int, run: RunSettings | None = None):
+        self.workers = max(1, int(workers))
+        self.run = run if run is not None else RunSettings()
+
+    def submit(self, fn: Callable[[Any], Any], job: Any):
+        return _pool(self.workers, _worker_env(self.run, job_mode(job))).submit(fn, job)
+
+
 def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, label: str = "trials",
                cached: Callable[[Any], Any] | None = None, run: RunSettings | None = None) -> list[Any]:
     """Run ``fn`` over ``jobs`` in parallel worker processes; results in job order.

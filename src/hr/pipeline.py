@@ -189,6 +189,161 @@ def build(ctx: Context, name: str, **given: Any) -> Any:
     return resolve(ctx, [name], build_runner, given)[name]
 
 
+def closure(names: Sequence[str]) -> list[str]:
+    """``names`` and every stage they need, in the order of :data:`STAGES`."""
+    wanted: set[str] = set()
+
+    def visit(name: str) -> None:
+        if name not in BY_NAME:
+            raise KeyError(f"stage: unknown {name!r}; stages: {', '.join(BY_NAME)}")
+        if name not in wanted:
+            wanted.add(name)
+            for n in BY_NAME[name].needs:
+                visit(n)
+
+    for n in names:
+        visit(n)
+    return [s.name for s in STAGES if s.name in wanted]
+
+
+def downstream(names: Sequence[str]) -> dict[str, int]:
+    """Per stage of ``names``, how many of them need it, directly or not: the build phase's priority (a
+    stage that others wait for goes first; one nothing waits for fills the gaps)."""
+    names = list(names)
+    below = {n: set() for n in names}
+    for n in names:  # STAGES order: a stage's needs come before it
+        for m in BY_NAME[n].needs:
+            if m in below:
+                below[m].add(n)
+    for n in reversed(names):
+        for m in list(below[n]):
+            below[n] |= below[m]
+    return {n: len(v) for n, v in below.items()}
+
+
+def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
+    """Build the stages ``names`` and everything they need side by side, the way ``run_all.py`` runs a
+    report before its notebooks: one set of workers (``run.workers``, one core each) for every stage; a
+    stage's jobs start as soon as the stages it needs are collected, while other stages' jobs still run,
+    so no core waits for the last job of a stage. Among the jobs ready, those of the stages most others wait
+    for go first, then the longest (``Job.cost``); an artifact two stages ask for is built once. The notebooks
+    then find every artifact in the store. Each stage's cost line (:mod:`hr.costs`) says what it built: wall
+    seconds from its first job's start to its last job's end (stages overlap), CPU seconds of its builds.
+
+    A stage whose jobs cannot be made (a setting a notebook reports, e.g. section 5 without the Markov
+    models) is left to its notebook, with the stages that need it; a job that fails stops the build and
+    raises. Returns the collected results."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    from . import costs, progress
+    from .executor import Pools, shutdown, worker_count
+
+    order = closure(names)
+    weight = downstream(order)
+    workers = worker_count(ctx.cfg.run.workers)
+    pools = Pools(workers, ctx.run)
+    done: dict[str, Any] = {}
+    skipped: set[str] = set()
+    state: dict[str, dict] = {}
+    queue: list[tuple[str, int]] = []  # (stage, position in its unique jobs)
+    running: dict[Any, str] = {}  # future -> artifact key
+    waiting: dict[str, list[tuple[str, int]]] = {}  # artifact key -> every (stage, position) that needs it
+    built_by: dict[str, str] = {}  # artifact key -> the stage that built it
+    made: dict[str, Artifact] = {}  # artifact key -> what its build made
+    t_all = time.perf_counter()
+
+    def finish(name: str) -> None:
+        st = state[name]
+        stage = BY_NAME[name]
+        arts = [st["arts"][i] for i in st["index"]]
+        done[name] = stage.collect(ctx, st["jobs"], arts, st["up"])
+        keys = {j.spec.key for j in st["unique"] if built_by.get(j.spec.key) == name}
+        costs.record(stage.section, name, st["unique"], st["arts"], st["started"],
+                     time.perf_counter() - st["t0"], min(workers, len(st["unique"])) or 1, built=keys)
+
+    def start(name: str) -> None:
+        stage = BY_NAME[name]
+        up = {n: done[n] for n in stage.needs}
+        try:
+            jobs = list(stage.jobs(ctx, up))
+        except Exception as e:  # the notebook raises it, with its own message
+            progress.notice(f"build phase: stage {name} left to its notebook ({type(e).__name__}: {e})")
+            skipped.add(name)
+            return
+        unique, index = _unique(jobs)
+        st = state[name] = {"jobs": jobs, "unique": unique, "index": index, "up": up, "arts": [None] * len(unique),
+                            "left": 0, "started": time.time(), "t0": time.perf_counter()}
+        for i, job in enumerate(unique):
+            found = cached(job)
+            if found is not None:
+                st["arts"][i] = found
+            else:
+                st["left"] += 1
+                queue.append((name, i))
+        progress.report(stage.label, len(unique) - st["left"], len(unique))
+        if not st["left"]:
+            finish(name)
+
+    def deliver(key: str, art) -> None:
+        made[key] = art
+        for name, i in waiting.pop(key):
+            st = state[name]
+            st["arts"][i] = art
+            st["left"] -= 1
+            progress.report(BY_NAME[name].label, len(st["unique"]) - st["left"], len(st["unique"]))
+            if not st["left"]:
+                finish(name)
+
+    def submit_ready() -> None:
+        queue.sort(key=lambda q: (-weight[q[0]], -float(state[q[0]]["unique"][q[1]].cost)))
+        while queue and len(running) < workers:
+            name, i = queue[0]
+            if not BY_NAME[name].parallel and running:
+                return  # a stage that times itself alone waits for the workers to empty
+            queue.pop(0)
+            job = state[name]["unique"][i]
+            key = job.spec.key
+            if key in waiting:  # asked for by another stage too: built once
+                waiting[key].append((name, i))
+                continue
+            waiting[key] = [(name, i)]
+            built_by[key] = name
+            running[pools.submit(run_job, job)] = key
+            if not BY_NAME[name].parallel:
+                return
+
+    try:
+        while True:
+            for name in order:
+                if name not in state and name not in skipped:
+                    if any(n in skipped for n in BY_NAME[name].needs):
+                        skipped.add(name)
+                    elif all(n in done for n in BY_NAME[name].needs):
+                        start(name)
+            submit_ready()
+            if not running:  # the pass above started every stage whose needs are in (STAGES is in order)
+                if all(n in done or n in skipped for n in order):
+                    break
+                raise RuntimeError("build phase: stages wait with nothing running: "
+                                   + ", ".join(n for n in order if n not in done and n not in skipped))
+            finished, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                deliver(running.pop(fut), fut.result())  # re-raises a worker's exception here
+    except BaseException:
+        shutdown(kill=True)
+        raise
+    estimates = [(n, BY_NAME[n].needs, [float(j.cost) for j in state[n]["unique"] if built_by.get(j.spec.key) == n])
+                 for n in order if n in state]
+    loaded = sum(len(st["unique"]) for st in state.values()) - len(made)
+    progress.cost({"section": "all", "stage": "build phase", "artifacts_built": len(made), "artifacts_loaded": loaded,
+                   "wall_s": round(time.perf_counter() - t_all, 3),
+                   "cpu_s": round(sum(a.cpu_time_s for a in made.values()), 3),
+                   "build_wall_s": round(sum(a.wall_time_s for a in made.values()), 3),
+                   "plan_core_s": round(sum(sum(c) for _, _, c in estimates), 1),
+                   "plan_wall_s": round(costs.schedule(estimates, workers, weight), 1), "workers": workers})
+    return done
+
+
 def plan(ctx: Context) -> pd.DataFrame:
     """Every job of every stage: section, stage, artifact, whether it is cached, its estimated core-seconds
     (0 when cached) and whether it runs in parallel. Builds nothing."""

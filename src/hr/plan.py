@@ -30,23 +30,22 @@ def describe(ctx: Context, table: pd.DataFrame) -> str:
         lines.append(f"{r.section:18} {r.stage:13} {'yes' if r.cached else 'no':>6} "
                      f"{r.estimated_core_s / 3600:11.3f}  {r.artifact}")
     lines.append("")
-    total_wall = 0.0
     for section, sub in table.groupby("section"):
-        wall = _wall(sub, workers)
-        total_wall += wall
-        lines.append(f"{section}: {sub.estimated_core_s.sum() / 3600:.2f} core-hours, about "
-                     f"{wall / 3600:.2f} h wall with {workers} workers")
+        lines.append(f"{section}: {sub.estimated_core_s.sum() / 3600:.2f} core-hours")
     lines.append(f"total: {table.estimated_core_s.sum() / 3600:.2f} core-hours still to build, about "
-                 f"{total_wall / 3600:.2f} h wall with {workers} workers "
+                 f"{wall(table, workers) / 3600:.2f} h wall with {workers} workers, every stage side by side as "
+                 "run_all.py builds them, plus about a minute of notebooks "
                  "(estimates from throughputs measured on a 2-core machine; run_costs.csv of a run sets them beside the "
                  "measurement)")
     return "\n".join(lines)
 
 
-def _wall(sub: pd.DataFrame, workers: int) -> float:
-    """A section's wall time: each stage's jobs longest first on the workers (:func:`hr.costs.makespan`), one
-    stage after the other."""
-    from .costs import makespan
+def wall(table: pd.DataFrame, workers: int) -> float:
+    """The build phase's wall time for the plan's jobs (:func:`hr.costs.schedule`, the order in which
+    :func:`hr.pipeline.build_all` runs them)."""
+    from .costs import schedule
+    from .pipeline import BY_NAME, closure, downstream
 
-    return sum(makespan(list(g.estimated_core_s), workers if bool(g.parallel.iloc[0]) else 1)
-               for _, g in sub.groupby("pipeline_stage", sort=False))
+    names = closure(list(dict.fromkeys(table.pipeline_stage)))
+    return schedule([(n, BY_NAME[n].needs, list(table[table.pipeline_stage == n].estimated_core_s)) for n in names],
+                    workers, downstream(names))
