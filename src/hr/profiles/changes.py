@@ -62,6 +62,10 @@ CHANGES: dict[str, dict[str, Any]] = {
         # schedule are reused): from 308 the goal's interval is narrower than its 0.05 margin (section 5);
         # N >= 5, ensemble members 25 epochs
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
+        # the adaptive thresholds from 0.02 up: tau = 0.005 and 0.01 measured 1.2x and 1.7-2.4x speedups on
+        # every controller (quick cold run at 89afa81, 320 episodes), below the goal's 3.34x, so "not met: too
+        # slow" by construction, at 270 of section 5's 632 CPU seconds (the paper profile runs all six)
+        "fidelity.taus": (0.02, 0.05, 0.1, 0.2),
         "fidelity.episodes": 320,
         "fidelity.ensemble_epochs": 25,
         # hybrid training (beyond the paper): PPO only at N = 1 and 10, the Markov model, 2 seeds; N = 1 is

@@ -53,8 +53,11 @@ class ContactJob(Job):
         episodes = p["dataset_episodes"] + p["validation_episodes"] + p["controller_episodes"]
         configs = 1 + len(p["models"]) * len(p["sync_modes"]) * (len(p["sync_intervals"]) - 1)
         rollouts = configs * p["episodes"] * sum(1 / n for n in p["sync_intervals"]) / len(p["sync_intervals"])
-        return 0.7 * ((episodes + rollouts) * p["steps"] * sim + 0.15 * (episodes + configs * p["episodes"]) +
-                      len(p["models"]) * p["epochs"] * p["dataset_episodes"] * p["steps"] * 2e-5)  # 0.7: quick cold run
+        # a step: the simulator's and 0.7 ms of the controller and bookkeeping; a fresh environment (PandaPush
+        # only, contact.Task.environments) 70 ms; calibrated on the quick profile (reach 86, push 250 CPU s)
+        make_s = 0.0 if contact.task(self.task).reusable else 0.07
+        return ((episodes + rollouts) * p["steps"] * (sim + 0.7e-3) + make_s * (episodes + configs * p["episodes"]) +
+                len(p["models"]) * p["epochs"] * p["dataset_episodes"] * p["steps"] * 2e-5)
 
     def build(self, folder):
         import torch

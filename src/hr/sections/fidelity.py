@@ -85,8 +85,7 @@ class FidelityJob(Job):
 
     @property
     def cost(self) -> float:
-        """Estimated core-seconds (calibrated on the quick cold run): simulator steps (an adaptive schedule
-        syncs about every sixth step), IK for teleports, the model calls; nothing for the configurations
+        """Estimated core-seconds (calibrated on the quick cold run): simulator steps, IK for teleports, the model calls; nothing for the configurations
         taken from section 3's success grid."""
         p = self.params
         steps = p["episodes"] * p["horizon"]
@@ -94,9 +93,13 @@ class FidelityJob(Job):
         for c in p["configurations"]:
             if self.success is not None and c["schedule"] == "fixed" and c["mode"] == "reset" and c["model"] == "paper":
                 continue  # reused (section 3 ran it)
-            every = 6 if c["schedule"] == "adaptive" else c["sync_interval"]
+            # an adaptive schedule syncs about every 1 + 100 tau steps (quick cold run: tau = 0.005 every 1.2,
+            # 0.05 every 6.8, 0.2 every 15)
+            every = min(1 + 100 * c["tau"], c["sync_interval"]) if c["schedule"] == "adaptive" else c["sync_interval"]
             real = DIRECT_STEP_S + (IK_STEP_S if c["mode"] == "teleport" else 0.0)
-            total += steps * (real / every + 3e-5 * (5 if c["model"] in ("ensemble", "markov") else 1))
+            # the model calls are batched: about 3 us a member-step a model (quick cold run: N = 100 costs
+            # 0.4-0.8 s for 32,000 member-steps, the ensemble's five models included)
+            total += steps * (real / every + 3e-6 * (5 if c["model"] == "ensemble" else 1))
         return total
 
 
