@@ -85,8 +85,8 @@ class FidelityJob(Job):
 
     @property
     def cost(self) -> float:
-        """Estimated core-seconds (calibrated on the quick cold run): simulator steps, IK for teleports, the model calls; nothing for the configurations
-        taken from section 3's success grid."""
+        """Estimated core-seconds (calibrated on the quick cold run): simulator steps, IK for teleports, the
+        model calls; nothing for the configurations taken from section 3's success grid."""
         p = self.params
         steps = p["episodes"] * p["horizon"]
         total = p["drift_trials"] * p["drift_horizon"] * 2 * DIRECT_STEP_S
