@@ -159,9 +159,11 @@ SWEEP = [
     ("SIGINT", r"^arguments$", 0.02, ()),  # start-up: the arguments, the profile
     ("SIGTERM", r"^reference$", 0.0, ()),  # start-up: the reference file's validation
     ("SIGTERM", r"^housekeeping$", 0.0, ()),  # dead runs' processes and files
-    ("SIGINT", r"^notebook 01", 0.4, ()),  # papermill's import, the kernel's start
-    ("SIGTERM", r"^kernel started", 0.5, ()),  # ipykernel and the notebook's first cells
-    ("SIGINT", r"^pool of", 0.0, ()),  # pool workers being spawned
+    ("SIGTERM", r"^build phase$", 0.3, ()),  # the build phase's thread importing the pipeline
+    # a notebook that the build phase has nothing to build for (06): its kernel starts at once
+    ("SIGINT", r"^notebook 06", 0.4, ("--only", "06")),  # papermill's import, the kernel's start
+    ("SIGTERM", r"^kernel started", 0.5, ("--only", "06")),  # ipykernel and the notebook's first cells
+    ("SIGINT", r"^pool of", 0.0, ()),  # pool workers being spawned (the build phase's)
     ("SIGTERM", r"^pool of", 1.5, ()),  # pool workers importing torch, about to take their trials
     ("SIGHUP", r"^stage controllers/", 1.0, ()),  # training (the terminal closed)
     ("SIGINT", r"^report$", 0.4, ("--only", "07")),  # the report's build

@@ -159,8 +159,9 @@ def _figure_png(df: pd.DataFrame) -> bytes:
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    stages = df[df.stage != "notebook"].copy()
-    for c in ("cpu_s", "plan_wall_s"):
+    stages = df[~df.stage.isin(["notebook", BUILD_PHASE])].copy()
+    phase = df[df.stage == BUILD_PHASE]
+    for c in ("cpu_s", "plan_core_s"):
         stages[c] = pd.to_numeric(stages[c], errors="coerce")
     labels = [f"{r.section[:2]} {r.stage}" for r in stages.itertuples()]
     y = range(len(stages))
@@ -168,13 +169,15 @@ def _figure_png(df: pd.DataFrame) -> bytes:
     h = 0.27
     ax.barh([i - h for i in y], stages.wall_s, h, label="wall s (measured)")
     ax.barh(list(y), stages.cpu_s.fillna(0), h, label="CPU s of the builds (measured)")
-    ax.barh([i + h for i in y], stages.plan_wall_s.fillna(0), h, label="wall s (--plan's estimate)")
+    ax.barh([i + h for i in y], stages.plan_core_s.fillna(0), h, label="core-s (--plan's estimate)")
     ax.set_yticks(list(y), labels)
     ax.invert_yaxis()
     ax.set_xlabel("seconds")
     ax.legend(loc="lower right", fontsize=8)
     total = df[df.stage == "notebook"].wall_s.sum()
-    ax.set_title(f"where this run's time went (notebooks: {total:.0f} s wall)", fontsize=10)
+    build = (f"build phase {float(phase.wall_s.iloc[0]):.0f} s wall (--plan: "
+             f"{float(pd.to_numeric(phase.plan_wall_s, errors='coerce').iloc[0]):.0f}), " if len(phase) else "")
+    ax.set_title(f"where this run's time went ({build}notebooks {total:.0f} s wall)", fontsize=10)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight", dpi=90)
     plt.close(fig)
@@ -198,19 +201,26 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
 
     rows = "\n".join(
         f"| {r.section} | {r.stage} | {r.artifacts_built} | {r.artifacts_loaded} | {num(r.wall_s)} | {num(r.cpu_s)} | "
-        f"{num(r.plan_wall_s)} | {num(r.measured_over_plan, '{:.2f}')} |" for r in stages.itertuples())
+        f"{num(r.plan_core_s)} | {num(r.plan_wall_s)} | {num(r.measured_over_plan, '{:.2f}')} |"
+        for r in stages.itertuples())
     nb_rows = ", ".join(f"{r.section} {r.wall_s:.0f} s" for r in nbs.itertuples())
+    phase = stages[stages.stage == BUILD_PHASE]
+    total = (f"this run: build phase {phase.wall_s.iloc[0]:.0f} s, then {nbs.wall_s.sum():.0f} s of notebooks"
+             if len(phase) else f"this run: {nbs.wall_s.sum():.0f} s of notebooks")
     img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(png.read_bytes()).decode()})\n"
            if png.exists() else "")
     modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
-    return f"""<details><summary>Where the time went (this run: {nbs.wall_s.sum():.0f} s of notebooks)</summary>
+    return f"""<details><summary>Where the time went ({total})</summary>
 
 Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built and loaded,
-its wall seconds, the CPU seconds of the processes that built them, and `--plan`'s estimated wall seconds
-for what was built (empty where nothing was built). Notebooks, whole: {nb_rows}.
+its wall seconds (from its first job's start to its last one's end; in `run_all.py`'s build phase the stages
+run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
+core-seconds and wall seconds for what was built, and measured / plan: CPU seconds over core-seconds for a
+stage, wall over wall for the build phase, whose plan is the same schedule of the same jobs (empty where
+nothing was built). Notebooks, whole: {nb_rows}.
 
-| section | stage | built | loaded | wall s | CPU s | plan wall s | measured / plan |
-|---|---|---|---|---|---|---|---|
+| section | stage | built | loaded | wall s | CPU s | plan core s | plan wall s | measured / plan |
+|---|---|---|---|---|---|---|---|---|
 {rows}
 {img}
 </details>
