@@ -43,14 +43,17 @@ CHANGES: dict[str, dict[str, Any]] = {
         "datasets.episodes": 300,
         # imagination-only test: 500 trials instead of 1000
         "validation.imagination_trials": 500,
-        # hybrid benchmark: 4 timing runs instead of 10 (the Welch test has its own 30 runs at N = 100);
-        # success on a sub-grid of N with the paper's 300 episodes up to the reference horizon (Table 5, the
-        # statistics, section 5's baseline) and 64 at the longer T of Figures 14-16 (N = 1 at T = 500 costs
-        # 0.5 s of simulator per episode on any path); 40 frame-skip episodes; 500 calls per component for the step costs
-        "hybrid.timing_runs": 4,
+        # hybrid benchmark: 3 timing runs instead of 10 for Figure 12's grid of 22 N x 4 T (the Welch test has
+        # its own 30 runs at N = 100; 4 runs cost 69 core-s a controller, 3 cost 53); success on a sub-grid of N
+        # with the paper's 300 episodes up to the reference horizon (Table 5, the statistics, section 5's
+        # baseline) and 32 at the longer T of Figures 14-16 (N = 1 at T = 500 costs 0.5 s of simulator per
+        # episode on any path; 64 cost 30 core-s a controller more, for a 95% half-width of 0.12 instead of
+        # 0.17 on curves that fall from 1.0 to near 0.3); 40 frame-skip episodes; 500 calls per component for
+        # the step costs
+        "hybrid.timing_runs": 3,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
         "hybrid.success_episodes": 320,  # the paper's 300 rounded up to what section 5's goal needs (308)
-        "hybrid.curve_episodes": 64,  # only Figures 14-16 use T = 200, 500 (a rate near 0.5: +-0.12 at 95%)
+        "hybrid.curve_episodes": 32,  # only Figures 14-16 use T = 200, 500 (a rate near 0.5: +-0.17 at 95%)
         "hybrid.frame_skip_episodes": 40,
         "hybrid.step_cost_samples": 500,
         # fast engine: 8 rollouts a batch instead of 64 (the benchmark uses 64), 2 timing runs; accuracy on 100
