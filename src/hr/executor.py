@@ -18,10 +18,11 @@ import atexit
 import multiprocessing as mp
 import os
 import sys
+import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any, Callable, Sequence
 
-from . import numerics, progress, runenv
+from . import housekeeping, numerics, progress, runenv
 from .runenv import RunSettings
 
 EXECUTORS = ("local", "ray")
@@ -121,10 +122,17 @@ def _pool(n: int, env: dict[str, str]) -> ProcessPoolExecutor:
     return _POOLS[sig]
 
 
+_SHUTTING = threading.Lock()
+
+
 def shutdown(kill: bool = False) -> None:
-    """Close every pool; ``kill``: end running trials now (an interrupted or failed map), else let them end."""
-    while _POOLS:
-        pool = _POOLS.popitem()[1]
+    """Close every pool; ``kill``: end running trials now (an interrupted or failed map), else let them end.
+    Safe from two threads at once (a failed build phase's thread and the exit handler)."""
+    while True:
+        with _SHUTTING:
+            if not _POOLS:
+                return
+            pool = _POOLS.popitem()[1]
         if kill:
             for proc in list(getattr(pool, "_processes", {}).values()):
                 proc.terminate()
@@ -144,6 +152,8 @@ class Pools:
         self.run = run if run is not None else RunSettings()
 
     def submit(self, fn: Callable[[Any], Any], job: Any):
+        if housekeeping.stopping():  # a stop signal: no worker starts (the driver is killing this run's)
+            raise RuntimeError("the run is stopping: no trial starts")
         return _pool(self.workers, _worker_env(self.run, job_mode(job))).submit(fn, job)
 
 

@@ -207,6 +207,11 @@ def refuse_new_processes(timeout: float = 2.0) -> None:
         _starting.release()
 
 
+def stopping() -> bool:
+    """Whether this process is stopping its run (a stop signal arrived): nothing new may start."""
+    return _stopping.is_set()
+
+
 def allow_new_processes() -> None:
     """A new run in this process (a driver called from other code again)."""
     _stopping.clear()

@@ -235,7 +235,7 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
     raises. Returns the collected results."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    from . import costs, progress
+    from . import costs, housekeeping, progress
     from .executor import Pools, shutdown, worker_count
 
     order = closure(names)
@@ -248,18 +248,21 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
     queue: list[tuple[str, int]] = []  # (stage, position in its unique jobs)
     running: dict[Any, str] = {}  # future -> artifact key
     waiting: dict[str, list[tuple[str, int]]] = {}  # artifact key -> every (stage, position) that needs it
+    got: dict[str, Artifact] = {}  # artifact key -> its artifact, once delivered
+    alone: set = set()  # the running job of a stage that times itself alone (parallel=False)
     built_by: dict[str, str] = {}  # artifact key -> the stage that built it
     made: dict[str, Artifact] = {}  # artifact key -> what its build made
-    t_all = time.perf_counter()
+    t_all, since = time.perf_counter(), time.time()
 
     def finish(name: str) -> None:
         st = state[name]
         stage = BY_NAME[name]
         arts = [st["arts"][i] for i in st["index"]]
         done[name] = stage.collect(ctx, st["jobs"], arts, st["up"])
-        keys = {j.spec.key for j in st["unique"] if built_by.get(j.spec.key) == name}
-        costs.record(stage.section, name, st["unique"], st["arts"], st["started"],
-                     time.perf_counter() - st["t0"], min(workers, len(st["unique"])) or 1, built=keys)
+        keys = {j.spec.key for j in st["unique"] if built_by.get(j.spec.key) == name and j.spec.key in made}
+        wall = time.perf_counter() - st["t0"] if st["t0"] is not None else 0.0  # from its first job's start
+        costs.record(stage.section, name, st["unique"], st["arts"], st["started"], wall,
+                     min(workers, len(st["unique"])) or 1, built=keys)
 
     def start(name: str) -> None:
         stage = BY_NAME[name]
@@ -272,7 +275,7 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
             return
         unique, index = _unique(jobs)
         st = state[name] = {"jobs": jobs, "unique": unique, "index": index, "up": up, "arts": [None] * len(unique),
-                            "left": 0, "started": time.time(), "t0": time.perf_counter()}
+                            "left": 0, "started": time.time(), "t0": None}
         for i, job in enumerate(unique):
             found = cached(job)
             if found is not None:
@@ -284,33 +287,48 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
         if not st["left"]:
             finish(name)
 
+    def give(name: str, i: int, art) -> None:
+        st = state[name]
+        st["arts"][i] = art
+        st["left"] -= 1
+        progress.report(BY_NAME[name].label, len(st["unique"]) - st["left"], len(st["unique"]))
+        if not st["left"]:
+            finish(name)
+
     def deliver(key: str, art) -> None:
-        made[key] = art
+        # built here, in this phase (not found made by another run on the same store meanwhile): its cost counts
+        if float(art.manifest.get("created_unix", 0.0)) >= since:
+            made[key] = art
+        got[key] = art
         for name, i in waiting.pop(key):
-            st = state[name]
-            st["arts"][i] = art
-            st["left"] -= 1
-            progress.report(BY_NAME[name].label, len(st["unique"]) - st["left"], len(st["unique"]))
-            if not st["left"]:
-                finish(name)
+            give(name, i, art)
 
     def submit_ready() -> None:
         queue.sort(key=lambda q: (-weight[q[0]], -float(state[q[0]]["unique"][q[1]].cost)))
-        while queue and len(running) < workers:
+        while queue and len(running) < workers and not alone:
+            if housekeeping.stopping():
+                return  # a stop signal: the driver is killing this run's workers; nothing new starts
             name, i = queue[0]
             if not BY_NAME[name].parallel and running:
                 return  # a stage that times itself alone waits for the workers to empty
             queue.pop(0)
-            job = state[name]["unique"][i]
+            st = state[name]
+            job = st["unique"][i]
             key = job.spec.key
-            if key in waiting:  # asked for by another stage too: built once
+            if st["t0"] is None:
+                st["t0"] = time.perf_counter()
+            if key in got:  # another stage's job built it already in this phase
+                give(name, i, got[key])
+                continue
+            if key in waiting:  # asked for by another stage too, and building: built once
                 waiting[key].append((name, i))
                 continue
             waiting[key] = [(name, i)]
             built_by[key] = name
-            running[pools.submit(run_job, job)] = key
+            fut = pools.submit(run_job, job)
+            running[fut] = key
             if not BY_NAME[name].parallel:
-                return
+                alone.add(fut)  # nothing else starts beside it
 
     try:
         while True:
@@ -328,11 +346,16 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
                                    + ", ".join(n for n in order if n not in done and n not in skipped))
             finished, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in finished:
+                alone.discard(fut)
                 deliver(running.pop(fut), fut.result())  # re-raises a worker's exception here
     except BaseException:
         shutdown(kill=True)
         raise
-    estimates = [(n, BY_NAME[n].needs, [float(j.cost) for j in state[n]["unique"] if built_by.get(j.spec.key) == n])
+    # the workers end with the thread that started them (PR_SET_PDEATHSIG is per thread, and run_all.py builds
+    # in a thread of its own): close the pools now, while it lives, rather than leave them broken
+    shutdown()
+    estimates = [(n, BY_NAME[n].needs, [float(j.cost) for j in state[n]["unique"]
+                                        if built_by.get(j.spec.key) == n and j.spec.key in made])
                  for n in order if n in state]
     loaded = sum(len(st["unique"]) for st in state.values()) - len(made)
     progress.cost({"section": "all", "stage": "build phase", "artifacts_built": len(made), "artifacts_loaded": loaded,
