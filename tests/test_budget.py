@@ -34,6 +34,21 @@ def test_run_costs_has_a_row_per_stage_and_per_notebook():
     assert nb.wall_s == 120.0 and nb.artifacts_built == 3
 
 
+def test_the_build_phase_row_is_wall_over_the_schedule_and_a_stage_it_built_merges_with_its_notebook_load(tmp_path):
+    phase = {**_line("all", costs.BUILD_PHASE, 5, 0, 60.0, 110.0, 100.0), "plan_wall_s": 50.0}
+    built = _line("01_controllers", "controllers", 5, 0, 55.0, 110.0, 100.0)
+    again = _line("01_controllers", "controllers", 0, 5, 0.4, 0.0, 0.0)  # the notebook's call then loads them
+    df = costs.table([built, phase, again], [{"section": "01_controllers", "wall_s": 3.0}])
+    stage = df[df.stage == "controllers"].iloc[0]
+    assert (stage.artifacts_built, stage.artifacts_loaded) == (5, 0)  # one row: built once, not also "loaded"
+    assert stage.wall_s == pytest.approx(55.4) and stage.measured_over_plan == pytest.approx(1.1)
+    row = df[df.stage == costs.BUILD_PHASE].iloc[0]
+    assert row.measured_over_plan == pytest.approx(60.0 / 50.0)  # wall over the schedule's wall, not CPU / core-s
+    costs.write(tmp_path, tmp_path, df)
+    md = costs.appendix_markdown(tmp_path, tmp_path)  # the report's appendix, read back from the written table
+    assert "build phase 60 s, then 3 s of notebooks" in md and "| 01_controllers | controllers | 5 | 0 |" in md
+
+
 def test_build_phase_schedule_runs_stages_side_by_side():
     """--plan's wall estimate is the build phase's order: a stage's jobs wait only for the stages it needs,
     the stages others wait for go first, a free worker never idles while a job is ready."""

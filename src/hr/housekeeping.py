@@ -21,6 +21,7 @@ import contextlib
 import os
 import re
 import shutil
+import sys
 import tempfile
 import threading
 from pathlib import Path
@@ -164,6 +165,14 @@ def _wait_gone(pids: set[int], timeout: float) -> set[int]:
     return left
 
 
+def _own_resource_tracker() -> int | None:
+    """The pid of this process's multiprocessing resource tracker, if it started one (the build phase's pools
+    do): it is spared, since it ends by itself when this process does, and killed before this process's pools
+    are finalized, its replacement would print a traceback for every semaphore it never saw registered."""
+    rt = sys.modules.get("multiprocessing.resource_tracker")
+    return getattr(getattr(rt, "_resource_tracker", None), "_pid", None)
+
+
 def stop_descendants(marker: str | None = None, timeout: float = 1.5) -> list[int]:
     """Kill this process's descendants (an interrupted run's notebook kernel, its pool workers, Ray's
     processes) and wait until they are gone; returns their ids.
@@ -179,7 +188,8 @@ def stop_descendants(marker: str | None = None, timeout: float = 1.5) -> list[in
         below: dict[int, list[int]] = {}
         for pid, (ppid, _pgid, _state) in table.items():
             below.setdefault(ppid, []).append(pid)
-        roots = [p for p in below.get(me, []) if table[p][2] != "Z" and (want is None or want in _environ(p))]
+        roots = [p for p in below.get(me, []) if table[p][2] != "Z" and (want is None or want in _environ(p))
+                 and p != _own_resource_tracker()]
         victims, todo = set(), list(roots)
         while todo:
             pid = todo.pop()
