@@ -181,7 +181,7 @@ def stop_descendants(marker: str | None = None, timeout: float = 1.5) -> list[in
     driver called inside another program leaves that program's other children alone)."""
     if not Path("/proc").is_dir():  # pragma: no cover - not Linux
         return []
-    me, killed = os.getpid(), set()
+    me, killed, tracker = os.getpid(), set(), _own_resource_tracker()
     want = f"{marker}\0".encode() if marker else None
     for _ in range(3):  # again: a child forked while the first round was being killed
         table = _processes()
@@ -189,7 +189,7 @@ def stop_descendants(marker: str | None = None, timeout: float = 1.5) -> list[in
         for pid, (ppid, _pgid, _state) in table.items():
             below.setdefault(ppid, []).append(pid)
         roots = [p for p in below.get(me, []) if table[p][2] != "Z" and (want is None or want in _environ(p))
-                 and p != _own_resource_tracker()]
+                 and p != tracker]
         victims, todo = set(), list(roots)
         while todo:
             pid = todo.pop()
