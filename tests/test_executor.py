@@ -97,3 +97,35 @@ def test_pool_workers_exit_when_their_parent_is_killed():
     while time.time() < deadline and any(_alive(p) for p in pids):
         time.sleep(0.2)
     assert not any(_alive(p) for p in pids)
+
+
+def test_a_stop_waits_for_a_worker_spawn_under_way_and_then_refuses_new_ones(monkeypatch):
+    # a stop signal during a submit that spawns a worker: the driver must kill its children only after the new
+    # worker exists (else it runs its trial to the end, and the interpreter's exit waits for it: CI saw 11.7 s)
+    import threading
+    import time
+
+    from hr import executor, housekeeping
+
+    entered, spawned = threading.Event(), threading.Event()
+
+    class SlowSpawn:
+        def submit(self, fn, job):
+            entered.set()
+            time.sleep(0.5)  # fork and exec of a worker on a busy machine
+            spawned.set()
+            return "future"
+
+    monkeypatch.setattr(executor, "_pool", lambda n, env: SlowSpawn())
+    pools = executor.Pools(2)
+    try:
+        submitter = threading.Thread(target=pools.submit, args=(_square, 3))
+        submitter.start()
+        assert entered.wait(5)
+        housekeeping.refuse_new_processes()
+        assert spawned.is_set(), "the stop went on while a worker was being spawned"
+        submitter.join()
+        with pytest.raises(RuntimeError, match="stopping"):
+            pools.submit(_square, 4)
+    finally:
+        housekeeping.allow_new_processes()

@@ -152,9 +152,16 @@ class Pools:
         self.run = run if run is not None else RunSettings()
 
     def submit(self, fn: Callable[[Any], Any], job: Any):
-        if housekeeping.stopping():  # a stop signal: no worker starts (the driver is killing this run's)
-            raise RuntimeError("the run is stopping: no trial starts")
-        return _pool(self.workers, _worker_env(self.run, job_mode(job))).submit(fn, job)
+        return _submit(_pool(self.workers, _worker_env(self.run, job_mode(job))), fn, job)
+
+
+def _submit(pool: ProcessPoolExecutor, fn: Callable[[Any], Any], job: Any):
+    """``pool.submit(fn, job)``, which may spawn a worker, as a start of a process of the run
+    (:func:`hr.housekeeping.starting`): refused once a stop signal arrived, and a stop waits for a spawn under way,
+    so that the new worker is already a child when the driver kills its children. A worker spawned just after
+    that kill would run its trial to the end, and the interpreter's exit waits for the pool's running trials."""
+    with housekeeping.starting("trial"):
+        return pool.submit(fn, job)
 
 
 def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, label: str = "trials",
@@ -208,7 +215,7 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
 
     def submit_next() -> None:
         i = pending.pop(0)
-        futures[pools[job_mode(jobs[i])].submit(fn, jobs[i])] = i
+        futures[_submit(pools[job_mode(jobs[i])], fn, jobs[i])] = i
 
     for _ in range(min(n, len(pending))):
         submit_next()

@@ -210,7 +210,7 @@ _starting = threading.Lock()
 
 
 def refuse_new_processes(timeout: float = 2.0) -> None:
-    """This process stops its run: from now on it starts no kernel (:func:`starting`). Returns once a start
+    """This process stops its run: from now on it starts no kernel or pool worker (:func:`starting`). Returns once a start
     under way has finished, so that the new process is already a child, where :func:`stop_descendants` finds it."""
     _stopping.set()
     if _starting.acquire(timeout=timeout):
@@ -229,7 +229,8 @@ def allow_new_processes() -> None:
 
 @contextlib.contextmanager
 def starting(what: str) -> Iterator[None]:
-    """Start a process of the run (a notebook kernel) in this block, unless the run is stopping (RuntimeError)."""
+    """Start a process of the run (a notebook kernel, a pool worker) in this block, unless the run is stopping
+    (RuntimeError)."""
     with _starting:
         if _stopping.is_set():
             raise RuntimeError(f"the run is stopping: no {what} starts")
