@@ -34,6 +34,11 @@ CHANGES: dict[str, dict[str, Any]] = {
         "sac.final_seeds": (0, 1),
         "sac.stop_after_perfect": 2,
         "sac.eval_freq": 1_000,  # the early stop one checkpoint sooner: SAC is the longest training
+        # 100 episodes per checkpoint instead of 25: the early stop (two perfect checkpoints, on the same fixed
+        # episodes) let a policy at 0.97 on the protocol through with 25 (0.97^25 = 0.47; seed 0 on a 2-core AMD
+        # EPYC, native numerics); with 100 a 0.97 policy passes with 0.05. SAC's episodes end at the goal in a few
+        # steps, so a checkpoint costs about 1 s more
+        "sac.eval_episodes": 100,
         "grpo.final_timesteps": 32_768,
         "grpo.final_seeds": (0, 1, 2),
         "grpo.stop_after_perfect": 2,
