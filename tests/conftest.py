@@ -7,14 +7,18 @@ import sys
 import time
 from pathlib import Path
 
-import pandas as pd
-import pytest
-import torch as th
+from hr import numerics
 
-from hr import paths
-from hr import world_model as wm
-from hr.compare import TIMED_TABLES, untimed  # one place for the timing rules
-from hr.controllers import make_model
+numerics.use()  # the report's numerical setting, as its driver, kernels and workers have it: before torch loads
+
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+import torch as th  # noqa: E402
+
+from hr import paths  # noqa: E402
+from hr import world_model as wm  # noqa: E402
+from hr.compare import TIMED_TABLES, untimed  # noqa: E402 (one place for the timing rules)
+from hr.controllers import make_model  # noqa: E402
 
 
 def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900, profile: str = "smoke"

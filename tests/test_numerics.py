@@ -19,14 +19,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 TRAIN = """
 import hashlib
-import hr
+from hr import numerics
+numerics.use()
 from hr.controllers.training import train
 r = train("ppo", {"learning_rate": 3e-4, "gamma": 0.98, "n_steps": 512, "batch_size": 64}, 2048, 0)
 h = hashlib.sha256()
 for k, v in sorted(r.model.policy.state_dict().items()):
     h.update(k.encode()); h.update(v.detach().numpy().tobytes())
 import json
-print(json.dumps({"hash": h.hexdigest()[:16], **hr.numerics.describe()}))
+print(json.dumps({"hash": h.hexdigest()[:16], **numerics.describe()}))
 """
 
 # emulated CPUs: what MKL and ATen would pick elsewhere, forced here

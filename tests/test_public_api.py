@@ -1,6 +1,8 @@
 """The public API: the README's example runs as written, and SB3 actors of other shapes and world models
 that are not hr.WorldModel run through the fast path, matching SB3's predict and the reference loop."""
 
+import json
+import os
 import re
 
 import numpy as np
@@ -111,3 +113,34 @@ def test_the_reference_loop_checks_the_time_limit():
     with pytest.raises(ValueError, match=r"env: its time limit is 10 steps, the rollout needs 20; make it with hr.make_env\(20\)"):
         hr.hybrid_rollout(hr.make_env(10), lambda o: np.zeros(3), hr.CompiledWorldModel(lambda x: 0 * x[:, :3]),
                           sync_interval=1, horizon=20, seed=0)
+
+
+def test_the_sb3_one_liner_trains_on_the_hybrid_environment_with_its_model_refreshed():
+    venv = hr.HybridVecEnv(4, sync_interval=5)
+    PPO("MultiInputPolicy", venv, n_steps=64, batch_size=64, seed=0, verbose=0).learn(
+        1024, callback=hr.ModelRefresh(warmup=200, refresh_every=400, fit={"epochs": 2, "hidden": (32, 32)}))
+    m = venv.members
+    assert isinstance(m.model, hr.CompiledWorldModel)  # fitted from the replay, handed to the environment
+    assert m.simulator_steps + m.imagined_steps == 1024  # 4 members, 256 steps each
+    assert m.replay.count == m.simulator_steps and m.imagined_steps > 0.7 * (1024 - 200)  # 4 of 5 imagined after 200
+    with pytest.raises(ValueError, match="^venv: ModelRefresh needs an hr.HybridVecEnv"):
+        PPO("MultiInputPolicy", hr.make_env(20), n_steps=32, seed=0).learn(32, callback=hr.ModelRefresh())
+
+
+def test_importing_hr_changes_nothing_in_the_process():
+    # every public name resolved: the library's modules are all imported, and none sets a variable or threads
+    import subprocess
+    import sys
+
+    code = ("import json, os, torch\n"
+            "before = dict(os.environ); threads = torch.get_num_threads()\n"
+            "import hr\n"
+            "for name in hr.__all__:\n"
+            "    getattr(hr, name)\n"
+            "print(json.dumps({'changed': sorted(k for k in set(before) | set(os.environ) if before.get(k) != os.environ.get(k)),"
+            " 'threads': [threads, torch.get_num_threads()]}))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY", "HR_NUMERICS")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    assert r["changed"] == [] and r["threads"][0] == r["threads"][1], r

@@ -2,7 +2,9 @@
 
 A reproducible report of "Evaluating Hybrid Rollout for Efficient Robotic Simulation" and the library
 behind it. The names below are the public API (``import hr``); each loads its module on first use, so
-``import hr`` stays light::
+``import hr`` stays light, and it changes nothing in the process (no environment variable, no thread count).
+The report's numbers are computed under ``hr.numerics.use()`` (MKL's portable branch, ATen pinned to AVX2):
+a script that wants them calls it first thing, before torch loads (:mod:`hr.numerics`)::
 
     env = hr.make_env(100)
     record = hr.hybrid_rollout(env, policy, world_model, sync_interval=10, horizon=100, seed=0)
@@ -25,10 +27,6 @@ and ``cli`` (``run_all.py``); ``sections`` assemble the report's jobs and tables
 from importlib import import_module
 from typing import Any
 
-from . import numerics as _numerics
-
-_numerics.apply()  # before anything imports torch: the same seed gives the same numbers on every x86-64 CPU
-
 __version__ = "0.1.0"
 
 _EXPORTS = {  # public name -> (module, attribute)
@@ -41,11 +39,14 @@ _EXPORTS = {  # public name -> (module, attribute)
     "CompiledPolicy": ("engine", "CompiledPolicy"), "CompiledWorldModel": ("engine", "CompiledWorldModel"),
     "fast_rollout": ("engine", "fast_rollout"), "BatchRecord": ("engine", "BatchRecord"),
     "sync_rollout": ("sync", "sync_rollout"), "SyncRecord": ("sync", "SyncRecord"),
-    "NonFiniteError": ("guards", "NonFiniteError"), "load_profile": ("profiles", "load"),
+    "NonFiniteError": ("guards", "NonFiniteError"),
     "HybridReach": ("hybrid_env", "HybridReach"), "HybridVecEnv": ("hybrid_env", "HybridVecEnv"),
-    "train_hybrid": ("hybrid_training", "train_hybrid"),
+    "train_hybrid": ("hybrid_training", "train_hybrid"), "ModelRefresh": ("hybrid_training", "ModelRefresh"),
 }
 __all__ = sorted(_EXPORTS)
+
+
+_MODULES = ("numerics",)  # modules reachable as attributes of ``hr`` (``hr.numerics.use()``), loaded on first use
 
 
 def __getattr__(name: str) -> Any:
@@ -54,6 +55,8 @@ def __getattr__(name: str) -> Any:
         value = getattr(import_module(f".{module}", __name__), attribute)
         globals()[name] = value
         return value
+    if name in _MODULES:
+        return import_module(f".{name}", __name__)
     raise AttributeError(f"module 'hr' has no attribute {name!r}")
 
 

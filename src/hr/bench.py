@@ -220,7 +220,8 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
 
 _CHILD = """
 import hashlib, json, sys, time
-import hr
+from hr import numerics
+numerics.use()
 from hr.controllers.training import train
 from hr.context import Context
 from hr.sections.controllers import final_hyper
@@ -231,7 +232,7 @@ dt = time.perf_counter() - t0
 h = hashlib.sha256()
 for k, v in sorted(r.model.policy.state_dict().items()):
     h.update(k.encode()); h.update(v.detach().numpy().tobytes())
-print(json.dumps({"steps_per_s": steps / dt, "hash": h.hexdigest()[:16], **hr.numerics.describe()}))
+print(json.dumps({"steps_per_s": steps / dt, "hash": h.hexdigest()[:16], **numerics.describe()}))
 """
 
 
@@ -479,6 +480,9 @@ def _print_training(ap, args) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from . import numerics
+
+    numerics.use()  # the report's numerical setting (HR_NUMERICS), before any benchmark loads torch
     ap = _parser()
     args = ap.parse_args(argv)
     {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,

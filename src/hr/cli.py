@@ -318,8 +318,13 @@ def _overrides(params: list[str]) -> dict[str, str]:
 def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
     """Every check of the command line, before any work: (profile, overrides, notebooks); a problem is
     one line and exit status 2."""
-    from . import profiles
+    from . import numerics, profiles
 
+    try:
+        # the report's numerical setting, in force before anything loads torch; kernels and workers inherit it
+        numerics.use()
+    except numerics.NumericsError as e:
+        _fail(str(e))
     try:
         overrides = _overrides(args.param)
         if args.show_profile:

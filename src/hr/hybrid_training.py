@@ -22,6 +22,7 @@ from . import metrics
 from . import world_model as wm
 from .controllers.training import Checkpoints, TrainingClock, _Progress, hybrid_venv, learner_hyper, make_model
 from .datasets import DELTA
+from .guards import positive_int
 from .hybrid_env import HybridVecEnv
 
 ALGOS = ("ppo", "sac")
@@ -29,17 +30,39 @@ SUCCESS_TARGET = 0.95
 
 
 class ModelRefresh(BaseCallback):
-    """Fits the world model from the replay of real transitions: first after ``warmup`` of them, then every
-    ``refresh_every``; each fit is logged with the new model's one-step R² on the held-out real
-    transitions (every tenth) and its cost in seconds."""
+    """Fits the world model of a :class:`~hr.hybrid_env.HybridVecEnv` from its replay of real transitions:
+    first after ``warmup`` of them, then every ``refresh_every``; each fit is logged with the new model's
+    one-step R² on the held-out real transitions (every tenth) and its cost in seconds. An SB3 callback::
 
-    def __init__(self, venv: HybridVecEnv, inputs: str, warmup: int, refresh_every: int, fit: dict[str, Any],
-                 seed: int, clock: TrainingClock):
+        venv = hr.HybridVecEnv(8, sync_interval=5)
+        PPO("MultiInputPolicy", venv).learn(50_000, callback=hr.ModelRefresh())
+
+    ``venv``: default the learner's own training environment (a HybridVecEnv, or a VecEnv wrapper around
+    one); ``inputs``: the world model's (``position``, the paper's, or ``position_velocity``); ``fit``:
+    keyword arguments of :func:`hr.world_model.fit` (default its own, the paper's); ``seed``: of the first
+    fit, the k-th fit uses seed + k; ``clock``: whose wall time the log records (default one started here)."""
+
+    def __init__(self, venv: HybridVecEnv | None = None, inputs: str = "position", warmup: int = 2000,
+                 refresh_every: int = 5000, fit: dict[str, Any] | None = None, seed: int = 0,
+                 clock: TrainingClock | None = None):
         super().__init__()
-        self.venv, self.inputs, self.warmup, self.every = venv, inputs, warmup, refresh_every
-        self.fit_params, self.seed, self.clock = fit, seed, clock
+        if inputs not in wm.INPUTS:
+            raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(wm.INPUTS)}")
+        self.venv, self.inputs = venv, inputs
+        self.warmup, self.every = positive_int("warmup", warmup), positive_int("refresh_every", refresh_every)
+        self.fit_params, self.seed, self.clock = dict(fit or {}), seed, clock or TrainingClock()
         self.last_fit: int | None = None
         self.log: list[dict[str, Any]] = []
+
+    def _init_callback(self) -> None:
+        if self.venv is None:
+            env = self.training_env
+            while not isinstance(env, HybridVecEnv) and hasattr(env, "venv"):  # VecNormalize and other wrappers
+                env = env.venv
+            if not isinstance(env, HybridVecEnv):
+                raise ValueError(f"venv: ModelRefresh needs an hr.HybridVecEnv to refresh, the learner trains on "
+                                 f"{type(self.training_env).__name__}; pass venv= or train on a HybridVecEnv")
+            self.venv = env
 
     def _on_step(self) -> bool:
         replay = self.venv.members.replay

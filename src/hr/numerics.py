@@ -18,9 +18,11 @@ A job may ask for a mode of its own (``<controller>.numerics``: SAC trains in na
 since the portable branch halves its speed): the executor runs it in worker processes switched to that
 mode before their first computation (:func:`use`), and the mode goes into the artifact's key.
 
-The variables must be in the environment before MKL first runs, so :func:`apply` is called when ``hr`` is
-imported (before it imports torch) and sets them in ``os.environ``, which worker processes, notebook
-kernels and Ray workers inherit. A variable the user set explicitly is kept, and recorded as such.
+``import hr`` changes nothing in the process. A process opts in with :func:`use`, before torch computes
+(and before it is imported, for ATen's pin): the report's driver, its notebooks' first cell, its pool and Ray
+workers and the test suite call it; a library user who wants the report's numbers calls ``hr.numerics.use()``
+first thing, else torch runs as it would without hr. :func:`use` sets the variables in ``os.environ``, which
+child processes inherit. A variable the user set explicitly is kept, and recorded as such.
 :func:`describe` reports what MKL and ATen actually use (read back from MKL, not from the environment);
 :func:`tag` is part of every artifact key, so an artifact built under another setting is never loaded as
 if it were the same.
@@ -66,14 +68,6 @@ def _cpu_has_avx2() -> bool:
     return False
 
 
-def apply() -> None:
-    """Put the requested mode's variables in the environment (before torch loads MKL); idempotent."""
-    if _cpu_has_avx2():
-        os.environ.setdefault("ATEN_CPU_CAPABILITY", _PORTABLE["ATEN_CPU_CAPABILITY"])
-    if mode() == "portable":
-        os.environ.setdefault("MKL_CBWR", _PORTABLE["MKL_CBWR"])
-
-
 def check_mode(name: str, value: str) -> None:
     if value not in MODES:
         raise NumericsError(f"{name}: unknown numerical mode {value!r}; allowed: {', '.join(MODES)}")
@@ -87,29 +81,42 @@ def environment(mode_: str | None = None) -> dict[str, str]:
     env = {ENV: m}
     if "ATEN_CPU_CAPABILITY" in os.environ:
         env["ATEN_CPU_CAPABILITY"] = os.environ["ATEN_CPU_CAPABILITY"]
-    if m == "portable":  # a user's explicit MKL_CBWR in a portable process is kept, as apply() keeps it
+    if m == "portable":  # a user's explicit MKL_CBWR in a portable process is kept, as use() keeps it
         env["MKL_CBWR"] = os.environ.get("MKL_CBWR", "") if mode() == "portable" else ""
         env["MKL_CBWR"] = env["MKL_CBWR"] or _PORTABLE["MKL_CBWR"]
     return env
 
 
-def use(mode_: str) -> None:
-    """Switch a fresh process (a worker, before any matrix product) to ``mode_``: MKL's branch is set
-    through ``mkl_cbwr_set``, which MKL accepts only before its first computation."""
-    check_mode("numerics", mode_)
-    os.environ[ENV] = mode_
-    if mode_ == "portable":
-        os.environ["MKL_CBWR"] = _PORTABLE["MKL_CBWR"]
+def use(mode_: str | None = None) -> None:
+    """Put this process under ``mode_`` (default: ``$HR_NUMERICS``, else portable); idempotent. Sets the
+    variables (``HR_NUMERICS``; ``ATEN_CPU_CAPABILITY=avx2`` where the CPU has AVX2, unless set; portable:
+    ``MKL_CBWR=COMPATIBLE`` unless set, native: no ``MKL_CBWR``), which MKL and ATen read when torch loads and
+    child processes inherit. Where torch is already imported, MKL's branch is switched through
+    ``mkl_cbwr_set``, which MKL accepts only before its first computation (else :class:`NumericsError`);
+    ATen's pin then depends on whether ATen has dispatched yet (:func:`describe` reads both back)."""
+    import sys
+
+    m = mode_ or mode()
+    check_mode("numerics", m)
+    os.environ[ENV] = m
+    if _cpu_has_avx2():
+        os.environ.setdefault("ATEN_CPU_CAPABILITY", _PORTABLE["ATEN_CPU_CAPABILITY"])
+    if m == "portable":
+        os.environ.setdefault("MKL_CBWR", _PORTABLE["MKL_CBWR"])
     else:
         os.environ.pop("MKL_CBWR", None)
+    users_own = m == "portable" and os.environ["MKL_CBWR"] != _PORTABLE["MKL_CBWR"]
+    if "torch" not in sys.modules or users_own:
+        return  # MKL reads the variable when it starts
     try:
         get, _, set_ = _mkl()
     except (OSError, AttributeError):
         return  # no MKL: nothing to switch
-    want = 3 if mode_ == "portable" else 1  # MKL_CBWR_COMPATIBLE, MKL_CBWR_BRANCH_OFF
+    want = 3 if m == "portable" else 1  # MKL_CBWR_COMPATIBLE, MKL_CBWR_BRANCH_OFF
     if get(1) != want and set_(want) != 0:
-        raise NumericsError(f"numerics: cannot switch this process to {mode_}: MKL already computed on branch "
-                            f"{_MKL_BRANCHES.get(get(1), get(1))}; start a fresh process")
+        raise NumericsError(f"numerics: cannot switch this process to {m}: MKL already computed on branch "
+                            f"{_MKL_BRANCHES.get(get(1), get(1))}; call hr.numerics.use() before torch computes, "
+                            "or start a fresh process")
 
 
 @lru_cache(maxsize=1)
@@ -167,12 +174,12 @@ def _native_paths() -> str:
 
 def check() -> None:
     """Fail with one line if MKL runs another branch than the environment asks for (MKL was initialized
-    before :func:`apply` ran, e.g. torch imported and used before hr in this process)."""
+    before :func:`use` ran: torch computed first in this process)."""
     want = os.environ.get("MKL_CBWR", "")
     if not want:
         return
     branch, _ = mkl_branch()
     if branch != "no MKL" and branch != want.split(",")[0].removeprefix("BRANCH=").upper():
         raise NumericsError(f"MKL_CBWR: this process computes on MKL branch {branch}, not {want}: torch ran a "
-                            "matrix product before hr was imported; import hr first (or set MKL_CBWR before "
+                            "matrix product before hr.numerics.use(); call it first (or set MKL_CBWR before "
                             "starting Python)")

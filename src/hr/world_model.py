@@ -100,10 +100,12 @@ def bootstrap_episodes(df: pd.DataFrame, seed: int) -> pd.DataFrame:
     return pd.concat([groups[e].assign(episode=i) for i, e in enumerate(drawn)], ignore_index=True)
 
 
-def fit(df: pd.DataFrame, hidden: Sequence[int], epochs: int, batch_size: int, learning_rate: float,
-        validation_fraction: float, seed: int, controller: str = "", inputs: str = "position"
-        ) -> tuple[WorldModel, pd.DataFrame]:
-    """Train a world model on transitions; returns it and the per-epoch train / validation MSE.
+def fit(df: pd.DataFrame, hidden: Sequence[int] = (256, 256), epochs: int = 50, batch_size: int = 256,
+        learning_rate: float = 1e-3, validation_fraction: float = 0.1, seed: int = 0, controller: str = "",
+        inputs: str = "position") -> tuple[WorldModel, pd.DataFrame]:
+    """Train a world model on transitions; returns it and the per-epoch train / validation MSE. The defaults
+    are the paper's (two hidden layers of 256, 50 epochs, batch 256, Adam at 1e-3) and the report's 10% of
+    episodes held out for the validation loss.
 
     A training loss that turns NaN or infinite (a learning rate far too large) stops training with a
     one-line :class:`hr.guards.NonFiniteError` naming the epoch: no NaN model is ever returned."""
