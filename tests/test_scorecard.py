@@ -5,7 +5,7 @@ import copy
 import pandas as pd
 import pytest
 
-from hr import framework, profiles, reference, scorecard
+from hr import framework, profiles, reference, scorecard, scoring
 from hr.runenv import RunSettings
 
 
@@ -49,7 +49,7 @@ def test_a_changed_reference_number_flips_its_verdict(smoke_tables):
     ("runtime_ms_mean", 796.0, 700.0, "not comparable"), ("simulator_ms", 1.5, 1.2, "not comparable"),
     ("reward_mean", -1.68, float("nan"), "not comparable")])
 def test_tolerances_per_kind_of_number(quantity, paper, mine, expected):
-    assert scorecard.verdict(quantity, paper, mine)[0] == expected
+    assert scoring.verdict(quantity, paper, mine)[0] == expected
 
 
 def test_budget_cuts_and_paper_inconsistencies_are_not_comparable(smoke_tables):

@@ -31,6 +31,7 @@ import pandas as pd
 import yaml
 
 from . import paths
+from .scoring import rule_for
 
 NOT_COMPARABLE = "not_comparable"  # a row's list of quantities that cannot be compared (see the entry's notes)
 META = ("configuration", "inconsistencies", "stated")  # entries that are not per-section comparisons
@@ -182,8 +183,6 @@ def _validate_entry(name: str, entry: Any, known_params: set[str], fail) -> None
 
 
 def _validate_rows(name: str, rows: list, keys: list[str], known_params: set[str], fail) -> None:
-    from .scorecard import rule_for
-
     seen = set()
     for i, row in enumerate(rows):
         where = f"{name} row {i + 1}"
