@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from conftest import random_world_model, scaled_model
-from hr import costs, engine, measure
+from hr import costs, engine, measure, sync
 from hr.envs import make_env
 from hr.sections import engine as engine_section
 from hr.sections import fidelity
@@ -78,8 +78,8 @@ def test_a_shorter_rollout_is_the_start_of_a_longer_one(algo):
     policy = engine.CompiledPolicy.from_sb3(scaled_model(algo, 30.0, 1.0), algo)
     model = engine.CompiledWorldModel(random_world_model())
     seeds = [5, 6, 7]
-    long = engine.fast_rollout([make_env(40) for _ in seeds], policy, model, 4, 40, seeds)
-    short = engine.fast_rollout([make_env(40) for _ in seeds], policy, model, 4, 15, seeds)
+    long = sync.fast_rollout([make_env(40) for _ in seeds], policy, model, 4, 40, seeds)
+    short = sync.fast_rollout([make_env(40) for _ in seeds], policy, model, 4, 15, seeds)
     for b in range(len(seeds)):
         p = long.member(b).prefix(15)
         np.testing.assert_array_equal(p.observed, short.member(b).observed)

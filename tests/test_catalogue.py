@@ -138,7 +138,7 @@ def test_the_simulator_refuses_nan_and_a_poisoned_one_is_not_reused():
 def test_the_fast_engine_refuses_a_nan_world_model():
     import torch as th
 
-    from hr import engine
+    from hr import engine, sync
     from hr.controllers import make_model
 
     model = wm.WorldModel((8,))
@@ -148,8 +148,8 @@ def test_the_fast_engine_refuses_a_nan_world_model():
     policy = engine.CompiledPolicy.from_sb3(make_model("ppo", {"n_steps": 64, "batch_size": 32}, seed=0), "ppo")
     envs = [make_env(30) for _ in range(2)]
     with pytest.raises(NonFiniteError, match=r"^step \d+: (the observed state|action)"):
-        engine.fast_rollout(envs, policy, compiled, 5, 12, seeds=[0, 1])
-    engine.fast_rollout(envs, policy, engine.CompiledWorldModel(wm.WorldModel((8,))), 5, 12, seeds=[0, 1])
+        sync.fast_rollout(envs, policy, compiled, 5, 12, seeds=[0, 1])
+    sync.fast_rollout(envs, policy, engine.CompiledWorldModel(wm.WorldModel((8,))), 5, 12, seeds=[0, 1])
 
 
 def test_a_diverging_world_model_is_never_returned():
@@ -407,17 +407,17 @@ def test_library_functions_refuse_bad_arguments_on_one_line(call, fragment):
 
 
 def test_engine_arguments_and_shapes():
-    from hr import engine
+    from hr import cost_model, engine
 
     costs = {"policy_ms": 0.1, "simulator_ms": 1.2, "world_model_ms": 0.05}
     for kwargs, fragment in [({"sync_interval": 0}, "sync_interval: must be an integer >= 1"),
                              ({"horizon": 0}, "horizon: must be an integer >= 1")]:
         with pytest.raises(ValueError, match=fragment):
-            engine.implied_speedup(costs, **{"horizon": 100, "sync_interval": 10, **kwargs})
+            cost_model.implied_speedup(costs, **{"horizon": 100, "sync_interval": 10, **kwargs})
     with pytest.raises(ValueError, match="costs: needs world_model_ms"):
-        engine.implied_speedup({"policy_ms": 0.1, "simulator_ms": 1.2}, 100, 10)
+        cost_model.implied_speedup({"policy_ms": 0.1, "simulator_ms": 1.2}, 100, 10)
     with pytest.raises(ValueError, match=r"costs\['simulator_ms'\]: must be > 0"):
-        engine.implied_speedup({**costs, "simulator_ms": 0.0}, 100, 10)
+        cost_model.implied_speedup({**costs, "simulator_ms": 0.0}, 100, 10)
     model = wm.WorldModel((8,))
     compiled = engine.CompiledWorldModel(model)
     one = compiled.predict_delta(np.zeros(3), np.ones(3))

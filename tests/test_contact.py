@@ -123,12 +123,12 @@ def test_the_simulator_does_not_move_at_imagined_steps_read_from_pybullet():
 
 def test_the_batched_engine_leaves_pybullet_alone_at_imagined_steps():
     from conftest import random_world_model, scaled_model
-    from hr import engine
+    from hr import engine, sync
     from hr.envs import make_env
 
     policy = engine.CompiledPolicy.from_sb3(scaled_model("ppo", 30.0, 1.0), "ppo")
     envs = [make_env(10) for _ in range(2)]
-    rec = engine.fast_rollout(envs, policy, engine.CompiledWorldModel(random_world_model()), 6, 4, [7500, 7501])
+    rec = sync.fast_rollout(envs, policy, engine.CompiledWorldModel(random_world_model()), 6, 4, [7500, 7501])
     for b, e in enumerate(envs):  # one real step (t = 0), then three imagined ones: the arm is where t = 0 left it
         np.testing.assert_allclose(e.unwrapped.robot.get_ee_position(), rec.simulator[b, 1], atol=1e-6)
         assert not np.allclose(rec.observed[b, 4], rec.simulator[b, 1])

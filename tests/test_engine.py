@@ -8,7 +8,7 @@ import pytest
 import torch as th
 
 from conftest import HYPER, random_world_model, scaled_model  # noqa: F401 - shared helpers
-from hr import engine, rollout
+from hr import cost_model, engine, rollout, sync
 from hr.controllers.evaluation import policy_fn
 from hr.controllers.grpo import score_candidates
 from hr.controllers.training import make_model
@@ -173,8 +173,8 @@ def test_fast_rollout_follows_the_reference_engine(smooth_controller):
     fast_model = engine.CompiledWorldModel(torch_model)
     envs = [make_env(40) for _ in range(3)]
     for n in (1, 4, 40):
-        single = [engine.fast_rollout(envs[:1], compiled, fast_model, n, 40, [s]).member(0) for s in (7, 8, 9)]
-        batch = engine.fast_rollout(envs, compiled, fast_model, n, 40, [7, 8, 9])
+        single = [sync.fast_rollout(envs[:1], compiled, fast_model, n, 40, [s]).member(0) for s in (7, 8, 9)]
+        batch = sync.fast_rollout(envs, compiled, fast_model, n, 40, [7, 8, 9])
         for b, rec in enumerate(single):  # every member of a batch is the single rollout of its seed
             np.testing.assert_allclose(batch.member(b).observed, rec.observed, atol=1e-3)
             np.testing.assert_array_equal(batch.member(b).real, rec.real)
@@ -205,7 +205,7 @@ def test_fast_rollout_steps_the_simulator_ceil_t_over_n_times(horizon, n):
             original()
 
         sim.step = counting
-    rec = engine.fast_rollout(envs, engine.CompiledPolicy.from_sb3(model, "ppo"),
+    rec = sync.fast_rollout(envs, engine.CompiledPolicy.from_sb3(model, "ppo"),
                               engine.CompiledWorldModel(random_world_model()), n, horizon, [0, 1])
     assert counts == [math.ceil(horizon / n)] * 2 == [int(rec.real.sum())] * 2
 
@@ -218,14 +218,14 @@ def test_fast_rollout_refuses_bad_input(kwargs, message):
     model = make_model("ppo", HYPER["ppo"], seed=0)
     args = {"sync_interval": 2, "horizon": 10, "seeds": [0], **kwargs}
     with pytest.raises(ValueError, match=message) as e:
-        engine.fast_rollout([make_env(10)], engine.CompiledPolicy.from_sb3(model, "ppo"),
+        sync.fast_rollout([make_env(10)], engine.CompiledPolicy.from_sb3(model, "ppo"),
                             engine.CompiledWorldModel(random_world_model()), **args)
     assert "\n" not in str(e.value)
 
 
 def test_implied_speedup_is_n_when_only_the_simulator_costs():
     costs = {"policy_ms": 0.0, "world_model_ms": 0.0, "simulator_ms": 1.0}
-    assert engine.implied_speedup(costs, 500, 1) == 1.0
-    assert engine.implied_speedup(costs, 500, 100) == pytest.approx(100.0)
+    assert cost_model.implied_speedup(costs, 500, 1) == 1.0
+    assert cost_model.implied_speedup(costs, 500, 100) == pytest.approx(100.0)
     costs = {"policy_ms": 0.01, "world_model_ms": 0.01, "simulator_ms": 1.0}
-    assert engine.implied_speedup(costs, 500, 100) == pytest.approx(1.01 / (0.01 + 0.01 + 0.99 * 0.01))
+    assert cost_model.implied_speedup(costs, 500, 100) == pytest.approx(1.01 / (0.01 + 0.01 + 0.99 * 0.01))

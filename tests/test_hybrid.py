@@ -113,7 +113,7 @@ def test_bad_frame_skip_is_refused():
 def test_implied_speedup_from_component_costs():
     import pandas as pd
 
-    from hr.engine import implied_speedup
+    from hr.cost_model import implied_speedup
 
     costs = pd.Series({"policy_ms": 0.2, "simulator_ms": 1.2, "world_model_ms": 0.05, "synthetic_observation_ms": 0.0})
     assert implied_speedup(costs, 500, 1) == pytest.approx(1.0)

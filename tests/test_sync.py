@@ -24,8 +24,8 @@ def envs(n, horizon=30):
 def test_fixed_schedule_is_the_fast_engine(parts, n):
     policy, ensemble = parts
     e = envs(2)
-    ours = sync.sync_rollout(e, policy, ensemble[:1], n, 30, [4, 5])
-    ref = engine.fast_rollout(e, policy, ensemble[0], n, 30, [4, 5])
+    ours = sync.fast_rollout(e, policy, ensemble[:1], n, 30, [4, 5])
+    ref = sync.fast_rollout(e, policy, ensemble[0], n, 30, [4, 5])
     np.testing.assert_array_equal(ours.observed, ref.observed)
     np.testing.assert_array_equal(ours.real_mask, np.broadcast_to(ref.real, (2, 30)))
 
@@ -33,19 +33,19 @@ def test_fixed_schedule_is_the_fast_engine(parts, n):
 def test_tau_zero_is_n1_and_tau_infinite_is_fixed_n_max(parts):
     policy, ensemble = parts
     e = envs(2)
-    zero = sync.sync_rollout(e, policy, ensemble, 10, 30, [1, 2], tau=0.0)
-    n1 = sync.sync_rollout(e, policy, ensemble, 1, 30, [1, 2])
+    zero = sync.fast_rollout(e, policy, ensemble, 10, 30, [1, 2], tau=0.0)
+    n1 = sync.fast_rollout(e, policy, ensemble, 1, 30, [1, 2])
     assert zero.real_mask.all()
     np.testing.assert_array_equal(zero.observed, n1.observed)
-    inf = sync.sync_rollout(e, policy, ensemble, 10, 30, [1, 2], tau=float("inf"))
-    fixed = sync.sync_rollout(e, policy, ensemble, 10, 30, [1, 2])
+    inf = sync.fast_rollout(e, policy, ensemble, 10, 30, [1, 2], tau=float("inf"))
+    fixed = sync.fast_rollout(e, policy, ensemble, 10, 30, [1, 2])
     np.testing.assert_array_equal(inf.observed, fixed.observed)
     np.testing.assert_array_equal(inf.real_mask[0], np.arange(30) % 10 == 0)
 
 
 def test_adaptive_sync_steps_the_simulator_when_disagreement_accumulates(parts):
     policy, ensemble = parts
-    rec = sync.sync_rollout(envs(2), policy, ensemble, 30, 30, [1, 2], tau=0.1)
+    rec = sync.fast_rollout(envs(2), policy, ensemble, 30, 30, [1, 2], tau=0.1)
     assert 1 < rec.real_mask.sum(axis=1).min() and rec.real_mask.sum(axis=1).max() < 30
     for b in range(2):  # between two real steps, the accumulated disagreement stayed within tau
         acc = 0.0
@@ -60,7 +60,7 @@ def test_adaptive_sync_steps_the_simulator_when_disagreement_accumulates(parts):
 
 def test_identical_members_disagree_by_zero(parts):
     policy, ensemble = parts
-    rec = sync.sync_rollout(envs(2), policy, [ensemble[0]] * 4, 30, 30, [1, 2], tau=0.0)
+    rec = sync.fast_rollout(envs(2), policy, [ensemble[0]] * 4, 30, 30, [1, 2], tau=0.0)
     assert np.all(rec.disagreement == 0)
     assert rec.real_mask[:, 1:].sum() == 0  # nothing accumulates, so only N_max would sync
 
@@ -78,7 +78,7 @@ def gentle_world_model():
 
 def test_teleport_places_the_end_effector_within_the_ik_tolerance(parts):
     policy, _ = parts
-    rec = sync.sync_rollout(envs(2), policy, [gentle_world_model()], 5, 30, [1, 2], mode="teleport")
+    rec = sync.fast_rollout(envs(2), policy, [gentle_world_model()], 5, 30, [1, 2], mode="teleport")
     assert len(rec.placement_error) == 2 * 5  # a teleport at every real step after an imagined one
     assert max(rec.placement_error) < 2e-3  # tuned IK lands within 2 mm (section 5 reports the measured errors)
     env = make_env(10)
@@ -95,7 +95,7 @@ def test_markov_model_gets_the_finite_difference_velocity(parts):
     policy, _ = parts
     markov = engine.CompiledWorldModel(random_world_model("position_velocity"))
     e = envs(1)
-    rec = sync.sync_rollout(e, policy, [markov], 30, 30, [3])
+    rec = sync.fast_rollout(e, policy, [markov], 30, 30, [3])
     dt = e[0].unwrapped.sim.dt
     assert dt == pytest.approx(0.04)
     assert np.abs(np.diff(rec.observed[0, 1:], axis=0)).max() > 0  # it moves on imagined steps
@@ -103,12 +103,12 @@ def test_markov_model_gets_the_finite_difference_velocity(parts):
 
 @pytest.mark.parametrize("kwargs, message", [({"tau": -1.0}, "tau: must be a number >= 0"),
                                              ({"mode": "jump"}, "mode: unknown sync mode 'jump'"),
-                                             ({"max_interval": 0}, "max_interval: must be an integer >= 1")])
+                                             ({"sync_interval": 0}, "sync_interval: must be an integer >= 1")])
 def test_bad_sync_input_is_refused(parts, kwargs, message):
     policy, ensemble = parts
-    args = {"max_interval": 5, **kwargs}
+    args = {"sync_interval": 5, **kwargs}
     with pytest.raises(ValueError, match=message):
-        sync.sync_rollout(envs(1), policy, ensemble, horizon=10, seeds=[0], **args)
+        sync.fast_rollout(envs(1), policy, ensemble, horizon=10, seeds=[0], **args)
 
 
 def test_batched_drift_is_the_reference_drift():

@@ -12,8 +12,10 @@ a script that wants them calls it first thing, before torch loads (:mod:`hr.nume
                            hr.CompiledWorldModel(world_model), sync_interval=10, horizon=100, seeds=range(8))
 
 Modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid rollout,
-frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batched loop),
-``sync`` (adaptive schedules, teleport sync, ensembles), ``measure`` (the report's experiments),
+frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batch helpers),
+``sync`` (the one batched loop, ``fast_rollout``: fixed and adaptive schedules, teleport sync, ensembles),
+``cost_model`` (step costs and the speedup they imply), ``scoring`` (the scorecard's tolerance rules),
+``measure`` (the report's experiments),
 ``hybrid_env`` and ``hybrid_training`` (hybrid rollout as a training environment), ``world_model`` (the MLP, its training, the
 :class:`DeltaModel` protocol), ``datasets`` (transitions), ``controllers`` (PPO, SAC, GRPO, the evaluation
 protocol), ``metrics``, ``guards`` (non-finite values, argument checks), ``seeds``, ``numerics`` (the same
@@ -37,8 +39,8 @@ _EXPORTS = {  # public name -> (module, attribute)
     "fit_world_model": ("world_model", "fit"), "load_world_model": ("world_model", "load"),
     "save_world_model": ("world_model", "save"), "collect_transitions": ("datasets", "collect"),
     "CompiledPolicy": ("engine", "CompiledPolicy"), "CompiledWorldModel": ("engine", "CompiledWorldModel"),
-    "fast_rollout": ("engine", "fast_rollout"), "BatchRecord": ("engine", "BatchRecord"),
-    "sync_rollout": ("sync", "sync_rollout"), "SyncRecord": ("sync", "SyncRecord"),
+    "fast_rollout": ("sync", "fast_rollout"), "BatchRecord": ("engine", "BatchRecord"),
+    "SyncRecord": ("sync", "SyncRecord"),
     "NonFiniteError": ("guards", "NonFiniteError"),
     "HybridReach": ("hybrid_env", "HybridReach"), "HybridVecEnv": ("hybrid_env", "HybridVecEnv"),
     "train_hybrid": ("hybrid_training", "train_hybrid"), "ModelRefresh": ("hybrid_training", "ModelRefresh"),

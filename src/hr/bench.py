@@ -198,7 +198,7 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     from . import measure
     from .controllers.evaluation import policy_fn
     from .controllers.training import load_model
-    from .engine import implied_speedup, speedup_cap
+    from .cost_model import implied_speedup, speedup_cap
 
     torch.set_num_threads(1)
     ctx, controllers, models = _trained(profile)

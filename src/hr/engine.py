@@ -1,4 +1,7 @@
-"""A fast hybrid rollout engine: compiled policies, a compiled world model, batched rollouts.
+"""The fast engine's parts: compiled policies, a compiled world model, and the batch helpers of its loop.
+
+The loop itself is :func:`hr.sync.fast_rollout` (B rollouts advanced together); the step-cost model is
+:mod:`hr.cost_model`.
 
 The paper's pipeline pays, on every step, for SB3's ``predict`` (observation dictionaries, tensors, module
 mode switches), a batch-1 torch call of the world model and Python around them, so its speedup stalls at
@@ -28,22 +31,21 @@ Compilation:
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .envs import SUCCESS_THRESHOLD
-from .guards import NonFiniteError, check_usable, finite_float, poison, positive_int
+from .guards import NonFiniteError, check_usable, poison
 from .rollout import HybridRecord
 
 F32 = np.float32  # panda-gym's observations
 DT = np.float32  # the policy's precision: float32, as SB3 computes
 try:  # the clip ufunc itself, without np.clip's Python wrapper (1 us against 3 us at batch 1)
-    from numpy._core.umath import clip as _clip
+    from numpy._core.umath import clip
 except ImportError:  # pragma: no cover - other numpy layouts
-    _clip = np.clip
+    clip = np.clip
 
 
 def _linear(module) -> tuple[np.ndarray, np.ndarray]:
@@ -150,7 +152,7 @@ class GroupedSelection:
                pick: np.ndarray) -> np.ndarray:
         """mean, position, goal (B, 3); offsets (K, B, 3); pick (B,) -> the chosen (unclipped) actions (B, 3)."""
         candidates = mean[None] + offsets
-        executed = _clip(candidates, -1.0, 1.0)
+        executed = clip(candidates, -1.0, 1.0)
         if not self.action_penalty:  # squared distance: the order of eq. 5 when lambda = 0
             moved = (position - goal)[None] + self.step_scale * executed
             cost = np.add.reduce(moved * moved, axis=-1)
@@ -310,7 +312,7 @@ class CompiledPolicy:
         goal = np.asarray(obs["desired_goal"], DT).reshape(-1, 3)
         if not np.array_equal(np.asarray(obs["achieved_goal"], DT).reshape(-1, 3), position[:, :3]):
             raise ValueError("obs: a compiled policy needs achieved_goal equal to observation[:3] (PandaReach)")
-        return _clip(self.mean(position, self.goal_bias(goal)), -1.0, 1.0)
+        return clip(self.mean(position, self.goal_bias(goal)), -1.0, 1.0)
 
 
 WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # inputs -> width: [pos, (vel,) action]
@@ -470,99 +472,4 @@ def act(policy: CompiledPolicy, pv: np.ndarray, bias: np.ndarray, goal: np.ndarr
     mean = policy.mean(pv, bias)
     if policy.grouped is not None:
         mean = policy.grouped.select(mean, pv[:, :3], goal, noise[t], picks[t])
-    return _clip(mean, -1.0, 1.0).astype(F32)
-
-
-def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, sync_interval: int,
-                 horizon: int, seeds: Sequence[int], starts: Sequence[dict] | None = None,
-                 record: bool = True) -> BatchRecord | None:
-    """B = len(envs) hybrid rollouts advanced together with one world model and the paper's schedule (step t
-    real when t mod N == 0) and reset sync: :func:`hr.sync.batched_rollout`, the one batched loop, which
-    calls the model at imagined steps only here. ``starts`` are resets already made with ``seeds``; every
-    environment must have been made by :func:`hr.envs.make_env`."""
-    from .sync import batched_rollout
-
-    return batched_rollout(envs, policy, [model], sync_interval, horizon, seeds, starts=starts, record=record)
-
-
-def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,
-                    seeds: Sequence[int], samples: int = 200, replayed: int = 4) -> dict[str, float]:
-    """Per-step cost (ms) of each component of the fast engine for a batch of B = len(envs).
-
-    ``policy_ms`` and ``world_model_ms``: one batched call, on the start observations. ``simulator_ms``:
-    B simulator steps, measured by replaying the actions of a recorded N = 1 rollout on ``replayed``
-    members from their resets (a step's cost depends on how the arm moves), scaled to B. Medians of
-    3 interleaved rounds."""
-    batch = len(envs)
-    starts = reset_batch(envs, seeds)
-    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, samples)
-    action = _clip(policy.mean(pv, bias), -1.0, 1.0)
-    m = min(batch, replayed)
-    recorded = fast_rollout(envs[:m], policy, model, 1, horizon, seeds[:m]).actions  # (m, T, 3)
-    sims = handles(envs[:m])
-    rounds: dict[str, list[float]] = {"policy_ms": [], "world_model_ms": [], "simulator_ms": []}
-    for _ in range(3):
-        t0 = time.perf_counter()
-        for i in range(samples):
-            act(policy, pv, bias, goal, noise, picks, i)
-        t1 = time.perf_counter()
-        for _ in range(samples):
-            model.delta(pv[:, :3], pv[:, 3:], action)
-        t2 = time.perf_counter()
-        reset_batch(envs[:m], seeds[:m])
-        t3 = time.perf_counter()
-        for t in range(horizon):
-            for b, (robot, sim) in enumerate(sims):
-                robot.set_action(recorded[b, t])
-                sim.step()
-                robot.get_obs()
-        t4 = time.perf_counter()
-        rounds["policy_ms"].append((t1 - t0) / samples * 1e3)
-        rounds["world_model_ms"].append((t2 - t1) / samples * 1e3)
-        rounds["simulator_ms"].append((t4 - t3) / (horizon * m) * batch * 1e3)
-    return {k: float(np.median(v)) for k, v in rounds.items()}
-
-
-COST_COMPONENTS = ("policy_ms", "simulator_ms", "world_model_ms")  # + synthetic_observation_ms where separate
-
-
-def _checked_costs(costs: Mapping[str, float]) -> dict[str, float]:
-    for name in COST_COMPONENTS:
-        if name not in costs:
-            raise ValueError(f"costs: needs {name} (have {', '.join(costs) or 'nothing'})")
-        finite_float(f"costs[{name!r}]", costs[name], low=0.0)
-    if costs["simulator_ms"] <= 0:
-        raise ValueError(f"costs['simulator_ms']: must be > 0, got {costs['simulator_ms']!r}")
-    try:  # absent, NaN or a reason ("not a separate step on this path"): inside the other components
-        synthetic = float(costs.get("synthetic_observation_ms", 0.0))
-    except (TypeError, ValueError):
-        synthetic = 0.0
-    synthetic = synthetic if np.isfinite(synthetic) else 0.0
-    return {**{n: float(costs[n]) for n in COST_COMPONENTS}, "synthetic_observation_ms": synthetic}
-
-
-def modeled_ms(costs: Mapping[str, float], horizon: int, sync_interval: int) -> tuple[float, float]:
-    """The cost model, the one place it is written: (pure-simulator ms, hybrid ms) of a T-step rollout. Every
-    step pays a policy call; real steps (ceil(T / N) of them) a simulator step; imagined ones a world-model
-    step and, where it is a separate step, a synthetic observation (``synthetic_observation_ms``)."""
-    horizon = positive_int("horizon", horizon)
-    sync_interval = positive_int("sync_interval", sync_interval)
-    c = _checked_costs(costs)
-    real = -(-horizon // sync_interval)
-    base = horizon * (c["policy_ms"] + c["simulator_ms"])
-    hybrid = horizon * c["policy_ms"] + real * c["simulator_ms"] + (horizon - real) * (
-        c["world_model_ms"] + c["synthetic_observation_ms"])
-    return base, hybrid
-
-
-def implied_speedup(costs: Mapping[str, float], horizon: int, sync_interval: int) -> float:
-    """The speedup the component costs imply at (T, N) (:func:`modeled_ms`). The Python around the
-    components is the rest that measured / implied shows."""
-    base, hybrid = modeled_ms(costs, horizon, sync_interval)
-    return base / hybrid
-
-
-def speedup_cap(costs: Mapping[str, float]) -> float:
-    """The implied speedup as N grows without bound: no simulator step at all."""
-    c = _checked_costs(costs)
-    return (c["policy_ms"] + c["simulator_ms"]) / (c["policy_ms"] + c["world_model_ms"] + c["synthetic_observation_ms"])
+    return clip(mean, -1.0, 1.0).astype(F32)

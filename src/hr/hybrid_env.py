@@ -4,7 +4,7 @@ To the learner, :class:`HybridReach` is PandaReach-v3: the same spaces, sparse r
 success and time limit. Underneath it runs the paper's schedule: step t of an episode is a simulator step
 when t mod N == 0, otherwise the world model predicts, with the project's synthetic-observation semantics
 (position and achieved goal replaced by the imagined position, goal unchanged; the velocity is the last
-real one, or the imagined finite-difference velocity for a Markov model, as :func:`hr.sync.batched_rollout`).
+real one, or the imagined finite-difference velocity for a Markov model, as :func:`hr.sync.fast_rollout`).
 At a simulator step PyBullet executes the action from its own state (reset sync) and its observation
 becomes the learner's. Reward, termination and ``info["is_success"]`` come from the state the learner
 observes, as the paper's metrics; ``info["simulator_is_success"]`` is the simulator's own state's, and

@@ -3,7 +3,7 @@ rows as a frame. The report's sections only assemble jobs that call these, and t
 
 - section 3 (paper-faithful path): :func:`step_costs`, :func:`hybrid_timing`, :func:`hybrid_success`,
   :func:`frame_skip_episodes`, and :func:`as_ms`, the one renaming of component costs into the cost
-  model's names (:func:`hr.engine.modeled_ms`);
+  model's names (:func:`hr.cost_model.modeled_ms`);
 - section 4 (fast engine): :func:`engine_timing`, :func:`engine_accuracy` on :data:`ENGINE_PATHS`;
 - section 5 (fidelity): :func:`fidelity_study`, :func:`batched_drift`, :func:`ik_comparison`.
 """
@@ -16,13 +16,13 @@ import time
 import numpy as np
 import pandas as pd
 
-from . import engine, rollout, sync
+from . import cost_model, engine, rollout, sync
 from .controllers.evaluation import policy_fn
 from .envs import make_env
 
 ENGINE_PATHS = ("paper", "compiled", "batched")
 
-# step_costs's component names -> the cost model's (hr.engine.modeled_ms): the one renaming
+# step_costs's component names -> the cost model's (hr.cost_model.modeled_ms): the one renaming
 COMPONENT_MS = {"policy_call": "policy_ms", "simulator_step": "simulator_ms", "world_model_step": "world_model_ms",
                 "synthetic_observation": "synthetic_observation_ms"}
 
@@ -121,7 +121,7 @@ def hybrid_success(policy: engine.CompiledPolicy, model: engine.CompiledWorldMod
                    episodes: int, curve_episodes: int, reference_horizon: int, batch_size: int,
                    seed: int) -> dict[str, pd.DataFrame]:
     """Success, reward and final distance of hybrid rollouts at every (T, N), on the batched engine (episode
-    i reset with seed + i; B rollouts at a time, :func:`hr.engine.fast_rollout`).
+    i reset with seed + i; B rollouts at a time, :func:`hr.sync.fast_rollout`).
 
     Neither the schedule (step t real when t mod N == 0) nor the controller depends on T, so a rollout of T
     steps is the first T steps of a longer one: per N, ``episodes`` rollouts run to ``reference_horizon``
@@ -145,7 +145,7 @@ def hybrid_success(policy: engine.CompiledPolicy, model: engine.CompiledWorldMod
                     members = envs[:len(chunk)]
                     starts = engine.reset_batch(members, chunk)
                     c0, t0 = time.process_time(), time.perf_counter()
-                    rec = engine.fast_rollout(members, policy, model, n, length, chunk, starts=starts)
+                    rec = sync.fast_rollout(members, policy, model, n, length, chunk, starts=starts)
                     cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
                     for b, s in enumerate(chunk):
                         member = rec.member(b)
@@ -200,7 +200,7 @@ def _engine_timing(sb3, algo, model, sync_intervals, horizon, batch_size, runs, 
         member_seeds = [s * len(members) + i for i in range(len(members))]
         starts = engine.reset_batch(members, member_seeds)
         t0 = time.perf_counter()
-        engine.fast_rollout(members, compiled, fast_model, n, horizon, member_seeds, starts=starts, record=False)
+        sync.fast_rollout(members, compiled, fast_model, n, horizon, member_seeds, starts=starts, record=False)
         return time.perf_counter() - t0
 
     timers = {"paper": run_paper, "compiled": lambda n, s: run_fast(envs[:1], n, s),
@@ -225,7 +225,7 @@ def _component_costs(path, policy, model, compiled, fast_model, envs, horizon, s
     if path == "paper":
         return as_ms(step_costs(policy, model, samples=300, seed=seed).groupby("component")["ms"].median())
     members = envs[:1] if path == "compiled" else envs
-    return engine.component_costs(members, compiled, fast_model, horizon,
+    return cost_model.component_costs(members, compiled, fast_model, horizon,
                                   [seed * len(members) + i for i in range(len(members))])
 
 
@@ -241,11 +241,11 @@ def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episode
     for n in sorted(sync_intervals):
         ep_seeds = [seed + i for i in range(episodes)]
         records = {"paper": [rollout.hybrid_rollout(env, policy, model, n, horizon, s) for s in ep_seeds],
-                   "compiled": [engine.fast_rollout(envs[:1], compiled, fast_model, n, horizon, [s]).member(0)
+                   "compiled": [sync.fast_rollout(envs[:1], compiled, fast_model, n, horizon, [s]).member(0)
                                 for s in ep_seeds], "batched": []}
         for lo in range(0, episodes, len(envs)):
             chunk = ep_seeds[lo:lo + len(envs)]
-            batch = engine.fast_rollout(envs[:len(chunk)], compiled, fast_model, n, horizon, chunk)
+            batch = sync.fast_rollout(envs[:len(chunk)], compiled, fast_model, n, horizon, chunk)
             records["batched"] += [batch.member(b) for b in range(len(chunk))]
         for path, recs in records.items():
             for i, rec in enumerate(recs):
@@ -264,7 +264,7 @@ def configuration_label(c: dict) -> str:
 def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: dict,
                    reuse: dict[str, pd.DataFrame] | None = None) -> dict[str, pd.DataFrame]:
     """Section 5's measurements for one controller: every configuration of ``p["configurations"]`` on the
-    same episodes (batched, :func:`hr.sync.sync_rollout`; CPU and wall seconds per configuration, resets
+    same episodes (batched, :func:`hr.sync.fast_rollout`; CPU and wall seconds per configuration, resets
     excluded), the IK placement comparison, and the open-loop drift of the ``paper`` and ``markov`` models.
     ``models``: compiled world models by name (``paper``, ``markov``, ``ensemble``: a list each).
 
@@ -288,7 +288,7 @@ def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: di
             members = envs[:len(chunk)]
             starts = engine.reset_batch(members, chunk)
             c0, t0 = time.process_time(), time.perf_counter()
-            rec = sync.sync_rollout(members, policy, models[c["model"]], c["sync_interval"], horizon, chunk,
+            rec = sync.fast_rollout(members, policy, models[c["model"]], c["sync_interval"], horizon, chunk,
                                     tau=c["tau"], mode=c["mode"], starts=starts)
             cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
             for b, s in enumerate(chunk):

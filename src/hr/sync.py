@@ -1,7 +1,7 @@
 """Drift-aware synchronization: when to take a simulator step, and what the simulator starts it from.
 
-:func:`batched_rollout` is the one batched loop: :func:`hr.engine.fast_rollout` (one model, fixed N, reset)
-and :func:`sync_rollout` are its two faces. Its options:
+:func:`fast_rollout` is the one batched loop of the fast engine (its parts: :mod:`hr.engine`): B rollouts
+advanced together, one policy call and one model call per step for the batch. Its options:
 
 - **schedule**: a member takes a simulator step when it has done ``max_interval - 1`` imagined steps
   since its last one (fixed N = ``max_interval``, the paper's schedule) or, with ``tau``, as soon as the
@@ -34,10 +34,10 @@ from .engine import (
     BatchRecord,
     CompiledPolicy,
     CompiledWorldModel,
-    _clip,
     act,
     batch_start,
     check_simulator,
+    clip,
     handles,
     reset_batch,
 )
@@ -159,14 +159,16 @@ def _imagine(state, position, velocity, delta, imagined, dt) -> np.ndarray:
     return state
 
 
-def batched_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], sync_interval: int,
-                    horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
-                    starts: Sequence[dict] | None = None, record: bool = True) -> SyncRecord | None:
-    """The one batched hybrid rollout loop: B = len(envs) rollouts advanced together, one policy and one model
-    call per step for the batch. ``sync_interval``: N of the fixed schedule, or with ``tau`` the largest of
-    the adaptive one; ``models``: one world model or an ensemble; ``mode``: reset or teleport (module
-    docstring). One model on the fixed schedule is called at imagined steps only (the timed fast path,
-    :func:`hr.engine.fast_rollout`); ``record=False`` keeps nothing. Environments from :func:`hr.make_env`."""
+def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
+                 sync_interval: int, horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
+                 starts: Sequence[dict] | None = None, record: bool = True) -> SyncRecord | None:
+    """B = len(envs) hybrid rollouts advanced together, one policy and one model call per step for the batch.
+    ``sync_interval``: N of the fixed schedule (step t real when t mod N == 0), or with ``tau`` the largest of
+    the adaptive one; ``model``: one compiled world model, or an ensemble (a sequence); ``mode``: reset or
+    teleport (module docstring). One model on the fixed schedule is called at imagined steps only (the timed
+    fast path). ``starts`` are resets already made with ``seeds``; ``record=False`` keeps nothing.
+    Environments from :func:`hr.make_env`."""
+    models = list(model) if isinstance(model, (list, tuple)) else [model]
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
@@ -190,7 +192,7 @@ def batched_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Com
         mean = mean_fn(pv, bias)
         if select is not None:
             mean = select(mean, position, goal, noise[t], picks[t])
-        action = _clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
+        action = clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
         if fixed:
             real = every if t % n == 0 else none
             if single:
@@ -217,14 +219,6 @@ def batched_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[Com
         check_finite("the final observed state", state, t_max - 1)
         return None
     return rec.result(goal, errors, costs)
-
-
-def sync_rollout(envs: Sequence, policy: CompiledPolicy, models: Sequence[CompiledWorldModel], max_interval: int,
-                 horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
-                 starts: Sequence[dict] | None = None) -> SyncRecord:
-    """B hybrid rollouts with a fixed or adaptive schedule and a sync mode (:func:`batched_rollout`)."""
-    positive_int("max_interval", max_interval)
-    return batched_rollout(envs, policy, models, max_interval, horizon, seeds, tau=tau, mode=mode, starts=starts)
 
 
 def open_loop_drift(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,

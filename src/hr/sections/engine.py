@@ -3,8 +3,8 @@
 Three paths, each with its own pure-simulator baseline measured the same way (N = 1), in one process:
 
 - ``paper``: :func:`hr.rollout.hybrid_rollout` with SB3 ``predict`` every step (section 3's path);
-- ``compiled``: :func:`hr.engine.fast_rollout` on one rollout (numpy actor and world model);
-- ``batched``: :func:`hr.engine.fast_rollout` on B rollouts at once; speedup against B pure-simulator
+- ``compiled``: :func:`hr.sync.fast_rollout` on one rollout (numpy actor and world model);
+- ``batched``: :func:`hr.sync.fast_rollout` on B rollouts at once; speedup against B pure-simulator
   rollouts run the same way; env-steps/s counts all B.
 
 Each path's measured speedup is set beside the speedup its component costs imply (``hr.engine`` and
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from .. import engine, measure, seeds
+from .. import cost_model, measure, seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, PairJob, PairResults
 from ..store import Artifact
@@ -106,7 +106,7 @@ def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
             for n in (1, n_max):
                 step_ms = r[r.sync_interval == n].runtime_ms.mean() / horizon
                 row[f"measured_ms_per_step_N{n}"] = step_ms
-                row[f"rest_ms_per_step_N{n}"] = step_ms - engine.modeled_ms(costs, horizon, n)[1] / horizon
+                row[f"rest_ms_per_step_N{n}"] = step_ms - cost_model.modeled_ms(costs, horizon, n)[1] / horizon
             rows.append(row)
     out = pd.DataFrame(rows)
     if "synthetic_observation_ms" in out:  # the compiled paths build observations inside the loop
@@ -127,7 +127,7 @@ def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame
             base = sub[sub.sync_interval == 1].runtime_ms.mean()
             for n, s in sub.groupby("sync_interval"):
                 speed = base / s.runtime_ms.mean()
-                imp = engine.implied_speedup(pc, horizon, int(n))
+                imp = cost_model.implied_speedup(pc, horizon, int(n))
                 rows.append({"controller": c, "path": path, "batch": int(s.batch.iloc[0]), "horizon": horizon,
                              "sync_interval": int(n), "runtime_ms_mean": s.runtime_ms.mean(),
                              "runtime_ms_std": s.runtime_ms.std(ddof=1) if len(s) > 1 else "one run: no spread",

@@ -2,7 +2,7 @@
 the Markov world model, ensembles with adaptive synchronization, and the frontier (report section 5).
 
 For every configuration (schedule, sync mode, world model), each controller runs the same episodes
-(seeds, goals) on the batched engine (``hr.sync.sync_rollout``); the pure-simulator estimate is the
+(seeds, goals) on the batched engine (``hr.sync.fast_rollout``); the pure-simulator estimate is the
 N = 1 configuration of the same job. Fidelity is how far each hybrid estimate (any-time and final-state
 success, mean return, final distance; observed state, as the paper measures) lies from the simulator's.
 Speedups are the measured wall time of the whole evaluation against the N = 1 evaluation, in the same

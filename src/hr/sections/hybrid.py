@@ -24,7 +24,8 @@ from .. import measure, rollout, seeds
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
-from ..engine import CompiledPolicy, CompiledWorldModel, implied_speedup
+from ..cost_model import implied_speedup
+from ..engine import CompiledPolicy, CompiledWorldModel
 from ..envs import make_env
 from ..jobs import BATCHED_STEP_S, DIRECT_STEP_S, GYM_STEP_S, MODEL_STEP_S, PairJob, PairResults, algo_of_controller
 from ..store import Artifact
@@ -243,7 +244,7 @@ def _final_distances(res, c, interval, horizon):
 
 def timing_costs(res: HybridResults) -> pd.DataFrame:
     """Per-call component costs measured between the timing runs (median over runs), one row per controller,
-    in the columns :func:`hr.engine.implied_speedup` reads."""
+    in the columns :func:`hr.cost_model.implied_speedup` reads."""
     rows = []
     for c in res.controllers:
         df = res.frame(c, "timing")

@@ -1,0 +1,102 @@
+"""The step-cost model: what each component of a hybrid step costs, and the speedup those costs imply.
+
+:func:`component_costs` measures the fast engine's components for a batch (policy call, world-model call,
+simulator step); :func:`modeled_ms` is the cost model, the one place it is written (every step pays a policy
+call, real steps a simulator step, imagined ones a world-model step and, where it is separate, a synthetic
+observation); :func:`implied_speedup` and :func:`speedup_cap` follow from it. Sections 3 and 4 set the measured
+speedups beside the implied ones: their ratio is the Python around the components.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .engine import CompiledPolicy, CompiledWorldModel, act, batch_start, clip, handles, reset_batch
+from .guards import finite_float, positive_int
+from .sync import fast_rollout
+
+
+def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,
+                    seeds: Sequence[int], samples: int = 200, replayed: int = 4) -> dict[str, float]:
+    """Per-step cost (ms) of each component of the fast engine for a batch of B = len(envs).
+
+    ``policy_ms`` and ``world_model_ms``: one batched call, on the start observations. ``simulator_ms``:
+    B simulator steps, measured by replaying the actions of a recorded N = 1 rollout on ``replayed``
+    members from their resets (a step's cost depends on how the arm moves), scaled to B. Medians of
+    3 interleaved rounds."""
+    batch = len(envs)
+    starts = reset_batch(envs, seeds)
+    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, samples)
+    action = clip(policy.mean(pv, bias), -1.0, 1.0)
+    m = min(batch, replayed)
+    recorded = fast_rollout(envs[:m], policy, model, 1, horizon, seeds[:m]).actions  # (m, T, 3)
+    sims = handles(envs[:m])
+    rounds: dict[str, list[float]] = {"policy_ms": [], "world_model_ms": [], "simulator_ms": []}
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for i in range(samples):
+            act(policy, pv, bias, goal, noise, picks, i)
+        t1 = time.perf_counter()
+        for _ in range(samples):
+            model.delta(pv[:, :3], pv[:, 3:], action)
+        t2 = time.perf_counter()
+        reset_batch(envs[:m], seeds[:m])
+        t3 = time.perf_counter()
+        for t in range(horizon):
+            for b, (robot, sim) in enumerate(sims):
+                robot.set_action(recorded[b, t])
+                sim.step()
+                robot.get_obs()
+        t4 = time.perf_counter()
+        rounds["policy_ms"].append((t1 - t0) / samples * 1e3)
+        rounds["world_model_ms"].append((t2 - t1) / samples * 1e3)
+        rounds["simulator_ms"].append((t4 - t3) / (horizon * m) * batch * 1e3)
+    return {k: float(np.median(v)) for k, v in rounds.items()}
+
+
+COST_COMPONENTS = ("policy_ms", "simulator_ms", "world_model_ms")  # + synthetic_observation_ms where separate
+
+
+def _checked_costs(costs: Mapping[str, float]) -> dict[str, float]:
+    for name in COST_COMPONENTS:
+        if name not in costs:
+            raise ValueError(f"costs: needs {name} (have {', '.join(costs) or 'nothing'})")
+        finite_float(f"costs[{name!r}]", costs[name], low=0.0)
+    if costs["simulator_ms"] <= 0:
+        raise ValueError(f"costs['simulator_ms']: must be > 0, got {costs['simulator_ms']!r}")
+    try:  # absent, NaN or a reason ("not a separate step on this path"): inside the other components
+        synthetic = float(costs.get("synthetic_observation_ms", 0.0))
+    except (TypeError, ValueError):
+        synthetic = 0.0
+    synthetic = synthetic if np.isfinite(synthetic) else 0.0
+    return {**{n: float(costs[n]) for n in COST_COMPONENTS}, "synthetic_observation_ms": synthetic}
+
+
+def modeled_ms(costs: Mapping[str, float], horizon: int, sync_interval: int) -> tuple[float, float]:
+    """The cost model, the one place it is written: (pure-simulator ms, hybrid ms) of a T-step rollout. Every
+    step pays a policy call; real steps (ceil(T / N) of them) a simulator step; imagined ones a world-model
+    step and, where it is a separate step, a synthetic observation (``synthetic_observation_ms``)."""
+    horizon = positive_int("horizon", horizon)
+    sync_interval = positive_int("sync_interval", sync_interval)
+    c = _checked_costs(costs)
+    real = -(-horizon // sync_interval)
+    base = horizon * (c["policy_ms"] + c["simulator_ms"])
+    hybrid = horizon * c["policy_ms"] + real * c["simulator_ms"] + (horizon - real) * (
+        c["world_model_ms"] + c["synthetic_observation_ms"])
+    return base, hybrid
+
+
+def implied_speedup(costs: Mapping[str, float], horizon: int, sync_interval: int) -> float:
+    """The speedup the component costs imply at (T, N) (:func:`modeled_ms`). The Python around the
+    components is the rest that measured / implied shows."""
+    base, hybrid = modeled_ms(costs, horizon, sync_interval)
+    return base / hybrid
+
+
+def speedup_cap(costs: Mapping[str, float]) -> float:
+    """The implied speedup as N grows without bound: no simulator step at all."""
+    c = _checked_costs(costs)
+    return (c["policy_ms"] + c["simulator_ms"]) / (c["policy_ms"] + c["world_model_ms"] + c["synthetic_observation_ms"])
