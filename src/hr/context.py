@@ -12,7 +12,7 @@ are reused by later ones. ``cache_only`` forbids building: a missing artifact is
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -26,6 +26,9 @@ class Context:
     cfg: profiles.Profile
     store: Store
     run: RunSettings = RunSettings()
+    # the stage results resolved with this context (hr.pipeline.build): a notebook asks for several stages,
+    # each is resolved once
+    results: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def create(cls, profile: str | None = None, overrides: Mapping[str, Any] | None = None,

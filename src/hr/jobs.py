@@ -8,15 +8,21 @@ it; :func:`run_job` is the same as a plain function, for :func:`hr.executor.map_
 
 :class:`PairJob` is the shape of the jobs that measure a trained controller with its world model
 (validation, hybrid rollout, fast engine): artifact ``<stage>/<controller>-<kind>``.
+
+:class:`Stage` is the shape of a step of the report: each section declares its own (``STAGES`` in its
+module of :mod:`hr.sections`); :mod:`hr.pipeline` walks them.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Mapping
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, Sequence
 
 from .store import Artifact, Spec, Store
+
+if TYPE_CHECKING:
+    from .context import Context
 
 # What the cost estimates (``Job.cost``, for --plan) price a step at, measured on a 2-core machine:
 GYM_STEP_S = 1.5e-3  # a gym PandaReach step with an SB3 predict (the paper-faithful path)
@@ -127,3 +133,29 @@ class PairResults:
     def frames(self, kind: str) -> dict:
         """{controller: table} for every controller with a ``kind`` artifact."""
         return {c: self.frame(c, kind) for c in self.controllers if (c, kind) in self.artifacts}
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A step of the report: the report section (notebook) it belongs to, the stages whose results it needs,
+    how to make its jobs from the run's context and those results, and how to turn the jobs' artifacts into
+    the result later stages and the notebooks use."""
+
+    name: str
+    section: str  # the notebook whose artifacts these are
+    label: str  # the progress label
+    needs: tuple[str, ...]
+    jobs: Callable[[Context, Mapping[str, Any]], Sequence]  # (ctx, results of ``needs``) -> jobs
+    collect: Callable[[Context, Sequence, Sequence[Artifact], Mapping[str, Any]], Any]  # -> the stage's result
+    parallel: bool = True  # False: one job at a time in this process (timings)
+    longest_first: bool = False
+
+
+def by_controller(_ctx, jobs: Sequence, arts: Sequence[Artifact], _up) -> dict[str, Artifact]:
+    """A stage's result: its artifacts by the jobs' controller."""
+    return {j.controller: a for j, a in zip(jobs, arts)}
+
+
+def by_pair(_ctx, jobs: Sequence, arts: Sequence[Artifact], _up) -> dict[tuple[str, str], Artifact]:
+    """A stage's result: its artifacts by the jobs' (controller, kind)."""
+    return {(j.controller, j.kind): a for j, a in zip(jobs, arts)}

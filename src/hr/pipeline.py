@@ -20,13 +20,12 @@ the factory that reads it.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 import pandas as pd
 
 from .context import Context
-from .jobs import run_job
+from .jobs import Stage, run_job
 from .sections import contact as s9
 from .sections import controllers as s1
 from .sections import engine as s4
@@ -36,110 +35,17 @@ from .sections import hybrid_training as s8
 from .sections import world_models as s2
 from .store import Artifact, Store, cached
 
-
-@dataclass(frozen=True)
-class Stage:
-    name: str
-    section: str  # the notebook whose artifacts these are
-    label: str  # the progress label
-    needs: tuple[str, ...]
-    jobs: Callable[[Context, Mapping[str, Any]], Sequence]  # (ctx, results of ``needs``) -> jobs
-    collect: Callable[[Context, Sequence, Sequence[Artifact], Mapping[str, Any]], Any]  # -> the stage's result
-    parallel: bool = True  # False: one job at a time in this process (timings)
-    longest_first: bool = False
-
-
-def _controllers(ctx, jobs, arts, up):
-    return s1.collect_controllers(list(jobs), dict(enumerate(arts)), ctx.cfg.evaluation.min_success)
-
-
-def _evaluation_groups(ctx, up) -> dict[str, list]:
-    c = up["controllers"]
-    return {"evaluation": s1.evaluation_jobs(ctx, c), "probe": s1.penalty_probe_jobs(ctx, c),
-            "seeds": s1.seed_evaluation_jobs(ctx, c)}
-
-
-def _evaluations(ctx, jobs, arts, up):
-    by_key = {j.spec.key: a for j, a in zip(jobs, arts)}
-    return s1.Evaluations(**{k: (g, [by_key[j.spec.key] for j in g]) for k, g in _evaluation_groups(ctx, up).items()})
-
-
-def _by_controller(ctx, jobs, arts, up):
-    return {j.controller: a for j, a in zip(jobs, arts)}
-
-
-def _world_models(ctx, jobs, arts, up):
-    return s2.split_models(list(jobs), list(arts))
-
-
-def _validated(ctx, jobs, arts, up):
-    models, markov = up["world_models"]
-    return s2.WorldModels(up["datasets"], models, {(j.controller, j.test): a for j, a in zip(jobs, arts)}, markov)
-
-
-def _pairs(ctx, jobs, arts, up):
-    return {(j.controller, j.kind): a for j, a in zip(jobs, arts)}
-
-
-def _ensembles(ctx, jobs, arts, up):
-    out: dict[str, list[Artifact]] = {}
-    for j, a in zip(jobs, arts):
-        out.setdefault(j.controller, []).append(a)
-    return {c: tuple(v) for c, v in out.items()}
-
-
-def _fidelity_jobs(ctx, up):
-    models = up["validation"]
-    if not models.markov:
-        raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
-    success = {c: a for (c, kind), a in up["hybrid_success"].items() if kind == "success"}
-    return s5.fidelity_jobs(ctx, up["controllers"].usable, models, up["ensembles"], success)
-
-
-STAGES: tuple[Stage, ...] = (
-    Stage("controllers", "01_controllers", "train controllers", (), lambda ctx, up: s1.training_jobs(ctx),
-          _controllers, longest_first=True),
-    Stage("evaluations", "01_controllers", "evaluate controllers", ("controllers",),
-          lambda ctx, up: [j for g in _evaluation_groups(ctx, up).values() for j in g], _evaluations),
-    Stage("datasets", "02_world_models", "collect datasets", ("controllers",),
-          lambda ctx, up: s2.dataset_jobs(ctx, up["controllers"].usable), _by_controller),
-    Stage("world_models", "02_world_models", "train world models", ("datasets",),
-          lambda ctx, up: s2.world_model_jobs(ctx, up["datasets"]), _world_models),
-    Stage("validation", "02_world_models", "validate world models", ("controllers", "datasets", "world_models"),
-          lambda ctx, up: s2.validation_jobs(ctx, up["controllers"].usable, up["world_models"][0]), _validated),
-    Stage("hybrid_success", "03_hybrid_rollout", "hybrid success", ("controllers", "world_models"),
-          lambda ctx, up: s3.hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], _pairs),
-    Stage("hybrid_timing", "03_hybrid_rollout", "hybrid timing", ("controllers", "world_models", "hybrid_success"),
-          lambda ctx, up: s3.hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
-          lambda ctx, jobs, arts, up: s3.HybridResults({**up["hybrid_success"], **_pairs(ctx, jobs, arts, up)})),
-    Stage("engine_accuracy", "04_fast_engine", "engine accuracy", ("controllers", "world_models"),
-          lambda ctx, up: s4.engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], _pairs),
-    Stage("engine_timing", "04_fast_engine", "engine timing", ("controllers", "world_models", "engine_accuracy"),
-          lambda ctx, up: s4.engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
-          lambda ctx, jobs, arts, up: s4.EngineResults({**up["engine_accuracy"], **_pairs(ctx, jobs, arts, up)},
-                                                        ctx.cfg.engine.horizon)),
-    Stage("ensembles", "05_fidelity", "train ensembles", ("datasets",),
-          lambda ctx, up: s2.ensemble_jobs(ctx, up["datasets"]), _ensembles),
-    # fidelity speedups are ratios within one job, so its jobs run side by side (one core each)
-    Stage("fidelity", "05_fidelity", "fidelity", ("controllers", "validation", "ensembles", "hybrid_success"),
-          _fidelity_jobs,
-          lambda ctx, jobs, arts, up: s5.FidelityResults({j.controller: a for j, a in zip(jobs, arts)})),
-    # training in the hybrid environment: independent runs, each timing itself on one core
-    Stage("hybrid_training", "08_hybrid_training", "hybrid training", (), lambda ctx, up: s8.hybrid_training_jobs(ctx),
-          lambda ctx, jobs, arts, up: s8.HybridTrainingResults(list(jobs), list(arts)), longest_first=True),
-    # contact: one job per task (controller, dataset, models, validation, benchmark), side by side
-    Stage("contact", "09_contact", "contact", (), lambda ctx, up: s9.contact_jobs(ctx),
-          lambda ctx, jobs, arts, up: s9.ContactResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
-)
+# every stage of the report, in the sections' order (a stage's needs come before it); each section declares its own
+STAGES: tuple[Stage, ...] = (*s1.STAGES, *s2.STAGES, *s3.STAGES, *s4.STAGES, *s5.STAGES, *s8.STAGES, *s9.STAGES)
 BY_NAME = {s.name: s for s in STAGES}
 
 Runner = Callable[[Context, Stage, Sequence], list]
 
 
-def resolve(ctx: Context, names: Sequence[str], runner: Runner, given: Mapping[str, Any] | None = None) -> dict:
+def resolve(ctx: Context, names: Sequence[str], runner: Runner, done: dict[str, Any] | None = None) -> dict:
     """The results of the stages ``names`` (and of everything they need), their jobs run by ``runner``;
-    ``given``: results already in hand (not recomputed)."""
-    done: dict[str, Any] = dict(given or {})
+    ``done``: results already in hand (not recomputed), where the new ones are added."""
+    done = {} if done is None else done
 
     def get(name: str):
         if name not in done:
@@ -184,9 +90,10 @@ def build_runner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
     return [by_position[i] for i in index]
 
 
-def build(ctx: Context, name: str, **given: Any) -> Any:
-    """A stage's result, building what is missing (the notebooks' entry point)."""
-    return resolve(ctx, [name], build_runner, given)[name]
+def build(ctx: Context, name: str) -> Any:
+    """Stage ``name``'s result (:data:`STAGES`), building what is missing: the notebooks' entry point. The
+    results are kept on ``ctx`` (:attr:`hr.context.Context.results`), so what several calls need is resolved once."""
+    return resolve(ctx, [name], build_runner, ctx.results)[name]
 
 
 def closure(names: Sequence[str]) -> list[str]:
@@ -392,7 +299,7 @@ def plan(ctx: Context) -> pd.DataFrame:
 
     done = resolve(ctx, [s.name for s in STAGES if s.name != "fidelity"], planner)
     if done["validation"].markov:  # section 5 needs the Markov world models; without them it is left out
-        resolve(ctx, ["fidelity"], planner, given=done)
+        resolve(ctx, ["fidelity"], planner, done)
     return pd.DataFrame(rows, columns=["section", "stage", "pipeline_stage", "artifact", "cached", "estimated_core_s",
                                        "parallel"])
 

@@ -24,7 +24,7 @@ import pandas as pd
 
 from .. import contact, seeds
 from ..context import Context
-from ..jobs import DIRECT_STEP_S, Job
+from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
 
 VERSION = 3  # 2: the push controller slows near the goal and stops there; 3: section 9's own seeds, the
@@ -164,12 +164,6 @@ class ContactResults:
 
     def frames(self, name: str) -> pd.DataFrame:
         return pd.concat([pd.read_csv(a.file(f"{name}.csv")) for a in self.artifacts.values()], ignore_index=True)
-
-
-def build_contact(ctx: Context) -> ContactResults:
-    from ..pipeline import build
-
-    return build(ctx, "contact")
 
 
 def controller_table(res: ContactResults) -> pd.DataFrame:
@@ -338,3 +332,12 @@ def answer(keeps: pd.DataFrame, table: pd.DataFrame) -> str:
             "pure simulator's on the same episodes, as section 5 decides fidelity: on PandaPush "
             + "; ".join(parts) + "." + reach_text + " The simulator's own success is not the answer: under reset sync "
             "it executed one action in N, under teleport its state is one the model placed." + teleport_text)
+
+
+# --- the section's stages (hr.pipeline walks them) -----------------------------------------------------------
+
+STAGES: tuple[Stage, ...] = (
+    # one job per task (controller, dataset, models, validation, benchmark), side by side
+    Stage("contact", "09_contact", "contact", (), lambda ctx, up: contact_jobs(ctx),
+          lambda ctx, jobs, arts, up: ContactResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
+)

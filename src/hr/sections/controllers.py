@@ -23,7 +23,7 @@ from .. import progress, seeds
 from ..context import Context
 from ..controllers.evaluation import check_mode, run_episodes, summarize
 from ..controllers.training import load_model, make_model, train
-from ..jobs import Job, algo_of_controller
+from ..jobs import Job, Stage, algo_of_controller
 from ..store import Artifact, Spec, Store
 
 # measured training throughput (env steps/s, one thread, two trainings at once on a 2-core machine, portable
@@ -287,13 +287,6 @@ class Controllers:
         """The controllers later sections build on: every selected controller that passed the gate (the
         untrained control stays in section 1)."""
         return {k: a for k, a in self.finals.items() if k not in self.failed and not k.endswith("_untrained")}
-
-
-def build_controllers(ctx: Context) -> Controllers:
-    """Build or load every training of the section, in parallel workers, longest first (hr.pipeline)."""
-    from ..pipeline import build
-
-    return build(ctx, "controllers")
 
 
 def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact], min_success: float = 0.0) -> Controllers:
@@ -646,9 +639,28 @@ class Evaluations:
     seeds: tuple[list[EvalJob], list[Artifact]]
 
 
-def evaluate(ctx: Context, controllers: Controllers) -> Evaluations:
-    """Every evaluation of the section, run together (hr.pipeline); the selected seed's protocol run is one
-    artifact, built once."""
-    from ..pipeline import build
+# --- the section's stages (hr.pipeline walks them) -----------------------------------------------------------
 
-    return build(ctx, "evaluations", controllers=controllers)
+
+def _controllers(ctx, jobs, arts, up):
+    return collect_controllers(list(jobs), dict(enumerate(arts)), ctx.cfg.evaluation.min_success)
+
+
+def _evaluation_groups(ctx, up) -> dict[str, list]:
+    c = up["controllers"]
+    return {"evaluation": evaluation_jobs(ctx, c), "probe": penalty_probe_jobs(ctx, c),
+            "seeds": seed_evaluation_jobs(ctx, c)}
+
+
+def _evaluations(ctx, jobs, arts, up):
+    """Every evaluation of the section, run together; the selected seed's protocol run is one artifact."""
+    by_key = {j.spec.key: a for j, a in zip(jobs, arts)}
+    return Evaluations(**{k: (g, [by_key[j.spec.key] for j in g]) for k, g in _evaluation_groups(ctx, up).items()})
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("controllers", "01_controllers", "train controllers", (), lambda ctx, up: training_jobs(ctx),
+          _controllers, longest_first=True),
+    Stage("evaluations", "01_controllers", "evaluate controllers", ("controllers",),
+          lambda ctx, up: [j for g in _evaluation_groups(ctx, up).values() for j in g], _evaluations),
+)

@@ -22,10 +22,8 @@ import pandas as pd
 
 from .. import cost_model, measure, seeds
 from ..context import Context
-from ..jobs import DIRECT_STEP_S, PairJob, PairResults
+from ..jobs import DIRECT_STEP_S, PairJob, PairResults, Stage, by_pair
 from ..store import Artifact
-from .controllers import Controllers
-from .world_models import WorldModels
 
 VERSION = 1
 KINDS = ("timing", "accuracy")
@@ -81,14 +79,6 @@ def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
                                 "batch_size": e.batch_size, "runs": e.timing_runs,
                                 "seed": seeds.episode_base(cfg, "engine")}) for c in names]
     return accuracy, timing
-
-
-def build_engine(ctx: Context, controllers: Controllers, models: WorldModels) -> EngineResults:
-    """The accuracy check, then the timings, each stage's jobs side by side, one core each (hr.pipeline)."""
-    from ..pipeline import build
-
-    return build(ctx, "engine_timing", controllers=controllers, datasets=models.datasets,
-                 world_models=(models.models, models.markov))
 
 
 def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
@@ -211,3 +201,16 @@ def verdict_changes(res: EngineResults) -> pd.DataFrame:
                                  "max_position_difference_m": float(r.max_position_difference)})
     return pd.DataFrame(rows, columns=["controller", "sync_interval", "path", "seed", "verdict", "paper", "fast_path",
                                        "paper_final_distance_m", "fast_final_distance_m", "max_position_difference_m"])
+
+
+# --- the section's stages (hr.pipeline walks them) -----------------------------------------------------------
+
+STAGES: tuple[Stage, ...] = (
+    Stage("engine_accuracy", "04_fast_engine", "engine accuracy", ("controllers", "world_models"),
+          lambda ctx, up: engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], by_pair),
+    # the section's result (EngineResults): the accuracy check, then the timings
+    Stage("engine_timing", "04_fast_engine", "engine timing", ("controllers", "world_models", "engine_accuracy"),
+          lambda ctx, up: engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
+          lambda ctx, jobs, arts, up: EngineResults({**up["engine_accuracy"], **by_pair(ctx, jobs, arts, up)},
+                                                     ctx.cfg.engine.horizon)),
+)

@@ -16,7 +16,7 @@ placement records, open-loop drift of both world-model variants).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -25,10 +25,9 @@ from .. import engine, measure, seeds, sync
 from .. import world_model as wm
 from ..context import Context
 from ..controllers.training import load_model
-from ..jobs import DIRECT_STEP_S, Job, algo_of_controller
+from ..jobs import DIRECT_STEP_S, Job, Stage, algo_of_controller
 from ..store import Artifact, Spec, Store
-from .controllers import Controllers
-from .world_models import WorldModels
+from .world_models import WorldModels, ensemble_jobs
 
 IK_STEP_S = 0.4e-3  # one teleport's IK placement (section 5's fidelity_ik table)
 
@@ -152,21 +151,6 @@ def fidelity_jobs(ctx: Context, finals: dict[str, Artifact], models: WorldModels
     success = success or {}
     return [FidelityJob(ctx.store, c, finals[c], models.models[c], models.markov[c], ensembles[c], params, success.get(c))
             for c in cfg.run.controllers if c in models.models and c in models.markov]
-
-
-def build_ensembles(ctx: Context, models: WorldModels) -> dict[str, tuple[Artifact, ...]]:
-    """E bootstrapped world models per controller (hr.pipeline)."""
-    from ..pipeline import build
-
-    return build(ctx, "ensembles", datasets=models.datasets)
-
-
-def build_fidelity(ctx: Context, controllers: Controllers, models: WorldModels) -> FidelityResults:
-    """Every configuration of the study per controller, jobs side by side: speedups here are ratios within
-    one job, one core each (hr.pipeline)."""
-    from ..pipeline import build
-
-    return build(ctx, "fidelity", controllers=controllers, datasets=models.datasets, validation=models)
 
 
 def fidelity_table(res: FidelityResults) -> pd.DataFrame:
@@ -334,14 +318,15 @@ def goal_table(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def decide_note(ctx: Context, goal: pd.DataFrame) -> str:
+def decide_note(goal: pd.DataFrame, planned: Callable[[], Sequence[FidelityJob]]) -> str:
     """For every controller whose goal is still open: how many episodes would decide it (from its chosen
     configuration's measured disagreement and difference) and what --plan prices that at ('' when every
-    controller is decided)."""
+    controller is decided). ``planned``: the stage's jobs as --plan sees them (``hr.pipeline.plan_jobs(ctx,
+    "fidelity")``), asked only when a goal is open."""
     rows = goal[goal.goal.str.startswith("open")]
     if rows.empty:
         return ""
-    jobs = {j.controller: j for j in _planned_jobs(ctx)}
+    jobs = {j.controller: j for j in planned()}
     parts = []
     for r in rows.itertuples():
         n = r.episodes_to_decide
@@ -357,12 +342,6 @@ def decide_note(ctx: Context, goal: pd.DataFrame) -> str:
                      f"(`-p fidelity.episodes={n} -p hybrid.success_episodes={n}`){priced}")
     return ("**Open at this budget, not by nature.** " + "; ".join(parts) + ". The count follows from the chosen "
             "configuration's measured share of disagreeing episodes and its difference, were both to stay as measured.")
-
-
-def _planned_jobs(ctx: Context) -> list:
-    from ..pipeline import plan_jobs
-
-    return plan_jobs(ctx, "fidelity")
 
 
 def ik_table(res: FidelityResults) -> pd.DataFrame:
@@ -386,3 +365,31 @@ def drift_table(res: FidelityResults) -> pd.DataFrame:
     steps = sorted({1, 5, 10, int(d.step.max())} & set(d.step))
     return d[d.step.isin(steps)].pivot_table(index=["controller", "step"], columns="model",
                                              values="drift_mean").reset_index()
+
+
+# --- the section's stages (hr.pipeline walks them) -----------------------------------------------------------
+
+
+def _ensembles(ctx, jobs, arts, up):
+    out: dict[str, list[Artifact]] = {}
+    for j, a in zip(jobs, arts):
+        out.setdefault(j.controller, []).append(a)
+    return {c: tuple(v) for c, v in out.items()}
+
+
+def _fidelity_jobs(ctx, up):
+    models = up["validation"]
+    if not models.markov:
+        raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
+    success = {c: a for (c, kind), a in up["hybrid_success"].items() if kind == "success"}
+    return fidelity_jobs(ctx, up["controllers"].usable, models, up["ensembles"], success)
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("ensembles", "05_fidelity", "train ensembles", ("datasets",),
+          lambda ctx, up: ensemble_jobs(ctx, up["datasets"]), _ensembles),
+    # the section's result (FidelityResults): every configuration of the study per controller, one job each;
+    # its speedups are ratios within the job, so the jobs run side by side (one core each)
+    Stage("fidelity", "05_fidelity", "fidelity", ("controllers", "validation", "ensembles", "hybrid_success"),
+          _fidelity_jobs, lambda ctx, jobs, arts, up: FidelityResults({j.controller: a for j, a in zip(jobs, arts)})),
+)

@@ -27,7 +27,17 @@ from ..controllers.training import load_model
 from ..cost_model import implied_speedup
 from ..engine import CompiledPolicy, CompiledWorldModel
 from ..envs import make_env
-from ..jobs import BATCHED_STEP_S, DIRECT_STEP_S, GYM_STEP_S, MODEL_STEP_S, PairJob, PairResults, algo_of_controller
+from ..jobs import (
+    BATCHED_STEP_S,
+    DIRECT_STEP_S,
+    GYM_STEP_S,
+    MODEL_STEP_S,
+    PairJob,
+    PairResults,
+    Stage,
+    algo_of_controller,
+    by_pair,
+)
 from ..store import Artifact
 from .controllers import Controllers
 from .world_models import WorldModels
@@ -109,14 +119,6 @@ def success_params(cfg) -> dict:
             "episodes": h.success_episodes, "curve_episodes": h.curve_episodes,
             "reference_horizon": h.reference_horizon, "batch_size": cfg.engine.batch_size,
             "seed": seeds.episode_base(cfg, "hybrid")}
-
-
-def build_hybrid(ctx: Context, controllers: Controllers, models: WorldModels) -> HybridResults:
-    """Success and frame-skip runs, then the timings, each stage's jobs side by side (hr.pipeline)."""
-    from ..pipeline import build
-
-    return build(ctx, "hybrid_timing", controllers=controllers, datasets=models.datasets,
-                 world_models=(models.models, models.markov))
 
 
 def step_cost_table(res: HybridResults) -> pd.DataFrame:
@@ -291,3 +293,15 @@ def trajectories(controllers: Controllers, models: WorldModels, controller: str,
     env = make_env(horizon)
     return {int(n): [rollout.hybrid_rollout(env, policy, model, int(n), horizon, seed + i) for i in range(episodes)]
             for n in intervals}
+
+
+# --- the section's stages (hr.pipeline walks them) -----------------------------------------------------------
+
+STAGES: tuple[Stage, ...] = (
+    Stage("hybrid_success", "03_hybrid_rollout", "hybrid success", ("controllers", "world_models"),
+          lambda ctx, up: hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], by_pair),
+    # the section's result (HybridResults): success and frame-skip runs, then the timings
+    Stage("hybrid_timing", "03_hybrid_rollout", "hybrid timing", ("controllers", "world_models", "hybrid_success"),
+          lambda ctx, up: hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
+          lambda ctx, jobs, arts, up: HybridResults({**up["hybrid_success"], **by_pair(ctx, jobs, arts, up)})),
+)

@@ -22,7 +22,7 @@ import pandas as pd
 from .. import seeds
 from ..context import Context
 from ..hybrid_training import SUCCESS_TARGET, first_reaching, train_hybrid
-from ..jobs import DIRECT_STEP_S, Job
+from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
 from .controllers import EPISODE_COST_S, THROUGHPUT, final_hyper, final_training_job, n_envs
 
@@ -146,12 +146,6 @@ class HybridTrainingResults:
                                                                if c not in ("algo", "sync_interval", "model", "seed")]]
 
 
-def build_hybrid_training(ctx: Context) -> HybridTrainingResults:
-    from ..pipeline import build
-
-    return build(ctx, "hybrid_training")
-
-
 QUANTITIES = ("learner_steps", "simulator_steps", "cpu_s", "wall_s")  # what the crossing is measured in
 
 
@@ -273,3 +267,12 @@ def answer(gains: pd.DataFrame, misled: pd.DataFrame) -> str:
     head = (f"{len(faster)} hybrid configuration(s) reached 0.95 on every seed in less CPU time than plain simulation. "
             if len(faster) else "No hybrid configuration is decided to reach 0.95 in less CPU time than plain simulation. ")
     return head + "; ".join(parts) + ". " + tail
+
+
+# --- the section's stages (hr.pipeline walks them) -----------------------------------------------------------
+
+STAGES: tuple[Stage, ...] = (
+    # training in the hybrid environment: independent runs, each timing itself on one core
+    Stage("hybrid_training", "08_hybrid_training", "hybrid training", (), lambda ctx, up: hybrid_training_jobs(ctx),
+          lambda ctx, jobs, arts, up: HybridTrainingResults(list(jobs), list(arts)), longest_first=True),
+)

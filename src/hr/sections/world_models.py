@@ -20,9 +20,8 @@ from .. import world_model as wm
 from ..context import Context
 from ..controllers.evaluation import policy_fn
 from ..controllers.training import load_model
-from ..jobs import GYM_STEP_S, Job, PairJob, algo_of_controller
+from ..jobs import GYM_STEP_S, Job, PairJob, Stage, algo_of_controller, by_controller
 from ..store import Artifact, Spec, Store
-from .controllers import Controllers
 
 VERSION = 2  # 2: datasets carry the end-effector velocity
 TESTS = ("one_step", "drift", "imagination")
@@ -200,13 +199,6 @@ def split_models(jobs: list[WorldModelJob], arts: list[Artifact]) -> tuple[dict[
             {j.controller: a for j, a in pairs if j.params["inputs"] != "position"})
 
 
-def build_world_models(ctx: Context, controllers: Controllers) -> WorldModels:
-    """Datasets, world models and their validation (hr.pipeline)."""
-    from ..pipeline import build
-
-    return build(ctx, "validation", controllers=controllers)
-
-
 # --- tables -------------------------------------------------------------------------------------------
 
 
@@ -361,3 +353,23 @@ def filter_evidence(effect: pd.DataFrame, filters=(0.005, 0.05)) -> str:
         fit = f" (R² {r2.min():.3f} to {r2.max():.3f})" if len(r2) else " (R² not assessable)"
         parts.append(f"a {f:g} m filter keeps {kept.min():.0%}-{kept.max():.0%} of the transitions{fit}")
     return "Measured in this run: " + "; ".join(parts) + "."
+
+
+# --- the section's stages (hr.pipeline walks them) -----------------------------------------------------------
+
+
+def _validated(ctx, jobs, arts, up):
+    models, markov = up["world_models"]
+    return WorldModels(up["datasets"], models, {(j.controller, j.test): a for j, a in zip(jobs, arts)}, markov)
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("datasets", "02_world_models", "collect datasets", ("controllers",),
+          lambda ctx, up: dataset_jobs(ctx, up["controllers"].usable), by_controller),
+    Stage("world_models", "02_world_models", "train world models", ("datasets",),
+          lambda ctx, up: world_model_jobs(ctx, up["datasets"]),
+          lambda ctx, jobs, arts, up: split_models(list(jobs), list(arts))),
+    # the section's result (WorldModels): datasets, world models and their validation
+    Stage("validation", "02_world_models", "validate world models", ("controllers", "datasets", "world_models"),
+          lambda ctx, up: validation_jobs(ctx, up["controllers"].usable, up["world_models"][0]), _validated),
+)
