@@ -3,7 +3,7 @@
 
 import sys
 
-from hr.cli import main
+from hr.report.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -15,10 +15,10 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 import torch as th  # noqa: E402
 
-from hr import paths  # noqa: E402
 from hr import world_model as wm  # noqa: E402
-from hr.compare import TIMED_TABLES, untimed  # noqa: E402 (one place for the timing rules)
 from hr.controllers import make_model  # noqa: E402
+from hr.report import paths  # noqa: E402
+from hr.report.compare import TIMED_TABLES, untimed  # noqa: E402 (one place for the timing rules)
 
 
 def run_all(root: Path, *args: str, env: dict | None = None, timeout: float = 900, profile: str = "smoke"

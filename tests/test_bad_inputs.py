@@ -8,8 +8,8 @@ import zipfile
 import pytest
 
 from conftest import run_all
-from hr import paths
 from hr.controllers import load_model, make_model
+from hr.report import paths
 
 
 @pytest.mark.parametrize("param, fragment", [
@@ -35,7 +35,7 @@ def test_notebook_alone_with_a_missing_upstream_in_cache_only_mode(tmp_path):
     try:
         with pytest.raises(papermill.PapermillExecutionError) as e:
             papermill.execute_notebook(str(paths.NOTEBOOKS_DIR / "02_world_models.ipynb"), str(tmp_path / "out.ipynb"),
-                                       kernel_manager_class="hr.kernel.CurrentEnvKernelManager",
+                                       kernel_manager_class="hr.report.kernel.CurrentEnvKernelManager",
                                        cwd=str(paths.NOTEBOOKS_DIR), progress_bar=False)
     finally:
         os.environ.clear()

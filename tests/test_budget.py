@@ -8,11 +8,12 @@ import pandas as pd
 import pytest
 
 from conftest import random_world_model, scaled_model
-from hr import costs, engine, measure, sync
+from hr import engine, sync
 from hr.envs import make_env
-from hr.sections import engine as engine_section
-from hr.sections import fidelity
-from hr.sections import hybrid as hybrid_section
+from hr.report import costs, measure
+from hr.report.sections import engine as engine_section
+from hr.report.sections import fidelity
+from hr.report.sections import hybrid as hybrid_section
 
 
 def _line(section, stage, built, loaded, wall, cpu, plan):
@@ -60,9 +61,9 @@ def test_build_phase_schedule_runs_stages_side_by_side():
 
 
 def test_plan_prices_an_artifact_two_stages_share_once(tmp_path):
-    from hr.context import Context
-    from hr.pipeline import plan
-    from hr.runenv import RunSettings
+    from hr.report.context import Context
+    from hr.report.pipeline import plan
+    from hr.report.runenv import RunSettings
 
     table = plan(Context.create("smoke", run=RunSettings(output_root=tmp_path)))
     shared = table[table.duplicated("artifact", keep=False)]
@@ -174,7 +175,7 @@ def test_the_welch_test_uses_its_own_timing_runs():
 
 
 def test_no_two_seed_purposes_overlap_for_the_paper_profiles_counts():
-    from hr import profiles, seeds
+    from hr.report import profiles, seeds
 
     cfg = profiles.load("paper")
     ranges = sorted(seeds.extents(cfg).values())

@@ -16,11 +16,12 @@ import pandas as pd
 import pytest
 
 from conftest import clean_env, run_all
-from hr import cli, guards, housekeeping, paths, profiles, reference, rollout, scorecard
+from hr import guards, rollout
 from hr import world_model as wm
 from hr.envs import make_env
 from hr.guards import NonFiniteError
-from hr.store import ArtifactMissing, Store, verify
+from hr.report import cli, housekeeping, paths, profiles, reference, scorecard
+from hr.report.store import ArtifactMissing, Store, verify
 
 
 def _one_line_exit_2(r):
@@ -272,7 +273,7 @@ def test_a_manifest_of_the_wrong_shape_is_rebuilt_not_a_crash(tmp_path, manifest
     problem = verify(a.path)
     assert problem and "\n" not in problem
     spec_key = a.key
-    from hr.store import Spec
+    from hr.report.store import Spec
     assert store.lookup(Spec("stage", "thing", {"n": 1}, {})) is None  # --plan: "to build", no traceback
     b = store.get("stage", "thing", {"n": 1}, _builder(calls))
     assert len(calls) == 2 and b.key == spec_key and verify(b.path) is None
@@ -374,12 +375,12 @@ def test_a_failed_copy_is_removed_by_a_later_success(tmp_path):
 
 
 def test_store_notices_are_shown_once(tmp_path, monkeypatch, capsys):
-    from hr import progress
+    from hr.report import progress
 
     log = tmp_path / "progress.jsonl"
     log.write_text("")
     monkeypatch.setenv(progress.ENV, str(log))
-    progress.notice("hr.store: rebuilding x: corrupt")
+    progress.notice("hr.report.store: rebuilding x: corrupt")
     assert capsys.readouterr().err == ""  # the driver prints it from the progress file, once
     assert len(log.read_text().splitlines()) == 1
 

@@ -147,7 +147,7 @@ def _table(rows):
 
 
 def test_keeps_up_to_and_the_answer_read_the_estimate_not_the_simulators_own_success():
-    from hr.sections import contact as section
+    from hr.report.sections import contact as section
 
     table = _table([("reset", 1, "within", 0.0, 0.9, 1.0), ("reset", 2, "within", 0.02, 0.4, 1.8),
                     ("reset", 5, "open: [0.01, 0.08] on 60 episodes straddles 0.05", 0.03, 0.02, 3.5),
@@ -167,7 +167,7 @@ def test_keeps_up_to_and_the_answer_read_the_estimate_not_the_simulators_own_suc
 
 
 def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(monkeypatch):
-    from hr.sections import contact as section
+    from hr.report.sections import contact as section
 
     cost = {1: [4.0, 5.0, 100.0], 5: [1.0, 1.0, 2.0]}  # per run; one slow run at N = 1 must not move the median
 

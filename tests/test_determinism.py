@@ -21,6 +21,6 @@ def test_same_seed_same_controller(algo, steps):
               eval_mode="grouped" if algo == "grpo" else "deterministic")
     for (name, pa), pb in zip(a.model.policy.state_dict().items(), b.model.policy.state_dict().values()):
         assert th.equal(pa, pb), name
-    from hr.compare import untimed
+    from hr.report.compare import untimed
 
     assert untimed(a.checkpoints).equals(untimed(b.checkpoints))  # wall and CPU seconds aside

@@ -3,7 +3,7 @@
 
 import yaml
 
-from hr import paths
+from hr.report import paths
 
 
 def _pins(lines):

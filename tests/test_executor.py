@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from conftest import clean_env, run_all, tables
-from hr.executor import check_executor, map_trials
+from hr.report.executor import check_executor, map_trials
 
 
 def _square(x):
@@ -105,7 +105,7 @@ def test_a_stop_waits_for_a_worker_spawn_under_way_and_then_refuses_new_ones(mon
     import threading
     import time
 
-    from hr import executor, housekeeping
+    from hr.report import executor, housekeeping
 
     entered, spawned = threading.Event(), threading.Event()
 

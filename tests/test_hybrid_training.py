@@ -162,7 +162,7 @@ def _summary(rows):
 def test_a_seed_that_never_reaches_095_is_censored_not_dropped():
     """A configuration that reached 0.95 on 1 seed of 2 (the other ended at 0.2) is not decided faster, however
     fast its one seed was; where every seed reached, the ratio is on CPU seconds."""
-    from hr.sections import hybrid_training as section
+    from hr.report.sections import hybrid_training as section
 
     summary = _summary([(1, 0, True, 100, 120), (1, 1, True, 120, 120), (10, 0, True, 30, 120), (10, 1, False, 0, 120),
                         (5, 0, True, 50, 90), (5, 1, True, 70, 90)])
@@ -182,9 +182,9 @@ def test_a_seed_that_never_reaches_095_is_censored_not_dropped():
 
 
 def test_every_run_of_the_grid_is_its_own_artifact():
-    from hr.context import Context
-    from hr.sections import controllers
-    from hr.sections import hybrid_training as section
+    from hr.report.context import Context
+    from hr.report.sections import controllers
+    from hr.report.sections import hybrid_training as section
 
     ctx = Context.create("quick")
     jobs = section.hybrid_training_jobs(ctx)
@@ -200,7 +200,7 @@ def test_every_run_of_the_grid_is_its_own_artifact():
 
 
 def test_an_empty_number_in_the_report_says_why():
-    from hr.sections import hybrid_training as section
+    from hr.report.sections import hybrid_training as section
 
     summary = pd.DataFrame({"algo": ["ppo"], "sync_interval": [5], "wall_s_to_095": [np.nan], "final_success": [0.2]})
     out = section.shown(summary)

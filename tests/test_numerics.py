@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from hr import numerics, store
+from hr import numerics
+from hr.report import store
 
 REPO = Path(__file__).resolve().parents[1]
 

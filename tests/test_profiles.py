@@ -4,8 +4,8 @@ import time
 
 import pytest
 
-from hr import paths, profiles
-from hr.profiles import ProfileError
+from hr.report import paths, profiles
+from hr.report.profiles import ProfileError
 
 
 def test_every_profile_loads_and_differs_where_documented():

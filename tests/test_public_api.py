@@ -12,7 +12,7 @@ from gymnasium.wrappers import FlattenObservation
 from stable_baselines3 import A2C, PPO, SAC
 
 import hr
-from hr import paths
+from hr.report import paths
 
 
 def test_the_readme_example_runs(capsys):

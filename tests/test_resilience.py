@@ -9,8 +9,8 @@ import time
 import pandas as pd
 
 from conftest import clean_env, run_all, tables
-from hr import paths
-from hr.store import verify
+from hr.report import paths
+from hr.report.store import verify
 
 
 def _assert_same_tables(a, b):

@@ -1,12 +1,12 @@
-"""The reproduction scorecard (hr.scorecard) and the generated Tables 3 and 4 (hr.framework)."""
+"""The reproduction scorecard (hr.report.scorecard) and the generated Tables 3 and 4 (hr.report.framework)."""
 
 import copy
 
 import pandas as pd
 import pytest
 
-from hr import framework, profiles, reference, scorecard, scoring
-from hr.runenv import RunSettings
+from hr.report import framework, profiles, reference, scorecard, scoring
+from hr.report.runenv import RunSettings
 
 
 @pytest.fixture(scope="module")
@@ -88,8 +88,8 @@ def test_tables_3_and_4_come_from_the_code(smoke_reference):
     t3 = framework.table3()
     assert (t3.definition.str.len() > 0).all()  # every metric's function documents what it computes
     assert t3.computed_by.str.startswith("hr.").all()
-    from hr.context import Context
-    from hr.plan import plan
+    from hr.report.context import Context
+    from hr.report.plan import plan
 
     root, _, _ = smoke_reference
     smoke_plan = plan(Context.create("smoke", run=RunSettings(output_root=root)))

@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from conftest import run_all
-from hr.sections import controllers as section
-from hr.sections import fidelity
-from hr.store import Store
+from hr.report.sections import controllers as section
+from hr.report.sections import fidelity
+from hr.report.store import Store
 
 
 def fake_run(store: Store, algo: str, seed: int, curve: list[tuple[int, float, float]]):

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from conftest import clean_env
-from hr import housekeeping, paths
+from hr.report import housekeeping, paths
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 

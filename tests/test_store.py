@@ -3,7 +3,7 @@ import time
 
 import pytest
 
-from hr.store import ArtifactMissing, Store, verify
+from hr.report.store import ArtifactMissing, Store, verify
 
 
 def _builder(calls, content="x"):

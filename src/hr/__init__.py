@@ -11,19 +11,18 @@ a script that wants them calls it first thing, before torch loads (:mod:`hr.nume
     fast = hr.fast_rollout([hr.make_env() for _ in range(8)], hr.CompiledPolicy.from_sb3(sb3_model),
                            hr.CompiledWorldModel(world_model), sync_interval=10, horizon=100, seeds=range(8))
 
-Modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid rollout,
-frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batch helpers),
+The library's modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid
+rollout, frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batch helpers),
 ``sync`` (the one batched loop, ``fast_rollout``: fixed and adaptive schedules, teleport sync, ensembles),
-``cost_model`` (step costs and the speedup they imply), ``scoring`` (the scorecard's tolerance rules),
-``measure`` (the report's experiments),
-``hybrid_env`` and ``hybrid_training`` (hybrid rollout as a training environment), ``world_model`` (the MLP, its training, the
-:class:`DeltaModel` protocol), ``datasets`` (transitions), ``controllers`` (PPO, SAC, GRPO, the evaluation
-protocol), ``metrics``, ``guards`` (non-finite values, argument checks), ``seeds``, ``numerics`` (the same
-numbers on every CPU), ``profiles`` (every parameter), ``store`` (cached artifacts), ``executor``
-(independent trials, local or Ray), ``housekeeping``, ``progress``, ``reference`` and ``scorecard`` (the
-paper's numbers), ``jobs`` (the one shape of a unit of work), ``pipeline`` (every stage of the report,
-declared once), ``plots``, ``report``, ``plan``, ``framework``, ``compare`` (two runs' tables), ``bench``
-and ``cli`` (``run_all.py``); ``sections`` assemble the report's jobs and tables.
+``cost_model`` (step costs and the speedup they imply), ``hybrid_env`` and ``hybrid_training`` (hybrid rollout as
+a training environment, :class:`ModelRefresh`), ``world_model`` (the MLP, its training, the :class:`DeltaModel`
+protocol), ``datasets`` (transitions), ``controllers`` (PPO, SAC, GRPO, the evaluation protocol), ``push`` and
+``contact`` (PandaPush and its world models), ``metrics``, ``guards`` (non-finite values, argument checks),
+``numerics`` (the same numbers on every CPU, opted into with :func:`hr.numerics.use`).
+
+The report that regenerates the paper's tables (profiles, store, jobs, executor, pipeline, sections,
+scorecard, plots, the driver, benchmarks) is the package :mod:`hr.report`, which imports the library and is
+never imported by it; ``import hr`` does not load it.
 """
 
 from importlib import import_module

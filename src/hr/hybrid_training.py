@@ -11,7 +11,7 @@ is left out of the wall clock; model fitting is in it, since it is a cost of the
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from . import metrics
 from . import world_model as wm
-from .controllers.training import Checkpoints, TrainingClock, _Progress, hybrid_venv, learner_hyper, make_model
+from .controllers.training import Checkpoints, Progress, TrainingClock, hybrid_venv, learner_hyper, make_model
 from .datasets import DELTA
 from .guards import positive_int
 from .hybrid_env import HybridVecEnv
@@ -94,11 +94,12 @@ class ModelRefresh(BaseCallback):
 def train_hybrid(algo: str, hyper: dict[str, Any], sync_interval: int, inputs: str, seed: int, timesteps: int,
                  batch: int, eval_freq: int, eval_episodes: int, eval_seed: int, warmup: int, refresh_every: int,
                  fit: dict[str, Any], max_episode_steps: int = 50, stop_after: int = 0,
-                 stage: str = "", stop_at: float = 1.0) -> dict[str, pd.DataFrame]:
+                 progress: Callable[[int, int], None] | None = None, stop_at: float = 1.0) -> dict[str, pd.DataFrame]:
     """One training run; returns ``checkpoints`` (one row per pure-simulator evaluation,
     :class:`hr.controllers.training.Checkpoints`; it stops after ``stop_after`` in a row at success >=
     ``stop_at``) and ``refresh`` (one row per world-model fit). At N = 1 this is
-    :func:`hr.controllers.train` with ``n_envs = batch`` (batch > 1), the same training step for step."""
+    :func:`hr.controllers.train` with ``n_envs = batch`` (batch > 1), the same training step for step.
+    ``progress``: called with (learner steps done, ``timesteps``) as the training goes."""
     if algo not in ALGOS:
         raise ValueError(f"algo: hybrid training supports {', '.join(ALGOS)}, got {algo!r}")
     if inputs not in wm.INPUTS:
@@ -111,8 +112,8 @@ def train_hybrid(algo: str, hyper: dict[str, Any], sync_interval: int, inputs: s
     checkpoints = Checkpoints(eval_freq, eval_episodes, eval_seed, "deterministic", max_episode_steps, stop_after,
                               stop_at, clock)
     callbacks: list[BaseCallback] = [refresh, checkpoints]
-    if stage:
-        callbacks.append(_Progress(stage, timesteps))
+    if progress is not None:
+        callbacks.append(Progress(progress, timesteps))
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks))
     return {"checkpoints": pd.DataFrame(checkpoints.history),
             "refresh": pd.DataFrame(refresh.log, columns=REFRESH_COLUMNS)}

@@ -9,7 +9,7 @@ decides between 100% and 6% success (issue 12). Two modes, chosen by ``HR_NUMERI
     ``MKL_CBWR=COMPATIBLE`` (MKL's conditional numerical reproducibility on its SSE2 code path, the one
     branch Intel documents as giving the same results on Intel and non-Intel CPUs), ATen's kernels pinned
     to AVX2 (``ATEN_CPU_CAPABILITY=avx2``, where the CPU has AVX2) and one torch thread. Measured cost:
-    ``python -m hr.bench numerics``.
+    ``python -m hr.report.bench numerics``.
 ``native``
     whatever MKL picks on this CPU (fastest for large matrix products; identical only on a CPU with the same
     MKL code path). ATen stays pinned to AVX2, which costs nothing measurable for these small networks.

@@ -11,7 +11,7 @@ import contextlib
 import io
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
@@ -21,7 +21,6 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 
-from .. import progress
 from ..envs import make_env
 from .evaluation import run_episodes, summarize
 from .grpo import GRPO
@@ -53,15 +52,17 @@ def load_model(algo: str, path) -> BaseAlgorithm:
     return model
 
 
-class _Progress(BaseCallback):
-    def __init__(self, stage: str, total: int):
+class Progress(BaseCallback):
+    """Calls ``report(steps done, total)`` about 50 times over a training of ``total`` steps, and at its end."""
+
+    def __init__(self, report: Callable[[int, int], None], total: int):
         super().__init__()
-        self.stage, self.total = stage, total
+        self.report, self.total = report, total
         self.every = max(total // 50, 1)
 
     def _on_step(self) -> bool:
         if self.num_timesteps % self.every == 0 or self.num_timesteps == self.total:
-            progress.report(self.stage, self.num_timesteps, self.total)
+            self.report(int(self.num_timesteps), self.total)
         return True
 
 
@@ -233,20 +234,21 @@ class TrainResult:
 
 def train(algo: str, hyper: dict[str, Any], timesteps: int, seed: int, *, eval_freq: int = 0,
           eval_episodes: int = 0, eval_seed: int = 0, eval_mode: str = "deterministic",
-          max_episode_steps: int = 50, stage: str = "", stop_after_perfect: int = 0, n_envs: int = 1,
-          snapshot_at: int = 0) -> TrainResult:
+          max_episode_steps: int = 50, progress: Callable[[int, int], None] | None = None,
+          stop_after_perfect: int = 0, n_envs: int = 1, snapshot_at: int = 0) -> TrainResult:
     """Train one controller. With ``eval_episodes`` > 0 the policy is evaluated every ``eval_freq`` steps
     (0: only at the end) and at the end, and the best evaluated checkpoint is returned; with
     ``stop_after_perfect`` > 0 training stops once that many checkpoints in a row solved every episode.
     ``n_envs`` > 1: PPO collects from that many environments side by side (:func:`training_env`).
-    ``snapshot_at`` > 0: also the model after that many steps (:class:`Snapshot`; no early stop before it)."""
+    ``snapshot_at`` > 0: also the model after that many steps (:class:`Snapshot`; no early stop before it).
+    ``progress``: called with (steps done, ``timesteps``) about 50 times as the training goes."""
     th.set_num_threads(1)
     env = training_env(algo, n_envs, seed, max_episode_steps=max_episode_steps)
     model = make_model(algo, learner_hyper(algo, hyper, n_envs), seed, env=env)
     clock = TrainingClock()
     callbacks: list[BaseCallback] = []
-    if stage:
-        callbacks.append(_Progress(stage, timesteps))
+    if progress is not None:
+        callbacks.append(Progress(progress, timesteps))
     snap = Snapshot(snapshot_at, clock) if snapshot_at > 0 else None
     if snap is not None:
         callbacks.append(snap)

@@ -1,0 +1,622 @@
+"""``python run_all.py``: run the section notebooks with papermill, headless, then render the HTML report.
+
+    python run_all.py                         # the quick profile, every notebook, then the report
+    python run_all.py --profile smoke         # minutes; for tests
+    python run_all.py -p ppo.final_timesteps=200000 --only 01_controllers
+    python run_all.py --show-profile paper    # every parameter as name = value
+    python run_all.py --force                 # rebuild every artifact this run touches
+    python run_all.py --profile paper --plan  # what is cached, what is left and what it will cost
+
+Everything the command line says is validated before any notebook starts: a bad profile, parameter name
+or value stops within seconds with a one-line message and exit status 2, and nothing cached is touched.
+A failing notebook stops the run (exit 1) with the error and the path of its executed copy; the previous
+report and executed notebooks stay as they were.
+
+SIGINT (Ctrl-C), SIGTERM (``kill``, a CI time limit, a scheduler) and SIGHUP (the terminal closed) stop a run
+in any phase the same way: the notebook kernels and their pool workers are killed, the run's temporary files
+removed, one line says what was kept, and the exit status is 128 + the signal (130, 143, 129).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, NoReturn
+
+from . import paths, runenv
+from .runenv import RunSettings
+
+if TYPE_CHECKING:
+    from . import profiles
+
+# --- stopping a run ----------------------------------------------------------------------------------------
+# The handlers go in first thing in main(), before anything that takes time (profiles is imported there,
+# not above). The first stop signal is recorded and raised as Interrupted in the main thread, which only
+# waits while papermill (and the report) run in threads of their own; every wait loop also looks at the
+# record (_check_stop), so a stop cannot be lost where library code swallows the exception (an
+# ``except BaseException``, or a finalizer that Python runs in the main thread, where an exception is only
+# printed). _stopped() is the one way out after a signal, whatever the phase.
+
+STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+
+class Interrupted(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM or SIGHUP) reached the driver."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class _Stop:
+    signum: int | None = None  # the first stop signal received
+    armed = False  # whether the handler raises (main() is running and its clean-up has not begun)
+    previous: dict | None = None  # the handlers ours replaced, while ours are installed
+    mask: set | None = None  # the signal mask before ours
+
+
+_stop = _Stop()
+
+
+class _RunState:
+    """What a stop must know about the run so far."""
+
+    def __init__(self) -> None:
+        self.phase = "start-up"
+        self.data: Path | None = None  # where the artifacts are kept
+        self.report: Path | None = None
+        self.litter: list[Path] = []  # the folders that hold the run's temporary files
+        self.marker: str | None = None  # NAME=value in the environment of every kernel and worker of the run
+        self.threads: list[threading.Thread] = []  # papermill's
+
+
+_state = _RunState()
+
+
+def _on_signal(signum: int, _frame: Any) -> None:
+    if _stop.signum is None:
+        _stop.signum = signum
+        runenv.log_phase(f"signal {signal.Signals(signum).name}")
+        if _stop.armed:
+            raise Interrupted(signum)
+    # a further signal while the run stops changes nothing: the stop is under way and takes a second or two
+
+
+def _check_stop() -> None:
+    """Raise Interrupted if a stop signal came and its exception did not get here."""
+    if _stop.signum is not None and _stop.armed:
+        raise Interrupted(_stop.signum)
+
+
+def _install_stop_handlers() -> bool:
+    """Handle the stop signals (SIGHUP not where it is ignored: ``nohup``) and unblock them (a launcher's
+    blocked mask would keep them pending for ever); False if ours are in place or this is not the main thread."""
+    if _stop.previous is not None or threading.current_thread() is not threading.main_thread():
+        return False
+    previous = {}
+    for name in STOP_SIGNALS:
+        sig = getattr(signal, name, None)
+        if sig is not None and not (name == "SIGHUP" and signal.getsignal(sig) == signal.SIG_IGN):
+            previous[sig] = signal.signal(sig, _on_signal)
+    if hasattr(signal, "pthread_sigmask"):
+        _stop.mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, list(previous))
+    _stop.previous, _stop.signum = previous, None
+    return True
+
+
+def _restore_stop_handlers() -> None:
+    for sig, old in (_stop.previous or {}).items():
+        signal.signal(sig, old if old is not None else signal.SIG_DFL)
+    if _stop.mask is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, _stop.mask)
+    _stop.previous = _stop.mask = None
+
+
+@contextlib.contextmanager
+def _deferred():
+    """Statements that a stop must not cut in two (a file made and not yet removed): it takes effect after them."""
+    armed, _stop.armed = _stop.armed, False
+    try:
+        yield
+    finally:
+        _stop.armed = armed
+    _check_stop()
+
+
+def _phase(name: str) -> None:
+    _state.phase = name
+    runenv.log_phase(name)
+
+
+def _in_thread(fn: Callable[[], Any]) -> Any:
+    """``fn()`` in a thread of its own while this one waits, ready for a stop signal; its result or exception."""
+    out: list[Any] = []
+    error: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            out.append(fn())
+        except BaseException as e:  # re-raised below, in the main thread
+            error.append(e)
+
+    worker = threading.Thread(target=target, daemon=True)
+    worker.start()
+    while worker.is_alive():
+        _check_stop()
+        worker.join(timeout=0.25)
+    _check_stop()
+    if error:
+        raise error[0]
+    return out[0]
+
+
+def _stopped() -> int:
+    """The end of a run that a stop signal reached, in any phase: no kernel starts from now on, the run's
+    kernels and their pool workers (and Ray's processes) are killed and waited for, its temporary files are
+    removed (what the killed processes were writing too), one line on stderr; returns 128 + the signal."""
+    signum = _stop.signum
+    assert signum is not None
+    _stop.armed = False
+    import logging
+
+    logging.disable(logging.CRITICAL)  # papermill and jupyter_client would log the kernel's death: one line is ours
+    name = signal.Signals(signum).name
+    runenv.log_phase(f"stopping ({name}) in phase: {_state.phase}")
+    from . import housekeeping
+
+    deadline = time.monotonic() + 1.2
+    try:
+        housekeeping.refuse_new_processes()
+        if _state.marker:
+            housekeeping.stop_descendants(_state.marker)
+        kernel = sys.modules.get(f"{__package__}.kernel")  # imported in papermill's thread, maybe half-way
+        if getattr(kernel, "cancel_clients", None) is not None and kernel.cancel_clients():
+            # papermill's thread ends now (not at its next look at the dead kernel), after its clean-up; one
+            # still importing papermill is not waited for: it can start no kernel any more
+            for worker in _state.threads:
+                worker.join(timeout=max(0.0, deadline - time.monotonic()))
+        if _state.litter:
+            housekeeping.clean_own(_state.litter)
+            housekeeping.clean(_state.litter)  # what the killed kernel and workers were building
+    except OSError:
+        pass
+    by = "" if signum == signal.SIGINT else f" by {name}"
+    if _state.data is None:  # start-up: the arguments, the checks, --plan
+        line = f"hr: interrupted{by} before any notebook started; nothing was run or changed"
+    elif _state.phase == "report":
+        line = (f"hr: interrupted{by} while building the report; every artifact is kept under {_state.data} and the "
+                "previous report is unchanged; run the same command again to build it")
+    elif _state.phase == "report written":
+        line = f"hr: interrupted{by} after the report was written ({_state.report}); nothing is missing"
+    else:
+        line = (f"hr: interrupted{by}; every artifact finished so far is kept under {_state.data} and the "
+                "previous executed notebooks and report are unchanged; run the same command again to resume")
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):  # the terminal is gone (SIGHUP)
+        pass
+    runenv.log_phase("stopped")
+    return 128 + signum
+
+
+# --- the command line --------------------------------------------------------------------------------------
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line (no usage block), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        _fail(message)
+
+
+class _Once(argparse.Action):
+    """A flag that takes one non-empty value and may be given once: a second or an empty value is refused
+    (argparse would keep the last one silently)."""
+
+    def __call__(self, _parser, namespace, values, option_string=None):
+        if getattr(namespace, self.dest) is not None:
+            _fail(f"{option_string}: given twice ({getattr(namespace, self.dest)!r}, then {values!r}); give it once")
+        if not str(values).strip():
+            _fail(f"{option_string}: empty value; {self.help}")
+        setattr(namespace, self.dest, values)
+
+
+class _Each(argparse.Action):
+    """A repeatable flag whose values must be non-empty and distinct."""
+
+    def __call__(self, _parser, namespace, values, option_string=None):
+        seen = list(getattr(namespace, self.dest) or [])
+        if not str(values).strip():
+            _fail(f"{option_string}: empty value; {self.help}")
+        if values in seen:
+            _fail(f"{option_string}: {values!r} given twice")
+        setattr(namespace, self.dest, seen + [values])
+
+
+def _parser() -> argparse.ArgumentParser:
+    from . import profiles
+
+    p = _Parser(prog="run_all.py", description=__doc__.split("\n\n")[0],
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--profile", default=None, action=_Once,
+                   help=f"one of {', '.join(profiles.PROFILE_NAMES)} (default: quick)")
+    p.add_argument("-p", "--param", action=_Each, default=[], metavar="NAME=VALUE",
+                   help="override one parameter (repeatable); see --show-profile for the names")
+    p.add_argument("--only", action=_Each, default=[], metavar="NOTEBOOK",
+                   help="run only this notebook (name, stem or number prefix; repeatable)")
+    p.add_argument("--force", action="store_true", help="ignore the cache: rebuild every artifact this run needs")
+    p.add_argument("--show-profile", metavar="NAME", action=_Once,
+                   help=f"print every parameter of a profile ({', '.join(profiles.PROFILE_NAMES)}) and exit")
+    p.add_argument("--output-root", metavar="DIR", action=_Once, help="write data/, figures/ and reports/ under DIR")
+    p.add_argument("--no-report", action="store_true", help="execute the notebooks but skip the HTML report")
+    p.add_argument("--plan", action="store_true",
+                   help="print every stage, whether it is cached and its estimated cost; run nothing")
+    p.add_argument("--executor", default=None, action=_Once, help="where independent trials run: local (default) or ray")
+    p.add_argument("--ray-address", metavar="ADDR", action=_Once,
+                   help="with --executor ray: join this cluster (default: a local one)")
+    return p
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    print(f"run_all.py: error: {message}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def _writable_root(text: str) -> Path:
+    """The output root as an absolute path, created if needed, after checking that files can be written
+    there (a file, a read-only file system or an impossible path is refused before any work)."""
+    import tempfile
+
+    root = Path(text).expanduser().resolve()
+    if root.exists() and not root.is_dir():
+        _fail(f"--output-root: {root} is a file, not a folder")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        with _deferred(), tempfile.NamedTemporaryFile(dir=root, prefix=".hr-write-probe-"):
+            pass
+    except OSError as e:
+        _fail(f"--output-root: cannot write under {root} ({e.strerror or e})")
+    return root
+
+
+def notebooks() -> list[Path]:
+    return sorted(p for p in paths.NOTEBOOKS_DIR.glob("[0-9][0-9]_*.ipynb"))
+
+
+def select_notebooks(only: list[str]) -> list[Path]:
+    allnb = notebooks()
+    if not only:
+        return allnb
+    chosen = []
+    for name in only:
+        hits = [nb for nb in allnb if name in (nb.name, nb.stem) or nb.stem.startswith(name)]
+        if len(hits) != 1:
+            _fail(f"--only: {name!r} matches {len(hits)} notebooks; allowed: {', '.join(nb.stem for nb in allnb)}")
+        chosen.append(hits[0])
+    return [nb for nb in allnb if nb in chosen]
+
+
+def _overrides(params: list[str]) -> dict[str, str]:
+    from . import profiles
+
+    pairs = [profiles.parse_assignment(a) for a in params]
+    names = [k for k, _ in pairs]
+    twice = sorted({k for k in names if names.count(k) > 1})
+    if twice:
+        raise profiles.ProfileError(f"-p: {twice[0]} given more than once; give each parameter once")
+    return dict(pairs)
+
+
+def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
+    """Every check of the command line, before any work: (profile, overrides, notebooks); a problem is
+    one line and exit status 2."""
+    from .. import numerics
+    from . import profiles
+
+    try:
+        # the report's numerical setting, in force before anything loads torch; kernels and workers inherit it
+        numerics.use()
+    except numerics.NumericsError as e:
+        _fail(str(e))
+    try:
+        overrides = _overrides(args.param)
+        if args.show_profile:
+            text = profiles.load(args.show_profile, overrides).describe()
+            try:
+                print(text)
+            except BrokenPipeError:  # `run_all.py --show-profile paper | head`
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise SystemExit(0)
+        cfg = profiles.load(args.profile, overrides)
+    except profiles.ProfileError as e:
+        _fail(str(e))
+    try:
+        from .executor import check_executor
+
+        check_executor(args.executor)
+    except ValueError as e:
+        _fail(str(e))
+    if args.ray_address and args.executor != "ray":
+        _fail("--ray-address: only with --executor ray")
+    if args.force and runenv.flag("HR_CACHE_ONLY"):
+        _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
+    _phase("reference")
+    from . import reference  # outside the try below: its except clause names the module
+
+    try:
+        reference.load()  # the paper's numbers: a YAML or schema error stops here, naming file and line
+    except reference.ReferenceFileError as e:
+        _fail(str(e))
+    selected = select_notebooks(args.only)
+    if not selected:
+        _fail(f"no notebooks found under {paths.NOTEBOOKS_DIR}")
+    if args.output_root:
+        args.output_root = str(_writable_root(args.output_root))
+    elif not args.plan:
+        _writable_root(str(paths.REPO_ROOT))
+    return cfg, overrides, selected
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The driver; ``argv`` None: ``sys.argv`` (run_all.py), and the stop handlers stay in place until the
+    process exits; a list: a call from other code, whose handlers are put back on return."""
+    ours = _install_stop_handlers()
+    global _state
+    _state = _RunState()
+    _stop.armed = True
+    try:
+        _check_stop()  # one that came before the line above
+        return _main(argv)
+    except BaseException:
+        if _stop.signum is None:
+            raise
+        return _stopped()  # whatever the exception: the stop's own, or one it caused on its way
+    finally:
+        _stop.armed = False
+        if ours and argv is not None:
+            _restore_stop_handlers()
+            import logging
+
+            logging.disable(logging.NOTSET)  # as before _stopped()
+
+
+def _main(argv: list[str] | None) -> int:
+    _phase("arguments")
+    args = _parser().parse_args(argv)
+    args.executor = args.executor or "local"
+    _phase("checks")
+    cfg, overrides, selected = _checked(args)
+    # the run's state, one object; the notebook kernels and their workers are told it for this run only
+    run = RunSettings(output_root=Path(args.output_root) if args.output_root else None, executor=args.executor,
+                      ray_address=args.ray_address, force_since=time.time() if args.force else None,
+                      cache_only=runenv.flag("HR_CACHE_ONLY"), profile=cfg.name)
+    if args.plan:
+        _phase("plan")
+        return _plan(cfg, overrides, run)
+    with runenv.exported(MPLBACKEND="Agg", **run.variables()):
+        return _run(args, cfg, overrides, selected, run)
+
+
+def _plan(cfg: profiles.Profile, overrides: dict, run: RunSettings) -> int:
+    from .context import Context
+    from .plan import describe, plan
+
+    ctx = Context.create(cfg.name, overrides, run=run)
+    print(describe(ctx, plan(ctx)))
+    return 0
+
+
+def _run(args, cfg: profiles.Profile, overrides: dict, selected: list[Path], run: RunSettings) -> int:
+    from .context import Context
+
+    started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
+    code = _run_notebooks(cfg, overrides, selected, run)
+    if code or args.no_report:
+        return code
+    _phase("report")
+    reports = paths.reports_dir(cfg.name, run.root)
+    executed = [reports / nb.name for nb in notebooks() if (reports / nb.name).exists()]
+
+    def build() -> Path:
+        from .page import build_html
+
+        return build_html(Context.create(cfg.name, overrides, run=run), executed, reports / "report.html", overrides,
+                          started)
+
+    _state.report = _in_thread(build)  # a thread: nbconvert's code must not be where a stop signal lands
+    _phase("report written")
+    print(_state.report)
+    return 0
+
+
+def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path], run: RunSettings) -> int:
+    """Execute the notebooks in order, progress in this terminal; a stop signal ends the run in main()
+    (_stopped). What dead runs left (processes and files) is removed first, what this run made at the end."""
+    from . import housekeeping
+
+    housekeeping.allow_new_processes()
+    _phase("housekeeping")
+    reports = paths.reports_dir(cfg.name, run.root)
+    reports.mkdir(parents=True, exist_ok=True)
+    litter = [reports, paths.data_dir(cfg.name, run.root), paths.figures_dir(cfg.name, run.root), housekeeping.kernels_dir()]
+    progress_file = reports / f".progress-{os.getpid()}.jsonl"  # one per run: runs at once do not mix
+    _state.litter, _state.data = litter, paths.data_dir(cfg.name, run.root)
+    _state.marker = f"HR_PROGRESS_FILE={progress_file}"  # every kernel and worker of this run has it
+    orphans = housekeeping.stop_orphans()
+    if orphans:
+        print(f"hr: stopped {sum(map(len, orphans.values()))} process(es) still running for run(s) whose driver is gone "
+              f"(driver pid {', '.join(map(str, sorted(orphans)))})", file=sys.stderr, flush=True)
+    cleaned = housekeeping.clean(litter)
+    if cleaned:
+        print(f"hr: removed {len(cleaned)} temporary file(s) or folder(s) left by runs that no longer exist "
+              f"(e.g. {cleaned[0].name})", file=sys.stderr, flush=True)
+    print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {run.root}", flush=True)
+    t_all = time.perf_counter()
+    offset = 0  # one progress file for the whole run: each notebook's lines are shown once
+    costs: list[dict] = []  # the stages' cost lines (hr.report.costs), collected from the progress file
+    timed: list[dict] = []
+    try:
+        progress_file.write_text("")
+        with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
+            if run.executor == "local" and not run.cache_only:
+                offset = _build_phase(cfg, overrides, selected, run, progress_file, offset, costs)
+            for nb in selected:
+                t0 = time.perf_counter()
+                offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset, costs)
+                timed.append({"section": nb.stem, "wall_s": time.perf_counter() - t0})
+    finally:
+        housekeeping.clean_own(litter)  # after a stop signal, _stopped() kills the kernel first and cleans again
+    _phase("costs")
+    from . import costs as run_costs
+
+    written = run_costs.write(paths.tables_dir(cfg.name, run.root), paths.figures_dir(cfg.name, run.root),
+                              run_costs.table(costs, timed))
+    print(f"hr: notebooks done in {time.perf_counter() - t_all:.0f} s; where the time went: {written}", flush=True)
+    return 0
+
+
+def _build_phase(cfg: profiles.Profile, overrides: dict, selected: list[Path], run: RunSettings, progress_file: Path,
+                 offset: int, costs: list) -> int:
+    """Build every artifact the selected notebooks need before the first one starts, every stage side by side
+    on the run's workers (:func:`hr.report.pipeline.build_all`); the notebooks then load them. In a thread of its
+    own (the main thread waits, ready for a stop signal); a failed job ends the run here with its error."""
+    t0 = time.perf_counter()
+    sections = {nb.stem for nb in selected}
+    error: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            from . import pipeline
+            from .context import Context
+
+            names = [s.name for s in pipeline.STAGES if s.section in sections]
+            if names:
+                pipeline.build_all(Context.create(cfg.name, overrides, run=run), names)
+        except BaseException as e:  # reported below, in the main thread
+            error.append(e)
+
+    print("hr: [build] every stage the notebooks need, side by side", flush=True)
+    _phase("build phase")
+    worker = threading.Thread(target=target, daemon=True)
+    worker.start()
+    offset = _show_progress(worker, progress_file, offset, costs)
+    _check_stop()
+    if error:
+        import traceback
+
+        e = error[0]
+        traceback.print_exception(e, file=sys.stderr)
+        first = (f"{type(e).__name__}: {e}".splitlines() or [type(e).__name__])[0]
+        print(f"hr: [build] FAILED after {time.perf_counter() - t0:.0f} s: {first}", file=sys.stderr)
+        print("hr: every artifact finished so far is kept; run the same command again to resume", file=sys.stderr)
+        raise SystemExit(1)
+    print(f"hr: [build] done in {time.perf_counter() - t0:.0f} s", flush=True)
+    return offset
+
+
+def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int = 0,
+             costs: list | None = None) -> int:
+    running = reports / f".running-{os.getpid()}"  # executed copies move into place only on success
+    running.mkdir(exist_ok=True)
+    tmp_out = running / nb.name
+    print(f"hr: [{nb.stem}] running", flush=True)
+    _phase(f"notebook {nb.stem}")
+    t0 = time.perf_counter()
+    error: list[BaseException] = []
+
+    def target():
+        try:
+            import papermill  # here: the main thread runs none of papermill's or jupyter_client's code
+
+            papermill.execute_notebook(
+                str(nb), str(tmp_out), parameters={"profile": profile, "overrides": overrides},
+                kernel_name="python3", kernel_manager_class="hr.report.kernel.CurrentEnvKernelManager",
+                cwd=str(paths.NOTEBOOKS_DIR), progress_bar=False, log_output=False,
+            )
+        except BaseException as e:  # reported below, in the main thread
+            error.append(e)
+        finally:
+            if _stop.signum is not None:  # stopped: what papermill saved on its way out goes too
+                shutil.rmtree(running, ignore_errors=True)
+
+    worker = threading.Thread(target=target, daemon=True)
+    _state.threads.append(worker)
+    worker.start()
+    offset = _show_progress(worker, progress_file, offset, costs)
+    _check_stop()  # a stopped run is not a failed notebook
+    if error:
+        failed = reports / f"failed-{nb.name}"
+        if tmp_out.exists():
+            shutil.move(str(tmp_out), failed)
+        shutil.rmtree(running, ignore_errors=True)
+        e = error[0]
+        summary = f"{getattr(e, 'ename', type(e).__name__)}: {getattr(e, 'evalue', str(e))}".strip()
+        print(f"hr: [{nb.stem}] FAILED after {time.perf_counter() - t0:.0f} s: {summary.splitlines()[0]}",
+              file=sys.stderr)
+        print(f"hr: executed copy with the traceback: {failed}", file=sys.stderr)
+        raise SystemExit(1)
+    os.replace(tmp_out, reports / nb.name)
+    shutil.rmtree(running, ignore_errors=True)
+    (reports / f"failed-{nb.name}").unlink(missing_ok=True)  # an earlier failure of this notebook is outdated
+    print(f"hr: [{nb.stem}] done in {time.perf_counter() - t0:.0f} s -> {reports / nb.name}", flush=True)
+    return offset
+
+
+def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 0, costs: list | None = None) -> int:
+    """Show the progress lines the notebook's stages append after ``offset``: bars on a terminal, sparse lines
+    in a log; stages' cost lines go to ``costs``; returns the offset read up to."""
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    bars: dict[str, tqdm] = {}
+    last_quarter: dict[str, int] = {}
+    while True:
+        _check_stop()  # every half second: a stop whose exception was swallowed still ends the run
+        alive = worker.is_alive()
+        with open(progress_file) as fh:
+            fh.seek(offset)
+            chunk = fh.read()
+        cut = chunk.rfind("\n") + 1
+        offset += cut
+        for line in chunk[:cut].splitlines():
+            try:
+                ev = json.loads(line)
+            except ValueError:
+                continue
+            if "cost" in ev:
+                if costs is not None:
+                    costs.append(ev["cost"])
+                continue
+            if "notice" in ev:
+                print(f"hr:   {ev['notice']}", file=sys.stderr, flush=True)
+                continue
+            stage, done, total = ev["stage"], ev["done"], max(ev["total"], 1)
+            if stage not in last_quarter and stage not in bars:
+                runenv.log_phase(f"stage {stage}")
+            if tty:
+                bar = bars.get(stage)
+                if bar is None:
+                    bar = bars[stage] = tqdm(total=total, desc=stage, file=sys.stderr, mininterval=1.0)
+                bar.n = done
+                bar.refresh()
+                if done >= total:
+                    bar.close()
+            else:
+                quarter = 4 * done // total
+                if quarter != last_quarter.get(stage):
+                    last_quarter[stage] = quarter
+                    print(f"hr:   {stage}: {done}/{total}", file=sys.stderr, flush=True)
+        if not alive:
+            break
+        worker.join(timeout=0.5)
+    for bar in bars.values():
+        bar.close()
+    return offset

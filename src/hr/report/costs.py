@@ -1,0 +1,227 @@
+"""Where a run's time went: per stage, artifacts built and loaded, wall and CPU seconds, and ``--plan``'s
+estimate beside them (``data/<profile>/tables/run_costs.csv``, and the report header's appendix).
+
+Each stage's runner (:func:`hr.report.pipeline.build_runner`) reports one line when its jobs are done
+(:func:`record`): the artifacts it built in this call and those it loaded from the cache, the stage's wall
+seconds in the notebook, the CPU seconds of the processes that built its artifacts (each build measures
+its own process and the children that ended, whichever process it ran in: the notebook kernel, a pool
+worker or a Ray worker; recorded in the artifact's manifest as ``cpu_time_s``) and the core-seconds
+``--plan`` estimated for the artifacts built (``Job.cost``). Under ``run_all.py`` the lines travel through
+the run's progress file to the driver, which adds each notebook's own wall time and writes the table once
+the notebooks are done (:func:`write`); a run that fails or is interrupted leaves the last table as it was.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import pandas as pd
+
+from . import progress
+
+COLUMNS = ["section", "stage", "artifacts_built", "artifacts_loaded", "wall_s", "cpu_s", "build_wall_s",
+           "plan_core_s", "plan_wall_s", "workers", "measured_over_plan"]
+
+
+def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, started: float, wall_s: float,
+           workers: int, built: set[str] | None = None) -> dict[str, Any]:
+    """The cost line of one stage's call (``started``: its start, unix time; an artifact whose manifest was
+    created since then was built by this call; ``built``: the keys of the artifacts it built, where another
+    stage may have built some of its artifacts meanwhile, as in the build phase) and report it to the driver."""
+    if built is None:
+        built = {j.spec.key for j, a in zip(jobs, artifacts) if float(a.manifest.get("created_unix", 0.0)) >= started}
+    built = [(j, a) for j, a in zip(jobs, artifacts) if j.spec.key in built]
+    cores = [float(j.cost) for j, _ in built]
+    plan_core = sum(cores)
+    plan_wall = makespan(cores, workers)
+    line = {"section": section, "stage": stage, "artifacts_built": len(built),
+            "artifacts_loaded": len(jobs) - len(built), "wall_s": round(wall_s, 3),
+            "cpu_s": round(sum(a.cpu_time_s for _, a in built), 3),
+            "build_wall_s": round(sum(a.wall_time_s for _, a in built), 3),
+            "plan_core_s": round(plan_core, 1), "plan_wall_s": round(plan_wall, 1), "workers": int(workers)}
+    progress.cost(line)
+    return line
+
+
+def makespan(costs: Sequence[float], workers: int) -> float:
+    """The wall time of jobs of these costs on ``workers`` workers, longest first, each to the first free
+    worker (as the executor runs them): three equal jobs on two workers take two jobs' time, not 1.5."""
+    import heapq
+
+    free = [0.0] * max(int(workers), 1)
+    for c in sorted(costs, reverse=True):
+        heapq.heappush(free, heapq.heappop(free) + c)
+    return max(free)
+
+
+def schedule(stages: Sequence[tuple[str, Sequence[str], Sequence[float]]], workers: int,
+             weight: dict[str, int] | None = None) -> float:
+    """The wall time of the build phase (:func:`hr.report.pipeline.build_all`) were every job to cost what is
+    estimated: ``stages`` in dependency order as (name, the names it needs, its jobs' costs); a stage's jobs
+    are ready once the stages it needs are done; each free worker takes the ready job of the stage with the
+    highest ``weight`` (how many stages wait for it), then the longest. A need not in ``stages`` is taken as
+    done (cached)."""
+    import heapq
+
+    names = [s[0] for s in stages]
+    needs = {n: [m for m in nd if m in names] for n, nd, _ in stages}
+    left = {n: len(c) for n, _, c in stages}
+    weight = weight or {}
+    ready: list[tuple] = []
+    finished_at: dict[str, float] = {}
+    started: set[str] = set()
+    events: list[tuple[float, int, str]] = []  # (end time, tie-break, stage)
+    free, t, tick = max(int(workers), 1), 0.0, 0
+
+    def release(now: float) -> None:
+        for n, _, c in stages:
+            if n not in started and all(m in finished_at for m in needs[n]):
+                started.add(n)
+                if not c:
+                    finished_at[n] = now
+                    release(now)
+                    return
+                for cost in c:
+                    heapq.heappush(ready, (-weight.get(n, 0), -float(cost), n))
+
+    release(0.0)
+    while ready or events:
+        while ready and free:
+            _, cost, n = heapq.heappop(ready)
+            tick += 1
+            heapq.heappush(events, (t - cost, tick, n))
+            free -= 1
+        t, _, n = heapq.heappop(events)
+        free += 1
+        left[n] -= 1
+        if not left[n]:
+            finished_at[n] = t
+            release(t)
+    return t
+
+
+def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame:
+    """The run's cost table: one row per stage (a stage asked for twice in one run, by two notebooks, is
+    one row: the second call only loads), then one ``notebook`` row per notebook with its whole wall time
+    (kernel start, stages, tables and figures)."""
+    rows: dict[tuple[str, str], dict] = {}
+    for ln in lines:
+        key = (ln["section"], ln["stage"])
+        if key not in rows:
+            rows[key] = dict(ln)
+            continue
+        r = rows[key]
+        for k in ("artifacts_built", "wall_s", "cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s"):
+            r[k] = r[k] + ln[k]
+        r["artifacts_loaded"] = min(r["artifacts_loaded"], ln["artifacts_loaded"]) if r["artifacts_built"] else ln["artifacts_loaded"]
+    out = list(rows.values())
+    for nb in notebooks:
+        out.append({"section": nb["section"], "stage": "notebook", "artifacts_built": sum(
+            r["artifacts_built"] for r in rows.values() if r["section"] == nb["section"]),
+            "artifacts_loaded": sum(r["artifacts_loaded"] for r in rows.values() if r["section"] == nb["section"]),
+            "wall_s": round(nb["wall_s"], 3), "cpu_s": float("nan"), "build_wall_s": float("nan"),
+            "plan_core_s": float("nan"), "plan_wall_s": float("nan"), "workers": 0})
+    df = pd.DataFrame(out, columns=[c for c in COLUMNS if c != "measured_over_plan"])
+    # a stage's work against its estimate: CPU seconds over --plan's core-seconds (stages of the build phase
+    # overlap, so their wall seconds include waiting for each other's jobs); the build phase: wall over wall
+    phase = df.stage == BUILD_PHASE
+    ratio = (df.cpu_s / df.plan_core_s).where(df.plan_core_s > 0)
+    ratio[phase] = (df.wall_s / df.plan_wall_s).where(df.plan_wall_s > 0)[phase]
+    df["measured_over_plan"] = ratio.astype(object).where(ratio.notna(), NO_RATIO)
+    notebook = df.stage == "notebook"
+    for c in ("cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s"):
+        df[c] = df[c].astype(object).where(~notebook, ON_STAGES)
+    df.loc[notebook, "measured_over_plan"] = ON_STAGES
+    return df[COLUMNS]
+
+
+BUILD_PHASE = "build phase"  # the row of run_all.py's build phase (hr.report.pipeline.build_all), every stage side by side
+NO_RATIO = "nothing built: no estimate"  # what an empty ratio means, written in its place
+ON_STAGES = "per stage (rows above)"
+
+
+def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
+    """``run_costs.csv`` and its bar figure ``run_costs.png``."""
+    from .store import write_bytes_atomic, write_text_atomic
+
+    path = Path(tables_dir) / "run_costs.csv"
+    write_text_atomic(path, df.to_csv(index=False))
+    write_bytes_atomic(Path(figures_dir) / "run_costs.png", _figure_png(df))
+    return path
+
+
+def _figure_png(df: pd.DataFrame) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    stages = df[~df.stage.isin(["notebook", BUILD_PHASE])].copy()
+    phase = df[df.stage == BUILD_PHASE]
+    for c in ("cpu_s", "plan_core_s"):
+        stages[c] = pd.to_numeric(stages[c], errors="coerce")
+    labels = [f"{r.section[:2]} {r.stage}" for r in stages.itertuples()]
+    y = range(len(stages))
+    fig, ax = plt.subplots(figsize=(8, 0.35 * len(stages) + 1.2))
+    h = 0.27
+    ax.barh([i - h for i in y], stages.wall_s, h, label="wall s (measured)")
+    ax.barh(list(y), stages.cpu_s.fillna(0), h, label="CPU s of the builds (measured)")
+    ax.barh([i + h for i in y], stages.plan_core_s.fillna(0), h, label="core-s (--plan's estimate)")
+    ax.set_yticks(list(y), labels)
+    ax.invert_yaxis()
+    ax.set_xlabel("seconds")
+    ax.legend(loc="lower right", fontsize=8)
+    total = df[df.stage == "notebook"].wall_s.sum()
+    build = (f"build phase {float(phase.wall_s.iloc[0]):.0f} s wall (--plan: "
+             f"{float(pd.to_numeric(phase.plan_wall_s, errors='coerce').iloc[0]):.0f}), " if len(phase) else "")
+    ax.set_title(f"where this run's time went ({build}notebooks {total:.0f} s wall)", fontsize=10)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", bbox_inches="tight", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
+    """The report header's appendix: the run's cost table and its figure ('' when this run wrote none)."""
+    import base64
+
+    path, png = Path(tables_dir) / "run_costs.csv", Path(figures_dir) / "run_costs.png"
+    if not path.exists():
+        return ""
+    df = pd.read_csv(path)
+    stages = df[df.stage != "notebook"]
+    nbs = df[df.stage == "notebook"]
+
+    def num(v, fmt="{:.0f}"):
+        v = pd.to_numeric(v, errors="coerce")
+        return "" if pd.isna(v) else fmt.format(v)
+
+    rows = "\n".join(
+        f"| {r.section} | {r.stage} | {r.artifacts_built} | {r.artifacts_loaded} | {num(r.wall_s)} | {num(r.cpu_s)} | "
+        f"{num(r.plan_core_s)} | {num(r.plan_wall_s)} | {num(r.measured_over_plan, '{:.2f}')} |"
+        for r in stages.itertuples())
+    nb_rows = ", ".join(f"{r.section} {r.wall_s:.0f} s" for r in nbs.itertuples())
+    phase = stages[stages.stage == BUILD_PHASE]
+    total = (f"this run: build phase {phase.wall_s.iloc[0]:.0f} s, then {nbs.wall_s.sum():.0f} s of notebooks"
+             if len(phase) else f"this run: {nbs.wall_s.sum():.0f} s of notebooks")
+    img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(png.read_bytes()).decode()})\n"
+           if png.exists() else "")
+    modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
+    return f"""<details><summary>Where the time went ({total})</summary>
+
+Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built and loaded,
+its wall seconds (from its first job's start to its last one's end; in `run_all.py`'s build phase the stages
+run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
+core-seconds and wall seconds for what was built, and measured / plan: CPU seconds over core-seconds for a
+stage, wall over wall for the build phase, whose plan is the same schedule of the same jobs (empty where
+nothing was built). Notebooks, whole: {nb_rows}.
+
+| section | stage | built | loaded | wall s | CPU s | plan core s | plan wall s | measured / plan |
+|---|---|---|---|---|---|---|---|---|
+{rows}
+{img}
+</details>
+"""

@@ -1,0 +1,217 @@
+"""Beyond the paper: the fast hybrid rollout engine against the paper-faithful one (report section 4).
+
+Three paths, each with its own pure-simulator baseline measured the same way (N = 1), in one process:
+
+- ``paper``: :func:`hr.rollout.hybrid_rollout` with SB3 ``predict`` every step (section 3's path);
+- ``compiled``: :func:`hr.sync.fast_rollout` on one rollout (numpy actor and world model);
+- ``batched``: :func:`hr.sync.fast_rollout` on B rollouts at once; speedup against B pure-simulator
+  rollouts run the same way; env-steps/s counts all B.
+
+Each path's measured speedup is set beside the speedup its component costs imply (``hr.engine`` and
+``hr.report.sections.hybrid`` cost models), and an accuracy check runs all three paths on the same seeds.
+
+Artifacts (under ``data/<profile>/engine/``): ``<controller>-timing`` and ``<controller>-accuracy``,
+CSVs of raw measurements, upstream the controller and its world model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pandas as pd
+
+from ... import cost_model
+from .. import measure, seeds
+from ..context import Context
+from ..jobs import DIRECT_STEP_S, PairJob, PairResults, Stage, by_pair
+from ..store import Artifact
+
+VERSION = 1
+KINDS = ("timing", "accuracy")
+PATHS = measure.ENGINE_PATHS
+TARGETS = {"compiled": 25.0, "batched": 50.0}  # speedup at N = 100, T = 500 (issue: the fast engine)
+TARGET_BATCH = 64  # the batched target is defined for B = 64
+RATIO_TARGET = 0.8
+
+
+@dataclass(frozen=True)
+class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
+    @property
+    def cost(self) -> float:
+        """Estimated core-seconds: simulator steps dominate (about 1.2 ms each), N = 1 of each path."""
+        p, sim = self.params, DIRECT_STEP_S
+        if self.kind == "timing":
+            steps = p["horizon"] * sum(1 / n for n in p["sync_intervals"])
+            return p["runs"] * sim * (steps * (2 + p["batch_size"]) + 3 * p["horizon"] * 5)
+        return p["episodes"] * p["horizon"] * sim * 3 * sum(max(1 / n, 0.3) for n in p["sync_intervals"])
+
+
+    def build(self, folder):
+        import torch
+
+        torch.set_num_threads(1)
+        fn = measure.engine_timing if self.kind == "timing" else measure.engine_accuracy
+        fn(self.load_sb3(), self.algo, self.load_world_model(), **self.params).to_csv(
+            folder / f"{self.kind}.csv", index=False)
+        return {}
+
+
+# --- the section ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class EngineResults(PairResults):
+    """Section 4's artifacts by (controller, kind), and the timing horizon."""
+
+    horizon: int = 0
+
+
+def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]
+                ) -> tuple[list[EngineJob], list[EngineJob]]:
+    """(accuracy jobs, timing jobs). Accuracy uses the seeds of section 3's success runs."""
+    cfg, e = ctx.cfg, ctx.cfg.engine
+    names, job = EngineJob.factory(ctx, finals, models)
+
+    accuracy = [job(c, "accuracy", {"sync_intervals": sorted(e.accuracy_intervals),
+                                    "horizon": cfg.hybrid.reference_horizon, "episodes": e.accuracy_episodes,
+                                    "batch_size": e.batch_size, "seed": seeds.episode_base(cfg, "hybrid")})
+                for c in names]
+    timing = [job(c, "timing", {"sync_intervals": sorted(e.sync_intervals), "horizon": e.horizon,
+                                "batch_size": e.batch_size, "runs": e.timing_runs,
+                                "seed": seeds.episode_base(cfg, "engine")}) for c in names]
+    return accuracy, timing
+
+
+def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
+    """``engine_costs``: per path, the median component costs over runs (ms per step, all B for the
+    simulator), and the rest: measured ms per step minus the components, at N = 1 and at the largest N.
+    ``timing``: each controller's :func:`measure_timing` frame."""
+    rows = []
+    for c, df in timing.items():
+        comp, roll = df[df.kind == "component"], df[df.kind == "rollout"]
+        for path, sub in comp.groupby("path", sort=False):
+            costs = sub.groupby("component")["ms"].median().to_dict()
+            r = roll[roll.path == path]
+            n_max = int(r.sync_interval.max())
+            row = {"controller": c, "path": path, "batch": int(r.batch.iloc[0]), **costs}
+            for n in (1, n_max):
+                step_ms = r[r.sync_interval == n].runtime_ms.mean() / horizon
+                row[f"measured_ms_per_step_N{n}"] = step_ms
+                row[f"rest_ms_per_step_N{n}"] = step_ms - cost_model.modeled_ms(costs, horizon, n)[1] / horizon
+            rows.append(row)
+    out = pd.DataFrame(rows)
+    if "synthetic_observation_ms" in out:  # the compiled paths build observations inside the loop
+        out["synthetic_observation_ms"] = out["synthetic_observation_ms"].astype(object).where(
+            out["synthetic_observation_ms"].notna(), "not a separate step on this path (in rest)")
+    return out
+
+
+def speedup_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:
+    """``engine_speedup``: per (controller, path, N) runtime mean +- std, speedup against the path's own
+    N = 1, the implied speedup, measured / implied, and env-steps per second (all B rollouts)."""
+    costs = cost_table(timing, horizon)
+    rows = []
+    for c, df in timing.items():
+        roll = df[df.kind == "rollout"]
+        for path, sub in roll.groupby("path", sort=False):
+            pc = costs[(costs.controller == c) & (costs.path == path)].iloc[0].to_dict()
+            base = sub[sub.sync_interval == 1].runtime_ms.mean()
+            for n, s in sub.groupby("sync_interval"):
+                speed = base / s.runtime_ms.mean()
+                imp = cost_model.implied_speedup(pc, horizon, int(n))
+                rows.append({"controller": c, "path": path, "batch": int(s.batch.iloc[0]), "horizon": horizon,
+                             "sync_interval": int(n), "runtime_ms_mean": s.runtime_ms.mean(),
+                             "runtime_ms_std": s.runtime_ms.std(ddof=1) if len(s) > 1 else "one run: no spread",
+                             "runs": int(len(s)), "speedup": speed, "implied_speedup": imp,
+                             "measured_over_implied": speed / imp,
+                             "env_steps_per_s": s.batch.iloc[0] * horizon / (s.runtime_ms.mean() / 1e3)})
+    return pd.DataFrame(rows)
+
+
+def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
+    """The issue's targets at N = ``at`` (T = 500): speedup and measured / implied, each "met", "not met" or
+    "not assessed" with the reason (a target for another batch size, or N = ``at`` not measured); never an
+    empty cell."""
+    rows = []
+    for (c, path), s in speedup.groupby(["controller", "path"], sort=False):
+        r = s[s.sync_interval == at]
+        target = TARGETS.get(path)
+        batch = int(s.batch.iloc[0])
+        if not len(r):
+            why = f"not assessed: this profile does not measure N = {at}"
+            rows.append({"controller": c, "path": path, "batch": batch, "sync_interval": at,
+                         "horizon": int(s.horizon.iloc[0]), "speedup": "not measured",
+                         "speedup_target": target if target is not None else "none",
+                         "speedup_met": why, "measured_over_implied": "not measured",
+                         "measured_over_implied_target": RATIO_TARGET, "measured_over_implied_met": why})
+            continue
+        measured, ratio = float(r.speedup.iloc[0]), float(r.measured_over_implied.iloc[0])
+        if target is None:
+            target, met = "none", "no target for this path (the paper-faithful path is the baseline)"
+        elif path == "batched" and batch != TARGET_BATCH:
+            met = (f"not assessed: the target is for B = {TARGET_BATCH}; this profile runs B = {batch} "
+                   "(python -m hr.report.bench engine runs 64)")
+        else:
+            met = "met" if measured >= target else "not met"
+        rows.append({"controller": c, "path": path, "batch": batch, "sync_interval": at, "horizon": int(s.horizon.iloc[0]),
+                     "speedup": measured, "speedup_target": target, "speedup_met": met,
+                     "measured_over_implied": ratio, "measured_over_implied_target": RATIO_TARGET,
+                     "measured_over_implied_met": "met" if ratio >= RATIO_TARGET else "not met"})
+    return pd.DataFrame(rows)
+
+
+def accuracy_table(res: EngineResults) -> pd.DataFrame:
+    """``engine_accuracy``: per (controller, N, path) the success and distance metrics on the same seeds,
+    how many episodes change verdict against the paper path (any-time, final-state success), and the largest
+    observed-position difference from the paper path over all episodes and steps."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "accuracy")
+        for (n, path), s in df.groupby(["sync_interval", "path"], sort=False):
+            paper = df[(df.sync_interval == n) & (df.path == "paper")].set_index("seed")
+            mine = s.set_index("seed")
+            changed = {m: int((mine[m] != paper[m].reindex(mine.index)).sum())
+                       for m in ("any_time_success", "final_state_success")}
+            rows.append({"controller": c, "sync_interval": int(n), "path": path, "episodes": int(len(s)),
+                         "any_time_verdict_changes": changed["any_time_success"],
+                         "final_state_verdict_changes": changed["final_state_success"],
+                         "any_time_success": s.any_time_success.mean(),
+                         "final_state_success": s.final_state_success.mean(), "reward_mean": s.reward.mean(),
+                         "final_distance_mean": s.final_distance.mean(),
+                         "max_position_difference_m": s.max_position_difference.max(),
+                         "episodes_within_1mm": float((s.max_position_difference < 1e-3).mean())})
+    return pd.DataFrame(rows)
+
+
+def verdict_changes(res: EngineResults) -> pd.DataFrame:
+    """``engine_verdict_changes``: every episode whose any-time or final-state success differs between the
+    paper path and a fast path on the same seed, with what shows its cause: both final distances beside
+    the 0.05 m threshold and the largest position difference between the two trajectories."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "accuracy")
+        paper = df[df.path == "paper"].set_index(["sync_interval", "seed"])
+        for _, r in df[df.path != "paper"].iterrows():
+            p = paper.loc[(r.sync_interval, r.seed)]
+            for m in ("any_time_success", "final_state_success"):
+                if bool(r[m]) != bool(p[m]):
+                    rows.append({"controller": c, "sync_interval": int(r.sync_interval), "path": r.path,
+                                 "seed": int(r.seed), "verdict": m, "paper": bool(p[m]), "fast_path": bool(r[m]),
+                                 "paper_final_distance_m": float(p.final_distance),
+                                 "fast_final_distance_m": float(r.final_distance),
+                                 "max_position_difference_m": float(r.max_position_difference)})
+    return pd.DataFrame(rows, columns=["controller", "sync_interval", "path", "seed", "verdict", "paper", "fast_path",
+                                       "paper_final_distance_m", "fast_final_distance_m", "max_position_difference_m"])
+
+
+# --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
+
+STAGES: tuple[Stage, ...] = (
+    Stage("engine_accuracy", "04_fast_engine", "engine accuracy", ("controllers", "world_models"),
+          lambda ctx, up: engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], by_pair),
+    # the section's result (EngineResults): the accuracy check, then the timings
+    Stage("engine_timing", "04_fast_engine", "engine timing", ("controllers", "world_models", "engine_accuracy"),
+          lambda ctx, up: engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
+          lambda ctx, jobs, arts, up: EngineResults({**up["engine_accuracy"], **by_pair(ctx, jobs, arts, up)},
+                                                     ctx.cfg.engine.horizon)),
+)

@@ -1,0 +1,396 @@
+"""Beyond the paper: can the cheap evaluation be trusted? Fidelity of hybrid estimates, sync modes,
+the Markov world model, ensembles with adaptive synchronization, and the frontier (report section 5).
+
+For every configuration (schedule, sync mode, world model), each controller runs the same episodes
+(seeds, goals) on the batched engine (``hr.sync.fast_rollout``); the pure-simulator estimate is the
+N = 1 configuration of the same job. Fidelity is how far each hybrid estimate (any-time and final-state
+success, mean return, final distance; observed state, as the paper measures) lies from the simulator's.
+Speedups are the measured wall time of the whole evaluation against the N = 1 evaluation, in the same
+process, on the fast engine (resets excluded); the simulator-step share is reported beside them.
+
+Artifacts: ``data/<profile>/world_models/<controller>-ensemble<i>`` (E bootstrapped models) and
+``data/<profile>/fidelity/<controller>-fidelity`` (per-episode rows, per-configuration runtimes, IK
+placement records, open-loop drift of both world-model variants).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from ... import engine, sync
+from ... import world_model as wm
+from ...controllers.training import load_model
+from .. import measure, seeds
+from ..context import Context
+from ..jobs import DIRECT_STEP_S, Job, Stage, algo_of_controller
+from ..store import Artifact, Spec, Store
+from .world_models import WorldModels, ensemble_jobs
+
+IK_STEP_S = 0.4e-3  # one teleport's IK placement (section 5's fidelity_ik table)
+
+VERSION = 3  # 2: measured on one core (BLAS limited to one thread, as torch); 3: CPU seconds, section 3's
+# configurations of the paper's schedule reused
+def _paper_best_speedup() -> float:
+    """The paper's best speedup (SAC at N = 100, T = 500: 3.34x), from data/paper_reference.yaml."""
+    from .. import reference
+
+    return max(float(r["speedup"]) for r in reference.entry("hybrid_runtime")["rows"] if "speedup" in r)
+
+
+PAPER_BEST_SPEEDUP = _paper_best_speedup()
+GOAL_TOLERANCE = 0.05  # final-state success within 0.05 of the pure simulator's
+
+
+def configurations(cfg) -> list[dict]:
+    """Every configuration of the study: fixed N for both sync modes and both world models, then the
+    adaptive schedules (ensemble, N_max) for both sync modes. N = 1 appears once (every mode and model
+    is the pure simulator there)."""
+    f = cfg.fidelity
+    out = [{"schedule": "fixed", "sync_interval": 1, "tau": None, "mode": "reset", "model": "paper"}]
+    for n in sorted(f.sync_intervals):
+        if n == 1:
+            continue
+        for mode in sync.SYNC_MODES:
+            for model in ("paper", "markov"):
+                out.append({"schedule": "fixed", "sync_interval": n, "tau": None, "mode": mode, "model": model})
+    for tau in sorted(f.taus):
+        for mode in sync.SYNC_MODES:
+            out.append({"schedule": "adaptive", "sync_interval": f.max_interval, "tau": float(tau), "mode": mode,
+                        "model": "ensemble"})
+    return out
+
+
+@dataclass(frozen=True)
+class FidelityJob(Job):
+    store: Store
+    controller: str
+    model: Artifact
+    world_model: Artifact
+    markov: Artifact
+    ensemble: tuple[Artifact, ...]
+    params: dict[str, Any] = field(default_factory=dict)
+    success: Artifact | None = None  # section 3's success grid, whose paper-schedule configurations are reused
+
+    @property
+    def spec(self) -> Spec:
+        up = {"controller": self.model, "world_model": self.world_model, "markov": self.markov}
+        up.update({f"ensemble{i}": a for i, a in enumerate(self.ensemble)})
+        if self.success is not None:
+            up["success"] = self.success
+        return Spec("fidelity", f"{self.controller}-fidelity", self.params, up, VERSION, self.params["seed"])
+
+    @property
+    def cost(self) -> float:
+        """Estimated core-seconds (calibrated on the quick cold run): simulator steps, IK for teleports, the
+        model calls; nothing for the configurations taken from section 3's success grid."""
+        p = self.params
+        steps = p["episodes"] * p["horizon"]
+        total = p["drift_trials"] * p["drift_horizon"] * 2 * DIRECT_STEP_S
+        for c in p["configurations"]:
+            if self.success is not None and c["schedule"] == "fixed" and c["mode"] == "reset" and c["model"] == "paper":
+                continue  # reused (section 3 ran it)
+            # an adaptive schedule syncs about every 1 + 100 tau steps (quick cold run: tau = 0.005 every 1.2,
+            # 0.05 every 6.8, 0.2 every 15)
+            every = min(1 + 100 * c["tau"], c["sync_interval"]) if c["schedule"] == "adaptive" else c["sync_interval"]
+            real = DIRECT_STEP_S + (IK_STEP_S if c["mode"] == "teleport" else 0.0)
+            # the model calls are batched: about 3 us a member-step a model (quick cold run: N = 100 costs
+            # 0.4-0.8 s for 32,000 member-steps, the ensemble's five models included)
+            total += steps * (real / every + 3e-6 * (5 if c["model"] == "ensemble" else 1))
+        return total
+
+
+    def build(self, folder):
+        import torch
+        from threadpoolctl import threadpool_limits
+
+        torch.set_num_threads(1)
+        algo = algo_of_controller(self.controller)
+        policy = engine.CompiledPolicy.from_sb3(load_model(algo, self.model.file("model.zip")), algo)
+
+        def compiled(art):
+            return engine.CompiledWorldModel(wm.load(art.file("model.pt"), self.controller))
+
+        models = {"paper": [compiled(self.world_model)], "markov": [compiled(self.markov)],
+                  "ensemble": [compiled(a) for a in self.ensemble]}
+        reuse = None
+        if self.success is not None:
+            reuse = {n: pd.read_csv(self.success.file(f"{n}.csv")) for n in ("success", "success_timing")}
+        with threadpool_limits(limits=1):  # one core, as the engine timings of section 4
+            frames = measure.fidelity_study(policy, models, self.params, reuse)
+        for name, df in frames.items():
+            df.to_csv(folder / f"{name}.csv", index=False)
+        return {}
+
+
+# --- the section ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class FidelityResults:
+    artifacts: dict[str, Artifact]
+
+    def frame(self, controller: str, name: str) -> pd.DataFrame:
+        return pd.read_csv(self.artifacts[controller].file(f"{name}.csv"))
+
+    def frames(self, name: str) -> pd.DataFrame:
+        return pd.concat([self.frame(c, name).assign(controller=c) for c in self.artifacts], ignore_index=True)
+
+
+def fidelity_jobs(ctx: Context, finals: dict[str, Artifact], models: WorldModels,
+                  ensembles: dict[str, tuple[Artifact, ...]], success: dict | None = None) -> list[FidelityJob]:
+    """One job per controller; ``success``: section 3's success artifacts by controller (reused where they
+    ran the same configuration on the same episodes)."""
+    cfg = ctx.cfg
+    params = {"configurations": configurations(cfg), "episodes": cfg.fidelity.episodes,
+              "horizon": cfg.hybrid.reference_horizon, "batch_size": cfg.engine.batch_size,
+              "seed": seeds.episode_base(cfg, "hybrid"), "drift_trials": cfg.validation.drift_trials,
+              "drift_horizon": cfg.validation.drift_horizon, "drift_seed": seeds.episode_base(cfg, "drift")}
+    success = success or {}
+    return [FidelityJob(ctx.store, c, finals[c], models.models[c], models.markov[c], ensembles[c], params, success.get(c))
+            for c in cfg.run.controllers if c in models.models and c in models.markov]
+
+
+def fidelity_table(res: FidelityResults) -> pd.DataFrame:
+    """``fidelity``: per (controller, configuration) the hybrid estimates, their distance from the pure
+    simulator's on the same episodes, the simulator-step share and the measured speedup."""
+    rows = []
+    for c in res.artifacts:
+        eps, confs = res.frame(c, "episodes"), res.frame(c, "configurations")
+        sim = eps[eps.configuration == 0].set_index("episode")
+        base_cpu = float(confs.loc[confs.configuration == 0, "cpu_s"].iloc[0])
+        for _, conf in confs.iterrows():
+            e = eps[eps.configuration == conf.configuration].set_index("episode")
+            d_err = (e.final_distance - sim.final_distance.reindex(e.index)).abs()
+            hyb, truth = e.final_state_success.to_numpy(bool), sim.final_state_success.reindex(e.index).to_numpy(bool)
+            err = paired_error_interval(hyb, truth)
+            rows.append({"controller": c, "configuration": conf.label, "schedule": conf.schedule,
+                         "sync_interval": int(conf.sync_interval),
+                         "tau": conf.tau if pd.notna(conf.tau) else "none (fixed N)", "mode": conf["mode"],
+                         "model": conf.model, "episodes": int(len(e)),
+                         "simulator_step_share": e.simulator_steps.sum() / (len(e) * e.length.iloc[0]),
+                         "speedup": base_cpu / conf.cpu_s, "cpu_s": conf.cpu_s,
+                         "reused_from_section_3": bool(conf.reused),
+                         "any_time_success": e.any_time_success.mean(), "final_state_success": e.final_state_success.mean(),
+                         "reward_mean": e.reward.mean(), "final_distance_median": e.final_distance.median(),
+                         "any_time_error": abs(e.any_time_success.mean() - sim.any_time_success.mean()),
+                         "simulator_final_state_success": sim.final_state_success.mean(),
+                         "final_state_error": abs(e.final_state_success.mean() - sim.final_state_success.mean()),
+                         "final_state_error_low": err[0], "final_state_error_high": err[1],
+                         "hybrid_only_successes": int((hyb & ~truth).sum()),
+                         "simulator_only_successes": int((~hyb & truth).sum()),
+                         "reward_error": abs(e.reward.mean() - sim.reward.mean()),
+                         "final_distance_error_median": d_err.median(),
+                         "final_state_agreement": float((e.final_state_success == sim.final_state_success.reindex(e.index)).mean())})
+    return pd.DataFrame(rows)
+
+
+def frontier(table: pd.DataFrame) -> pd.DataFrame:
+    """Per controller, the configurations that dominate some configuration of the paper's schedule (fixed N,
+    reset, the paper's model, N > 1): at least its speedup and at most its final-state error, one strictly."""
+    rows = []
+    for c, sub in table.groupby("controller", sort=False):
+        paper = sub[(sub.schedule == "fixed") & (sub["mode"] == "reset") & (sub.model == "paper") & (sub.sync_interval > 1)]
+        others = sub[~sub.index.isin(paper.index) & (sub.sync_interval > 1)]  # adaptive: N_max > 1
+        for _, o in others.iterrows():
+            beaten = [p.configuration for _, p in paper.iterrows()
+                      if o.speedup >= p.speedup and o.final_state_error <= p.final_state_error
+                      and (o.speedup > p.speedup or o.final_state_error < p.final_state_error)]
+            if beaten:
+                rows.append({"controller": c, "configuration": o.configuration, "speedup": o.speedup,
+                             "final_state_error": o.final_state_error, "dominates": "; ".join(beaten)})
+    return pd.DataFrame(rows, columns=["controller", "configuration", "speedup", "final_state_error", "dominates"])
+
+
+Z95 = 1.959963984540054  # the two-sided 95% normal quantile
+
+
+def paired_error_interval(hybrid: np.ndarray, simulator: np.ndarray) -> tuple[float, float]:
+    """A 95% interval for |hybrid success - simulator success| on the same episodes.
+
+    The difference of two paired proportions is (b - c) / n, where b episodes succeed for the hybrid
+    estimate only and c for the simulator only; its interval is Agresti and Min's (2005) adjusted Wald
+    interval, the Wald interval of the 2x2 table with 0.5 added to every cell (no zero-width interval where
+    nothing disagrees: with no disagreement the high end is z / (n + 2)). The interval of the difference,
+    [lo, hi], becomes one for its size: [0, max(|lo|, |hi|)] where it contains 0, else [min, max]."""
+    n = len(hybrid)
+    b, c = int((hybrid & ~simulator).sum()) + 0.5, int((~hybrid & simulator).sum()) + 0.5
+    m = n + 2.0
+    diff = (b - c) / m
+    se = np.sqrt(max(b + c - (b - c) ** 2 / m, 0.0)) / m
+    lo, hi = diff - Z95 * se, diff + Z95 * se
+    high = float(min(max(abs(lo), abs(hi)), 1.0))
+    low = 0.0 if lo <= 0.0 <= hi else float(min(abs(lo), abs(hi)))
+    return low, high
+
+
+def sample_size(margin: float = GOAL_TOLERANCE, confidence: float = 0.95) -> dict[str, float]:
+    """What the goal's episode count must be for its interval (:func:`paired_error_interval`) to decide at
+    ``margin``: ``fewest_to_meet``, the fewest episodes whose high end can fall below the margin at all (no
+    disagreement: z / (n + 2) <= margin), and ``for_width``, the episodes at which the interval's width
+    (about 2 z sqrt(d / n) for a share d of disagreeing episodes) is below the margin for every d up to the
+    margin itself."""
+    import math
+
+    from scipy.stats import norm
+
+    z = float(norm.ppf(1 - (1 - confidence) / 2))
+    return {"margin": margin, "confidence": confidence, "fewest_to_meet": math.ceil(z / margin - 2),
+            "for_width": math.ceil((2 * z) ** 2 * margin / margin ** 2)}
+
+
+def decided_up_to(episodes: int, margin: float = GOAL_TOLERANCE) -> float:
+    """The largest share of disagreeing episodes (split evenly between the two ways) at which ``episodes``
+    still decide "met" (the high end of the interval at or below ``margin``)."""
+    ok = [k for k in range(0, episodes + 1, 2)
+          if paired_error_interval(np.r_[np.zeros(k // 2, bool), np.ones(episodes - k // 2, bool)],
+                                   np.r_[np.ones(k // 2, bool), np.zeros(k // 2, bool),
+                                         np.ones(episodes - k, bool)])[1] <= margin]
+    return max(ok) / episodes if ok else float("nan")
+
+
+def episodes_to_decide(share: float, difference: float, margin: float = GOAL_TOLERANCE) -> float:
+    """About how many episodes decide a configuration whose disagreeing share is ``share`` and whose
+    difference is ``difference``, were both to stay as measured: the interval's half width z sqrt(d / n)
+    must fit between the difference and the margin. Infinite where the difference is the margin."""
+    gap = abs(margin - abs(difference))
+    return float("inf") if gap == 0 else float(np.ceil(Z95 ** 2 * max(share, 1e-9) / gap ** 2))
+
+
+def sample_note(episodes: int) -> str:
+    """The goal's sample size in words, computed from the margin."""
+    n = sample_size()
+    share = decided_up_to(episodes)
+    state = ("enough" if episodes >= n["for_width"] else
+             f"too few: `-p fidelity.episodes={n['for_width']} -p hybrid.success_episodes={n['for_width']}` is enough")
+    met = (f"a configuration is \"met\" when at most {share:.1%} of its episodes disagree with the simulator (evenly "
+           "both ways) and its difference is near 0" if share == share else "no configuration can be \"met\"")
+    return (f"**Sample size, from the margin.** The goal's margin is {n['margin']}; the 95% interval of the paired "
+            f"difference can fall below it only from {n['fewest_to_meet']} episodes (with no disagreement at all), and "
+            f"its width (about 2·1.96·√(d/n) for a share d of disagreeing episodes) stays under the margin for every "
+            f"d up to the margin from {n['for_width']} episodes. This run: **{episodes} episodes per configuration**, "
+            f"{state}; {met}. A controller whose own final state is random from run to run (GRPO's grouped selection "
+            "draws new candidates every step) disagrees with itself in many episodes, and needs more: its row says how "
+            "many.")
+
+
+def goal_verdict(r) -> str:
+    """met / not met / open for one configuration: decided only where the interval is clear of the tolerance,
+    and never on a simulator that does not succeed (a goal met because both sides are 0 is not met)."""
+    if r.simulator_final_state_success == 0:
+        return "not assessable: the simulator's final-state success is 0"
+    if r.speedup < PAPER_BEST_SPEEDUP:
+        return "not met: too slow"
+    if r.final_state_error_high <= GOAL_TOLERANCE:
+        return "met"
+    if r.final_state_error_low > GOAL_TOLERANCE:
+        return "not met"
+    return (f"open: the 95% interval [{r.final_state_error_low:.3f}, {r.final_state_error_high:.3f}] on "
+            f"{r.episodes} episodes straddles {GOAL_TOLERANCE}")
+
+
+def goal_table(table: pd.DataFrame) -> pd.DataFrame:
+    """The goal: speedup >= the paper's best (3.34x) with final-state success within 0.05 of the simulator's,
+    decided on the interval of the difference (:func:`goal_verdict`), not on its point estimate. Per
+    controller the fastest configuration that meets it, else the fastest whose question is open, else the
+    closest (smallest error among those fast enough), else the fastest."""
+    rows = []
+    for c, sub in table.groupby("controller", sort=False):
+        sub = sub.assign(goal=[goal_verdict(r) for r in sub.itertuples()])
+        fast = sub[sub.speedup >= PAPER_BEST_SPEEDUP]
+        ok, open_ = fast[fast.goal == "met"], fast[fast.goal.str.startswith("open")]
+        pick = (ok.sort_values("speedup", ascending=False).head(1) if len(ok)
+                else open_.sort_values("speedup", ascending=False).head(1) if len(open_)
+                else fast.sort_values("final_state_error").head(1) if len(fast)
+                else sub.sort_values("speedup", ascending=False).head(1))
+        for _, r in pick.iterrows():
+            rows.append({"controller": c, "configuration": r.configuration, "speedup": r.speedup,
+                         "episodes": r.episodes, "final_state_success": r.final_state_success,
+                         "simulator_final_state_success": r.simulator_final_state_success,
+                         "final_state_error": r.final_state_error, "error_95_low": r.final_state_error_low,
+                         "error_95_high": r.final_state_error_high, "goal": r.goal,
+                         "configurations_meeting_goal": int(len(ok)), "configurations_open": int(len(open_)),
+                         "episodes_to_decide": (episodes_to_decide(
+                             (r.hybrid_only_successes + r.simulator_only_successes) / r.episodes, r.final_state_error)
+                             if r.goal.startswith("open") else "decided")})
+    return pd.DataFrame(rows)
+
+
+def decide_note(goal: pd.DataFrame, planned: Callable[[], Sequence[FidelityJob]]) -> str:
+    """For every controller whose goal is still open: how many episodes would decide it (from its chosen
+    configuration's measured disagreement and difference) and what --plan prices that at ('' when every
+    controller is decided). ``planned``: the stage's jobs as --plan sees them (``hr.report.pipeline.plan_jobs(ctx,
+    "fidelity")``), asked only when a goal is open."""
+    rows = goal[goal.goal.str.startswith("open")]
+    if rows.empty:
+        return ""
+    jobs = {j.controller: j for j in planned()}
+    parts = []
+    for r in rows.itertuples():
+        n = r.episodes_to_decide
+        if not np.isfinite(n):
+            parts.append(f"{r.controller.upper()}: its difference sits on the margin, no episode count decides it")
+            continue
+        n = int(n)
+        j = jobs.get(r.controller)
+        priced = (f"; `--plan` prices its fidelity job at {j.cost * n / j.params['episodes'] / 3600:.2f} core-hours then "
+                  f"(now {j.cost / 3600:.2f}), plus section 3's success grid at that count"
+                  if j is not None else "")
+        parts.append(f"{r.controller.upper()}: about {n:,} episodes per configuration "
+                     f"(`-p fidelity.episodes={n} -p hybrid.success_episodes={n}`){priced}")
+    return ("**Open at this budget, not by nature.** " + "; ".join(parts) + ". The count follows from the chosen "
+            "configuration's measured share of disagreeing episodes and its difference, were both to stay as measured.")
+
+
+def ik_table(res: FidelityResults) -> pd.DataFrame:
+    """IK placement error and cost: the two IK settings on random targets, and the teleports the study made."""
+    rows = [r for _, r in res.frames("ik").iterrows()]
+    out = pd.DataFrame(rows)
+    pl = res.frames("placements")
+    if len(pl):
+        for c, s in pl.groupby("controller", sort=False):
+            out = pd.concat([out, pd.DataFrame([{"ik": "teleports of this study", "controller": c, "targets": len(s),
+                                                 "error_mm_mean": 1e3 * s.error_m.mean(),
+                                                 "error_mm_p95": 1e3 * s.error_m.quantile(0.95),
+                                                 "error_mm_max": 1e3 * s.error_m.max(), "ms_mean": s.ms.mean()}])],
+                            ignore_index=True)
+    return out
+
+
+def drift_table(res: FidelityResults) -> pd.DataFrame:
+    """Open-loop drift of the paper's and the Markov world model at a few steps."""
+    d = res.frames("drift")
+    steps = sorted({1, 5, 10, int(d.step.max())} & set(d.step))
+    return d[d.step.isin(steps)].pivot_table(index=["controller", "step"], columns="model",
+                                             values="drift_mean").reset_index()
+
+
+# --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
+
+
+def _ensembles(ctx, jobs, arts, up):
+    out: dict[str, list[Artifact]] = {}
+    for j, a in zip(jobs, arts):
+        out.setdefault(j.controller, []).append(a)
+    return {c: tuple(v) for c, v in out.items()}
+
+
+def _fidelity_jobs(ctx, up):
+    models = up["validation"]
+    if not models.markov:
+        raise ValueError("world_model.markov_variant: section 5 needs the Markov world models; set it to True")
+    success = {c: a for (c, kind), a in up["hybrid_success"].items() if kind == "success"}
+    return fidelity_jobs(ctx, up["controllers"].usable, models, up["ensembles"], success)
+
+
+STAGES: tuple[Stage, ...] = (
+    Stage("ensembles", "05_fidelity", "train ensembles", ("datasets",),
+          lambda ctx, up: ensemble_jobs(ctx, up["datasets"]), _ensembles),
+    # the section's result (FidelityResults): every configuration of the study per controller, one job each;
+    # its speedups are ratios within the job, so the jobs run side by side (one core each)
+    Stage("fidelity", "05_fidelity", "fidelity", ("controllers", "validation", "ensembles", "hybrid_success"),
+          _fidelity_jobs, lambda ctx, jobs, arts, up: FidelityResults({j.controller: a for j, a in zip(jobs, arts)})),
+)

@@ -1,0 +1,308 @@
+"""The hybrid rollout benchmark: per-step costs, runtime and success against N, the coarse-timestep
+baseline, statistics at N = 100 (paper, "Hybrid Rollout Performance").
+
+The paper-faithful path: SB3 ``predict`` on every step (PPO, SAC deterministic; GRPO grouped), the world
+model's batch-1 ``predict_delta`` on imagined steps, PyBullet on real steps, dictionary observations.
+
+Artifacts (under ``data/<profile>/hybrid/``): ``<controller>-step_cost``, ``<controller>-timing``,
+``<controller>-success``, ``<controller>-frame_skip``, each a CSV of raw measurements, upstream the
+controller and its world model. Timing artifacts are measured with one torch thread, one core each (the
+controllers' jobs side by side on the executor; every configuration a speedup compares is interleaved within
+each run, so a neighbour slows both sides of the ratio alike).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from ... import rollout
+from ...controllers.evaluation import policy_fn
+from ...controllers.training import load_model
+from ...cost_model import implied_speedup
+from ...engine import CompiledPolicy, CompiledWorldModel
+from ...envs import make_env
+from .. import measure, seeds
+from ..context import Context
+from ..jobs import (
+    BATCHED_STEP_S,
+    DIRECT_STEP_S,
+    GYM_STEP_S,
+    MODEL_STEP_S,
+    PairJob,
+    PairResults,
+    Stage,
+    algo_of_controller,
+    by_pair,
+)
+from ..store import Artifact
+from .controllers import Controllers
+from .world_models import WorldModels
+
+VERSION = 4  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
+# 4: success on the batched engine (300 episodes at the reference horizon), statistics runs for the Welch test
+KINDS = ("step_cost", "timing", "success", "frame_skip")
+
+
+@dataclass(frozen=True)
+class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
+    @property
+    def cost(self) -> float:
+        """Estimated core-seconds: simulator-priced steps for N = 1 and k = 1, cheaper ones otherwise; the
+        success grid on the batched engine, where the simulator steps are what costs."""
+        p, sim, cheap = self.params, GYM_STEP_S, MODEL_STEP_S
+        if self.kind == "step_cost":
+            return 5 * p["samples"] * (sim + 2 * cheap)
+        if self.kind == "frame_skip":
+            return p["episodes"] * p["horizon"] * len(p["frame_skips"]) * sim
+        horizons, intervals = p["horizons"], p["sync_intervals"]
+        if self.kind == "success":
+            longest = max(horizons)
+            steps = p["episodes"] * p["reference_horizon"] + (
+                p["curve_episodes"] * longest if longest > p["reference_horizon"] else 0)
+            return steps * sum(DIRECT_STEP_S / n + BATCHED_STEP_S for n in intervals)
+        per = sum(sum(sim if n == 1 else cheap for n in intervals) * t for t in horizons)
+        stats = p["statistics_runs"] * max(horizons) * (sim / p["statistics_interval"] + cheap)
+        return p["runs"] * (per + len(p["frame_skips"]) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap)) + stats
+
+    def build(self, folder):
+        import torch
+
+        torch.set_num_threads(1)
+        if self.kind == "success":  # the batched engine: the same numbers as the paper-faithful loop (section 4)
+            frames = measure.hybrid_success(CompiledPolicy.from_sb3(self.load_sb3(), self.algo),
+                                            CompiledWorldModel(self.load_world_model()), **self.params)
+            for name, df in frames.items():
+                df.to_csv(folder / f"{name}.csv", index=False)
+            return {}
+        fn = {"step_cost": measure.step_costs, "timing": measure.hybrid_timing,
+              "frame_skip": measure.frame_skip_episodes}[self.kind]
+        fn(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.params).to_csv(
+            folder / f"{self.kind}.csv", index=False)
+        return {}
+
+
+# --- the section ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class HybridResults(PairResults):
+    """Section 3's artifacts by (controller, kind)."""
+
+
+def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]
+                ) -> tuple[list[HybridJob], list[HybridJob]]:
+    """(untimed jobs, timed jobs): success and frame-skip runs, then the timing measurements."""
+    cfg, h = ctx.cfg, ctx.cfg.hybrid
+    names, job = HybridJob.factory(ctx, finals, models)
+
+    timing_seed = seeds.episode_base(cfg, "timing")
+    timed = [job(c, "step_cost", {"samples": h.step_cost_samples, "seed": timing_seed}) for c in names]
+    timed += [job(c, "timing", {"horizons": sorted(h.timing_horizons), "sync_intervals": sorted(h.sync_intervals),
+                                "frame_skips": sorted(h.frame_skips), "runs": h.timing_runs, "seed": timing_seed,
+                                "statistics_interval": h.statistics_interval, "statistics_runs": h.statistics_runs})
+              for c in names]
+    untimed = [job(c, "success", success_params(cfg)) for c in names]
+    untimed += [job(c, "frame_skip", {"horizon": h.reference_horizon, "frame_skips": sorted(h.frame_skips),
+                                      "episodes": h.frame_skip_episodes, "seed": seeds.episode_base(cfg, "frame_skip")})
+                for c in names]
+    return untimed, timed
+
+
+def success_params(cfg) -> dict:
+    """The success grid's parameters (section 5 reuses its reference-horizon rows: same seeds, same batch)."""
+    h = cfg.hybrid
+    return {"horizons": sorted(h.success_horizons), "sync_intervals": sorted(h.success_sync_intervals),
+            "episodes": h.success_episodes, "curve_episodes": h.curve_episodes,
+            "reference_horizon": h.reference_horizon, "batch_size": cfg.engine.batch_size,
+            "seed": seeds.episode_base(cfg, "hybrid")}
+
+
+def step_cost_table(res: HybridResults) -> pd.DataFrame:
+    """``step_cost``: median per-call cost of each component, and simulator / world model."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "step_cost").groupby("component")["ms"]
+        med, std = measure.as_ms(df.median()), measure.as_ms(df.std(ddof=0))
+        rows.append({"controller": c, "world_model_ms": med["world_model_ms"], "world_model_ms_std": std["world_model_ms"],
+                     "simulator_ms": med["simulator_ms"], "simulator_ms_std": std["simulator_ms"],
+                     "policy_ms": med["policy_ms"], "synthetic_observation_ms": med["synthetic_observation_ms"],
+                     "simulator_over_world_model": med["simulator_ms"] / med["world_model_ms"]})
+    return pd.DataFrame(rows)
+
+
+def runtime_table(res: HybridResults) -> pd.DataFrame:
+    """``hybrid_runtime``: mean and std of rollout runtime per (controller, T, N); speedup against N = 1
+    (:func:`hr.report.measure.hybrid_speedups`)."""
+    return pd.concat([measure.hybrid_speedups(res.frame(c, "timing")).assign(controller=c) for c in res.controllers],
+                     ignore_index=True)[["controller", "horizon", "sync_interval", "runtime_ms_mean", "runtime_ms_std",
+                                         "runs", "speedup"]]
+
+
+def success_table(res: HybridResults) -> pd.DataFrame:
+    """``hybrid_success``: per (controller, T, N) over the episodes; metrics on the observed state."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "success")
+        for (horizon, n), s in df.groupby(["horizon", "sync_interval"]):
+            rows.append({"controller": c, "horizon": int(horizon), "sync_interval": int(n), "episodes": int(len(s)),
+                         "any_time_success": s.any_time_success.mean(), "final_state_success": s.final_state_success.mean(),
+                         "reward_mean": s.reward.mean(), "final_distance_mean": s.final_distance.mean(),
+                         "final_distance_median": s.final_distance.median(),
+                         "simulator_final_distance_mean": s.simulator_final_distance.mean()})
+    return pd.DataFrame(rows)
+
+
+def frame_skip_table(res: HybridResults) -> pd.DataFrame:
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "frame_skip")
+        timing = res.frame(c, "timing")
+        fs = timing[timing.method == "frame_skip"]
+        base = fs[fs.interval == 1].runtime_ms.mean()
+        for k, s in df.groupby("frame_skip"):
+            t = fs[fs.interval == k].runtime_ms
+            rows.append({"controller": c, "frame_skip": int(k), "episodes": int(len(s)),
+                         "any_time_success": s.any_time_success.mean(),
+                         "any_time_success_every_step": s.any_time_success_every_step.mean(),
+                         "final_state_success": s.final_state_success.mean(),
+                         "final_distance_mean": s.final_distance.mean(), "runtime_ms_mean": t.mean(),
+                         "speedup": base / t.mean(), "timing_horizon": int(fs.horizon.iloc[0])})
+    return pd.DataFrame(rows)
+
+
+def table2(frame_skip: pd.DataFrame, success: pd.DataFrame, runtime: pd.DataFrame, interval: int,
+           horizon: int) -> pd.DataFrame:
+    """Table 2: coarse timestep at k = interval beside hybrid rollout at N = interval (speedups at the
+    longest timing horizon; success is any-time success at the reference horizon)."""
+    longest = runtime.horizon.max()
+    success = success[success.horizon == horizon]
+    rows = []
+    for c in success.controller.unique():
+        f = frame_skip[(frame_skip.controller == c) & (frame_skip.frame_skip == interval)]
+        s = success[(success.controller == c) & (success.sync_interval == interval)]
+        r = runtime[(runtime.controller == c) & (runtime.horizon == longest) & (runtime.sync_interval == interval)]
+        if len(f):
+            rows.append({"controller": c, "method": "coarse_timestep", "interval": interval,
+                         "success_rate": float(f.any_time_success.iloc[0]), "speedup": float(f.speedup.iloc[0])})
+        if len(s):
+            rows.append({"controller": c, "method": "hybrid_rollout", "interval": interval,
+                         "success_rate": float(s.any_time_success.iloc[0]),
+                         "speedup": float(r.speedup.iloc[0]) if len(r) else float("nan")})
+    return pd.DataFrame(rows)
+
+
+def table5(success: pd.DataFrame, horizon: int, intervals=(10, 100)) -> pd.DataFrame:
+    t = success[success.sync_interval.isin(intervals) & (success.horizon == horizon)]
+    return t[["controller", "horizon", "sync_interval", "any_time_success", "final_state_success", "final_distance_mean",
+              "final_distance_median"]].rename(columns={"sync_interval": "N"}).reset_index(drop=True)
+
+
+def at_horizon(success: pd.DataFrame, horizon: int) -> pd.DataFrame:
+    """The rows of a per-(T, N) table at one horizon T (the paper's reward and Table 5 are at one T)."""
+    return success[success.horizon == horizon]
+
+
+def table5_measured(t5: pd.DataFrame) -> pd.DataFrame:
+    """Table 5 with the reference file's column names (``N`` is ``sync_interval`` there)."""
+    return t5.rename(columns={"N": "sync_interval"})
+
+
+def statistics_table(res: HybridResults, interval: int, horizon: int) -> pd.DataFrame:
+    """Welch's t-test on runtime (longest timing T) and Mann-Whitney U on final distance (at ``horizon``),
+    per controller pair, at N = ``interval``."""
+    rows = []
+    for a, b in itertools.combinations(res.controllers, 2):
+        ta, tb = (_runtimes(res, c, interval) for c in (a, b))
+        da, db = (_final_distances(res, c, interval, horizon) for c in (a, b))
+        welch = stats.ttest_ind(ta, tb, equal_var=False) if min(len(ta), len(tb)) >= 2 else None
+        mwu = stats.mannwhitneyu(da, db, alternative="two-sided") if min(len(da), len(db)) >= 1 else None
+        rows.append({"pair": f"{a} vs {b}", "runtime_ms_a": float(np.mean(ta)), "runtime_ms_b": float(np.mean(tb)),
+                     "welch_t": float(welch.statistic) if welch else float("nan"),
+                     "welch_p": float(welch.pvalue) if welch else float("nan"),
+                     "final_distance_median_a": float(np.median(da)), "final_distance_median_b": float(np.median(db)),
+                     "mannwhitney_u": float(mwu.statistic) if mwu else float("nan"),
+                     "mannwhitney_p": float(mwu.pvalue) if mwu else float("nan")})
+    return pd.DataFrame(rows, columns=["pair", "runtime_ms_a", "runtime_ms_b", "welch_t", "welch_p",
+                                       "final_distance_median_a", "final_distance_median_b", "mannwhitney_u",
+                                       "mannwhitney_p"])
+
+
+def _runtimes(res, c, interval):
+    """Runtimes at N = ``interval`` and the longest timing T: the statistics runs, else the timing runs."""
+    t = res.frame(c, "timing")
+    t = t[t.interval == interval]
+    t = t[t.method == "statistics"] if (t.method == "statistics").any() else t[t.method == "hybrid"]
+    return t[t.horizon == t.horizon.max()].runtime_ms.to_numpy()
+
+
+def _final_distances(res, c, interval, horizon):
+    s = res.frame(c, "success")
+    return s[(s.sync_interval == interval) & (s.horizon == horizon)].final_distance.to_numpy()
+
+
+def timing_costs(res: HybridResults) -> pd.DataFrame:
+    """Per-call component costs measured between the timing runs (median over runs), one row per controller,
+    in the columns :func:`hr.cost_model.implied_speedup` reads."""
+    rows = []
+    for c in res.controllers:
+        df = res.frame(c, "timing")
+        med = df[df.method == "component"].groupby("component")["runtime_ms"].median()
+        costs = measure.as_ms(med)
+        rows.append({"controller": c, **{k: costs[k] for k in ("policy_ms", "simulator_ms", "world_model_ms",
+                                                               "synthetic_observation_ms")}})
+    return pd.DataFrame(rows)
+
+
+def measured_vs_implied(runtime: pd.DataFrame, costs: pd.DataFrame) -> pd.DataFrame:
+    """Measured speedups beside those the component costs imply (``costs`` from :func:`timing_costs`)."""
+    rows = []
+    for _, r in runtime.iterrows():
+        c = costs[costs.controller == r.controller].iloc[0]
+        implied = implied_speedup(c.to_dict(), int(r.horizon), int(r.sync_interval))
+        rows.append({"controller": r.controller, "horizon": r.horizon, "sync_interval": r.sync_interval,
+                     "speedup": r.speedup, "implied_speedup": implied, "measured_over_implied": r.speedup / implied})
+    return pd.DataFrame(rows)
+
+
+def episodes(res: HybridResults, kind: str = "success") -> pd.DataFrame:
+    """The raw per-episode rows of every controller, with a ``controller`` column."""
+    return pd.concat([res.frame(c, kind).assign(controller=c) for c in res.controllers], ignore_index=True)
+
+
+def trajectory_intervals(cfg) -> list[int]:
+    """The N of the trajectory figures that fit the reference horizon."""
+    return [n for n in cfg.hybrid.trajectory_intervals if n <= cfg.hybrid.reference_horizon]
+
+
+def timeline_interval(cfg) -> int:
+    """Figure 2's N, at most the reference horizon."""
+    return min(cfg.hybrid.timeline_interval, cfg.hybrid.reference_horizon)
+
+
+def trajectories(controllers: Controllers, models: WorldModels, controller: str, intervals, horizon: int,
+                 episodes: int, seed: int) -> dict[int, list]:
+    """Recorded rollouts of the paper-faithful engine for the trajectory analysis: {N: [HybridRecord]},
+    episode i reset with seed + i (the first episodes of the success benchmark)."""
+    algo = algo_of_controller(controller)
+    policy = policy_fn(load_model(algo, controllers.usable[controller].file("model.zip")), algo)
+    model = models.model(controller)
+    env = make_env(horizon)
+    return {int(n): [rollout.hybrid_rollout(env, policy, model, int(n), horizon, seed + i) for i in range(episodes)]
+            for n in intervals}
+
+
+# --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
+
+STAGES: tuple[Stage, ...] = (
+    Stage("hybrid_success", "03_hybrid_rollout", "hybrid success", ("controllers", "world_models"),
+          lambda ctx, up: hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], by_pair),
+    # the section's result (HybridResults): success and frame-skip runs, then the timings
+    Stage("hybrid_timing", "03_hybrid_rollout", "hybrid timing", ("controllers", "world_models", "hybrid_success"),
+          lambda ctx, up: hybrid_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],
+          lambda ctx, jobs, arts, up: HybridResults({**up["hybrid_success"], **by_pair(ctx, jobs, arts, up)})),
+)

@@ -1,0 +1,278 @@
+"""Beyond the paper: hybrid rollout as a training environment (report section 8).
+
+PPO and SAC with the paper's final hyperparameters train in :class:`hr.hybrid_env.HybridVecEnv` at every N
+of ``hybrid_training.sync_intervals`` with each world model of ``hybrid_training.models`` and every seed of
+``hybrid_training.seeds``; each run is an independent trial (:func:`hr.hybrid_training.train_hybrid`).
+N = 1 is plain simulation, and it is section 1's final training of that seed (the same job, so one
+artifact serves both sections): the hybrid runs take the learner's own budget, environments side by side
+(``ppo.n_envs``), checkpoint episodes and cadence, and early stop, so they differ from it in N alone.
+Success is always measured on the pure simulator.
+
+Artifacts: ``data/<profile>/hybrid_training/<algo>-N<n>-<model>-s<seed>`` with ``checkpoints.csv`` (one row
+per evaluation, as section 1's) and ``refresh.csv`` (one row per world-model fit); N = 1:
+``data/<profile>/controllers/<algo>-final-s<seed>``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pandas as pd
+
+from ...hybrid_training import SUCCESS_TARGET, first_reaching, train_hybrid
+from .. import progress, seeds
+from ..context import Context
+from ..jobs import DIRECT_STEP_S, Job, Stage
+from ..store import Artifact, Spec, Store
+from .controllers import EPISODE_COST_S, THROUGHPUT, final_hyper, final_training_job, n_envs
+
+VERSION = 1
+NO_MODEL = "none"  # N = 1 trains on the simulator alone
+
+
+@dataclass(frozen=True)
+class HybridTrainJob(Job):
+    store: Store
+    algo: str
+    sync_interval: int
+    model: str  # world-model inputs, or "none" at N = 1
+    seed: int
+    params: dict
+    numerics: str | None = None
+
+    @property
+    def label(self) -> str:
+        return f"{self.algo}-N{self.sync_interval}-{self.model}-s{self.seed}"
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("hybrid_training", self.label, {"algo": self.algo, "sync_interval": self.sync_interval,
+                                                    "model": self.model, "seed": self.seed, **self.params}, {},
+                    VERSION, self.seed, self.numerics)
+
+    @property
+    def cost(self) -> float:
+        """Estimated core-seconds: the learner's own cost, the simulator's share saved at 1 - 1/N (PPO;
+        SAC's gradient steps dominate), and the evaluations (an early stop is not foreseen)."""
+        p = self.params
+        steps = p["timesteps"]
+        saved = steps * (1 - 1 / self.sync_interval) * DIRECT_STEP_S * (1.0 if self.algo == "ppo" else 0.0)
+        evals = steps // p["eval_freq"] + 1
+        return steps / THROUGHPUT[self.algo] - saved + evals * p["eval_episodes"] * EPISODE_COST_S
+
+    def build(self, folder):
+        p = self.params
+        out = train_hybrid(self.algo, p["hyper"], self.sync_interval, self.model, self.seed, p["timesteps"],
+                           p["batch"], p["eval_freq"], p["eval_episodes"], p["eval_seed"], p["warmup"],
+                           p["refresh_every"], p["fit"], p["max_episode_steps"], p["stop_after"],
+                           progress=progress.reporter(f"hybrid_training/{self.label}"))
+        for name, df in out.items():
+            df.to_csv(folder / f"{name}.csv", index=False)
+        return {}
+
+
+def describe(cfg, target: float) -> str:
+    """What this profile runs in section 8, in words."""
+    t = cfg.hybrid_training
+    parts = []
+    for algo in t.algos:
+        c = getattr(cfg, algo)
+        stop = (f"stops after {c.stop_after_perfect} checkpoints in a row solved every episode" if c.stop_after_perfect
+                else "trains its whole budget")
+        parts.append(f"{algo.upper()}: {c.final_timesteps:,} learner steps, {n_envs(cfg, algo)} environment(s) side "
+                     f"by side, {c.eval_episodes} pure-simulator checkpoint episodes every {c.eval_freq:,} steps, "
+                     f"a run {stop}")
+    return (f"Profile **{cfg.name}**: {', '.join(a.upper() for a in t.algos)} at N in {list(t.sync_intervals)}, "
+            f"world models {', '.join(t.models)}, seeds {list(t.seeds)}; N = 1 is section 1's final training of "
+            f"the seed; {'; '.join(parts)} (section 1's settings, so that the runs differ in N alone). The "
+            f"target is {target} pure-simulator success.")
+
+
+def hybrid_training_jobs(ctx: Context) -> list[Job]:
+    """The grid: every algorithm x N x world model (N = 1 needs none) x seed. N = 1 is section 1's final
+    training job of the seed (:func:`hr.report.sections.controllers.final_training_job`: the same artifact)."""
+    cfg, t = ctx.cfg, ctx.cfg.hybrid_training
+    wm = cfg.world_model
+    fit = {"hidden": wm.hidden, "epochs": t.fit_epochs, "batch_size": wm.batch_size, "learning_rate": wm.learning_rate,
+           "validation_fraction": wm.validation_fraction}
+    jobs: list[Job] = []
+    for algo in t.algos:
+        c = getattr(cfg, algo)
+        common = {"hyper": final_hyper(ctx, algo), "timesteps": c.final_timesteps, "batch": n_envs(cfg, algo),
+                  "eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
+                  "eval_seed": seeds.episode_base(cfg, "checkpoint"), "warmup": t.warmup,
+                  "refresh_every": t.refresh_every, "fit": fit, "max_episode_steps": cfg.evaluation.max_episode_steps,
+                  "stop_after": c.stop_after_perfect}
+        for n in sorted(t.sync_intervals):
+            for model in ((NO_MODEL,) if n == 1 else t.models):
+                for seed in t.seeds:
+                    jobs.append(final_training_job(ctx, algo, seed) if n == 1 else
+                                HybridTrainJob(ctx.store, algo, n, model, seed, common, c.numerics))
+    return jobs
+
+
+def run_of(job) -> dict:
+    """(algo, N, model, seed) of a section 8 job: a hybrid run, or section 1's final training (N = 1)."""
+    if isinstance(job, HybridTrainJob):
+        return {"algo": job.algo, "sync_interval": job.sync_interval, "model": job.model, "seed": job.seed}
+    return {"algo": job.algo, "sync_interval": 1, "model": NO_MODEL, "seed": job.seed}
+
+
+@dataclass
+class HybridTrainingResults:
+    jobs: list[Job]
+    artifacts: list[Artifact]
+
+    def frames(self, name: str) -> pd.DataFrame:
+        """Every run's ``curve`` (its checkpoints, the learner's steps as ``learner_steps`` and the pure
+        simulator's success as ``success``) or ``refresh`` rows (none at N = 1), with the run's algo, N, model
+        and seed in front."""
+        out = []
+        for j, a in zip(self.jobs, self.artifacts):
+            if name == "curve":
+                df = pd.read_csv(a.file("checkpoints.csv")).rename(
+                    columns={"timesteps": "learner_steps", "success_rate": "success"})
+            elif a.file(f"{name}.csv").exists():
+                df = pd.read_csv(a.file(f"{name}.csv"))
+            else:  # section 1's training fits no world model
+                continue
+            out.append(df.assign(**run_of(j)))
+        if not out:
+            from ...hybrid_training import REFRESH_COLUMNS
+
+            return pd.DataFrame(columns=["algo", "sync_interval", "model", "seed", *REFRESH_COLUMNS])
+        df = pd.concat(out, ignore_index=True)
+        return df[["algo", "sync_interval", "model", "seed"] + [c for c in df.columns
+                                                               if c not in ("algo", "sync_interval", "model", "seed")]]
+
+
+QUANTITIES = ("learner_steps", "simulator_steps", "cpu_s", "wall_s")  # what the crossing is measured in
+
+
+def summary_table(res: HybridTrainingResults) -> pd.DataFrame:
+    """``hybrid_training``: one row per run: learner and simulator steps, CPU and wall seconds (evaluations
+    left out) to 0.95 pure-simulator success (interpolated between checkpoints, :func:`first_reaching`; NaN:
+    never within the budget), whether it reached it, the success of its last checkpoint (with an early stop
+    that is where the run stopped, not the full budget) and the run's totals there."""
+    curves = res.frames("curve")
+    rows = []
+    for (algo, n, model, seed), c in curves.groupby(["algo", "sync_interval", "model", "seed"], sort=False):
+        last = c.iloc[-1]
+        row = {"algo": algo, "sync_interval": int(n), "model": model, "seed": int(seed)}
+        row.update({f"{q}_to_095": first_reaching(c, q, success="success") for q in QUANTITIES})
+        row.update({"reached_095": bool(c.success.max() >= SUCCESS_TARGET),
+                    "last_checkpoint_success": float(last.success)})
+        row.update({q: float(last[q]) for q in QUANTITIES})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _censored_median(g: pd.DataFrame, q: str) -> tuple[float, bool]:
+    """The median over seeds of ``q`` to 0.95, a seed that never reached it entered at its run's total (it
+    would have needed more); decided only where more than half of the seeds reached it (the median is then
+    a measured crossing, not a censored one)."""
+    values = g[f"{q}_to_095"].where(g.reached_095, g[q])
+    return float(values.median()), bool(g.reached_095.sum() * 2 > len(g))
+
+
+def gains_table(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per (algo, N, model), a survival-style summary: seeds that reached 0.95 (k of n), the median simulator
+    steps, CPU and wall seconds to it with the censored seeds at their budget (:func:`_censored_median`),
+    and the ratio to N = 1 only where every seed here and at N = 1 reached it (else NaN, shown as "not
+    decided"). The comparison is made on CPU seconds: runs share the cores, two at a time."""
+    rows = []
+    for (algo, n, model), g in summary.groupby(["algo", "sync_interval", "model"], sort=False):
+        base = summary[(summary.algo == algo) & (summary.sync_interval == 1)]
+        row = {"algo": algo, "sync_interval": int(n), "model": model, "seeds": int(len(g)),
+               "seeds_reaching_095": int(g.reached_095.sum())}
+        every = bool(g.reached_095.all() and len(base) and base.reached_095.all())
+        for q in ("simulator_steps", "cpu_s", "wall_s"):
+            med, decided = _censored_median(g, q)
+            row[f"median_{q}_to_095"] = med if decided else float("nan")
+            row[f"{q}_vs_n1"] = med / _censored_median(base, q)[0] if every else float("nan")
+        row["last_checkpoint_success_mean"] = float(g.last_checkpoint_success.mean())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def misled_table(res: HybridTrainingResults, hybrid_at: float = 0.9, simulator_below: float = 0.5) -> pd.DataFrame:
+    """Where imagined steps mislead the learner: evaluations at which the hybrid environment's own episodes
+    succeeded at >= ``hybrid_at`` (observed state) while the same policy reached < ``simulator_below`` on the
+    pure simulator; per (algo, N, model), their count and share of the evaluations, and the largest gap
+    between the hybrid environment's success and the pure simulator's at one evaluation."""
+    curves = res.frames("curve")
+    curves = curves[curves.sync_interval > 1]
+    rows = []
+    for (algo, n, model), c in curves.groupby(["algo", "sync_interval", "model"], sort=False):
+        bad = (c.hybrid_success >= hybrid_at) & (c.success < simulator_below)
+        rows.append({"algo": algo, "sync_interval": int(n), "model": model, "evaluations": int(len(c)),
+                     "misled": int(bad.sum()), "misled_share": float(bad.mean()),
+                     "largest_gap": float((c.hybrid_success - c.success).max()),
+                     "hybrid_success_mean": float(c.hybrid_success.mean()),
+                     "hybrid_simulator_success_mean": float(c.hybrid_simulator_success.mean()),
+                     "simulator_success_mean": float(c.success.mean())})
+    return pd.DataFrame(rows)
+
+
+NOT_REACHED = {  # what an empty number means, written in its place in the report's tables
+    **{f"{q}_to_095": "not reached within the budget" for q in QUANTITIES},
+    **{f"median_{q}_to_095": "not decided: half of the seeds or more never reached 0.95"
+       for q in ("simulator_steps", "cpu_s", "wall_s")},
+    **{f"{q}_vs_n1": "not decided: a seed here or at N = 1 never reached 0.95" for q in ("simulator_steps", "cpu_s",
+                                                                                          "wall_s")},
+}
+
+
+def shown(table: pd.DataFrame) -> pd.DataFrame:
+    """A summary or gains table as the report writes it: an empty number says why (:data:`NOT_REACHED`)."""
+    out = table.copy()
+    for col, why in NOT_REACHED.items():
+        if col in out and out[col].isna().any():
+            out[col] = out[col].astype(object).where(out[col].notna(), why)
+    return out
+
+
+def answer(gains: pd.DataFrame, misled: pd.DataFrame) -> str:
+    """The section's answer in words, from the measured tables: a configuration is faster only where its
+    CPU-seconds ratio to N = 1 is decided (every seed of both reached 0.95) and below 1."""
+    decided = gains[(gains.sync_interval > 1) & gains.cpu_s_vs_n1.notna()]
+    faster = decided[decided.cpu_s_vs_n1 < 1.0]
+    parts = []
+    for algo, g in gains.groupby("algo", sort=False):
+        base = g[g.sync_interval == 1].iloc[0]
+        if base.seeds_reaching_095 < base.seeds:
+            parts.append(f"{algo.upper()} at N = 1 reached 0.95 on {base.seeds_reaching_095} of {base.seeds} seeds, "
+                         "so no configuration's ratio to it is decided")
+            continue
+        hybrid = g[g.sync_interval > 1]
+        ok = hybrid[hybrid.cpu_s_vs_n1.notna()].sort_values("cpu_s_vs_n1")
+        if ok.empty:
+            counts = ", ".join(f"N = {r.sync_interval} {r.seeds_reaching_095} of {r.seeds}" for r in hybrid.itertuples())
+            parts.append(f"{algo.upper()}: no hybrid configuration reached 0.95 pure-simulator success on every seed "
+                         f"({counts}), so none is decided faster (N = 1: median {base.median_cpu_s_to_095:.0f} CPU s)")
+            continue
+        b = ok.iloc[0]
+        verdict = "faster" if b.cpu_s_vs_n1 < 1 else "slower"
+        parts.append(f"{algo.upper()}: the best hybrid configuration, N = {b.sync_interval} with the {b.model} model, "
+                     f"reached 0.95 on {b.seeds_reaching_095} of {b.seeds} seeds in a median {b.median_cpu_s_to_095:.0f} "
+                     f"CPU s and {b.median_simulator_steps_to_095:.0f} simulator steps: {b.cpu_s_vs_n1:.2f}x the CPU time "
+                     f"({b.wall_s_vs_n1:.2f}x the wall time) and {b.simulator_steps_vs_n1:.2f}x the simulator steps of "
+                     f"N = 1 ({base.median_cpu_s_to_095:.0f} CPU s, {base.median_simulator_steps_to_095:.0f} steps; {verdict})")
+    misled_runs = int(misled.misled.sum()) if len(misled) else 0
+    evaluations = int(misled.evaluations.sum()) if len(misled) else 0
+    gap = float(misled.largest_gap.max()) if len(misled) else float("nan")
+    tail = (f"Imagined steps misled the learner at {misled_runs} of {evaluations} hybrid evaluations (the hybrid "
+            "environment's episodes at >= 0.9 success while the pure simulator gave < 0.5); the largest gap between "
+            f"the success the hybrid environment reported and the pure simulator's at one evaluation was {gap:.2f}.")
+    head = (f"{len(faster)} hybrid configuration(s) reached 0.95 on every seed in less CPU time than plain simulation. "
+            if len(faster) else "No hybrid configuration is decided to reach 0.95 in less CPU time than plain simulation. ")
+    return head + "; ".join(parts) + ". " + tail
+
+
+# --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
+
+STAGES: tuple[Stage, ...] = (
+    # training in the hybrid environment: independent runs, each timing itself on one core
+    Stage("hybrid_training", "08_hybrid_training", "hybrid training", (), lambda ctx, up: hybrid_training_jobs(ctx),
+          lambda ctx, jobs, arts, up: HybridTrainingResults(list(jobs), list(arts)), longest_first=True),
+)
