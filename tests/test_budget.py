@@ -10,9 +10,10 @@ import pytest
 from conftest import random_world_model, scaled_model
 from hr import engine, sync
 from hr.envs import make_env
-from hr.report import costs, measure
+from hr.report import costs
 from hr.report.sections import engine as engine_section
 from hr.report.sections import fidelity
+from hr.report.sections import fidelity as fidelity_section
 from hr.report.sections import hybrid as hybrid_section
 
 
@@ -94,7 +95,7 @@ def test_success_grid_sizes_its_samples_and_section_5_reuses_it_exactly():
     configurations from that grid only when it ran exactly them, and they equal what it would run itself."""
     policy = engine.CompiledPolicy.from_sb3(scaled_model("ppo", 30.0, 1.0), "ppo")
     model = engine.CompiledWorldModel(random_world_model())
-    grid = measure.hybrid_success(policy, model, horizons=[6, 12, 30], sync_intervals=[1, 4], episodes=5,
+    grid = hybrid_section.hybrid_success(policy, model, horizons=[6, 12, 30], sync_intervals=[1, 4], episodes=5,
                                   curve_episodes=2, reference_horizon=12, batch_size=3, seed=900)
     s = grid["success"]
     counts = s.groupby("horizon").episode.nunique().to_dict()
@@ -105,14 +106,14 @@ def test_success_grid_sizes_its_samples_and_section_5_reuses_it_exactly():
     p = {"configurations": confs, "episodes": 5, "horizon": 12, "batch_size": 3, "seed": 900, "drift_trials": 2,
          "drift_horizon": 3, "drift_seed": 600}
     models = {"paper": [model], "markov": [model], "ensemble": [model, model]}
-    reused = measure.fidelity_study(policy, models, p, grid)
-    alone = measure.fidelity_study(policy, models, p, None)
+    reused = fidelity_section.fidelity_study(policy, models, p, grid)
+    alone = fidelity_section.fidelity_study(policy, models, p, None)
     assert list(reused["configurations"].reused) == [True, True, False]
     assert not alone["configurations"].reused.any()
     cols = ["configuration", "episode", "seed", "any_time_success", "final_state_success", "final_distance", "reward"]
     pd.testing.assert_frame_equal(reused["episodes"][cols].reset_index(drop=True),
                                   alone["episodes"][cols].reset_index(drop=True))
-    other = measure.fidelity_study(policy, models, {**p, "episodes": 4}, grid)  # not the grid's episodes
+    other = fidelity_section.fidelity_study(policy, models, {**p, "episodes": 4}, grid)  # not the grid's episodes
     assert not other["configurations"].reused.any()
 
 

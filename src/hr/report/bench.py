@@ -176,7 +176,6 @@ def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: i
     import torch
 
     from ..controllers.training import load_model
-    from . import measure
     from .sections import engine as engine_section
 
     torch.set_num_threads(1)
@@ -185,12 +184,12 @@ def engine(profile: str, horizon: int, intervals: list[int], batch: int, runs: i
     for c in controllers.usable:
         algo = algo_of_controller(c)
         sb3 = load_model(algo, controllers.usable[c].file("model.zip"))
-        timing[c] = measure.engine_timing(sb3, algo, models.model(c), intervals, horizon, batch, runs, seed=0)
+        timing[c] = engine_section.engine_timing(sb3, algo, models.model(c), intervals, horizon, batch, runs, seed=0)
     return engine_section.speedup_table(timing, horizon), engine_section.cost_table(timing, horizon)
 
 
 def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[dict]:
-    """Speedups of the paper-faithful path, measured side by side (:func:`hr.report.measure.hybrid_timing`), and
+    """Speedups of the paper-faithful path, measured side by side (:func:`hr.report.sections.hybrid.hybrid_timing`), and
     the cap the component costs imply.
 
     Uses the trained controllers and world models of ``profile`` from the cache (build them first with
@@ -200,7 +199,7 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     from ..controllers.evaluation import policy_fn
     from ..controllers.training import load_model
     from ..cost_model import implied_speedup, speedup_cap
-    from . import measure
+    from .sections import hybrid as hybrid_section
 
     torch.set_num_threads(1)
     ctx, controllers, models = _trained(profile)
@@ -209,8 +208,8 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
         algo = algo_of_controller(c)
         policy = policy_fn(load_model(algo, controllers.usable[c].file("model.zip")), algo)
         # rollouts and component costs alternate, so load drifts hit both alike
-        df = measure.hybrid_timing(policy, models.model(c), [horizon], intervals, [], runs, seed=0)
-        costs = measure.as_ms(df[df.method == "component"].groupby("component")["runtime_ms"].median())
+        df = hybrid_section.hybrid_timing(policy, models.model(c), [horizon], intervals, [], runs, seed=0)
+        costs = hybrid_section.as_ms(df[df.method == "component"].groupby("component")["runtime_ms"].median())
         times = df[df.method == "hybrid"].groupby("interval")["runtime_ms"].mean()
         for n in intervals:
             speedup = times[1] / times[n]

@@ -16,7 +16,7 @@ import pandas as pd
 
 from .. import envs, metrics, rollout
 from ..controllers import evaluation
-from . import measure
+from .sections import hybrid as hybrid_section
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,8 @@ METRICS: tuple[Metric, ...] = (
     Metric("Prediction Accuracy", "MSE", "Absolute prediction error", metrics.mse_per_axis),
     Metric("Prediction Accuracy", "R^2 (x, y, z)", "Variance explained per axis", metrics.r2_per_axis),
     Metric("Prediction Accuracy", "Drift", "Error accumulation over time", rollout.drift),
-    Metric("Efficiency", "Inference Time", "Runtime cost", measure.step_costs),
-    Metric("Efficiency", "Speedup", "Efficiency gain vs baseline", measure.hybrid_speedups),
+    Metric("Efficiency", "Inference Time", "Runtime cost", hybrid_section.step_costs),
+    Metric("Efficiency", "Speedup", "Efficiency gain vs baseline", hybrid_section.hybrid_speedups),
 )
 
 STAGES = {  # the paper's Table 4 (purpose in its words) -> the artifacts that realize it

@@ -16,19 +16,115 @@ CSVs of raw measurements, upstream the controller and its world model.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
-from ... import cost_model
-from .. import measure, seeds
+from ... import cost_model, engine, rollout, sync
+from ...controllers.evaluation import policy_fn
+from ...envs import make_env
+from .. import seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, PairJob, PairResults, Stage, by_pair
 from ..store import Artifact
+from .hybrid import as_ms, step_costs
+
+# --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
+
+ENGINE_PATHS = ("paper", "compiled", "batched")
+
+
+def engine_timing(sb3, algo: str, model, sync_intervals, horizon: int, batch_size: int, runs: int, seed: int,
+                   paths=ENGINE_PATHS) -> pd.DataFrame:
+    """Wall time of whole rollouts (resets excluded) for every path and N, run r of every configuration
+    interleaved; after each run, every path's component costs. One warm-up rollout per path first.
+    Everything on one core: BLAS limited to one thread, as torch is."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _engine_timing(sb3, algo, model, sync_intervals, horizon, batch_size, runs, seed, paths)
+
+
+def _engine_timing(sb3, algo, model, sync_intervals, horizon, batch_size, runs, seed, paths) -> pd.DataFrame:
+    unknown = set(paths) - set(ENGINE_PATHS)
+    if unknown:
+        raise ValueError(f"paths: unknown {sorted(unknown)}; allowed: {', '.join(ENGINE_PATHS)}")
+    policy = policy_fn(sb3, algo)
+    compiled, fast_model = engine.CompiledPolicy.from_sb3(sb3, algo), engine.CompiledWorldModel(model)
+    paper_env = make_env(horizon)
+    envs = [make_env(horizon) for _ in range(batch_size if "batched" in paths else 1)]
+    intervals = sorted(sync_intervals)
+
+    def run_paper(n, s):
+        start, _ = paper_env.reset(seed=s)
+        t0 = time.perf_counter()
+        rollout.hybrid_rollout(paper_env, policy, model, n, horizon, s, record=False, start=start)
+        return time.perf_counter() - t0
+
+    def run_fast(members, n, s):
+        member_seeds = [s * len(members) + i for i in range(len(members))]
+        starts = engine.reset_batch(members, member_seeds)
+        t0 = time.perf_counter()
+        sync.fast_rollout(members, compiled, fast_model, n, horizon, member_seeds, starts=starts, record=False)
+        return time.perf_counter() - t0
+
+    timers = {"paper": run_paper, "compiled": lambda n, s: run_fast(envs[:1], n, s),
+              "batched": lambda n, s: run_fast(envs, n, s)}
+    for path in paths:  # warm-up: first calls pay for lazy initialization
+        timers[path](max(intervals), seed)
+    rows = []
+    for r in range(runs):
+        for path in paths:
+            for n in intervals:
+                rows.append({"kind": "rollout", "path": path, "sync_interval": n, "run": r,
+                             "batch": len(envs) if path == "batched" else 1,
+                             "runtime_ms": timers[path](n, seed + r) * 1e3})
+        for path in paths:
+            rows += [{"kind": "component", "path": path, "run": r, "component": k, "ms": v}
+                     for k, v in _component_costs(path, policy, model, compiled, fast_model, envs, horizon,
+                                                  seed + r).items()]
+    return pd.DataFrame(rows)
+
+
+def _component_costs(path, policy, model, compiled, fast_model, envs, horizon, seed) -> dict[str, float]:
+    if path == "paper":
+        return as_ms(step_costs(policy, model, samples=300, seed=seed).groupby("component")["ms"].median())
+    members = envs[:1] if path == "compiled" else envs
+    return cost_model.component_costs(members, compiled, fast_model, horizon,
+                                  [seed * len(members) + i for i in range(len(members))])
+
+
+def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episodes: int, batch_size: int,
+                     seed: int) -> pd.DataFrame:
+    """Every path on the same seeds (episode i: seed + i): one row per (path, N, episode), the rollout's
+    summary and its largest observed-position difference from the paper path's rollout of the same seed."""
+    policy = policy_fn(sb3, algo)
+    compiled, fast_model = engine.CompiledPolicy.from_sb3(sb3, algo), engine.CompiledWorldModel(model)
+    env = make_env(horizon)
+    envs = [make_env(horizon) for _ in range(min(batch_size, episodes))]
+    rows = []
+    for n in sorted(sync_intervals):
+        ep_seeds = [seed + i for i in range(episodes)]
+        records = {"paper": [rollout.hybrid_rollout(env, policy, model, n, horizon, s) for s in ep_seeds],
+                   "compiled": [sync.fast_rollout(envs[:1], compiled, fast_model, n, horizon, [s]).member(0)
+                                for s in ep_seeds], "batched": []}
+        for lo in range(0, episodes, len(envs)):
+            chunk = ep_seeds[lo:lo + len(envs)]
+            batch = sync.fast_rollout(envs[:len(chunk)], compiled, fast_model, n, horizon, chunk)
+            records["batched"] += [batch.member(b) for b in range(len(chunk))]
+        for path, recs in records.items():
+            for i, rec in enumerate(recs):
+                diff = np.abs(rec.observed - records["paper"][i].observed).max()
+                rows.append({"path": path, "sync_interval": n, "episode": i, "seed": ep_seeds[i], **rec.summary(),
+                             "max_position_difference": float(diff)})
+    return pd.DataFrame(rows)
+
 
 VERSION = 1
 KINDS = ("timing", "accuracy")
-PATHS = measure.ENGINE_PATHS
+PATHS = ENGINE_PATHS
 TARGETS = {"compiled": 25.0, "batched": 50.0}  # speedup at N = 100, T = 500 (issue: the fast engine)
 TARGET_BATCH = 64  # the batched target is defined for B = 64
 RATIO_TARGET = 0.8
@@ -50,7 +146,7 @@ class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
         import torch
 
         torch.set_num_threads(1)
-        fn = measure.engine_timing if self.kind == "timing" else measure.engine_accuracy
+        fn = engine_timing if self.kind == "timing" else engine_accuracy
         fn(self.load_sb3(), self.algo, self.load_world_model(), **self.params).to_csv(
             folder / f"{self.kind}.csv", index=False)
         return {}

@@ -15,6 +15,7 @@ placement records, open-loop drift of both world-model variants).
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -24,7 +25,8 @@ import pandas as pd
 from ... import engine, sync
 from ... import world_model as wm
 from ...controllers.training import load_model
-from .. import measure, seeds
+from ...envs import make_env
+from .. import seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage, algo_of_controller
 from ..store import Artifact, Spec, Store
@@ -62,6 +64,114 @@ def configurations(cfg) -> list[dict]:
             out.append({"schedule": "adaptive", "sync_interval": f.max_interval, "tau": float(tau), "mode": mode,
                         "model": "ensemble"})
     return out
+
+
+# --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
+
+def configuration_label(c: dict) -> str:
+    if c["schedule"] == "fixed":
+        return "simulator (N = 1)" if c["sync_interval"] == 1 else f"N = {c['sync_interval']}, {c['mode']}, {c['model']}"
+    return f"adaptive tau = {c['tau']:g}, N_max = {c['sync_interval']}, {c['mode']}"
+
+
+def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: dict,
+                   reuse: dict[str, pd.DataFrame] | None = None) -> dict[str, pd.DataFrame]:
+    """Section 5's measurements for one controller: every configuration of ``p["configurations"]`` on the
+    same episodes (batched, :func:`hr.sync.fast_rollout`; CPU and wall seconds per configuration, resets
+    excluded), the IK placement comparison, and the open-loop drift of the ``paper`` and ``markov`` models.
+    ``models``: compiled world models by name (``paper``, ``markov``, ``ensemble``: a list each).
+
+    ``reuse``: section 3's success grid (:func:`hybrid_success`'s frames). A configuration of the paper's
+    schedule (fixed N, reset, the paper's model) that it ran on the same episodes, horizon and batch is
+    taken from there, rows and clock, instead of being run again: the same loop on the same seeds."""
+    episodes, horizon = p["episodes"], p["horizon"]
+    envs = [make_env(horizon) for _ in range(min(p["batch_size"], episodes))]
+    ep_seeds = [p["seed"] + i for i in range(episodes)]
+    rows, runs, placements = [], [], []
+    for k, c in enumerate(p["configurations"]):
+        found = _reused(reuse, c, p, len(envs))
+        if found is not None:
+            eps, clock = found
+            rows += [{"configuration": k, **r} for r in eps.to_dict("records")]
+            runs.append({"configuration": k, **c, "label": configuration_label(c), **clock, "reused": True})
+            continue
+        cpu = wall = 0.0
+        for lo in range(0, episodes, len(envs)):
+            chunk = ep_seeds[lo:lo + len(envs)]
+            members = envs[:len(chunk)]
+            starts = engine.reset_batch(members, chunk)
+            c0, t0 = time.process_time(), time.perf_counter()
+            rec = sync.fast_rollout(members, policy, models[c["model"]], c["sync_interval"], horizon, chunk,
+                                    tau=c["tau"], mode=c["mode"], starts=starts)
+            cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
+            for b, s in enumerate(chunk):
+                summary = rec.member(b).summary()
+                rows.append({"configuration": k, "episode": lo + b, "seed": s, **summary})
+            placements += [{"configuration": k, "error_m": e, "ms": ms}
+                           for e, ms in zip(rec.placement_error, rec.placement_ms)]
+        runs.append({"configuration": k, **c, "label": configuration_label(c), "runtime_ms": wall * 1e3,
+                     "cpu_s": cpu, "reused": False})
+    ik = ik_comparison(envs[0], ep_seeds[0])
+    drift = []
+    for variant in ("paper", "markov"):
+        d = batched_drift(policy, models[variant][0], p)
+        drift += [{"model": variant, "step": t + 1, "drift_mean": float(d[:, t].mean()), "drift_std": float(d[:, t].std())}
+                  for t in range(d.shape[1])]
+    return {"episodes": pd.DataFrame(rows), "configurations": pd.DataFrame(runs),
+            "placements": pd.DataFrame(placements, columns=["configuration", "error_m", "ms"]), "ik": ik,
+            "drift": pd.DataFrame(drift)}
+
+
+def _reused(reuse, c: dict, p: dict, batch: int):
+    """(episode rows, clock) of configuration ``c`` from section 3's success grid, or None if it did not run
+    exactly this (fixed N, reset, the paper's model; the same seeds, horizon, episode count and batch)."""
+    if reuse is None or c["schedule"] != "fixed" or c["mode"] != "reset" or c["model"] != "paper":
+        return None
+    timing = reuse["success_timing"]
+    t = timing[(timing.sync_interval == c["sync_interval"]) & (timing.horizon == p["horizon"])
+               & (timing.episodes == p["episodes"]) & (timing.batch == batch)]
+    if not len(t):
+        return None
+    s = reuse["success"]
+    s = s[(s.sync_interval == c["sync_interval"]) & (s.horizon == p["horizon"])].sort_values("episode")
+    if list(s.seed) != [p["seed"] + i for i in range(p["episodes"])]:
+        return None
+    eps = s.drop(columns=["horizon", "sync_interval"])
+    return eps, {"runtime_ms": float(t.wall_s.iloc[0]) * 1e3, "cpu_s": float(t.cpu_s.iloc[0])}
+
+
+def batched_drift(policy, model, p) -> np.ndarray:
+    """Open-loop drift over ``p["drift_trials"]`` trials in batches of 16 (:func:`hr.sync.open_loop_drift`)."""
+    trials = p["drift_trials"]
+    envs = [make_env(p["drift_horizon"]) for _ in range(min(16, trials))]
+    out = []
+    for lo in range(0, trials, len(envs)):
+        chunk = [p["drift_seed"] + i for i in range(lo, min(lo + len(envs), trials))]
+        out.append(sync.open_loop_drift(envs[:len(chunk)], policy, model, p["drift_horizon"], chunk))
+    return np.concatenate(out)
+
+
+def ik_comparison(env, seed: int) -> pd.DataFrame:
+    """panda-gym's IK call (PyBullet defaults) against the tuned one, on targets around the workspace."""
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    robot, sim = env.unwrapped.robot, env.unwrapped.sim
+    start = robot.get_ee_position()
+    targets = start + rng.uniform(-0.15, 0.15, (100, 3))
+    rows = []
+    for name, iterations, threshold in (("pybullet defaults (panda-gym)", 20, 1e-4),
+                                        (f"{sync.IK_ITERATIONS} iterations, threshold {sync.IK_THRESHOLD:g}",
+                                         sync.IK_ITERATIONS, sync.IK_THRESHOLD)):
+        errors, ms = [], []
+        for target in targets:
+            env.reset(seed=seed)
+            t0 = time.perf_counter()
+            errors.append(sync.place(robot, sim, target, iterations, threshold))
+            ms.append((time.perf_counter() - t0) * 1e3)
+        rows.append({"ik": name, "targets": len(targets), "error_mm_mean": 1e3 * np.mean(errors),
+                     "error_mm_p95": 1e3 * np.percentile(errors, 95), "error_mm_max": 1e3 * np.max(errors),
+                     "ms_mean": float(np.mean(ms))})
+    return pd.DataFrame(rows)
 
 
 @dataclass(frozen=True)
@@ -120,7 +230,7 @@ class FidelityJob(Job):
         if self.success is not None:
             reuse = {n: pd.read_csv(self.success.file(f"{n}.csv")) for n in ("success", "success_timing")}
         with threadpool_limits(limits=1):  # one core, as the engine timings of section 4
-            frames = measure.fidelity_study(policy, models, self.params, reuse)
+            frames = fidelity_study(policy, models, self.params, reuse)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}

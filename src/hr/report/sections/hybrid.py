@@ -14,19 +14,20 @@ each run, so a neighbour slows both sides of the ratio alike).
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 from scipy import stats
 
-from ... import rollout
+from ... import engine, rollout, sync
 from ...controllers.evaluation import policy_fn
 from ...controllers.training import load_model
 from ...cost_model import implied_speedup
 from ...engine import CompiledPolicy, CompiledWorldModel
 from ...envs import make_env
-from .. import measure, seeds
+from .. import seeds
 from ..context import Context
 from ..jobs import (
     BATCHED_STEP_S,
@@ -46,6 +47,154 @@ from .world_models import WorldModels
 VERSION = 4  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
 # 4: success on the batched engine (300 episodes at the reference horizon), statistics runs for the Welch test
 KINDS = ("step_cost", "timing", "success", "frame_skip")
+
+
+# --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
+
+# step_costs's component names -> the cost model's (hr.cost_model.modeled_ms): the one renaming
+COMPONENT_MS = {"policy_call": "policy_ms", "simulator_step": "simulator_ms", "world_model_step": "world_model_ms",
+                "synthetic_observation": "synthetic_observation_ms"}
+
+
+def as_ms(medians) -> dict[str, float]:
+    """Per-component costs (``component -> ms``, as :func:`step_costs` names them) in the cost
+    model's names: ``policy_ms``, ``simulator_ms``, ``world_model_ms``, ``synthetic_observation_ms``."""
+    return {COMPONENT_MS[k]: float(medians[k]) for k in COMPONENT_MS}
+
+
+
+
+def hybrid_speedups(timing: pd.DataFrame) -> pd.DataFrame:
+    """Mean and std of rollout runtime per (T, N) from :func:`hybrid_timing`'s rows; speedup = the mean
+    runtime at N = 1 over the mean at N, at the same T."""
+    df = timing[timing.method == "hybrid"]
+    rows = []
+    for horizon, sub in df.groupby("horizon"):
+        base = sub[sub.interval == 1].runtime_ms.mean()
+        for n, s in sub.groupby("interval"):
+            rows.append({"horizon": int(horizon), "sync_interval": int(n), "runtime_ms_mean": s.runtime_ms.mean(),
+                         "runtime_ms_std": s.runtime_ms.std(ddof=1), "runs": int(len(s)),
+                         "speedup": base / s.runtime_ms.mean()})
+    return pd.DataFrame(rows)
+
+
+def step_costs(policy, model, samples: int, seed: int) -> pd.DataFrame:
+    """Per-call cost of each component of a step, interleaved in rounds so load drifts hit all alike."""
+    env = make_env(10 * samples + 10)
+    obs, _ = env.reset(seed=seed)
+    state = np.asarray(obs["observation"][:3], dtype=np.float64)
+    action = np.clip(policy(obs), -1, 1)
+    rows = []
+    for r in range(5):
+        t0 = time.perf_counter()
+        for _ in range(samples):
+            model.predict_delta(state, action)
+        t1 = time.perf_counter()
+        for _ in range(samples):
+            env.step(action)
+        t2 = time.perf_counter()
+        for _ in range(samples):
+            policy(obs)
+        t3 = time.perf_counter()
+        for _ in range(samples):
+            rollout.synthetic_observation(obs, state)
+        t4 = time.perf_counter()
+        rows += [{"round": r, "component": c, "ms": dt / samples * 1e3} for c, dt in
+                 (("world_model_step", t1 - t0), ("simulator_step", t2 - t1), ("policy_call", t3 - t2),
+                  ("synthetic_observation", t4 - t3))]
+        env.reset(seed=seed)
+    return pd.DataFrame(rows)
+
+
+def hybrid_timing(policy, model, horizons, sync_intervals, frame_skips, runs: int, seed: int,
+                  statistics_interval: int | None = None, statistics_runs: int = 0) -> pd.DataFrame:
+    """Wall time of whole rollouts (reset excluded), hybrid at every (T, N) and frame skip at every k
+    (at the longest T); run r of every configuration uses seed + r, configurations interleaved per run.
+    Then ``statistics_runs`` more rollouts at (the longest T, N = ``statistics_interval``), seeds following
+    the runs', for the statistical comparison (method ``statistics``)."""
+    env = make_env(max(horizons))
+    rows = []
+    for r in range(runs):
+        for horizon, n in itertools.product(horizons, sync_intervals):
+            start, _ = env.reset(seed=seed + r)  # resets are left out of the timing
+            t0 = time.perf_counter()
+            rollout.hybrid_rollout(env, policy, model, n, horizon, seed + r, record=False, start=start)
+            rows.append({"method": "hybrid", "horizon": horizon, "interval": n, "run": r,
+                         "runtime_ms": (time.perf_counter() - t0) * 1e3})
+        for k in frame_skips:
+            start, _ = env.reset(seed=seed + r)
+            t0 = time.perf_counter()
+            rollout.frame_skip_rollout(env, policy, k, max(horizons), seed + r, start=start)
+            rows.append({"method": "frame_skip", "horizon": max(horizons), "interval": k, "run": r,
+                         "runtime_ms": (time.perf_counter() - t0) * 1e3})
+        # component costs between the runs, so the implied speedup sees the same machine load
+        cost = step_costs(policy, model, samples=300, seed=seed + r).groupby("component")["ms"].median()
+        rows += [{"method": "component", "horizon": 0, "interval": 0, "run": r, "component": k, "runtime_ms": v}
+                 for k, v in cost.items()]
+    rows += _statistics_runs(env, policy, model, max(horizons), statistics_interval, statistics_runs, seed + runs)
+    return pd.DataFrame(rows)
+
+
+def _statistics_runs(env, policy, model, horizon: int, interval, runs: int, seed: int) -> list[dict]:
+    rows = []
+    for r in range(runs if interval else 0):
+        start, _ = env.reset(seed=seed + r)
+        t0 = time.perf_counter()
+        rollout.hybrid_rollout(env, policy, model, interval, horizon, seed + r, record=False, start=start)
+        rows.append({"method": "statistics", "horizon": horizon, "interval": interval, "run": r,
+                     "runtime_ms": (time.perf_counter() - t0) * 1e3})
+    return rows
+
+
+def hybrid_success(policy: engine.CompiledPolicy, model: engine.CompiledWorldModel, horizons, sync_intervals,
+                   episodes: int, curve_episodes: int, reference_horizon: int, batch_size: int,
+                   seed: int) -> dict[str, pd.DataFrame]:
+    """Success, reward and final distance of hybrid rollouts at every (T, N), on the batched engine (episode
+    i reset with seed + i; B rollouts at a time, :func:`hr.sync.fast_rollout`).
+
+    Neither the schedule (step t real when t mod N == 0) nor the controller depends on T, so a rollout of T
+    steps is the first T steps of a longer one: per N, ``episodes`` rollouts run to ``reference_horizon``
+    and give every T up to it, and the first ``curve_episodes`` run to the longest T and give the longer
+    ones. Returns ``success`` (one row per (T, N, episode); metrics on the observed state) and ``timing``
+    (per N and run length: episodes, CPU and wall seconds of the rollouts, resets excluded; one thread).
+    """
+    from threadpoolctl import threadpool_limits
+
+    short = sorted({int(h) for h in horizons if h <= reference_horizon} | {int(reference_horizon)})
+    long = sorted(int(h) for h in horizons if h > reference_horizon)
+    parts = [(int(reference_horizon), short, int(episodes))] + ([(long[-1], long, int(curve_episodes))] if long else [])
+    envs = [make_env(max(p[0] for p in parts)) for _ in range(min(batch_size, max(p[2] for p in parts)))]
+    rows, timing = [], []
+    with threadpool_limits(limits=1):
+        for n in sorted(sync_intervals):
+            for length, hs, count in parts:
+                cpu = wall = 0.0
+                for lo in range(0, count, len(envs)):
+                    chunk = [seed + i for i in range(lo, min(lo + len(envs), count))]
+                    members = envs[:len(chunk)]
+                    starts = engine.reset_batch(members, chunk)
+                    c0, t0 = time.process_time(), time.perf_counter()
+                    rec = sync.fast_rollout(members, policy, model, n, length, chunk, starts=starts)
+                    cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
+                    for b, s in enumerate(chunk):
+                        member = rec.member(b)
+                        rows += [{"horizon": h, "sync_interval": n, "episode": s - seed, "seed": s,
+                                  **member.prefix(h).summary()} for h in hs]
+                timing.append({"sync_interval": n, "horizon": length, "episodes": count, "batch": len(envs),
+                               "cpu_s": cpu, "wall_s": wall})
+    success = pd.DataFrame(rows).sort_values(["horizon", "sync_interval", "episode"], kind="stable")
+    return {"success": success.reset_index(drop=True), "success_timing": pd.DataFrame(timing)}
+
+
+def frame_skip_episodes(policy, model, horizon: int, frame_skips, episodes: int, seed: int) -> pd.DataFrame:
+    del model  # the baseline uses no world model
+    env = make_env(horizon)
+    rows = []
+    for k in frame_skips:
+        for i in range(episodes):
+            rows.append({"frame_skip": k, "episode": i, "seed": seed + i,
+                         **rollout.frame_skip_rollout(env, policy, k, horizon, seed + i)})
+    return pd.DataFrame(rows)
 
 
 @dataclass(frozen=True)
@@ -74,13 +223,13 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
 
         torch.set_num_threads(1)
         if self.kind == "success":  # the batched engine: the same numbers as the paper-faithful loop (section 4)
-            frames = measure.hybrid_success(CompiledPolicy.from_sb3(self.load_sb3(), self.algo),
+            frames = hybrid_success(CompiledPolicy.from_sb3(self.load_sb3(), self.algo),
                                             CompiledWorldModel(self.load_world_model()), **self.params)
             for name, df in frames.items():
                 df.to_csv(folder / f"{name}.csv", index=False)
             return {}
-        fn = {"step_cost": measure.step_costs, "timing": measure.hybrid_timing,
-              "frame_skip": measure.frame_skip_episodes}[self.kind]
+        fn = {"step_cost": step_costs, "timing": hybrid_timing,
+              "frame_skip": frame_skip_episodes}[self.kind]
         fn(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.params).to_csv(
             folder / f"{self.kind}.csv", index=False)
         return {}
@@ -127,7 +276,7 @@ def step_cost_table(res: HybridResults) -> pd.DataFrame:
     rows = []
     for c in res.controllers:
         df = res.frame(c, "step_cost").groupby("component")["ms"]
-        med, std = measure.as_ms(df.median()), measure.as_ms(df.std(ddof=0))
+        med, std = as_ms(df.median()), as_ms(df.std(ddof=0))
         rows.append({"controller": c, "world_model_ms": med["world_model_ms"], "world_model_ms_std": std["world_model_ms"],
                      "simulator_ms": med["simulator_ms"], "simulator_ms_std": std["simulator_ms"],
                      "policy_ms": med["policy_ms"], "synthetic_observation_ms": med["synthetic_observation_ms"],
@@ -137,8 +286,8 @@ def step_cost_table(res: HybridResults) -> pd.DataFrame:
 
 def runtime_table(res: HybridResults) -> pd.DataFrame:
     """``hybrid_runtime``: mean and std of rollout runtime per (controller, T, N); speedup against N = 1
-    (:func:`hr.report.measure.hybrid_speedups`)."""
-    return pd.concat([measure.hybrid_speedups(res.frame(c, "timing")).assign(controller=c) for c in res.controllers],
+    (:func:`hr.report.hybrid_speedups`)."""
+    return pd.concat([hybrid_speedups(res.frame(c, "timing")).assign(controller=c) for c in res.controllers],
                      ignore_index=True)[["controller", "horizon", "sync_interval", "runtime_ms_mean", "runtime_ms_std",
                                          "runs", "speedup"]]
 
@@ -252,7 +401,7 @@ def timing_costs(res: HybridResults) -> pd.DataFrame:
     for c in res.controllers:
         df = res.frame(c, "timing")
         med = df[df.method == "component"].groupby("component")["runtime_ms"].median()
-        costs = measure.as_ms(med)
+        costs = as_ms(med)
         rows.append({"controller": c, **{k: costs[k] for k in ("policy_ms", "simulator_ms", "world_model_ms",
                                                                "synthetic_observation_ms")}})
     return pd.DataFrame(rows)
