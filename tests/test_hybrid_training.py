@@ -9,7 +9,7 @@ import pytest
 from conftest import random_world_model
 from hr.envs import make_env
 from hr.hybrid_env import HybridReach, HybridVecEnv
-from hr.hybrid_training import first_reaching, learner_hyper, train_hybrid
+from hr.hybrid_training import HybridTraining, first_reaching, learner_hyper, train_hybrid
 
 
 def _random_actions(n, seed=0):
@@ -97,8 +97,8 @@ def test_the_vectorized_env_is_b_single_envs():
 def test_train_hybrid_fits_the_model_from_real_transitions_and_evaluates_on_the_simulator():
     hyper = {"learning_rate": 3e-4, "gamma": 0.98, "n_steps": 64, "batch_size": 32}
     fit = {"hidden": (32, 32), "epochs": 2, "batch_size": 64, "learning_rate": 1e-3, "validation_fraction": 0.1}
-    out = train_hybrid("ppo", hyper, 5, "position_velocity", 0, 512, 2, eval_freq=256, eval_episodes=2,
-                       eval_seed=10_000, warmup=100, refresh_every=40, fit=fit)
+    out = train_hybrid(HybridTraining("ppo", hyper, 5, "position_velocity", 0, 512, 2, eval_freq=256, eval_episodes=2,
+                                      eval_seed=10_000, warmup=100, refresh_every=40, fit=fit))
     curve, refresh = out["checkpoints"], out["refresh"]
     assert list(curve.timesteps) == [256, 512]
     assert (curve.simulator_steps < curve.timesteps).all()  # imagined steps after the warm-up
@@ -106,8 +106,8 @@ def test_train_hybrid_fits_the_model_from_real_transitions_and_evaluates_on_the_
     assert (curve.cpu_s > 0).all() and (curve.wall_s > 0).all()
     assert len(refresh) >= 2 and refresh.real_transitions.iloc[0] >= 100
     assert refresh.held_out.iloc[-1] > 0 and refresh[["r2_x", "r2_y", "r2_z"]].notna().all().all()
-    plain = train_hybrid("ppo", hyper, 1, "position", 0, 256, 2, eval_freq=256, eval_episodes=2, eval_seed=10_000,
-                         warmup=100, refresh_every=150, fit=fit)
+    plain = train_hybrid(HybridTraining("ppo", hyper, 1, "position", 0, 256, 2, eval_freq=256, eval_episodes=2,
+                                        eval_seed=10_000, warmup=100, refresh_every=150, fit=fit))
     assert plain["refresh"].empty and (plain["checkpoints"].simulator_steps == plain["checkpoints"].timesteps).all()
 
 
@@ -119,8 +119,8 @@ def test_section_1s_ppo_is_the_hybrid_environment_at_n_1_step_for_step():
     hyper = {"learning_rate": 3e-4, "gamma": 0.98, "n_steps": 64, "batch_size": 32}
     fit = {"hidden": (32,), "epochs": 1, "batch_size": 64, "learning_rate": 1e-3, "validation_fraction": 0.1}
     a = train("ppo", hyper, 256, 3, eval_freq=128, eval_episodes=2, eval_seed=110_000, n_envs=2)
-    b = train_hybrid("ppo", hyper, 1, "position", 3, 256, 2, eval_freq=128, eval_episodes=2, eval_seed=110_000,
-                     warmup=100, refresh_every=100, fit=fit, stop_at=1.0)["checkpoints"]
+    b = train_hybrid(HybridTraining("ppo", hyper, 1, "position", 3, 256, 2, eval_freq=128, eval_episodes=2,
+                                    eval_seed=110_000, warmup=100, refresh_every=100, fit=fit, stop_at=1.0))["checkpoints"]
     same = ["timesteps", "success_rate", "reward_mean", "final_distance_mean", "simulator_steps"]
     pd.testing.assert_frame_equal(a.checkpoints[same], b[same])
     assert (a.checkpoints.simulator_steps == a.checkpoints.timesteps).all()
@@ -128,9 +128,9 @@ def test_section_1s_ppo_is_the_hybrid_environment_at_n_1_step_for_step():
 
 def test_bad_training_input_is_refused_on_one_line():
     with pytest.raises(ValueError, match="algo: hybrid training supports ppo, sac, got 'grpo'"):
-        train_hybrid("grpo", {}, 5, "position", 0, 10, 1, 10, 1, 0, 10, 10, {})
+        HybridTraining("grpo", {}, 5, "position", 0, 10, 1, 10, 1, 0, 10, 10, {})
     with pytest.raises(ValueError, match="inputs: unknown 'velocity'"):
-        train_hybrid("ppo", {}, 5, "velocity", 0, 10, 1, 10, 1, 0, 10, 10, {})
+        HybridTraining("ppo", {}, 5, "velocity", 0, 10, 1, 10, 1, 0, 10, 10, {})
     with pytest.raises(ValueError, match="n_envs: PPO's n_steps 100 must split evenly over 8 environments"):
         learner_hyper("ppo", {"n_steps": 100}, 8)
     with pytest.raises(ValueError, match="sync_interval: must be an integer >= 1"):
@@ -194,9 +194,8 @@ def test_every_run_of_the_grid_is_its_own_artifact():
     finals = {j.spec.key for j in controllers.training_jobs(ctx) if j.stage == "controllers"}
     assert {j.spec.key for j in jobs if section.run_of(j)["sync_interval"] == 1} <= finals
     hybrid = [j for j in jobs if isinstance(j, section.HybridTrainJob)]
-    assert {(j.params["timesteps"], j.params["batch"], j.params["eval_freq"], j.params["eval_episodes"])
-            for j in hybrid} == {(ctx.cfg.ppo.final_timesteps, ctx.cfg.ppo.n_envs, ctx.cfg.ppo.eval_freq,
-                                  ctx.cfg.ppo.eval_episodes)}
+    assert {(j.run.timesteps, j.run.batch, j.run.eval_freq, j.run.eval_episodes) for j in hybrid} == {
+        (ctx.cfg.ppo.final_timesteps, ctx.cfg.ppo.n_envs, ctx.cfg.ppo.eval_freq, ctx.cfg.ppo.eval_episodes)}
 
 
 def test_an_empty_number_in_the_report_says_why():

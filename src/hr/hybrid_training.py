@@ -11,7 +11,8 @@ is left out of the wall clock; model fitting is in it, since it is a cost of the
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import pandas as pd
@@ -91,26 +92,53 @@ class ModelRefresh(BaseCallback):
                          "fit_s": time.perf_counter() - t0, "wall_s": self.clock.elapsed()})
 
 
-def train_hybrid(algo: str, hyper: dict[str, Any], sync_interval: int, inputs: str, seed: int, timesteps: int,
-                 batch: int, eval_freq: int, eval_episodes: int, eval_seed: int, warmup: int, refresh_every: int,
-                 fit: dict[str, Any], max_episode_steps: int = 50, stop_after: int = 0,
-                 progress: Callable[[int, int], None] | None = None, stop_at: float = 1.0) -> dict[str, pd.DataFrame]:
-    """One training run; returns ``checkpoints`` (one row per pure-simulator evaluation,
-    :class:`hr.controllers.training.Checkpoints`; it stops after ``stop_after`` in a row at success >=
-    ``stop_at``) and ``refresh`` (one row per world-model fit). At N = 1 this is
-    :func:`hr.controllers.train` with ``n_envs = batch`` (batch > 1), the same training step for step.
-    ``progress``: called with (learner steps done, ``timesteps``) as the training goes."""
-    if algo not in ALGOS:
-        raise ValueError(f"algo: hybrid training supports {', '.join(ALGOS)}, got {algo!r}")
-    if inputs not in wm.INPUTS:
-        raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(wm.INPUTS)}")
+@dataclass(frozen=True)
+class HybridTraining:
+    """One training in the hybrid environment: the learner (``algo``: ppo or sac, its SB3 hyperparameters
+    ``hyper``), the environment (``batch`` members at sync interval ``sync_interval``, episodes of
+    ``max_episode_steps``), the world model that keeps up (``inputs``: position or position_velocity; fitted
+    after ``warmup`` real transitions, refitted every ``refresh_every``, with ``fit``: keyword arguments of
+    :func:`hr.world_model.fit`), and the checkpoints on the pure simulator (every ``eval_freq`` learner steps,
+    ``eval_episodes`` episodes from seed ``eval_seed``; training stops after ``stop_after`` in a row at success
+    >= ``stop_at``, 0: never)."""
+
+    algo: str
+    hyper: Mapping[str, Any]
+    sync_interval: int
+    inputs: str
+    seed: int
+    timesteps: int
+    batch: int
+    eval_freq: int
+    eval_episodes: int
+    eval_seed: int
+    warmup: int
+    refresh_every: int
+    fit: Mapping[str, Any] = field(default_factory=dict)
+    max_episode_steps: int = 50
+    stop_after: int = 0
+    stop_at: float = 1.0
+
+    def __post_init__(self):
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo: hybrid training supports {', '.join(ALGOS)}, got {self.algo!r}")
+        if self.inputs not in wm.INPUTS:
+            raise ValueError(f"inputs: unknown {self.inputs!r}; allowed: {', '.join(wm.INPUTS)}")
+
+
+def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | None = None) -> dict[str, pd.DataFrame]:
+    """One training run (:class:`HybridTraining`); returns ``checkpoints`` (one row per pure-simulator
+    evaluation, :class:`hr.controllers.training.Checkpoints`) and ``refresh`` (one row per world-model fit). At
+    N = 1 this is :func:`hr.controllers.train` with ``n_envs = batch`` (batch > 1), the same training step for
+    step. ``progress``: called with (learner steps done, ``timesteps``) as the training goes."""
+    algo, seed, batch, timesteps = run.algo, run.seed, run.batch, run.timesteps
     th.set_num_threads(1)
-    venv = hybrid_venv(batch, sync_interval, seed, max_episode_steps)  # at N = 1 too, for its counts
-    model = make_model(algo, learner_hyper(algo, hyper, batch), seed, env=venv)
+    venv = hybrid_venv(batch, run.sync_interval, seed, run.max_episode_steps)  # at N = 1 too, for its counts
+    model = make_model(algo, learner_hyper(algo, dict(run.hyper), batch), seed, env=venv)
     clock = TrainingClock()
-    refresh = ModelRefresh(venv, inputs, warmup, refresh_every, fit, seed, clock)
-    checkpoints = Checkpoints(eval_freq, eval_episodes, eval_seed, "deterministic", max_episode_steps, stop_after,
-                              stop_at, clock)
+    refresh = ModelRefresh(venv, run.inputs, run.warmup, run.refresh_every, dict(run.fit), seed, clock)
+    checkpoints = Checkpoints(run.eval_freq, run.eval_episodes, run.eval_seed, "deterministic", run.max_episode_steps,
+                              run.stop_after, run.stop_at, clock)
     callbacks: list[BaseCallback] = [refresh, checkpoints]
     if progress is not None:
         callbacks.append(Progress(progress, timesteps))

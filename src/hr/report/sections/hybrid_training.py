@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
-from ...hybrid_training import SUCCESS_TARGET, first_reaching, train_hybrid
+from ...hybrid_training import SUCCESS_TARGET, HybridTraining, first_reaching, train_hybrid
 from .. import progress, seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
@@ -30,15 +30,32 @@ VERSION = 1
 NO_MODEL = "none"  # N = 1 trains on the simulator alone
 
 
+# the artifact key's parameter names for the run's fields (the key predates HybridTraining: kept as it was)
+_KEY_FIELDS = ("hyper", "timesteps", "batch", "eval_freq", "eval_episodes", "eval_seed", "warmup", "refresh_every",
+               "fit", "max_episode_steps", "stop_after")
+
+
 @dataclass(frozen=True)
 class HybridTrainJob(Job):
     store: Store
-    algo: str
-    sync_interval: int
-    model: str  # world-model inputs, or "none" at N = 1
-    seed: int
-    params: dict
+    run: HybridTraining
     numerics: str | None = None
+
+    @property
+    def algo(self) -> str:
+        return self.run.algo
+
+    @property
+    def sync_interval(self) -> int:
+        return self.run.sync_interval
+
+    @property
+    def model(self) -> str:  # the world model's inputs
+        return self.run.inputs
+
+    @property
+    def seed(self) -> int:
+        return self.run.seed
 
     @property
     def label(self) -> str:
@@ -46,26 +63,21 @@ class HybridTrainJob(Job):
 
     @property
     def spec(self) -> Spec:
-        return Spec("hybrid_training", self.label, {"algo": self.algo, "sync_interval": self.sync_interval,
-                                                    "model": self.model, "seed": self.seed, **self.params}, {},
-                    VERSION, self.seed, self.numerics)
+        key = {"algo": self.algo, "sync_interval": self.sync_interval, "model": self.model, "seed": self.seed,
+               **{k: getattr(self.run, k) for k in _KEY_FIELDS}}
+        return Spec("hybrid_training", self.label, key, {}, VERSION, self.seed, self.numerics)
 
     @property
     def cost(self) -> float:
         """Estimated core-seconds: the learner's own cost, the simulator's share saved at 1 - 1/N (PPO;
         SAC's gradient steps dominate), and the evaluations (an early stop is not foreseen)."""
-        p = self.params
-        steps = p["timesteps"]
-        saved = steps * (1 - 1 / self.sync_interval) * DIRECT_STEP_S * (1.0 if self.algo == "ppo" else 0.0)
-        evals = steps // p["eval_freq"] + 1
-        return steps / THROUGHPUT[self.algo] - saved + evals * p["eval_episodes"] * EPISODE_COST_S
+        r = self.run
+        saved = r.timesteps * (1 - 1 / r.sync_interval) * DIRECT_STEP_S * (1.0 if r.algo == "ppo" else 0.0)
+        evals = r.timesteps // r.eval_freq + 1
+        return r.timesteps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
 
     def build(self, folder):
-        p = self.params
-        out = train_hybrid(self.algo, p["hyper"], self.sync_interval, self.model, self.seed, p["timesteps"],
-                           p["batch"], p["eval_freq"], p["eval_episodes"], p["eval_seed"], p["warmup"],
-                           p["refresh_every"], p["fit"], p["max_episode_steps"], p["stop_after"],
-                           progress=progress.reporter(f"hybrid_training/{self.label}"))
+        out = train_hybrid(self.run, progress=progress.reporter(f"hybrid_training/{self.label}"))
         for name, df in out.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}
@@ -106,8 +118,9 @@ def hybrid_training_jobs(ctx: Context) -> list[Job]:
         for n in sorted(t.sync_intervals):
             for model in ((NO_MODEL,) if n == 1 else t.models):
                 for seed in t.seeds:
-                    jobs.append(final_training_job(ctx, algo, seed) if n == 1 else
-                                HybridTrainJob(ctx.store, algo, n, model, seed, common, c.numerics))
+                    jobs.append(final_training_job(ctx, algo, seed) if n == 1 else HybridTrainJob(
+                        ctx.store, HybridTraining(algo=algo, sync_interval=n, inputs=model, seed=seed, **common),
+                        c.numerics))
     return jobs
 
 
