@@ -144,3 +144,29 @@ def test_importing_hr_changes_nothing_in_the_process():
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout.strip().splitlines()[-1])
     assert r["changed"] == [] and r["threads"][0] == r["threads"][1], r
+
+
+def test_one_policy_type_goes_to_every_loop():
+    # an SB3 model as it is, on both paths: the reference loop acts as SB3's deterministic predict, the batched
+    # loop compiles it; hr's GRPO runs with grouped selection on both; a callable is refused by the batched loop
+    from hr.controllers import make_model
+
+    env = hr.make_env(30)
+    sb3 = PPO("MultiInputPolicy", env, n_steps=32, batch_size=32, seed=2, verbose=0, policy_kwargs={"net_arch": [16]})
+    sb3.learn(32)
+    model = hr.CompiledWorldModel(lambda x: 0.02 * x[:, 3:6], inputs="position")
+    given = hr.hybrid_rollout(hr.make_env(30), sb3, model, sync_interval=4, horizon=30, seed=5)
+    wrapped = hr.hybrid_rollout(hr.make_env(30), lambda o: sb3.predict(o, deterministic=True)[0], model,
+                                sync_interval=4, horizon=30, seed=5)
+    np.testing.assert_array_equal(given.observed, wrapped.observed)
+    fast = hr.fast_rollout([hr.make_env(30)], sb3, model, 4, 30, seeds=[5])
+    np.testing.assert_allclose(fast.member(0).observed, given.observed, atol=2e-4)
+    same = hr.fast_rollout([hr.make_env(30)], hr.CompiledPolicy.from_sb3(sb3), model, 4, 30, seeds=[5])
+    np.testing.assert_array_equal(fast.observed, same.observed)
+    grpo = make_model("grpo", {"n_steps": 32, "batch_size": 32}, seed=0)
+    assert hr.hybrid_rollout(hr.make_env(30), grpo, model, sync_interval=4, horizon=30, seed=5).real.sum() == 8
+    assert hr.fast_rollout([hr.make_env(30)], grpo, model, 4, 30, seeds=[5]).real.sum() == 8
+    with pytest.raises(ValueError, match="^policy: the batched loop needs an SB3 model or an hr.CompiledPolicy"):
+        hr.fast_rollout([hr.make_env(30)], lambda o: np.zeros(3), model, 4, 30, seeds=[5])
+    with pytest.raises(ValueError, match="^policy: a compiled GRPO with grouped selection runs on the batched loop"):
+        hr.hybrid_rollout(hr.make_env(30), hr.CompiledPolicy.from_sb3(grpo), model, sync_interval=4, horizon=30, seed=5)

@@ -33,7 +33,7 @@ __version__ = "0.1.0"
 _EXPORTS = {  # public name -> (module, attribute)
     "make_env": ("envs", "make_env"), "SUCCESS_THRESHOLD": ("envs", "SUCCESS_THRESHOLD"),
     "hybrid_rollout": ("rollout", "hybrid_rollout"), "frame_skip_rollout": ("rollout", "frame_skip_rollout"),
-    "drift": ("rollout", "drift"), "imagination": ("rollout", "imagination"), "HybridRecord": ("rollout", "HybridRecord"),
+    "drift": ("rollout", "drift"), "imagination": ("rollout", "imagination"), "HybridRecord": ("records", "HybridRecord"),
     "WorldModel": ("world_model", "WorldModel"), "DeltaModel": ("world_model", "DeltaModel"),
     "fit_world_model": ("world_model", "fit"), "load_world_model": ("world_model", "load"),
     "save_world_model": ("world_model", "save"), "collect_transitions": ("datasets", "collect"),
@@ -42,7 +42,8 @@ _EXPORTS = {  # public name -> (module, attribute)
     "SyncRecord": ("sync", "SyncRecord"),
     "NonFiniteError": ("guards", "NonFiniteError"),
     "HybridReach": ("hybrid_env", "HybridReach"), "HybridVecEnv": ("hybrid_env", "HybridVecEnv"),
-    "train_hybrid": ("hybrid_training", "train_hybrid"), "ModelRefresh": ("hybrid_training", "ModelRefresh"),
+    "train_hybrid": ("hybrid_training", "train_hybrid"), "HybridTraining": ("hybrid_training", "HybridTraining"),
+    "ModelRefresh": ("hybrid_training", "ModelRefresh"),
 }
 __all__ = sorted(_EXPORTS)
 

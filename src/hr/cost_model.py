@@ -14,12 +14,13 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .engine import CompiledPolicy, CompiledWorldModel, act, batch_start, clip, handles, reset_batch
+from .engine import CompiledWorldModel, act, batch_start, clip, handles, reset_batch
 from .guards import finite_float, positive_int
+from .policies import Policy, as_compiled
 from .sync import fast_rollout
 
 
-def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,
+def component_costs(envs: Sequence, policy: Policy, model: CompiledWorldModel, horizon: int,
                     seeds: Sequence[int], samples: int = 200, replayed: int = 4) -> dict[str, float]:
     """Per-step cost (ms) of each component of the fast engine for a batch of B = len(envs).
 
@@ -28,6 +29,7 @@ def component_costs(envs: Sequence, policy: CompiledPolicy, model: CompiledWorld
     members from their resets (a step's cost depends on how the arm moves), scaled to B. Medians of
     3 interleaved rounds."""
     batch = len(envs)
+    policy = as_compiled(policy)
     starts = reset_batch(envs, seeds)
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, samples)
     action = clip(policy.mean(pv, bias), -1.0, 1.0)

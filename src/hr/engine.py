@@ -38,7 +38,7 @@ import numpy as np
 
 from .envs import SUCCESS_THRESHOLD
 from .guards import NonFiniteError, check_usable, poison
-from .rollout import HybridRecord
+from .records import HybridRecord
 
 F32 = np.float32  # panda-gym's observations
 DT = np.float32  # the policy's precision: float32, as SB3 computes

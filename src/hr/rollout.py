@@ -14,8 +14,7 @@ said in its name: ``imagined`` (the model's state), ``simulator`` (PyBullet's).
 from __future__ import annotations
 
 import contextlib
-from dataclasses import dataclass
-from typing import Callable, Iterator, Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import pandas as pd
@@ -23,6 +22,8 @@ import pandas as pd
 from . import guards
 from .envs import SUCCESS_THRESHOLD, make_env
 from .guards import check_finite
+from .policies import Policy, as_callable
+from .records import HybridRecord
 from .world_model import WorldModel
 
 
@@ -63,9 +64,10 @@ def _check_common(trials: int, seed: int) -> tuple[int, int]:
     return trials, seed
 
 
-def drift(policy: Callable, model: WorldModel, trials: int, horizon: int, seed: int) -> np.ndarray:
+def drift(policy: Policy, model: WorldModel, trials: int, horizon: int, seed: int) -> np.ndarray:
     """Euclidean drift ||s_simulator(t) - s_imagined(t)||, shape (trials, horizon), t = 1..horizon."""
     trials, seed = _check_common(trials, seed)
+    policy = as_callable(policy)
     horizon = guards.positive_int("horizon", horizon)
     env = make_env(horizon)
     out = np.zeros((trials, horizon))
@@ -84,7 +86,7 @@ def drift(policy: Callable, model: WorldModel, trials: int, horizon: int, seed: 
     return out
 
 
-def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequence[int], seed: int,
+def imagination(policy: Policy, model: WorldModel, trials: int, horizons: Sequence[int], seed: int,
                 replay: bool = True) -> pd.DataFrame:
     """Imagination-only control: one row per (trial, horizon).
 
@@ -94,6 +96,7 @@ def imagination(policy: Callable, model: WorldModel, trials: int, horizons: Sequ
     ``simulator_final_distance`` (the same actions replayed on PyBullet from the same reset).
     """
     trials, seed = _check_common(trials, seed)
+    policy = as_callable(policy)
     if isinstance(horizons, (int, np.integer)) or not len(horizons):
         raise ValueError(f"horizons: need a non-empty list of integers >= 1, got {horizons!r}")
     horizons = sorted(set(guards.positive_int("horizons entry", h) for h in horizons))
@@ -140,48 +143,7 @@ def sparse_reward(distance: float) -> float:
     return -float(distance > SUCCESS_THRESHOLD)
 
 
-@dataclass
-class HybridRecord:
-    """One hybrid rollout, step by step (t = 0..T-1; positions have T + 1 rows, row 0 the reset).
-
-    ``observed`` is the position the controller sees (the simulator's after a real step, the model's after
-    an imagined one); ``simulator`` is PyBullet's end-effector position, which only moves at real steps.
-    Every metric below is measured on the observed state, as the paper does.
-    """
-
-    real: np.ndarray  # (T,) bool: step t was a simulator step
-    observed: np.ndarray  # (T + 1, 3)
-    simulator: np.ndarray  # (T + 1, 3)
-    actions: np.ndarray  # (T, 3)
-    rewards: np.ndarray  # (T,)
-    goal: np.ndarray  # (3,)
-
-    @property
-    def distance(self) -> np.ndarray:
-        """Goal distance of the observed state after each step, (T,)."""
-        return np.linalg.norm(self.observed[1:] - self.goal, axis=1)
-
-    def prefix(self, horizon: int) -> "HybridRecord":
-        """The first ``horizon`` steps: the rollout of length ``horizon`` from the same start (neither the
-        schedule nor the controller depends on the length)."""
-        h = guards.positive_int("horizon", horizon)
-        if h > len(self.real):
-            raise ValueError(f"horizon: at most the rollout's {len(self.real)} steps, got {h}")
-        return HybridRecord(self.real[:h], self.observed[:h + 1], self.simulator[:h + 1], self.actions[:h],
-                            self.rewards[:h], self.goal)
-
-    def summary(self) -> dict:
-        """Any-time success (within 0.05 m at some step), final-state success (after the last step),
-        return, length and final distance, all on the observed state; the simulator's final distance."""
-        d = self.distance
-        return {"any_time_success": bool((d < SUCCESS_THRESHOLD).any()),
-                "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(self.rewards.sum()),
-                "length": int(len(d)), "final_distance": float(d[-1]),
-                "simulator_final_distance": float(np.linalg.norm(self.simulator[-1] - self.goal)),
-                "simulator_steps": int(self.real.sum())}
-
-
-def hybrid_rollout(env, policy: Callable, model, sync_interval: int, horizon: int, seed: int,
+def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int, seed: int,
                    record: bool = True, start: dict | None = None) -> HybridRecord | None:
     """Run T = ``horizon`` steps; step t is a simulator step when t mod N == 0, else a world-model step.
 
@@ -193,6 +155,7 @@ def hybrid_rollout(env, policy: Callable, model, sync_interval: int, horizon: in
     caller already made with ``seed`` (so that timing can leave the reset out).
     """
     n = guards.positive_int("sync_interval", sync_interval)
+    policy = as_callable(policy)
     t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, -(-t_max // n))  # the simulator is stepped at t = 0, N, 2N, ...
     obs = start if start is not None else env.reset(seed=seed)[0]
@@ -230,7 +193,7 @@ def hybrid_rollout(env, policy: Callable, model, sync_interval: int, horizon: in
         return HybridRecord(real, observed, simulator, actions, rewards, goal)
 
 
-def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, seed: int,
+def frame_skip_rollout(env, policy: Policy, frame_skip: int, horizon: int, seed: int,
                        start: dict | None = None) -> dict:
     """The coarse-timestep baseline: ``horizon`` simulator steps, the policy queried every ``frame_skip``-th.
 
@@ -241,6 +204,7 @@ def frame_skip_rollout(env, policy: Callable, frame_skip: int, horizon: int, see
     from .envs import ActionRepeat
 
     k = guards.positive_int("frame_skip", frame_skip)
+    policy = as_callable(policy)
     t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, t_max)
     wrapped = ActionRepeat(env, k)

@@ -32,7 +32,6 @@ import numpy as np
 from .engine import (
     F32,
     BatchRecord,
-    CompiledPolicy,
     CompiledWorldModel,
     act,
     batch_start,
@@ -42,6 +41,7 @@ from .engine import (
     reset_batch,
 )
 from .guards import check_finite, check_record, positive_int
+from .policies import Policy, as_compiled
 
 SYNC_MODES = ("reset", "teleport")
 IK_ITERATIONS, IK_THRESHOLD = 100, 1e-6
@@ -159,7 +159,7 @@ def _imagine(state, position, velocity, delta, imagined, dt) -> np.ndarray:
     return state
 
 
-def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
+def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
                  sync_interval: int, horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
                  starts: Sequence[dict] | None = None, record: bool = True) -> SyncRecord | None:
     """B = len(envs) hybrid rollouts advanced together, one policy and one model call per step for the batch.
@@ -169,6 +169,7 @@ def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldMod
     fast path). ``starts`` are resets already made with ``seeds``; ``record=False`` keeps nothing.
     Environments from :func:`hr.make_env`."""
     models = list(model) if isinstance(model, (list, tuple)) else [model]
+    policy = as_compiled(policy)
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
@@ -221,13 +222,14 @@ def fast_rollout(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldMod
     return rec.result(goal, errors, costs)
 
 
-def open_loop_drift(envs: Sequence, policy: CompiledPolicy, model: CompiledWorldModel, horizon: int,
+def open_loop_drift(envs: Sequence, policy: Policy, model: CompiledWorldModel, horizon: int,
                     seeds: Sequence[int]) -> np.ndarray:
     """Drift ||s_simulator(t) - s_imagined(t)||, (B, horizon): the policy acts on the imagined state and
     every action goes to both the simulator and the model from the same reset (as
     :func:`hr.rollout.drift`, batched, and for either world-model variant: the Markov one is fed the
     finite-difference velocity of its own imagined path)."""
     t_max = positive_int("horizon", horizon)
+    policy = as_compiled(policy)
     starts = reset_batch(envs, seeds)
     sims = handles(envs)
     dt = envs[0].unwrapped.sim.dt
