@@ -32,7 +32,7 @@ import torch as th
 from torch import nn
 
 from . import guards
-from .engine import _MLP, F32, _mlp
+from .engine import F32, NumpyMLP
 from .envs import SUCCESS_THRESHOLD, make_env
 from .push import STEP, make_push_env, scripted_push
 
@@ -257,7 +257,7 @@ class CompiledContactModel:
             self.head_w, self.head_b = np32(model.head.weight).T, np32(model.head.bias)
             self.hidden = g.hidden_size
         else:
-            self.mlp = _MLP(_mlp(model.net, "contact model"), dtype=F32, what="contact model")  # the engine's MLP
+            self.mlp = NumpyMLP(mlp_layers(model.net, "contact model"), dtype=F32, what="contact model")  # the engine's MLP
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = (np.asarray(x, np.float32) - self.mean) / self.std

@@ -71,7 +71,7 @@ def _activation(module):
     return None
 
 
-def _mlp(sequential, what: str = "policy") -> list[tuple[np.ndarray, np.ndarray, Any]]:
+def mlp_layers(sequential, what: str = "policy") -> list[tuple[np.ndarray, np.ndarray, Any]]:
     """An MLP (Linear and activation modules, in order) as [(W^T, b, activation or None)]. Activations:
     Tanh, ReLU, ELU, LeakyReLU; anything else is refused with one line."""
     from torch import nn
@@ -92,7 +92,7 @@ def _mlp(sequential, what: str = "policy") -> list[tuple[np.ndarray, np.ndarray,
     return [tuple(layer) for layer in layers]
 
 
-class _MLP:
+class NumpyMLP:
     """Linear layers with their biases folded into the weights: each layer's input lives in a buffer
     whose last column is 1, and each activation writes straight into the next layer's buffer."""
 
@@ -239,7 +239,7 @@ class CompiledPolicy:
     def __init__(self, first: tuple[np.ndarray, np.ndarray, np.ndarray, Any], rest, squash: bool,
                  grouped: GroupedSelection | None, algo: str):
         self.w_pv, self.w_goal, self.b1, self.act1 = first
-        self.rest = _MLP(rest) if rest else None
+        self.rest = NumpyMLP(rest) if rest else None
         if (self.act1 is None) != (self.rest is None):
             raise ValueError("policy: a hidden layer needs an activation")
         self.squash, self.grouped, self.algo = squash, grouped, algo
@@ -259,7 +259,7 @@ class CompiledPolicy:
                 raise ValueError("policy: an actor with gSDE cannot be compiled")
             extractor = policy.pi_features_extractor if policy.pi_features_extractor is not None \
                 else policy.features_extractor
-            layers = _mlp(policy.mlp_extractor.policy_net) + [(*_linear(policy.action_net), None)]
+            layers = mlp_layers(policy.mlp_extractor.policy_net) + [(*_linear(policy.action_net), None)]
             squash = False
             from gymnasium import spaces
 
@@ -270,7 +270,7 @@ class CompiledPolicy:
             if getattr(actor, "use_sde", False):
                 raise ValueError("policy: SAC with gSDE cannot be compiled")
             extractor = actor.features_extractor
-            layers = _mlp(actor.latent_pi) + [(*_linear(actor.mu), None)]
+            layers = mlp_layers(actor.latent_pi) + [(*_linear(actor.mu), None)]
             squash = True
         if layers[-1][0].shape[1] != 3:
             raise ValueError(f"policy: needs 3 actions (end-effector displacement), the actor gives {layers[-1][0].shape[1]}")
@@ -334,7 +334,7 @@ class CompiledWorldModel:
 
         self.fn: Callable | None = None
         if isinstance(model, WorldModel):
-            layers = _mlp(model.net, "world model")
+            layers = mlp_layers(model.net, "world model")
             mean = model.input_mean.detach().cpu().numpy().astype(np.float64)
             std = model.input_std.detach().cpu().numpy().astype(np.float64)
             w, b, act = layers[0]
@@ -344,7 +344,7 @@ class CompiledWorldModel:
             inputs, controller = model.inputs, controller or model.controller
         elif isinstance(model, nn.Module):
             modules = model if isinstance(model, nn.Sequential) else list(model.children())
-            layers = _mlp(modules, "world model")
+            layers = mlp_layers(modules, "world model")
             if not layers:
                 raise ValueError(f"world model: {type(model).__name__} has no Linear layer to compile")
             width = layers[0][0].shape[0]
@@ -365,7 +365,7 @@ class CompiledWorldModel:
         if layers is not None:
             if layers[-1][0].shape[1] != 3:
                 raise ValueError(f"world model: needs 3 outputs (the position delta), has {layers[-1][0].shape[1]}")
-            self.mlp = _MLP(layers, dtype=F32, what="world model")  # float32, as the torch model
+            self.mlp = NumpyMLP(layers, dtype=F32, what="world model")  # float32, as the torch model
         self.inputs = inputs
         self.markov = inputs == "position_velocity"
         self.controller = controller
