@@ -32,7 +32,7 @@ import torch as th
 from torch import nn
 
 from . import guards
-from .engine import F32, NumpyMLP
+from .engine import F32, NumpyMLP, mlp_layers
 from .envs import SUCCESS_THRESHOLD, make_env
 from .push import STEP, make_push_env, scripted_push
 
