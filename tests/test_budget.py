@@ -51,6 +51,25 @@ def test_the_build_phase_row_is_wall_over_the_schedule_and_a_stage_it_built_merg
     assert "build phase 60 s, then 3 s of notebooks" in md and "| 01_controllers | controllers | 5 | 0 |" in md
 
 
+def test_a_cached_rerun_keeps_the_last_building_runs_cost_table(tmp_path):
+    import os
+
+    cold = costs.table([{**_line("all", costs.BUILD_PHASE, 5, 0, 60.0, 110.0, 100.0), "plan_wall_s": 50.0},
+                        _line("01_controllers", "controllers", 5, 0, 55.0, 110.0, 100.0)],
+                       [{"section": "01_controllers", "wall_s": 3.0}])
+    costs.write(tmp_path, tmp_path, cold)
+    last = tmp_path / costs.LAST_BUILD
+    os.utime(last, (last.stat().st_atime - 60, last.stat().st_mtime - 60))  # the cold run, a minute earlier
+    cached = costs.table([_line("01_controllers", "controllers", 0, 5, 0.4, 0.0, 0.0)],
+                         [{"section": "01_controllers", "wall_s": 2.0}])
+    costs.write(tmp_path, tmp_path, cached)
+    assert pd.read_csv(tmp_path / "run_costs.csv").artifacts_built.sum() == 0  # every run writes its own table
+    kept = pd.read_csv(last)
+    assert kept[kept.stage == costs.BUILD_PHASE].wall_s.iloc[0] == 60.0  # the cold run's, not replaced
+    md = costs.appendix_markdown(tmp_path, tmp_path)
+    assert "this run: 2 s of notebooks; the last run that built something" in md and "build phase 60 s, 5 artifacts" in md
+
+
 def test_build_phase_schedule_runs_stages_side_by_side():
     """--plan's wall estimate is the build phase's order: a stage's jobs wait only for the stages it needs,
     the stages others wait for go first, a free worker never idles while a job is ready."""

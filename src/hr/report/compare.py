@@ -20,7 +20,7 @@ import pandas as pd
 TIMING = re.compile(r"wall|cpu|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s|fit_s|seconds")
 # Tables whose rows are chosen by measured speedups (which configuration is fastest or dominates), or
 # count verdicts that include speedups, and the run's own cost table.
-TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts", "run_costs"}
+TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts", "run_costs", "run_costs_last_build"}
 
 
 def untimed(df: pd.DataFrame) -> pd.DataFrame:

@@ -143,12 +143,19 @@ NO_RATIO = "nothing built: no estimate"  # what an empty ratio means, written in
 ON_STAGES = "per stage (rows above)"
 
 
+LAST_BUILD = "run_costs_last_build.csv"  # the last run that built an artifact: a cached rerun keeps it
+
+
 def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
-    """``run_costs.csv`` and its bar figure ``run_costs.png``."""
+    """``run_costs.csv`` and its bar figure ``run_costs.png``; a run that built anything also writes its table
+    as :data:`LAST_BUILD`, so that a cached rerun's table (all loads) does not replace the cold run's."""
     from .store import write_bytes_atomic, write_text_atomic
 
     path = Path(tables_dir) / "run_costs.csv"
-    write_text_atomic(path, df.to_csv(index=False))
+    text = df.to_csv(index=False)
+    write_text_atomic(path, text)
+    if pd.to_numeric(df[df.stage != "notebook"].artifacts_built, errors="coerce").fillna(0).sum() > 0:
+        write_text_atomic(Path(tables_dir) / LAST_BUILD, text)
     write_bytes_atomic(Path(figures_dir) / "run_costs.png", _figure_png(df))
     return path
 
@@ -210,6 +217,15 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
     img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(png.read_bytes()).decode()})\n"
            if png.exists() else "")
     modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
+    last = Path(tables_dir) / LAST_BUILD
+    if last.exists() and last.stat().st_mtime < path.stat().st_mtime - 1:  # this run built nothing
+        ld = pd.read_csv(last)
+        lp = ld[ld.stage == BUILD_PHASE]
+        built = pd.to_numeric(ld[~ld.stage.isin(["notebook", BUILD_PHASE])].artifacts_built, errors="coerce").fillna(0)
+        when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(last.stat().st_mtime))
+        total += (f"; the last run that built something ({when}, `{LAST_BUILD}`): "
+                  + (f"build phase {lp.wall_s.iloc[0]:.0f} s, " if len(lp) else "")
+                  + f"{int(built.sum())} artifacts built")
     return f"""<details><summary>Where the time went ({total})</summary>
 
 Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built and loaded,
