@@ -24,6 +24,22 @@ def test_same_parameters_load_without_building(tmp_path):
     assert m["params"] == {"n": 1} and m["seed"] == 3 and m["note"] == "built"
     assert set(m) >= {"versions", "git_revision", "wall_time_s", "files", "upstream", "created"}
     assert m["files"]["payload.txt"]["bytes"] == 1
+    assert m["peak_rss_mb"] > 10 and 0 <= m["peak_rss_raised_mb"] <= m["peak_rss_mb"]  # the builder's memory, read back
+
+
+def test_a_build_that_allocates_raises_its_recorded_peak(tmp_path):
+    import resource
+
+    import numpy as np
+
+    before_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+    def build(folder):  # more than the process's peak so far, touched: the peak must rise by at least 200 MB
+        block = np.ones(int((before_mb + 200) * 2**20) // 8)
+        (folder / "x.txt").write_text(str(block.sum()))
+
+    m = Store(tmp_path).get("stage", "big", {"n": 1}, build).manifest
+    assert m["peak_rss_raised_mb"] >= 190 and m["peak_rss_mb"] >= before_mb + 190
 
 
 def test_changed_parameter_rebuilds_only_what_depends_on_it(tmp_path):

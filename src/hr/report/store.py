@@ -251,9 +251,9 @@ class Store:
         tmp = final.parent / f".tmp-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
         tmp.mkdir()
         try:
-            t0, cpu0 = time.perf_counter(), _cpu_seconds()
+            t0, cpu0, rss0 = time.perf_counter(), _cpu_seconds(), _peak_rss_mb()
             extra = build(tmp) or {}
-            wall, cpu = time.perf_counter() - t0, _cpu_seconds() - cpu0
+            wall, cpu, rss = time.perf_counter() - t0, _cpu_seconds() - cpu0, _peak_rss_mb()
             files = {
                 p.relative_to(tmp).as_posix(): {"sha256": sha256_file(p), "bytes": p.stat().st_size}
                 for p in sorted(tmp.rglob("*")) if p.is_file()
@@ -275,6 +275,9 @@ class Store:
                 "created_unix": now,
                 "wall_time_s": round(wall, 3),
                 "cpu_time_s": round(cpu, 3),
+                # the building process's peak resident memory after the build, and how much this build raised it
+                # (a pool worker keeps its peak from earlier jobs: the job that raised it is the one to look at)
+                "peak_rss_mb": rss, "peak_rss_raised_mb": round(rss - rss0, 1),
                 "files": files,
                 **_canonical(dict(extra)),
             }
@@ -284,6 +287,13 @@ class Store:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         return Artifact(final, key, manifest)
+
+
+def _peak_rss_mb() -> float:
+    """This process's peak resident set so far, in MB (``ru_maxrss``: KB on Linux)."""
+    import resource
+
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
 
 
 def _cpu_seconds() -> float:
