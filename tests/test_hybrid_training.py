@@ -194,7 +194,7 @@ def test_every_run_of_the_grid_is_its_own_artifact():
     finals = {j.spec.key for j in controllers.training_jobs(ctx) if j.stage == "controllers"}
     assert {j.spec.key for j in jobs if section.run_of(j)["sync_interval"] == 1} <= finals
     hybrid = [j for j in jobs if isinstance(j, section.HybridTrainJob)]
-    assert {(j.run.timesteps, j.run.batch, j.run.eval_freq, j.run.eval_episodes) for j in hybrid} == {
+    assert {(j.config.timesteps, j.config.batch, j.config.eval_freq, j.config.eval_episodes) for j in hybrid} == {
         (ctx.cfg.ppo.final_timesteps, ctx.cfg.ppo.n_envs, ctx.cfg.ppo.eval_freq, ctx.cfg.ppo.eval_episodes)}
 
 

@@ -38,24 +38,24 @@ _KEY_FIELDS = ("hyper", "timesteps", "batch", "eval_freq", "eval_episodes", "eva
 @dataclass(frozen=True)
 class HybridTrainJob(Job):
     store: Store
-    run: HybridTraining
+    config: HybridTraining  # (not "run": Job.run builds the artifact)
     numerics: str | None = None
 
     @property
     def algo(self) -> str:
-        return self.run.algo
+        return self.config.algo
 
     @property
     def sync_interval(self) -> int:
-        return self.run.sync_interval
+        return self.config.sync_interval
 
     @property
     def model(self) -> str:  # the world model's inputs
-        return self.run.inputs
+        return self.config.inputs
 
     @property
     def seed(self) -> int:
-        return self.run.seed
+        return self.config.seed
 
     @property
     def label(self) -> str:
@@ -64,20 +64,20 @@ class HybridTrainJob(Job):
     @property
     def spec(self) -> Spec:
         key = {"algo": self.algo, "sync_interval": self.sync_interval, "model": self.model, "seed": self.seed,
-               **{k: getattr(self.run, k) for k in _KEY_FIELDS}}
+               **{k: getattr(self.config, k) for k in _KEY_FIELDS}}
         return Spec("hybrid_training", self.label, key, {}, VERSION, self.seed, self.numerics)
 
     @property
     def cost(self) -> float:
         """Estimated core-seconds: the learner's own cost, the simulator's share saved at 1 - 1/N (PPO;
         SAC's gradient steps dominate), and the evaluations (an early stop is not foreseen)."""
-        r = self.run
+        r = self.config
         saved = r.timesteps * (1 - 1 / r.sync_interval) * DIRECT_STEP_S * (1.0 if r.algo == "ppo" else 0.0)
         evals = r.timesteps // r.eval_freq + 1
         return r.timesteps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
 
     def build(self, folder):
-        out = train_hybrid(self.run, progress=progress.reporter(f"hybrid_training/{self.label}"))
+        out = train_hybrid(self.config, progress=progress.reporter(f"hybrid_training/{self.label}"))
         for name, df in out.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}
