@@ -508,7 +508,7 @@ stated:
     quote: Near-stationary transitions ($\|\Delta\| < 0.05$) were filtered to reduce noise.
     line: 391
     unmapped: contradicts the protocol's 0.005 (line 389); validation.delta_filter carries 0.005, and the 0.05 m filter
-      appears only as a comparison column of world_model_one_step_filters (hr.sections.world_models.one_step_filter_effect,
+      appears only as a comparison column of world_model_one_step_filters (hr.report.sections.world_models.one_step_filter_effect,
       called with (0.0, 0.005, 0.05) in notebooks/02_world_models.ipynb)
   - id: imagination_horizons
     kind: setting
@@ -525,7 +525,7 @@ stated:
     quote: success threshold = 0.05 m
     line: 424
     code: hr.metrics:is_success.__defaults__[0]
-    comment: hr.sections.world_models.imagination_table computes success_rate with metrics.is_success(final_distance),
+    comment: hr.report.sections.world_models.imagination_table computes success_rate with metrics.is_success(final_distance),
       whose default threshold is SUCCESS_THRESHOLD (0.05) (grep is_success src/hr).
   - id: hybrid_success_horizons
     kind: setting
@@ -544,7 +544,7 @@ stated:
     line: 439
     parameter: hybrid.sync_intervals
     comment: The paper writes {1, 2, 5, 10, ..., 100}; the ellipsis is expanded here in steps of 5 as the project does
-      (hr.profiles:PAPER_SYNC_INTERVALS), which N = 45 (lines 627, 726) supports; steps of 10 would also fit the text.
+      (hr.report.profiles:PAPER_SYNC_INTERVALS), which N = 45 (lines 627, 726) supports; steps of 10 would also fit the text.
       N = 125 (line 724) lies outside the stated set.
   - id: hybrid_success_sync_intervals
     kind: setting
@@ -668,7 +668,7 @@ stated:
     paper: [0.05, 0.1]
     quote: Drift remained far below both the 0.05 m success threshold and 0.10 m tolerance
     line: 646
-    code: hr.sections.world_models:drift_crossings.__defaults__[0]
+    code: hr.report.sections.world_models:drift_crossings.__defaults__[0]
     comment: drift_crossings(drift, thresholds=(0.05, 0.10)) writes drift_crossings' first_step_above_0.05m / first_step_above_0.10m
       columns; notebooks/02_world_models.ipynb calls it with the default. Evaluates to (0.05, 0.1).
   - id: ppo_drift_plateau

@@ -108,3 +108,11 @@ def test_report_opens_on_the_scorecard(smoke_reference):
     html = (root / "reports" / "smoke" / "report.html").read_text()
     first_section = html.index("Reproduction scorecard")
     assert first_section < html.index("1. Controllers") < html.index("6. The framework")
+
+
+def test_every_code_reference_of_the_shipped_reference_file_evaluates():
+    # a module moved or a name renamed would turn the row into "not measured" on the card: caught here instead
+    stated = [it for it in reference.load()["stated"] if "code" in it]
+    assert len(stated) >= 7
+    for it in stated:
+        scorecard._code_value(it["code"])  # raises on a stale module or name
