@@ -466,12 +466,15 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
     try:
         progress_file.write_text("")
         with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
-            if run.executor == "local" and not run.cache_only:
+            built = run.executor == "local" and not run.cache_only
+            if built:
                 offset = _build_phase(cfg, overrides, selected, run, progress_file, offset, costs)
-            for nb in selected:
-                t0 = time.perf_counter()
-                offset = _execute(nb, reports, cfg.name, overrides, progress_file, offset, costs)
-                timed.append({"section": nb.stem, "wall_s": time.perf_counter() - t0})
+            # with every stage built, two notebooks at a time (one core each: they load and plot); else one, so that
+            # two notebooks never build the same artifact side by side
+            from .executor import worker_count
+
+            slots = min(2, worker_count(cfg.run.workers)) if built else 1
+            offset = _execute_all(selected, reports, cfg.name, overrides, progress_file, offset, costs, timed, slots)
     finally:
         housekeeping.clean_own(litter)  # after a stop signal, _stopped() kills the kernel first and cleans again
     _phase("costs")
@@ -522,65 +525,105 @@ def _build_phase(cfg: profiles.Profile, overrides: dict, selected: list[Path], r
     return offset
 
 
-def _execute(nb: Path, reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int = 0,
-             costs: list | None = None) -> int:
-    running = reports / f".running-{os.getpid()}"  # executed copies move into place only on success
-    running.mkdir(exist_ok=True)
-    tmp_out = running / nb.name
-    print(f"hr: [{nb.stem}] running", flush=True)
-    _phase(f"notebook {nb.stem}")
-    t0 = time.perf_counter()
-    error: list[BaseException] = []
+# notebooks that read what the notebooks before them write (the scorecard: every section's measured tables,
+# hr.report.scorecard.PRODUCED_BY), so they start only once all before them are done
+AFTER_ALL_BEFORE = ("07_scorecard",)
 
-    def target():
+
+class _Notebook:
+    """A notebook being executed by papermill in a thread of its own."""
+
+    def __init__(self, nb: Path, reports: Path, profile: str, overrides: dict):
+        self.nb, self.reports = nb, reports
+        self.running = reports / f".running-{os.getpid()}-{nb.stem}"  # executed copies move into place on success
+        self.running.mkdir(exist_ok=True)
+        self.tmp_out = self.running / nb.name
+        self.error: list[BaseException] = []
+        self.t0 = time.perf_counter()
+        print(f"hr: [{nb.stem}] running", flush=True)
+        _phase(f"notebook {nb.stem}")
+        self.thread = threading.Thread(target=self._target, args=(profile, overrides), daemon=True)
+        _state.threads.append(self.thread)
+        self.thread.start()
+
+    def _target(self, profile: str, overrides: dict) -> None:
         try:
             import papermill  # here: the main thread runs none of papermill's or jupyter_client's code
 
             papermill.execute_notebook(
-                str(nb), str(tmp_out), parameters={"profile": profile, "overrides": overrides},
+                str(self.nb), str(self.tmp_out), parameters={"profile": profile, "overrides": overrides},
                 kernel_name="python3", kernel_manager_class="hr.report.kernel.CurrentEnvKernelManager",
                 cwd=str(paths.NOTEBOOKS_DIR), progress_bar=False, log_output=False,
             )
-        except BaseException as e:  # reported below, in the main thread
-            error.append(e)
+        except BaseException as e:  # reported in the main thread
+            self.error.append(e)
         finally:
             if _stop.signum is not None:  # stopped: what papermill saved on its way out goes too
-                shutil.rmtree(running, ignore_errors=True)
+                shutil.rmtree(self.running, ignore_errors=True)
 
-    worker = threading.Thread(target=target, daemon=True)
-    _state.threads.append(worker)
-    worker.start()
-    offset = _show_progress(worker, progress_file, offset, costs)
-    _check_stop()  # a stopped run is not a failed notebook
-    if error:
-        failed = reports / f"failed-{nb.name}"
-        if tmp_out.exists():
-            shutil.move(str(tmp_out), failed)
-        shutil.rmtree(running, ignore_errors=True)
-        e = error[0]
-        summary = f"{getattr(e, 'ename', type(e).__name__)}: {getattr(e, 'evalue', str(e))}".strip()
-        print(f"hr: [{nb.stem}] FAILED after {time.perf_counter() - t0:.0f} s: {summary.splitlines()[0]}",
-              file=sys.stderr)
-        print(f"hr: executed copy with the traceback: {failed}", file=sys.stderr)
-        raise SystemExit(1)
-    os.replace(tmp_out, reports / nb.name)
-    shutil.rmtree(running, ignore_errors=True)
-    (reports / f"failed-{nb.name}").unlink(missing_ok=True)  # an earlier failure of this notebook is outdated
-    print(f"hr: [{nb.stem}] done in {time.perf_counter() - t0:.0f} s -> {reports / nb.name}", flush=True)
+    def finish(self) -> float:
+        """The executed copy moved into place (seconds it took), or the failure reported and the run ended."""
+        _check_stop()  # a stopped run is not a failed notebook
+        nb, reports = self.nb, self.reports
+        if self.error:
+            failed = reports / f"failed-{nb.name}"
+            if self.tmp_out.exists():
+                shutil.move(str(self.tmp_out), failed)
+            shutil.rmtree(self.running, ignore_errors=True)
+            e = self.error[0]
+            summary = f"{getattr(e, 'ename', type(e).__name__)}: {getattr(e, 'evalue', str(e))}".strip()
+            print(f"hr: [{nb.stem}] FAILED after {time.perf_counter() - self.t0:.0f} s: {summary.splitlines()[0]}",
+                  file=sys.stderr)
+            print(f"hr: executed copy with the traceback: {failed}", file=sys.stderr)
+            raise SystemExit(1)
+        os.replace(self.tmp_out, reports / nb.name)
+        shutil.rmtree(self.running, ignore_errors=True)
+        (reports / f"failed-{nb.name}").unlink(missing_ok=True)  # an earlier failure of this notebook is outdated
+        seconds = time.perf_counter() - self.t0
+        print(f"hr: [{nb.stem}] done in {seconds:.0f} s -> {reports / nb.name}", flush=True)
+        return seconds
+
+
+def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int,
+                 costs: list, timed: list, slots: int = 2) -> int:
+    """Execute the notebooks, ``slots`` at a time (each in its own kernel; their stages are built already, so a
+    notebook mostly starts its kernel, loads and plots: one core each), in order, those of
+    :data:`AFTER_ALL_BEFORE` once every notebook before them is done. A failure ends the run once the notebooks
+    under way are done (their executed copies are kept); returns the progress file's offset."""
+    todo, running = list(selected), []
+    while todo or running:
+        while todo and len(running) < slots and not (todo[0].stem in AFTER_ALL_BEFORE and running):
+            running.append(_Notebook(todo.pop(0), reports, profile, overrides))
+        offset = _show_progress([r.thread for r in running], progress_file, offset, costs)
+        failed = None
+        for r in [r for r in running if not r.thread.is_alive()]:
+            running.remove(r)
+            if r.error and failed is None:
+                failed = r  # reported after the others under way are done
+                continue
+            timed.append({"section": r.nb.stem, "wall_s": r.finish()})
+        if failed is not None:
+            for r in running:
+                r.thread.join()
+                if not r.error:
+                    timed.append({"section": r.nb.stem, "wall_s": r.finish()})
+            failed.finish()  # raises SystemExit(1)
     return offset
 
 
-def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 0, costs: list | None = None) -> int:
+def _show_progress(workers: threading.Thread | list[threading.Thread], progress_file: Path, offset: int = 0,
+                   costs: list | None = None) -> int:
     """Show the progress lines the notebook's stages append after ``offset``: bars on a terminal, sparse lines
     in a log; stages' cost lines go to ``costs``; returns the offset read up to."""
     from tqdm import tqdm
 
+    workers = [workers] if isinstance(workers, threading.Thread) else list(workers)  # returns when one is done
     tty = sys.stderr.isatty()
     bars: dict[str, tqdm] = {}
     last_quarter: dict[str, int] = {}
     while True:
         _check_stop()  # every half second: a stop whose exception was swallowed still ends the run
-        alive = worker.is_alive()
+        alive = all(w.is_alive() for w in workers)
         with open(progress_file) as fh:
             fh.seek(offset)
             chunk = fh.read()
@@ -616,7 +659,10 @@ def _show_progress(worker: threading.Thread, progress_file: Path, offset: int = 
                     print(f"hr:   {stage}: {done}/{total}", file=sys.stderr, flush=True)
         if not alive:
             break
-        worker.join(timeout=0.5)
+        if len(workers) == 1:
+            workers[0].join(timeout=0.5)
+        else:
+            time.sleep(0.1)
     for bar in bars.values():
         bar.close()
     return offset

@@ -3,7 +3,7 @@
 Every temporary thing a run creates carries the id of the process that owns it: artifact builds
 (``.tmp-<name>-<pid>-<hex>``), artifacts set aside while their replacement moves in
 (``.stale-<name>-<pid>-<hex>``), atomic file writes (``.<file>.<pid>.<hex>.part``), the driver's
-progress file and running folder (``.progress-<pid>.jsonl``, ``.running-<pid>/``) and each notebook
+progress file and running folders (``.progress-<pid>.jsonl``, ``.running-<pid>-<notebook>/``) and each notebook
 kernel's connection file and sockets (``<tmp>/hr-kernels/<pid>-<hex>/``). A run that ends normally removes
 its own; :func:`clean` removes those whose process is gone (a run killed by Ctrl-C, a crash, a power cut)
 and never touches another live run's.
@@ -32,7 +32,7 @@ _PID_PATTERNS = (
     re.compile(r"^\.stale-.+-(\d+)-[0-9a-f]{8}$"),
     re.compile(r"^\..+\.(\d+)\.[0-9a-f]{8}\.part$"),
     re.compile(r"^\.progress-(\d+)\.jsonl$"),
-    re.compile(r"^\.running-(\d+)$"),
+    re.compile(r"^\.running-(\d+)(?:-[\w.]+)?$"),  # a notebook being executed: .running-<pid>-<notebook>
     re.compile(r"^(\d+)-[0-9a-f]{32}$"),  # kernel folders
 )
 
