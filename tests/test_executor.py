@@ -83,7 +83,7 @@ def test_pool_workers_exit_when_their_parent_is_killed():
     import time
 
     code = ("import os, sys, time\n"
-            "from hr import executor\n"
+            "from hr.report import executor\n"
             "pool = executor._pool(2, {})\n"
             "pids = {pool.submit(os.getpid).result() for _ in range(8)}\n"
             "print(' '.join(map(str, sorted(pids))), flush=True)\n"
