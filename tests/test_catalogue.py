@@ -472,3 +472,41 @@ def test_the_driver_leaves_the_environment_as_it_found_it(tmp_path, capsys):
     assert cli.main(["--profile", "smoke", "--plan", "--output-root", str(tmp_path)]) == 0
     assert "plan for profile smoke" in capsys.readouterr().out
     assert dict(os.environ) == before
+
+
+def test_notebooks_run_two_at_a_time_and_the_scorecard_after_all_before_it(tmp_path, monkeypatch):
+    import threading
+    from pathlib import Path
+
+    events, lock, live = [], threading.Lock(), []
+
+    class Fake:  # stands for cli._Notebook: a thread that "executes" for a moment
+        def __init__(self, nb, reports, profile, overrides):
+            self.nb, self.error = nb, []
+            with lock:
+                live.append(nb.stem)
+                events.append(("start", nb.stem, len(live)))
+            self.thread = threading.Thread(target=self._run)
+            self.thread.start()
+
+        def _run(self):
+            time.sleep({"01_a": 0.3, "02_b": 0.6}.get(self.nb.stem, 0.2))
+            with lock:
+                live.remove(self.nb.stem)
+                events.append(("end", self.nb.stem, len(live)))
+
+        def finish(self):
+            return 0.0
+
+    monkeypatch.setattr(cli, "_Notebook", Fake)
+    progress = tmp_path / "p.jsonl"
+    progress.write_text("")
+    names = ["01_a", "02_b", "03_c", "07_scorecard", "08_d"]
+    timed: list = []
+    cli._execute_all([Path(f"{n}.ipynb") for n in names], tmp_path, "smoke", {}, progress, 0, [], timed, slots=2)
+    starts = [e for e in events if e[0] == "start"]
+    assert max(e[2] for e in starts) == 2 and sorted(t["section"] for t in timed) == names  # two at most, all ran
+    order = [(kind, name) for kind, name, _ in events]
+    before = [order.index(("end", n)) for n in names[:3]]
+    assert order.index(("start", "07_scorecard")) > max(before)  # the scorecard waits for every notebook before it
+    assert ("start", "02_b") in order[:2]  # the first two start together

@@ -561,8 +561,13 @@ class _Notebook:
             if _stop.signum is not None:  # stopped: what papermill saved on its way out goes too
                 shutil.rmtree(self.running, ignore_errors=True)
 
+    def wait(self) -> None:
+        while self.thread.is_alive():
+            _check_stop()
+            self.thread.join(timeout=0.25)
+
     def finish(self) -> float:
-        """The executed copy moved into place (seconds it took), or the failure reported and the run ended."""
+        """The executed copy moved into place (seconds it took), or the failure reported (SystemExit(1))."""
         _check_stop()  # a stopped run is not a failed notebook
         nb, reports = self.nb, self.reports
         if self.error:
@@ -595,19 +600,22 @@ def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: d
         while todo and len(running) < slots and not (todo[0].stem in AFTER_ALL_BEFORE and running):
             running.append(_Notebook(todo.pop(0), reports, profile, overrides))
         offset = _show_progress([r.thread for r in running], progress_file, offset, costs)
-        failed = None
-        for r in [r for r in running if not r.thread.is_alive()]:
-            running.remove(r)
-            if r.error and failed is None:
-                failed = r  # reported after the others under way are done
-                continue
-            timed.append({"section": r.nb.stem, "wall_s": r.finish()})
-        if failed is not None:
+        done = [r for r in running if not r.thread.is_alive()]
+        running = [r for r in running if r not in done]
+        if any(r.error for r in done):  # the run ends: the notebooks under way finish first, then every failure
             for r in running:
-                r.thread.join()
+                r.wait()
+            done += running
+            for r in done:
                 if not r.error:
                     timed.append({"section": r.nb.stem, "wall_s": r.finish()})
-            failed.finish()  # raises SystemExit(1)
+            failures = [r for r in done if r.error]
+            for r in failures[1:]:
+                with contextlib.suppress(SystemExit):
+                    r.finish()  # its line and executed copy too
+            failures[0].finish()  # raises SystemExit(1)
+        for r in done:
+            timed.append({"section": r.nb.stem, "wall_s": r.finish()})
     return offset
 
 
