@@ -158,6 +158,24 @@ def _in_thread(fn: Callable[[], Any]) -> Any:
     return out[0]
 
 
+EXIT_GRACE_S = 1.5  # after a stop, the interpreter's own exit (its thread joins and finalizers) gets this long
+
+
+def _exit_if_the_interpreter_hangs(code: int) -> None:
+    """After a stop everything the run must do is done (its processes killed, its files removed, its line
+    printed); what is left is the interpreter's exit, which joins the pools' manager threads, and in Python 3.11
+    one of those can block on a queue that no killed worker reads. Should the exit take longer
+    than :data:`EXIT_GRACE_S`, a daemon thread ends the process with ``code``."""
+    def end() -> None:
+        time.sleep(EXIT_GRACE_S)
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+
+    threading.Thread(target=end, daemon=True).start()
+
+
 def _stopped() -> int:
     """The end of a run that a stop signal reached, in any phase: no kernel starts from now on, the run's
     kernels and their pool workers (and Ray's processes) are killed and waited for, its temporary files are
@@ -378,7 +396,10 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException:
         if _stop.signum is None:
             raise
-        return _stopped()  # whatever the exception: the stop's own, or one it caused on its way
+        code = _stopped()  # whatever the exception: the stop's own, or one it caused on its way
+        if argv is None:  # run_all.py: this process ends now
+            _exit_if_the_interpreter_hangs(code)
+        return code
     finally:
         _stop.armed = False
         if ours and argv is not None:

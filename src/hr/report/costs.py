@@ -218,12 +218,14 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
            if png.exists() else "")
     modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
     last = Path(tables_dir) / LAST_BUILD
+    kept = (f" The table of the last run that built something is kept as `{Path(LAST_BUILD).stem}` (a cached rerun "
+            "writes its own `run_costs`, not that one)." if last.exists() else "")
     if last.exists() and last.stat().st_mtime < path.stat().st_mtime - 1:  # this run built nothing
         ld = pd.read_csv(last)
         lp = ld[ld.stage == BUILD_PHASE]
         built = pd.to_numeric(ld[~ld.stage.isin(["notebook", BUILD_PHASE])].artifacts_built, errors="coerce").fillna(0)
         when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(last.stat().st_mtime))
-        total += (f"; the last run that built something ({when}, `{LAST_BUILD}`): "
+        total += (f"; the last run that built something ({when}): "
                   + (f"build phase {lp.wall_s.iloc[0]:.0f} s, " if len(lp) else "")
                   + f"{int(built.sum())} artifacts built")
     return f"""<details><summary>Where the time went ({total})</summary>
@@ -233,7 +235,7 @@ its wall seconds (from its first job's start to its last one's end; in `run_all.
 run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
 core-seconds and wall seconds for what was built, and measured / plan: CPU seconds over core-seconds for a
 stage, wall over wall for the build phase, whose plan is the same schedule of the same jobs (empty where
-nothing was built). Notebooks, whole: {nb_rows}.
+nothing was built). Notebooks, whole: {nb_rows}.{kept}
 
 | section | stage | built | loaded | wall s | CPU s | plan core s | plan wall s | measured / plan |
 |---|---|---|---|---|---|---|---|---|
