@@ -158,7 +158,8 @@ def _in_thread(fn: Callable[[], Any]) -> Any:
     return out[0]
 
 
-EXIT_GRACE_S = 1.5  # after a stop, the interpreter's own exit (its thread joins and finalizers) gets this long
+EXIT_GRACE_S = 10.0  # after a stop, the interpreter's own exit gets this long (it takes 0.1-0.6 s; cut short, the
+# resource tracker would print a warning per semaphore the pools had not yet released)
 
 
 def _exit_if_the_interpreter_hangs(code: int) -> None:
