@@ -158,25 +158,6 @@ def _in_thread(fn: Callable[[], Any]) -> Any:
     return out[0]
 
 
-EXIT_GRACE_S = 10.0  # after a stop, the interpreter's own exit gets this long (it takes 0.1-0.6 s; cut short, the
-# resource tracker would print a warning per semaphore the pools had not yet released)
-
-
-def _exit_if_the_interpreter_hangs(code: int) -> None:
-    """After a stop everything the run must do is done (its processes killed, its files removed, its line
-    printed); what is left is the interpreter's exit, which joins the pools' manager threads, and in Python 3.11
-    one of those can block on a queue that no killed worker reads. Should the exit take longer
-    than :data:`EXIT_GRACE_S`, a daemon thread ends the process with ``code``."""
-    def end() -> None:
-        time.sleep(EXIT_GRACE_S)
-        with contextlib.suppress(Exception):
-            sys.stdout.flush()
-            sys.stderr.flush()
-        os._exit(code)
-
-    threading.Thread(target=end, daemon=True).start()
-
-
 def _stopped() -> int:
     """The end of a run that a stop signal reached, in any phase: no kernel starts from now on, the run's
     kernels and their pool workers (and Ray's processes) are killed and waited for, its temporary files are
@@ -397,10 +378,7 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException:
         if _stop.signum is None:
             raise
-        code = _stopped()  # whatever the exception: the stop's own, or one it caused on its way
-        if argv is None:  # run_all.py: this process ends now
-            _exit_if_the_interpreter_hangs(code)
-        return code
+        return _stopped()  # whatever the exception: the stop's own, or one it caused on its way
     finally:
         _stop.armed = False
         if ours and argv is not None:

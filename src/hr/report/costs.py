@@ -146,6 +146,12 @@ ON_STAGES = "per stage (rows above)"
 LAST_BUILD = "run_costs_last_build.csv"  # the last run that built an artifact: a cached rerun keeps it
 
 
+def _built(df: pd.DataFrame) -> int:
+    """The artifacts a cost table's stages built (the build-phase and notebook rows repeat them)."""
+    rows = df[~df.stage.isin(["notebook", BUILD_PHASE])]
+    return int(pd.to_numeric(rows.artifacts_built, errors="coerce").fillna(0).sum())
+
+
 def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
     """``run_costs.csv`` and its bar figure ``run_costs.png``; a run that built anything also writes its table
     as :data:`LAST_BUILD`, so that a cached rerun's table (all loads) does not replace the cold run's."""
@@ -154,7 +160,7 @@ def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
     path = Path(tables_dir) / "run_costs.csv"
     text = df.to_csv(index=False)
     write_text_atomic(path, text)
-    if pd.to_numeric(df[df.stage != "notebook"].artifacts_built, errors="coerce").fillna(0).sum() > 0:
+    if _built(df) > 0:
         write_text_atomic(Path(tables_dir) / LAST_BUILD, text)
     write_bytes_atomic(Path(figures_dir) / "run_costs.png", _figure_png(df))
     return path
@@ -223,11 +229,10 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
     if last.exists() and last.stat().st_mtime < path.stat().st_mtime - 1:  # this run built nothing
         ld = pd.read_csv(last)
         lp = ld[ld.stage == BUILD_PHASE]
-        built = pd.to_numeric(ld[~ld.stage.isin(["notebook", BUILD_PHASE])].artifacts_built, errors="coerce").fillna(0)
         when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(last.stat().st_mtime))
         total += (f"; the last run that built something ({when}): "
                   + (f"build phase {lp.wall_s.iloc[0]:.0f} s, " if len(lp) else "")
-                  + f"{int(built.sum())} artifacts built")
+                  + f"{_built(ld)} artifacts built")
     return f"""<details><summary>Where the time went ({total})</summary>
 
 Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built and loaded,
