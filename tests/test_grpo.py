@@ -1,4 +1,5 @@
 import numpy as np
+import pandas as pd
 import pytest
 import torch as th
 from stable_baselines3 import PPO
@@ -108,3 +109,27 @@ def test_evaluation_protocol_on_an_oracle_controller():
     np.testing.assert_allclose(eps["reward"], -(eps["length"] - 1))
     again = run_episodes(_Oracle(), "deterministic", episodes=5, seed=123, max_episode_steps=50)
     np.testing.assert_array_equal(eps["final_distance"], again["final_distance"])
+
+
+class _FailsFarGoals(_Oracle):
+    """The oracle, but it never moves for a goal on the far side (x > 0.02): those episodes fail."""
+
+    def predict(self, obs, deterministic=True):
+        if obs["desired_goal"][0] > 0.02:
+            return np.zeros(3, np.float32), None
+        return super().predict(obs, deterministic)
+
+
+def test_an_evaluation_that_can_no_longer_reach_what_it_needs_ends_at_the_next_block():
+    full = run_episodes(_FailsFarGoals(), "deterministic", episodes=60, seed=123, max_episode_steps=50)
+    first_failure = int(np.argmax(~full["success"].to_numpy()))
+    assert not full["success"].all() and first_failure < 25  # the case this test is about
+    cut = run_episodes(_FailsFarGoals(), "deterministic", episodes=60, seed=123, max_episode_steps=50, needed=1.0)
+    assert len(cut) == 25  # the first look after the first failure
+    pd.testing.assert_frame_equal(cut, full.iloc[:25])  # the first episodes of the full evaluation, unchanged
+    # a rate that allows every failure there is: never cut
+    allowed = 1.0 - (~full["success"]).sum() / 60
+    kept = run_episodes(_FailsFarGoals(), "deterministic", episodes=60, seed=123, max_episode_steps=50, needed=allowed)
+    pd.testing.assert_frame_equal(kept, full)
+    # a perfect controller is never cut: all 60 episodes
+    assert len(run_episodes(_Oracle(), "deterministic", episodes=60, seed=123, max_episode_steps=50, needed=1.0)) == 60

@@ -24,13 +24,26 @@ def check_mode(algo: str, mode: str) -> None:
         raise ValueError(f"mode: {algo} supports {', '.join(allowed)}, got {mode!r}")
 
 
-def run_episodes(model, mode: str, episodes: int, seed: int, max_episode_steps: int, env=None) -> pd.DataFrame:
-    """One row per episode: seed, success, reward, length, initial and final goal distance."""
+BLOCK = 25  # episodes between two looks of an evaluation that may end early (run_episodes' ``needed``)
+
+
+def run_episodes(model, mode: str, episodes: int, seed: int, max_episode_steps: int, env=None,
+                 needed: float | None = None) -> pd.DataFrame:
+    """One row per episode: seed, success, reward, length, initial and final goal distance.
+
+    ``needed``: the evaluation only asks whether the success rate over the ``episodes`` reaches ``needed``;
+    after every :data:`BLOCK` episodes it ends once more episodes failed than ``needed`` allows (the rate over
+    all of them could no longer reach it), so the episodes it ran are the first ones of the full evaluation,
+    random stream included, and the answer is the same."""
     env = env or make_env(max_episode_steps)
     deterministic = mode == "deterministic"
+    allowed = None if needed is None else int(np.floor((1.0 - needed) * episodes + 1e-9))
     th.manual_seed(seed)  # grouped selection draws candidates from torch's generator
-    rows = []
+    rows: list[dict] = []
+    failures = 0
     for i in range(episodes):
+        if allowed is not None and i and i % BLOCK == 0 and failures > allowed:
+            break
         obs, _ = env.reset(seed=seed + i)
         initial = goal_distance(obs)
         reward, length, info = 0.0, 0, {}
@@ -45,6 +58,7 @@ def run_episodes(model, mode: str, episodes: int, seed: int, max_episode_steps: 
             "episode": i, "seed": seed + i, "success": bool(info.get("is_success", False)),
             "reward": reward, "length": length, "initial_distance": initial, "final_distance": goal_distance(obs),
         })
+        failures += not rows[-1]["success"]
     return pd.DataFrame(rows)
 
 

@@ -123,7 +123,8 @@ class Checkpoints(BaseCallback):
     training's wall and CPU seconds with the evaluations left out (:class:`TrainingClock`), the episodes'
     summary and, in a hybrid training environment, what its own finished episodes said meanwhile (observed
     and simulator success). Stops after ``stop_after`` evaluations in a row at success >= ``stop_at``
-    (0: never)."""
+    (0: never); with an early stop, an evaluation ends as soon as it can no longer reach ``stop_at`` (checked
+    every 25 episodes: :func:`run_episodes`' ``needed``), so a checkpoint below it may count fewer episodes."""
 
     def __init__(self, eval_freq: int, episodes: int, seed: int, mode: str, max_episode_steps: int,
                  stop_after: int = 0, stop_at: float = 1.0, clock: TrainingClock | None = None,
@@ -161,8 +162,10 @@ class Checkpoints(BaseCallback):
         clock = {"wall_s": self.clock.elapsed(), "cpu_s": self.clock.cpu()}
         with self.clock.pause():
             rng_state = th.get_rng_state()  # checkpoint evaluation must not change training's random stream
+            # with an early stop, a checkpoint only has to say whether it reached stop_at: its evaluation ends
+            # once it cannot (run_episodes' needed): the same stop, and the same checkpoint kept once one reached it
             s = summarize(run_episodes(self.model, self.mode, self.episodes, self.seed, self.max_episode_steps,
-                                       self.env))
+                                       self.env, needed=self.stop_at if self.stop_after else None))
             th.set_rng_state(rng_state)
             score = (s["success_rate"], s["reward_mean"])
             better = self.best_score is None or score >= self.best_score
