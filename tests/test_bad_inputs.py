@@ -78,3 +78,12 @@ def test_a_corrupted_cached_controller_is_rebuilt_not_loaded(smoke_reference, tm
     assert "rebuilding controllers/ppo-final" in r.stderr and "truncated" in r.stderr
     assert load_model("ppo", victim / "model.zip") is not None
     assert all(m.stat().st_mtime == t for m, t in others.items())
+
+
+def test_a_bad_simulator_step_for_the_plan_is_refused_before_any_work(tmp_path):
+    from conftest import clean_env
+
+    r = run_all(tmp_path, env={**clean_env(), "HR_SIMULATOR_STEP_S": "-1"}, timeout=60)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "HR_SIMULATOR_STEP_S: a positive number of seconds, got '-1'" in r.stderr
+    assert not any(tmp_path.iterdir())

@@ -206,3 +206,28 @@ def test_no_two_seed_purposes_overlap_for_the_paper_profiles_counts():
     with pytest.raises(profiles.ProfileError, match="evaluation.episodes: 150000 seeds from the evaluation purpose "
                                                      "would reach the checkpoint purpose's seeds"):
         profiles.load("quick", {"evaluation.episodes": 150_000})
+
+
+def test_plan_scales_each_estimates_simulator_share_to_this_machines_step(monkeypatch):
+    from hr.report.jobs import DIRECT_STEP_S
+    from hr.report.sections.world_models import WorldModelJob
+
+    class Job:
+        cost, simulator_share = 100.0, 0.5
+
+    try:
+        costs.simulator_step_s.cache_clear()
+        measured = costs.simulator_step_s()  # read off the simulator: PyBullet steps, timed
+        assert 1e-4 < measured < 2e-2
+        costs.simulator_step_s.cache_clear()
+        monkeypatch.setenv(costs.SIMULATOR_STEP_VARIABLE, str(3 * DIRECT_STEP_S))
+        assert costs.estimate(Job()) == pytest.approx(100 * (0.5 * 3 + 0.5))  # half of it three times as slow
+        Job.simulator_share = 0.0
+        assert costs.estimate(Job()) == pytest.approx(100.0)
+        assert WorldModelJob.simulator_share == 0.0  # a fit steps no simulator
+        costs.simulator_step_s.cache_clear()
+        monkeypatch.setenv(costs.SIMULATOR_STEP_VARIABLE, "fast")
+        with pytest.raises(ValueError, match="HR_SIMULATOR_STEP_S: a positive number of seconds, got 'fast'"):
+            costs.simulator_step_s()
+    finally:
+        costs.simulator_step_s.cache_clear()

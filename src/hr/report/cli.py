@@ -346,6 +346,13 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
         _fail(str(e))
     if args.ray_address and args.executor != "ray":
         _fail("--ray-address: only with --executor ray")
+    from .costs import SIMULATOR_STEP_VARIABLE, simulator_step_s
+
+    if runenv.get(SIMULATOR_STEP_VARIABLE):
+        try:
+            simulator_step_s()  # a bad value stops the run here, not after the first stage's build
+        except ValueError as e:
+            _fail(str(e))
     if args.force and runenv.flag("HR_CACHE_ONLY"):
         _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
     _phase("reference")

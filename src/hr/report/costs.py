@@ -13,6 +13,7 @@ the notebooks are done (:func:`write`); a run that fails or is interrupted leave
 
 from __future__ import annotations
 
+import functools
 import io
 import time
 from pathlib import Path
@@ -26,6 +27,63 @@ COLUMNS = ["section", "stage", "artifacts_built", "artifacts_loaded", "wall_s", 
            "plan_core_s", "plan_wall_s", "workers", "measured_over_plan"]
 
 
+SIMULATOR_STEP_VARIABLE = "HR_SIMULATOR_STEP_S"  # this machine's PyBullet step, measured once per run (estimate)
+
+
+@functools.cache
+def simulator_step_s() -> float:
+    """This machine's PandaReach step through the robot directly (seconds; the fast loops' step, which
+    :data:`hr.report.jobs.DIRECT_STEP_S` prices on the reference machine): the median of 9 rounds of 40 steps
+    from a reset, about a second; ``HR_SIMULATOR_STEP_S`` (a positive number of seconds) sets it instead."""
+    from . import runenv
+
+    given = runenv.get(SIMULATOR_STEP_VARIABLE)
+    if given:
+        try:
+            value = float(given)
+        except ValueError:
+            value = -1.0
+        if not value > 0 or value != value:
+            raise ValueError(f"{SIMULATOR_STEP_VARIABLE}: a positive number of seconds, got {given!r}")
+        return value
+    import numpy as np
+
+    from ..envs import make_env
+
+    env = make_env(50)
+    try:
+        robot, sim = env.unwrapped.robot, env.unwrapped.sim
+        rng = np.random.default_rng(0)
+        rounds = []
+        for r in range(9):
+            env.reset(seed=r)
+            actions = rng.uniform(-1, 1, (40, 3)).astype(np.float32)
+            t0 = time.perf_counter()
+            for a in actions:
+                robot.set_action(a)
+                sim.step()
+                robot.get_obs()
+            rounds.append((time.perf_counter() - t0) / len(actions))
+    finally:
+        env.close()
+    return float(np.median(rounds))
+
+
+def machine_factor(share: float) -> float:
+    """What a cost measured on the reference machine costs here, were ``share`` of it simulator steps: that
+    share scaled by this machine's step against :data:`hr.report.jobs.DIRECT_STEP_S`, the rest as it is."""
+    from .jobs import DIRECT_STEP_S
+
+    return 1.0 + share * (simulator_step_s() / DIRECT_STEP_S - 1.0)
+
+
+def estimate(job) -> float:
+    """``--plan``'s core-seconds for a job on this machine: its reference cost (``Job.cost``) with its
+    simulator share (``Job.simulator_share``) scaled to this machine's simulator step."""
+    cost = float(job.cost)
+    return cost * machine_factor(job.simulator_share) if cost else 0.0
+
+
 def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, started: float, wall_s: float,
            workers: int, built: set[str] | None = None) -> dict[str, Any]:
     """The cost line of one stage's call (``started``: its start, unix time; an artifact whose manifest was
@@ -34,7 +92,7 @@ def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, starte
     if built is None:
         built = {j.spec.key for j, a in zip(jobs, artifacts) if float(a.manifest.get("created_unix", 0.0)) >= started}
     built = [(j, a) for j, a in zip(jobs, artifacts) if j.spec.key in built]
-    cores = [float(j.cost) for j, _ in built]
+    cores = [estimate(j) for j, _ in built]
     plan_core = sum(cores)
     plan_wall = makespan(cores, workers)
     line = {"section": section, "stage": stage, "artifacts_built": len(built),

@@ -33,6 +33,10 @@ BATCHED_STEP_S = 0.03e-3  # a member's share of one batched-engine step besides 
 
 class Job:
     store: Store
+    # the share of its cost that is simulator steps, on the machine the constants above were measured on: --plan
+    # scales that share by this machine's simulator step (hr.report.costs.estimate); the rest (gradient steps,
+    # model fits, the Python around them) is taken as it is there
+    simulator_share: ClassVar[float] = 0.85
 
     @property
     def spec(self) -> Spec:  # pragma: no cover - every job defines it

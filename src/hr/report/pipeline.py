@@ -261,7 +261,7 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
     # the workers end with the thread that started them (PR_SET_PDEATHSIG is per thread, and run_all.py builds
     # in a thread of its own): close the pools now, while it lives, rather than leave them broken
     shutdown()
-    estimates = [(n, BY_NAME[n].needs, [float(j.cost) for j in state[n]["unique"]
+    estimates = [(n, BY_NAME[n].needs, [costs.estimate(j) for j in state[n]["unique"]
                                         if built_by.get(j.spec.key) == n and j.spec.key in made])
                  for n in order if n in state]
     loaded = sum(len(st["unique"]) for st in state.values()) - len(made)
@@ -277,6 +277,8 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
 def plan(ctx: Context) -> pd.DataFrame:
     """Every job of every stage: section, stage, artifact, whether it is cached, its estimated core-seconds
     (0 when cached) and whether it runs in parallel. Builds nothing."""
+    from . import costs
+
     store: Store = ctx.store
     rows: list[dict] = []
     planned: set[str] = set()  # an artifact two stages ask for (section 8's N = 1 is section 1's) is built once
@@ -293,7 +295,7 @@ def plan(ctx: Context) -> pd.DataFrame:
             rows.append({"section": stage.section, "stage": spec.stage, "pipeline_stage": stage.name,
                          "artifact": f"{spec.label}-{spec.key}",
                          "cached": found is not None,
-                         "estimated_core_s": 0.0 if found or again else float(job.cost),
+                         "estimated_core_s": 0.0 if found or again else costs.estimate(job),
                          "parallel": stage.parallel})
         return [arts[i] for i in index]
 

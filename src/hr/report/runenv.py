@@ -30,6 +30,7 @@ VARIABLES = {
     "HR_CACHE_ONLY": "1: never build, a missing artifact is an error",
     "HR_PROGRESS_FILE": "the driver's progress file, which stages and workers append to",
     "HR_PHASE_LOG": "a file the driver, its kernels and pools append one line to per phase (tests of stopping a run)",
+    "HR_SIMULATOR_STEP_S": "this machine's PyBullet step in seconds, for --plan's estimates (unset: measured, about 1 s)",
 }
 
 

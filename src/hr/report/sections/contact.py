@@ -17,7 +17,7 @@ compiled path).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -41,6 +41,7 @@ class ContactJob(Job):
     store: Store
     task: str
     params: dict[str, Any]
+    simulator_share: ClassVar[float] = 0.7  # the three models' fits are the rest (--plan)
 
     @property
     def spec(self) -> Spec:

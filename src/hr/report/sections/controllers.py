@@ -33,6 +33,7 @@ THROUGHPUT = {"ppo": 550.0, "sac": 50.0, "grpo": 450.0}  # SAC: native numerics 
 # cold runs (the largest over seeds): with an early stop, --plan prices a training at this plus the checkpoints
 # it then waits for, not at its whole budget
 SOLVED_AT = {"ppo": 70_000, "sac": 15_000, "grpo": 8_192}
+SIMULATOR_SHARE = {"ppo": 0.55, "sac": 0.1, "grpo": 0.45}  # of a training's cost, checkpoints included (--plan)
 EPISODE_COST_S = 0.02  # one evaluation episode, ~15 steps of simulator + policy (quick cold run)
 TRAIN_VERSION = 2  # 2: reproducible resets (hr.envs.ReproducibleResets)
 EVAL_VERSION = 1
@@ -58,6 +59,10 @@ class TrainJob(Job):
     # a final training that is also a sweep configuration (the same settings and seed): {"hyper", "timesteps",
     # "score"}; the configuration's result is read from the model at the sweep budget (sweep_metrics.json)
     sweep: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def simulator_share(self) -> float:  # PandaReach's step in a training step: PPO 1.0 of 1.8 ms, SAC's gradient step dominates
+        return SIMULATOR_SHARE[self.algo]
 
     @property
     def params(self) -> dict[str, Any]:

@@ -24,7 +24,7 @@ from .. import progress, seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
-from .controllers import EPISODE_COST_S, THROUGHPUT, final_hyper, final_training_job, n_envs
+from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, THROUGHPUT, final_hyper, final_training_job, n_envs
 
 VERSION = 1
 NO_MODEL = "none"  # N = 1 trains on the simulator alone
@@ -44,6 +44,10 @@ class HybridTrainJob(Job):
     @property
     def algo(self) -> str:
         return self.config.algo
+
+    @property
+    def simulator_share(self) -> float:  # imagined steps replace 1 - 1/N of PPO's simulator share (--plan)
+        return SIMULATOR_SHARE[self.algo] / self.config.sync_interval
 
     @property
     def sync_interval(self) -> int:

@@ -10,7 +10,7 @@ Artifacts (under ``data/<profile>/``), each keyed by its parameters and upstream
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -67,6 +67,7 @@ class WorldModelJob(Job):
     dataset: Artifact
     params: dict[str, Any]  # hidden, epochs, batch_size, learning_rate, validation_fraction, seed, inputs
     numerics: str | None = None  # the fit's numerical mode (world_model.numerics); None: the run's
+    simulator_share: ClassVar[float] = 0.0  # a fit: no simulator step (--plan)
 
     @property
     def label(self) -> str:
