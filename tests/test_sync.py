@@ -124,3 +124,36 @@ def test_batched_drift_is_the_reference_drift():
                                 20, [11, 12, 13])
     assert ours.shape == ref.shape == (3, 20) and ref[:, -1].min() > 1e-3  # the model drifts: not vacuous
     np.testing.assert_allclose(ours, ref, rtol=1e-4, atol=1e-5)
+
+
+def test_the_stepper_keeps_each_members_schedule_and_observes_the_simulator_after_a_real_step():
+    from hr.stepper import BatchStepper
+
+    envs = [make_env(50) for _ in range(3)]
+    replayed = []
+    stepper = BatchStepper(envs, [engine.CompiledWorldModel(random_world_model("position_velocity"))], 3,
+                           on_real=lambda b, before, action, after: replayed.append((b, before, after)))
+    obs = [e.reset(seed=40 + i)[0]["observation"] for i, e in enumerate(envs)]
+    stepper.start(np.stack(obs))
+    action = np.full((3, 3), 0.5, np.float32)
+    masks = [stepper.step(action)[0].copy()]
+    stepper.start(envs[2].reset(seed=99)[0]["observation"][None], [2])  # member 2 starts again, one step later
+    for _ in range(6):
+        masks.append(stepper.step(action)[0].copy())
+    masks = np.array(masks)
+    np.testing.assert_array_equal(masks[:, 0], [k % 3 == 0 for k in range(7)])  # its own step k mod N
+    np.testing.assert_array_equal(masks[:, 1], masks[:, 0])
+    np.testing.assert_array_equal(masks[1:, 2], [k % 3 == 0 for k in range(6)])  # counted from its new start
+    assert stepper.simulator_steps == masks.sum() and stepper.imagined_steps == (~masks).sum()
+    for b in (0, 1):  # the last step was real for members 0 and 1: they observe what PyBullet says now
+        robot = envs[b].unwrapped.robot
+        np.testing.assert_array_equal(stepper.pv[b], robot.get_obs().astype(np.float32))
+        np.testing.assert_array_equal(stepper.sim_pv[b], stepper.pv[b])
+    # member 2 imagined its last step: the Markov model's finite-difference velocity, the simulator untouched
+    robot = envs[2].unwrapped.robot
+    assert not np.allclose(stepper.pv[2, :3], robot.get_ee_position())
+    np.testing.assert_array_equal(stepper.sim_pv[2], robot.get_obs().astype(np.float32))
+    assert len(replayed) == masks.sum() and all(np.isfinite(a).all() for _, _, a in replayed)
+    # the replay's 'before' of a member's real step is its previous real step's 'after'
+    member0 = [(before, after) for b, before, after in replayed if b == 0]
+    np.testing.assert_array_equal(member0[1][0], member0[0][1])

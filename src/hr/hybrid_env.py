@@ -12,7 +12,7 @@ observes, as the paper's metrics; ``info["simulator_is_success"]`` is the simula
 
 :class:`HybridVecEnv` is the same for B members advanced together (an SB3 ``VecEnv``): one batched world-
 model call for the imagined members, PyBullet stepped directly for the real ones (``hr.engine``'s fast
-path). Both share :class:`_Members`, the one step logic.
+path). Both share :class:`_Members`, on the one batched step of :class:`hr.stepper.BatchStepper`.
 
 Without a world model (``model=None``) every step is a simulator step: the warm-up. The model is replaced
 while training (:class:`ModelRefresh`); :class:`RealReplay` keeps the real transitions only (the imagined
@@ -29,9 +29,10 @@ import pandas as pd
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .datasets import ACTION, DELTA, STATE, VELOCITY
-from .engine import CompiledWorldModel, check_simulator, handles
+from .engine import CompiledWorldModel
 from .envs import SUCCESS_THRESHOLD, make_env
 from .guards import check_finite, positive_int
+from .stepper import BatchStepper
 
 F32 = np.float32
 
@@ -70,7 +71,8 @@ class RealReplay:
 
 
 class _Members:
-    """B PandaReach members under the hybrid schedule: the step logic of both environments."""
+    """B PandaReach members under the hybrid schedule, each starting its episodes when it ends the last (the
+    step logic of both environments: :class:`hr.stepper.BatchStepper`, with the replay as its real-step hook)."""
 
     def __init__(self, batch: int, sync_interval: int, max_episode_steps: int = 50,
                  model: CompiledWorldModel | None = None, replay: RealReplay | None = None):
@@ -78,22 +80,32 @@ class _Members:
         self.n = positive_int("sync_interval", sync_interval)
         self.horizon = positive_int("max_episode_steps", max_episode_steps)
         self.envs = [make_env(self.horizon) for _ in range(self.batch)]
-        self.sims = handles(self.envs)
-        self.dt = self.envs[0].unwrapped.sim.dt
-        self.model = model
         self.replay = replay if replay is not None else RealReplay()
-        self.t = np.zeros(self.batch, dtype=int)
-        self.pv = np.zeros((self.batch, 6), F32)  # what the learner observes: position, velocity
-        self.sim_pv = np.zeros((self.batch, 6), F32)  # the simulator's own observation (its last real step)
-        self.state = np.zeros((self.batch, 3))  # the observed position, accumulated in float64
+        self.stepper = BatchStepper(self.envs, [model] if model is not None else [], self.n,
+                                    on_real=lambda _b, before, action, after: self.replay.add(before, action, after))
+        self.pv, self.sim_pv = self.stepper.pv, self.stepper.sim_pv  # what the learner and the simulator observe
+        self.t = np.zeros(self.batch, dtype=int)  # each member's step in its episode
         self.goal = np.zeros((self.batch, 3), F32)
-        self.simulator_steps = 0
-        self.imagined_steps = 0
+
+    @property
+    def model(self) -> CompiledWorldModel | None:
+        return self.stepper.models[0] if self.stepper.models else None
+
+    @model.setter
+    def model(self, model: CompiledWorldModel | None) -> None:
+        self.stepper.set_models([model] if model is not None else [])
+
+    @property
+    def simulator_steps(self) -> int:
+        return self.stepper.simulator_steps
+
+    @property
+    def imagined_steps(self) -> int:
+        return self.stepper.imagined_steps
 
     def reset(self, b: int, seed: int | None = None) -> None:
         obs, _ = self.envs[b].reset(seed=seed)
-        self.pv[b] = self.sim_pv[b] = obs["observation"]
-        self.state[b] = self.pv[b, :3]
+        self.stepper.start(obs["observation"][None], [b])
         self.goal[b] = obs["desired_goal"]
         self.t[b] = 0
 
@@ -106,28 +118,10 @@ class _Members:
         and simulator success, each (B,)."""
         actions = np.clip(np.asarray(actions, F32).reshape(self.batch, 3), -1.0, 1.0)
         check_finite("action", actions)
-        real = (self.t % self.n == 0) if self.model is not None else np.ones(self.batch, dtype=bool)
-        imagined = np.flatnonzero(~real)
-        if len(imagined):
-            delta = self.model.delta(self.pv[imagined, :3].copy(), self.pv[imagined, 3:].copy(), actions[imagined])
-            self.state[imagined] = self.state[imagined] + delta
-            check_finite("world-model state", self.state[imagined])
-            self.pv[imagined, :3] = self.state[imagined]
-            if self.model.markov:
-                self.pv[imagined, 3:] = delta / self.dt
-            self.imagined_steps += len(imagined)
-        for b in np.flatnonzero(real):
-            robot, sim = self.sims[b]
-            before = self.sim_pv[b].copy()
-            robot.set_action(actions[b])
-            sim.step()
-            after = robot.get_obs().astype(F32)
-            if not np.isfinite(after).all():
-                check_simulator(self.envs[b:b + 1], after[None], int(self.t[b]), first=int(b))
-            self.sim_pv[b] = self.pv[b] = after
-            self.state[b] = after[:3]
-            self.replay.add(before, actions[b], after)
-            self.simulator_steps += 1
+        real, _ = self.stepper.step(actions)
+        if not real.all():
+            check_finite("world-model state", self.stepper.state[~real])
+        real = real.copy()
         self.t += 1
         success = np.linalg.norm(self.pv[:, :3] - self.goal, axis=1) < SUCCESS_THRESHOLD
         sim_success = np.linalg.norm(self.sim_pv[:, :3] - self.goal, axis=1) < SUCCESS_THRESHOLD

@@ -1,7 +1,8 @@
 """Drift-aware synchronization: when to take a simulator step, and what the simulator starts it from.
 
-:func:`fast_rollout` is the one batched loop of the fast engine (its parts: :mod:`hr.engine`): B rollouts
-advanced together, one policy call and one model call per step for the batch. Its options:
+:func:`fast_rollout` is the one batched loop of the fast engine (its parts: :mod:`hr.engine`; its step:
+:class:`hr.stepper.BatchStepper`): B rollouts advanced together, one policy call and one model call per step
+for the batch. Its options:
 
 - **schedule**: a member takes a simulator step when it has done ``max_interval - 1`` imagined steps
   since its last one (fixed N = ``max_interval``, the paper's schedule) or, with ``tau``, as soon as the
@@ -23,29 +24,25 @@ centimetres off); its error and cost are recorded.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from .engine import (
-    F32,
-    BatchRecord,
-    CompiledWorldModel,
-    act,
-    batch_start,
-    check_simulator,
-    clip,
-    handles,
-    reset_batch,
-)
+from .engine import F32, BatchRecord, CompiledWorldModel, act, batch_start, clip, handles, reset_batch
 from .guards import check_finite, check_record, positive_int
 from .policies import Policy, as_compiled
-
-SYNC_MODES = ("reset", "teleport")
-IK_ITERATIONS, IK_THRESHOLD = 100, 1e-6
-EE_ORIENTATION = np.array([1.0, 0.0, 0.0, 0.0])  # panda-gym's end-effector control keeps this orientation
+from .stepper import (  # noqa: F401  (SYNC_MODES, IK_*, place and ensemble_delta: hr.sync's names for them)
+    EE_ORIENTATION,
+    IK_ITERATIONS,
+    IK_THRESHOLD,
+    SYNC_MODES,
+    BatchStepper,
+    check_mode,
+    check_tau,
+    ensemble_delta,
+    place,
+)
 
 
 @dataclass
@@ -63,59 +60,13 @@ class SyncRecord(BatchRecord):
         return rec
 
 
-def check_tau(tau) -> float | None:
-    if tau is None:
-        return None
-    if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not tau >= 0:
-        raise ValueError(f"tau: must be a number >= 0 (metres of accumulated disagreement) or None, got {tau!r}")
-    return float(tau)
-
-
-def place(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS, threshold: float = IK_THRESHOLD
-          ) -> float:
-    """Move the arm so that its end effector is at ``position`` (IK, joints reset, velocities zero);
-    returns the placement error in metres."""
-    angles = sim.physics_client.calculateInverseKinematics(
-        bodyUniqueId=sim._bodies_idx[robot.body_name], endEffectorLinkIndex=robot.ee_link,
-        targetPosition=np.asarray(position, dtype=float), targetOrientation=EE_ORIENTATION,
-        maxNumIterations=iterations, residualThreshold=threshold)
-    robot.set_joint_angles(np.asarray(angles))
-    return float(np.linalg.norm(robot.get_ee_position() - np.asarray(position)))
-
-
 def _check_sync(models, max_interval, horizon, tau, mode) -> tuple[int, int, float | None]:
-    if mode not in SYNC_MODES:
-        raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
+    check_mode(mode)
     if not models:
         raise ValueError("models: need at least one world model")
     if len({m.inputs for m in models}) != 1:
         raise ValueError("models: every ensemble member needs the same inputs")
     return positive_int("sync_interval", max_interval), positive_int("horizon", horizon), check_tau(tau)
-
-
-def ensemble_delta(models: Sequence[CompiledWorldModel], position, velocity, action) -> tuple[np.ndarray, np.ndarray]:
-    """The members' mean delta (B, 3) and their disagreement (B,): the norm of the per-axis standard
-    deviation of their deltas (zero for one model)."""
-    if len(models) == 1:
-        return models[0].delta(position, velocity, action), np.zeros(len(position))
-    preds = np.stack([m.delta(position, velocity, action) for m in models])  # (E, B, 3)
-    return preds.mean(axis=0), np.linalg.norm(preds.std(axis=0), axis=1)
-
-
-def _real_step(envs, sims, b: int, t: int, action, pv, state, teleport: bool, errors: list, costs: list) -> None:
-    """Member b's simulator step: placed at its imagined state first when teleporting (timed), then
-    stepped with its action; its observation and state are the simulator's afterwards."""
-    robot, sim = sims[b]
-    if teleport:  # only after imagined steps: otherwise it is already there
-        t0 = time.perf_counter()
-        errors.append(place(robot, sim, state[b]))
-        costs.append((time.perf_counter() - t0) * 1e3)
-    robot.set_action(action[b])
-    sim.step()
-    pv[b] = robot.get_obs().astype(F32)
-    if not np.isfinite(pv[b]).all():
-        check_simulator(envs[b:b + 1], pv[b:b + 1], t, first=b)  # poisons envs[b], raises
-    state[b] = pv[b, :3]
 
 
 class _Recorder:
@@ -143,22 +94,6 @@ class _Recorder:
                           placement_error=errors, placement_ms=costs)
 
 
-def _imagine(state, position, velocity, delta, imagined, dt) -> np.ndarray:
-    """The imagined members' step: state + delta, into the observation (and, for a Markov model, ``dt`` given,
-    its finite-difference velocity); ``imagined`` None: every member (the fast path's unmasked update)."""
-    if imagined is None:
-        state = state + delta
-        position[...] = state
-        if dt is not None:
-            velocity[...] = delta / dt
-        return state
-    state[imagined] = state[imagined] + delta[imagined]
-    position[imagined] = state[imagined]
-    if dt is not None:
-        velocity[imagined] = delta[imagined] / dt
-    return state
-
-
 def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
                  sync_interval: int, horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
                  starts: Sequence[dict] | None = None, record: bool = True) -> SyncRecord | None:
@@ -174,52 +109,25 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
         raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
-    sims = handles(envs)
-    dt = envs[0].unwrapped.sim.dt
-    batch = len(envs)
+    stepper = BatchStepper(envs, models, n, tau, mode)
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
-    state = pv[:, :3].astype(np.float64)  # the observed position, accumulated in float64
-    markov, fixed, single, teleport = models[0].markov, tau is None, len(models) == 1, mode == "teleport"
-    every, none, zeros = np.ones(batch, dtype=bool), np.zeros(batch, dtype=bool), np.zeros(batch)
-    rec = _Recorder(batch, t_max, state) if record else None
-    sim_pos = state.copy()
-    since = np.zeros(batch, dtype=int)  # imagined steps since the last simulator step
-    accumulated = np.zeros(batch)
-    errors, costs = [], []
-    position, velocity = pv[:, :3], pv[:, 3:]  # views into pv
-    mean_fn, delta_fn = policy.mean, models[0].delta  # the hot path: no attribute lookups per step
+    stepper.start(pv)
+    pv, position = stepper.pv, stepper.position  # what the policy sees, updated in place by every step
+    rec = _Recorder(len(envs), t_max, stepper.state) if record else None
+    mean_fn, step = policy.mean, stepper.step  # the hot path: no attribute lookups per step
     select = policy.grouped.select if policy.grouped is not None else None
     for t in range(t_max):
         mean = mean_fn(pv, bias)
         if select is not None:
             mean = select(mean, position, goal, noise[t], picks[t])
         action = clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
-        if fixed:
-            real = every if t % n == 0 else none
-            if single:
-                delta, spread = (None if real is every else delta_fn(position, velocity, action)), zeros
-            else:
-                delta, spread = ensemble_delta(models, position, velocity, action)
-        else:
-            delta, spread = ensemble_delta(models, position, velocity, action)
-            real = ((since >= n - 1) if t else every) | (accumulated + spread > tau)
-        if real is every or (real is not none and real.any()):
-            check_finite("action", action if real is every else action[real], t)  # before PyBullet sees it
-            for b in (range(batch) if real is every else np.flatnonzero(real)):
-                _real_step(envs, sims, b, t, action, pv, state, teleport and since[b] > 0, errors, costs)
-                sim_pos[b] = state[b]
-        if real is not every:
-            state = _imagine(state, position, velocity, delta, None if real is none else ~real, dt if markov else None)
-        if teleport or not fixed:
-            since = np.where(real, 0, since + 1)
-        if not fixed:
-            accumulated = np.where(real, 0.0, accumulated + spread)
+        real, spread = step(action)
         if rec is not None:
-            rec.write(t, real, spread, state, sim_pos, action)
+            rec.write(t, real, spread, stepper.state, stepper.sim_pv[:, :3], action)
     if rec is None:
-        check_finite("the final observed state", state, t_max - 1)
+        check_finite("the final observed state", stepper.state, t_max - 1)
         return None
-    return rec.result(goal, errors, costs)
+    return rec.result(goal, stepper.placement_error, stepper.placement_ms)
 
 
 def open_loop_drift(envs: Sequence, policy: Policy, model: CompiledWorldModel, horizon: int,

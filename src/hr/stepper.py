@@ -1,0 +1,234 @@
+"""One batched hybrid step: :class:`BatchStepper`, the stepper under every batched loop of PandaReach.
+
+A stepper holds a batch's state: B members (PandaReach environments stepped directly through PyBullet),
+what each observes (position and velocity, float32, as a policy sees them), the observed position
+accumulated in float64, and the simulator's own last observation. :meth:`BatchStepper.step` advances every
+member one step with the actions given:
+
+1. **real or imagined**, per member: the fixed schedule (a member's step k since its start is real when
+   k mod N == 0: the paper's) or, with ``tau``, the adaptive one (real once N - 1 imagined steps have passed
+   or once the ensemble disagreement accumulated since the last real step would exceed ``tau``); with no
+   world model every step is real (a training environment's warm-up);
+2. **the world model** for the imagined members (one batched call; an ensemble's mean delta and its
+   disagreement, the norm of the per-axis standard deviation of the members' deltas); one model on the fixed
+   schedule is called on the imagined members only;
+3. **the imagined update**: position + delta, and for a Markov model (position and velocity inputs) the
+   finite-difference velocity delta / dt, computed once, which the policy then also sees (with the paper's
+   model the velocity stays the last real one);
+4. **the real step** (reset sync: PyBullet steps from its own state, where the last real step left it; or
+   teleport: the arm is first placed at the imagined end-effector position by inverse kinematics, the
+   placement error and cost recorded), after which the member observes the simulator;
+5. **hooks**: ``on_real(b, before, action, after)`` for every real transition (a training environment's
+   replay of real transitions); records are read off the stepper's arrays after each step.
+
+:func:`hr.sync.fast_rollout` (a batch started together) and the training environment
+(:class:`hr.hybrid_env.HybridVecEnv`, members that start episodes at different steps) are thin users of it;
+the readable reference loop (:func:`hr.rollout.hybrid_rollout`) stays separate and is tested equal.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .engine import F32, CompiledWorldModel, check_simulator, handles
+from .guards import check_finite, positive_int
+
+SYNC_MODES = ("reset", "teleport")
+IK_ITERATIONS, IK_THRESHOLD = 100, 1e-6
+EE_ORIENTATION = np.array([1.0, 0.0, 0.0, 0.0])  # panda-gym's end-effector control keeps this orientation
+
+
+def check_tau(tau) -> float | None:
+    if tau is None:
+        return None
+    if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not tau >= 0:
+        raise ValueError(f"tau: must be a number >= 0 (metres of accumulated disagreement) or None, got {tau!r}")
+    return float(tau)
+
+
+def check_mode(mode: str) -> str:
+    if mode not in SYNC_MODES:
+        raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
+    return mode
+
+
+def place(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS, threshold: float = IK_THRESHOLD
+          ) -> float:
+    """Move the arm so that its end effector is at ``position`` (IK, joints reset, velocities zero);
+    returns the placement error in metres."""
+    angles = sim.physics_client.calculateInverseKinematics(
+        bodyUniqueId=sim._bodies_idx[robot.body_name], endEffectorLinkIndex=robot.ee_link,
+        targetPosition=np.asarray(position, dtype=float), targetOrientation=EE_ORIENTATION,
+        maxNumIterations=iterations, residualThreshold=threshold)
+    robot.set_joint_angles(np.asarray(angles))
+    return float(np.linalg.norm(robot.get_ee_position() - np.asarray(position)))
+
+
+def ensemble_delta(models: Sequence[CompiledWorldModel], position, velocity, action) -> tuple[np.ndarray, np.ndarray]:
+    """The members' mean delta (B, 3) and their disagreement (B,): the norm of the per-axis standard
+    deviation of their deltas (zero for one model)."""
+    if len(models) == 1:
+        return models[0].delta(position, velocity, action), np.zeros(len(position))
+    preds = np.stack([m.delta(position, velocity, action) for m in models])  # (E, B, 3)
+    return preds.mean(axis=0), np.linalg.norm(preds.std(axis=0), axis=1)
+
+
+class BatchStepper:
+    """B PandaReach members under a hybrid schedule (module docstring). ``models``: the world model, an
+    ensemble, or none (every step real); ``sync_interval``: N of the fixed schedule, or with ``tau`` the
+    largest of the adaptive one; ``mode``: reset or teleport. Members start with :meth:`start`."""
+
+    def __init__(self, envs: Sequence, models: Sequence[CompiledWorldModel] = (), sync_interval: int = 1,
+                 tau: float | None = None, mode: str = "reset",
+                 on_real: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None):
+        self.envs = list(envs)
+        self.sims = handles(self.envs)
+        self.batch = len(self.envs)
+        self.dt = self.envs[0].unwrapped.sim.dt
+        self.n = positive_int("sync_interval", sync_interval)
+        self.tau = check_tau(tau)
+        self.teleport = check_mode(mode) == "teleport"
+        self.on_real = on_real
+        b = self.batch
+        self.pv = np.zeros((b, 6), F32)  # what each member observes: position, velocity
+        self.position, self.velocity = self.pv[:, :3], self.pv[:, 3:]  # views
+        self.sim_pv = np.zeros((b, 6), F32)  # the simulator's own observation (its last real step)
+        self.state = np.zeros((b, 3))  # the observed position, accumulated in float64
+        self.age = np.zeros(b, dtype=int)  # steps since each member's start (members started apart)
+        self.t = 0  # steps since every member started together (aligned)
+        self.aligned = True
+        self.since = np.zeros(b, dtype=int)  # imagined steps since the last real one
+        self.accumulated = np.zeros(b)  # disagreement accumulated since then (adaptive schedule)
+        self.placement_error: list[float] = []  # metres, one per teleport
+        self.placement_ms: list[float] = []
+        self.simulator_steps = self.imagined_steps = 0
+        self._every, self._none, self._zeros = np.ones(b, dtype=bool), np.zeros(b, dtype=bool), np.zeros(b)
+        self.set_models(models)
+
+    def set_models(self, models: Sequence[CompiledWorldModel]) -> None:
+        """Replace the world model (a training environment's refresh); ``()``: every step real."""
+        models = list(models)
+        if len({m.inputs for m in models}) > 1:
+            raise ValueError("models: every ensemble member needs the same inputs")
+        if self.tau is not None and not models:
+            raise ValueError("models: the adaptive schedule (tau) needs a world model")
+        self.models = models
+        self.markov = bool(models) and models[0].markov
+
+    def start(self, observations: np.ndarray, members: Sequence[int] | None = None) -> None:
+        """Members start an episode from these observations ((B', 6): position, velocity): every member
+        together (``members`` None) or the ones given, whose schedules then run apart from the others'."""
+        obs = np.asarray(observations, F32).reshape(-1, 6)
+        if members is None:
+            self.pv[:] = self.sim_pv[:] = obs
+            self.state[:] = self.pv[:, :3]
+            self.t, self.aligned = 0, True
+            self.since[:] = 0
+            self.accumulated[:] = 0.0
+            return
+        if self.aligned:
+            self.age[:] = self.t
+            self.aligned = False
+        idx = np.asarray(members, dtype=int)
+        self.pv[idx] = self.sim_pv[idx] = obs
+        self.state[idx] = self.pv[idx, :3]
+        self.age[idx] = 0
+        self.since[idx] = 0
+        self.accumulated[idx] = 0.0
+
+    def _schedule(self) -> np.ndarray:
+        """Which members take a simulator step now (the shared all/none arrays where all agree)."""
+        n = self.n
+        if self.aligned:
+            return self._every if self.t % n == 0 else self._none
+        real = self.age % n == 0
+        return self._every if real.all() else self._none if not real.any() else real
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every member one step with ``action`` ((B, 3) float32, clipped); returns which members stepped
+        the simulator (B,) and the ensemble disagreement (B,), both read-only."""
+        models, every, none = self.models, self._every, self._none
+        position, velocity = self.position, self.velocity
+        delta, spread, subset = None, self._zeros, None
+        if not models:
+            real = every
+        elif self.tau is None:
+            real = self._schedule()
+            if len(models) > 1:
+                delta, spread = ensemble_delta(models, position, velocity, action)
+            elif real is none:
+                delta = models[0].delta(position, velocity, action)
+            elif real is not every:  # members apart: the model for the imagined ones only
+                subset = np.flatnonzero(~real)
+                delta = models[0].delta(self.pv[subset, :3].copy(), self.pv[subset, 3:].copy(), action[subset])
+        else:
+            delta, spread = ensemble_delta(models, position, velocity, action)
+            first = (self.t == 0) if self.aligned else (self.age == 0)
+            real = ((self.since >= self.n - 1) | first) | (self.accumulated + spread > self.tau)
+        if real is every or (real is not none and real.any()):
+            check_finite("action", action if real is every else action[real], self._step_index())
+            for b in (range(self.batch) if real is every else np.flatnonzero(real)):
+                self._real_step(int(b), action)
+        if real is not every:
+            self._imagine(delta, real, subset)
+        if self.teleport or self.tau is not None:
+            self.since = np.where(real, 0, self.since + 1)
+        if self.tau is not None:
+            self.accumulated = np.where(real, 0.0, self.accumulated + spread)
+        if self.aligned:
+            self.t += 1
+        else:
+            self.age += 1
+        return real, spread
+
+    def _step_index(self) -> int:
+        return self.t if self.aligned else int(self.age.max())
+
+    def _real_step(self, b: int, action: np.ndarray) -> None:
+        """Member b's simulator step: placed at its imagined state first when teleporting after imagined
+        steps (timed), then stepped with its action; it observes the simulator afterwards."""
+        robot, sim = self.sims[b]
+        if self.teleport and self.since[b] > 0:
+            t0 = time.perf_counter()
+            self.placement_error.append(place(robot, sim, self.state[b]))
+            self.placement_ms.append((time.perf_counter() - t0) * 1e3)
+        before = self.sim_pv[b].copy() if self.on_real is not None else None
+        robot.set_action(action[b])
+        sim.step()
+        after = robot.get_obs().astype(F32)
+        if not np.isfinite(after).all():
+            check_simulator(self.envs[b:b + 1], after[None], self.t if self.aligned else int(self.age[b]),
+                            first=b)  # poisons that environment, raises
+        self.pv[b] = self.sim_pv[b] = after
+        self.state[b] = self.pv[b, :3]
+        self.simulator_steps += 1
+        if self.on_real is not None:
+            self.on_real(b, before, action[b], after)
+
+    def _imagine(self, delta: np.ndarray, real: np.ndarray, subset: np.ndarray | None) -> None:
+        """The imagined members' update: state + delta into the observation, and for a Markov model its
+        finite-difference velocity (computed once here). ``subset``: the delta is of those members only."""
+        dt = self.dt if self.markov else None
+        if subset is not None:
+            self.state[subset] = self.state[subset] + delta
+            self.pv[subset, :3] = self.state[subset]
+            if dt is not None:
+                self.pv[subset, 3:] = delta / dt
+            self.imagined_steps += len(subset)
+            return
+        if real is self._none:
+            self.state = self.state + delta
+            self.position[...] = self.state
+            if dt is not None:
+                self.velocity[...] = delta / dt
+            self.imagined_steps += self.batch
+            return
+        imagined = ~real
+        self.state[imagined] = self.state[imagined] + delta[imagined]
+        self.position[imagined] = self.state[imagined]
+        if dt is not None:
+            self.velocity[imagined] = delta[imagined] / dt
+        self.imagined_steps += int(imagined.sum())
