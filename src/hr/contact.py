@@ -14,8 +14,9 @@ Three world-model families predict the change of every position of the state (:d
 Inputs and outputs are normalized by the training set (the cube's deltas are mostly zero; normalizing the
 outputs weighs the arm and the cube alike). Each model runs two ways: :class:`TorchStep`, one batch-1 torch
 call per rollout per imagined step (the paper-faithful path), and :class:`CompiledContactModel`, numpy, the
-batch at once (the fast path; the GRU too). :func:`rollout` is the one hybrid loop for both tasks: step t
-is a simulator step when t mod N == 0; ``reset`` sync (the simulator continues from its own state) or
+batch at once (the fast path; the GRU too). :func:`rollout` is the hybrid rollout of both tasks, on the one
+batched step (:class:`hr.stepper.BatchStepper`; the task's state: :class:`TaskLayout`): step t is a
+simulator step when t mod N == 0; ``reset`` sync (the simulator continues from its own state) or
 ``teleport`` (the arm placed at the imagined end effector by IK and the cube at the imagined cube, then
 the real step).
 """
@@ -35,10 +36,10 @@ from . import guards
 from .engine import F32, NumpyMLP, mlp_layers
 from .envs import SUCCESS_THRESHOLD, make_env
 from .push import STEP, make_push_env, scripted_push
+from .stepper import SYNC_MODES, BatchStepper, Layout, check_mode, place  # noqa: F401  (SYNC_MODES: hr.contact's name)
 
 FAMILIES = ("mlp", "markov", "gru")
 HISTORY = 4  # the GRU's window, steps
-SYNC_MODES = ("reset", "teleport")
 CONTACT_SPEED = 1e-3  # a cube that moves more than this per step (m) is in contact
 
 
@@ -362,73 +363,97 @@ def simulator_state(u, t: Task) -> np.ndarray:
     return np.concatenate([ee, np.asarray(u.sim.get_base_position("object"), dtype=np.float64)])
 
 
+class TaskLayout(Layout):
+    """A task's state for :class:`hr.stepper.BatchStepper`: the whole observation, float64 as the scripted
+    controllers read it; the task's positions (end effector, and the cube on push) and their velocities;
+    real steps through PyBullet directly or, ``faithful``, through ``env.step``; a teleport places the arm
+    and the cube (:func:`_teleport`)."""
+
+    dtype = np.float64
+
+    def __init__(self, t: Task, width: int, faithful: bool = False):
+        self.task, self.width, self.faithful = t, width, faithful
+        self.positions, self.velocities = t.positions, t.velocities
+
+    def real_step(self, env, robot, sim, action: np.ndarray) -> np.ndarray:
+        if self.faithful:
+            return np.asarray(env.step(action.astype(np.float32))[0]["observation"], np.float64)
+        robot.set_action(action.astype(np.float32))
+        sim.step()
+        return np.asarray(env.unwrapped._get_obs()["observation"], np.float64)
+
+    def teleport(self, env, _robot, _sim, positions: np.ndarray) -> dict:
+        return _teleport(env.unwrapped, self.task, positions)
+
+
+class _Windowed:
+    """A contact model (``step``: a :class:`TorchStep` or :class:`CompiledContactModel`) as the stepper calls
+    a world model: ``delta(positions, velocities, actions)``; it keeps the GRU's window of the last
+    :data:`HISTORY` positions and actions, advanced before every step (:meth:`observe`)."""
+
+    def __init__(self, step: Callable, family: str, positions: np.ndarray):
+        self.step, self.family, self.inputs, self.markov = step, family, family, family == "markov"
+        self.hist_pos = np.repeat(positions[:, None], HISTORY, axis=1)
+        self.hist_act = np.zeros((len(positions), HISTORY, 3))
+        self.t = -1
+
+    def observe(self, positions: np.ndarray, actions: np.ndarray) -> None:
+        self.hist_pos = np.concatenate([self.hist_pos[:, 1:], positions[:, None]], axis=1)
+        self.hist_act = np.concatenate([self.hist_act[:, 1:], actions[:, None]], axis=1)
+        self.t += 1
+
+    def delta(self, positions: np.ndarray, velocities: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        delta = self.step(_model_inputs(self.family, positions, velocities, actions, self.hist_pos, self.hist_act))
+        guards.check_finite("world-model state", delta, self.t)
+        return delta
+
+
 def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, horizon: int, seeds: Sequence[int],
             mode: str = "reset", faithful: bool = False) -> ContactRecord:
     """B = len(seeds) hybrid rollouts of the task's controller advanced together (module docstring), each
     in a fresh environment, or a kept one where the task allows (:meth:`Task.environments`; made and reset
-    outside the timing); ``step``: the model, called on the
-    imagined members' inputs; None only with N = 1. ``faithful``: real steps through ``env.step`` (the
-    paper-faithful path, as section 3's), else PyBullet stepped through the robot directly. The simulator's
-    state is read back from PyBullet after every step, outside the timing."""
+    outside the timing), on the one batched step (:class:`hr.stepper.BatchStepper` with the task's
+    :class:`TaskLayout`); ``step``: the model, called on the imagined members' inputs; None only with N = 1.
+    ``faithful``: real steps through ``env.step`` (the paper-faithful path, as section 3's), else PyBullet
+    stepped through the robot directly. The simulator's state is read back from PyBullet after every step,
+    outside the timing."""
     n, t_max = guards.positive_int("sync_interval", sync_interval), guards.positive_int("horizon", horizon)
-    if mode not in SYNC_MODES:
-        raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
+    check_mode(mode)
     if step is None and n != 1:
         raise ValueError("step: a world model is needed for N > 1")
     envs = t.environments(len(seeds), t_max)
     b_n, p = len(envs), t.width
     obs = [e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]
     units = [e.unwrapped for e in envs]
-    ix_p, ix_v = list(t.positions), list(t.velocities)
+    ix_p = list(t.positions)
     full = np.stack([np.asarray(o["observation"], np.float64) for o in obs])  # the observations the controller sees
     goal = np.stack([np.asarray(o["desired_goal"], np.float64) for o in obs])
     observed, simulator = np.empty((b_n, t_max + 1, p)), np.empty((b_n, t_max + 1, p))
     observed[:, 0] = simulator[:, 0] = full[:, ix_p]
     real_mask = np.zeros((b_n, t_max), dtype=bool)
-    hist_pos = np.repeat(full[:, None, ix_p], HISTORY, axis=1)
-    hist_act = np.zeros((b_n, HISTORY, 3))
-    since = np.zeros(b_n, dtype=int)
-    dt = units[0].sim.dt
-    placements: list[dict] = []
+    model = _Windowed(step, family, full[:, ix_p]) if step is not None else None
+    stepper = BatchStepper(envs, [model] if model is not None else [], n, mode=mode,
+                           layout=TaskLayout(t, full.shape[1], faithful),
+                           on_step=model.observe if model is not None else None)
+    stepper.start(full)
+    full = stepper.pv  # what the controller sees, updated in place by every step
     wall = cpu = 0.0
     for s in range(t_max):
         t0, c0 = time.perf_counter(), time.process_time()
         act = np.stack([t.controller({"observation": full[b], "desired_goal": goal[b]}) for b in range(b_n)])
         guards.check_finite("action", act, s)
-        hist_pos = np.concatenate([hist_pos[:, 1:], full[:, None, ix_p]], axis=1)
-        hist_act = np.concatenate([hist_act[:, 1:], act[:, None]], axis=1)
-        if s % n == 0:
-            for b, u in enumerate(units):
-                if mode == "teleport" and since[b]:
-                    placements.append({"member": b, "step": s, **_teleport(u, t, full[b, ix_p])})
-                if faithful:
-                    full[b] = envs[b].step(act[b].astype(np.float32))[0]["observation"]
-                else:
-                    u.robot.set_action(act[b].astype(np.float32))
-                    u.sim.step()
-                    full[b] = u._get_obs()["observation"]
-            since[:] = 0
-            real_mask[:, s] = True
-        else:
-            delta = step(_model_inputs(family, full[:, ix_p], full[:, ix_v], act, hist_pos, hist_act))
-            guards.check_finite("world-model state", delta, s)
-            full[:, ix_p] = full[:, ix_p] + delta
-            if family == "markov":
-                full[:, ix_v] = delta / dt
-            since += 1
+        real_mask[:, s] = stepper.step(act)[0]
         wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
         observed[:, s + 1] = full[:, ix_p]
         simulator[:, s + 1] = [simulator_state(u, t) for u in units]
     t.release(envs)
-    return ContactRecord(observed, simulator, real_mask, goal, wall, cpu, placements)
+    return ContactRecord(observed, simulator, real_mask, goal, wall, cpu, stepper.placements)
 
 
 def _teleport(u, t: Task, positions: np.ndarray) -> dict:
     """Place the arm (IK) and, on push, the cube (at rest, its orientation kept) at the imagined state; what
     the placement did: the arm's distance from the imagined end effector after IK, how far the cube jumped,
     and how far an imagined cube inside the table was lifted onto it (m)."""
-    from .sync import place
-
     arm_error = place(u.robot, u.sim, positions[:3])
     out = {"arm_error_m": arm_error, "cube_jump_m": 0.0, "cube_lifted_m": 0.0}
     if t.width > 3:

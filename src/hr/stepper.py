@@ -76,14 +76,44 @@ def ensemble_delta(models: Sequence[CompiledWorldModel], position, velocity, act
     return preds.mean(axis=0), np.linalg.norm(preds.std(axis=0), axis=1)
 
 
+class Layout:
+    """What a task's state is, for the stepper: the observation a member sees (``width`` values of ``dtype``),
+    which of them are the positions a world model moves and which their velocities (slices, or index tuples),
+    how a real step reads the simulator back (:meth:`real_step`) and how a member is placed at an imagined
+    state before one (:meth:`teleport`, which returns what the placement did, ``arm_error_m`` first).
+
+    :data:`REACH` is PandaReach's (the end effector: position and velocity, float32, as SB3 hands them to a
+    policy; PyBullet stepped through the robot directly); :class:`hr.contact.TaskLayout` gives PandaReach and
+    PandaPush (end effector and cube) as section 9 sees them."""
+
+    width: int = 6
+    positions: slice | tuple = slice(0, 3)
+    velocities: slice | tuple = slice(3, 6)
+    dtype: type = F32
+
+    def real_step(self, _env, robot, sim, action: np.ndarray) -> np.ndarray:
+        robot.set_action(action)
+        sim.step()
+        return robot.get_obs().astype(F32)
+
+    def teleport(self, _env, robot, sim, positions: np.ndarray) -> dict:
+        return {"arm_error_m": place(robot, sim, positions[:3])}
+
+
+REACH = Layout()
+
+
 class BatchStepper:
-    """B PandaReach members under a hybrid schedule (module docstring). ``models``: the world model, an
-    ensemble, or none (every step real); ``sync_interval``: N of the fixed schedule, or with ``tau`` the
-    largest of the adaptive one; ``mode``: reset or teleport. Members start with :meth:`start`."""
+    """B members under a hybrid schedule (module docstring). ``models``: the world model, an ensemble, or
+    none (every step real); ``sync_interval``: N of the fixed schedule, or with ``tau`` the largest of the
+    adaptive one; ``mode``: reset or teleport; ``layout``: the task's state (:class:`Layout`); ``on_step``:
+    called with the positions and actions before every step (a model that keeps a history); ``on_real``:
+    with every real transition. Members start with :meth:`start`."""
 
     def __init__(self, envs: Sequence, models: Sequence[CompiledWorldModel] = (), sync_interval: int = 1,
                  tau: float | None = None, mode: str = "reset",
-                 on_real: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None):
+                 on_real: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
+                 layout: Layout = REACH, on_step: Callable[[np.ndarray, np.ndarray], None] | None = None):
         self.envs = list(envs)
         self.sims = handles(self.envs)
         self.batch = len(self.envs)
@@ -91,19 +121,21 @@ class BatchStepper:
         self.n = positive_int("sync_interval", sync_interval)
         self.tau = check_tau(tau)
         self.teleport = check_mode(mode) == "teleport"
-        self.on_real = on_real
+        self.on_real, self.on_step, self.layout = on_real, on_step, layout
         b = self.batch
-        self.pv = np.zeros((b, 6), F32)  # what each member observes: position, velocity
-        self.position, self.velocity = self.pv[:, :3], self.pv[:, 3:]  # views
-        self.sim_pv = np.zeros((b, 6), F32)  # the simulator's own observation (its last real step)
-        self.state = np.zeros((b, 3))  # the observed position, accumulated in float64
+        self._p, self._v = layout.positions, layout.velocities
+        self.pv = np.zeros((b, layout.width), layout.dtype)  # what each member observes (positions, velocities)
+        self.sim_pv = np.zeros((b, layout.width), layout.dtype)  # the simulator's own observation (its last real step)
+        width = len(range(layout.width)[self._p]) if isinstance(self._p, slice) else len(self._p)
+        self.state = np.zeros((b, width))  # the observed positions, accumulated in float64
         self.age = np.zeros(b, dtype=int)  # steps since each member's start (members started apart)
         self.t = 0  # steps since every member started together (aligned)
         self.aligned = True
         self.since = np.zeros(b, dtype=int)  # imagined steps since the last real one
         self.accumulated = np.zeros(b)  # disagreement accumulated since then (adaptive schedule)
-        self.placement_error: list[float] = []  # metres, one per teleport
+        self.placement_error: list[float] = []  # metres, one per teleport (the arm's)
         self.placement_ms: list[float] = []
+        self.placements: list[dict] = []  # one per teleport: member, step and what the layout's placement did
         self.simulator_steps = self.imagined_steps = 0
         self._every, self._none, self._zeros = np.ones(b, dtype=bool), np.zeros(b, dtype=bool), np.zeros(b)
         self.set_models(models)
@@ -121,10 +153,10 @@ class BatchStepper:
     def start(self, observations: np.ndarray, members: Sequence[int] | None = None) -> None:
         """Members start an episode from these observations ((B', 6): position, velocity): every member
         together (``members`` None) or the ones given, whose schedules then run apart from the others'."""
-        obs = np.asarray(observations, F32).reshape(-1, 6)
+        obs = np.asarray(observations, self.layout.dtype).reshape(-1, self.layout.width)
         if members is None:
             self.pv[:] = self.sim_pv[:] = obs
-            self.state[:] = self.pv[:, :3]
+            self.state[:] = self.pv[:, self._p]
             self.t, self.aligned = 0, True
             self.since[:] = 0
             self.accumulated[:] = 0.0
@@ -134,10 +166,19 @@ class BatchStepper:
             self.aligned = False
         idx = np.asarray(members, dtype=int)
         self.pv[idx] = self.sim_pv[idx] = obs
-        self.state[idx] = self.pv[idx, :3]
+        self.state[idx] = self.pv[idx][:, self._p]
         self.age[idx] = 0
         self.since[idx] = 0
         self.accumulated[idx] = 0.0
+
+    @property
+    def position(self) -> np.ndarray:
+        """The observed positions (B, P): a view for a layout of slices, else a copy."""
+        return self.pv[:, self._p]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.pv[:, self._v]
 
     def _schedule(self) -> np.ndarray:
         """Which members take a simulator step now (the shared all/none arrays where all agree)."""
@@ -152,6 +193,8 @@ class BatchStepper:
         the simulator (B,) and the ensemble disagreement (B,), both read-only."""
         models, every, none = self.models, self._every, self._none
         position, velocity = self.position, self.velocity
+        if self.on_step is not None:
+            self.on_step(position, action)
         delta, spread, subset = None, self._zeros, None
         if not models:
             real = every
@@ -163,7 +206,8 @@ class BatchStepper:
                 delta = models[0].delta(position, velocity, action)
             elif real is not every:  # members apart: the model for the imagined ones only
                 subset = np.flatnonzero(~real)
-                delta = models[0].delta(self.pv[subset, :3].copy(), self.pv[subset, 3:].copy(), action[subset])
+                rows = self.pv[subset]
+                delta = models[0].delta(rows[:, self._p], rows[:, self._v], action[subset])
         else:
             delta, spread = ensemble_delta(models, position, velocity, action)
             first = (self.t == 0) if self.aligned else (self.age == 0)
@@ -193,17 +237,17 @@ class BatchStepper:
         robot, sim = self.sims[b]
         if self.teleport and self.since[b] > 0:
             t0 = time.perf_counter()
-            self.placement_error.append(place(robot, sim, self.state[b]))
+            placed = self.layout.teleport(self.envs[b], robot, sim, self.state[b])
             self.placement_ms.append((time.perf_counter() - t0) * 1e3)
+            self.placement_error.append(placed["arm_error_m"])
+            self.placements.append({"member": b, "step": self.t if self.aligned else int(self.age[b]), **placed})
         before = self.sim_pv[b].copy() if self.on_real is not None else None
-        robot.set_action(action[b])
-        sim.step()
-        after = robot.get_obs().astype(F32)
+        after = self.layout.real_step(self.envs[b], robot, sim, action[b])
         if not np.isfinite(after).all():
             check_simulator(self.envs[b:b + 1], after[None], self.t if self.aligned else int(self.age[b]),
                             first=b)  # poisons that environment, raises
         self.pv[b] = self.sim_pv[b] = after
-        self.state[b] = self.pv[b, :3]
+        self.state[b] = self.pv[b, self._p]
         self.simulator_steps += 1
         if self.on_real is not None:
             self.on_real(b, before, action[b], after)
@@ -212,23 +256,28 @@ class BatchStepper:
         """The imagined members' update: state + delta into the observation, and for a Markov model its
         finite-difference velocity (computed once here). ``subset``: the delta is of those members only."""
         dt = self.dt if self.markov else None
+        p, v = self._p, self._v
         if subset is not None:
             self.state[subset] = self.state[subset] + delta
-            self.pv[subset, :3] = self.state[subset]
+            rows = self.pv[subset]
+            rows[:, p] = self.state[subset]
             if dt is not None:
-                self.pv[subset, 3:] = delta / dt
+                rows[:, v] = delta / dt
+            self.pv[subset] = rows
             self.imagined_steps += len(subset)
             return
         if real is self._none:
             self.state = self.state + delta
-            self.position[...] = self.state
+            self.pv[:, p] = self.state
             if dt is not None:
-                self.velocity[...] = delta / dt
+                self.pv[:, v] = delta / dt
             self.imagined_steps += self.batch
             return
-        imagined = ~real
+        imagined = np.flatnonzero(~real)
         self.state[imagined] = self.state[imagined] + delta[imagined]
-        self.position[imagined] = self.state[imagined]
+        rows = self.pv[imagined]
+        rows[:, p] = self.state[imagined]
         if dt is not None:
-            self.velocity[imagined] = delta[imagined] / dt
-        self.imagined_steps += int(imagined.sum())
+            rows[:, v] = delta[imagined] / dt
+        self.pv[imagined] = rows
+        self.imagined_steps += len(imagined)
