@@ -96,6 +96,14 @@ class _Members:
         self.stepper.set_models([model] if model is not None else [])
 
     @property
+    def dt(self) -> float:
+        return self.stepper.dt
+
+    @property
+    def state(self) -> np.ndarray:
+        return self.stepper.state  # the observed positions, accumulated in float64
+
+    @property
     def simulator_steps(self) -> int:
         return self.stepper.simulator_steps
 

@@ -151,7 +151,6 @@ class Stage:
     needs: tuple[str, ...]
     jobs: Callable[[Context, Mapping[str, Any]], Sequence]  # (ctx, results of ``needs``) -> jobs
     collect: Callable[[Context, Sequence, Sequence[Artifact], Mapping[str, Any]], Any]  # -> the stage's result
-    parallel: bool = True  # False: one job at a time in this process (timings)
     longest_first: bool = False
 
 

@@ -75,13 +75,13 @@ def _unique(jobs: Sequence) -> tuple[list, list[int]]:
 
 
 def build_runner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
-    """Run a stage's jobs on the executor: ``run.workers`` at once (one at a time where a stage says so)."""
+    """Run a stage's jobs on the executor, ``run.workers`` at once."""
     from . import costs
     from .executor import map_trials, worker_count
 
     unique, index = _unique(jobs)
     order = sorted(range(len(unique)), key=lambda i: -unique[i].cost) if stage.longest_first else list(range(len(unique)))
-    workers = worker_count(ctx.cfg.run.workers) if stage.parallel else 1
+    workers = worker_count(ctx.cfg.run.workers)
     started, t0 = time.time(), time.perf_counter()
     arts = map_trials(run_job, [unique[i] for i in order], workers, label=stage.label, cached=cached, run=ctx.run)
     costs.record(stage.section, stage.name, [unique[i] for i in order], arts, started, time.perf_counter() - t0,
@@ -156,7 +156,6 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
     running: dict[Any, str] = {}  # future -> artifact key
     waiting: dict[str, list[tuple[str, int]]] = {}  # artifact key -> every (stage, position) that needs it
     got: dict[str, Artifact] = {}  # artifact key -> its artifact, once delivered
-    alone: set = set()  # the running job of a stage that times itself alone (parallel=False)
     built_by: dict[str, str] = {}  # artifact key -> the stage that built it
     made: dict[str, Artifact] = {}  # artifact key -> what its build made
     t_all, since = time.perf_counter(), time.time()
@@ -212,13 +211,10 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
 
     def submit_ready() -> None:
         queue.sort(key=lambda q: (-weight[q[0]], -float(state[q[0]]["unique"][q[1]].cost)))
-        while queue and len(running) < workers and not alone:
+        while queue and len(running) < workers:
             if housekeeping.stopping():
                 return  # a stop signal: the driver is killing this run's workers; nothing new starts
-            name, i = queue[0]
-            if not BY_NAME[name].parallel and running:
-                return  # a stage that times itself alone waits for the workers to empty
-            queue.pop(0)
+            name, i = queue.pop(0)
             st = state[name]
             job = st["unique"][i]
             key = job.spec.key
@@ -234,8 +230,6 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
             built_by[key] = name
             fut = pools.submit(run_job, job)
             running[fut] = key
-            if not BY_NAME[name].parallel:
-                alone.add(fut)  # nothing else starts beside it
 
     try:
         while True:
@@ -253,7 +247,6 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
                                    + ", ".join(n for n in order if n not in done and n not in skipped))
             finished, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in finished:
-                alone.discard(fut)
                 deliver(running.pop(fut), fut.result())  # re-raises a worker's exception here
     except BaseException:
         shutdown(kill=True)
@@ -276,7 +269,7 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
 
 def plan(ctx: Context) -> pd.DataFrame:
     """Every job of every stage: section, stage, artifact, whether it is cached, its estimated core-seconds
-    (0 when cached) and whether it runs in parallel. Builds nothing."""
+    (0 when cached). Builds nothing."""
     from . import costs
 
     store: Store = ctx.store
@@ -295,15 +288,13 @@ def plan(ctx: Context) -> pd.DataFrame:
             rows.append({"section": stage.section, "stage": spec.stage, "pipeline_stage": stage.name,
                          "artifact": f"{spec.label}-{spec.key}",
                          "cached": found is not None,
-                         "estimated_core_s": 0.0 if found or again else costs.estimate(job),
-                         "parallel": stage.parallel})
+                         "estimated_core_s": 0.0 if found or again else costs.estimate(job)})
         return [arts[i] for i in index]
 
     done = resolve(ctx, [s.name for s in STAGES if s.name != "fidelity"], planner)
     if done["validation"].markov:  # section 5 needs the Markov world models; without them it is left out
         resolve(ctx, ["fidelity"], planner, done)
-    return pd.DataFrame(rows, columns=["section", "stage", "pipeline_stage", "artifact", "cached", "estimated_core_s",
-                                       "parallel"])
+    return pd.DataFrame(rows, columns=["section", "stage", "pipeline_stage", "artifact", "cached", "estimated_core_s"])
 
 
 def plan_jobs(ctx: Context, name: str) -> list:

@@ -76,7 +76,11 @@ class ContactJob(Job):
 def study(task_name: str, p: dict) -> dict[str, pd.DataFrame]:
     """Everything section 9 measures on one task (module docstring)."""
     t = contact.task(task_name)
-    controller = contact.rollout(t, None, "mlp", 1, p["steps"], [p["eval_seed"] + i for i in range(p["controller_episodes"])])
+    # the controller's own check on the simulator, in batches of ``batch``: each member is its own environment
+    # (a PandaPush environment holds about 90 MB; all 100 at once raised the job's memory by 8 GB)
+    check_seeds = [p["eval_seed"] + i for i in range(p["controller_episodes"])]
+    controller = [contact.rollout(t, None, "mlp", 1, p["steps"], check_seeds[lo:lo + p["batch"]])
+                  for lo in range(0, len(check_seeds), p["batch"])]
     data = contact.collect(t, p["dataset_episodes"] + p["validation_episodes"], p["steps"], p["seed"], p["action_noise"])
     train, val = data.subset(slice(0, p["dataset_episodes"])), data.subset(slice(p["dataset_episodes"], None))
     models = {f: contact.fit(f, train, p["hidden"], p["epochs"], p["batch_size"], p["learning_rate"], p["seed"])
@@ -100,7 +104,8 @@ def study(task_name: str, p: dict) -> dict[str, pd.DataFrame]:
                        "leaves_at_step": int(np.argmax(left[e]) + 1) if left[e].any() else np.nan} for e in range(len(obj))]
     ep_seeds = [p["bench_seed"] + i for i in range(p["episodes"])]
     hybrid, episodes = _benchmark(t, compiled, {f: contact.TorchStep(m) for f, m in models.items()}, ep_seeds, p)
-    ctrl = controller.summaries(t).assign(task=t.name, episode=range(p["controller_episodes"]))
+    ctrl = pd.concat([r.summaries(t) for r in controller], ignore_index=True).assign(
+        task=t.name, episode=range(p["controller_episodes"]))
     return {"controller": ctrl, "one_step": pd.DataFrame(one_step), "drift": pd.DataFrame(drift),
             "leave": pd.DataFrame(leave, columns=["task", "model", "episode", "leaves_at_step"]), "hybrid": hybrid,
             "hybrid_episodes": episodes}
