@@ -27,6 +27,7 @@ from ..store import Artifact, Spec, Store
 from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, THROUGHPUT, final_hyper, final_training_job, n_envs
 
 VERSION = 1
+IMAGINED_STEP_S = 0.55e-3  # a member's imagined step in HybridVecEnv during PPO's training, besides the learner
 NO_MODEL = "none"  # N = 1 trains on the simulator alone
 
 
@@ -73,10 +74,13 @@ class HybridTrainJob(Job):
 
     @property
     def cost(self) -> float:
-        """Estimated core-seconds: the learner's own cost, the simulator's share saved at 1 - 1/N (PPO;
-        SAC's gradient steps dominate), and the evaluations (an early stop is not foreseen)."""
+        """Estimated core-seconds: the learner's own cost, less what an imagined step saves over a simulator
+        step at 1 - 1/N of the steps (PPO; SAC's gradient steps dominate), and the evaluations (an early stop
+        is not foreseen). An imagined step still costs :data:`IMAGINED_STEP_S` (the model call and the
+        environment's bookkeeping; calibrated on the quick cold run at 63df11b: 301 CPU s for two N = 10 runs,
+        where pricing it at nothing gave 191)."""
         r = self.config
-        saved = r.timesteps * (1 - 1 / r.sync_interval) * DIRECT_STEP_S * (1.0 if r.algo == "ppo" else 0.0)
+        saved = r.timesteps * (1 - 1 / r.sync_interval) * (DIRECT_STEP_S - IMAGINED_STEP_S) * (r.algo == "ppo")
         evals = r.timesteps // r.eval_freq + 1
         return r.timesteps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
 
