@@ -124,7 +124,10 @@ class BatchStepper:
         self.on_real, self.on_step, self.layout = on_real, on_step, layout
         b = self.batch
         self._p, self._v = layout.positions, layout.velocities
+        self._counts_since = self.teleport or self.tau is not None  # imagined steps since the last real one
         self.pv = np.zeros((b, layout.width), layout.dtype)  # what each member observes (positions, velocities)
+        slices = isinstance(self._p, slice) and isinstance(self._v, slice)
+        self._views = (self.pv[:, self._p], self.pv[:, self._v]) if slices else None  # kept: pv is written in place
         self.sim_pv = np.zeros((b, layout.width), layout.dtype)  # the simulator's own observation (its last real step)
         width = len(range(layout.width)[self._p]) if isinstance(self._p, slice) else len(self._p)
         self.state = np.zeros((b, width))  # the observed positions, accumulated in float64
@@ -149,6 +152,7 @@ class BatchStepper:
             raise ValueError("models: the adaptive schedule (tau) needs a world model")
         self.models = models
         self.markov = bool(models) and models[0].markov
+        self._ensemble = len(models) > 1
 
     def start(self, observations: np.ndarray, members: Sequence[int] | None = None) -> None:
         """Members start an episode from these observations ((B', 6): position, velocity): every member
@@ -191,16 +195,16 @@ class BatchStepper:
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Every member one step with ``action`` ((B, 3) float32, clipped); returns which members stepped
         the simulator (B,) and the ensemble disagreement (B,), both read-only."""
-        models, every, none = self.models, self._every, self._none
-        position, velocity = self.position, self.velocity
+        models, every, none, views = self.models, self._every, self._none, self._views
+        position, velocity = views if views is not None else (self.pv[:, self._p], self.pv[:, self._v])
         if self.on_step is not None:
             self.on_step(position, action)
         delta, spread, subset = None, self._zeros, None
         if not models:
             real = every
         elif self.tau is None:
-            real = self._schedule()
-            if len(models) > 1:
+            real = (every if self.t % self.n == 0 else none) if self.aligned else self._schedule()
+            if self._ensemble:
                 delta, spread = ensemble_delta(models, position, velocity, action)
             elif real is none:
                 delta = models[0].delta(position, velocity, action)
@@ -212,16 +216,23 @@ class BatchStepper:
             delta, spread = ensemble_delta(models, position, velocity, action)
             first = (self.t == 0) if self.aligned else (self.age == 0)
             real = ((self.since >= self.n - 1) | first) | (self.accumulated + spread > self.tau)
-        if real is every or (real is not none and real.any()):
-            check_finite("action", action if real is every else action[real], self._step_index())
-            for b in (range(self.batch) if real is every else np.flatnonzero(real)):
-                self._real_step(int(b), action)
-        if real is not every:
-            self._imagine(delta, real, subset)
-        if self.teleport or self.tau is not None:
+        if real is none and views is not None:  # every member imagines (the timed hot path): in place
+            self.state = state = self.state + delta
+            position[...] = state
+            if self.markov:
+                velocity[...] = delta / self.dt
+            self.imagined_steps += self.batch
+        else:
+            if real is every or (real is not none and real.any()):
+                check_finite("action", action if real is every else action[real], self._step_index())
+                for b in (range(self.batch) if real is every else np.flatnonzero(real)):
+                    self._real_step(int(b), action)
+            if real is not every:
+                self._imagine(delta, real, subset)
+        if self._counts_since:
             self.since = np.where(real, 0, self.since + 1)
-        if self.tau is not None:
-            self.accumulated = np.where(real, 0.0, self.accumulated + spread)
+            if self.tau is not None:
+                self.accumulated = np.where(real, 0.0, self.accumulated + spread)
         if self.aligned:
             self.t += 1
         else:
