@@ -1,6 +1,8 @@
 """Contact (hr.push, hr.contact, report section 9): the scripted controller, the three model families,
 and the hybrid loop on PandaPush."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -181,7 +183,10 @@ def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(m
 
     calls = {}
     monkeypatch.setattr(contact, "rollout", fake)
-    p = {"batch": 2, "steps": 3, "faithful_episodes": 3, "sync_modes": ("reset",), "sync_intervals": (1, 5)}
+    from hr.report.context import Context
+
+    study = section.contact_jobs(Context.create("smoke"))[0].params
+    p = dataclasses.replace(study, batch=2, steps=3, faithful_episodes=3, sync_modes=("reset",), sync_intervals=(1, 5))
     df, eps = section._benchmark(contact.task("push"), {"gru": object()}, {"gru": object()}, list(range(6)), p)
     row = df[(df.path == "compiled") & (df.sync_interval == 5)].iloc[0]
     assert row.runs == 3 and row.speedup == pytest.approx(5.0 / 1.0)

@@ -13,7 +13,9 @@ a script that wants them calls it first thing, before torch loads (:mod:`hr.nume
 
 The library's modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid
 rollout, frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batch helpers),
-``sync`` (the one batched loop, ``fast_rollout``: fixed and adaptive schedules, teleport sync, ensembles),
+``stepper`` (the one batched step, :class:`hr.stepper.BatchStepper`, and the ``Layout`` of a task's state),
+``sync`` (the one batched rollout, ``fast_rollout``, on the stepper: fixed and adaptive schedules, teleport
+sync, ensembles),
 ``cost_model`` (step costs and the speedup they imply), ``hybrid_env`` and ``hybrid_training`` (hybrid rollout as
 a training environment, :class:`ModelRefresh`), ``world_model`` (the MLP, its training, the :class:`DeltaModel`
 protocol), ``datasets`` (transitions), ``controllers`` (PPO, SAC, GRPO, the evaluation protocol), ``push`` and

@@ -16,8 +16,9 @@ compiled path).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -37,29 +38,56 @@ ENV_NAMES = {"reach": "PandaReach-v3", "push": "PandaPush-v3"}
 
 
 @dataclass(frozen=True)
+class ContactStudy:
+    """What section 9 runs on one task, built from the profile once (:func:`contact_jobs`): the world-model
+    families and their fits, the datasets, the drift horizon, the benchmark's configurations and episodes, the
+    controller check, and the three seed bases."""
+
+    models: tuple[str, ...]
+    dataset_episodes: int
+    validation_episodes: int
+    action_noise: float
+    steps: int
+    hidden: int
+    epochs: int
+    batch_size: int
+    learning_rate: float
+    drift_horizon: int
+    sync_intervals: tuple[int, ...]
+    sync_modes: tuple[str, ...]
+    episodes: int
+    batch: int
+    controller_episodes: int
+    faithful_episodes: int
+    seed: int  # the datasets' episodes
+    eval_seed: int  # the controller check's
+    bench_seed: int  # the benchmark's
+
+
+@dataclass(frozen=True)
 class ContactJob(Job):
     store: Store
     task: str
-    params: dict[str, Any]
+    params: ContactStudy
     simulator_share: ClassVar[float] = 0.7  # the three models' fits are the rest (--plan)
 
     @property
     def spec(self) -> Spec:
-        return Spec("contact", f"{self.task}-contact", {"task": self.task, **self.params}, {}, VERSION,
-                    self.params["seed"])
+        return Spec("contact", f"{self.task}-contact", {"task": self.task, **dataclasses.asdict(self.params)}, {},
+                    VERSION, self.params.seed)
 
     @property
     def cost(self) -> float:
         p = self.params
         sim = DIRECT_STEP_S * (2.0 if self.task == "push" else 1.0)
-        episodes = p["dataset_episodes"] + p["validation_episodes"] + p["controller_episodes"]
-        configs = 1 + len(p["models"]) * len(p["sync_modes"]) * (len(p["sync_intervals"]) - 1)
-        rollouts = configs * p["episodes"] * sum(1 / n for n in p["sync_intervals"]) / len(p["sync_intervals"])
+        episodes = p.dataset_episodes + p.validation_episodes + p.controller_episodes
+        configs = 1 + len(p.models) * len(p.sync_modes) * (len(p.sync_intervals) - 1)
+        rollouts = configs * p.episodes * sum(1 / n for n in p.sync_intervals) / len(p.sync_intervals)
         # a step: the simulator's and 0.7 ms of the controller and bookkeeping; a fresh environment (PandaPush
         # only, contact.Task.environments) 70 ms; calibrated on the quick profile (reach 86, push 250 CPU s)
         make_s = 0.0 if contact.task(self.task).reusable else 0.07
-        return ((episodes + rollouts) * p["steps"] * (sim + 0.7e-3) + make_s * (episodes + configs * p["episodes"]) +
-                len(p["models"]) * p["epochs"] * p["dataset_episodes"] * p["steps"] * 2e-5)
+        return ((episodes + rollouts) * p.steps * (sim + 0.7e-3) + make_s * (episodes + configs * p.episodes) +
+                len(p.models) * p.epochs * p.dataset_episodes * p.steps * 2e-5)
 
     def build(self, folder):
         import torch
@@ -73,18 +101,18 @@ class ContactJob(Job):
         return {}
 
 
-def study(task_name: str, p: dict) -> dict[str, pd.DataFrame]:
+def study(task_name: str, p: ContactStudy) -> dict[str, pd.DataFrame]:
     """Everything section 9 measures on one task (module docstring)."""
     t = contact.task(task_name)
     # the controller's own check on the simulator, in batches of ``batch``: each member is its own environment
     # (a PandaPush environment holds about 90 MB; all 100 at once raised the job's memory by 8 GB)
-    check_seeds = [p["eval_seed"] + i for i in range(p["controller_episodes"])]
-    controller = [contact.rollout(t, None, "mlp", 1, p["steps"], check_seeds[lo:lo + p["batch"]])
-                  for lo in range(0, len(check_seeds), p["batch"])]
-    data = contact.collect(t, p["dataset_episodes"] + p["validation_episodes"], p["steps"], p["seed"], p["action_noise"])
-    train, val = data.subset(slice(0, p["dataset_episodes"])), data.subset(slice(p["dataset_episodes"], None))
-    models = {f: contact.fit(f, train, p["hidden"], p["epochs"], p["batch_size"], p["learning_rate"], p["seed"])
-              for f in p["models"]}
+    check_seeds = [p.eval_seed + i for i in range(p.controller_episodes)]
+    controller = [contact.rollout(t, None, "mlp", 1, p.steps, check_seeds[lo:lo + p.batch])
+                  for lo in range(0, len(check_seeds), p.batch)]
+    data = contact.collect(t, p.dataset_episodes + p.validation_episodes, p.steps, p.seed, p.action_noise)
+    train, val = data.subset(slice(0, p.dataset_episodes)), data.subset(slice(p.dataset_episodes, None))
+    models = {f: contact.fit(f, train, p.hidden, p.epochs, p.batch_size, p.learning_rate, p.seed)
+              for f in p.models}
     compiled = {f: contact.CompiledContactModel(m) for f, m in models.items()}
     probe = t.make(1)
     dt = probe.unwrapped.sim.dt  # the control step, for the Markov model's finite-difference velocity
@@ -92,26 +120,26 @@ def study(task_name: str, p: dict) -> dict[str, pd.DataFrame]:
     one_step, drift, leave = [], [], []
     for f, step in compiled.items():
         one_step.append(contact.one_step(t, f, step, val))
-        imagined = contact.open_loop(f, step, val, p["drift_horizon"], dt)
-        real = val.positions[:, :p["drift_horizon"] + 1]
+        imagined = contact.open_loop(f, step, val, p.drift_horizon, dt)
+        real = val.positions[:, :p.drift_horizon + 1]
         arm = np.linalg.norm(imagined[:, 1:, :3] - real[:, 1:, :3], axis=2)
         obj = np.linalg.norm(imagined[:, 1:, 3:] - real[:, 1:, 3:], axis=2) if t.width > 3 else np.zeros_like(arm)
         drift += [{"task": t.name, "model": f, "step": s + 1, "arm_drift_mean": float(arm[:, s].mean()),
-                   "object_drift_mean": float(obj[:, s].mean())} for s in range(p["drift_horizon"])]
+                   "object_drift_mean": float(obj[:, s].mean())} for s in range(p.drift_horizon)]
         if t.width > 3:
             left = (obj > LEAVE_M)
             leave += [{"task": t.name, "model": f, "episode": e,
                        "leaves_at_step": int(np.argmax(left[e]) + 1) if left[e].any() else np.nan} for e in range(len(obj))]
-    ep_seeds = [p["bench_seed"] + i for i in range(p["episodes"])]
+    ep_seeds = [p.bench_seed + i for i in range(p.episodes)]
     hybrid, episodes = _benchmark(t, compiled, {f: contact.TorchStep(m) for f, m in models.items()}, ep_seeds, p)
     ctrl = pd.concat([r.summaries(t) for r in controller], ignore_index=True).assign(
-        task=t.name, episode=range(p["controller_episodes"]))
+        task=t.name, episode=range(p.controller_episodes))
     return {"controller": ctrl, "one_step": pd.DataFrame(one_step), "drift": pd.DataFrame(drift),
             "leave": pd.DataFrame(leave, columns=["task", "model", "episode", "leaves_at_step"]), "hybrid": hybrid,
             "hybrid_episodes": episodes}
 
 
-def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
+def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: ContactStudy) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Every (family, mode, N) on the compiled path, batches of ``batch`` (each batch a timing run), and the
     paper-faithful path (reset sync, its first ``faithful_episodes`` episodes, one run each): per
     configuration the means, the teleports' placement records and the median CPU seconds per episode over
@@ -119,8 +147,8 @@ def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: dict) 
     rows, episodes = [], []
 
     def run(path, f, step, mode, n, seeds_):
-        size = p["batch"] if path == "compiled" else 1
-        recs = [contact.rollout(t, step, f, n, p["steps"], seeds_[lo:lo + size], mode, faithful=path != "compiled")
+        size = p.batch if path == "compiled" else 1
+        recs = [contact.rollout(t, step, f, n, p.steps, seeds_[lo:lo + size], mode, faithful=path != "compiled")
                 for lo in range(0, len(seeds_), size)]
         s = pd.concat([r.summaries(t) for r in recs], ignore_index=True)
         pl = pd.DataFrame([x for r in recs for x in r.placements],
@@ -141,11 +169,11 @@ def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: dict) 
                                      seed=seeds_[:len(s)]))
 
     for path, steps, seeds_ in (("compiled", compiled, ep_seeds), ("paper-faithful", faithful,
-                                                                   ep_seeds[:p["faithful_episodes"]])):
+                                                                   ep_seeds[:p.faithful_episodes])):
         run(path, "none", None, "reset", 1, seeds_)
         for f, step in steps.items():
-            for mode in (p["sync_modes"] if path == "compiled" else ("reset",)):
-                for n in sorted(x for x in p["sync_intervals"] if x > 1):
+            for mode in (p.sync_modes if path == "compiled" else ("reset",)):
+                for n in sorted(x for x in p.sync_intervals if x > 1):
                     run(path, f, step, mode, n, seeds_)
     df = pd.DataFrame(rows)
     base = df[df.sync_interval == 1].set_index("path").cpu_s_per_episode_median
@@ -155,14 +183,12 @@ def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: dict) 
 
 def contact_jobs(ctx: Context) -> list[ContactJob]:
     c = ctx.cfg.contact
-    params = {k: getattr(c, k) for k in ("models", "dataset_episodes", "validation_episodes", "action_noise", "steps",
-                                         "hidden", "epochs", "batch_size", "learning_rate", "drift_horizon",
-                                         "sync_intervals", "sync_modes", "episodes", "batch", "controller_episodes",
-                                         "faithful_episodes")}
-    params.update(seed=seeds.episode_base(ctx.cfg, "contact_dataset"),
-                  eval_seed=seeds.episode_base(ctx.cfg, "contact_controller"),
-                  bench_seed=seeds.episode_base(ctx.cfg, "contact_benchmark"))
-    return [ContactJob(ctx.store, task, params) for task in c.tasks]
+    study = ContactStudy(**{f.name: getattr(c, f.name) for f in dataclasses.fields(ContactStudy)
+                            if f.name not in ("seed", "eval_seed", "bench_seed")},
+                         seed=seeds.episode_base(ctx.cfg, "contact_dataset"),
+                         eval_seed=seeds.episode_base(ctx.cfg, "contact_controller"),
+                         bench_seed=seeds.episode_base(ctx.cfg, "contact_benchmark"))
+    return [ContactJob(ctx.store, task, study) for task in c.tasks]
 
 
 @dataclass
@@ -261,7 +287,7 @@ def sample_note(ctx: Context) -> str:
                 f"{decided_up_to(episodes):.1%} of the episodes to disagree with the simulator.")
     jobs = contact_jobs(ctx)
     now = sum(j.cost for j in jobs) / 3600
-    need = sum(ContactJob(j.store, j.task, {**j.params, "episodes": n["for_width"]}).cost for j in jobs) / 3600
+    need = sum(ContactJob(j.store, j.task, dataclasses.replace(j.params, episodes=n["for_width"])).cost for j in jobs) / 3600
     can = (f"\"within\" can be decided only from {n['fewest_to_meet']} episodes" if episodes < n["fewest_to_meet"]
            else f"\"within\" needs at most {decided_up_to(episodes):.1%} of the episodes to disagree")
     return (f"**Sample size: a budget choice, not a result.** {episodes} episodes per configuration: {can}, and the "
