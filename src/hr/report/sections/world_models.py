@@ -9,6 +9,7 @@ Artifacts (under ``data/<profile>/``), each keyed by its parameters and upstream
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -39,25 +40,36 @@ def _policy(controller: str, art: Artifact):
 
 
 @dataclass(frozen=True)
+class Collection:
+    """A dataset's collection (:func:`hr.datasets.collect`'s arguments), built from the profile once
+    (:func:`dataset_jobs`)."""
+
+    episodes: int
+    max_steps: int
+    seed: int
+    stop_on_success: bool
+
+
+@dataclass(frozen=True)
 class DatasetJob(Job):
     store: Store
     controller: str
     model: Artifact
-    params: dict[str, Any]  # episodes, max_steps, seed, stop_on_success
+    params: Collection
 
     @property
     def spec(self) -> Spec:
-        return Spec("datasets", self.controller, self.params, {"controller": self.model}, VERSION, self.params["seed"])
+        return Spec("datasets", self.controller, dataclasses.asdict(self.params), {"controller": self.model}, VERSION,
+                    self.params.seed)
 
     @property
     def cost(self) -> float:
-        return self.params["episodes"] * self.params["max_steps"] * STEP_COST_S
-
+        return self.params.episodes * self.params.max_steps * STEP_COST_S
 
     def build(self, folder):
-        df = datasets.collect(_policy(self.controller, self.model), **self.params)
+        df = datasets.collect(_policy(self.controller, self.model), **dataclasses.asdict(self.params))
         df.to_parquet(folder / "transitions.parquet", index=False)
-        return {"rows": len(df), "episodes": self.params["episodes"]}
+        return {"rows": len(df), "episodes": self.params.episodes}
 
 
 @dataclass(frozen=True)
@@ -152,9 +164,9 @@ class WorldModels:
 
 def dataset_jobs(ctx: Context, finals: dict[str, Artifact]) -> list[DatasetJob]:
     cfg, d = ctx.cfg, ctx.cfg.datasets
-    return [DatasetJob(ctx.store, c, finals[c], {
-        "episodes": d.grpo_episodes if c == "grpo" else d.episodes, "max_steps": d.max_steps,
-        "seed": seeds.episode_base(cfg, "dataset"), "stop_on_success": d.stop_on_success})
+    return [DatasetJob(ctx.store, c, finals[c], Collection(
+        episodes=d.grpo_episodes if c == "grpo" else d.episodes, max_steps=d.max_steps,
+        seed=seeds.episode_base(cfg, "dataset"), stop_on_success=d.stop_on_success))
         for c in cfg.run.controllers if c in finals]
 
 
