@@ -84,7 +84,6 @@ class _Members:
         self.stepper = BatchStepper(self.envs, [model] if model is not None else [], self.n,
                                     on_real=lambda _b, before, action, after: self.replay.add(before, action, after))
         self.pv, self.sim_pv = self.stepper.pv, self.stepper.sim_pv  # what the learner and the simulator observe
-        self.t = np.zeros(self.batch, dtype=int)  # each member's step in its episode
         self.goal = np.zeros((self.batch, 3), F32)
 
     @property
@@ -94,6 +93,11 @@ class _Members:
     @model.setter
     def model(self, model: CompiledWorldModel | None) -> None:
         self.stepper.set_models([model] if model is not None else [])
+
+    @property
+    def t(self) -> np.ndarray:
+        """Each member's step in its episode (the stepper's count since the member's start)."""
+        return self.stepper.age if not self.stepper.aligned else np.full(self.batch, self.stepper.t)
 
     @property
     def dt(self) -> float:
@@ -115,7 +119,6 @@ class _Members:
         obs, _ = self.envs[b].reset(seed=seed)
         self.stepper.start(obs["observation"][None], [b])
         self.goal[b] = obs["desired_goal"]
-        self.t[b] = 0
 
     def observation(self, b: int) -> dict[str, np.ndarray]:
         return {"observation": self.pv[b].copy(), "achieved_goal": self.pv[b, :3].copy(),
@@ -130,7 +133,6 @@ class _Members:
         if not real.all():
             check_finite("world-model state", self.stepper.state[~real])
         real = real.copy()
-        self.t += 1
         success = np.linalg.norm(self.pv[:, :3] - self.goal, axis=1) < SUCCESS_THRESHOLD
         sim_success = np.linalg.norm(self.sim_pv[:, :3] - self.goal, axis=1) < SUCCESS_THRESHOLD
         reward = -(~success).astype(F32)  # PandaReach's sparse reward, on the observed state

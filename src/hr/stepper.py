@@ -178,18 +178,15 @@ class BatchStepper:
     @property
     def position(self) -> np.ndarray:
         """The observed positions (B, P): a view for a layout of slices, else a copy."""
-        return self.pv[:, self._p]
+        return self._views[0] if self._views is not None else self.pv[:, self._p]
 
     @property
     def velocity(self) -> np.ndarray:
-        return self.pv[:, self._v]
+        return self._views[1] if self._views is not None else self.pv[:, self._v]
 
     def _schedule(self) -> np.ndarray:
-        """Which members take a simulator step now (the shared all/none arrays where all agree)."""
-        n = self.n
-        if self.aligned:
-            return self._every if self.t % n == 0 else self._none
-        real = self.age % n == 0
+        """Which members apart take a simulator step now (the shared all/none arrays where all agree)."""
+        real = self.age % self.n == 0
         return self._every if real.all() else self._none if not real.any() else real
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -216,15 +213,21 @@ class BatchStepper:
             delta, spread = ensemble_delta(models, position, velocity, action)
             first = (self.t == 0) if self.aligned else (self.age == 0)
             real = ((self.since >= self.n - 1) | first) | (self.accumulated + spread > self.tau)
-        if real is none and views is not None:  # every member imagines (the timed hot path): in place
+        if real is none:  # every member imagines (the timed hot path): in place
             self.state = state = self.state + delta
-            position[...] = state
+            if views is not None:
+                position[...] = state
+            else:
+                self.pv[:, self._p] = state
             if self.markov:
-                velocity[...] = delta / self.dt
+                if views is not None:
+                    velocity[...] = delta / self.dt
+                else:
+                    self.pv[:, self._v] = delta / self.dt
             self.imagined_steps += self.batch
         else:
-            if real is every or (real is not none and real.any()):
-                check_finite("action", action if real is every else action[real], self._step_index())
+            if real is every or real.any():
+                check_finite("action", action if real is every else action[real], self._index())
                 for b in (range(self.batch) if real is every else np.flatnonzero(real)):
                     self._real_step(int(b), action)
             if real is not every:
@@ -239,8 +242,11 @@ class BatchStepper:
             self.age += 1
         return real, spread
 
-    def _step_index(self) -> int:
-        return self.t if self.aligned else int(self.age.max())
+    def _index(self, b: int | None = None) -> int:
+        """The step a message names: the batch's, or member ``b``'s (the furthest member's when apart)."""
+        if self.aligned:
+            return self.t
+        return int(self.age.max() if b is None else self.age[b])
 
     def _real_step(self, b: int, action: np.ndarray) -> None:
         """Member b's simulator step: placed at its imagined state first when teleporting after imagined
@@ -251,12 +257,11 @@ class BatchStepper:
             placed = self.layout.teleport(self.envs[b], robot, sim, self.state[b])
             self.placement_ms.append((time.perf_counter() - t0) * 1e3)
             self.placement_error.append(placed["arm_error_m"])
-            self.placements.append({"member": b, "step": self.t if self.aligned else int(self.age[b]), **placed})
+            self.placements.append({"member": b, "step": self._index(b), **placed})
         before = self.sim_pv[b].copy() if self.on_real is not None else None
         after = self.layout.real_step(self.envs[b], robot, sim, action[b])
         if not np.isfinite(after).all():
-            check_simulator(self.envs[b:b + 1], after[None], self.t if self.aligned else int(self.age[b]),
-                            first=b)  # poisons that environment, raises
+            check_simulator(self.envs[b:b + 1], after[None], self._index(b), first=b)  # poisons it, raises
         self.pv[b] = self.sim_pv[b] = after
         self.state[b] = self.pv[b, self._p]
         self.simulator_steps += 1
@@ -264,31 +269,15 @@ class BatchStepper:
             self.on_real(b, before, action[b], after)
 
     def _imagine(self, delta: np.ndarray, real: np.ndarray, subset: np.ndarray | None) -> None:
-        """The imagined members' update: state + delta into the observation, and for a Markov model its
-        finite-difference velocity (computed once here). ``subset``: the delta is of those members only."""
-        dt = self.dt if self.markov else None
-        p, v = self._p, self._v
-        if subset is not None:
-            self.state[subset] = self.state[subset] + delta
-            rows = self.pv[subset]
-            rows[:, p] = self.state[subset]
-            if dt is not None:
-                rows[:, v] = delta / dt
-            self.pv[subset] = rows
-            self.imagined_steps += len(subset)
-            return
-        if real is self._none:
-            self.state = self.state + delta
-            self.pv[:, p] = self.state
-            if dt is not None:
-                self.pv[:, v] = delta / dt
-            self.imagined_steps += self.batch
-            return
-        imagined = np.flatnonzero(~real)
-        self.state[imagined] = self.state[imagined] + delta[imagined]
+        """The imagined members' update (some members real this step): state + delta into the observation, and
+        for a Markov model its finite-difference velocity. ``subset``: the delta is of those members only, else
+        of every member (the ones not ``real`` are updated)."""
+        imagined = subset if subset is not None else np.flatnonzero(~real)
+        d = delta if subset is not None else delta[imagined]
+        self.state[imagined] = self.state[imagined] + d
         rows = self.pv[imagined]
-        rows[:, p] = self.state[imagined]
-        if dt is not None:
-            rows[:, v] = delta[imagined] / dt
+        rows[:, self._p] = self.state[imagined]
+        if self.markov:
+            rows[:, self._v] = d / self.dt
         self.pv[imagined] = rows
         self.imagined_steps += len(imagined)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import io
+import math
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -43,7 +44,7 @@ def simulator_step_s() -> float:
             value = float(given)
         except ValueError:
             value = -1.0
-        if not value > 0 or value != value:
+        if not (value > 0 and math.isfinite(value)):
             raise ValueError(f"{SIMULATOR_STEP_VARIABLE}: a positive number of seconds, got {given!r}")
         return value
     import numpy as np
