@@ -14,10 +14,12 @@ CHANGES: dict[str, dict[str, Any]] = {
     # success reached 1.0 at 70k steps, SAC's at 16k), with margin; the controllers section takes about
     # 11 minutes on 2 cores, the SAC final training (~510 s) being the longest single job.
     "quick": {
-        # Sweeps: the learning-rate axis at the paper's gamma and n_steps / batch size, at budgets far
-        # below the paper's 200k; they show early learning speed, not converged success (the paper
-        # profile runs the full grids).
-        "ppo.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
+        # Sweeps: only the final configuration (the paper's choice), read from the final training of seed
+        # run.seed at the sweep budget, so no sweep training runs. At quick's budgets (25k PPO, 2k SAC steps, far
+        # below the paper's 200k) the learning-rate axis could not rank anything: the cold run at bcb1271 gave
+        # PPO 0.08 / 0.12 / 0.04 and SAC 0.04 / 0.06 / 0.06 on 50 episodes each, no two of them different at 95%,
+        # for 189 CPU s (4 trainings). The paper profile runs the full grids; --plan prices them.
+        "ppo.sweep_learning_rates": (3e-4,),
         "ppo.sweep_gammas": (0.98,),
         "ppo.sweep_n_steps": (1024,),
         "ppo.sweep_timesteps": 25_000,
@@ -25,7 +27,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         "ppo.final_timesteps": 120_000,  # early stop: a seed trains only until two perfect checkpoints
         "ppo.final_seeds": (0, 1, 2),
         "ppo.stop_after_perfect": 2,
-        "sac.sweep_learning_rates": (1e-4, 3e-4, 1e-3),
+        "sac.sweep_learning_rates": (1e-3,),
         "sac.sweep_gammas": (0.98,),
         "sac.sweep_batch_sizes": (256,),
         "sac.sweep_timesteps": 2_000,
@@ -70,10 +72,11 @@ CHANGES: dict[str, dict[str, Any]] = {
         # schedule are reused): from 308 the goal's interval is narrower than its 0.05 margin (section 5);
         # N >= 5, ensemble members 25 epochs
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
-        # the adaptive thresholds from 0.02 up: tau = 0.005 and 0.01 measured 1.2x and 1.7-2.4x speedups on
-        # every controller (quick cold run at 89afa81, 320 episodes), below the goal's 3.34x, so "not met: too
-        # slow" by construction, at 270 of section 5's 632 CPU seconds (the paper profile runs all six)
-        "fidelity.taus": (0.02, 0.05, 0.1, 0.2),
+        # the adaptive thresholds from 0.05 up: tau = 0.005 and 0.01 measured 1.2x and 1.7-2.4x speedups on
+        # every controller (quick cold run at 89afa81, 320 episodes), tau = 0.02 2.5-3.3x (cold run at bcb1271:
+        # PPO 2.82 / 2.71, SAC 2.94 / 2.94, GRPO 3.29 / 2.48, reset / teleport), all below the goal's 3.34x, so
+        # "not met: too slow" by construction, at 270 and 97 CPU seconds (the paper profile runs all six)
+        "fidelity.taus": (0.05, 0.1, 0.2),
         "fidelity.episodes": 320,
         "fidelity.ensemble_epochs": 25,
         # hybrid training (beyond the paper): PPO only at N = 1 and 10, the Markov model, 2 seeds; N = 1 is

@@ -195,6 +195,11 @@ def sweep_grid(ctx: Context, algo: str) -> list[dict[str, Any]]:
     return grid
 
 
+def _grid_size(cfg, algo: str) -> int:
+    c = getattr(cfg, algo)
+    return len(c.sweep_learning_rates) * len(c.sweep_gammas) * len(c.sweep_n_steps if algo == "ppo" else c.sweep_batch_sizes)
+
+
 def _sweep_label(algo: str, hyper: dict[str, Any]) -> str:
     a, b, c = SWEEP_AXES[algo]
     return f"{algo}-lr{hyper[a]:g}-g{hyper[b]:g}-{'ns' if c == 'n_steps' else 'bs'}{hyper[c]}"
@@ -343,8 +348,14 @@ def sweep_budget_note(cfg, controllers: "Controllers", algo: str) -> str:
     steps = sorted(s for s in reached if isinstance(s, int))
     here = (f" (the final {algo.upper()}'s seeds first solved every checkpoint episode at {steps[0]:,}-{steps[-1]:,} "
             "steps here)") if steps else ""
-    return (f"Not comparable in this profile: each configuration trained {mine:,} steps, the paper's {paper:,}{here}. "
-            "At this budget the sweep shows early learning speed only; `--profile paper` runs the paper's sweep.")
+    grid = _grid_size(cfg, algo)
+    which = ("each configuration trained" if grid > 1 else
+             "this profile runs only the final configuration (the paper's choice, read from the final training of "
+             f"seed `run.seed` at the sweep budget, so no sweep training runs), at")
+    return (f"Not comparable in this profile: {which} {mine:,} steps, the paper's {paper:,}{here}. "
+            "At this budget a sweep shows early learning speed only and cannot rank its configurations; "
+            f"`--profile paper` runs the paper's grid of {_grid_size(load('paper'), algo)} configurations at "
+            f"{paper:,} steps (`python run_all.py --profile paper --plan` prices it).")
 
 
 def penalty_probe_note(probe: pd.DataFrame, action_penalty: float) -> str:
