@@ -22,7 +22,7 @@ controller_evaluation:
 ppo_sweep:
   table: ppo_sweep_vs_paper
   report: "1. Controllers"
-  depends_on: [ppo.sweep_timesteps, ppo.sweep_gammas, ppo.sweep_n_steps]
+  depends_on: [ppo.sweep_timesteps, ppo.sweep_learning_rates, ppo.sweep_gammas, ppo.sweep_n_steps]
   section: "Methods: PPO Hyperparameter Sweep"
   keys: [learning_rate]
   rows:
@@ -36,7 +36,7 @@ ppo_sweep:
 sac_sweep:
   table: sac_sweep_vs_paper
   report: "1. Controllers"
-  depends_on: [sac.sweep_timesteps, sac.sweep_gammas, sac.sweep_batch_sizes]
+  depends_on: [sac.sweep_timesteps, sac.sweep_learning_rates, sac.sweep_gammas, sac.sweep_batch_sizes]
   section: "Methods: SAC Hyperparameter Sweep"
   keys: [statistic]
   rows:

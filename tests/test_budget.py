@@ -1,6 +1,7 @@
 """The default run's budget (issue 21): where the time goes, no work done twice, the fast path where it
 gives the same numbers, and questions decided at their own margin."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -120,10 +121,10 @@ def test_success_grid_sizes_its_samples_and_section_5_reuses_it_exactly():
     counts = s.groupby("horizon").episode.nunique().to_dict()
     assert counts == {6: 5, 12: 5, 30: 2}
     assert set(grid["success_timing"].horizon) == {12, 30} and (grid["success_timing"].cpu_s > 0).all()
-    confs = [{"schedule": "fixed", "sync_interval": n, "tau": None, "mode": "reset", "model": "paper"} for n in (1, 4)]
-    confs.append({"schedule": "fixed", "sync_interval": 4, "tau": None, "mode": "teleport", "model": "paper"})
-    p = {"configurations": confs, "episodes": 5, "horizon": 12, "batch_size": 3, "seed": 900, "drift_trials": 2,
-         "drift_horizon": 3, "drift_seed": 600}
+    confs = tuple(fidelity_section.Configuration("fixed", n, None, mode, "paper")
+                  for n, mode in ((1, "reset"), (4, "reset"), (4, "teleport")))
+    p = fidelity_section.FidelityStudy(confs, episodes=5, horizon=12, batch_size=3, seed=900, drift_trials=2,
+                                       drift_horizon=3, drift_seed=600)
     models = {"paper": [model], "markov": [model], "ensemble": [model, model]}
     reused = fidelity_section.fidelity_study(policy, models, p, grid)
     alone = fidelity_section.fidelity_study(policy, models, p, None)
@@ -132,7 +133,7 @@ def test_success_grid_sizes_its_samples_and_section_5_reuses_it_exactly():
     cols = ["configuration", "episode", "seed", "any_time_success", "final_state_success", "final_distance", "reward"]
     pd.testing.assert_frame_equal(reused["episodes"][cols].reset_index(drop=True),
                                   alone["episodes"][cols].reset_index(drop=True))
-    other = fidelity_section.fidelity_study(policy, models, {**p, "episodes": 4}, grid)  # not the grid's episodes
+    other = fidelity_section.fidelity_study(policy, models, dataclasses.replace(p, episodes=4), grid)  # not the grid's
     assert not other["configurations"].reused.any()
 
 
@@ -154,6 +155,43 @@ def test_the_goals_sample_size_follows_from_its_margin():
     # an open configuration says how many episodes would decide it, were its numbers to stay
     assert fidelity.episodes_to_decide(0.28, 0.02) == math.ceil(1.959964 ** 2 * 0.28 / 0.03 ** 2)
     assert fidelity.episodes_to_decide(0.1, 0.05) == float("inf")
+
+
+def test_the_margin_check_runs_the_open_configurations_again_on_fresh_episodes(smoke_reference, monkeypatch):
+    """``python -m hr.report.bench margin``: an open configuration and the pure simulator on fresh episodes;
+    the baseline's success is the simulator's own on those seeds (read back from a fresh N = 1 rollout)."""
+    from hr.report import seeds
+    from hr.report.context import Context
+    from hr.report.pipeline import load_cached, plan_jobs
+
+    root, _, _ = smoke_reference
+    monkeypatch.setenv("HR_OUTPUT_ROOT", str(root))
+    ctx = Context.create("smoke", {"run.workers": 1}, cache_only=True)
+    table = fidelity.fidelity_table(load_cached(ctx, ["fidelity"])["fidelity"])
+    job = plan_jobs(ctx, "fidelity")[0]
+    mine = table.controller == job.controller
+    pick = table[mine & (table.sync_interval > 1) & (table["mode"] == "teleport")].index[0]
+    forced = table.copy()  # every configuration too slow but one, whose interval straddles the margin
+    forced.loc[mine, "speedup"] = 1.0
+    forced.loc[pick, ["speedup", "final_state_error_low", "final_state_error_high", "simulator_final_state_success"]] = (
+        10.0, 0.0, 0.5, 0.5)
+    base = seeds.episode_base(ctx.cfg, "margin")
+    out = fidelity.margin_check(job, forced, episodes=4, seed=base)
+    assert list(out.configuration) == [table.configuration[pick]] and list(out.episodes) == [4]
+    policy, models = job.compiled()
+    h = job.params.horizon
+    envs = [make_env(h) for _ in range(4)]
+    ep = [base + i for i in range(4)]
+    rec = sync.fast_rollout(envs, policy, models["paper"], 1, h, ep, starts=engine.reset_batch(envs, ep))
+    truth = np.mean([rec.member(b).summary()["final_state_success"] for b in range(4)])
+    r = out.iloc[0]
+    assert r.simulator_final_state_success == truth
+    assert r.final_state_error == abs(r.final_state_success - truth)
+    assert r.error_95_low <= r.final_state_error <= r.error_95_high
+    # the verdict is the goal's rule on the fresh interval, at the screening's speedup
+    fresh = pd.Series({"speedup": 10.0, "episodes": 4, "simulator_final_state_success": truth,
+                       "final_state_error_low": r.error_95_low, "final_state_error_high": r.error_95_high})
+    assert r.goal == fidelity.goal_verdict(fresh)
 
 
 class _Frames:

@@ -9,6 +9,7 @@ Absolute times on a shared machine are noise; ratios of alternating measurements
     python -m hr.report.bench engine              # paper-faithful vs compiled vs batched (B = 64) paths, N = 1..100
     python -m hr.report.bench hybrid-training     # PPO's training throughput in the hybrid environment (N = 10, B = 8)
     python -m hr.report.bench profile             # where one PPO and one SAC training spend their time (cProfile)
+    python -m hr.report.bench margin              # section 5's open fidelity goal again on fresh episodes
 """
 
 from __future__ import annotations
@@ -219,6 +220,27 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
     return rows
 
 
+def margin(profile: str, controllers: list[str], episodes: int):
+    """Section 5's configurations whose goal is open, on ``episodes`` fresh episodes each with their
+    pure-simulator baseline (:func:`hr.report.sections.fidelity.margin_check`), for every controller of
+    ``controllers`` whose goal is open; from the cache of a finished run of ``profile``."""
+    from . import runenv, seeds
+    from .context import Context
+    from .pipeline import load_cached, plan_jobs
+    from .sections import fidelity
+
+    ctx = Context.create(profile, {"run.workers": 1}, cache_only=True)
+    with runenv.exported(HR_PROGRESS_FILE=None):
+        table = fidelity.fidelity_table(load_cached(ctx, ["fidelity"])["fidelity"])
+        jobs = {j.controller: j for j in plan_jobs(ctx, "fidelity")}
+    goal = fidelity.goal_table(table)
+    frames = [fidelity.margin_check(jobs[c], table, episodes, seeds.episode_base(ctx.cfg, "margin"))
+              for c in controllers if c in jobs and goal[goal.controller == c].goal.str.startswith("open").any()]
+    import pandas as pd
+
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+
+
 _CHILD = """
 import hashlib, json, sys, time
 from hr import numerics
@@ -362,11 +384,32 @@ def _parser() -> argparse.ArgumentParser:
     ht.add_argument("--batch", type=int, default=8)
     ht.add_argument("--interval", type=int, default=10)
     ht.add_argument("--repeats", type=int, default=3)
+    ma = sub.add_parser("margin", help="section 5's open fidelity goal: its open configurations and the "
+                        "pure-simulator baseline again on fresh episodes (a finished run's cache)")
+    ma.add_argument("--profile", default="quick")
+    ma.add_argument("--controllers", default="ppo,sac,grpo")
+    ma.add_argument("--episodes", type=int, default=4000)
     pr = sub.add_parser("profile", help="where one PPO and one SAC training spend their time (cProfile; profiling "
                         "itself slows them by about a third)")
     pr.add_argument("--ppo-steps", type=int, default=20_480)
     pr.add_argument("--sac-steps", type=int, default=2_000)
     return ap
+
+
+def _print_margin(ap, args) -> None:
+    from .seeds import SPACING
+
+    _positive_flags(ap, args, ("episodes",))
+    if args.episodes >= SPACING:
+        ap.error(f"--episodes: at most {SPACING - 1:,} (the margin purpose's seed range), got {args.episodes}")
+    out = margin(args.profile, [c.strip() for c in args.controllers.split(",") if c.strip()], args.episodes)
+    if out.empty:
+        print("no controller's fidelity goal is open in this run")
+        return
+    import pandas as pd
+
+    with pd.option_context("display.width", 200, "display.max_columns", 30):
+        print(out.drop(columns=["screening_episodes"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
 
 
 def _print_profile(ap, args) -> None:
@@ -488,7 +531,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,
      "numerics": _print_numerics, "training": _print_training, "hybrid-training": _print_hybrid_training,
-     "profile": _print_profile}[args.which](ap, args)
+     "profile": _print_profile, "margin": _print_margin}[args.which](ap, args)
     return 0
 
 

@@ -15,7 +15,8 @@ module of :mod:`hr.report.sections`); :mod:`hr.report.pipeline` walks them.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Mapping, Sequence
 
@@ -69,29 +70,36 @@ def algo_of_controller(controller: str) -> str:
 
 @dataclass(frozen=True)
 class PairJob(Job):
-    """A measurement of the controller ``model`` with its world model: ``kind`` must be one of ``KINDS``."""
+    """A measurement of the controller ``model`` with its world model: ``kind`` must be one of ``KINDS``,
+    ``params`` an instance of that kind's frozen dataclass (its fields are the measurement's keyword
+    arguments, built from the profile once; one of them is ``seed``)."""
 
     store: Store
     controller: str
     kind: str
     model: Artifact
     world_model: Artifact
-    params: dict[str, Any] = field(default_factory=dict)
+    params: Any
 
     STAGE: ClassVar[str] = ""
     VERSION: ClassVar[int] = 1
-    KINDS: ClassVar[tuple[str, ...]] = ()
+    KINDS: ClassVar[Mapping[str, type]] = {}
 
-    def __init_subclass__(cls, stage: str = "", version: int = 1, kinds: tuple[str, ...] = (), **kwargs):
+    def __init_subclass__(cls, stage: str = "", version: int = 1, kinds: Mapping[str, type] | None = None, **kwargs):
         """``class HybridJob(PairJob, stage="hybrid", version=3, kinds=KINDS)``: the artifact's stage, its code
-        version (part of the key) and the allowed kinds."""
+        version (part of the key) and the allowed kinds with their parameter classes."""
         super().__init_subclass__(**kwargs)
-        cls.STAGE, cls.VERSION, cls.KINDS = stage or cls.STAGE, version, tuple(kinds) or cls.KINDS
+        cls.STAGE, cls.VERSION, cls.KINDS = stage or cls.STAGE, version, dict(kinds or cls.KINDS)
 
     @property
     def spec(self) -> Spec:
-        return Spec(self.STAGE, f"{self.controller}-{self.kind}", self.params,
-                    {"controller": self.model, "world_model": self.world_model}, self.VERSION, self.params.get("seed"))
+        return Spec(self.STAGE, f"{self.controller}-{self.kind}", dataclasses.asdict(self.params),
+                    {"controller": self.model, "world_model": self.world_model}, self.VERSION, self.params.seed)
+
+    @property
+    def arguments(self) -> dict[str, Any]:
+        """The parameters as the measurement's keyword arguments (the fields, not copied)."""
+        return {f.name: getattr(self.params, f.name) for f in dataclasses.fields(self.params)}
 
     @property
     def algo(self) -> str:
@@ -106,6 +114,9 @@ class PairJob(Job):
     def check(self) -> None:
         if self.kind not in self.KINDS:
             raise ValueError(f"kind: unknown {self.kind!r} for {self.STAGE}; allowed: {', '.join(self.KINDS)}")
+        if not isinstance(self.params, self.KINDS[self.kind]):
+            raise TypeError(f"params: a {self.kind} job of {self.STAGE} takes {self.KINDS[self.kind].__name__}, "
+                            f"got {type(self.params).__name__}")
 
     def load_sb3(self):
         """The trained SB3 controller."""

@@ -351,7 +351,7 @@ def sweep_budget_note(cfg, controllers: "Controllers", algo: str) -> str:
     grid = _grid_size(cfg, algo)
     which = ("each configuration trained" if grid > 1 else
              "this profile runs only the final configuration (the paper's choice, read from the final training of "
-             f"seed `run.seed` at the sweep budget, so no sweep training runs), at")
+             "seed `run.seed` at the sweep budget, so no sweep training runs), at")
     return (f"Not comparable in this profile: {which} {mine:,} steps, the paper's {paper:,}{here}. "
             "At this budget a sweep shows early learning speed only and cannot rank its configurations; "
             f"`--profile paper` runs the paper's grid of {_grid_size(load('paper'), algo)} configurations at "

@@ -122,8 +122,30 @@ def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episode
     return pd.DataFrame(rows)
 
 
+@dataclass(frozen=True)
+class EngineTiming:
+    """:func:`engine_timing`'s parameters: every path's rollouts at each N, ``runs`` times."""
+
+    sync_intervals: tuple[int, ...]
+    horizon: int
+    batch_size: int
+    runs: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class EngineAccuracy:
+    """:func:`engine_accuracy`'s parameters: every path on the same ``episodes`` seeds at each N."""
+
+    sync_intervals: tuple[int, ...]
+    horizon: int
+    episodes: int
+    batch_size: int
+    seed: int
+
+
 VERSION = 1
-KINDS = ("timing", "accuracy")
+KINDS = {"timing": EngineTiming, "accuracy": EngineAccuracy}
 PATHS = ENGINE_PATHS
 TARGETS = {"compiled": 25.0, "batched": 50.0}  # speedup at N = 100, T = 500 (issue: the fast engine)
 TARGET_BATCH = 64  # the batched target is defined for B = 64
@@ -137,9 +159,9 @@ class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
         """Estimated core-seconds: simulator steps dominate (about 1.2 ms each), N = 1 of each path."""
         p, sim = self.params, DIRECT_STEP_S
         if self.kind == "timing":
-            steps = p["horizon"] * sum(1 / n for n in p["sync_intervals"])
-            return p["runs"] * sim * (steps * (2 + p["batch_size"]) + 3 * p["horizon"] * 5)
-        return p["episodes"] * p["horizon"] * sim * 3 * sum(max(1 / n, 0.3) for n in p["sync_intervals"])
+            steps = p.horizon * sum(1 / n for n in p.sync_intervals)
+            return p.runs * sim * (steps * (2 + p.batch_size) + 3 * p.horizon * 5)
+        return p.episodes * p.horizon * sim * 3 * sum(max(1 / n, 0.3) for n in p.sync_intervals)
 
 
     def build(self, folder):
@@ -147,7 +169,7 @@ class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
 
         torch.set_num_threads(1)
         fn = engine_timing if self.kind == "timing" else engine_accuracy
-        fn(self.load_sb3(), self.algo, self.load_world_model(), **self.params).to_csv(
+        fn(self.load_sb3(), self.algo, self.load_world_model(), **self.arguments).to_csv(
             folder / f"{self.kind}.csv", index=False)
         return {}
 
@@ -168,14 +190,11 @@ def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
     cfg, e = ctx.cfg, ctx.cfg.engine
     names, job = EngineJob.factory(ctx, finals, models)
 
-    accuracy = [job(c, "accuracy", {"sync_intervals": sorted(e.accuracy_intervals),
-                                    "horizon": cfg.hybrid.reference_horizon, "episodes": e.accuracy_episodes,
-                                    "batch_size": e.batch_size, "seed": seeds.episode_base(cfg, "hybrid")})
-                for c in names]
-    timing = [job(c, "timing", {"sync_intervals": sorted(e.sync_intervals), "horizon": e.horizon,
-                                "batch_size": e.batch_size, "runs": e.timing_runs,
-                                "seed": seeds.episode_base(cfg, "engine")}) for c in names]
-    return accuracy, timing
+    accuracy = EngineAccuracy(tuple(sorted(e.accuracy_intervals)), cfg.hybrid.reference_horizon, e.accuracy_episodes,
+                              e.batch_size, seeds.episode_base(cfg, "hybrid"))
+    timing = EngineTiming(tuple(sorted(e.sync_intervals)), e.horizon, e.batch_size, e.timing_runs,
+                          seeds.episode_base(cfg, "engine"))
+    return [job(c, "accuracy", accuracy) for c in names], [job(c, "timing", timing) for c in names]
 
 
 def cost_table(timing: dict[str, pd.DataFrame], horizon: int) -> pd.DataFrame:

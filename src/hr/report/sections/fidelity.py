@@ -15,9 +15,10 @@ placement records, open-loop drift of both world-model variants).
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from dataclasses import dataclass
+from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -47,53 +48,88 @@ PAPER_BEST_SPEEDUP = _paper_best_speedup()
 GOAL_TOLERANCE = 0.05  # final-state success within 0.05 of the pure simulator's
 
 
-def configurations(cfg) -> list[dict]:
+@dataclass(frozen=True)
+class Configuration:
+    """One configuration of the study: a fixed N (``tau`` None) or an adaptive schedule (``tau``, N_max =
+    ``sync_interval``), a sync mode, and the world model (``paper``, ``markov`` or ``ensemble``)."""
+
+    schedule: str
+    sync_interval: int
+    tau: float | None
+    mode: str
+    model: str
+
+    @property
+    def label(self) -> str:
+        if self.schedule == "fixed":
+            return "simulator (N = 1)" if self.sync_interval == 1 else f"N = {self.sync_interval}, {self.mode}, {self.model}"
+        return f"adaptive tau = {self.tau:g}, N_max = {self.sync_interval}, {self.mode}"
+
+    @property
+    def paper_schedule(self) -> bool:
+        """Fixed N, reset, the paper's model: what section 3's success grid runs."""
+        return self.schedule == "fixed" and self.mode == "reset" and self.model == "paper"
+
+
+SIMULATOR = Configuration("fixed", 1, None, "reset", "paper")
+
+
+def configurations(cfg) -> tuple[Configuration, ...]:
     """Every configuration of the study: fixed N for both sync modes and both world models, then the
     adaptive schedules (ensemble, N_max) for both sync modes. N = 1 appears once (every mode and model
     is the pure simulator there)."""
     f = cfg.fidelity
-    out = [{"schedule": "fixed", "sync_interval": 1, "tau": None, "mode": "reset", "model": "paper"}]
+    out = [SIMULATOR]
     for n in sorted(f.sync_intervals):
         if n == 1:
             continue
         for mode in sync.SYNC_MODES:
             for model in ("paper", "markov"):
-                out.append({"schedule": "fixed", "sync_interval": n, "tau": None, "mode": mode, "model": model})
+                out.append(Configuration("fixed", n, None, mode, model))
     for tau in sorted(f.taus):
         for mode in sync.SYNC_MODES:
-            out.append({"schedule": "adaptive", "sync_interval": f.max_interval, "tau": float(tau), "mode": mode,
-                        "model": "ensemble"})
-    return out
+            out.append(Configuration("adaptive", f.max_interval, float(tau), mode, "ensemble"))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class FidelityStudy:
+    """What section 5 runs for one controller, built from the profile once (:func:`fidelity_jobs`): the
+    configurations, the episodes (seeds ``seed`` + i) and their horizon and batch, and the open-loop drift."""
+
+    configurations: tuple[Configuration, ...]
+    episodes: int
+    horizon: int
+    batch_size: int
+    seed: int
+    drift_trials: int
+    drift_horizon: int
+    drift_seed: int
 
 
 # --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
 
-def configuration_label(c: dict) -> str:
-    if c["schedule"] == "fixed":
-        return "simulator (N = 1)" if c["sync_interval"] == 1 else f"N = {c['sync_interval']}, {c['mode']}, {c['model']}"
-    return f"adaptive tau = {c['tau']:g}, N_max = {c['sync_interval']}, {c['mode']}"
-
-
-def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: dict,
-                   reuse: dict[str, pd.DataFrame] | None = None) -> dict[str, pd.DataFrame]:
-    """Section 5's measurements for one controller: every configuration of ``p["configurations"]`` on the
+def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: FidelityStudy,
+                   reuse: dict[str, pd.DataFrame] | None = None, extras: bool = True) -> dict[str, pd.DataFrame]:
+    """Section 5's measurements for one controller: every configuration of ``p.configurations`` on the
     same episodes (batched, :func:`hr.sync.fast_rollout`; CPU and wall seconds per configuration, resets
     excluded), the IK placement comparison, and the open-loop drift of the ``paper`` and ``markov`` models.
     ``models``: compiled world models by name (``paper``, ``markov``, ``ensemble``: a list each).
 
     ``reuse``: section 3's success grid (:func:`hybrid_success`'s frames). A configuration of the paper's
     schedule (fixed N, reset, the paper's model) that it ran on the same episodes, horizon and batch is
-    taken from there, rows and clock, instead of being run again: the same loop on the same seeds."""
-    episodes, horizon = p["episodes"], p["horizon"]
-    envs = [make_env(horizon) for _ in range(min(p["batch_size"], episodes))]
-    ep_seeds = [p["seed"] + i for i in range(episodes)]
+    taken from there, rows and clock, instead of being run again: the same loop on the same seeds.
+    ``extras=False``: the configurations only (no IK comparison, no drift; their frames are empty)."""
+    episodes, horizon = p.episodes, p.horizon
+    envs = [make_env(horizon) for _ in range(min(p.batch_size, episodes))]
+    ep_seeds = [p.seed + i for i in range(episodes)]
     rows, runs, placements = [], [], []
-    for k, c in enumerate(p["configurations"]):
+    for k, c in enumerate(p.configurations):
         found = _reused(reuse, c, p, len(envs))
         if found is not None:
             eps, clock = found
             rows += [{"configuration": k, **r} for r in eps.to_dict("records")]
-            runs.append({"configuration": k, **c, "label": configuration_label(c), **clock, "reused": True})
+            runs.append({"configuration": k, **dataclasses.asdict(c), "label": c.label, **clock, "reused": True})
             continue
         cpu = wall = 0.0
         for lo in range(0, episodes, len(envs)):
@@ -101,19 +137,19 @@ def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: di
             members = envs[:len(chunk)]
             starts = engine.reset_batch(members, chunk)
             c0, t0 = time.process_time(), time.perf_counter()
-            rec = sync.fast_rollout(members, policy, models[c["model"]], c["sync_interval"], horizon, chunk,
-                                    tau=c["tau"], mode=c["mode"], starts=starts)
+            rec = sync.fast_rollout(members, policy, models[c.model], c.sync_interval, horizon, chunk,
+                                    tau=c.tau, mode=c.mode, starts=starts)
             cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
             for b, s in enumerate(chunk):
                 summary = rec.member(b).summary()
                 rows.append({"configuration": k, "episode": lo + b, "seed": s, **summary})
             placements += [{"configuration": k, "error_m": e, "ms": ms}
                            for e, ms in zip(rec.placement_error, rec.placement_ms)]
-        runs.append({"configuration": k, **c, "label": configuration_label(c), "runtime_ms": wall * 1e3,
+        runs.append({"configuration": k, **dataclasses.asdict(c), "label": c.label, "runtime_ms": wall * 1e3,
                      "cpu_s": cpu, "reused": False})
-    ik = ik_comparison(envs[0], ep_seeds[0])
+    ik = ik_comparison(envs[0], ep_seeds[0]) if extras else pd.DataFrame()
     drift = []
-    for variant in ("paper", "markov"):
+    for variant in ("paper", "markov") if extras else ():
         d = batched_drift(policy, models[variant][0], p)
         drift += [{"model": variant, "step": t + 1, "drift_mean": float(d[:, t].mean()), "drift_std": float(d[:, t].std())}
                   for t in range(d.shape[1])]
@@ -122,32 +158,32 @@ def fidelity_study(policy: engine.CompiledPolicy, models: dict[str, list], p: di
             "drift": pd.DataFrame(drift)}
 
 
-def _reused(reuse, c: dict, p: dict, batch: int):
+def _reused(reuse, c: Configuration, p: FidelityStudy, batch: int):
     """(episode rows, clock) of configuration ``c`` from section 3's success grid, or None if it did not run
     exactly this (fixed N, reset, the paper's model; the same seeds, horizon, episode count and batch)."""
-    if reuse is None or c["schedule"] != "fixed" or c["mode"] != "reset" or c["model"] != "paper":
+    if reuse is None or not c.paper_schedule:
         return None
     timing = reuse["success_timing"]
-    t = timing[(timing.sync_interval == c["sync_interval"]) & (timing.horizon == p["horizon"])
-               & (timing.episodes == p["episodes"]) & (timing.batch == batch)]
+    t = timing[(timing.sync_interval == c.sync_interval) & (timing.horizon == p.horizon)
+               & (timing.episodes == p.episodes) & (timing.batch == batch)]
     if not len(t):
         return None
     s = reuse["success"]
-    s = s[(s.sync_interval == c["sync_interval"]) & (s.horizon == p["horizon"])].sort_values("episode")
-    if list(s.seed) != [p["seed"] + i for i in range(p["episodes"])]:
+    s = s[(s.sync_interval == c.sync_interval) & (s.horizon == p.horizon)].sort_values("episode")
+    if list(s.seed) != [p.seed + i for i in range(p.episodes)]:
         return None
     eps = s.drop(columns=["horizon", "sync_interval"])
     return eps, {"runtime_ms": float(t.wall_s.iloc[0]) * 1e3, "cpu_s": float(t.cpu_s.iloc[0])}
 
 
-def batched_drift(policy, model, p) -> np.ndarray:
-    """Open-loop drift over ``p["drift_trials"]`` trials in batches of 16 (:func:`hr.sync.open_loop_drift`)."""
-    trials = p["drift_trials"]
-    envs = [make_env(p["drift_horizon"]) for _ in range(min(16, trials))]
+def batched_drift(policy, model, p: FidelityStudy) -> np.ndarray:
+    """Open-loop drift over ``p.drift_trials`` trials in batches of 16 (:func:`hr.sync.open_loop_drift`)."""
+    trials = p.drift_trials
+    envs = [make_env(p.drift_horizon) for _ in range(min(16, trials))]
     out = []
     for lo in range(0, trials, len(envs)):
-        chunk = [p["drift_seed"] + i for i in range(lo, min(lo + len(envs), trials))]
-        out.append(sync.open_loop_drift(envs[:len(chunk)], policy, model, p["drift_horizon"], chunk))
+        chunk = [p.drift_seed + i for i in range(lo, min(lo + len(envs), trials))]
+        out.append(sync.open_loop_drift(envs[:len(chunk)], policy, model, p.drift_horizon, chunk))
     return np.concatenate(out)
 
 
@@ -182,7 +218,7 @@ class FidelityJob(Job):
     world_model: Artifact
     markov: Artifact
     ensemble: tuple[Artifact, ...]
-    params: dict[str, Any] = field(default_factory=dict)
+    params: FidelityStudy
     success: Artifact | None = None  # section 3's success grid, whose paper-schedule configurations are reused
 
     @property
@@ -191,41 +227,46 @@ class FidelityJob(Job):
         up.update({f"ensemble{i}": a for i, a in enumerate(self.ensemble)})
         if self.success is not None:
             up["success"] = self.success
-        return Spec("fidelity", f"{self.controller}-fidelity", self.params, up, VERSION, self.params["seed"])
+        return Spec("fidelity", f"{self.controller}-fidelity", dataclasses.asdict(self.params), up, VERSION,
+                    self.params.seed)
 
     @property
     def cost(self) -> float:
         """Estimated core-seconds (calibrated on the quick cold run): simulator steps, IK for teleports, the
         model calls; nothing for the configurations taken from section 3's success grid."""
         p = self.params
-        steps = p["episodes"] * p["horizon"]
-        total = p["drift_trials"] * p["drift_horizon"] * 2 * DIRECT_STEP_S
-        for c in p["configurations"]:
-            if self.success is not None and c["schedule"] == "fixed" and c["mode"] == "reset" and c["model"] == "paper":
+        steps = p.episodes * p.horizon
+        total = p.drift_trials * p.drift_horizon * 2 * DIRECT_STEP_S
+        for c in p.configurations:
+            if self.success is not None and c.paper_schedule:
                 continue  # reused (section 3 ran it)
             # an adaptive schedule syncs about every 1 + 100 tau steps (quick cold run: tau = 0.005 every 1.2,
             # 0.05 every 6.8, 0.2 every 15)
-            every = min(1 + 100 * c["tau"], c["sync_interval"]) if c["schedule"] == "adaptive" else c["sync_interval"]
-            real = DIRECT_STEP_S + (IK_STEP_S if c["mode"] == "teleport" else 0.0)
+            every = min(1 + 100 * c.tau, c.sync_interval) if c.schedule == "adaptive" else c.sync_interval
+            real = DIRECT_STEP_S + (IK_STEP_S if c.mode == "teleport" else 0.0)
             # the model calls are batched: about 3 us a member-step a model (quick cold run: N = 100 costs
             # 0.4-0.8 s for 32,000 member-steps, the ensemble's five models included)
-            total += steps * (real / every + 3e-6 * (5 if c["model"] == "ensemble" else 1))
+            total += steps * (real / every + 3e-6 * (5 if c.model == "ensemble" else 1))
         return total
 
 
-    def build(self, folder):
-        import torch
-        from threadpoolctl import threadpool_limits
-
-        torch.set_num_threads(1)
+    def compiled(self) -> tuple[engine.CompiledPolicy, dict[str, list]]:
+        """The controller and the world models of the study, compiled: (policy, models by name)."""
         algo = algo_of_controller(self.controller)
         policy = engine.CompiledPolicy.from_sb3(load_model(algo, self.model.file("model.zip")), algo)
 
         def compiled(art):
             return engine.CompiledWorldModel(wm.load(art.file("model.pt"), self.controller))
 
-        models = {"paper": [compiled(self.world_model)], "markov": [compiled(self.markov)],
-                  "ensemble": [compiled(a) for a in self.ensemble]}
+        return policy, {"paper": [compiled(self.world_model)], "markov": [compiled(self.markov)],
+                        "ensemble": [compiled(a) for a in self.ensemble]}
+
+    def build(self, folder):
+        import torch
+        from threadpoolctl import threadpool_limits
+
+        torch.set_num_threads(1)
+        policy, models = self.compiled()
         reuse = None
         if self.success is not None:
             reuse = {n: pd.read_csv(self.success.file(f"{n}.csv")) for n in ("success", "success_timing")}
@@ -255,10 +296,9 @@ def fidelity_jobs(ctx: Context, finals: dict[str, Artifact], models: WorldModels
     """One job per controller; ``success``: section 3's success artifacts by controller (reused where they
     ran the same configuration on the same episodes)."""
     cfg = ctx.cfg
-    params = {"configurations": configurations(cfg), "episodes": cfg.fidelity.episodes,
-              "horizon": cfg.hybrid.reference_horizon, "batch_size": cfg.engine.batch_size,
-              "seed": seeds.episode_base(cfg, "hybrid"), "drift_trials": cfg.validation.drift_trials,
-              "drift_horizon": cfg.validation.drift_horizon, "drift_seed": seeds.episode_base(cfg, "drift")}
+    params = FidelityStudy(configurations(cfg), cfg.fidelity.episodes, cfg.hybrid.reference_horizon,
+                           cfg.engine.batch_size, seeds.episode_base(cfg, "hybrid"), cfg.validation.drift_trials,
+                           cfg.validation.drift_horizon, seeds.episode_base(cfg, "drift"))
     success = success or {}
     return [FidelityJob(ctx.store, c, finals[c], models.models[c], models.markov[c], ensembles[c], params, success.get(c))
             for c in cfg.run.controllers if c in models.models and c in models.markov]
@@ -446,13 +486,54 @@ def decide_note(goal: pd.DataFrame, planned: Callable[[], Sequence[FidelityJob]]
             continue
         n = int(n)
         j = jobs.get(r.controller)
-        priced = (f"; `--plan` prices its fidelity job at {j.cost * n / j.params['episodes'] / 3600:.2f} core-hours then "
+        priced = (f"; `--plan` prices its fidelity job at {j.cost * n / j.params.episodes / 3600:.2f} core-hours then "
                   f"(now {j.cost / 3600:.2f}), plus section 3's success grid at that count"
                   if j is not None else "")
         parts.append(f"{r.controller.upper()}: about {n:,} episodes per configuration "
                      f"(`-p fidelity.episodes={n} -p hybrid.success_episodes={n}`){priced}")
-    return ("**Open at this budget, not by nature.** " + "; ".join(parts) + ". The count follows from the chosen "
-            "configuration's measured share of disagreeing episodes and its difference, were both to stay as measured.")
+    return ("**Open at this budget.** " + "; ".join(parts) + ". The count follows from the chosen configuration's "
+            "measured share of disagreeing episodes and its difference, were both to stay as measured; a difference "
+            "near the margin needs far more. `python -m hr.report.bench margin` runs the open configurations and the "
+            "pure simulator again on fresh episodes (4,000 each by default) from this run's cache and says whether "
+            "they decide.")
+
+
+def margin_check(job: FidelityJob, table: pd.DataFrame, episodes: int, seed: int) -> pd.DataFrame:
+    """The controller's open configurations (fast enough, interval straddling the margin) again on
+    ``episodes`` fresh episodes (seeds ``seed`` + i) with their pure-simulator baseline on the same episodes:
+    per configuration the screening's and the fresh episodes' difference, interval and verdict, and the
+    episodes that would decide it were the fresh measurement to stay (``python -m hr.report.bench margin``)."""
+    sub = table[table.controller == job.controller]
+    sub = sub.assign(goal=[goal_verdict(r) for r in sub.itertuples()])
+    open_ = sub[sub.goal.str.startswith("open")]
+    by_label = {c.label: c for c in job.params.configurations}
+    confs = (SIMULATOR,) + tuple(by_label[label] for label in open_.configuration)
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)
+    policy, models = job.compiled()
+    with threadpool_limits(limits=1):
+        frames = fidelity_study(policy, models, dataclasses.replace(job.params, configurations=confs,
+                                                                    episodes=episodes, seed=seed), extras=False)
+    eps, runs = frames["episodes"], frames["configurations"]
+    sim = eps[eps.configuration == 0].set_index("episode").final_state_success.to_numpy(bool)
+    rows = []
+    for k, (_, screen) in enumerate(open_.iterrows(), start=1):
+        hyb = eps[eps.configuration == k].sort_values("episode").final_state_success.to_numpy(bool)
+        low, high = paired_error_interval(hyb, sim)
+        r = pd.Series({"speedup": screen.speedup, "simulator_final_state_success": sim.mean(),
+                       "final_state_error_low": low, "final_state_error_high": high, "episodes": episodes})
+        diff, share = abs(hyb.mean() - sim.mean()), float((hyb != sim).mean())
+        rows.append({"controller": job.controller, "configuration": screen.configuration,
+                     "screening_episodes": int(screen.episodes), "screening_error": screen.final_state_error,
+                     "screening_interval": f"[{screen.final_state_error_low:.3f}, {screen.final_state_error_high:.3f}]",
+                     "episodes": episodes, "simulator_final_state_success": sim.mean(),
+                     "final_state_success": hyb.mean(), "final_state_error": diff, "error_95_low": low,
+                     "error_95_high": high, "disagreeing_share": share, "goal": goal_verdict(r),
+                     "episodes_to_decide": episodes_to_decide(share, diff),
+                     "cpu_s": float(runs.cpu_s.iloc[k]), "simulator_cpu_s": float(runs.cpu_s.iloc[0])})
+    return pd.DataFrame(rows)
 
 
 def ik_table(res: FidelityResults) -> pd.DataFrame:

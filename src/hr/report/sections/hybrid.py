@@ -46,7 +46,6 @@ from .world_models import WorldModels
 
 VERSION = 4  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
 # 4: success on the batched engine (300 episodes at the reference horizon), statistics runs for the Welch test
-KINDS = ("step_cost", "timing", "success", "frame_skip")
 
 
 # --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
@@ -198,6 +197,55 @@ def frame_skip_episodes(policy, model, horizon: int, frame_skips, episodes: int,
 
 
 @dataclass(frozen=True)
+class StepCost:
+    """:func:`step_costs`'s parameters."""
+
+    samples: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class Timing:
+    """:func:`hybrid_timing`'s parameters: the paper-faithful runtimes (Figure 12, Table 2) and the Welch
+    test's own runs at ``statistics_interval``."""
+
+    horizons: tuple[int, ...]
+    sync_intervals: tuple[int, ...]
+    frame_skips: tuple[int, ...]
+    runs: int
+    seed: int
+    statistics_interval: int
+    statistics_runs: int
+
+
+@dataclass(frozen=True)
+class Success:
+    """:func:`hybrid_success`'s parameters (section 5 reuses its reference-horizon rows: same seeds, same
+    batch)."""
+
+    horizons: tuple[int, ...]
+    sync_intervals: tuple[int, ...]
+    episodes: int
+    curve_episodes: int
+    reference_horizon: int
+    batch_size: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class FrameSkip:
+    """:func:`frame_skip_episodes`'s parameters."""
+
+    horizon: int
+    frame_skips: tuple[int, ...]
+    episodes: int
+    seed: int
+
+
+KINDS = {"step_cost": StepCost, "timing": Timing, "success": Success, "frame_skip": FrameSkip}
+
+
+@dataclass(frozen=True)
 class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
     @property
     def cost(self) -> float:
@@ -205,18 +253,18 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
         success grid on the batched engine, where the simulator steps are what costs."""
         p, sim, cheap = self.params, GYM_STEP_S, MODEL_STEP_S
         if self.kind == "step_cost":
-            return 5 * p["samples"] * (sim + 2 * cheap)
+            return 5 * p.samples * (sim + 2 * cheap)
         if self.kind == "frame_skip":
-            return p["episodes"] * p["horizon"] * len(p["frame_skips"]) * sim
-        horizons, intervals = p["horizons"], p["sync_intervals"]
+            return p.episodes * p.horizon * len(p.frame_skips) * sim
+        horizons, intervals = p.horizons, p.sync_intervals
         if self.kind == "success":
             longest = max(horizons)
-            steps = p["episodes"] * p["reference_horizon"] + (
-                p["curve_episodes"] * longest if longest > p["reference_horizon"] else 0)
+            steps = p.episodes * p.reference_horizon + (
+                p.curve_episodes * longest if longest > p.reference_horizon else 0)
             return steps * sum(DIRECT_STEP_S / n + BATCHED_STEP_S for n in intervals)
         per = sum(sum(sim if n == 1 else cheap for n in intervals) * t for t in horizons)
-        stats = p["statistics_runs"] * max(horizons) * (sim / p["statistics_interval"] + cheap)
-        return p["runs"] * (per + len(p["frame_skips"]) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap)) + stats
+        stats = p.statistics_runs * max(horizons) * (sim / p.statistics_interval + cheap)
+        return p.runs * (per + len(p.frame_skips) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap)) + stats
 
     def build(self, folder):
         import torch
@@ -224,13 +272,13 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
         torch.set_num_threads(1)
         if self.kind == "success":  # the batched engine: the same numbers as the paper-faithful loop (section 4)
             frames = hybrid_success(CompiledPolicy.from_sb3(self.load_sb3(), self.algo),
-                                            CompiledWorldModel(self.load_world_model()), **self.params)
+                                            CompiledWorldModel(self.load_world_model()), **self.arguments)
             for name, df in frames.items():
                 df.to_csv(folder / f"{name}.csv", index=False)
             return {}
         fn = {"step_cost": step_costs, "timing": hybrid_timing,
               "frame_skip": frame_skip_episodes}[self.kind]
-        fn(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.params).to_csv(
+        fn(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.arguments).to_csv(
             folder / f"{self.kind}.csv", index=False)
         return {}
 
@@ -250,25 +298,16 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
     names, job = HybridJob.factory(ctx, finals, models)
 
     timing_seed = seeds.episode_base(cfg, "timing")
-    timed = [job(c, "step_cost", {"samples": h.step_cost_samples, "seed": timing_seed}) for c in names]
-    timed += [job(c, "timing", {"horizons": sorted(h.timing_horizons), "sync_intervals": sorted(h.sync_intervals),
-                                "frame_skips": sorted(h.frame_skips), "runs": h.timing_runs, "seed": timing_seed,
-                                "statistics_interval": h.statistics_interval, "statistics_runs": h.statistics_runs})
-              for c in names]
-    untimed = [job(c, "success", success_params(cfg)) for c in names]
-    untimed += [job(c, "frame_skip", {"horizon": h.reference_horizon, "frame_skips": sorted(h.frame_skips),
-                                      "episodes": h.frame_skip_episodes, "seed": seeds.episode_base(cfg, "frame_skip")})
-                for c in names]
+    step_cost = StepCost(h.step_cost_samples, timing_seed)
+    timing = Timing(tuple(sorted(h.timing_horizons)), tuple(sorted(h.sync_intervals)), tuple(sorted(h.frame_skips)),
+                    h.timing_runs, timing_seed, h.statistics_interval, h.statistics_runs)
+    success = Success(tuple(sorted(h.success_horizons)), tuple(sorted(h.success_sync_intervals)), h.success_episodes,
+                      h.curve_episodes, h.reference_horizon, cfg.engine.batch_size, seeds.episode_base(cfg, "hybrid"))
+    frame_skip = FrameSkip(h.reference_horizon, tuple(sorted(h.frame_skips)), h.frame_skip_episodes,
+                           seeds.episode_base(cfg, "frame_skip"))
+    timed = [job(c, "step_cost", step_cost) for c in names] + [job(c, "timing", timing) for c in names]
+    untimed = [job(c, "success", success) for c in names] + [job(c, "frame_skip", frame_skip) for c in names]
     return untimed, timed
-
-
-def success_params(cfg) -> dict:
-    """The success grid's parameters (section 5 reuses its reference-horizon rows: same seeds, same batch)."""
-    h = cfg.hybrid
-    return {"horizons": sorted(h.success_horizons), "sync_intervals": sorted(h.success_sync_intervals),
-            "episodes": h.success_episodes, "curve_episodes": h.curve_episodes,
-            "reference_horizon": h.reference_horizon, "batch_size": cfg.engine.batch_size,
-            "seed": seeds.episode_base(cfg, "hybrid")}
 
 
 def step_cost_table(res: HybridResults) -> pd.DataFrame:

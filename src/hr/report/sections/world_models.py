@@ -26,7 +26,6 @@ from ..jobs import GYM_STEP_S, Job, PairJob, Stage, algo_of_controller, by_contr
 from ..store import Artifact, Spec, Store
 
 VERSION = 2  # 2: datasets carry the end-effector velocity
-TESTS = ("one_step", "drift", "imagination")
 STEP_COST_S = 1.2 * GYM_STEP_S  # one simulator step with an SB3 predict, as measured in the quick cold run
 WM_SAMPLE_EPOCH_S = 1.0e-5  # world-model training, per transition and epoch, native numerics (quick cold run)
 
@@ -73,42 +72,97 @@ class DatasetJob(Job):
 
 
 @dataclass(frozen=True)
+class Fit:
+    """A world model's fit (:func:`hr.world_model.fit`'s arguments), built from the profile once
+    (:func:`world_model_jobs`); ``bootstrap``: the ensemble member's index (section 5), None for the
+    paper's model and the Markov variant."""
+
+    hidden: tuple[int, ...]
+    epochs: int
+    batch_size: int
+    learning_rate: float
+    validation_fraction: float
+    seed: int
+    inputs: str
+    bootstrap: int | None = None
+
+    @property
+    def key_params(self) -> dict[str, Any]:
+        """The artifact's parameters: the fields, ``bootstrap`` only for an ensemble member (the keys of the
+        artifacts built before this class existed)."""
+        out = dataclasses.asdict(self)
+        if self.bootstrap is None:
+            del out["bootstrap"]
+        return out
+
+
+@dataclass(frozen=True)
 class WorldModelJob(Job):
     store: Store
     controller: str
     dataset: Artifact
-    params: dict[str, Any]  # hidden, epochs, batch_size, learning_rate, validation_fraction, seed, inputs
+    params: Fit
     numerics: str | None = None  # the fit's numerical mode (world_model.numerics); None: the run's
     simulator_share: ClassVar[float] = 0.0  # a fit: no simulator step (--plan)
 
     @property
     def label(self) -> str:
-        if "bootstrap" in self.params:  # an ensemble member (section 5)
-            return f"{self.controller}-ensemble{self.params['bootstrap']}"
-        return self.controller if self.params["inputs"] == "position" else f"{self.controller}-markov"
+        if self.params.bootstrap is not None:  # an ensemble member (section 5)
+            return f"{self.controller}-ensemble{self.params.bootstrap}"
+        return self.controller if self.params.inputs == "position" else f"{self.controller}-markov"
 
     @property
     def spec(self) -> Spec:
-        return Spec("world_models", self.label, self.params, {"dataset": self.dataset}, VERSION,
-                    self.params["seed"], self.numerics)
+        return Spec("world_models", self.label, self.params.key_params, {"dataset": self.dataset}, VERSION,
+                    self.params.seed, self.numerics)
 
     @property
     def cost(self) -> float:
         rows = self.dataset.manifest.get("rows") or self.dataset.manifest.get("params", {}).get("episodes", 0) * \
             self.dataset.manifest.get("params", {}).get("max_steps", 0)
-        return rows * self.params["epochs"] * WM_SAMPLE_EPOCH_S
-
+        return rows * self.params.epochs * WM_SAMPLE_EPOCH_S
 
     def build(self, folder):
         df = pd.read_parquet(self.dataset.file("transitions.parquet"))
-        params = dict(self.params)
-        member = params.pop("bootstrap", None)
-        if member is not None:  # an ensemble member: its own bootstrap resample of whole episodes and seed
-            df = wm.bootstrap_episodes(df, seed=params["seed"] + 7919 * (member + 1))
-        model, history = wm.fit(df, controller=self.controller, **params)
+        p = self.params
+        if p.bootstrap is not None:  # an ensemble member: its own bootstrap resample of whole episodes and seed
+            df = wm.bootstrap_episodes(df, seed=p.seed + 7919 * (p.bootstrap + 1))
+        model, history = wm.fit(df, hidden=p.hidden, epochs=p.epochs, batch_size=p.batch_size,
+                                learning_rate=p.learning_rate, validation_fraction=p.validation_fraction, seed=p.seed,
+                                controller=self.controller, inputs=p.inputs)
         wm.save(model, folder / "model.pt")
         history.to_csv(folder / "history.csv", index=False)
         return {"train_rows": int(len(df))}
+
+
+@dataclass(frozen=True)
+class OneStep:
+    """The one-step test: ``episodes`` fresh episodes of ``steps`` steps (seeds ``seed`` + i)."""
+
+    episodes: int
+    steps: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class Drift:
+    """The open-loop drift test: ``trials`` trials of ``horizon`` imagined steps."""
+
+    trials: int
+    horizon: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class Imagination:
+    """The imagination-only control test: ``trials`` trials at each horizon."""
+
+    trials: int
+    horizons: tuple[int, ...]
+    seed: int
+
+
+TESTS = {"one_step": OneStep, "drift": Drift, "imagination": Imagination}
 
 
 @dataclass(frozen=True)
@@ -123,10 +177,10 @@ class ValidationJob(PairJob, stage="validation", version=VERSION, kinds=TESTS):
     def cost(self) -> float:
         p = self.params
         if self.test == "one_step":
-            return p["episodes"] * p["steps"] * STEP_COST_S
+            return p.episodes * p.steps * STEP_COST_S
         if self.test == "drift":
-            return p["trials"] * p["horizon"] * STEP_COST_S
-        return p["trials"] * max(p["horizons"]) * 1.3 * STEP_COST_S  # imagined steps, then the replay
+            return p.trials * p.horizon * STEP_COST_S
+        return p.trials * max(p.horizons) * 1.3 * STEP_COST_S  # imagined steps, then the replay
 
     def build(self, folder):
         job = self
@@ -134,16 +188,16 @@ class ValidationJob(PairJob, stage="validation", version=VERSION, kinds=TESTS):
         model = job.load_world_model()
         p = job.params
         if job.test == "one_step":
-            df = datasets.collect(policy, p["episodes"], p["steps"], p["seed"], stop_on_success=False)
+            df = datasets.collect(policy, p.episodes, p.steps, p.seed, stop_on_success=False)
             pred = model.predict_delta(df[datasets.STATE].to_numpy(), df[datasets.ACTION].to_numpy())
             df[["pred_dx", "pred_dy", "pred_dz"]] = pred
             df.to_csv(folder / "one_step.csv", index=False)
         elif job.test == "drift":
-            d = rollout.drift(policy, model, p["trials"], p["horizon"], p["seed"])
+            d = rollout.drift(policy, model, p.trials, p.horizon, p.seed)
             pd.DataFrame(d, columns=[f"step_{t + 1}" for t in range(d.shape[1])]).to_csv(folder / "drift.csv",
                                                                                           index=False)
         else:
-            rollout.imagination(policy, model, p["trials"], p["horizons"], p["seed"]).to_csv(
+            rollout.imagination(policy, model, p.trials, p.horizons, p.seed).to_csv(
                 folder / "imagination.csv", index=False)
         return {}
 
@@ -173,13 +227,12 @@ def dataset_jobs(ctx: Context, finals: dict[str, Artifact]) -> list[DatasetJob]:
 def world_model_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModelJob]:
     """The paper's world model per controller, then (``world_model.markov_variant``) the Markov variant."""
     w = ctx.cfg.world_model
-    params = {"hidden": list(w.hidden), "epochs": w.epochs, "batch_size": w.batch_size,
-              "learning_rate": w.learning_rate, "validation_fraction": w.validation_fraction,
-              "seed": seeds.training_seed(ctx.cfg), "inputs": "position"}
-    jobs = [WorldModelJob(ctx.store, c, a, params, w.numerics) for c, a in data.items()]
+    fit = Fit(tuple(int(h) for h in w.hidden), w.epochs, w.batch_size, w.learning_rate, w.validation_fraction,
+              seeds.training_seed(ctx.cfg), "position")
+    jobs = [WorldModelJob(ctx.store, c, a, fit, w.numerics) for c, a in data.items()]
     if w.markov_variant:
-        jobs += [WorldModelJob(ctx.store, c, a, {**params, "inputs": "position_velocity"}, w.numerics)
-                 for c, a in data.items()]
+        markov = dataclasses.replace(fit, inputs="position_velocity")
+        jobs += [WorldModelJob(ctx.store, c, a, markov, w.numerics) for c, a in data.items()]
     return jobs
 
 
@@ -189,18 +242,17 @@ def ensemble_jobs(ctx: Context, data: dict[str, Artifact]) -> list[WorldModelJob
     base = world_model_jobs(ctx, data)
     epochs = ctx.cfg.fidelity.ensemble_epochs
     return [WorldModelJob(ctx.store, j.controller, j.dataset,
-                          {**j.params, "epochs": epochs, "seed": j.params["seed"] + i, "bootstrap": i}, j.numerics)
-            for j in base if j.params["inputs"] == "position" for i in range(ctx.cfg.fidelity.ensemble_size)]
+                          dataclasses.replace(j.params, epochs=epochs, seed=j.params.seed + i, bootstrap=i), j.numerics)
+            for j in base if j.params.inputs == "position" for i in range(ctx.cfg.fidelity.ensemble_size)]
 
 
 def validation_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]) -> list[ValidationJob]:
     cfg, v = ctx.cfg, ctx.cfg.validation
     params = {
-        "one_step": {"episodes": v.one_step_episodes, "steps": v.one_step_steps,
-                     "seed": seeds.episode_base(cfg, "one_step")},
-        "drift": {"trials": v.drift_trials, "horizon": v.drift_horizon, "seed": seeds.episode_base(cfg, "drift")},
-        "imagination": {"trials": v.imagination_trials, "horizons": sorted(v.imagination_horizons),
-                        "seed": seeds.episode_base(cfg, "imagination")},
+        "one_step": OneStep(v.one_step_episodes, v.one_step_steps, seeds.episode_base(cfg, "one_step")),
+        "drift": Drift(v.drift_trials, v.drift_horizon, seeds.episode_base(cfg, "drift")),
+        "imagination": Imagination(v.imagination_trials, tuple(sorted(v.imagination_horizons)),
+                                   seeds.episode_base(cfg, "imagination")),
     }
     return [ValidationJob(ctx.store, c, t, finals[c], models[c], params[t])
             for t in ("imagination", "drift", "one_step") for c in models]
@@ -209,8 +261,8 @@ def validation_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str,
 def split_models(jobs: list[WorldModelJob], arts: list[Artifact]) -> tuple[dict[str, Artifact], dict[str, Artifact]]:
     """(the paper's models, the Markov variants), each by controller."""
     pairs = list(zip(jobs, arts))
-    return ({j.controller: a for j, a in pairs if j.params["inputs"] == "position"},
-            {j.controller: a for j, a in pairs if j.params["inputs"] != "position"})
+    return ({j.controller: a for j, a in pairs if j.params.inputs == "position"},
+            {j.controller: a for j, a in pairs if j.params.inputs != "position"})
 
 
 # --- tables -------------------------------------------------------------------------------------------
