@@ -523,7 +523,7 @@ def margin_check(job: FidelityJob, table: pd.DataFrame, episodes: int, seed: int
         hyb = eps[eps.configuration == k].sort_values("episode").final_state_success.to_numpy(bool)
         low, high = paired_error_interval(hyb, sim)
         r = pd.Series({"speedup": screen.speedup, "simulator_final_state_success": sim.mean(),
-                       "final_state_error_low": low, "final_state_error_high": high, "episodes": episodes})
+                       "final_state_error_low": low, "final_state_error_high": high, "episodes": episodes}, dtype=object)
         diff, share = abs(hyb.mean() - sim.mean()), float((hyb != sim).mean())
         rows.append({"controller": job.controller, "configuration": screen.configuration,
                      "screening_episodes": int(screen.episodes), "screening_error": screen.final_state_error,
