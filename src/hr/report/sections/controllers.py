@@ -12,10 +12,11 @@ Artifacts (under ``data/<profile>/``):
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import pandas as pd
 
@@ -43,22 +44,56 @@ EVAL_VERSION = 1
 
 
 @dataclass(frozen=True)
+class Checkpoints:
+    """A final training's checkpoint evaluations (:func:`hr.controllers.training.train`'s keyword
+    arguments): every ``eval_freq`` steps ``eval_episodes`` episodes from ``eval_seed``, the best kept; an early
+    stop after ``stop_after_perfect`` perfect checkpoints in a row (0: none)."""
+
+    eval_freq: int
+    eval_episodes: int
+    eval_seed: int
+    eval_mode: str
+    stop_after_perfect: int
+
+
+@dataclass(frozen=True)
+class Scoring:
+    """How a sweep configuration is scored: ``episodes`` deterministic episodes from ``seed``."""
+
+    episodes: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class SharedSweep:
+    """The sweep configuration a final training also is (the same settings and seed): its hyperparameters,
+    the sweep budget at which it is read, and its scoring (``sweep_metrics.json``)."""
+
+    hyper: Mapping[str, Any]
+    timesteps: int
+    score: Scoring
+
+
+def _fields(obj) -> dict[str, Any]:
+    """A parameter object as the artifact key has always had it: its fields, or {} for none."""
+    return dataclasses.asdict(obj) if obj is not None else {}
+
+
+@dataclass(frozen=True)
 class TrainJob(Job):
     store: Store
     stage: str  # "sweeps" or "controllers"
     label: str
     algo: str
-    hyper: dict[str, Any]
+    hyper: Mapping[str, Any]  # SB3's keyword arguments
     timesteps: int
     seed: int
-    checkpoint: dict[str, Any] = field(default_factory=dict)  # eval_freq, eval_episodes, eval_seed, eval_mode
-    score: dict[str, Any] = field(default_factory=dict)  # sweep scoring: episodes, seed, max_episode_steps
+    checkpoint: Checkpoints | None = None  # final trainings
+    score: Scoring | None = None  # sweep configurations
     max_episode_steps: int = 50
     numerics: str | None = None  # the training's numerical mode (hr.numerics); None: the run's
     n_envs: int = 1  # environments collected side by side (PPO: ppo.n_envs)
-    # a final training that is also a sweep configuration (the same settings and seed): {"hyper", "timesteps",
-    # "score"}; the configuration's result is read from the model at the sweep budget (sweep_metrics.json)
-    sweep: dict[str, Any] = field(default_factory=dict)
+    sweep: SharedSweep | None = None  # a final training that is also a sweep configuration
 
     @property
     def simulator_share(self) -> float:  # PandaReach's step in a training step: PPO 1.0 of 1.8 ms, SAC's gradient step dominates
@@ -67,11 +102,11 @@ class TrainJob(Job):
     @property
     def params(self) -> dict[str, Any]:
         extra = {"n_envs": self.n_envs} if self.n_envs != 1 else {}  # one environment: the key as before
-        if self.sweep:
-            extra["sweep"] = {"timesteps": self.sweep["timesteps"], "score": self.sweep["score"]}
-        return {"algo": self.algo, "hyper": self.hyper, "timesteps": self.timesteps, "seed": self.seed,
-                "checkpoint": self.checkpoint, "score": self.score, "max_episode_steps": self.max_episode_steps,
-                **extra}
+        if self.sweep is not None:
+            extra["sweep"] = {"timesteps": self.sweep.timesteps, "score": _fields(self.sweep.score)}
+        return {"algo": self.algo, "hyper": dict(self.hyper), "timesteps": self.timesteps, "seed": self.seed,
+                "checkpoint": _fields(self.checkpoint), "score": _fields(self.score),
+                "max_episode_steps": self.max_episode_steps, **extra}
 
     @property
     def spec(self) -> Spec:
@@ -81,19 +116,23 @@ class TrainJob(Job):
     def steps_expected(self) -> int:
         """The steps this training is expected to run: its budget, or with an early stop (and the quick
         profile's checkpoint cadence) about where the quick profile's seeds stopped (:data:`SOLVED_AT`)."""
-        stop, freq = self.checkpoint.get("stop_after_perfect", 0), self.checkpoint.get("eval_freq", 0)
+        c = self.checkpoint
+        stop, freq = (c.stop_after_perfect, c.eval_freq) if c is not None else (0, 0)
         if not (stop and freq):
             return self.timesteps
-        return min(self.timesteps, max(SOLVED_AT[self.algo] + (stop - 1) * freq, self.sweep.get("timesteps", 0)))
+        return min(self.timesteps, max(SOLVED_AT[self.algo] + (stop - 1) * freq,
+                                       self.sweep.timesteps if self.sweep is not None else 0))
 
     @property
     def cost(self) -> float:
         """Estimated core-seconds on a 2-core machine like the one the profiles were sized on."""
-        freq = self.checkpoint.get("eval_freq", 0)
+        c = self.checkpoint
+        freq = c.eval_freq if c is not None else 0
         steps = self.steps_expected
-        evals = (steps // freq if freq else 1) if self.checkpoint else 0
-        episodes = evals * self.checkpoint.get("eval_episodes", 0) + self.score.get("episodes", 0) + (
-            self.sweep["score"]["episodes"] if self.sweep else 0)
+        evals = (steps // freq if freq else 1) if c is not None else 0
+        episodes = evals * (c.eval_episodes if c is not None else 0) + (
+            self.score.episodes if self.score is not None else 0) + (
+            self.sweep.score.episodes if self.sweep is not None else 0)
         return steps / THROUGHPUT[self.algo] + episodes * EPISODE_COST_S
 
 
@@ -104,19 +143,20 @@ class TrainJob(Job):
             return {}
         result = train(job.algo, job.hyper, job.timesteps, job.seed, max_episode_steps=job.max_episode_steps,
                        progress=progress.reporter(f"{job.stage}/{job.label}"), n_envs=job.n_envs,
-                       snapshot_at=job.sweep.get("timesteps", 0), **job.checkpoint)
+                       snapshot_at=job.sweep.timesteps if job.sweep is not None else 0,
+                       **_fields(job.checkpoint))
         result.model.save(folder / "model.zip")
-        if job.sweep:  # the sweep configuration this training also is: its model at the sweep budget, scored
+        if job.sweep is not None:  # the sweep configuration this training also is: its model at the sweep budget
             (folder / "sweep-model.zip").write_bytes(result.snapshot.saved)
             swept = load_model(job.algo, folder / "sweep-model.zip")
-            s = job.sweep["score"]
-            m = summarize(run_episodes(swept, "deterministic", s["episodes"], s["seed"], job.max_episode_steps))
+            s = job.sweep.score
+            m = summarize(run_episodes(swept, "deterministic", s.episodes, s.seed, job.max_episode_steps))
             (folder / "sweep_metrics.json").write_text(json.dumps(
-                {**m, "timesteps": job.sweep["timesteps"], "train_wall_s": result.snapshot.wall_s}, indent=2))
+                {**m, "timesteps": job.sweep.timesteps, "train_wall_s": result.snapshot.wall_s}, indent=2))
         if len(result.checkpoints):
             result.checkpoints.to_csv(folder / "checkpoints.csv", index=False)
-        if job.score:
-            episodes = run_episodes(result.model, "deterministic", job.score["episodes"], job.score["seed"],
+        if job.score is not None:
+            episodes = run_episodes(result.model, "deterministic", job.score.episodes, job.score.seed,
                                     job.max_episode_steps)
             (folder / "metrics.json").write_text(json.dumps(summarize(episodes), indent=2))
         return {}
@@ -210,18 +250,17 @@ def n_envs(cfg, algo: str) -> int:
     return cfg.ppo.n_envs if algo == "ppo" else 1
 
 
-def _shared_sweep(ctx: Context, algo: str, seed: int) -> dict[str, Any]:
+def _shared_sweep(ctx: Context, algo: str, seed: int) -> SharedSweep | None:
     """The sweep configuration that the final training of ``seed`` also is (the final hyperparameters at the
-    sweep's seed, budget within the final's), as ``TrainJob.sweep``; {} when none is."""
+    sweep's seed, budget within the final's), as ``TrainJob.sweep``; None when none is."""
     cfg = ctx.cfg
     c = getattr(cfg, algo)
     if algo not in SWEEP_AXES or seed != seeds.training_seed(cfg) or c.sweep_timesteps > c.final_timesteps:
-        return {}
+        return None
     final = final_hyper(ctx, algo)
     if final not in sweep_grid(ctx, algo):
-        return {}
-    return {"hyper": final, "timesteps": c.sweep_timesteps,
-            "score": {"episodes": c.sweep_eval_episodes, "seed": seeds.episode_base(cfg, "sweep")}}
+        return None
+    return SharedSweep(final, c.sweep_timesteps, Scoring(c.sweep_eval_episodes, seeds.episode_base(cfg, "sweep")))
 
 
 def final_training_job(ctx: Context, algo: str, seed: int) -> TrainJob:
@@ -230,10 +269,8 @@ def final_training_job(ctx: Context, algo: str, seed: int) -> TrainJob:
     the sweep configuration with the final hyperparameters at the sweep's seed (read at the sweep budget)."""
     cfg = ctx.cfg
     c = getattr(cfg, algo)
-    checkpoint = {"eval_freq": c.eval_freq, "eval_episodes": c.eval_episodes,
-                  "eval_seed": seeds.episode_base(cfg, "checkpoint"),
-                  "eval_mode": "grouped" if algo == "grpo" else "deterministic",
-                  "stop_after_perfect": c.stop_after_perfect}
+    checkpoint = Checkpoints(c.eval_freq, c.eval_episodes, seeds.episode_base(cfg, "checkpoint"),
+                             "grouped" if algo == "grpo" else "deterministic", c.stop_after_perfect)
     return TrainJob(ctx.store, "controllers", f"{algo}-final-s{seed}", algo, final_hyper(ctx, algo), c.final_timesteps,
                     seed, checkpoint=checkpoint, max_episode_steps=cfg.evaluation.max_episode_steps,
                     numerics=c.numerics, n_envs=n_envs(cfg, algo), sweep=_shared_sweep(ctx, algo, seed))
@@ -248,9 +285,9 @@ def training_jobs(ctx: Context) -> list[TrainJob]:
     for algo in cfg.run.controllers:
         c = getattr(cfg, algo)
         finals = [final_training_job(ctx, algo, s) for s in c.final_seeds]
-        shared = [f.sweep["hyper"] for f in finals if f.sweep]
+        shared = [f.sweep.hyper for f in finals if f.sweep is not None]
         if algo in SWEEP_AXES:
-            score = {"episodes": c.sweep_eval_episodes, "seed": seeds.episode_base(cfg, "sweep")}
+            score = Scoring(c.sweep_eval_episodes, seeds.episode_base(cfg, "sweep"))
             for hyper in sweep_grid(ctx, algo):
                 if hyper in shared:
                     continue
@@ -307,8 +344,8 @@ def collect_controllers(jobs: list[TrainJob], arts: dict[int, Artifact], min_suc
     sweeps: dict[str, list] = {}
     per_seed: dict[str, list[tuple[int, Artifact]]] = {}
     for i, job in enumerate(jobs):
-        if job.sweep:  # also a sweep configuration
-            sweeps.setdefault(job.algo, []).append((job.sweep["hyper"], arts[i]))
+        if job.sweep is not None:  # also a sweep configuration
+            sweeps.setdefault(job.algo, []).append((job.sweep.hyper, arts[i]))
         if job.stage == "sweeps":
             sweeps.setdefault(job.algo, []).append((job.hyper, arts[i]))
         elif job.timesteps == 0:
