@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -222,12 +223,16 @@ def final_hyper(ctx: Context, algo: str) -> dict[str, Any]:
 SWEEP_AXES = {"ppo": ("learning_rate", "gamma", "n_steps"), "sac": ("learning_rate", "gamma", "batch_size")}
 
 
+def _sweep_axes(cfg, algo: str) -> tuple[tuple, tuple, tuple]:
+    """The sweep grid's three axes (as :data:`SWEEP_AXES` names them) under profile ``cfg``."""
+    c = getattr(cfg, algo)
+    return c.sweep_learning_rates, c.sweep_gammas, c.sweep_n_steps if algo == "ppo" else c.sweep_batch_sizes
+
+
 def sweep_grid(ctx: Context, algo: str) -> list[dict[str, Any]]:
-    c = getattr(ctx.cfg, algo)
-    third = c.sweep_n_steps if algo == "ppo" else c.sweep_batch_sizes
     base = final_hyper(ctx, algo)
     grid = []
-    for lr, gamma, x in itertools.product(c.sweep_learning_rates, c.sweep_gammas, third):
+    for lr, gamma, x in itertools.product(*_sweep_axes(ctx.cfg, algo)):
         hyper = dict(base, learning_rate=lr, gamma=gamma, **{SWEEP_AXES[algo][2]: x})
         if algo == "ppo":  # keep SB3's constraint that a rollout splits into whole minibatches
             hyper["batch_size"] = min(hyper["batch_size"], x)
@@ -236,8 +241,7 @@ def sweep_grid(ctx: Context, algo: str) -> list[dict[str, Any]]:
 
 
 def _grid_size(cfg, algo: str) -> int:
-    c = getattr(cfg, algo)
-    return len(c.sweep_learning_rates) * len(c.sweep_gammas) * len(c.sweep_n_steps if algo == "ppo" else c.sweep_batch_sizes)
+    return math.prod(len(axis) for axis in _sweep_axes(cfg, algo))
 
 
 def _sweep_label(algo: str, hyper: dict[str, Any]) -> str:

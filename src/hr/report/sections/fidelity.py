@@ -250,6 +250,18 @@ class FidelityJob(Job):
         return total
 
 
+    def study(self, params: FidelityStudy, reuse: dict[str, pd.DataFrame] | None = None,
+              extras: bool = True) -> dict[str, pd.DataFrame]:
+        """:func:`fidelity_study` of this job's controller and world models (compiled) under ``params``, on one
+        core as the engine timings of section 4 (torch and BLAS limited to one thread)."""
+        import torch
+        from threadpoolctl import threadpool_limits
+
+        torch.set_num_threads(1)
+        policy, models = self.compiled()
+        with threadpool_limits(limits=1):
+            return fidelity_study(policy, models, params, reuse, extras)
+
     def compiled(self) -> tuple[engine.CompiledPolicy, dict[str, list]]:
         """The controller and the world models of the study, compiled: (policy, models by name)."""
         algo = algo_of_controller(self.controller)
@@ -262,16 +274,10 @@ class FidelityJob(Job):
                         "ensemble": [compiled(a) for a in self.ensemble]}
 
     def build(self, folder):
-        import torch
-        from threadpoolctl import threadpool_limits
-
-        torch.set_num_threads(1)
-        policy, models = self.compiled()
         reuse = None
         if self.success is not None:
             reuse = {n: pd.read_csv(self.success.file(f"{n}.csv")) for n in ("success", "success_timing")}
-        with threadpool_limits(limits=1):  # one core, as the engine timings of section 4
-            frames = fidelity_study(policy, models, self.params, reuse)
+        frames = self.study(self.params, reuse)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         return {}
@@ -508,19 +514,17 @@ def margin_check(job: FidelityJob, table: pd.DataFrame, episodes: int, seed: int
     open_ = sub[sub.goal.str.startswith("open")]
     by_label = {c.label: c for c in job.params.configurations}
     confs = (SIMULATOR,) + tuple(by_label[label] for label in open_.configuration)
-    import torch
-    from threadpoolctl import threadpool_limits
+    frames = job.study(dataclasses.replace(job.params, configurations=confs, episodes=episodes, seed=seed),
+                       extras=False)
+    eps, runs = frames["episodes"].sort_values(["configuration", "episode"]), frames["configurations"]
 
-    torch.set_num_threads(1)
-    policy, models = job.compiled()
-    with threadpool_limits(limits=1):
-        frames = fidelity_study(policy, models, dataclasses.replace(job.params, configurations=confs,
-                                                                    episodes=episodes, seed=seed), extras=False)
-    eps, runs = frames["episodes"], frames["configurations"]
-    sim = eps[eps.configuration == 0].set_index("episode").final_state_success.to_numpy(bool)
+    def final_state(k: int) -> np.ndarray:
+        return eps[eps.configuration == k].final_state_success.to_numpy(bool)
+
+    sim = final_state(0)
     rows = []
     for k, (_, screen) in enumerate(open_.iterrows(), start=1):
-        hyb = eps[eps.configuration == k].sort_values("episode").final_state_success.to_numpy(bool)
+        hyb = final_state(k)
         low, high = paired_error_interval(hyb, sim)
         r = pd.Series({"speedup": screen.speedup, "simulator_final_state_success": sim.mean(),
                        "final_state_error_low": low, "final_state_error_high": high, "episodes": episodes}, dtype=object)
