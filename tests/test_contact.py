@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from hr import contact
+from hr.engine import CompiledWorldModel
 from hr.push import make_push_env, scripted_push
+from hr.world_model import WorldModel
 
 
 def test_the_scripted_push_controller_solves_fresh_episodes():
@@ -49,11 +51,15 @@ def test_every_family_has_the_states_shape_and_compiles_exactly(push_data, famil
     x = contact.inputs(family, push_data)
     width = {"mlp": 9, "markov": 15, "gru": 9}[family]
     assert x.shape == ((4 * 12, contact.HISTORY, width) if family == "gru" else (4 * 12, width))
-    torch_out, numpy_out = contact.TorchStep(model)(x[:8]), contact.CompiledContactModel(model)(x[:8])
+    assert isinstance(model, WorldModel) and model.inputs == contact.FAMILY_INPUTS[family] and model.width == 6
+    compiled = CompiledWorldModel(model)
+    torch_out, numpy_out = contact.one_at_a_time(model)(x[:8]), compiled(x[:8])
     assert torch_out.shape == numpy_out.shape == (8, 6)  # arm and cube deltas
-    np.testing.assert_allclose(numpy_out, torch_out, rtol=1e-4, atol=1e-7)
-    rec = contact.rollout(contact.task("push"), contact.CompiledContactModel(model), family, 4, 12, [7200, 7201],
-                          mode="teleport")
+    # as close as torch: a model with an output scale is normalized explicitly (the cube's resting height
+    # barely varies; folded into the first layer it would cancel, about 6e-7 m off on these data)
+    assert compiled.normalize is not None
+    np.testing.assert_allclose(numpy_out, torch_out, rtol=1e-5, atol=2e-8)
+    rec = contact.rollout(contact.task("push"), compiled, family, 4, 12, [7200, 7201], mode="teleport")
     assert rec.real[:, ::4].all() and not rec.real[:, 1::4].any()
     assert len(rec.summaries(contact.task("push"))) == 2
 

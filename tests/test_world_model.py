@@ -5,6 +5,7 @@ import torch as th
 
 from hr import datasets, metrics, rollout
 from hr import world_model as wm
+from hr.engine import CompiledWorldModel
 from hr.envs import make_env
 from hr.guards import NonFiniteError
 
@@ -152,6 +153,55 @@ def test_bad_shapes_pairing_and_files_are_clear_errors(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a model")
     with pytest.raises(ValueError, match="cannot be loaded"):
         wm.load(tmp_path / "junk.pt")
+
+
+def test_a_file_saved_before_output_scales_and_widths_loads_as_the_same_model(tmp_path):
+    model, _ = wm.fit(_synthetic(n_episodes=10, steps=10), hidden=(8,), epochs=1, batch_size=32, seed=0, controller="ppo")
+    old = {k: v for k, v in model.state_dict().items() if k != "output_std"}  # the format of earlier runs' files
+    th.save({"state_dict": old, "hidden": [8], "controller": "ppo", "inputs": "position"}, tmp_path / "old.pt")
+    loaded = wm.load(tmp_path / "old.pt", controller="ppo")
+    assert loaded.width == 3 and th.equal(loaded.output_std, th.ones(3))
+    x, a = np.random.default_rng(0).uniform(-0.2, 0.2, (2, 5, 3))
+    np.testing.assert_array_equal(loaded.predict_delta(x, a), model.predict_delta(x, a))
+    np.testing.assert_array_equal(CompiledWorldModel(loaded).predict_delta(x, a), CompiledWorldModel(model).predict_delta(x, a))
+
+
+def test_one_fit_loop_for_a_dataset_and_for_transitions_given_directly():
+    df = _synthetic(n_episodes=10, steps=10)
+    kw = dict(hidden=(16,), epochs=2, batch_size=32, learning_rate=1e-3, validation_fraction=0.2, seed=3)
+    a, history_a = wm.fit(df, **kw)
+    b, history_b = wm.fit(wm.Transitions.from_frame(df), **kw)
+    for (k, va), (_, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert th.equal(va, vb), k
+    pd.testing.assert_frame_equal(history_a, history_b)
+    # outputs normalized, nothing held out (section 9's fits): the scale is the deltas' spread, no validation curve
+    c, history_c = wm.fit(df, **{**kw, "validation_fraction": None}, normalize_outputs=True)
+    np.testing.assert_allclose(c.output_std.numpy(), df[datasets.DELTA].std().to_numpy(), rtol=1e-5)
+    assert history_c.validation_mse.isna().all()
+    with pytest.raises(ValueError, match="hidden: a window model has one GRU layer"):
+        wm.WorldModel((8, 8), inputs="window")
+    with pytest.raises(ValueError, match="predict_delta: a window model needs its history"):
+        wm.WorldModel((8,), inputs="window").predict_delta(np.zeros(3), np.zeros(3))
+
+
+def test_the_compiled_model_folds_its_normalization_only_where_that_costs_no_accuracy(monkeypatch):
+    import hr.engine
+
+    df = _synthetic(n_episodes=20, steps=20)
+    kw = dict(hidden=(32, 32), epochs=2, batch_size=32, learning_rate=1e-3, seed=0)
+    varied, _ = wm.fit(df, **kw)
+    flat = df.assign(z=0.3 + 1e-5 * np.random.default_rng(0).standard_normal(len(df)))  # a height that barely varies
+    still, _ = wm.fit(flat, **kw)
+    assert CompiledWorldModel(varied).normalize is None and CompiledWorldModel(still).normalize is not None
+    for model, data in ((varied, df), (still, flat)):
+        x = data[wm.FEATURES].to_numpy(np.float32)
+        truth = model.double()(th.tensor(x, dtype=th.float64)).detach().numpy()
+        model.float()
+        err = np.abs(CompiledWorldModel(model)(x) - truth).max()
+        assert err <= 3 * np.abs(model.predict(x) - truth).max() + 1e-9  # as close as torch's own float32
+        if model is still:  # folded anyway, it cancels: far from the float64 model
+            monkeypatch.setattr(hr.engine, "FOLD_LIMIT", np.inf)
+            assert np.abs(CompiledWorldModel(model)(x) - truth).max() > 10 * err
 
 
 def test_markov_variant_uses_velocity_where_position_alone_cannot_predict():

@@ -15,12 +15,13 @@ The library's modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the
 rollout, frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batch helpers),
 ``stepper`` (the one batched step, :class:`hr.stepper.BatchStepper`, and the ``Layout`` of a task's state),
 ``sync`` (the one batched rollout, ``fast_rollout``, on the stepper: fixed and adaptive schedules, teleport
-sync, ensembles),
-``cost_model`` (step costs and the speedup they imply), ``hybrid_env`` and ``hybrid_training`` (hybrid rollout as
-a training environment, :class:`ModelRefresh`), ``world_model`` (the MLP, its training, the :class:`DeltaModel`
-protocol), ``datasets`` (transitions), ``controllers`` (PPO, SAC, GRPO, the evaluation protocol), ``push`` and
-``contact`` (PandaPush and its world models), ``metrics``, ``guards`` (non-finite values, argument checks),
-``numerics`` (the same numbers on every CPU, opted into with :func:`hr.numerics.use`).
+sync, ensembles), ``cost_model`` (step costs and the speedup they imply), ``hybrid_env`` and
+``hybrid_training`` (hybrid rollout as a training environment, :class:`ModelRefresh`), ``world_model`` (the
+one world-model family, paper, Markov and GRU-window inputs over a state of any width, its one fit loop on
+:class:`hr.world_model.Transitions`, the :class:`DeltaModel` protocol), ``datasets`` (transitions),
+``controllers`` (PPO, SAC, GRPO, the evaluation protocol), ``push`` and ``contact`` (PandaPush and its world
+models), ``metrics``, ``guards`` (non-finite values, argument checks), ``numerics`` (the same numbers on every
+CPU, opted into with :func:`hr.numerics.use`).
 
 The report that regenerates the paper's tables (profiles, store, jobs, executor, pipeline, sections,
 scorecard, plots, the driver, benchmarks) is the package :mod:`hr.report`, which imports the library and is
@@ -39,6 +40,7 @@ _EXPORTS = {  # public name -> (module, attribute)
     "WorldModel": ("world_model", "WorldModel"), "DeltaModel": ("world_model", "DeltaModel"),
     "fit_world_model": ("world_model", "fit"), "load_world_model": ("world_model", "load"),
     "save_world_model": ("world_model", "save"), "collect_transitions": ("datasets", "collect"),
+    "Transitions": ("world_model", "Transitions"),
     "CompiledPolicy": ("engine", "CompiledPolicy"), "CompiledWorldModel": ("engine", "CompiledWorldModel"),
     "fast_rollout": ("sync", "fast_rollout"), "BatchRecord": ("engine", "BatchRecord"),
     "SyncRecord": ("sync", "SyncRecord"),

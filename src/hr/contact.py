@@ -4,17 +4,19 @@ Two tasks share everything here: ``reach`` (PandaReach-v3, no contact: the state
 ``push`` (PandaPush-v3: the state is the end effector and the cube). Each has a scripted controller
 (:func:`scripted_reach`, :func:`hr.push.scripted_push`) that reads observations only.
 
-Three world-model families predict the change of every position of the state (:data:`FAMILIES`):
+Three world-model families predict the change of every position of the state (:data:`FAMILIES`), each
+the one world model, :class:`hr.world_model.WorldModel`, of the state's width (:data:`FAMILY_INPUTS`):
 
-- ``mlp``: the paper's MLP on positions and action;
-- ``markov``: the MLP on positions, velocities and action (section 5's Markov variant);
+- ``mlp``: the paper's MLP on positions and action (inputs ``"position"``);
+- ``markov``: the MLP on positions, velocities and action (section 5's Markov variant, ``"position_velocity"``);
 - ``gru``: a GRU over the last :data:`HISTORY` steps of positions and actions, no velocities (the paper's
-  future-work proposal).
+  future-work proposal, ``"window"``).
 
 Inputs and outputs are normalized by the training set (the cube's deltas are mostly zero; normalizing the
-outputs weighs the arm and the cube alike). Each model runs two ways: :class:`TorchStep`, one batch-1 torch
-call per rollout per imagined step (the paper-faithful path), and :class:`CompiledContactModel`, numpy, the
-batch at once (the fast path; the GRU too). :func:`rollout` is the hybrid rollout of both tasks, on the one
+outputs weighs the arm and the cube alike), fit by the one fit loop (:func:`hr.world_model.fit`). Each
+model runs two ways: :func:`one_at_a_time`, one batch-1 torch call per rollout per imagined step (the
+paper-faithful path), and :class:`hr.engine.CompiledWorldModel`, numpy, the batch at once (the fast path;
+the GRU too). :func:`rollout` is the hybrid rollout of both tasks, on the one
 batched step (:class:`hr.stepper.BatchStepper`; the task's state: :class:`TaskLayout`): step t is a
 simulator step when t mod N == 0; ``reset`` sync (the simulator continues from its own state) or
 ``teleport`` (the arm placed at the imagined end effector by IK and the cube at the imagined cube, then
@@ -29,17 +31,15 @@ from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
-import torch as th
-from torch import nn
 
-from . import guards
-from .engine import F32, NumpyMLP, mlp_layers
+from . import guards, world_model
 from .envs import SUCCESS_THRESHOLD, make_env
 from .push import STEP, make_push_env, scripted_push
 from .stepper import SYNC_MODES, BatchStepper, Layout, check_mode, place  # noqa: F401  (SYNC_MODES: hr.contact's name)
+from .world_model import HISTORY, Transitions, WorldModel
 
-FAMILIES = ("mlp", "markov", "gru")
-HISTORY = 4  # the GRU's window, steps
+FAMILY_INPUTS = {"mlp": "position", "markov": "position_velocity", "gru": "window"}  # family -> WorldModel inputs
+FAMILIES = tuple(FAMILY_INPUTS)
 CONTACT_SPEED = 1e-3  # a cube that moves more than this per step (m) is in contact
 
 
@@ -169,111 +169,26 @@ def inputs(family: str, data: Episodes) -> np.ndarray:
 
 # --- models -------------------------------------------------------------------------------------------
 
-
-class ContactModel(nn.Module):
-    """One world-model family (module docstring): normalized inputs in, normalized position deltas out."""
-
-    def __init__(self, family: str, width: int, hidden: int = 128):
-        super().__init__()
-        if family not in FAMILIES:
-            raise ValueError(f"family: unknown {family!r}; allowed: {', '.join(FAMILIES)}")
-        self.family, self.width = family, width
-        features = {"mlp": width + 3, "markov": 2 * width + 3, "gru": width + 3}[family]
-        if family == "gru":
-            self.gru = nn.GRU(features, hidden, batch_first=True)
-            self.head = nn.Linear(hidden, width)
-        else:
-            self.net = nn.Sequential(nn.Linear(features, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                                     nn.Linear(hidden, width))
-        self.register_buffer("in_mean", th.zeros(features))
-        self.register_buffer("in_std", th.ones(features))
-        self.register_buffer("out_std", th.ones(width))
-
-    def forward(self, x: th.Tensor) -> th.Tensor:
-        x = (x - self.in_mean) / self.in_std
-        if self.family == "gru":
-            out, _ = self.gru(x)
-            return self.head(out[:, -1])
-        return self.net(x)
-
-    def predict(self, x: np.ndarray) -> np.ndarray:
-        """Position deltas in metres for a batch of inputs (as :func:`inputs` lays them out)."""
-        with th.inference_mode():
-            return (self.forward(th.as_tensor(np.asarray(x, np.float32))) * self.out_std).numpy().astype(np.float64)
-
-
 def fit(family: str, data: Episodes, hidden: int, epochs: int, batch_size: int, learning_rate: float,
-        seed: int) -> ContactModel:
-    """Train one family on every transition of ``data`` (MSE on normalized deltas, Adam)."""
-    epochs, batch_size = guards.positive_int("epochs", epochs), guards.positive_int("batch_size", batch_size)
-    th.set_num_threads(1)
-    th.manual_seed(seed)
-    gen = th.Generator().manual_seed(seed)
-    x = th.as_tensor(inputs(family, data), dtype=th.float32)
-    y = th.as_tensor(data.deltas.reshape(-1, data.positions.shape[2]), dtype=th.float32)
-    model = ContactModel(family, y.shape[1], hidden)
-    flat = x.reshape(-1, x.shape[-1])
-    model.in_mean.copy_(flat.mean(0))
-    model.in_std.copy_(flat.std(0).clamp_min(1e-6))
-    model.out_std.copy_(y.std(0).clamp_min(1e-6))
-    target = y / model.out_std
-    opt = th.optim.Adam(model.parameters(), lr=learning_rate)
-    for epoch in range(epochs):
-        perm = th.randperm(len(x), generator=gen)
-        for lo in range(0, len(x), batch_size):
-            idx = perm[lo:lo + batch_size]
-            opt.zero_grad()
-            loss = nn.functional.mse_loss(model(x[idx]), target[idx])
-            loss.backward()
-            opt.step()
-        guards.check_finite(f"contact.fit: the {family} model's loss at epoch {epoch + 1}", float(loss.detach()))
-    return model.eval()
+        seed: int) -> WorldModel:
+    """Train one family on every transition of ``data``: the one world model and fit loop
+    (:func:`hr.world_model.fit`), two hidden layers of ``hidden`` (the GRU: one), inputs and outputs
+    normalized, nothing held out."""
+    if family not in FAMILIES:
+        raise ValueError(f"family: unknown {family!r}; allowed: {', '.join(FAMILIES)}")
+    x = inputs(family, data)
+    width = data.positions.shape[2]
+    transitions = Transitions(x.astype(np.float32), data.deltas.reshape(-1, width).astype(np.float32),
+                              np.repeat(np.arange(len(data.actions)), data.actions.shape[1]))
+    model, _ = world_model.fit(transitions, hidden=(hidden,) if family == "gru" else (hidden, hidden), epochs=epochs,
+                               batch_size=batch_size, learning_rate=learning_rate, validation_fraction=None, seed=seed,
+                               inputs=FAMILY_INPUTS[family], normalize_outputs=True)
+    return model
 
 
-class TorchStep:
+def one_at_a_time(model: WorldModel) -> Callable[[np.ndarray], np.ndarray]:
     """The paper-faithful way to call a model in a rollout: one batch-1 torch call per rollout."""
-
-    def __init__(self, model: ContactModel):
-        self.model, self.family = model, model.family
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        return np.concatenate([self.model.predict(x[b:b + 1]) for b in range(len(x))])
-
-
-class CompiledContactModel:
-    """The same model in numpy, the batch at once: the MLPs on the engine's compiled MLP
-    (:class:`hr.engine.CompiledWorldModel`'s), the GRU cell unrolled over the window (gates r, z, n in
-    torch's order)."""
-
-    def __init__(self, model: ContactModel):
-        def np32(t):
-            return t.detach().numpy().astype(np.float32)
-
-        self.family = model.family
-        self.mean, self.std, self.out_std = np32(model.in_mean), np32(model.in_std), np32(model.out_std)
-        if self.family == "gru":
-            g = model.gru
-            self.w_ih, self.w_hh = np32(g.weight_ih_l0).T, np32(g.weight_hh_l0).T
-            self.b_ih, self.b_hh = np32(g.bias_ih_l0), np32(g.bias_hh_l0)
-            self.head_w, self.head_b = np32(model.head.weight).T, np32(model.head.bias)
-            self.hidden = g.hidden_size
-        else:
-            self.mlp = NumpyMLP(mlp_layers(model.net, "contact model"), dtype=F32, what="contact model")  # the engine's MLP
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        x = (np.asarray(x, np.float32) - self.mean) / self.std
-        if self.family != "gru":
-            return (self.mlp(x) * self.out_std).astype(np.float64)
-        h = np.zeros((x.shape[0], self.hidden), np.float32)
-        hd = self.hidden
-        for k in range(x.shape[1]):
-            gi = x[:, k] @ self.w_ih + self.b_ih
-            gh = h @ self.w_hh + self.b_hh
-            r = 1.0 / (1.0 + np.exp(-(gi[:, :hd] + gh[:, :hd])))
-            z = 1.0 / (1.0 + np.exp(-(gi[:, hd:2 * hd] + gh[:, hd:2 * hd])))
-            n = np.tanh(gi[:, 2 * hd:] + r * gh[:, 2 * hd:])
-            h = (1.0 - z) * n + z * h
-        return ((h @ self.head_w + self.head_b) * self.out_std).astype(np.float64)
+    return lambda x: np.concatenate([model.predict(x[b:b + 1]) for b in range(len(x))])
 
 
 # --- validation -----------------------------------------------------------------------------------------
@@ -286,7 +201,7 @@ def one_step(t: Task, family: str, step: Callable, data: Episodes) -> dict:
     from .metrics import r2_per_axis
 
     y = data.deltas.reshape(-1, t.width)
-    pred = step(inputs(family, data))
+    pred = np.asarray(step(inputs(family, data)), np.float64)
     r2 = r2_per_axis(y, pred)
     out = {"task": t.name, "model": family, "transitions": int(len(y)),
            **{f"arm_r2_{a}": float(v) for a, v in zip("xyz", r2[:3])}}
@@ -314,7 +229,7 @@ def open_loop(family: str, step: Callable, data: Episodes, horizon: int, dt: flo
         a = data.actions[:, s]
         hist_pos = np.concatenate([hist_pos[:, 1:], pos[:, s][:, None]], axis=1)
         hist_act = np.concatenate([hist_act[:, 1:], a[:, None]], axis=1)
-        delta = step(_model_inputs(family, pos[:, s], vel, a, hist_pos, hist_act))
+        delta = np.asarray(step(_model_inputs(family, pos[:, s], vel, a, hist_pos, hist_act)), np.float64)
         pos[:, s + 1] = pos[:, s] + delta
         vel = delta / dt
     return pos
@@ -387,7 +302,7 @@ class TaskLayout(Layout):
 
 
 class _Windowed:
-    """A contact model (``step``: a :class:`TorchStep` or :class:`CompiledContactModel`) as the stepper calls
+    """A contact model (``step``: :func:`one_at_a_time` or a :class:`hr.engine.CompiledWorldModel`) as the stepper calls
     a world model: ``delta(positions, velocities, actions)``; it keeps the GRU's window of the last
     :data:`HISTORY` positions and actions, advanced before every step (:meth:`observe`)."""
 
@@ -403,7 +318,8 @@ class _Windowed:
         self.t += 1
 
     def delta(self, positions: np.ndarray, velocities: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        delta = self.step(_model_inputs(self.family, positions, velocities, actions, self.hist_pos, self.hist_act))
+        delta = np.asarray(self.step(_model_inputs(self.family, positions, velocities, actions, self.hist_pos,
+                                                   self.hist_act)), np.float64)  # the task's state is float64
         guards.check_finite("world-model state", delta, self.t)
         return delta
 

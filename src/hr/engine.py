@@ -26,7 +26,8 @@ Compilation:
   into the first layer (the position enters twice, as ``observation[:3]`` and ``achieved_goal``), the goal
   term becomes a per-rollout bias. PPO/GRPO: tanh MLP, mean action; SAC: ReLU MLP, tanh of the mean.
   GRPO grouped: K candidates from N(mean, exp(log_std)), clipped, scored by eq. 5, one drawn among the top k.
-- :class:`CompiledWorldModel`: the MLP with its input normalization folded into the first layer.
+- :class:`CompiledWorldModel`: any of the one world-model family (the MLPs, the GRU window), its input
+  normalization folded into the first layer where that costs no accuracy, else applied as torch does.
 """
 
 from __future__ import annotations
@@ -48,10 +49,14 @@ except ImportError:  # pragma: no cover - other numpy layouts
     clip = np.clip
 
 
+def _weights(weight, bias) -> tuple[np.ndarray, np.ndarray]:
+    """A torch weight and bias as (W^T, b) float32 numpy arrays, so that y = x @ W^T + b."""
+    return (weight.detach().cpu().numpy().astype(DT).T.copy(), bias.detach().cpu().numpy().astype(DT).copy())
+
+
 def _linear(module) -> tuple[np.ndarray, np.ndarray]:
-    """A torch Linear as (W^T, b) float32 numpy arrays, so that y = x @ W^T + b."""
-    return (module.weight.detach().cpu().numpy().astype(DT).T.copy(),
-            module.bias.detach().cpu().numpy().astype(DT).copy())
+    """A torch Linear as (W^T, b)."""
+    return _weights(module.weight, module.bias)
 
 
 def _activation(module):
@@ -315,94 +320,170 @@ class CompiledPolicy:
         return clip(self.mean(position, self.goal_bias(goal)), -1.0, 1.0)
 
 
-WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # inputs -> width: [pos, (vel,) action]
+WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # a foreign PandaReach MLP: inputs -> first-layer width
+
+
+def _fold_normalization(w: np.ndarray, b: np.ndarray, mean: np.ndarray, std: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``((x - mean) / std) @ w + b`` as one affine map of x, in float64."""
+    w64 = w.astype(np.float64) / std[:, None]
+    return w64, b.astype(np.float64) - mean / std @ w.astype(np.float64)
+
+
+FOLD_LIMIT = 1000.0  # an input with |mean| / std above this is never folded (it would cancel in float32)
+
+
+class NumpyGRU:
+    """A one-layer GRU over a window (gates r, z, n in torch's order) and its linear head, float32."""
+
+    def __init__(self, w_ih, b_ih, w_hh, b_hh, head_w, head_b):
+        self.w_ih, self.b_ih, self.w_hh, self.b_hh, self.head_w, self.head_b = (
+            np.asarray(a, F32) for a in (w_ih, b_ih, w_hh, b_hh, head_w, head_b))
+        self.hidden = self.w_hh.shape[0]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Deltas (B, width) for windows x (B, k, features)."""
+        h, hd = np.zeros((x.shape[0], self.hidden), F32), self.hidden
+        for k in range(x.shape[1]):
+            gi = x[:, k] @ self.w_ih + self.b_ih
+            gh = h @ self.w_hh + self.b_hh
+            r = 1.0 / (1.0 + np.exp(-(gi[:, :hd] + gh[:, :hd])))
+            z = 1.0 / (1.0 + np.exp(-(gi[:, hd:2 * hd] + gh[:, hd:2 * hd])))
+            n = np.tanh(gi[:, 2 * hd:] + r * gh[:, 2 * hd:])
+            h = (1.0 - z) * n + z * h
+        return h @ self.head_w + self.head_b
 
 
 class CompiledWorldModel:
-    """A world model for the fast loops: a batched delta from position, (velocity,) and action.
+    """A world model for the fast loops: batched deltas in metres, float32, one numpy call for the batch.
 
-    ``CompiledWorldModel(model)`` compiles an :class:`hr.world_model.WorldModel` (its normalization folded
-    into the first layer), any torch MLP of Linear and Tanh / ReLU / ELU / LeakyReLU layers (``inputs``
-    from its first layer's width: 6 = position and action, 9 = position, velocity and action), or a numpy
-    callable ``f(x) -> delta`` on (B, 6) or (B, 9) float32 inputs (give ``inputs``). Inputs are always
-    [position, (velocity,) action], outputs the position delta in metres."""
+    ``CompiledWorldModel(model)`` compiles any :class:`hr.world_model.WorldModel` (every ``inputs``: the MLPs
+    on :class:`NumpyMLP`, the window's GRU on :class:`NumpyGRU`), any torch MLP of Linear and Tanh / ReLU /
+    ELU / LeakyReLU layers (a PandaReach model: ``inputs`` from its first layer's width, 6 = position and
+    action, 9 = position, velocity and action), or a numpy callable ``f(x) -> delta`` on (B, 6) or (B, 9)
+    float32 inputs (give ``inputs``).
+
+    A model with outputs in metres (no output scale: sections 3-5's) has its input normalization folded into its
+    first affine map (in float64, then float32: two operations less per step), unless an input barely varies,
+    |mean| / std above :data:`FOLD_LIMIT`, where the fold would cancel in float32. A model with an output scale
+    (section 9's: the cube's deltas are mostly zero) is normalized explicitly in float32 at the input and scaled
+    at the output, as torch computes it. Measured against the model in float64: a fold at |mean| / std up to 3
+    (the trained controllers' data: 1.6 to 1.9 for quick's 21 models) is as close as torch's float32 (4e-8 to
+    7e-8 m a delta), at 33 and 125 (the smoke profile's barely trained PPO and SAC, whose data barely leave one
+    height) 6 and 30 times farther, at 5,000 (PandaPush's resting cube height) 600 times (6e-7 m against 1e-9);
+    explicit normalization matches torch everywhere. The two ways are those the two model families used before
+    they were one, so no table moved (folding nowhere would cost every section 3-5 table a float32-rounding
+    change).
+
+    Called on inputs laid out as the model's ``inputs`` name them (``model(x)``: rows [positions,
+    (velocities,) action], or windows), or, the rollouts' hot path, with the parts (:meth:`delta`)."""
 
     def __init__(self, model, inputs: str | None = None, controller: str = ""):
         from torch import nn
 
-        from .world_model import WorldModel
+        from .world_model import WorldModel, check_inputs, features
 
         self.fn: Callable | None = None
+        self.gru: NumpyGRU | None = None
+        self.normalize: tuple[np.ndarray, np.ndarray] | None = None  # explicit (mean, std), float32
+        self.scale: np.ndarray | None = None  # the output scale, float32, where not one
+        layers, width = None, 3
         if isinstance(model, WorldModel):
-            layers = mlp_layers(model.net, "world model")
-            mean = model.input_mean.detach().cpu().numpy().astype(np.float64)
-            std = model.input_std.detach().cpu().numpy().astype(np.float64)
-            w, b, act = layers[0]
-            w64 = w.astype(np.float64) / std[:, None]
-            b64 = b.astype(np.float64) - mean / std @ w.astype(np.float64)
-            layers = [(w64, b64, act)] + layers[1:]
-            inputs, controller = model.inputs, controller or model.controller
+            mean, std, scale = (t.detach().cpu().numpy().astype(np.float64)
+                                for t in (model.input_mean, model.input_std, model.output_std))
+            inputs, controller, width = model.inputs, controller or model.controller, model.width
+            if not np.all(scale == 1.0):
+                self.scale = scale.astype(F32)
+            fold = self.scale is None and bool(np.all(np.abs(mean) / std <= FOLD_LIMIT))
+            if not fold:
+                self.normalize = (mean.astype(F32), std.astype(F32))
+            if inputs == "window":
+                g = model.gru
+                w_ih, b_ih = _weights(g.weight_ih_l0, g.bias_ih_l0)
+                if fold:
+                    w_ih, b_ih = _fold_normalization(w_ih, b_ih, mean, std)
+                self.gru = NumpyGRU(w_ih, b_ih, *_weights(g.weight_hh_l0, g.bias_hh_l0), *_linear(model.head))
+            else:
+                layers = mlp_layers(model.net, "world model")
+                if fold:
+                    layers[0] = (*_fold_normalization(layers[0][0], layers[0][1], mean, std), layers[0][2])
         elif isinstance(model, nn.Module):
             modules = model if isinstance(model, nn.Sequential) else list(model.children())
             layers = mlp_layers(modules, "world model")
             if not layers:
                 raise ValueError(f"world model: {type(model).__name__} has no Linear layer to compile")
-            width = layers[0][0].shape[0]
-            found = {v: k for k, v in WORLD_MODEL_INPUTS.items()}.get(width)
+            first = layers[0][0].shape[0]
+            found = {v: k for k, v in WORLD_MODEL_INPUTS.items()}.get(first)
             if found is None or (inputs is not None and inputs != found):
-                raise ValueError(f"world model: its first layer reads {width} values; need 6 (position, action) "
+                raise ValueError(f"world model: its first layer reads {first} values; need 6 (position, action) "
                                  "or 9 (position, velocity, action)")
             inputs = found
         elif callable(model):
-            layers = None
             self.fn = model
             inputs = inputs or "position"
         else:
             raise ValueError(f"world model: cannot compile a {type(model).__name__} (hr.WorldModel, a torch MLP "
                              "or a numpy callable)")
-        if inputs not in WORLD_MODEL_INPUTS:
-            raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(WORLD_MODEL_INPUTS)}")
+        if self.gru is None:
+            check_inputs(inputs, tuple(WORLD_MODEL_INPUTS))
         if layers is not None:
-            if layers[-1][0].shape[1] != 3:
-                raise ValueError(f"world model: needs 3 outputs (the position delta), has {layers[-1][0].shape[1]}")
+            if layers[-1][0].shape[1] != width:
+                raise ValueError(f"world model: needs {width} outputs (the position delta), has {layers[-1][0].shape[1]}")
             self.mlp = NumpyMLP(layers, dtype=F32, what="world model")  # float32, as the torch model
-        self.inputs = inputs
+        self.inputs, self.width = inputs, width
         self.markov = inputs == "position_velocity"
         self.controller = controller
-        self._width = WORLD_MODEL_INPUTS[inputs]
+        self._width = features(inputs, width)
+        # delta's in-place path: a folded MLP (an output scale is never folded: it comes with explicit normalization)
+        self._buffered = self.fn is None and self.gru is None and self.normalize is None and self.scale is None
+        f = self._width
+        self._slices = (slice(0, width), slice(width, 2 * width), slice(f - 3, f))  # position, velocity, action
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Deltas (B, width) for a batch of inputs as :attr:`inputs` lays them out."""
+        x = np.asarray(x, F32)
+        if self.fn is not None:
+            out = np.asarray(self.fn(x), dtype=F32)
+            if out.shape != (len(x), self.width):
+                raise ValueError(f"world model: the callable returned shape {out.shape}, need {(len(x), self.width)}")
+            return out
+        if self.normalize is not None:
+            x = (x - self.normalize[0]) / self.normalize[1]
+        out = self.gru(x) if self.gru is not None else self.mlp(x)
+        return out * self.scale if self.scale is not None else out
+
+    predict = __call__  # the torch model's name for it (:meth:`hr.world_model.WorldModel.predict`)
 
     def predict_delta(self, state: np.ndarray, action: np.ndarray, velocity: np.ndarray | None = None) -> np.ndarray:
-        """Eq. 10 for (B, 3) arrays, as :meth:`WorldModel.predict_delta`."""
+        """Eq. 10 for (B, width) arrays, as :meth:`WorldModel.predict_delta`."""
         state, action = np.asarray(state, F32), np.asarray(action, F32)
-        if state.shape[-1:] != (3,) or state.ndim > 2 or action.shape != state.shape:
-            raise ValueError(f"state, action: need matching (3,) or (B, 3) arrays (end-effector xyz and action), "
-                             f"got {state.shape} and {action.shape}")
+        p = self.width
+        if self.gru is not None:
+            raise ValueError("predict_delta: a window model needs its history; call it on windows")
+        if state.shape[-1:] != (p,) or state.ndim > 2 or action.shape != state.shape[:-1] + (3,):
+            raise ValueError(f"state, action: need matching ({p},) or (B, {p}) and (3,) or (B, 3) arrays "
+                             f"(positions and action), got {state.shape} and {action.shape}")
         if self.inputs == "position_velocity":
             if velocity is None or np.shape(velocity) != state.shape:
                 raise ValueError(f"velocity: this world model needs the end-effector velocity, shape {state.shape}")
-            velocity = np.asarray(velocity, F32).reshape(-1, 3)
+            velocity = np.asarray(velocity, F32).reshape(-1, p)
         one = state.ndim == 1
-        out = self.delta(state.reshape(-1, 3), velocity, action.reshape(-1, 3)).copy()
+        out = self.delta(state.reshape(-1, p), velocity, action.reshape(-1, 3)).copy()
         return out[0] if one else out
 
     def delta(self, position: np.ndarray, velocity: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """The rollout's hot path: float32 (B, 3) arrays, no checks (the velocity is ignored by the
-        paper's model)."""
-        if self.fn is not None:
-            parts = [position, velocity, action] if self.markov else [position, action]
-            out = np.asarray(self.fn(np.concatenate(parts, axis=1).astype(F32)), dtype=F32)
-            if out.shape != position.shape:
-                raise ValueError(f"world model: the callable returned shape {out.shape}, need {position.shape}")
-            return out
-        bufs = self.mlp.buffers(len(position))
-        x = bufs[0]
-        x[:, :3] = position
-        if self.markov:
-            x[:, 3:6] = velocity
-            x[:, 6:9] = action
-        else:
-            x[:, 3:6] = action
-        return self.mlp.run(bufs)
+        """The rollout's hot path: (B, width) and (B, 3) arrays, no checks (the velocity is ignored by the
+        paper's model); float32 deltas."""
+        if self._buffered:  # a folded MLP (sections 3-5's): the parts written straight into its input buffer
+            bufs = self.mlp.buffers(len(position))
+            x = bufs[0]
+            x[:, self._slices[0]] = position
+            if self.markov:
+                x[:, self._slices[1]] = velocity
+            x[:, self._slices[2]] = action
+            return self.mlp.run(bufs)
+        if self.gru is not None:
+            raise ValueError("delta: a window model needs its history; call it on windows")
+        return self(np.concatenate([position, velocity, action] if self.markov else [position, action], axis=1))
 
 
 # --- batched rollouts ------------------------------------------------------------------------------------

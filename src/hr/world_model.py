@@ -1,12 +1,26 @@
-"""The world model: an MLP from (x, y, z, a_x, a_y, a_z) to (dx, dy, dz) (paper, Table 1, eqs. 8-11).
+"""The world model: one family of networks from a state and an action to the change of the state's positions
+(paper, Table 1, eqs. 8-11), its training and its transitions.
 
-Inputs are normalized by the training set's mean and standard deviation (stored in the model as buffers,
-so a saved model carries its normalization); outputs are deltas in metres, unnormalized. Trained with
-MSE, Adam and minibatches; a held-out share of whole episodes gives the validation loss curve. Training is
-deterministic for a seed (one torch thread, a seeded generator for initialization and shuffling).
+:class:`WorldModel` is every world model hr trains. What it reads is named by ``inputs``:
 
-``inputs="position_velocity"`` is this project's Markov variant: the observation's end-effector velocity
-joins the inputs, since the arm's response to an action depends on how it is already moving.
+- ``"position"``: the paper's inputs, the positions and the action (eq. 8; PandaReach: (x, y, z, a_x, a_y, a_z));
+- ``"position_velocity"``: this project's Markov variant, the positions, their velocities and the action
+  (the arm's response to an action depends on how it is already moving);
+- ``"window"``: a GRU over the last :data:`HISTORY` steps of positions and actions, no velocities (the
+  paper's future-work proposal; section 9).
+
+``width`` is how many positions the state has (3: PandaReach's end effector; 6: PandaPush's end effector and
+cube); the model predicts one delta per position, in metres. Inputs are normalized by the training set's
+mean and standard deviation, and with ``normalize_outputs`` (section 9: the cube's deltas are mostly zero,
+normalizing weighs the arm and the cube alike) the outputs by the deltas' standard deviation; both are
+buffers, so a saved model carries its normalization. The MLPs are Linear and ReLU layers of ``hidden``
+widths; the GRU has one layer of ``hidden[0]`` and a linear head.
+
+One fit loop (:func:`fit`): MSE on the (normalized) deltas, Adam, minibatches, deterministic for a seed (one
+torch thread, a seeded generator for initialization and shuffling); a held-out share of whole episodes gives
+the validation loss curve. Its data is a :class:`Transitions` (inputs, deltas, episode of each row), built from
+a dataset's DataFrame (:meth:`Transitions.from_frame`) or by the caller (section 9's recorded episodes). The
+fast loops run a model compiled to numpy, :class:`hr.engine.CompiledWorldModel`.
 
 A world model knows which controller's data it was trained on: pairing it with another controller, or
 asking it about a state that is not an end-effector position, is a one-line error.
@@ -14,6 +28,7 @@ asking it about a state that is not an end-effector position, is a one-line erro
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol, Sequence
 
@@ -26,6 +41,9 @@ from . import guards
 from .datasets import ACTION, DELTA, STATE, VELOCITY, check_transitions
 
 FEATURES = STATE + ACTION  # the paper's inputs, eq. 8
+INPUTS = {"position": FEATURES, "position_velocity": STATE + VELOCITY + ACTION}  # a dataset's columns, by inputs
+MODEL_INPUTS = (*INPUTS, "window")  # what a world model can read
+HISTORY = 4  # the window's length, steps
 
 
 class DeltaModel(Protocol):
@@ -36,59 +54,113 @@ class DeltaModel(Protocol):
 
     def predict_delta(self, state: np.ndarray, action: np.ndarray,
                       velocity: np.ndarray | None = None) -> np.ndarray: ...
-INPUTS = {"position": FEATURES, "position_velocity": STATE + VELOCITY + ACTION}
+
+
+def check_inputs(inputs: str, allowed: Sequence[str] = MODEL_INPUTS) -> str:
+    if inputs not in allowed:
+        raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(allowed)}")
+    return inputs
+
+
+def features(inputs: str, width: int = 3) -> int:
+    """How many values a model of these inputs reads per step."""
+    return {"position": width + 3, "position_velocity": 2 * width + 3, "window": width + 3}[check_inputs(inputs)]
 
 
 class WorldModel(nn.Module):
-    def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", inputs: str = "position"):
+    def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", inputs: str = "position",
+                 width: int = 3):
         super().__init__()
-        if inputs not in INPUTS:
-            raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(INPUTS)}")
-        in_dim, out_dim = len(INPUTS[inputs]), 3
-        layers: list[nn.Module] = []
-        width = in_dim
-        for h in hidden:
-            layers += [nn.Linear(width, int(h)), nn.ReLU()]
-            width = int(h)
-        layers.append(nn.Linear(width, out_dim))
-        self.net = nn.Sequential(*layers)
+        check_inputs(inputs)
+        in_dim, out_dim = features(inputs, width), int(width)
         self.hidden = tuple(int(h) for h in hidden)
-        self.controller = controller
-        self.inputs = inputs
+        if inputs == "window":
+            if len(self.hidden) != 1:
+                raise ValueError(f"hidden: a window model has one GRU layer; give one width, got {self.hidden}")
+            self.gru = nn.GRU(in_dim, self.hidden[0], batch_first=True)
+            self.head = nn.Linear(self.hidden[0], out_dim)
+        else:
+            layers: list[nn.Module] = []
+            w = in_dim
+            for h in self.hidden:
+                layers += [nn.Linear(w, h), nn.ReLU()]
+                w = h
+            layers.append(nn.Linear(w, out_dim))
+            self.net = nn.Sequential(*layers)
+        self.controller, self.inputs, self.width = controller, inputs, int(width)
         self.register_buffer("input_mean", th.zeros(in_dim))
         self.register_buffer("input_std", th.ones(in_dim))
+        self.register_buffer("output_std", th.ones(out_dim))
 
     def forward(self, inputs: th.Tensor) -> th.Tensor:
-        return self.net((inputs - self.input_mean) / self.input_std)
+        """The normalized deltas (divide by nothing more: multiply by ``output_std`` for metres)."""
+        x = (inputs - self.input_mean) / self.input_std
+        if self.inputs == "window":
+            out, _ = self.gru(x)
+            return self.head(out[:, -1])
+        return self.net(x)
 
     @th.inference_mode()
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """Deltas in metres, float32 (B, width), for a batch of inputs laid out as :attr:`inputs` names them:
+        (B, features) rows [positions, (velocities,) action], or (B, HISTORY, width + 3) windows."""
+        x = np.asarray(x, np.float32)
+        return (self(th.as_tensor(x if x.flags.writeable else x.copy())) * self.output_std).numpy()
+
     def predict_delta(self, state: np.ndarray, action: np.ndarray, velocity: np.ndarray | None = None) -> np.ndarray:
-        """Eq. 10 for one or many (state, action) pairs: arrays (3,) or (n, 3); the Markov variant also
-        needs the end-effector velocity."""
+        """Eq. 10 for one or many (state, action) pairs: arrays (width,) or (n, width) and (..., 3); the Markov
+        variant also needs the velocity."""
         state = np.asarray(state, dtype=np.float32)
         action = np.asarray(action, dtype=np.float32)
-        if state.shape[-1:] != (3,) or action.shape != state.shape:
-            raise ValueError(f"state, action: need matching (..., 3) arrays (end-effector xyz and action), "
-                             f"got {state.shape} and {action.shape}")
+        if self.inputs == "window":
+            raise ValueError("predict_delta: a window model needs its history; call predict on windows")
+        if state.shape[-1:] != (self.width,) or action.shape != state.shape[:-1] + (3,):
+            raise ValueError(f"state, action: need matching (..., {self.width}) arrays (positions) and (..., 3) "
+                             f"(action), got {state.shape} and {action.shape}")
         parts = [state, action]
         if self.inputs == "position_velocity":
             if velocity is None or np.shape(velocity) != state.shape:
                 raise ValueError(f"velocity: this world model needs the end-effector velocity, shape {state.shape}")
             parts = [state, np.asarray(velocity, dtype=np.float32), action]
-        return self(th.from_numpy(np.concatenate(parts, axis=-1))).numpy()
+        return self.predict(np.concatenate(parts, axis=-1))
 
     def check_controller(self, controller: str) -> None:
         if self.controller and controller != self.controller:
             raise ValueError(f"world model: trained on {self.controller} data, cannot be paired with {controller}")
 
 
-def split_episodes(df: pd.DataFrame, validation_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """Boolean masks (train, validation) holding out whole episodes."""
-    episodes = np.unique(df["episode"].to_numpy())
+@dataclass(frozen=True)
+class Transitions:
+    """What a world model is fit on: ``inputs`` (n, features) or (n, HISTORY, features) and ``deltas``
+    (n, width), float32, and the ``episode`` of every row (the validation split holds out whole episodes)."""
+
+    inputs: np.ndarray
+    deltas: np.ndarray
+    episode: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.inputs)
+        if len(self.deltas) != n or len(self.episode) != n:
+            raise ValueError(f"transitions: {n} inputs, {len(self.deltas)} deltas and {len(self.episode)} "
+                             "episode numbers; need one of each per row")
+
+    @classmethod
+    def from_frame(cls, df: pd.DataFrame, inputs: str = "position") -> "Transitions":
+        """A dataset's transitions (rows of :mod:`hr.datasets`), its columns checked for ``inputs``."""
+        check_inputs(inputs, tuple(INPUTS))
+        check_transitions(df, INPUTS[inputs] + DELTA)
+        return cls(df[INPUTS[inputs]].to_numpy(np.float32), df[DELTA].to_numpy(np.float32),
+                   df["episode"].to_numpy())
+
+
+def split_episodes(df: pd.DataFrame | np.ndarray, validation_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean masks (train, validation) holding out whole episodes (``df``: a dataset, or its episode column)."""
+    episode = df["episode"].to_numpy() if isinstance(df, pd.DataFrame) else np.asarray(df)
+    episodes = np.unique(episode)
     rng = np.random.default_rng(seed)
     n_val = max(1, int(round(validation_fraction * len(episodes)))) if len(episodes) > 1 else 0
     held = rng.permutation(episodes)[:n_val]
-    val = df["episode"].isin(held).to_numpy()
+    val = np.isin(episode, held)
     return ~val, val
 
 
@@ -100,43 +172,51 @@ def bootstrap_episodes(df: pd.DataFrame, seed: int) -> pd.DataFrame:
     return pd.concat([groups[e].assign(episode=i) for i, e in enumerate(drawn)], ignore_index=True)
 
 
-def fit(df: pd.DataFrame, hidden: Sequence[int] = (256, 256), epochs: int = 50, batch_size: int = 256,
-        learning_rate: float = 1e-3, validation_fraction: float = 0.1, seed: int = 0, controller: str = "",
-        inputs: str = "position") -> tuple[WorldModel, pd.DataFrame]:
-    """Train a world model on transitions; returns it and the per-epoch train / validation MSE. The defaults
-    are the paper's (two hidden layers of 256, 50 epochs, batch 256, Adam at 1e-3) and the report's 10% of
-    episodes held out for the validation loss.
+def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), epochs: int = 50, batch_size: int = 256,
+        learning_rate: float = 1e-3, validation_fraction: float | None = 0.1, seed: int = 0, controller: str = "",
+        inputs: str = "position", normalize_outputs: bool = False) -> tuple[WorldModel, pd.DataFrame]:
+    """Train a world model on transitions (a dataset's DataFrame or :class:`Transitions`); returns it and the
+    per-epoch train / validation MSE. The defaults are the paper's (two hidden layers of 256, 50 epochs,
+    batch 256, Adam at 1e-3) and the report's 10% of episodes held out for the validation loss
+    (``validation_fraction=None``: none held out, every transition trains, no validation curve). The model's
+    width is the deltas' (3: PandaReach's end effector); ``normalize_outputs``: train on the deltas divided
+    by their standard deviation (the model multiplies it back).
 
     A training loss that turns NaN or infinite (a learning rate far too large) stops training with a
     one-line :class:`hr.guards.NonFiniteError` naming the epoch: no NaN model is ever returned."""
-    if inputs not in INPUTS:
-        raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(INPUTS)}")
+    check_inputs(inputs)
     epochs = guards.positive_int("epochs", epochs)
     batch_size = guards.positive_int("batch_size", batch_size)
     learning_rate = guards.finite_float("learning_rate", learning_rate, low=0.0, low_open=True)
-    validation_fraction = guards.finite_float("validation_fraction", validation_fraction, low=0.0, high=1.0,
-                                              high_open=True)
+    if validation_fraction is not None:
+        validation_fraction = guards.finite_float("validation_fraction", validation_fraction, low=0.0, high=1.0,
+                                                  high_open=True)
     seed = guards.positive_int("seed", seed, minimum=0)
     if isinstance(hidden, (int, str)) or not len(hidden):
         raise ValueError(f"hidden: need a non-empty list of layer widths, got {hidden!r}")
     for h in hidden:
         guards.positive_int("hidden entry", h)
-    check_transitions(df, INPUTS[inputs] + DELTA)
+    if isinstance(data, pd.DataFrame):
+        data = Transitions.from_frame(data, inputs)
     th.set_num_threads(1)
     gen = th.Generator().manual_seed(seed)
     th.manual_seed(seed)
-    train_mask, val_mask = split_episodes(df, validation_fraction, seed)
-    x = th.tensor(df[INPUTS[inputs]].to_numpy(np.float32))
-    y = th.tensor(df[DELTA].to_numpy(np.float32))
-    train_mask, val_mask = th.from_numpy(train_mask.copy()), th.from_numpy(val_mask.copy())
-    xt, yt = x[train_mask], y[train_mask]
-    xv, yv = x[val_mask], y[val_mask]
+    x, y = th.tensor(np.asarray(data.inputs, np.float32)), th.tensor(np.asarray(data.deltas, np.float32))
+    if validation_fraction is None:
+        xt, yt, xv, yv = x, y, x[:0], y[:0]
+    else:
+        train_mask, val_mask = (th.from_numpy(m.copy()) for m in split_episodes(data.episode, validation_fraction, seed))
+        xt, yt, xv, yv = x[train_mask], y[train_mask], x[val_mask], y[val_mask]
     if len(xt) < 2:
         raise ValueError(f"validation_fraction: {validation_fraction} leaves {len(xt)} training transition(s) "
                          f"of {len(x)}; lower it or give more episodes")
-    model = WorldModel(hidden, controller=controller, inputs=inputs)
-    model.input_mean.copy_(xt.mean(0))
-    model.input_std.copy_(xt.std(0).clamp_min(1e-6))
+    model = WorldModel(hidden, controller=controller, inputs=inputs, width=y.shape[1])
+    flat = xt.reshape(-1, xt.shape[-1])  # a window's every step counts
+    model.input_mean.copy_(flat.mean(0))
+    model.input_std.copy_(flat.std(0).clamp_min(1e-6))
+    if normalize_outputs:
+        model.output_std.copy_(yt.std(0).clamp_min(1e-6))
+    yt, yv = yt / model.output_std, yv / model.output_std
     opt = th.optim.Adam(model.parameters(), lr=learning_rate)
     loss_fn = nn.MSELoss()
     history = []
@@ -162,15 +242,21 @@ def fit(df: pd.DataFrame, hidden: Sequence[int] = (256, 256), epochs: int = 50, 
 
 def save(model: WorldModel, path: Path) -> None:
     th.save({"state_dict": model.state_dict(), "hidden": list(model.hidden), "controller": model.controller,
-             "inputs": model.inputs}, path)
+             "inputs": model.inputs, "width": model.width}, path)
 
 
 def load(path: Path, controller: str | None = None) -> WorldModel:
-    """Load a saved world model; with ``controller``, refuse one trained on another controller's data."""
+    """Load a saved world model; with ``controller``, refuse one trained on another controller's data. A file
+    saved before the family had output normalization and widths (PandaReach, outputs in metres) loads as
+    the same model."""
     try:
         blob = th.load(path, map_location="cpu", weights_only=True)
-        model = WorldModel(blob["hidden"], controller=blob["controller"], inputs=blob.get("inputs", "position"))
-        model.load_state_dict(blob["state_dict"])
+        width = int(blob.get("width", 3))
+        model = WorldModel(blob["hidden"], controller=blob["controller"], inputs=blob.get("inputs", "position"),
+                           width=width)
+        state = dict(blob["state_dict"])
+        state.setdefault("output_std", th.ones(width))
+        model.load_state_dict(state)
     except Exception as e:  # wrong file, wrong shapes
         raise ValueError(f"world model file {path}: cannot be loaded ({type(e).__name__}: {str(e).splitlines()[0]})") from None
     bad = [name for name, t in model.state_dict().items() if t.is_floating_point() and not t.isfinite().all()]

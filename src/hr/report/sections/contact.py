@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 
 from ... import contact
+from ...engine import CompiledWorldModel
 from .. import seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
@@ -113,7 +114,7 @@ def study(task_name: str, p: ContactStudy) -> dict[str, pd.DataFrame]:
     train, val = data.subset(slice(0, p.dataset_episodes)), data.subset(slice(p.dataset_episodes, None))
     models = {f: contact.fit(f, train, p.hidden, p.epochs, p.batch_size, p.learning_rate, p.seed)
               for f in p.models}
-    compiled = {f: contact.CompiledContactModel(m) for f, m in models.items()}
+    compiled = {f: CompiledWorldModel(m) for f, m in models.items()}
     probe = t.make(1)
     dt = probe.unwrapped.sim.dt  # the control step, for the Markov model's finite-difference velocity
     probe.close()
@@ -131,7 +132,7 @@ def study(task_name: str, p: ContactStudy) -> dict[str, pd.DataFrame]:
             leave += [{"task": t.name, "model": f, "episode": e,
                        "leaves_at_step": int(np.argmax(left[e]) + 1) if left[e].any() else np.nan} for e in range(len(obj))]
     ep_seeds = [p.bench_seed + i for i in range(p.episodes)]
-    hybrid, episodes = _benchmark(t, compiled, {f: contact.TorchStep(m) for f, m in models.items()}, ep_seeds, p)
+    hybrid, episodes = _benchmark(t, compiled, {f: contact.one_at_a_time(m) for f, m in models.items()}, ep_seeds, p)
     ctrl = pd.concat([r.summaries(t) for r in controller], ignore_index=True).assign(
         task=t.name, episode=range(p.controller_episodes))
     return {"controller": ctrl, "one_step": pd.DataFrame(one_step), "drift": pd.DataFrame(drift),
