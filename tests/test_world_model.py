@@ -178,6 +178,8 @@ def test_one_fit_loop_for_a_dataset_and_for_transitions_given_directly():
     c, history_c = wm.fit(df, **{**kw, "validation_fraction": None}, normalize_outputs=True)
     np.testing.assert_allclose(c.output_std.numpy(), df[datasets.DELTA].std().to_numpy(), rtol=1e-5)
     assert history_c.validation_mse.isna().all()
+    with pytest.raises(ValueError, match=r"transitions: inputs of shape \(6,\) per row, but a 'window' model"):
+        wm.fit(wm.Transitions.from_frame(df), inputs="window", hidden=(8,))
     with pytest.raises(ValueError, match="hidden: a window model has one GRU layer"):
         wm.WorldModel((8, 8), inputs="window")
     with pytest.raises(ValueError, match="predict_delta: a window model needs its history"):

@@ -174,9 +174,7 @@ def fit(family: str, data: Episodes, hidden: int, epochs: int, batch_size: int, 
     """Train one family on every transition of ``data``: the one world model and fit loop
     (:func:`hr.world_model.fit`), two hidden layers of ``hidden`` (the GRU: one), inputs and outputs
     normalized, nothing held out."""
-    if family not in FAMILIES:
-        raise ValueError(f"family: unknown {family!r}; allowed: {', '.join(FAMILIES)}")
-    x = inputs(family, data)
+    x = inputs(family, data)  # refuses an unknown family
     width = data.positions.shape[2]
     transitions = Transitions(x.astype(np.float32), data.deltas.reshape(-1, width).astype(np.float32),
                               np.repeat(np.arange(len(data.actions)), data.actions.shape[1]))

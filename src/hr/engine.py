@@ -369,10 +369,10 @@ class CompiledWorldModel:
     at the output, as torch computes it. Measured against the model in float64: a fold at |mean| / std up to 3
     (the trained controllers' data: 1.6 to 1.9 for quick's 21 models) is as close as torch's float32 (4e-8 to
     7e-8 m a delta), at 33 and 125 (the smoke profile's barely trained PPO and SAC, whose data barely leave one
-    height) 6 and 30 times farther, at 5,000 (PandaPush's resting cube height) 600 times (6e-7 m against 1e-9);
+    height) 6 and 30 times farther, at 5,000 (PandaPush's resting cube height) 550 to 950 times (6e-7 to 1.2e-6 m against 1e-9);
     explicit normalization matches torch everywhere. The two ways are those the two model families used before
-    they were one, so no table moved (folding nowhere would cost every section 3-5 table a float32-rounding
-    change).
+    they were one, so no table moved (folding nowhere would move every compiled delta of sections 3-5 at
+    float32 rounding, and the tables with them).
 
     Called on inputs laid out as the model's ``inputs`` name them (``model(x)``: rows [positions,
     (velocities,) action], or windows), or, the rollouts' hot path, with the parts (:meth:`delta`)."""
@@ -419,12 +419,10 @@ class CompiledWorldModel:
             inputs = found
         elif callable(model):
             self.fn = model
-            inputs = inputs or "position"
+            inputs = check_inputs(inputs or "position", tuple(WORLD_MODEL_INPUTS))
         else:
             raise ValueError(f"world model: cannot compile a {type(model).__name__} (hr.WorldModel, a torch MLP "
                              "or a numpy callable)")
-        if self.gru is None:
-            check_inputs(inputs, tuple(WORLD_MODEL_INPUTS))
         if layers is not None:
             if layers[-1][0].shape[1] != width:
                 raise ValueError(f"world model: needs {width} outputs (the position delta), has {layers[-1][0].shape[1]}")

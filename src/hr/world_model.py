@@ -71,8 +71,7 @@ class WorldModel(nn.Module):
     def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", inputs: str = "position",
                  width: int = 3):
         super().__init__()
-        check_inputs(inputs)
-        in_dim, out_dim = features(inputs, width), int(width)
+        in_dim, out_dim = features(inputs, width), int(width)  # features() refuses unknown inputs
         self.hidden = tuple(int(h) for h in hidden)
         if inputs == "window":
             if len(self.hidden) != 1:
@@ -93,7 +92,7 @@ class WorldModel(nn.Module):
         self.register_buffer("output_std", th.ones(out_dim))
 
     def forward(self, inputs: th.Tensor) -> th.Tensor:
-        """The normalized deltas (divide by nothing more: multiply by ``output_std`` for metres)."""
+        """The normalized deltas (times ``output_std``: metres, :meth:`predict`)."""
         x = (inputs - self.input_mean) / self.input_std
         if self.inputs == "window":
             out, _ = self.gru(x)
@@ -198,6 +197,11 @@ def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), ep
         guards.positive_int("hidden entry", h)
     if isinstance(data, pd.DataFrame):
         data = Transitions.from_frame(data, inputs)
+    width = data.deltas.shape[-1]
+    shape = (HISTORY, features(inputs, width)) if inputs == "window" else (features(inputs, width),)
+    if data.inputs.shape[1:] != shape:
+        raise ValueError(f"transitions: inputs of shape {data.inputs.shape[1:]} per row, but a {inputs!r} model of "
+                         f"width {width} reads {shape}")
     th.set_num_threads(1)
     gen = th.Generator().manual_seed(seed)
     th.manual_seed(seed)
@@ -210,7 +214,7 @@ def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), ep
     if len(xt) < 2:
         raise ValueError(f"validation_fraction: {validation_fraction} leaves {len(xt)} training transition(s) "
                          f"of {len(x)}; lower it or give more episodes")
-    model = WorldModel(hidden, controller=controller, inputs=inputs, width=y.shape[1])
+    model = WorldModel(hidden, controller=controller, inputs=inputs, width=width)
     flat = xt.reshape(-1, xt.shape[-1])  # a window's every step counts
     model.input_mean.copy_(flat.mean(0))
     model.input_std.copy_(flat.std(0).clamp_min(1e-6))
