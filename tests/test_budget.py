@@ -210,14 +210,29 @@ def test_verdict_changes_lists_every_changed_episode_with_its_distances():
         for i in range(2):
             rows.append({"path": path, "sync_interval": 10, "episode": i, "seed": 800 + i,
                          "any_time_success": success[i], "final_state_success": success[i], "reward": -1.0,
-                         "final_distance": dist[i], "max_position_difference": diff[i]})
+                         "final_distance": dist[i], "max_position_difference": diff[i],
+                         "first_differing_step": 3 if diff[i] else -1, "first_difference": diff[i] / 1e3,
+                         "first_step_over_1mm": -1})
     res = _Frames({"ppo": pd.DataFrame(rows)})
     changes = engine_section.verdict_changes(res)
     assert len(changes) == 2 and set(changes.verdict) == {"any_time_success", "final_state_success"}
     assert (changes.seed == 800).all() and changes.paper_final_distance_m.iloc[0] == 0.049
+    assert list(changes.first_differing_step) == [3, 3] and changes.first_difference_m.iloc[0] == 3e-7
     acc = engine_section.accuracy_table(res)
     assert list(acc[acc.path == "batched"].any_time_verdict_changes) == [1]
     assert list(acc[acc.path == "paper"].final_state_verdict_changes) == [0]
+
+
+def test_divergence_finds_where_two_trajectories_part():
+    paper = np.zeros((6, 3))
+    mine = paper.copy()
+    mine[2, 1], mine[3:, 0] = 4e-8, [2e-4, 3e-3, 0.02]
+    d = engine_section.divergence(mine, paper)
+    assert d == {"max_position_difference": 0.02, "first_differing_step": 2, "first_difference": 4e-8,
+                 "first_step_over_1mm": 4}
+    assert engine_section.divergence(paper, paper.copy()) == {"max_position_difference": 0.0,
+                                                              "first_differing_step": -1, "first_difference": 0.0,
+                                                              "first_step_over_1mm": -1}
 
 
 def test_the_welch_test_uses_its_own_timing_runs():
@@ -269,3 +284,18 @@ def test_plan_scales_each_estimates_simulator_share_to_this_machines_step(monkey
             costs.simulator_step_s()
     finally:
         costs.simulator_step_s.cache_clear()
+
+
+def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():
+    acc = pd.DataFrame([{"controller": "sac", "sync_interval": 1, "path": "compiled", "episodes": 100,
+                         "any_time_verdict_changes": 0, "final_state_verdict_changes": 3},
+                        {"controller": "sac", "sync_interval": 1, "path": "batched", "episodes": 100,
+                         "any_time_verdict_changes": 0, "final_state_verdict_changes": 1},
+                        {"controller": "sac", "sync_interval": 1, "path": "paper", "episodes": 100,
+                         "any_time_verdict_changes": 0, "final_state_verdict_changes": 0}])
+    changes = pd.DataFrame([{"first_differing_step": k, "first_difference_m": 3e-8, "first_step_over_1mm": 20 + k}
+                            for k in (1, 2, 3, 4)])
+    note = engine_section.verdict_note(acc, changes)
+    assert "above it: SAC at N = 1, compiled: 0 any-time and 3 final-state of 100" in note
+    assert "batched:" not in note and "step 1-4" in note and "from step 21-24" in note
+    assert "none" in engine_section.verdict_note(acc, changes.iloc[:0])

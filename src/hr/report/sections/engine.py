@@ -116,10 +116,22 @@ def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episode
             records["batched"] += [batch.member(b) for b in range(len(chunk))]
         for path, recs in records.items():
             for i, rec in enumerate(recs):
-                diff = np.abs(rec.observed - records["paper"][i].observed).max()
                 rows.append({"path": path, "sync_interval": n, "episode": i, "seed": ep_seeds[i], **rec.summary(),
-                             "max_position_difference": float(diff)})
+                             **divergence(rec.observed, records["paper"][i].observed)})
     return pd.DataFrame(rows)
+
+
+def divergence(observed: np.ndarray, paper: np.ndarray) -> dict:
+    """How a trajectory moved away from the paper path's on the same seed, step by step (rows: the observed
+    position after each step, row 0 the reset): the largest difference, the first step at which the two differ
+    at all and by how much there (float32 rounding of a position near 0.5 m is about 3e-8 m), and the first
+    step at which they are more than 1 mm apart (-1: never)."""
+    per_step = np.abs(np.asarray(observed, float) - np.asarray(paper, float)).max(axis=1)
+    differs, apart = np.flatnonzero(per_step > 0), np.flatnonzero(per_step > 1e-3)
+    first = int(differs[0]) if len(differs) else -1
+    return {"max_position_difference": float(per_step.max()), "first_differing_step": first,
+            "first_difference": float(per_step[first]) if first >= 0 else 0.0,
+            "first_step_over_1mm": int(apart[0]) if len(apart) else -1}
 
 
 @dataclass(frozen=True)
@@ -144,7 +156,7 @@ class EngineAccuracy:
     seed: int
 
 
-VERSION = 1
+VERSION = 2  # 2: the accuracy rows say where each trajectory began to differ (divergence)
 KINDS = {"timing": EngineTiming, "accuracy": EngineAccuracy}
 PATHS = ENGINE_PATHS
 TARGETS = {"compiled": 25.0, "batched": 50.0}  # speedup at N = 100, T = 500 (issue: the fast engine)
@@ -301,7 +313,8 @@ def accuracy_table(res: EngineResults) -> pd.DataFrame:
 def verdict_changes(res: EngineResults) -> pd.DataFrame:
     """``engine_verdict_changes``: every episode whose any-time or final-state success differs between the
     paper path and a fast path on the same seed, with what shows its cause: both final distances beside
-    the 0.05 m threshold and the largest position difference between the two trajectories."""
+    the 0.05 m threshold, the largest position difference between the two trajectories, and where it began
+    (:func:`divergence`: the first step the two differ and by how much, the first step they are 1 mm apart)."""
     rows = []
     for c in res.controllers:
         df = res.frame(c, "accuracy")
@@ -314,9 +327,42 @@ def verdict_changes(res: EngineResults) -> pd.DataFrame:
                                  "seed": int(r.seed), "verdict": m, "paper": bool(p[m]), "fast_path": bool(r[m]),
                                  "paper_final_distance_m": float(p.final_distance),
                                  "fast_final_distance_m": float(r.final_distance),
-                                 "max_position_difference_m": float(r.max_position_difference)})
+                                 "max_position_difference_m": float(r.max_position_difference),
+                                 "first_differing_step": int(r.first_differing_step),
+                                 "first_difference_m": float(r.first_difference),
+                                 "first_step_over_1mm": int(r.first_step_over_1mm)})
     return pd.DataFrame(rows, columns=["controller", "sync_interval", "path", "seed", "verdict", "paper", "fast_path",
-                                       "paper_final_distance_m", "fast_final_distance_m", "max_position_difference_m"])
+                                       "paper_final_distance_m", "fast_final_distance_m", "max_position_difference_m",
+                                       "first_differing_step", "first_difference_m", "first_step_over_1mm"])
+
+
+VERDICT_CHANGE_RATE = 0.01  # the issue's bound: at most 1 in 100 episodes of a (controller, N, path) changes verdict
+
+
+def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
+    """The verdict changes in words: how many, the bound of 1 in 100 per (controller, N, path) and which
+    configurations exceed it, and what traces them (where the trajectories began to differ, and by how much)."""
+    fast = accuracy[accuracy.path != "paper"]
+    pairs = int(fast.episodes.sum()) * 2
+    if not len(changes):
+        return ("**Verdict changes:** none: every episode on every fast path has the paper path's any-time and "
+                "final-state verdicts. Section 3's success numbers come from the batched path.")
+    worst = fast.assign(changed=fast[["any_time_verdict_changes", "final_state_verdict_changes"]].max(axis=1))
+    over = worst[worst.changed > VERDICT_CHANGE_RATE * worst.episodes]
+    bound = ("every (controller, N, path) within it" if not len(over) else
+             "above it: " + "; ".join(f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: "
+                                      f"{r.any_time_verdict_changes} any-time and {r.final_state_verdict_changes} "
+                                      f"final-state of {r.episodes}" for r in over.itertuples()))
+    apart = changes[changes.first_step_over_1mm >= 0].first_step_over_1mm
+    return (f"**Verdict changes:** {len(changes)} of {pairs} (episode, verdict) pairs on the fast paths differ from "
+            f"the paper path; the bound is {VERDICT_CHANGE_RATE * 100:.0f} in 100 episodes per (controller, N, path), "
+            f"{bound}. Each is traced in the table above: the two trajectories first differ at step "
+            f"{changes.first_differing_step.min()}-{changes.first_differing_step.max()}, by at most "
+            f"{changes.first_difference_m.max():.1e} m there (float32 rounding, both paths computing in float32 in "
+            f"different orders), and "
+            + (f"are 1 mm apart from step {apart.min()}-{apart.max()}" if len(apart) else "never 1 mm apart")
+            + "; the verdict then follows whichever side of the 0.05 m threshold each final distance lies. "
+            "Section 3's success numbers come from the batched path.")
 
 
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
