@@ -170,10 +170,13 @@ class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
     def cost(self) -> float:
         """Estimated core-seconds: simulator steps dominate (about 1.2 ms each), N = 1 of each path."""
         p, sim = self.params, DIRECT_STEP_S
+        # calibration on the quick cold runs (measured CPU over the bare formula): timing 1.40 (274065d) and 1.60
+        # (af4d1a5), accuracy 1.56 and 1.41: the simulator steps of two workers side by side cost more than the
+        # step measured alone, and the paper path's per-step work is not in the formula
         if self.kind == "timing":
             steps = p.horizon * sum(1 / n for n in p.sync_intervals)
-            return p.runs * sim * (steps * (2 + p.batch_size) + 3 * p.horizon * 5)
-        return p.episodes * p.horizon * sim * 3 * sum(max(1 / n, 0.3) for n in p.sync_intervals)
+            return 1.5 * p.runs * sim * (steps * (2 + p.batch_size) + 3 * p.horizon * 5)
+        return 1.45 * p.episodes * p.horizon * sim * 3 * sum(max(1 / n, 0.3) for n in p.sync_intervals)
 
 
     def build(self, folder):

@@ -247,7 +247,8 @@ class FidelityJob(Job):
             # the model calls are batched: about 3 us a member-step a model (quick cold run: N = 100 costs
             # 0.4-0.8 s for 32,000 member-steps, the ensemble's five models included)
             total += steps * (real / every + 3e-6 * (5 if c.model == "ensemble" else 1))
-        return total
+        # calibration on the quick cold runs: the bare sum measured 1.29 (274065d), 1.33 (ee8ec35), 1.46 (af4d1a5)
+        return 1.35 * total
 
 
     def study(self, params: FidelityStudy, reuse: dict[str, pd.DataFrame] | None = None,

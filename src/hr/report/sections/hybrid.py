@@ -264,7 +264,8 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
             return steps * sum(DIRECT_STEP_S / n + BATCHED_STEP_S for n in intervals)
         per = sum(sum(sim if n == 1 else cheap for n in intervals) * t for t in horizons)
         stats = p.statistics_runs * max(horizons) * (sim / p.statistics_interval + cheap)
-        return p.runs * (per + len(p.frame_skips) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap)) + stats
+        # calibration on the quick cold runs: the bare formula measured 1.16 (274065d) and 1.49 (af4d1a5)
+        return 1.3 * (p.runs * (per + len(p.frame_skips) * max(horizons) * sim + 5 * 300 * (sim + 2 * cheap)) + stats)
 
     def build(self, folder):
         import torch
