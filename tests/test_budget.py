@@ -295,7 +295,12 @@ def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():
                          "any_time_verdict_changes": 0, "final_state_verdict_changes": 0}])
     changes = pd.DataFrame([{"first_differing_step": k, "first_difference_m": 3e-8, "first_step_over_1mm": 20 + k}
                             for k in (1, 2, 3, 4)])
+    changes = changes.assign(controller="sac")
     note = engine_section.verdict_note(acc, changes)
     assert "above it: SAC at N = 1, compiled: 0 any-time and 3 final-state of 100" in note
     assert "batched:" not in note and "step 1-4" in note and "from step 21-24" in note
-    assert "none" in engine_section.verdict_note(acc, changes.iloc[:0])
+    assert "none of 400" in engine_section.verdict_note(acc, changes.iloc[:0])
+    grpo = acc.assign(controller="grpo", final_state_success=[0.6, 0.7, 0.5])
+    note = engine_section.verdict_note(pd.concat([acc, grpo]), changes)
+    assert "GRPO at N" not in note and "SAC at N = 1, compiled" in note  # the grouped one is not held to the bound
+    assert "N = 1, compiled: 0.60 against 0.50 (difference +0.10, 95% interval +-0.14)" in note

@@ -27,7 +27,7 @@ from ...controllers.evaluation import policy_fn
 from ...envs import make_env
 from .. import seeds
 from ..context import Context
-from ..jobs import DIRECT_STEP_S, PairJob, PairResults, Stage, by_pair
+from ..jobs import DIRECT_STEP_S, PairJob, PairResults, Stage, algo_of_controller, by_pair
 from ..store import Artifact
 from .hybrid import as_ms, step_costs
 
@@ -340,32 +340,61 @@ def verdict_changes(res: EngineResults) -> pd.DataFrame:
 
 
 VERDICT_CHANGE_RATE = 0.01  # the issue's bound: at most 1 in 100 episodes of a (controller, N, path) changes verdict
+GROUPED = ("grpo",)  # draws its candidates from torch's stream on the paper path, numpy's on the fast paths
 
 
 def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
-    """The verdict changes in words: how many, the bound of 1 in 100 per (controller, N, path) and which
-    configurations exceed it, and what traces them (where the trajectories began to differ, and by how much)."""
-    fast = accuracy[accuracy.path != "paper"]
-    pairs = int(fast.episodes.sum()) * 2
-    if not len(changes):
-        return ("**Verdict changes:** none: every episode on every fast path has the paper path's any-time and "
-                "final-state verdicts. Section 3's success numbers come from the batched path.")
-    worst = fast.assign(changed=fast[["any_time_verdict_changes", "final_state_verdict_changes"]].max(axis=1))
-    over = worst[worst.changed > VERDICT_CHANGE_RATE * worst.episodes]
-    bound = ("every (controller, N, path) within it" if not len(over) else
-             "above it: " + "; ".join(f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: "
-                                      f"{r.any_time_verdict_changes} any-time and {r.final_state_verdict_changes} "
-                                      f"final-state of {r.episodes}" for r in over.itertuples()))
-    apart = changes[changes.first_step_over_1mm >= 0].first_step_over_1mm
-    return (f"**Verdict changes:** {len(changes)} of {pairs} (episode, verdict) pairs on the fast paths differ from "
-            f"the paper path; the bound is {VERDICT_CHANGE_RATE * 100:.0f} in 100 episodes per (controller, N, path), "
-            f"{bound}. Each is traced in the table above: the two trajectories first differ at step "
-            f"{changes.first_differing_step.min()}-{changes.first_differing_step.max()}, by at most "
-            f"{changes.first_difference_m.max():.1e} m there (float32 rounding, both paths computing in float32 in "
-            f"different orders), and "
-            + (f"are 1 mm apart from step {apart.min()}-{apart.max()}" if len(apart) else "never 1 mm apart")
-            + "; the verdict then follows whichever side of the 0.05 m threshold each final distance lies. "
-            "Section 3's success numbers come from the batched path.")
+    """The verdict changes in words. For the deterministic controllers: how many, the bound of 1 in 100 per
+    (controller, N, path) and which configurations exceed it, and what traces them (where the trajectories began
+    to differ, and by how much). The grouped controller draws other candidates on the fast paths, so its
+    episodes part at the first step by design: its paths are compared as samples (success rates), not episode
+    for episode."""
+    grouped = accuracy.controller.map(algo_of_controller).isin(GROUPED)
+    fast = accuracy[(accuracy.path != "paper") & ~grouped]
+    mine = changes[~changes.controller.map(algo_of_controller).isin(GROUPED)] if len(changes) else changes
+    parts = []
+    if len(fast):
+        pairs = int(fast.episodes.sum()) * 2
+        worst = fast.assign(changed=fast[["any_time_verdict_changes", "final_state_verdict_changes"]].max(axis=1))
+        over = worst[worst.changed > VERDICT_CHANGE_RATE * worst.episodes]
+        bound = ("every (controller, N, path) within it" if not len(over) else
+                 "above it: " + "; ".join(f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: "
+                                          f"{r.any_time_verdict_changes} any-time and {r.final_state_verdict_changes} "
+                                          f"final-state of {r.episodes}" for r in over.itertuples()))
+        if not len(mine):
+            parts.append(f"**Verdict changes:** none of {pairs} (episode, verdict) pairs of the deterministic "
+                         "controllers on the fast paths differs from the paper path.")
+        else:
+            apart = mine[mine.first_step_over_1mm >= 0].first_step_over_1mm
+            parts.append(
+                f"**Verdict changes:** {len(mine)} of {pairs} (episode, verdict) pairs of the deterministic controllers "
+                f"on the fast paths differ from the paper path; the bound is {VERDICT_CHANGE_RATE * 100:.0f} in 100 "
+                f"episodes per (controller, N, path), {bound}. Each is traced in the table above: the two trajectories "
+                f"first differ at step {mine.first_differing_step.min()}-{mine.first_differing_step.max()}, by at most "
+                f"{mine.first_difference_m.max():.1e} m there (float32 rounding: both paths compute in float32, in "
+                "different orders), "
+                + (f"are 1 mm apart from step {apart.min()}-{apart.max()}" if len(apart) else "never 1 mm apart")
+                + ", and the verdict follows whichever side of the 0.05 m threshold each final distance lies.")
+    for c in accuracy[grouped].controller.unique():
+        sub = accuracy[accuracy.controller == c]
+        rates = []
+        for n, g in sub.groupby("sync_interval"):
+            paper = g[g.path == "paper"].iloc[0]
+            for r in g[g.path != "paper"].itertuples():
+                d, half = _difference(r.final_state_success, paper.final_state_success, int(r.episodes))
+                rates.append(f"N = {n}, {r.path}: {r.final_state_success:.2f} against {paper.final_state_success:.2f} "
+                             f"(difference {d:+.2f}, 95% interval +-{half:.2f})")
+        parts.append(f"**{c.upper()}** draws its candidates from torch's random stream on the paper path and from "
+                     "numpy's, seeded per episode, on the fast paths, so its trajectories part at the first step by "
+                     "design and its verdict changes (listed above) are not rounding: its paths are compared as "
+                     f"samples, final-state success {'; '.join(rates)}.")
+    parts.append("Section 3's success numbers come from the batched path.")
+    return " ".join(parts)
+
+
+def _difference(a: float, b: float, n: int) -> tuple[float, float]:
+    """The difference of two success rates on n episodes each, and its 95% half-width (two independent samples)."""
+    return a - b, 1.96 * float(np.sqrt((a * (1 - a) + b * (1 - b)) / n))
 
 
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
