@@ -157,6 +157,7 @@ def _assert_stopped(run: Run, sig: int, seconds: float) -> None:
 # (signal, the phase to wait for (None: the driver's start), then this many seconds, extra arguments)
 SWEEP = [
     ("SIGINT", r"^arguments$", 0.02, ()),  # start-up: the arguments, the profile
+    ("SIGTERM", r"^simulator step$", 0.1, ()),  # start-up: the simulator step measured for --plan's prices
     ("SIGTERM", r"^reference$", 0.0, ()),  # start-up: the reference file's validation
     ("SIGTERM", r"^housekeeping$", 0.0, ()),  # dead runs' processes and files
     ("SIGTERM", r"^build phase$", 0.3, ()),  # the build phase's thread importing the pipeline
@@ -180,6 +181,17 @@ def test_a_signal_stops_the_run_with_one_line_and_nothing_left(burner, runs, tmp
     time.sleep(max(0.0, began + delay - time.time()))
     run.send(sig)
     _assert_stopped(run, sig, run.wait())
+
+
+def test_the_simulator_step_is_measured_before_any_worker_starts(burner, runs, tmp_path):
+    # measured beside busy workers, the step came out 1.7x slow and --plan's prices with it
+    run = Run(tmp_path)
+    runs.append(run)
+    pool = run.wait_for(r"^pool of")
+    measured = [t for t, _, text in run.phases() if text == "simulator step"]
+    assert measured and measured[0] < pool, run.phases()[:12]
+    run.send(signal.SIGTERM)
+    _assert_stopped(run, signal.SIGTERM, run.wait())
 
 
 def test_sigkill_leaves_no_process_and_the_next_run_stops_orphans_and_resumes(burner, runs, tmp_path):
