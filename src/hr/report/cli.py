@@ -346,16 +346,13 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
         _fail(str(e))
     if args.ray_address and args.executor != "ray":
         _fail("--ray-address: only with --executor ray")
-    from .costs import simulator_step_s
+    from .costs import SIMULATOR_STEP_VARIABLE, simulator_step_s
 
-    try:
-        # measured here, once, before any worker or kernel starts: measured later, beside two busy workers, the
-        # step came out about 1.7x slow and --plan priced every simulator-bound stage at 0.5-0.65 of what it cost
-        # (quick cold run at 277b843); a bad HR_SIMULATOR_STEP_S stops the run here, not after the first build
-        _phase("simulator step")
-        simulator_step_s()
-    except ValueError as e:
-        _fail(str(e))
+    if runenv.get(SIMULATOR_STEP_VARIABLE):
+        try:
+            simulator_step_s()  # a bad value stops the run here, not after the first stage's build
+        except ValueError as e:
+            _fail(str(e))
     if args.force and runenv.flag("HR_CACHE_ONLY"):
         _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
     _phase("reference")
@@ -372,6 +369,11 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
         args.output_root = str(_writable_root(args.output_root))
     elif not args.plan:
         _writable_root(str(paths.REPO_ROOT))
+    # --plan's simulator step, measured here, once, after every check and before any worker or kernel starts:
+    # measured later, beside two busy workers, it came out about 1.7x slow and --plan priced every
+    # simulator-bound stage at 0.5-0.65 of its cost (quick cold run at 277b843)
+    _phase("simulator step")
+    simulator_step_s()
     return cfg, overrides, selected
 
 
