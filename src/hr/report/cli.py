@@ -566,7 +566,6 @@ class _Notebook:
                 str(self.nb), str(self.tmp_out), parameters={"profile": profile, "overrides": overrides},
                 kernel_name="python3", kernel_manager_class="hr.report.kernel.CurrentEnvKernelManager",
                 cwd=str(paths.NOTEBOOKS_DIR), progress_bar=False, log_output=False,
-                request_save_on_cell_execute=False,  # one write at the end (or on an error), not two per cell
             )
         except BaseException as e:  # reported in the main thread
             self.error.append(e)
