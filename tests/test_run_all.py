@@ -106,7 +106,7 @@ def test_a_failing_notebook_stops_the_run_and_keeps_the_previous_report(smoke_re
     assert r.returncode == 1
     assert "FAILED" in r.stderr and "failed-01_controllers.ipynb" in r.stderr
     assert "not in the cache" in r.stderr
-    failed = root / "reports" / "smoke" / "failed-01_controllers.ipynb"  # written once, with the error, at the end
+    failed = root / "reports" / "smoke" / "failed-01_controllers.ipynb"  # the executed copy, with the error
     assert "not in the cache" in failed.read_text()
     assert report.read_bytes() == before
 
