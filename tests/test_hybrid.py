@@ -120,3 +120,33 @@ def test_implied_speedup_from_component_costs():
     # N = 100: 5 simulator steps, 495 model steps
     expected = 500 * 1.4 / (500 * 0.2 + 5 * 1.2 + 495 * 0.05)
     assert implied_speedup(costs, 500, 100) == pytest.approx(expected)
+
+
+def _panda_path(env, seed, steps=30):
+    """The end effector read back from PyBullet (not from the observation) along a fixed action sequence."""
+    import pybullet
+
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    u = env.unwrapped
+    body, link = u.sim._bodies_idx[u.robot.body_name], u.robot.ee_link
+    out = []
+    for a in rng.uniform(-1, 1, (steps, 3)).astype(np.float32):
+        env.step(a)
+        out.append(pybullet.getLinkState(body, link, physicsClientId=u.sim.physics_client._client)[0])
+    return np.asarray(out)
+
+
+def test_the_caching_client_makes_the_same_simulation_and_still_closes():
+    from pybullet_utils.bullet_client import BulletClient
+
+    from hr.envs import CachingClient
+
+    fast, plain = make_env(), make_env()
+    plain.unwrapped.sim.physics_client.__class__ = BulletClient  # what panda-gym makes
+    assert type(fast.unwrapped.sim.physics_client) is CachingClient
+    np.testing.assert_array_equal(_panda_path(fast, 7), _panda_path(plain, 7))
+    client = fast.unwrapped.sim.physics_client
+    assert "stepSimulation" in vars(client)  # kept after the first step
+    fast.close()
+    assert client._client == -1 and "disconnect" not in vars(client)

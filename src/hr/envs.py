@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
+import inspect
 import os
 import sys
 from typing import Iterator
@@ -45,6 +47,37 @@ def quiet_native_output() -> Iterator[None]:
 
 with quiet_native_output():
     import panda_gym  # noqa: F401  (registers PandaReach-v3; imported here so spawned workers see it)
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
+
+
+class CachingClient(BulletClient):
+    """pybullet_utils' client, with each PyBullet function it hands out kept once made.
+
+    ``BulletClient.__getattr__`` builds a new ``functools.partial`` (after an ``inspect.isbuiltin`` check) on
+    every attribute read, and panda-gym reads one per PyBullet call: about 33 a PandaReach step, 20 of them
+    ``stepSimulation``. Keeping the partial (the same function, the same client id) makes the same calls
+    with the same arguments, so every number is unchanged; ``env.step`` measured 1.02-1.06x faster here
+    (1.45 against 1.38 ms, 3,000 steps, alternated). ``disconnect`` is never kept: reading it marks the
+    client closed, as in the parent."""
+
+    def __getattr__(self, name):
+        attribute = getattr(pybullet, name)
+        if inspect.isbuiltin(attribute):
+            attribute = functools.partial(attribute, physicsClientId=self._client)
+        if name == "disconnect":
+            self._client = -1
+        else:
+            self.__dict__[name] = attribute
+        return attribute
+
+
+def fast_client(env: gym.Env) -> gym.Env:
+    """``env`` with its PyBullet client switched to :class:`CachingClient` (in place; returned for chaining)."""
+    sim = env.unwrapped.sim
+    if type(sim.physics_client) is BulletClient:
+        sim.physics_client.__class__ = CachingClient
+    return env
 
 
 class ReproducibleResets(gym.Wrapper):
@@ -109,7 +142,7 @@ def make_env(max_episode_steps: int | None = None) -> gym.Env:
         guards.positive_int("max_episode_steps", max_episode_steps)
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     with quiet_native_output():
-        return FiniteSteps(ReproducibleResets(gym.make(ENV_ID, **kwargs)))
+        return fast_client(FiniteSteps(ReproducibleResets(gym.make(ENV_ID, **kwargs))))
 
 
 def goal_distance(obs: dict) -> float:

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import guards
-from .envs import FiniteSteps, ReproducibleResets, quiet_native_output
+from .envs import FiniteSteps, ReproducibleResets, fast_client, quiet_native_output
 
 PUSH_ENV_ID = "PandaPush-v3"
 CUBE_HALF = 0.02  # the cube's half size, m
@@ -41,7 +41,7 @@ def make_push_env(max_episode_steps: int | None = None) -> gym.Env:
         guards.positive_int("max_episode_steps", max_episode_steps)
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     with quiet_native_output():
-        return FiniteSteps(ReproducibleResets(gym.make(PUSH_ENV_ID, **kwargs)))
+        return fast_client(FiniteSteps(ReproducibleResets(gym.make(PUSH_ENV_ID, **kwargs))))
 
 
 def scripted_push(obs: dict, gain: float = 1.0) -> np.ndarray:
