@@ -304,3 +304,29 @@ def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():
     note = engine_section.verdict_note(pd.concat([acc, grpo]), changes)
     assert "GRPO at N" not in note and "SAC at N = 1, compiled" in note  # the grouped one is not held to the bound
     assert "N = 1, compiled: 0.60 against 0.50 (difference +0.10, 95% interval +-0.14)" in note
+
+
+def test_the_trajectory_figures_draw_the_success_benchmarks_own_rollouts(tmp_path):
+    """Section 6's trajectories (and Figure 2) are the success benchmark's own first rollouts, kept by its job:
+    their summaries are the benchmark's rows, episode for episode; an N outside the grid adds records, no rows,
+    and leaves the rows of the others as they were."""
+    policy = engine.CompiledPolicy.from_sb3(scaled_model("ppo", 30.0, 1.0), "ppo")
+    model = engine.CompiledWorldModel(random_world_model())
+    args = dict(horizons=[12, 20], sync_intervals=[1, 4], episodes=5, curve_episodes=2, reference_horizon=12,
+                batch_size=3, seed=900)
+    plain = hybrid_section.hybrid_success(policy, model, **args)
+    out = hybrid_section.hybrid_success(policy, model, **args, record_intervals=(1, 4, 6), record_episodes=4)
+    pd.testing.assert_frame_equal(out["success"], plain["success"])
+    assert plain["records"] == {}
+    hybrid_section.save_records(out["records"], tmp_path / "t.npz")
+    recs = hybrid_section.load_records(tmp_path / "t.npz")
+    assert {n: len(r) for n, r in recs.items()} == {1: 4, 4: 4, 6: 4}
+    grid = out["success"][out["success"].horizon == 12]
+    for n, records in recs.items():
+        rows = grid[grid.sync_interval == n].set_index("episode")
+        assert len(rows) == (0 if n == 6 else 5)
+        for i, rec in enumerate(records):
+            assert len(rec.real) == 12 and rec.real.sum() == len(range(0, 12, n))
+            np.testing.assert_array_equal(rec.observed, out["records"][n][i].observed)
+            for key, value in (rec.summary().items() if len(rows) else ()):
+                assert rows.loc[i, key] == value, (n, i, key)

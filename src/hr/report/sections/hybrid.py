@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from scipy import stats
+from threadpoolctl import threadpool_limits
 
 from ... import engine, rollout, sync
 from ...controllers.evaluation import policy_fn
-from ...controllers.training import load_model
 from ...cost_model import implied_speedup
 from ...engine import CompiledPolicy, CompiledWorldModel
 from ...envs import make_env
@@ -37,15 +37,13 @@ from ..jobs import (
     PairJob,
     PairResults,
     Stage,
-    algo_of_controller,
     by_pair,
 )
 from ..store import Artifact
-from .controllers import Controllers
-from .world_models import WorldModels
 
 VERSION = 4  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
 # 4: success on the batched engine (300 episodes at the reference horizon), statistics runs for the Welch test
+# (the success job's trajectories.npz came with Success.record_intervals, which are in its key)
 
 
 # --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
@@ -147,42 +145,74 @@ def _statistics_runs(env, policy, model, horizon: int, interval, runs: int, seed
 
 def hybrid_success(policy: engine.CompiledPolicy, model: engine.CompiledWorldModel, horizons, sync_intervals,
                    episodes: int, curve_episodes: int, reference_horizon: int, batch_size: int,
-                   seed: int) -> dict[str, pd.DataFrame]:
+                   seed: int, record_intervals=(), record_episodes: int = 0) -> dict:
     """Success, reward and final distance of hybrid rollouts at every (T, N), on the batched engine (episode
     i reset with seed + i; B rollouts at a time, :func:`hr.sync.fast_rollout`).
 
     Neither the schedule (step t real when t mod N == 0) nor the controller depends on T, so a rollout of T
     steps is the first T steps of a longer one: per N, ``episodes`` rollouts run to ``reference_horizon``
     and give every T up to it, and the first ``curve_episodes`` run to the longest T and give the longer
-    ones. Returns ``success`` (one row per (T, N, episode); metrics on the observed state) and ``timing``
-    (per N and run length: episodes, CPU and wall seconds of the rollouts, resets excluded; one thread).
+    ones. Returns ``success`` (one row per (T, N, episode); metrics on the observed state), ``timing``
+    (per N and run length: episodes, CPU and wall seconds of the rollouts, resets excluded; one thread) and
+    ``records``: {N: the :class:`hr.records.HybridRecord` of episodes 0..record_episodes-1 at the reference
+    horizon} for every N of ``record_intervals`` (section 6's trajectory figures draw them; an N outside the
+    grid runs only those episodes' batches, and gives no rows).
     """
-    from threadpoolctl import threadpool_limits
-
     short = sorted({int(h) for h in horizons if h <= reference_horizon} | {int(reference_horizon)})
     long = sorted(int(h) for h in horizons if h > reference_horizon)
     parts = [(int(reference_horizon), short, int(episodes))] + ([(long[-1], long, int(curve_episodes))] if long else [])
     envs = [make_env(max(p[0] for p in parts)) for _ in range(min(batch_size, max(p[2] for p in parts)))]
+    kept = min(int(record_episodes), int(episodes))
+    graded = {int(n) for n in sync_intervals}
+    records: dict[int, list] = {int(n): [] for n in record_intervals}
     rows, timing = [], []
     with threadpool_limits(limits=1):
-        for n in sorted(sync_intervals):
+        for n in sorted(graded | set(records)):
             for length, hs, count in parts:
+                if n not in graded and length != reference_horizon:
+                    continue
                 cpu = wall = 0.0
-                for lo in range(0, count, len(envs)):
+                for lo in range(0, count if n in graded else kept, len(envs)):
                     chunk = [seed + i for i in range(lo, min(lo + len(envs), count))]
                     members = envs[:len(chunk)]
                     starts = engine.reset_batch(members, chunk)
                     c0, t0 = time.process_time(), time.perf_counter()
                     rec = sync.fast_rollout(members, policy, model, n, length, chunk, starts=starts)
                     cpu, wall = cpu + time.process_time() - c0, wall + time.perf_counter() - t0
+                    if n in records and length == reference_horizon:
+                        records[n] += [rec.member(b) for b in range(min(len(chunk), kept - lo))]
+                    if n not in graded:
+                        continue
                     for b, s in enumerate(chunk):
                         member = rec.member(b)
                         rows += [{"horizon": h, "sync_interval": n, "episode": s - seed, "seed": s,
                                   **member.prefix(h).summary()} for h in hs]
-                timing.append({"sync_interval": n, "horizon": length, "episodes": count, "batch": len(envs),
-                               "cpu_s": cpu, "wall_s": wall})
+                if n in graded:
+                    timing.append({"sync_interval": n, "horizon": length, "episodes": count, "batch": len(envs),
+                                   "cpu_s": cpu, "wall_s": wall})
     success = pd.DataFrame(rows).sort_values(["horizon", "sync_interval", "episode"], kind="stable")
-    return {"success": success.reset_index(drop=True), "success_timing": pd.DataFrame(timing)}
+    return {"success": success.reset_index(drop=True), "success_timing": pd.DataFrame(timing), "records": records}
+
+
+RECORD_FIELDS = ("real", "observed", "simulator", "actions", "rewards", "goal")
+
+
+def save_records(records: dict[int, list], path) -> None:
+    """``records`` ({N: [HybridRecord]}) as one ``.npz``: ``N{n}_{i}_{field}`` arrays."""
+    np.savez_compressed(path, **{f"N{n}_{i}_{f}": getattr(r, f) for n, recs in records.items()
+                                 for i, r in enumerate(recs) for f in RECORD_FIELDS})
+
+
+def load_records(path) -> dict[int, list]:
+    """What :func:`save_records` wrote, as {N: [HybridRecord]} in episode order."""
+    from ...records import HybridRecord
+
+    with np.load(path) as z:
+        keys = {tuple(int(x) for x in k[1:].split("_")[:2]) for k in z.files}
+        out: dict[int, list] = {}
+        for n, i in sorted(keys):
+            out.setdefault(n, []).append(HybridRecord(*(z[f"N{n}_{i}_{f}"] for f in RECORD_FIELDS)))
+    return out
 
 
 def frame_skip_episodes(policy, model, horizon: int, frame_skips, episodes: int, seed: int) -> pd.DataFrame:
@@ -230,6 +260,8 @@ class Success:
     reference_horizon: int
     batch_size: int
     seed: int
+    record_intervals: tuple[int, ...] = ()  # section 6's trajectory figures: these N's first rollouts kept
+    record_episodes: int = 0
 
 
 @dataclass(frozen=True)
@@ -274,6 +306,7 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
         if self.kind == "success":  # the batched engine: the same numbers as the paper-faithful loop (section 4)
             frames = hybrid_success(CompiledPolicy.from_sb3(self.load_sb3(), self.algo),
                                             CompiledWorldModel(self.load_world_model()), **self.arguments)
+            save_records(frames.pop("records"), folder / "trajectories.npz")
             for name, df in frames.items():
                 df.to_csv(folder / f"{name}.csv", index=False)
             return {}
@@ -303,7 +336,8 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
     timing = Timing(tuple(sorted(h.timing_horizons)), tuple(sorted(h.sync_intervals)), tuple(sorted(h.frame_skips)),
                     h.timing_runs, timing_seed, h.statistics_interval, h.statistics_runs)
     success = Success(tuple(sorted(h.success_horizons)), tuple(sorted(h.success_sync_intervals)), h.success_episodes,
-                      h.curve_episodes, h.reference_horizon, cfg.engine.batch_size, seeds.episode_base(cfg, "hybrid"))
+                      h.curve_episodes, h.reference_horizon, cfg.engine.batch_size, seeds.episode_base(cfg, "hybrid"),
+                      tuple(sorted({*trajectory_intervals(cfg), timeline_interval(cfg)})), h.trajectory_episodes)
     frame_skip = FrameSkip(h.reference_horizon, tuple(sorted(h.frame_skips)), h.frame_skip_episodes,
                            seeds.episode_base(cfg, "frame_skip"))
     timed = [job(c, "step_cost", step_cost) for c in names] + [job(c, "timing", timing) for c in names]
@@ -473,16 +507,10 @@ def timeline_interval(cfg) -> int:
     return min(cfg.hybrid.timeline_interval, cfg.hybrid.reference_horizon)
 
 
-def trajectories(controllers: Controllers, models: WorldModels, controller: str, intervals, horizon: int,
-                 episodes: int, seed: int) -> dict[int, list]:
-    """Recorded rollouts of the paper-faithful engine for the trajectory analysis: {N: [HybridRecord]},
-    episode i reset with seed + i (the first episodes of the success benchmark)."""
-    algo = algo_of_controller(controller)
-    policy = policy_fn(load_model(algo, controllers.usable[controller].file("model.zip")), algo)
-    model = models.model(controller)
-    env = make_env(horizon)
-    return {int(n): [rollout.hybrid_rollout(env, policy, model, int(n), horizon, seed + i) for i in range(episodes)]
-            for n in intervals}
+def trajectories(results: HybridResults, controller: str) -> dict[int, list]:
+    """{N: [HybridRecord]} of the trajectory figures (section 6): the first episodes of ``controller``'s
+    success benchmark at the reference horizon, as its job kept them (``Success.record_intervals``)."""
+    return load_records(results.artifacts[(controller, "success")].file("trajectories.npz"))
 
 
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
