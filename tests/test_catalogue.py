@@ -510,3 +510,5 @@ def test_notebooks_run_two_at_a_time_and_the_scorecard_after_all_before_it(tmp_p
     before = [order.index(("end", n)) for n in names[:3]]
     assert order.index(("start", "07_scorecard")) > max(before)  # the scorecard waits for every notebook before it
     assert ("start", "02_b") in order[:2]  # the first two start together
+    # 03_c ends (0.5 s) while 02_b still runs (0.6 s): the scorecard must wait, 08_d, after it, need not
+    assert order.index(("start", "08_d")) < order.index(("end", "02_b")) < order.index(("start", "07_scorecard"))

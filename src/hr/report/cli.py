@@ -605,12 +605,13 @@ def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: d
                  costs: list, timed: list, slots: int = 2) -> int:
     """Execute the notebooks, ``slots`` at a time (each in its own kernel; their stages are built already, so a
     notebook mostly starts its kernel, loads and plots: one core each), in order, those of
-    :data:`AFTER_ALL_BEFORE` once every notebook before them is done. A failure ends the run once the notebooks
-    under way are done (their executed copies are kept); returns the progress file's offset."""
-    todo, running = list(selected), []
+    :data:`AFTER_ALL_BEFORE` once every notebook before them is done (the ones after them start meanwhile). A
+    failure ends the run once the notebooks under way are done (their executed copies are kept); returns the
+    progress file's offset."""
+    todo, running, finished = list(selected), [], set()
     while todo or running:
-        while todo and len(running) < slots and not (todo[0].stem in AFTER_ALL_BEFORE and running):
-            running.append(_Notebook(todo.pop(0), reports, profile, overrides))
+        while len(running) < slots and (i := _next_startable(todo, selected, finished)) is not None:
+            running.append(_Notebook(todo.pop(i), reports, profile, overrides))
         offset = _show_progress([r.thread for r in running], progress_file, offset, costs)
         done = [r for r in running if not r.thread.is_alive()]
         running = [r for r in running if r not in done]
@@ -628,7 +629,17 @@ def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: d
             failures[0].finish()  # raises SystemExit(1)
         for r in done:
             timed.append({"section": r.nb.stem, "wall_s": r.finish()})
+            finished.add(r.nb)
     return offset
+
+
+def _next_startable(todo: list[Path], selected: list[Path], finished: set[Path]) -> int | None:
+    """The index in ``todo`` of the first notebook that may start now: any, but one of :data:`AFTER_ALL_BEFORE`
+    only once every notebook before it in ``selected`` is done (a later one need not wait behind it)."""
+    for i, nb in enumerate(todo):
+        if nb.stem not in AFTER_ALL_BEFORE or all(b in finished for b in selected[:selected.index(nb)]):
+            return i
+    return None
 
 
 def _show_progress(workers: threading.Thread | list[threading.Thread], progress_file: Path, offset: int = 0,
