@@ -36,7 +36,28 @@ def make_model(algo: str, hyper: dict[str, Any], seed: int, env=None) -> BaseAlg
     model = ALGORITHMS[algo]("MultiInputPolicy", env, seed=seed, verbose=0, device="cpu", **hyper)
     # SB3's default logger makes an empty SB3-<date> folder under /tmp on every learn(); record in memory only
     model.set_logger(Logger(folder=None, output_formats=[]))
+    if algo == "sac":
+        flat_mode_switch(model.policy)
     return model
+
+
+def flat_mode_switch(policy) -> None:
+    """SB3 switches SAC's policy between training and evaluation mode at every step (``train``, then
+    ``collect_rollouts`` and ``predict``): each a recursive ``nn.Module.train`` through the actor's and the
+    critic's modules, with torch's slow ``__setattr__``, 5.8% of a SAC step measured here (1.8 of 31 s over
+    1,200 steps, cProfile). This switch sets the same flag on the same modules (the policy, its actor and
+    critic and all below them; the target critic stays in evaluation mode, as in SB3) from a list made once, so
+    nothing computed changes (tested: the same weights after training). Left as it is where a module behaves
+    by mode (dropout, batch norm)."""
+    modules = [policy, *policy.actor.modules(), *policy.critic.modules()]
+    if any(isinstance(m, (th.nn.modules.dropout._DropoutNd, th.nn.modules.batchnorm._NormBase)) for m in modules):
+        return
+
+    def set_training_mode(mode: bool) -> None:
+        for m in modules:
+            m.__dict__["training"] = mode
+
+    policy.set_training_mode = set_training_mode
 
 
 def load_model(algo: str, path) -> BaseAlgorithm:
