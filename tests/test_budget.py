@@ -152,9 +152,18 @@ def test_the_goals_sample_size_follows_from_its_margin():
     assert split(k) <= 0.05 < split(k + 1)
     assert 0.15 < share < 0.25  # a balanced fifth of the episodes may disagree at 320
     assert "enough" in fidelity.sample_note(320) and "too few" in fidelity.sample_note(40)
-    # an open configuration says how many episodes would decide it, were its numbers to stay
+    # a configuration not shown within the margin says how many episodes would clear it, were its numbers to stay,
+    # and at how many its interval would be narrower than the margin (from its own share of disagreeing episodes)
     assert fidelity.episodes_to_decide(0.28, 0.02) == math.ceil(1.959964 ** 2 * 0.28 / 0.03 ** 2)
     assert fidelity.episodes_to_decide(0.1, 0.05) == float("inf")
+    w = fidelity.episodes_for_width(0.25)
+    assert w == math.ceil((2 * 1.959964) ** 2 * 0.25 / 0.05 ** 2)
+    def width(n, d):  # the interval of a difference near 0 with a share d disagreeing, evenly both ways
+        k = round(d * n) // 2
+        hyb = np.r_[np.zeros(k, bool), np.ones(k, bool), np.ones(n - 2 * k, bool)]
+        sim = np.r_[np.ones(k, bool), np.zeros(k, bool), np.ones(n - 2 * k, bool)]
+        return fidelity.paired_error_interval(hyb, sim)[1] * 2  # [0, hi] around a zero difference: width 2 hi
+    assert width(w + 40, 0.25) < 0.05 * 1.02 and width(w // 2, 0.25) > 0.05
 
 
 def test_the_margin_check_runs_the_open_configurations_again_on_fresh_episodes(smoke_reference, monkeypatch):

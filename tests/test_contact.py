@@ -158,20 +158,42 @@ def test_keeps_up_to_and_the_answer_read_the_estimate_not_the_simulators_own_suc
     from hr.report.sections import contact as section
 
     table = _table([("reset", 1, "within", 0.0, 0.9, 1.0), ("reset", 2, "within", 0.02, 0.4, 1.8),
-                    ("reset", 5, "open: [0.01, 0.08] on 60 episodes straddles 0.05", 0.03, 0.02, 3.5),
+                    ("reset", 5, "not within: not shown within the margin ([0.01, 0.08] on 60 episodes)", 0.03, 0.02, 3.5),
                     ("reset", 10, "within", 0.0, 0.0, 6.0),
-                    ("teleport", 1, "within", 0.0, 0.9, 1.0), ("teleport", 2, "not within", 0.3, 0.95, 1.5)])
+                    ("teleport", 1, "within", 0.0, 0.9, 1.0), ("teleport", 2, "not within: outside the margin", 0.3, 0.95, 1.5)])
     keeps = section.keeps_up_to(table).set_index("sync_mode")
     # reset: the estimate holds at N = 2 although the simulator's own success collapsed; N = 10 does not count
-    # once N = 5 is open; teleport: the simulator's own success stays high but the estimate is off at N = 2
-    assert keeps.loc["reset", "keeps_up_to_n"] == 2 and keeps.loc["reset", "stopped_by"].startswith("N = 5: open")
+    # once N = 5 is not shown within the margin; teleport: the simulator's own success stays high but the estimate is off at N = 2
+    assert keeps.loc["reset", "keeps_up_to_n"] == 2 and keeps.loc["reset", "stopped_by"].startswith("N = 5: not within: not shown")
     assert keeps.loc["reset", "largest_error_up_to_there"] == 0.02 and keeps.loc["reset", "speedup_there"] == 1.8
-    assert keeps.loc["teleport", "keeps_up_to_n"] == 1 and keeps.loc["teleport", "stopped_by"] == "N = 2: not within"
+    assert keeps.loc["teleport", "keeps_up_to_n"] == 1
+    assert keeps.loc["teleport", "stopped_by"] == "N = 2: not within: outside the margin"
     text = section.answer(keeps.reset_index(), table)
-    assert "with reset sync the estimate stays within 0.05 up to N = 2 for the gru model (1.80x" in text
-    assert "with teleport sync no model's estimate is decided within 0.05" in text
-    assert section.verdict(0.0, 0.04, 300) == "within" and section.verdict(0.06, 0.2, 300) == "not within"
-    assert section.verdict(0.0, 0.06, 60).startswith("open")
+    assert "with reset sync the estimate is shown within 0.05 up to N = 2 for the gru model (1.80x" in text
+    assert "with teleport sync no model's estimate is shown within 0.05" in text
+    assert section.verdict(0.0, 0.04, 300) == "within"
+    assert section.verdict(0.06, 0.2, 300) == "not within: outside the margin"
+    assert section.verdict(0.0, 0.06, 60) == "not within: not shown within the margin ([0.000, 0.060] on 60 episodes)"
+    assert section.verdict(0.05, 0.05, 60) == "within"  # at the margin itself: shown within
+
+
+def test_section_9s_sample_note_states_the_rule_and_prices_the_count_the_margin_needs():
+    from hr.report.context import Context
+    from hr.report.sections import contact as section
+    from hr.report.sections.fidelity import decided_up_to, sample_size
+
+    n = sample_size(section.TOLERANCE)
+    quick = Context.create("quick")
+    text = section.sample_note(quick)
+    assert quick.cfg.contact.episodes < n["for_width"] and "equivalence test" in text
+    assert f"`-p contact.episodes={n['for_width']}`" in text and f"{decided_up_to(quick.cfg.contact.episodes):.1%}" in text
+    now = sum(j.cost for j in section.contact_jobs(quick)) / 3600
+    wide = Context.create("quick", {"contact.episodes": n["for_width"]})
+    need = sum(j.cost for j in section.contact_jobs(wide)) / 3600
+    assert f"{need:.2f} core-hours then, against {now:.2f} now" in text and need > 2 * now
+    assert section.sample_note(wide).startswith("**Sample size.** Decided as section 5") and "narrower" in section.sample_note(wide)
+    few = section.sample_note(Context.create("quick", {"contact.episodes": 20}))
+    assert "no configuration can be shown within it" in few
 
 
 def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(monkeypatch):

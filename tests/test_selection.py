@@ -82,13 +82,14 @@ def test_across_seed_summary_has_intervals_and_no_empty_numbers():
 
 
 @pytest.mark.parametrize("hybrid, sim, verdict", [
-    ([1] * 20, [1] * 20, "open"),  # perfect agreement on 20 episodes still bounds the error only by 1.96 / 22
+    # perfect agreement on 20 episodes still bounds the error only by 1.96 / 22: not shown within 0.05
+    ([1] * 20, [1] * 20, "not met: not shown within the margin (95% interval [0.000, 0.089] on 20 episodes)"),
     ([1] * 40, [1] * 40, "met"),  # ... on 40 by 1.96 / 42 < 0.05
     ([1] * 145 + [0] * 15 + [1] * 160, [1] * 160 + [0] * 15 + [1] * 145, "met"),  # 30 of 320 disagree, evenly
-    ([1] * 290 + [0] * 30, [1] * 320, "not met"),  # 30 disagree one way: the difference 0.094, clear of 0.05
-    ([1] * 300 + [0] * 20, [1] * 320, "open"),  # 20 one way: 0.062, its interval straddles 0.05
+    ([1] * 290 + [0] * 30, [1] * 320, "not met: outside the margin"),  # 30 one way: 0.094, clear of 0.05
+    ([1] * 300 + [0] * 20, [1] * 320, "not met: not shown within the margin"),  # 20 one way: 0.062, reaches above
     ([1] * 300, [1] * 300, "met"),
-    ([0] * 20 + [1] * 20, [1] * 40, "not met"),
+    ([0] * 20 + [1] * 20, [1] * 40, "not met: outside the margin"),
     ([0] * 40, [0] * 40, "not assessable"),  # both sides zero: never "met"
 ])
 def test_the_fidelity_goal_is_decided_on_its_interval(hybrid, sim, verdict):
@@ -99,6 +100,40 @@ def test_the_fidelity_goal_is_decided_on_its_interval(hybrid, sim, verdict):
     r = pd.Series({"speedup": 10.0, "episodes": len(h), "simulator_final_state_success": s.mean(),
                    "final_state_error_low": low, "final_state_error_high": high})
     assert fidelity.goal_verdict(r).startswith(verdict)
+
+
+def test_the_goal_table_reads_met_or_not_met_for_every_controller_and_sizes_the_unshown_from_its_share():
+    import numpy as np
+
+    def row(controller, configuration, speedup, hybrid, sim):
+        h, s = np.array(hybrid, bool), np.array(sim, bool)
+        low, high = fidelity.paired_error_interval(h, s)
+        return {"controller": controller, "configuration": configuration, "speedup": speedup, "episodes": len(h),
+                "final_state_success": h.mean(), "simulator_final_state_success": s.mean(),
+                "final_state_error": abs(h.mean() - s.mean()), "final_state_error_low": low,
+                "final_state_error_high": high, "hybrid_only_successes": int((h & ~s).sum()),
+                "simulator_only_successes": int((~h & s).sum())}
+    even = [1] * 145 + [0] * 15 + [1] * 160, [1] * 160 + [0] * 15 + [1] * 145  # 30 of 320 disagree: met
+    coin = [1] * 40 + [0] * 40 + [1] * 240, [0] * 40 + [1] * 40 + [1] * 240  # 80 of 320 disagree, evenly
+    table = pd.DataFrame([row("ppo", "a", 5.0, *even), row("ppo", "b", 8.0, [1] * 290 + [0] * 30, [1] * 320),
+                          row("grpo", "a", 5.0, *coin), row("grpo", "b", 2.0, *even),
+                          row("sac", "a", 5.0, [1] * 250 + [0] * 70, [1] * 320)])
+    goal = fidelity.goal_table(table).set_index("controller")
+    assert goal.goal.str.match(r"^(met|not met: )").all()
+    # PPO: the fastest configuration that meets it, not the faster one outside the margin
+    assert goal.loc["ppo", "configuration"] == "a" and goal.loc["ppo", "goal"] == "met"
+    assert goal.loc["ppo", "episodes_to_clear_margin"] == "cleared"
+    # GRPO: the fast configuration's interval reaches above the margin (the met one is too slow): not shown within it,
+    # with the episodes at which its interval would be narrower than the margin from its own share of disagreement
+    g = goal.loc["grpo"]
+    assert g.configuration == "a" and g.goal.startswith(fidelity.NOT_SHOWN) and g.configurations_not_shown_within == 1
+    assert g.disagreeing_share == 0.25 and g.episodes_for_width == fidelity.episodes_for_width(0.25) > 320
+    assert g.episodes_to_clear_margin == fidelity.episodes_to_decide(0.25, g.final_state_error)
+    assert goal.loc["sac", "goal"] == "not met: outside the margin"
+    note = fidelity.decide_note(goal.reset_index(), lambda: [])
+    assert note.startswith("**Not shown within the margin") and "GRPO" in note and "PPO" not in note
+    assert f"from {fidelity.episodes_for_width(0.25):,} episodes" in note
+    assert fidelity.decide_note(goal.reset_index()[lambda d: d.controller != "grpo"], lambda: []) == ""
 
 
 @pytest.fixture(scope="module")

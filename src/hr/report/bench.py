@@ -9,7 +9,7 @@ Absolute times on a shared machine are noise; ratios of alternating measurements
     python -m hr.report.bench engine              # paper-faithful vs compiled vs batched (B = 64) paths, N = 1..100
     python -m hr.report.bench hybrid-training     # PPO's training throughput in the hybrid environment (N = 10, B = 8)
     python -m hr.report.bench profile             # where one PPO and one SAC training spend their time (cProfile)
-    python -m hr.report.bench margin              # section 5's open fidelity goal again on fresh episodes
+    python -m hr.report.bench margin              # section 5's goal not shown within the margin, again on fresh episodes
 """
 
 from __future__ import annotations
@@ -221,9 +221,10 @@ def hybrid(profile: str, horizon: int, intervals: list[int], runs: int) -> list[
 
 
 def margin(profile: str, controllers: list[str], episodes: int):
-    """Section 5's configurations whose goal is open, on ``episodes`` fresh episodes each with their
-    pure-simulator baseline (:func:`hr.report.sections.fidelity.margin_check`), for every controller of
-    ``controllers`` whose goal is open; from the cache of a finished run of ``profile``."""
+    """Section 5's configurations whose goal is not shown within the margin, on ``episodes`` fresh episodes each
+    with their pure-simulator baseline (:func:`hr.report.sections.fidelity.margin_check`), for every controller
+    of ``controllers`` whose chosen configuration is not shown within it; from the cache of a finished run of
+    ``profile``."""
     from . import runenv, seeds
     from .context import Context
     from .pipeline import load_cached, plan_jobs
@@ -235,7 +236,7 @@ def margin(profile: str, controllers: list[str], episodes: int):
         jobs = {j.controller: j for j in plan_jobs(ctx, "fidelity")}
     goal = fidelity.goal_table(table)
     frames = [fidelity.margin_check(jobs[c], table, episodes, seeds.episode_base(ctx.cfg, "margin"))
-              for c in controllers if c in jobs and goal[goal.controller == c].goal.str.startswith("open").any()]
+              for c in controllers if c in jobs and goal[goal.controller == c].goal.str.startswith(fidelity.NOT_SHOWN).any()]
     import pandas as pd
 
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
@@ -384,8 +385,8 @@ def _parser() -> argparse.ArgumentParser:
     ht.add_argument("--batch", type=int, default=8)
     ht.add_argument("--interval", type=int, default=10)
     ht.add_argument("--repeats", type=int, default=3)
-    ma = sub.add_parser("margin", help="section 5's open fidelity goal: its open configurations and the "
-                        "pure-simulator baseline again on fresh episodes (a finished run's cache)")
+    ma = sub.add_parser("margin", help="section 5's fidelity goal where not shown within the margin: those "
+                        "configurations and the pure-simulator baseline again on fresh episodes (a finished run's cache)")
     ma.add_argument("--profile", default="quick")
     ma.add_argument("--controllers", default="ppo,sac,grpo")
     ma.add_argument("--episodes", type=int, default=4000)
@@ -404,7 +405,7 @@ def _print_margin(ap, args) -> None:
         ap.error(f"--episodes: at most {SPACING - 1:,} (the margin purpose's seed range), got {args.episodes}")
     out = margin(args.profile, [c.strip() for c in args.controllers.split(",") if c.strip()], args.episodes)
     if out.empty:
-        print("no controller's fidelity goal is open in this run")
+        print("no controller's fidelity goal is \"not shown within the margin\" in this run")
         return
     import pandas as pd
 

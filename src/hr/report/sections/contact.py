@@ -266,37 +266,48 @@ def hybrid_table(res: ContactResults) -> pd.DataFrame:
     return out
 
 
+NOT_SHOWN = "not within: not shown within the margin"
+
+
 def verdict(low: float, high: float, episodes: int, tolerance: float = TOLERANCE) -> str:
-    """within / not within / open: the hybrid estimate's final-state success against the pure simulator's,
-    decided only where the 95% interval of the difference is clear of ``tolerance``."""
+    """within / not within, as section 5 decides its goal (an equivalence test): "within" only where the 95%
+    interval of the difference lies at or below ``tolerance``; "not within: outside the margin" where it lies
+    above it; "not within: not shown within the margin" where it reaches above it (this sample cannot show
+    the estimate within the tolerance)."""
     if high <= tolerance:
         return "within"
     if low > tolerance:
-        return "not within"
-    return f"open: [{low:.3f}, {high:.3f}] on {episodes} episodes straddles {tolerance}"
+        return "not within: outside the margin"
+    return f"{NOT_SHOWN} ([{low:.3f}, {high:.3f}] on {episodes} episodes)"
 
 
 def sample_note(ctx: Context) -> str:
-    """Whether this profile's episode count can decide the answer at :data:`TOLERANCE`, and what deciding it
-    costs (the section's job cost at the count the margin needs, as --plan prices it)."""
+    """What this profile's episode count can show at :data:`TOLERANCE`, and what narrowing the interval below
+    the margin costs (the section's job cost at the count the margin needs, as --plan prices it)."""
     from .fidelity import decided_up_to, sample_size
 
     n, episodes = sample_size(TOLERANCE), ctx.cfg.contact.episodes
+    rule = ("Decided as section 5 decides its goal, an equivalence test: \"within\" only where the whole 95% "
+            f"interval lies at or below {TOLERANCE}, otherwise \"not within\" (outside the margin, or not shown "
+            "within it by this sample).")
     if episodes >= n["for_width"]:
-        return (f"**Sample size.** {episodes} episodes per configuration: the interval is narrower than the "
+        return (f"**Sample size.** {rule} {episodes} episodes per configuration: the interval is narrower than the "
                 f"{TOLERANCE} margin (from {n['for_width']}); \"within\" needs at most "
                 f"{decided_up_to(episodes):.1%} of the episodes to disagree with the simulator.")
     jobs = contact_jobs(ctx)
     now = sum(j.cost for j in jobs) / 3600
     need = sum(ContactJob(j.store, j.task, dataclasses.replace(j.params, episodes=n["for_width"])).cost for j in jobs) / 3600
-    can = (f"\"within\" can be decided only from {n['fewest_to_meet']} episodes" if episodes < n["fewest_to_meet"]
-           else f"\"within\" needs at most {decided_up_to(episodes):.1%} of the episodes to disagree")
-    return (f"**Sample size: a budget choice, not a result.** {episodes} episodes per configuration: {can}, and the "
-            f"interval is narrower than the {TOLERANCE} margin only from {n['for_width']}, so a verdict \"open\" here "
-            f"is this profile's budget. `-p contact.episodes={n['for_width']}` makes the interval narrower than the "
-            "margin; `--plan` prices this "
-            f"section's jobs at {need:.2f} core-hours then, against {now:.2f} now (every episode runs in a fresh "
-            "PyBullet environment, for each of the configurations).")
+    can = ("so no configuration can be shown within it and every N > 1 reads \"not within\""
+           if episodes < n["fewest_to_meet"] else
+           f"so \"within\" is shown only where at most {decided_up_to(episodes):.1%} of the episodes disagree with "
+           "the simulator (evenly both ways) and the difference is near 0, and \"keeps up to N\" is a lower bound")
+    return (f"**Sample size.** {rule} This profile runs {episodes} episodes per configuration, below the "
+            f"{n['for_width']} from which the interval is narrower than the {TOLERANCE} margin (for every share "
+            f"of disagreeing episodes up to the margin; \"within\" can be shown at all from {n['fewest_to_meet']}), "
+            f"{can}. `-p contact.episodes={n['for_width']}` narrows every interval below the margin; `--plan` "
+            f"prices this section's jobs at {need:.2f} core-hours then, against {now:.2f} now (every PandaPush "
+            "episode runs in a fresh PyBullet environment, for each configuration), more than the quick budget "
+            "has left.")
 
 
 def faithful_table(res: ContactResults) -> pd.DataFrame:
@@ -312,10 +323,10 @@ def faithful_table(res: ContactResults) -> pd.DataFrame:
 
 def keeps_up_to(table: pd.DataFrame) -> pd.DataFrame:
     """Per (env, model, sync mode): the largest N of the grid up to which the hybrid estimate's final-state
-    success is decided within the tolerance of the pure simulator's at every N (:func:`verdict`; 1: not even
-    at the smallest hybrid N), the largest error up to there, what stopped it (the first N not decided
-    within: "not within" or "open"), and the simulator's own final-state success there (named for what it
-    is: under teleport a state the model placed)."""
+    success is shown within the tolerance of the pure simulator's at every N (:func:`verdict`; 1: not even
+    at the smallest hybrid N), the largest error up to there, what stopped it (the first N not "within":
+    outside the margin or not shown within it), and the simulator's own final-state success there (named for
+    what it is: under teleport a state the model placed)."""
     rows = []
     for (env, model, mode), g in table.groupby(["env", "model", "sync_mode"], sort=False):
         n_max, worst, stopped = 1, 0.0, "every N of the grid"
@@ -345,14 +356,14 @@ def answer(keeps: pd.DataFrame, table: pd.DataFrame) -> str:
         best = g.sort_values(["keeps_up_to_n", "speedup_there"], ascending=False).iloc[0]
         each = ", ".join(f"{r.model} N = {r.keeps_up_to_n}" for r in g.itertuples())
         if best.keeps_up_to_n == 1:
-            parts.append(f"with {mode} sync no model's estimate is decided within {TOLERANCE:g} of the pure simulator's "
+            parts.append(f"with {mode} sync no model's estimate is shown within {TOLERANCE:g} of the pure simulator's "
                          f"final-state success ({best.pure_simulator_final_state_success:.2f}) at any N > 1 ({each}; "
                          f"{best.stopped_by})")
         else:
-            parts.append(f"with {mode} sync the estimate stays within {TOLERANCE:g} up to N = {best.keeps_up_to_n} for "
-                         f"the {best.model} model ({best.speedup_there:.2f}x on the compiled path, CPU seconds; {each})")
+            parts.append(f"with {mode} sync the estimate is shown within {TOLERANCE:g} up to N = {best.keeps_up_to_n} "
+                         f"for the {best.model} model ({best.speedup_there:.2f}x on the compiled path, CPU seconds; {each})")
     reach = keeps[keeps.env == ENV_NAMES["reach"]]
-    reach_text = (f" On PandaReach (no contact) the best estimate stays within {TOLERANCE:g} up to N = "
+    reach_text = (f" On PandaReach (no contact) the best estimate is shown within {TOLERANCE:g} up to N = "
                   f"{int(reach.keeps_up_to_n.max())}." if len(reach) else "")
     placed = table[(table.env == ENV_NAMES["push"]) & (table.teleports > 0)]
     teleport_text = ""

@@ -410,11 +410,21 @@ def decided_up_to(episodes: int, margin: float = GOAL_TOLERANCE) -> float:
 
 
 def episodes_to_decide(share: float, difference: float, margin: float = GOAL_TOLERANCE) -> float:
-    """About how many episodes decide a configuration whose disagreeing share is ``share`` and whose
-    difference is ``difference``, were both to stay as measured: the interval's half width z sqrt(d / n)
-    must fit between the difference and the margin. Infinite where the difference is the margin."""
+    """About how many episodes clear the margin for a configuration whose disagreeing share is ``share`` and whose
+    difference is ``difference``, were both to stay as measured: the interval's half width z sqrt(d / n) must fit
+    between the difference and the margin (below it: "met"; above it: "not met: outside the margin"). Infinite
+    where the difference is the margin."""
     gap = abs(margin - abs(difference))
     return float("inf") if gap == 0 else float(np.ceil(Z95 ** 2 * max(share, 1e-9) / gap ** 2))
+
+
+def episodes_for_width(share: float, margin: float = GOAL_TOLERANCE) -> int:
+    """The episodes at which the goal's 95% interval (width about 2 z sqrt(d / n)) is narrower than ``margin``
+    for a measured share ``d`` of disagreeing episodes: (2 z)^2 d / margin^2."""
+    return int(np.ceil((2 * Z95) ** 2 * max(share, 1e-9) / margin ** 2))
+
+
+NOT_SHOWN = "not met: not shown within the margin"
 
 
 def sample_note(episodes: int) -> str:
@@ -430,13 +440,20 @@ def sample_note(episodes: int) -> str:
             f"its width (about 2·1.96·√(d/n) for a share d of disagreeing episodes) stays under the margin for every "
             f"d up to the margin from {n['for_width']} episodes. This run: **{episodes} episodes per configuration**, "
             f"{state}; {met}. A controller whose own final state is random from run to run (GRPO's grouped selection "
-            "draws new candidates every step) disagrees with itself in many episodes, and needs more: its row says how "
-            "many.")
+            "draws new candidates every step) disagrees with itself in many episodes and needs more for a narrow "
+            "interval: the goal table's `episodes_for_width` computes it from the chosen configuration's measured "
+            "share. **The decision rule** is an equivalence test: the goal is a claim (the hybrid's final-state "
+            "success within 0.05 of the simulator's), so it is \"met\" only where the whole 95% interval lies at or "
+            "below the margin, and \"not met\" otherwise, either \"outside the margin\" (the whole interval above "
+            f"it) or \"{NOT_SHOWN.removeprefix('not met: ')}\" (the interval reaches above the margin: this sample "
+            "cannot show the claim); every controller's goal reads met or not met.")
 
 
 def goal_verdict(r) -> str:
-    """met / not met / open for one configuration: decided only where the interval is clear of the tolerance,
-    and never on a simulator that does not succeed (a goal met because both sides are 0 is not met)."""
+    """met / not met for one configuration, as an equivalence test at the goal's margin: "met" only where the
+    95% interval of the difference lies at or below the tolerance; "not met: outside the margin" where it lies
+    above it; "not met: not shown within the margin" where it reaches above it (the claim is not shown by this
+    sample). Never met on a simulator that does not succeed (a goal met because both sides are 0 is not met)."""
     if r.simulator_final_state_success == 0:
         return "not assessable: the simulator's final-state success is 0"
     if r.speedup < PAPER_BEST_SPEEDUP:
@@ -444,77 +461,82 @@ def goal_verdict(r) -> str:
     if r.final_state_error_high <= GOAL_TOLERANCE:
         return "met"
     if r.final_state_error_low > GOAL_TOLERANCE:
-        return "not met"
-    return (f"open: the 95% interval [{r.final_state_error_low:.3f}, {r.final_state_error_high:.3f}] on "
-            f"{r.episodes} episodes straddles {GOAL_TOLERANCE}")
+        return "not met: outside the margin"
+    return (f"{NOT_SHOWN} (95% interval [{r.final_state_error_low:.3f}, {r.final_state_error_high:.3f}] on "
+            f"{int(r.episodes)} episodes)")
 
 
 def goal_table(table: pd.DataFrame) -> pd.DataFrame:
     """The goal: speedup >= the paper's best (3.34x) with final-state success within 0.05 of the simulator's,
     decided on the interval of the difference (:func:`goal_verdict`), not on its point estimate. Per
-    controller the fastest configuration that meets it, else the fastest whose question is open, else the
-    closest (smallest error among those fast enough), else the fastest."""
+    controller the fastest configuration that meets it, else the fastest not shown within the margin (the
+    nearest to being met), else the closest (smallest error among those fast enough), else the fastest.
+    ``episodes_for_width``: the episodes at which the chosen configuration's interval would be narrower than the
+    margin, from its measured disagreeing share; ``episodes_to_clear_margin``: where it is not shown within
+    the margin, about how many would clear the margin either way were its numbers to stay."""
     rows = []
     for c, sub in table.groupby("controller", sort=False):
         sub = sub.assign(goal=[goal_verdict(r) for r in sub.itertuples()])
         fast = sub[sub.speedup >= PAPER_BEST_SPEEDUP]
-        ok, open_ = fast[fast.goal == "met"], fast[fast.goal.str.startswith("open")]
+        ok, shown_not = fast[fast.goal == "met"], fast[fast.goal.str.startswith(NOT_SHOWN)]
         pick = (ok.sort_values("speedup", ascending=False).head(1) if len(ok)
-                else open_.sort_values("speedup", ascending=False).head(1) if len(open_)
+                else shown_not.sort_values("speedup", ascending=False).head(1) if len(shown_not)
                 else fast.sort_values("final_state_error").head(1) if len(fast)
                 else sub.sort_values("speedup", ascending=False).head(1))
         for _, r in pick.iterrows():
+            share = (r.hybrid_only_successes + r.simulator_only_successes) / r.episodes
             rows.append({"controller": c, "configuration": r.configuration, "speedup": r.speedup,
                          "episodes": r.episodes, "final_state_success": r.final_state_success,
                          "simulator_final_state_success": r.simulator_final_state_success,
                          "final_state_error": r.final_state_error, "error_95_low": r.final_state_error_low,
                          "error_95_high": r.final_state_error_high, "goal": r.goal,
-                         "configurations_meeting_goal": int(len(ok)), "configurations_open": int(len(open_)),
-                         "episodes_to_decide": (episodes_to_decide(
-                             (r.hybrid_only_successes + r.simulator_only_successes) / r.episodes, r.final_state_error)
-                             if r.goal.startswith("open") else "decided")})
+                         "configurations_meeting_goal": int(len(ok)),
+                         "configurations_not_shown_within": int(len(shown_not)),
+                         "disagreeing_share": share, "episodes_for_width": episodes_for_width(share),
+                         "episodes_to_clear_margin": (episodes_to_decide(share, r.final_state_error)
+                                                      if r.goal.startswith(NOT_SHOWN) else "cleared")})
     return pd.DataFrame(rows)
 
 
 def decide_note(goal: pd.DataFrame, planned: Callable[[], Sequence[FidelityJob]]) -> str:
-    """For every controller whose goal is still open: how many episodes would decide it (from its chosen
-    configuration's measured disagreement and difference) and what --plan prices that at ('' when every
-    controller is decided). ``planned``: the stage's jobs as --plan sees them (``hr.report.pipeline.plan_jobs(ctx,
-    "fidelity")``), asked only when a goal is open."""
-    rows = goal[goal.goal.str.startswith("open")]
+    """For every controller whose goal is "not met: not shown within the margin": how many episodes would make
+    its interval narrower than the margin and clear it (from its chosen configuration's measured disagreement
+    and difference), and what --plan prices that at ('' when every chosen configuration cleared the margin).
+    ``planned``: the stage's jobs as --plan sees them (``hr.report.pipeline.plan_jobs(ctx, "fidelity")``), asked
+    only then."""
+    rows = goal[goal.goal.str.startswith(NOT_SHOWN)]
     if rows.empty:
         return ""
     jobs = {j.controller: j for j in planned()}
     parts = []
     for r in rows.itertuples():
-        n = r.episodes_to_decide
-        if not np.isfinite(n):
-            parts.append(f"{r.controller.upper()}: its difference sits on the margin, no episode count decides it")
-            continue
-        n = int(n)
+        w, n = int(r.episodes_for_width), r.episodes_to_clear_margin
         j = jobs.get(r.controller)
-        priced = (f"; `--plan` prices its fidelity job at {j.cost * n / j.params.episodes / 3600:.2f} core-hours then "
-                  f"(now {j.cost / 3600:.2f}), plus section 3's success grid at that count"
-                  if j is not None else "")
-        parts.append(f"{r.controller.upper()}: about {n:,} episodes per configuration "
-                     f"(`-p fidelity.episodes={n} -p hybrid.success_episodes={n}`){priced}")
-    return ("**Open at this budget.** " + "; ".join(parts) + ". The count follows from the chosen configuration's "
-            "measured share of disagreeing episodes and its difference, were both to stay as measured; a difference "
-            "near the margin needs far more. `python -m hr.report.bench margin` runs the open configurations and the "
-            "pure simulator again on fresh episodes (4,000 each by default) from this run's cache and says whether "
-            "they decide.")
+        price = (f" (`--plan` prices its fidelity job at {j.cost * w / j.params.episodes / 3600:.2f} core-hours "
+                 f"then, now {j.cost / 3600:.2f}, plus section 3's success grid at that count)" if j is not None else "")
+        clear = ("its difference sits on the margin: no episode count clears it" if not np.isfinite(n) else
+                 f"about {int(n):,} would clear the margin were its difference ({r.final_state_error:.3f}) to stay "
+                 f"({'met' if r.final_state_error < GOAL_TOLERANCE else 'outside'})")
+        parts.append(f"{r.controller.upper()}: {r.disagreeing_share:.0%} of its episodes disagree with the simulator, "
+                     f"so its interval is narrower than the margin from {w:,} episodes per configuration "
+                     f"(`-p fidelity.episodes={w} -p hybrid.success_episodes={w}`){price}; {clear}")
+    return ("**Not shown within the margin at this budget.** " + "; ".join(parts) + ". The counts follow from the "
+            "chosen configuration's measured share of disagreeing episodes and its difference, were both to stay "
+            "as measured; a difference near the margin needs far more. `python -m hr.report.bench margin` runs "
+            "these configurations and the pure simulator again on fresh episodes (4,000 each by default) from this "
+            "run's cache and says what they show.")
 
 
 def margin_check(job: FidelityJob, table: pd.DataFrame, episodes: int, seed: int) -> pd.DataFrame:
-    """The controller's open configurations (fast enough, interval straddling the margin) again on
+    """The controller's configurations not shown within the margin (fast enough, interval reaching above it) again on
     ``episodes`` fresh episodes (seeds ``seed`` + i) with their pure-simulator baseline on the same episodes:
     per configuration the screening's and the fresh episodes' difference, interval and verdict, and the
-    episodes that would decide it were the fresh measurement to stay (``python -m hr.report.bench margin``)."""
+    episodes that would clear the margin were the fresh measurement to stay (``python -m hr.report.bench margin``)."""
     sub = table[table.controller == job.controller]
     sub = sub.assign(goal=[goal_verdict(r) for r in sub.itertuples()])
-    open_ = sub[sub.goal.str.startswith("open")]
+    unshown = sub[sub.goal.str.startswith(NOT_SHOWN)]
     by_label = {c.label: c for c in job.params.configurations}
-    confs = (SIMULATOR,) + tuple(by_label[label] for label in open_.configuration)
+    confs = (SIMULATOR,) + tuple(by_label[label] for label in unshown.configuration)
     frames = job.study(dataclasses.replace(job.params, configurations=confs, episodes=episodes, seed=seed),
                        extras=False)
     eps, runs = frames["episodes"].sort_values(["configuration", "episode"]), frames["configurations"]
@@ -524,7 +546,7 @@ def margin_check(job: FidelityJob, table: pd.DataFrame, episodes: int, seed: int
 
     sim = final_state(0)
     rows = []
-    for k, (_, screen) in enumerate(open_.iterrows(), start=1):
+    for k, (_, screen) in enumerate(unshown.iterrows(), start=1):
         hyb = final_state(k)
         low, high = paired_error_interval(hyb, sim)
         r = pd.Series({"speedup": screen.speedup, "simulator_final_state_success": sim.mean(),
