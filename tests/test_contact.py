@@ -186,7 +186,9 @@ def test_section_9s_sample_note_states_the_rule_and_prices_the_count_the_margin_
     quick = Context.create("quick")
     text = section.sample_note(quick)
     assert quick.cfg.contact.episodes < n["for_width"] and "equivalence test" in text
-    assert f"`-p contact.episodes={n['for_width']}`" in text and f"{decided_up_to(quick.cfg.contact.episodes):.1%}" in text
+    assert f"`-p contact.episodes={n['for_width']}`" in text
+    share = decided_up_to(quick.cfg.contact.episodes)  # at 60 episodes one disagreement already reaches above 0.05
+    assert (f"at most {share:.1%} of the episodes disagree" if share > 0 else "no episode disagrees") in text
     now = sum(j.cost for j in section.contact_jobs(quick)) / 3600
     wide = Context.create("quick", {"contact.episodes": n["for_width"]})
     need = sum(j.cost for j in section.contact_jobs(wide)) / 3600

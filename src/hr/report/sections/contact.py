@@ -294,13 +294,16 @@ def sample_note(ctx: Context) -> str:
         return (f"**Sample size.** {rule} {episodes} episodes per configuration: the interval is narrower than the "
                 f"{TOLERANCE} margin (from {n['for_width']}); \"within\" needs at most "
                 f"{decided_up_to(episodes):.1%} of the episodes to disagree with the simulator.")
+    share = decided_up_to(episodes)
     jobs = contact_jobs(ctx)
     now = sum(j.cost for j in jobs) / 3600
     need = sum(ContactJob(j.store, j.task, dataclasses.replace(j.params, episodes=n["for_width"])).cost for j in jobs) / 3600
     can = ("so no configuration can be shown within it and every N > 1 reads \"not within\""
            if episodes < n["fewest_to_meet"] else
-           f"so \"within\" is shown only where at most {decided_up_to(episodes):.1%} of the episodes disagree with "
-           "the simulator (evenly both ways) and the difference is near 0, and \"keeps up to N\" is a lower bound")
+           ("so \"within\" is shown only where " + (f"at most {share:.1%} of the episodes disagree with the simulator "
+                                                    "(evenly both ways) and the difference is near 0" if share > 0 else
+                                                    "no episode disagrees with the simulator")
+            + ", and \"keeps up to N\" is a lower bound"))
     return (f"**Sample size.** {rule} This profile runs {episodes} episodes per configuration, below the "
             f"{n['for_width']} from which the interval is narrower than the {TOLERANCE} margin (for every share "
             f"of disagreeing episodes up to the margin; \"within\" can be shown at all from {n['fewest_to_meet']}), "

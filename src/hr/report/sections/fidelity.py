@@ -516,7 +516,7 @@ def decide_note(goal: pd.DataFrame, planned: Callable[[], Sequence[FidelityJob]]
                  f"then, now {j.cost / 3600:.2f}, plus section 3's success grid at that count)" if j is not None else "")
         clear = ("its difference sits on the margin: no episode count clears it" if not np.isfinite(n) else
                  f"about {int(n):,} would clear the margin were its difference ({r.final_state_error:.3f}) to stay "
-                 f"({'met' if r.final_state_error < GOAL_TOLERANCE else 'outside'})")
+                 f"(it would then read {'met' if r.final_state_error < GOAL_TOLERANCE else 'outside the margin'})")
         parts.append(f"{r.controller.upper()}: {r.disagreeing_share:.0%} of its episodes disagree with the simulator, "
                      f"so its interval is narrower than the margin from {w:,} episodes per configuration "
                      f"(`-p fidelity.episodes={w} -p hybrid.success_episodes={w}`){price}; {clear}")
