@@ -156,19 +156,21 @@ def test_the_goals_sample_size_follows_from_its_margin():
     # and at how many its interval would be narrower than the margin (from its own share of disagreeing episodes)
     assert fidelity.episodes_to_decide(0.28, 0.02) == math.ceil(1.959964 ** 2 * 0.28 / 0.03 ** 2)
     assert fidelity.episodes_to_decide(0.1, 0.05) == float("inf")
-    w = fidelity.episodes_for_width(0.25)
-    assert w == math.ceil((2 * 1.959964) ** 2 * 0.25 / 0.05 ** 2)
-    def width(n, d):  # the interval of a difference near 0 with a share d disagreeing, evenly both ways
-        k = round(d * n) // 2
+    def width(n, k):  # the interval's width for k episodes disagreeing each way (a zero difference: [-hi, hi])
         hyb = np.r_[np.zeros(k, bool), np.ones(k, bool), np.ones(n - 2 * k, bool)]
         sim = np.r_[np.ones(k, bool), np.zeros(k, bool), np.ones(n - 2 * k, bool)]
-        return fidelity.paired_error_interval(hyb, sim)[1] * 2  # [0, hi] around a zero difference: width 2 hi
-    assert width(w + 40, 0.25) < 0.05 * 1.02 and width(w // 2, 0.25) > 0.05
+        return fidelity.paired_error_interval(hyb, sim)[1] * 2
+    w = fidelity.episodes_for_width(0.25)
+    assert abs(w - (2 * 1.959964) ** 2 * 0.25 / 0.05 ** 2) < 5  # about (2 z)^2 d / margin^2
+    assert width(w, w // 8) <= 0.05 < width(w - 8, (w - 8) // 8)  # a quarter disagreeing: narrow enough from w
+    zero = fidelity.episodes_for_width(0.0)  # nothing disagrees: the 0.5 per cell still gives a width of 2 z / (n + 2)
+    assert width(zero, 0) <= 0.05 < width(zero - 1, 0) and zero == 77
 
 
-def test_the_margin_check_runs_the_open_configurations_again_on_fresh_episodes(smoke_reference, monkeypatch):
-    """``python -m hr.report.bench margin``: an open configuration and the pure simulator on fresh episodes;
-    the baseline's success is the simulator's own on those seeds (read back from a fresh N = 1 rollout)."""
+def test_the_margin_check_runs_the_unshown_configurations_again_on_fresh_episodes(smoke_reference, monkeypatch):
+    """``python -m hr.report.bench margin``: a configuration not shown within the margin and the pure simulator on
+    fresh episodes; the baseline's success is the simulator's own on those seeds (read back from a fresh N = 1
+    rollout)."""
     from hr.report import seeds
     from hr.report.context import Context
     from hr.report.pipeline import load_cached, plan_jobs
@@ -180,7 +182,7 @@ def test_the_margin_check_runs_the_open_configurations_again_on_fresh_episodes(s
     job = plan_jobs(ctx, "fidelity")[0]
     mine = table.controller == job.controller
     pick = table[mine & (table.sync_interval > 1) & (table["mode"] == "teleport")].index[0]
-    forced = table.copy()  # every configuration too slow but one, whose interval straddles the margin
+    forced = table.copy()  # every configuration too slow but one, whose interval reaches above the margin
     forced.loc[mine, "speedup"] = 1.0
     forced.loc[pick, ["speedup", "final_state_error_low", "final_state_error_high", "simulator_final_state_success"]] = (
         10.0, 0.0, 0.5, 0.5)

@@ -3,6 +3,7 @@ smoke run with a controller below the gate and another left out of the run."""
 
 import json
 import re
+from types import SimpleNamespace
 
 import pandas as pd
 import pytest
@@ -114,25 +115,32 @@ def test_the_goal_table_reads_met_or_not_met_for_every_controller_and_sizes_the_
                 "final_state_error_high": high, "hybrid_only_successes": int((h & ~s).sum()),
                 "simulator_only_successes": int((~h & s).sum())}
     even = [1] * 145 + [0] * 15 + [1] * 160, [1] * 160 + [0] * 15 + [1] * 145  # 30 of 320 disagree: met
-    coin = [1] * 40 + [0] * 40 + [1] * 240, [0] * 40 + [1] * 40 + [1] * 240  # 80 of 320 disagree, evenly
-    table = pd.DataFrame([row("ppo", "a", 5.0, *even), row("ppo", "b", 8.0, [1] * 290 + [0] * 30, [1] * 320),
-                          row("grpo", "a", 5.0, *coin), row("grpo", "b", 2.0, *even),
-                          row("sac", "a", 5.0, [1] * 250 + [0] * 70, [1] * 320)])
+    tie = [1] * 40 + [0] * 40 + [1] * 240, [0] * 40 + [1] * 40 + [1] * 240  # 80 of 320, evenly: 0.000 [0, 0.055]
+    lean = [1] * 45 + [0] * 35 + [1] * 240, [0] * 45 + [1] * 35 + [1] * 240  # 80 of 320, 10 more one way: 0.031
+    table = pd.DataFrame([
+        row("ppo", "a", 5.0, *even), row("ppo", "b", 8.0, [1] * 290 + [0] * 30, [1] * 320),  # b: outside
+        row("ppo", "c", 9.0, [1] * 20, [1] * 20),  # the fastest, not shown within the margin on 20 episodes
+        row("grpo", "a", 5.0, *lean), row("grpo", "e", 4.0, *tie),  # both not shown within; e the closer
+        row("grpo", "b", 2.0, *even),  # met on its interval, but too slow
+        row("sac", "a", 5.0, [1] * 250 + [0] * 70, [1] * 320)])
     goal = fidelity.goal_table(table).set_index("controller")
     assert goal.goal.str.match(r"^(met|not met: )").all()
-    # PPO: the fastest configuration that meets it, not the faster one outside the margin
+    # PPO: the fastest configuration that meets it, before faster ones outside or not shown within the margin
     assert goal.loc["ppo", "configuration"] == "a" and goal.loc["ppo", "goal"] == "met"
-    assert goal.loc["ppo", "episodes_to_clear_margin"] == "cleared"
-    # GRPO: the fast configuration's interval reaches above the margin (the met one is too slow): not shown within it,
-    # with the episodes at which its interval would be narrower than the margin from its own share of disagreement
+    assert goal.loc["ppo", "episodes_to_clear_margin"] == "cleared" and goal.loc["ppo", "configurations_not_shown_within"] == 1
+    # GRPO: the met one is too slow; the fastest not shown within the margin (a), not the closest (e), with the
+    # episodes at which its interval would be narrower than the margin from its own share of disagreement
     g = goal.loc["grpo"]
-    assert g.configuration == "a" and g.goal.startswith(fidelity.NOT_SHOWN) and g.configurations_not_shown_within == 1
+    assert g.configuration == "a" and g.goal.startswith(fidelity.NOT_SHOWN) and g.configurations_not_shown_within == 2
     assert g.disagreeing_share == 0.25 and g.episodes_for_width == fidelity.episodes_for_width(0.25) > 320
     assert g.episodes_to_clear_margin == fidelity.episodes_to_decide(0.25, g.final_state_error)
-    assert goal.loc["sac", "goal"] == "not met: outside the margin"
-    note = fidelity.decide_note(goal.reset_index(), lambda: [])
+    assert goal.loc["sac", "goal"] == "not met: outside the margin" and goal.loc["sac", "episodes_to_clear_margin"] == "cleared"
+    job = SimpleNamespace(controller="grpo", cost=3600.0, params=SimpleNamespace(episodes=320))
+    note = fidelity.decide_note(goal.reset_index(), lambda: [job])
     assert note.startswith("**Not shown within the margin") and "GRPO" in note and "PPO" not in note
-    assert f"from {fidelity.episodes_for_width(0.25):,} episodes" in note
+    w = fidelity.episodes_for_width(0.25)
+    assert f"from {w:,} episodes" in note  # its fidelity job priced at that count: cost x w / 320
+    assert f"at {3600.0 * w / 320 / 3600:.2f} core-hours then, now 1.00" in note
     assert fidelity.decide_note(goal.reset_index()[lambda d: d.controller != "grpo"], lambda: []) == ""
 
 

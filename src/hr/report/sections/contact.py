@@ -309,8 +309,7 @@ def sample_note(ctx: Context) -> str:
             f"of disagreeing episodes up to the margin; \"within\" can be shown at all from {n['fewest_to_meet']}), "
             f"{can}. `-p contact.episodes={n['for_width']}` narrows every interval below the margin; `--plan` "
             f"prices this section's jobs at {need:.2f} core-hours then, against {now:.2f} now (every PandaPush "
-            "episode runs in a fresh PyBullet environment, for each configuration), more than the quick budget "
-            "has left.")
+            "episode runs in a fresh PyBullet environment, for each configuration).")
 
 
 def faithful_table(res: ContactResults) -> pd.DataFrame:
@@ -349,7 +348,7 @@ def keeps_up_to(table: pd.DataFrame) -> pd.DataFrame:
 
 def answer(keeps: pd.DataFrame, table: pd.DataFrame) -> str:
     """The section's answer in words, from :func:`keeps_up_to` and the benchmark table: per sync mode, how far
-    the hybrid rollout's own estimate stays within the tolerance of the pure simulator's; the simulator's
+    the hybrid rollout's own estimate is shown within the tolerance of the pure simulator's; the simulator's
     own success under each mode is context, not the headline."""
     push = keeps[keeps.env == ENV_NAMES["push"]]
     if push.empty:

@@ -419,9 +419,18 @@ def episodes_to_decide(share: float, difference: float, margin: float = GOAL_TOL
 
 
 def episodes_for_width(share: float, margin: float = GOAL_TOLERANCE) -> int:
-    """The episodes at which the goal's 95% interval (width about 2 z sqrt(d / n)) is narrower than ``margin``
-    for a measured share ``d`` of disagreeing episodes: (2 z)^2 d / margin^2."""
-    return int(np.ceil((2 * Z95) ** 2 * max(share, 1e-9) / margin ** 2))
+    """The fewest episodes at which the goal's 95% interval (:func:`paired_error_interval`, a difference near
+    0) is at most ``margin`` wide for a measured share ``d`` of disagreeing episodes: about (2 z)^2 d /
+    margin^2, exactly 2 z sqrt(d n + 1) / (n + 2) <= margin with the 0.5 added to each cell (so at least 77
+    episodes even where nothing disagrees)."""
+    def fits(n: int) -> bool:
+        return 2 * Z95 * np.sqrt(share * n + 1.0) / (n + 2.0) <= margin
+    n = max(1, int(np.ceil((2 * Z95) ** 2 * share / margin ** 2)))
+    while not fits(n):
+        n += 1
+    while n > 1 and fits(n - 1):
+        n -= 1
+    return n
 
 
 NOT_SHOWN = "not met: not shown within the margin"
@@ -446,7 +455,8 @@ def sample_note(episodes: int) -> str:
             "success within 0.05 of the simulator's), so it is \"met\" only where the whole 95% interval lies at or "
             "below the margin, and \"not met\" otherwise, either \"outside the margin\" (the whole interval above "
             f"it) or \"{NOT_SHOWN.removeprefix('not met: ')}\" (the interval reaches above the margin: this sample "
-            "cannot show the claim); every controller's goal reads met or not met.")
+            "cannot show the claim); every controller's goal reads met or not met (or \"not assessable\" where the "
+            "simulator itself never succeeds).")
 
 
 def goal_verdict(r) -> str:
@@ -469,8 +479,8 @@ def goal_verdict(r) -> str:
 def goal_table(table: pd.DataFrame) -> pd.DataFrame:
     """The goal: speedup >= the paper's best (3.34x) with final-state success within 0.05 of the simulator's,
     decided on the interval of the difference (:func:`goal_verdict`), not on its point estimate. Per
-    controller the fastest configuration that meets it, else the fastest not shown within the margin (the
-    nearest to being met), else the closest (smallest error among those fast enough), else the fastest.
+    controller the fastest configuration that meets it, else the fastest not shown within the margin, else the
+    closest (smallest error among those fast enough), else the fastest.
     ``episodes_for_width``: the episodes at which the chosen configuration's interval would be narrower than the
     margin, from its measured disagreeing share; ``episodes_to_clear_margin``: where it is not shown within
     the margin, about how many would clear the margin either way were its numbers to stay."""
@@ -493,8 +503,9 @@ def goal_table(table: pd.DataFrame) -> pd.DataFrame:
                          "configurations_meeting_goal": int(len(ok)),
                          "configurations_not_shown_within": int(len(shown_not)),
                          "disagreeing_share": share, "episodes_for_width": episodes_for_width(share),
-                         "episodes_to_clear_margin": (episodes_to_decide(share, r.final_state_error)
-                                                      if r.goal.startswith(NOT_SHOWN) else "cleared")})
+                         "episodes_to_clear_margin": (
+                             episodes_to_decide(share, r.final_state_error) if r.goal.startswith(NOT_SHOWN)
+                             else "cleared" if r.goal in ("met", "not met: outside the margin") else "not applicable")})
     return pd.DataFrame(rows)
 
 
@@ -558,7 +569,7 @@ def margin_check(job: FidelityJob, table: pd.DataFrame, episodes: int, seed: int
                      "episodes": episodes, "simulator_final_state_success": sim.mean(),
                      "final_state_success": hyb.mean(), "final_state_error": diff, "error_95_low": low,
                      "error_95_high": high, "disagreeing_share": share, "goal": goal_verdict(r),
-                     "episodes_to_decide": episodes_to_decide(share, diff),
+                     "episodes_to_clear_margin": episodes_to_decide(share, diff),
                      "cpu_s": float(runs.cpu_s.iloc[k]), "simulator_cpu_s": float(runs.cpu_s.iloc[0])})
     return pd.DataFrame(rows)
 
