@@ -177,6 +177,12 @@ def _stopped() -> int:
         housekeeping.refuse_new_processes()
         if _state.marker:
             housekeeping.stop_descendants(_state.marker)
+        executor = sys.modules.get(f"{__package__}.executor")
+        if executor is not None:
+            # the pools' own workers too, whatever the scan above saw: a worker it missed kept the interpreter's
+            # exit waiting for the pool (6-9 s, 4 stops of 40 at a pool's start beside a CPU burner), in
+            # concurrent.futures' exit handler, on a trial the stop had left it
+            executor.shutdown(kill=True)
         kernel = sys.modules.get(f"{__package__}.kernel")  # imported in papermill's thread, maybe half-way
         if getattr(kernel, "cancel_clients", None) is not None and kernel.cancel_clients():
             # papermill's thread ends now (not at its next look at the dead kernel), after its clean-up; one
