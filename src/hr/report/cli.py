@@ -180,7 +180,7 @@ def _stopped() -> int:
         executor = sys.modules.get(f"{__package__}.executor")
         if executor is not None:
             # the pools' own workers too, whatever the scan above saw: a worker it missed kept the interpreter's
-            # exit waiting for the pool (6-9 s, 4 stops of 40 at a pool's start beside a CPU burner), in
+            # exit waiting for the pool (8-9 s, 4 stops of 28 at a pool's start beside a CPU burner), in
             # concurrent.futures' exit handler, on a trial the stop had left it
             executor.shutdown(kill=True)
         kernel = sys.modules.get(f"{__package__}.kernel")  # imported in papermill's thread, maybe half-way

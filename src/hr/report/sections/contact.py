@@ -274,10 +274,11 @@ def verdict(low: float, high: float, episodes: int, tolerance: float = TOLERANCE
     interval of the difference lies at or below ``tolerance``; "not within: outside the margin" where it lies
     above it; "not within: not shown within the margin" where it reaches above it (this sample cannot show
     the estimate within the tolerance)."""
-    if high <= tolerance:
-        return "within"
-    if low > tolerance:
-        return "not within: outside the margin"
+    from .fidelity import equivalence
+
+    test = equivalence(low, high, tolerance)
+    if test != "not shown":
+        return {"within": "within", "outside": "not within: outside the margin"}[test]
     return f"{NOT_SHOWN} ([{low:.3f}, {high:.3f}] on {episodes} episodes)"
 
 
@@ -287,14 +288,14 @@ def sample_note(ctx: Context) -> str:
     from .fidelity import decided_up_to, sample_size
 
     n, episodes = sample_size(TOLERANCE), ctx.cfg.contact.episodes
+    share = decided_up_to(episodes)
     rule = ("Decided as section 5 decides its goal, an equivalence test: \"within\" only where the whole 95% "
             f"interval lies at or below {TOLERANCE}, otherwise \"not within\" (outside the margin, or not shown "
             "within it by this sample).")
     if episodes >= n["for_width"]:
         return (f"**Sample size.** {rule} {episodes} episodes per configuration: the interval is narrower than the "
                 f"{TOLERANCE} margin (from {n['for_width']}); \"within\" needs at most "
-                f"{decided_up_to(episodes):.1%} of the episodes to disagree with the simulator.")
-    share = decided_up_to(episodes)
+                f"{share:.1%} of the episodes to disagree with the simulator.")
     jobs = contact_jobs(ctx)
     now = sum(j.cost for j in jobs) / 3600
     need = sum(ContactJob(j.store, j.task, dataclasses.replace(j.params, episodes=n["for_width"])).cost for j in jobs) / 3600

@@ -434,6 +434,14 @@ def episodes_for_width(share: float, margin: float = GOAL_TOLERANCE) -> int:
 
 
 NOT_SHOWN = "not met: not shown within the margin"
+OUTSIDE = "not met: outside the margin"
+
+
+def equivalence(low: float, high: float, margin: float = GOAL_TOLERANCE) -> str:
+    """The equivalence test on a 95% interval [low, high] of a difference's size: "within" where it lies at or
+    below ``margin``, "outside" where it lies above it, else "not shown" (it reaches above the margin). Section 5's
+    goal and section 9's verdict are this test."""
+    return "within" if high <= margin else "outside" if low > margin else "not shown"
 
 
 def sample_note(episodes: int) -> str:
@@ -452,7 +460,7 @@ def sample_note(episodes: int) -> str:
             "draws new candidates every step) disagrees with itself in many episodes and needs more for a narrow "
             "interval: the goal table's `episodes_for_width` computes it from the chosen configuration's measured "
             "share. **The decision rule** is an equivalence test: the goal is a claim (the hybrid's final-state "
-            "success within 0.05 of the simulator's), so it is \"met\" only where the whole 95% interval lies at or "
+            f"success within {GOAL_TOLERANCE} of the simulator's), so it is \"met\" only where the whole 95% interval lies at or "
             "below the margin, and \"not met\" otherwise, either \"outside the margin\" (the whole interval above "
             f"it) or \"{NOT_SHOWN.removeprefix('not met: ')}\" (the interval reaches above the margin: this sample "
             "cannot show the claim); every controller's goal reads met or not met (or \"not assessable\" where the "
@@ -468,10 +476,11 @@ def goal_verdict(r) -> str:
         return "not assessable: the simulator's final-state success is 0"
     if r.speedup < PAPER_BEST_SPEEDUP:
         return "not met: too slow"
-    if r.final_state_error_high <= GOAL_TOLERANCE:
+    test = equivalence(r.final_state_error_low, r.final_state_error_high)
+    if test == "within":
         return "met"
-    if r.final_state_error_low > GOAL_TOLERANCE:
-        return "not met: outside the margin"
+    if test == "outside":
+        return OUTSIDE
     return (f"{NOT_SHOWN} (95% interval [{r.final_state_error_low:.3f}, {r.final_state_error_high:.3f}] on "
             f"{int(r.episodes)} episodes)")
 
@@ -505,7 +514,7 @@ def goal_table(table: pd.DataFrame) -> pd.DataFrame:
                          "disagreeing_share": share, "episodes_for_width": episodes_for_width(share),
                          "episodes_to_clear_margin": (
                              episodes_to_decide(share, r.final_state_error) if r.goal.startswith(NOT_SHOWN)
-                             else "cleared" if r.goal in ("met", "not met: outside the margin") else "not applicable")})
+                             else "cleared" if r.goal in ("met", OUTSIDE) else "not applicable")})
     return pd.DataFrame(rows)
 
 
