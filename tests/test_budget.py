@@ -142,7 +142,10 @@ def test_the_goals_sample_size_follows_from_its_margin():
     assert n["fewest_to_meet"] == 38  # no disagreement: the high end is 1.96 / (n + 2)
     ones = np.ones(38, bool)
     assert fidelity.paired_error_interval(ones, ones)[1] <= 0.05 < fidelity.paired_error_interval(ones[1:], ones[1:])[1]
-    assert n["for_width"] == math.ceil(4 * 1.959964 ** 2 / 0.05)
+    # for_width: the interval's width at a share of the margin itself, the widest a share up to the margin gives
+    assert n["for_width"] == fidelity.episodes_for_width(0.05) == 323
+    assert all(fidelity.episodes_for_width(d) <= 323 for d in (0.0, 0.01, 0.03, 0.049))
+    assert fidelity.episodes_for_width(0.051) > 323
     share = fidelity.decided_up_to(320)
     k = round(share * 320) // 2  # disagreements each way at the largest share that still decides "met"
     def split(k):
@@ -151,7 +154,11 @@ def test_the_goals_sample_size_follows_from_its_margin():
         return fidelity.paired_error_interval(hyb, sim)[1]
     assert split(k) <= 0.05 < split(k + 1)
     assert 0.15 < share < 0.25  # a balanced fifth of the episodes may disagree at 320
-    assert "enough" in fidelity.sample_note(320) and "too few" in fidelity.sample_note(40)
+    assert "enough" in fidelity.sample_note(323) and "too few" in fidelity.sample_note(322)
+    # the default run's episode count is what the margin asks for (computed, not typed in twice)
+    from hr.report.context import Context
+    quick = Context.create("quick").cfg
+    assert quick.fidelity.episodes == quick.hybrid.success_episodes >= n["for_width"]
     # a configuration not shown within the margin says how many episodes would clear it, were its numbers to stay,
     # and at how many its interval would be narrower than the margin (from its own share of disagreeing episodes)
     assert fidelity.episodes_to_decide(0.28, 0.02) == math.ceil(1.959964 ** 2 * 0.28 / 0.03 ** 2)

@@ -59,7 +59,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         # the step costs
         "hybrid.timing_runs": 3,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),
-        "hybrid.success_episodes": 320,  # the paper's 300 rounded up to what section 5's goal needs (308)
+        "hybrid.success_episodes": 323,  # the paper's 300 raised to what section 5's goal needs (323)
         "hybrid.curve_episodes": 32,  # only Figures 14-16 use T = 200, 500 (a rate near 0.5: +-0.17 at 95%)
         "hybrid.frame_skip_episodes": 40,
         "hybrid.step_cost_samples": 500,
@@ -68,8 +68,9 @@ CHANGES: dict[str, dict[str, Any]] = {
         "engine.batch_size": 8,
         "engine.timing_runs": 2,
         "engine.accuracy_episodes": 100,
-        # fidelity: 320 episodes per configuration, the success grid's (its configurations of the paper's
-        # schedule are reused): from 308 the goal's interval is narrower than its 0.05 margin (section 5);
+        # fidelity: 323 episodes per configuration, the success grid's (its configurations of the paper's
+        # schedule are reused): from 323 the goal's interval is at most its 0.05 margin wide for every share of
+        # disagreeing episodes up to the margin (section 5, fidelity.sample_size);
         # N >= 5, ensemble members 25 epochs
         "fidelity.sync_intervals": (1, 5, 10, 20, 50, 100),
         # the adaptive thresholds from 0.05 up: tau = 0.005 and 0.01 measured 1.2x and 1.7-2.4x speedups on
@@ -77,7 +78,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         # PPO 2.82 / 2.71, SAC 2.94 / 2.94, GRPO 3.29 / 2.48, reset / teleport), all below the goal's 3.34x, so
         # "not met: too slow" by construction, at 270 and 97 CPU seconds (the paper profile runs all six)
         "fidelity.taus": (0.05, 0.1, 0.2),
-        "fidelity.episodes": 320,
+        "fidelity.episodes": 323,
         "fidelity.ensemble_epochs": 25,
         # hybrid training (beyond the paper): PPO only at N = 1 and 10, the Markov model, 2 seeds; N = 1 is
         # section 1's final PPO of the seed; budget, environments, checkpoints and the early stop are PPO's

@@ -290,8 +290,9 @@ class FidelityConfig:
                            _positive)
     ensemble_size: int = _p(5, "E bootstrapped world models per controller (adaptive sync)", _positive)
     ensemble_epochs: int = _p(50, "training epochs of each ensemble member (the paper's model: 50)", _positive)
-    episodes: int = _p(320, "episodes per configuration (the same seeds for every configuration; from 308 the "
-                            "goal's interval is narrower than its 0.05 margin)", _positive)
+    episodes: int = _p(323, "episodes per configuration (the same seeds for every configuration; from 323 the "
+                            "goal's interval is at most its 0.05 margin wide for every share of disagreeing "
+                            "episodes up to the margin)", _positive)
 
 
 def _choices_each(allowed: tuple[str, ...]) -> Callable[[Any], str | None]:

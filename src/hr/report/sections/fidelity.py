@@ -387,16 +387,16 @@ def paired_error_interval(hybrid: np.ndarray, simulator: np.ndarray) -> tuple[fl
 def sample_size(margin: float = GOAL_TOLERANCE, confidence: float = 0.95) -> dict[str, float]:
     """What the goal's episode count must be for its interval (:func:`paired_error_interval`) to decide at
     ``margin``: ``fewest_to_meet``, the fewest episodes whose high end can fall below the margin at all (no
-    disagreement: z / (n + 2) <= margin), and ``for_width``, the episodes at which the interval's width
-    (about 2 z sqrt(d / n) for a share d of disagreeing episodes) is below the margin for every d up to the
-    margin itself."""
+    disagreement: z / (n + 2) <= margin), and ``for_width``, the fewest episodes at which the interval is at most
+    ``margin`` wide for every share d of disagreeing episodes up to the margin itself
+    (:func:`episodes_for_width` at d = margin: its width grows with d)."""
     import math
 
     from scipy.stats import norm
 
     z = float(norm.ppf(1 - (1 - confidence) / 2))
     return {"margin": margin, "confidence": confidence, "fewest_to_meet": math.ceil(z / margin - 2),
-            "for_width": math.ceil((2 * z) ** 2 * margin / margin ** 2)}
+            "for_width": episodes_for_width(margin, margin, z)}
 
 
 def decided_up_to(episodes: int, margin: float = GOAL_TOLERANCE) -> float:
@@ -418,14 +418,14 @@ def episodes_to_decide(share: float, difference: float, margin: float = GOAL_TOL
     return float("inf") if gap == 0 else float(np.ceil(Z95 ** 2 * max(share, 1e-9) / gap ** 2))
 
 
-def episodes_for_width(share: float, margin: float = GOAL_TOLERANCE) -> int:
+def episodes_for_width(share: float, margin: float = GOAL_TOLERANCE, z: float = Z95) -> int:
     """The fewest episodes at which the goal's 95% interval (:func:`paired_error_interval`, a difference near
     0) is at most ``margin`` wide for a measured share ``d`` of disagreeing episodes: about (2 z)^2 d /
     margin^2, exactly 2 z sqrt(d n + 1) / (n + 2) <= margin with the 0.5 added to each cell (so at least 77
-    episodes even where nothing disagrees)."""
+    episodes even where nothing disagrees, and 323 where d is the 0.05 margin itself)."""
     def fits(n: int) -> bool:
-        return 2 * Z95 * np.sqrt(share * n + 1.0) / (n + 2.0) <= margin
-    n = max(1, int(np.ceil((2 * Z95) ** 2 * share / margin ** 2)))
+        return 2 * z * np.sqrt(share * n + 1.0) / (n + 2.0) <= margin
+    n = max(1, int(np.ceil((2 * z) ** 2 * share / margin ** 2)))
     while not fits(n):
         n += 1
     while n > 1 and fits(n - 1):
@@ -454,8 +454,9 @@ def sample_note(episodes: int) -> str:
            "both ways) and its difference is near 0" if share == share else "no configuration can be \"met\"")
     return (f"**Sample size, from the margin.** The goal's margin is {n['margin']}; the 95% interval of the paired "
             f"difference can fall below it only from {n['fewest_to_meet']} episodes (with no disagreement at all), and "
-            f"its width (about 2·1.96·√(d/n) for a share d of disagreeing episodes) stays under the margin for every "
-            f"d up to the margin from {n['for_width']} episodes. This run: **{episodes} episodes per configuration**, "
+            f"its width (2·1.96·√(d·n + 1)/(n + 2) for a share d of disagreeing episodes, about 2·1.96·√(d/n)) "
+            f"stays under the margin for every d up to the margin from {n['for_width']} episodes. "
+            f"This run: **{episodes} episodes per configuration**, "
             f"{state}; {met}. A controller whose own final state is random from run to run (GRPO's grouped selection "
             "draws new candidates every step) disagrees with itself in many episodes and needs more for a narrow "
             "interval: the goal table's `episodes_for_width` computes it from the chosen configuration's measured "
