@@ -512,3 +512,49 @@ def test_notebooks_run_two_at_a_time_and_the_scorecard_after_all_before_it(tmp_p
     assert ("start", "02_b") in order[:2]  # the first two start together
     # 03_c ends (0.5 s) while 02_b still runs (0.6 s): the scorecard must wait, 08_d, after it, need not
     assert order.index(("start", "08_d")) < order.index(("end", "02_b")) < order.index(("start", "07_scorecard"))
+
+
+def test_notebooks_start_longest_first_by_the_last_runs_times_and_the_scorecard_still_waits(tmp_path, monkeypatch):
+    import threading
+    from pathlib import Path
+
+    from hr.report import costs
+
+    # the last run's times, read back from the run_costs.csv costs.write wrote
+    last = costs.table([], [{"section": n, "wall_s": w} for n, w in
+                            (("01_a", 1.0), ("02_b", 3.0), ("03_c", 2.0), ("07_scorecard", 9.0), ("08_d", 5.0))])
+    costs.write(tmp_path, tmp_path, last)
+    previous = costs.notebook_seconds(tmp_path)
+    assert previous == {"01_a": 1.0, "02_b": 3.0, "03_c": 2.0, "07_scorecard": 9.0, "08_d": 5.0}
+    assert costs.notebook_seconds(tmp_path / "nowhere") == {}
+    names = ["01_a", "02_b", "03_c", "07_scorecard", "08_d", "09_new"]
+    nbs = [Path(f"{n}.ipynb") for n in names]
+    assert [p.stem for p in cli.longest_first(nbs, previous)] == ["09_new", "07_scorecard", "08_d", "02_b", "03_c",
+                                                                   "01_a"]
+    assert cli.longest_first(nbs, {}) == nbs
+
+    events, lock = [], threading.Lock()
+
+    class Fake:  # stands for cli._Notebook
+        def __init__(self, nb, reports, profile, overrides):
+            self.nb, self.error = nb, []
+            with lock:
+                events.append(("start", nb.stem))
+            self.thread = threading.Thread(target=self._run)
+            self.thread.start()
+
+        def _run(self):
+            time.sleep(0.1)
+            with lock:
+                events.append(("end", self.nb.stem))
+
+        def finish(self):
+            return 0.0
+
+    monkeypatch.setattr(cli, "_Notebook", Fake)
+    progress = tmp_path / "p.jsonl"
+    progress.write_text("")
+    cli._execute_all(nbs, tmp_path, "smoke", {}, progress, 0, [], [], slots=2, previous=previous)
+    starts = [n for kind, n in events if kind == "start"]
+    assert starts[:2] == ["09_new", "08_d"]  # the scorecard, longest of all last time, may not start yet
+    assert events.index(("start", "07_scorecard")) > max(events.index(("end", n)) for n in names[:3])

@@ -479,6 +479,8 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
     print(f"hr: profile {cfg.name}, {len(selected)} notebook(s), outputs under {run.root}", flush=True)
     t_all = time.perf_counter()
     offset = 0  # one progress file for the whole run: each notebook's lines are shown once
+    from . import costs as run_costs
+
     costs: list[dict] = []  # the stages' cost lines (hr.report.costs), collected from the progress file
     timed: list[dict] = []
     try:
@@ -492,11 +494,12 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
             from .executor import worker_count
 
             slots = min(2, worker_count(cfg.run.workers)) if built else 1
-            offset = _execute_all(selected, reports, cfg.name, overrides, progress_file, offset, costs, timed, slots)
+            previous = run_costs.notebook_seconds(paths.tables_dir(cfg.name, run.root))
+            offset = _execute_all(selected, reports, cfg.name, overrides, progress_file, offset, costs, timed, slots,
+                                  previous)
     finally:
         housekeeping.clean_own(litter)  # after a stop signal, _stopped() kills the kernel first and cleans again
     _phase("costs")
-    from . import costs as run_costs
 
     written = run_costs.write(paths.tables_dir(cfg.name, run.root), paths.figures_dir(cfg.name, run.root),
                               run_costs.table(costs, timed))
@@ -608,13 +611,14 @@ class _Notebook:
 
 
 def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int,
-                 costs: list, timed: list, slots: int = 2) -> int:
+                 costs: list, timed: list, slots: int = 2, previous: dict[str, float] | None = None) -> int:
     """Execute the notebooks, ``slots`` at a time (each in its own kernel; their stages are built already, so a
-    notebook mostly starts its kernel, loads and plots: one core each), in order, those of
-    :data:`AFTER_ALL_BEFORE` once every notebook before them is done (the ones after them start meanwhile). A
-    failure ends the run once the notebooks under way are done (their executed copies are kept); returns the
-    progress file's offset."""
-    todo, running, finished = list(selected), [], set()
+    notebook mostly starts its kernel, loads and plots: one core each), the longest first by ``previous`` (the
+    seconds each took in the last run, :func:`hr.report.costs.notebook_seconds`; section order where none is
+    known), those of :data:`AFTER_ALL_BEFORE` once every notebook before them in section order is done (the ones
+    after them start meanwhile). A failure ends the run once the notebooks under way are done (their executed
+    copies are kept); returns the progress file's offset."""
+    todo, running, finished = longest_first(selected, previous or {}), [], set()
     while todo or running:
         while len(running) < slots and (i := _next_startable(todo, selected, finished)) is not None:
             running.append(_Notebook(todo.pop(i), reports, profile, overrides))
@@ -637,6 +641,15 @@ def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: d
             timed.append({"section": r.nb.stem, "wall_s": r.finish()})
             finished.add(r.nb)
     return offset
+
+
+def longest_first(selected: list[Path], previous: dict[str, float]) -> list[Path]:
+    """``selected`` with the notebooks that took longest last time first (two kernels finish together sooner:
+    on the quick cache 42 s instead of 47 s of notebooks, by their times); unknown ones keep their place in front,
+    in section order (a notebook not timed yet may be long)."""
+    if not previous:
+        return list(selected)
+    return sorted(selected, key=lambda nb: (nb.stem in previous, -previous.get(nb.stem, 0.0)))
 
 
 def _next_startable(todo: list[Path], selected: list[Path], finished: set[Path]) -> int | None:

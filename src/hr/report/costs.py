@@ -211,6 +211,18 @@ def _built(df: pd.DataFrame) -> int:
     return int(pd.to_numeric(rows.artifacts_built, errors="coerce").fillna(0).sum())
 
 
+def notebook_seconds(tables_dir: Path) -> dict[str, float]:
+    """Each notebook's wall seconds in the last run (its ``notebook`` rows of ``run_costs.csv``); empty where
+    there is no such table or it cannot be read (the run then keeps section order)."""
+    path = Path(tables_dir) / "run_costs.csv"
+    try:
+        df = pd.read_csv(path)
+        rows = df[df.stage == "notebook"]
+        return {str(s): float(w) for s, w in zip(rows.section, rows.wall_s) if float(w) == float(w)}
+    except (OSError, ValueError, AttributeError, KeyError, pd.errors.ParserError):
+        return {}
+
+
 def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
     """``run_costs.csv`` and its bar figure ``run_costs.png``; a run that built anything also writes its table
     as :data:`LAST_BUILD`, so that a cached rerun's table (all loads) does not replace the cold run's."""
