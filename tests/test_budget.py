@@ -317,6 +317,15 @@ def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():
     note = engine_section.verdict_note(acc, changes)
     assert "above it: SAC at N = 1, compiled: 0 any-time and 3 final-state of 100" in note
     assert "batched:" not in note and "step 1-4" in note and "from step 21-24" in note
+    # 3 of 100 cannot show a rate above 1 in 100 (exact interval [0.6%, 8.5%]); 9 of 200 can ([2.1%, 8.4%])
+    assert "exact 95% interval [0.6%, 8.5%]: above it at this sample, not shown to exceed it" in note
+    assert "bench verdicts --controllers sac --intervals 1" in note
+    more = acc.assign(episodes=200, final_state_verdict_changes=[9, 0, 0])
+    assert "of 200 (a rate of 4.5%, exact 95% interval [2.1%, 8.4%]: above the bound)" in engine_section.verdict_note(
+        more, changes)
+    lo, hi = engine_section.rate_interval(3, 100)
+    from scipy.stats import binom
+    assert binom.sf(2, 100, lo) == pytest.approx(0.025, abs=1e-6) and binom.cdf(3, 100, hi) == pytest.approx(0.025, abs=1e-6)
     assert "none of 400" in engine_section.verdict_note(acc, changes.iloc[:0])
     grpo = acc.assign(controller="grpo", final_state_success=[0.6, 0.7, 0.5])
     note = engine_section.verdict_note(pd.concat([acc, grpo]), changes)
@@ -348,3 +357,42 @@ def test_the_trajectory_figures_draw_the_success_benchmarks_own_rollouts(tmp_pat
             np.testing.assert_array_equal(rec.observed, out["records"][n][i].observed)
             for key, value in (rec.summary().items() if len(rows) else ()):
                 assert rows.loc[i, key] == value, (n, i, key)
+
+
+def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_reference, monkeypatch):
+    """``python -m hr.report.bench verdicts``: section 4's accuracy check on more episodes; its first ones are the
+    section's own episodes and give the section's outcomes, episode for episode, and its counts."""
+    from hr.report import bench
+    from hr.report.context import Context
+    from hr.report.pipeline import load_cached
+    from hr.report.sections import engine as engine_section
+
+    root, _, _ = smoke_reference
+    monkeypatch.setenv("HR_OUTPUT_ROOT", str(root))
+    ctx = Context.create("smoke", {"run.workers": 1}, cache_only=True)
+    res = load_cached(ctx, ["engine_accuracy"])["engine_accuracy"]
+    first = ctx.cfg.engine.accuracy_episodes
+    frames = {}
+    real = engine_section.engine_accuracy
+
+    def capture(sb3, algo, *a):
+        frames[algo] = real(sb3, algo, *a)
+        return frames[algo]
+
+    monkeypatch.setattr(engine_section, "engine_accuracy", capture)
+    out = bench.verdicts("smoke", ["ppo", "sac"], (1,), first + 3)
+    assert set(out.controller) == {"ppo", "sac"} and set(out.path) == {"compiled", "batched"}
+    assert (out.episodes == first + 3).all() and (out.low <= out.rate).all() and (out.rate <= out.high).all()
+    changes = engine_section.verdict_changes(res)
+    for c in ("ppo", "sac"):
+        section = res.frame(c, "accuracy")
+        section = section[section.sync_interval == 1].set_index(["path", "seed"]).final_distance
+        mine = frames[c].set_index(["path", "seed"]).final_distance
+        assert (mine.loc[section.index] == section).all()  # the section's episodes again, bit for bit
+        for _, r in out[out.controller == c].iterrows():
+            k = ((changes.controller == c) & (changes.sync_interval == 1) & (changes.path == r.path)
+                 & (changes.verdict == r.verdict)).sum()
+            assert r[f"changes_in_first_{first}"] == k
+        assert r.against_1_in_100 == ("at most" if r.high <= 0.01 else "above" if r.low > 0.01 else "not decided")
+    with pytest.raises(SystemExit):
+        bench.main(["verdicts", "--controllers", "ppo,nope"])

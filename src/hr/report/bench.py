@@ -10,6 +10,7 @@ Absolute times on a shared machine are noise; ratios of alternating measurements
     python -m hr.report.bench hybrid-training     # PPO's training throughput in the hybrid environment (N = 10, B = 8)
     python -m hr.report.bench profile             # where one PPO and one SAC training spend their time (cProfile)
     python -m hr.report.bench margin              # section 5's goal not shown within the margin, again on fresh episodes
+    python -m hr.report.bench verdicts            # section 4's verdict changes between paths on more episodes
 """
 
 from __future__ import annotations
@@ -242,6 +243,46 @@ def margin(profile: str, controllers: list[str], episodes: int):
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
+def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], episodes: int):
+    """Section 4's accuracy check (:func:`hr.report.sections.engine.engine_accuracy`: every path on the same seeds)
+    on ``episodes`` episodes per N instead of the profile's, from the cache of a finished run of ``profile``: per
+    (controller, N, fast path), the episodes whose final-state or any-time verdict differs from the paper path's,
+    their rate with its exact (Clopper-Pearson) 95% interval, and the rate against the bound of 1 in 100
+    (:data:`~hr.report.sections.engine.VERDICT_CHANGE_RATE`). The episodes are section 4's seeds and the ones
+    after them, so its first ``engine.accuracy_episodes`` reproduce the section's count."""
+    import pandas as pd
+
+    from . import runenv
+    from .context import Context
+    from .pipeline import plan_jobs
+    from .sections import engine as engine_section
+
+    ctx = Context.create(profile, {"run.workers": 1}, cache_only=True)
+    with runenv.exported(HR_PROGRESS_FILE=None):
+        jobs = [j for j in plan_jobs(ctx, "engine_accuracy") if j.kind == "accuracy" and j.controller in controllers]
+    if not jobs:
+        raise ValueError(f"--controllers: none of {', '.join(controllers)} has a section 4 accuracy job in {profile}")
+    bound, rows = engine_section.VERDICT_CHANGE_RATE, []
+    for job in jobs:
+        p = job.params
+        df = engine_section.engine_accuracy(job.load_sb3(), job.algo, job.load_world_model(), intervals, p.horizon,
+                                            episodes, p.batch_size, p.seed)
+        paper = df[df.path == "paper"].set_index(["sync_interval", "seed"])
+        for (n, path), g in df[df.path != "paper"].groupby(["sync_interval", "path"]):
+            ref = paper.loc[[(n, s) for s in g.seed]]
+            for m in ("final_state_success", "any_time_success"):
+                k = int((g[m].to_numpy(bool) != ref[m].to_numpy(bool)).sum())
+                lo, hi = engine_section.rate_interval(k, episodes)
+                first = int((g[m].to_numpy(bool)[:ctx.cfg.engine.accuracy_episodes]
+                             != ref[m].to_numpy(bool)[:ctx.cfg.engine.accuracy_episodes]).sum())
+                rows.append({"controller": job.controller, "sync_interval": int(n), "path": path, "verdict": m,
+                             "episodes": episodes, "changes": k, "rate": k / episodes, "low": lo, "high": hi,
+                             f"changes_in_first_{ctx.cfg.engine.accuracy_episodes}": first,
+                             "against_1_in_100": ("at most" if hi <= bound else "above" if lo > bound
+                                                  else "not decided")})
+    return pd.DataFrame(rows)
+
+
 _CHILD = """
 import hashlib, json, sys, time
 from hr import numerics
@@ -390,6 +431,12 @@ def _parser() -> argparse.ArgumentParser:
     ma.add_argument("--profile", default="quick")
     ma.add_argument("--controllers", default="ppo,sac,grpo")
     ma.add_argument("--episodes", type=int, default=4000)
+    ve = sub.add_parser("verdicts", help="section 4's verdict changes between the paper path and the fast paths on "
+                        "more episodes (a finished run's cache)")
+    ve.add_argument("--profile", default="quick")
+    ve.add_argument("--controllers", default="ppo,sac")
+    ve.add_argument("--intervals", default="1")
+    ve.add_argument("--episodes", type=int, default=400)
     pr = sub.add_parser("profile", help="where one PPO and one SAC training spend their time (cProfile; profiling "
                         "itself slows them by about a third)")
     pr.add_argument("--ppo-steps", type=int, default=20_480)
@@ -411,6 +458,29 @@ def _print_margin(ap, args) -> None:
 
     with pd.option_context("display.width", 200, "display.max_columns", 30):
         print(out.drop(columns=["screening_episodes"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+
+
+def _print_verdicts(ap, args) -> None:
+    from .profiles.schema import CONTROLLERS
+    from .seeds import SPACING
+
+    _positive_flags(ap, args, ("--episodes",))
+    if args.episodes >= SPACING:
+        ap.error(f"--episodes: at most {SPACING - 1:,} (the hybrid purpose's seed range), got {args.episodes}")
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not names or any(c not in CONTROLLERS for c in names):
+        ap.error(f"--controllers: comma-separated names among {', '.join(CONTROLLERS)}, got {args.controllers!r}")
+    try:
+        intervals = tuple(int(v) for v in args.intervals.split(","))
+    except ValueError:
+        ap.error(f"--intervals: comma-separated positive integers, got {args.intervals!r}")
+    if any(n <= 0 for n in intervals):
+        ap.error(f"--intervals: comma-separated positive integers, got {args.intervals!r}")
+    out = verdicts(args.profile, names, intervals, args.episodes)
+    import pandas as pd
+
+    with pd.option_context("display.width", 200, "display.max_columns", 30):
+        print(out.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
 
 
 def _print_profile(ap, args) -> None:
@@ -532,7 +602,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,
      "numerics": _print_numerics, "training": _print_training, "hybrid-training": _print_hybrid_training,
-     "profile": _print_profile, "margin": _print_margin}[args.which](ap, args)
+     "profile": _print_profile, "margin": _print_margin,
+     "verdicts": _print_verdicts}[args.which](ap, args)
     return 0
 
 

@@ -644,9 +644,9 @@ def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: d
 
 
 def longest_first(selected: list[Path], previous: dict[str, float]) -> list[Path]:
-    """``selected`` with the notebooks that took longest last time first (two kernels finish together sooner:
-    on the quick cache 42 s instead of 47 s of notebooks, by their times); unknown ones keep their place in front,
-    in section order (a notebook not timed yet may be long)."""
+    """``selected`` with the notebooks that took longest last time first, so that the two kernels finish together
+    sooner (cached quick reruns, alternating with section order on one machine: 46.3 and 48.4 s against 48.1 and
+    51.9 s); unknown ones keep their place in front, in section order (a notebook not timed yet may be long)."""
     if not previous:
         return list(selected)
     return sorted(selected, key=lambda nb: (nb.stem in previous, -previous.get(nb.stem, 0.0)))

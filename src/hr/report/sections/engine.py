@@ -357,10 +357,17 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
         pairs = int(fast.episodes.sum()) * 2
         worst = fast.assign(changed=fast[["any_time_verdict_changes", "final_state_verdict_changes"]].max(axis=1))
         over = worst[worst.changed > VERDICT_CHANGE_RATE * worst.episodes]
+        def over_text(r) -> str:
+            lo, hi = rate_interval(int(r.changed), int(r.episodes))
+            return (f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: {r.any_time_verdict_changes} any-time "
+                    f"and {r.final_state_verdict_changes} final-state of {r.episodes} (a rate of "
+                    f"{r.changed / r.episodes:.1%}, exact 95% interval [{lo:.1%}, {hi:.1%}]: "
+                    + ("above the bound" if lo > VERDICT_CHANGE_RATE else "above it at this sample, not shown to "
+                       f"exceed it; `python -m hr.report.bench verdicts --controllers {r.controller} --intervals "
+                       f"{r.sync_interval}` counts on more episodes") + ")")
+
         bound = ("every (controller, N, path) within it" if not len(over) else
-                 "above it: " + "; ".join(f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: "
-                                          f"{r.any_time_verdict_changes} any-time and {r.final_state_verdict_changes} "
-                                          f"final-state of {r.episodes}" for r in over.itertuples()))
+                 "above it: " + "; ".join(over_text(r) for r in over.itertuples()))
         if not len(mine):
             parts.append(f"**Verdict changes:** none of {pairs} (episode, verdict) pairs of the deterministic "
                          "controllers on the fast paths differs from the paper path.")
@@ -390,6 +397,15 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                      f"samples, final-state success {'; '.join(rates)}.")
     parts.append("Section 3's success numbers come from the batched path.")
     return " ".join(parts)
+
+
+def rate_interval(k: int, n: int) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) 95% interval of a rate of ``k`` events in ``n`` episodes."""
+    from scipy.stats import beta
+
+    lo = float(beta.ppf(0.025, k, n - k + 1)) if k else 0.0
+    hi = float(beta.ppf(0.975, k + 1, n - k)) if k < n else 1.0
+    return lo, hi
 
 
 def _difference(a: float, b: float, n: int) -> tuple[float, float]:
