@@ -370,7 +370,7 @@ def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_ref
     root, _, _ = smoke_reference
     monkeypatch.setenv("HR_OUTPUT_ROOT", str(root))
     ctx = Context.create("smoke", {"run.workers": 1}, cache_only=True)
-    res = load_cached(ctx, ["engine_accuracy"])["engine_accuracy"]
+    res = load_cached(ctx, ["engine_timing"])["engine_timing"]  # as section 4's notebook reads it: every kind
     first = ctx.cfg.engine.accuracy_episodes
     frames = {}
     real = engine_section.engine_accuracy
@@ -384,12 +384,17 @@ def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_ref
     assert set(out.controller) == {"ppo", "sac"} and set(out.path) == {"compiled", "batched"}
     assert (out.episodes == first + 3).all() and (out.low <= out.rate).all() and (out.rate <= out.high).all()
     changes = engine_section.verdict_changes(res)
+    whole = first // ctx.cfg.engine.batch_size * ctx.cfg.engine.batch_size  # the section's episodes in full batches
     for c in ("ppo", "sac"):
         section = res.frame(c, "accuracy")
-        section = section[section.sync_interval == 1].set_index(["path", "seed"]).final_distance
+        section = section[(section.sync_interval == 1)
+                          & ((section.path != "batched") | (section.episode < whole))].set_index(["path", "seed"])
         mine = frames[c].set_index(["path", "seed"]).final_distance
-        assert (mine.loc[section.index] == section).all()  # the section's episodes again, bit for bit
-        for _, r in out[out.controller == c].iterrows():
+        # the section's episodes again, bit for bit: the paper and compiled paths every one, the batched path those
+        # batched alike (a batch of another size rounds otherwise: the section's last batch is a partial one)
+        assert set(section.index.get_level_values("path")) == {"paper", "compiled", "batched"}
+        assert (mine.loc[section.index] == section.final_distance).all()
+        for _, r in out[(out.controller == c) & (out.path == "compiled")].iterrows():
             k = ((changes.controller == c) & (changes.sync_interval == 1) & (changes.path == r.path)
                  & (changes.verdict == r.verdict)).sum()
             assert r[f"changes_in_first_{first}"] == k

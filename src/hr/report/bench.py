@@ -249,7 +249,9 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
     (controller, N, fast path), the episodes whose final-state or any-time verdict differs from the paper path's,
     their rate with its exact (Clopper-Pearson) 95% interval, and the rate against the bound of 1 in 100
     (:data:`~hr.report.sections.engine.VERDICT_CHANGE_RATE`). The episodes are section 4's seeds and the ones
-    after them, so its first ``engine.accuracy_episodes`` reproduce the section's count."""
+    after them, so its first ``engine.accuracy_episodes`` are the section's: the paper and compiled paths give
+    them bit for bit, the batched path those the section batched alike (its last batch, a partial one, is part of
+    a full batch here, and another batch size rounds otherwise)."""
     import pandas as pd
 
     from . import runenv
@@ -267,17 +269,16 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
         p = job.params
         df = engine_section.engine_accuracy(job.load_sb3(), job.algo, job.load_world_model(), intervals, p.horizon,
                                             episodes, p.batch_size, p.seed)
-        paper = df[df.path == "paper"].set_index(["sync_interval", "seed"])
+        first = ctx.cfg.engine.accuracy_episodes
         for (n, path), g in df[df.path != "paper"].groupby(["sync_interval", "path"]):
-            ref = paper.loc[[(n, s) for s in g.seed]]
-            for m in ("final_state_success", "any_time_success"):
-                k = int((g[m].to_numpy(bool) != ref[m].to_numpy(bool)).sum())
+            changed = engine_section.count_changes(df, n, g)
+            in_first = engine_section.count_changes(df, n, g[g.episode < first])
+            for m in engine_section.VERDICTS:
+                k = changed[m]
                 lo, hi = engine_section.rate_interval(k, episodes)
-                first = int((g[m].to_numpy(bool)[:ctx.cfg.engine.accuracy_episodes]
-                             != ref[m].to_numpy(bool)[:ctx.cfg.engine.accuracy_episodes]).sum())
                 rows.append({"controller": job.controller, "sync_interval": int(n), "path": path, "verdict": m,
                              "episodes": episodes, "changes": k, "rate": k / episodes, "low": lo, "high": hi,
-                             f"changes_in_first_{ctx.cfg.engine.accuracy_episodes}": first,
+                             f"changes_in_first_{first}": in_first[m],
                              "against_1_in_100": ("at most" if hi <= bound else "above" if lo > bound
                                                   else "not decided")})
     return pd.DataFrame(rows)

@@ -613,12 +613,13 @@ class _Notebook:
 def _execute_all(selected: list[Path], reports: Path, profile: str, overrides: dict, progress_file: Path, offset: int,
                  costs: list, timed: list, slots: int = 2, previous: dict[str, float] | None = None) -> int:
     """Execute the notebooks, ``slots`` at a time (each in its own kernel; their stages are built already, so a
-    notebook mostly starts its kernel, loads and plots: one core each), the longest first by ``previous`` (the
-    seconds each took in the last run, :func:`hr.report.costs.notebook_seconds`; section order where none is
-    known), those of :data:`AFTER_ALL_BEFORE` once every notebook before them in section order is done (the ones
-    after them start meanwhile). A failure ends the run once the notebooks under way are done (their executed
-    copies are kept); returns the progress file's offset."""
-    todo, running, finished = longest_first(selected, previous or {}), [], set()
+    notebook mostly starts its kernel, loads and plots: one core each), with two or more the longest first by
+    ``previous`` (the seconds each took in the last run, :func:`hr.report.costs.notebook_seconds`; section order
+    where none is known or one runs at a time), those of :data:`AFTER_ALL_BEFORE` once every notebook before
+    them in section order is done (the ones after them start meanwhile). A failure ends the run once the
+    notebooks under way are done (their executed copies are kept); returns the progress file's offset."""
+    # one at a time the order changes nothing but which section runs (and fails) first: section order then
+    todo, running, finished = (longest_first(selected, previous or {}) if slots > 1 else list(selected)), [], set()
     while todo or running:
         while len(running) < slots and (i := _next_startable(todo, selected, finished)) is not None:
             running.append(_Notebook(todo.pop(i), reports, profile, overrides))

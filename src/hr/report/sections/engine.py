@@ -290,6 +290,17 @@ def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+VERDICTS = ("any_time_success", "final_state_success")
+
+
+def count_changes(df: pd.DataFrame, n: int, path_rows: pd.DataFrame) -> dict[str, int]:
+    """Per verdict (:data:`VERDICTS`), how many of ``path_rows`` (one path's episodes at N = ``n`` of an
+    :func:`engine_accuracy` frame ``df``) differ from the paper path's episode of the same seed."""
+    paper = df[(df.sync_interval == n) & (df.path == "paper")].set_index("seed")
+    mine = path_rows.set_index("seed")
+    return {m: int((mine[m] != paper[m].reindex(mine.index)).sum()) for m in VERDICTS}
+
+
 def accuracy_table(res: EngineResults) -> pd.DataFrame:
     """``engine_accuracy``: per (controller, N, path) the success and distance metrics on the same seeds,
     how many episodes change verdict against the paper path (any-time, final-state success), and the largest
@@ -298,10 +309,7 @@ def accuracy_table(res: EngineResults) -> pd.DataFrame:
     for c in res.controllers:
         df = res.frame(c, "accuracy")
         for (n, path), s in df.groupby(["sync_interval", "path"], sort=False):
-            paper = df[(df.sync_interval == n) & (df.path == "paper")].set_index("seed")
-            mine = s.set_index("seed")
-            changed = {m: int((mine[m] != paper[m].reindex(mine.index)).sum())
-                       for m in ("any_time_success", "final_state_success")}
+            changed = count_changes(df, n, s)
             rows.append({"controller": c, "sync_interval": int(n), "path": path, "episodes": int(len(s)),
                          "any_time_verdict_changes": changed["any_time_success"],
                          "final_state_verdict_changes": changed["final_state_success"],
@@ -324,7 +332,7 @@ def verdict_changes(res: EngineResults) -> pd.DataFrame:
         paper = df[df.path == "paper"].set_index(["sync_interval", "seed"])
         for _, r in df[df.path != "paper"].iterrows():
             p = paper.loc[(r.sync_interval, r.seed)]
-            for m in ("any_time_success", "final_state_success"):
+            for m in VERDICTS:
                 if bool(r[m]) != bool(p[m]):
                     rows.append({"controller": c, "sync_interval": int(r.sync_interval), "path": r.path,
                                  "seed": int(r.seed), "verdict": m, "paper": bool(p[m]), "fast_path": bool(r[m]),
