@@ -264,12 +264,11 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
         jobs = [j for j in plan_jobs(ctx, "engine_accuracy") if j.kind == "accuracy" and j.controller in controllers]
     if not jobs:
         raise ValueError(f"--controllers: none of {', '.join(controllers)} has a section 4 accuracy job in {profile}")
-    bound, rows = engine_section.VERDICT_CHANGE_RATE, []
+    rows, first = [], ctx.cfg.engine.accuracy_episodes
     for job in jobs:
         p = job.params
         df = engine_section.engine_accuracy(job.load_sb3(), job.algo, job.load_world_model(), intervals, p.horizon,
                                             episodes, p.batch_size, p.seed)
-        first = ctx.cfg.engine.accuracy_episodes
         for (n, path), g in df[df.path != "paper"].groupby(["sync_interval", "path"]):
             changed = engine_section.count_changes(df, n, g)
             in_first = engine_section.count_changes(df, n, g[g.episode < first])
@@ -279,8 +278,7 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
                 rows.append({"controller": job.controller, "sync_interval": int(n), "path": path, "verdict": m,
                              "episodes": episodes, "changes": k, "rate": k / episodes, "low": lo, "high": hi,
                              f"changes_in_first_{first}": in_first[m],
-                             "against_1_in_100": ("at most" if hi <= bound else "above" if lo > bound
-                                                  else "not decided")})
+                             "against_1_in_100": engine_section.against_bound(k, episodes)})
     return pd.DataFrame(rows)
 
 

@@ -370,7 +370,8 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
             return (f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: {r.any_time_verdict_changes} any-time "
                     f"and {r.final_state_verdict_changes} final-state of {r.episodes} (a rate of "
                     f"{r.changed / r.episodes:.1%}, exact 95% interval [{lo:.1%}, {hi:.1%}]: "
-                    + ("above the bound" if lo > VERDICT_CHANGE_RATE else "above it at this sample, not shown to "
+                    + ("above the bound" if against_bound(int(r.changed), int(r.episodes)) == "above" else
+                       "above it at this sample, not shown to "
                        f"exceed it; `python -m hr.report.bench verdicts --controllers {r.controller} --intervals "
                        f"{r.sync_interval}` counts on more episodes") + ")")
 
@@ -414,6 +415,13 @@ def rate_interval(k: int, n: int) -> tuple[float, float]:
     lo = float(beta.ppf(0.025, k, n - k + 1)) if k else 0.0
     hi = float(beta.ppf(0.975, k + 1, n - k)) if k < n else 1.0
     return lo, hi
+
+
+def against_bound(k: int, n: int, bound: float = VERDICT_CHANGE_RATE) -> str:
+    """``k`` verdict changes in ``n`` episodes against the bound on their rate, by :func:`rate_interval`: "at most"
+    (the whole interval at or below it), "above" (the whole interval above it), else "not decided"."""
+    lo, hi = rate_interval(k, n)
+    return "at most" if hi <= bound else "above" if lo > bound else "not decided"
 
 
 def _difference(a: float, b: float, n: int) -> tuple[float, float]:
