@@ -236,9 +236,36 @@ def test_verdict_changes_lists_every_changed_episode_with_its_distances():
     assert len(changes) == 2 and set(changes.verdict) == {"any_time_success", "final_state_success"}
     assert (changes.seed == 800).all() and changes.paper_final_distance_m.iloc[0] == 0.049
     assert list(changes.first_differing_step) == [3, 3] and changes.first_difference_m.iloc[0] == 3e-7
+    df = res.frame("ppo", "accuracy")
+    split = engine_section.split_changes(df, 10, df[df.path == "batched"])
+    assert split == {"any_time_success": (1, 0), "final_state_success": (1, 0)}  # a success lost, none gained
+    both = df[df.path == "batched"].assign(any_time_success=True)  # the batched path a success on both seeds
+    assert engine_section.split_changes(df, 10, both)["any_time_success"] == (0, 1)  # seed 801 gained
     acc = engine_section.accuracy_table(res)
     assert list(acc[acc.path == "batched"].any_time_verdict_changes) == [1]
     assert list(acc[acc.path == "paper"].final_state_verdict_changes) == [0]
+
+
+def test_the_paired_difference_is_the_difference_of_success_rates_and_mcnemars_test():
+    from scipy.stats import binom
+
+    from hr.report.sections import fidelity
+
+    # 100 paired episodes: 60 successes on both paths, 3 only on the paper path, 9 only on the fast path
+    paper = np.array([1] * 60 + [1] * 3 + [0] * 9 + [0] * 28, bool)
+    fast = np.array([1] * 60 + [0] * 3 + [1] * 9 + [0] * 28, bool)
+    d = engine_section.paired_difference(3, 9, 100)
+    assert d["difference"] == pytest.approx(fast.mean() - paper.mean())
+    # section 5's own interval and test on the episodes themselves (the concordant ones change neither)
+    low, high = fidelity.paired_error_interval(fast, paper)
+    assert (d["size_low"], d["size_high"]) == (low, high) and high > 0.06 and d["equivalence"] == "not shown"
+    assert d["mcnemar_p"] == pytest.approx(2 * binom.cdf(3, 12, 0.5))
+    none = engine_section.paired_difference(0, 0, 100)
+    assert none["difference"] == 0.0 and none["mcnemar_p"] == 1.0 and none["equivalence"] == "within"
+    assert "the changes lean one way" in engine_section.bias_text(0, 10, 100)
+    assert "not shown within section 5's margin" in engine_section.bias_text(0, 10, 100)
+    assert "within section 5's margin of 0.05" in engine_section.bias_text(5, 5, 1000)
+    assert "no bias shown" in engine_section.bias_text(5, 5, 1000)
 
 
 def test_divergence_finds_where_two_trajectories_part():
@@ -311,22 +338,34 @@ def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():
                          "any_time_verdict_changes": 0, "final_state_verdict_changes": 1},
                         {"controller": "sac", "sync_interval": 1, "path": "paper", "episodes": 100,
                          "any_time_verdict_changes": 0, "final_state_verdict_changes": 0}])
-    changes = pd.DataFrame([{"first_differing_step": k, "first_difference_m": 3e-8, "first_step_over_1mm": 20 + k}
-                            for k in (1, 2, 3, 4)])
-    changes = changes.assign(controller="sac")
+    # as verdict_changes lists them: compiled 1 lost and 2 gained, batched 1 gained
+    changes = pd.DataFrame([{"controller": "sac", "sync_interval": 1, "path": path, "verdict": "final_state_success",
+                             "paper": paper, "fast_path": not paper, "first_differing_step": k,
+                             "first_difference_m": 3e-8, "first_step_over_1mm": 20 + k}
+                            for k, path, paper in ((1, "compiled", True), (2, "compiled", False),
+                                                   (3, "compiled", False), (4, "batched", False))])
     note = engine_section.verdict_note(acc, changes)
     assert "above it: SAC at N = 1, compiled: 0 any-time and 3 final-state of 100" in note
     assert "batched:" not in note and "step 1-4" in note and "from step 21-24" in note
     # 3 of 100 cannot show a rate above 1 in 100 (exact interval [0.6%, 8.5%]); 9 of 200 can ([2.1%, 8.4%])
     assert "exact 95% interval [0.6%, 8.5%]: above it at this sample, not shown to exceed it" in note
     assert "bench verdicts --controllers sac --intervals 1" in note
+    assert ("1 lost and 2 gained a success, so the fast path's final-state success rate differs from the paper path's "
+            "by +0.010, 95% interval of its size [0.000, 0.048]: within section 5's margin of 0.05 by its goal's "
+            "test; exact McNemar p = 1.00, no bias shown") in note
     more = acc.assign(episodes=200, final_state_verdict_changes=[9, 0, 0])
-    assert "of 200 (a rate of 4.5%, exact 95% interval [2.1%, 8.4%]: above the bound)" in engine_section.verdict_note(
+    assert "of 200 (a rate of 4.5%, exact 95% interval [2.1%, 8.4%]: above the bound; " in engine_section.verdict_note(
         more, changes)
     lo, hi = engine_section.rate_interval(3, 100)
     from scipy.stats import binom
     assert binom.sf(2, 100, lo) == pytest.approx(0.025, abs=1e-6) and binom.cdf(3, 100, hi) == pytest.approx(0.025, abs=1e-6)
+    assert "every one of the 4 success rates (any-time and final-state per controller, N and fast path) lies within " \
+           "0.05" in note
     assert "none of 400" in engine_section.verdict_note(acc, changes.iloc[:0])
+    lopsided = pd.concat([changes] + [changes.iloc[[3]]] * 9)  # batched: 10 gained of 100
+    lopsided_acc = acc.assign(final_state_verdict_changes=[3, 10, 0])
+    assert ("not shown within 0.05 of the paper path's: SAC at N = 1, batched, final state success (not shown)"
+            in engine_section.verdict_note(lopsided_acc, lopsided))
     grpo = acc.assign(controller="grpo", final_state_success=[0.6, 0.7, 0.5])
     note = engine_section.verdict_note(pd.concat([acc, grpo]), changes)
     assert "GRPO at N" not in note and "SAC at N = 1, compiled" in note  # the grouped one is not held to the bound
@@ -398,6 +437,16 @@ def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_ref
             k = ((changes.controller == c) & (changes.sync_interval == 1) & (changes.path == r.path)
                  & (changes.verdict == r.verdict)).sum()
             assert r[f"changes_in_first_{first}"] == k
-        assert r.against_1_in_100 == ("at most" if r.high <= 0.01 else "above" if r.low > 0.01 else "not decided")
+        assert r.against_bound == ("at most" if r.high <= r.bound else "above" if r.low > r.bound else "not decided")
+        assert r.lost + r.gained == r.changes and r.success_difference == (r.gained - r.lost) / r.episodes
+        section_acc = engine_section.accuracy_table(res)
+        row = section_acc[(section_acc.controller == c) & (section_acc.sync_interval == 1)
+                          & (section_acc.path == "compiled")].iloc[0]
+        fast = frames[c][(frames[c].path == "compiled") & (frames[c].sync_interval == 1)]
+        paper = frames[c][(frames[c].path == "paper") & (frames[c].sync_interval == 1)]
+        # the paired difference is the difference of the two success rates on the same seeds, read off the episodes
+        final = out[(out.controller == c) & (out.path == "compiled") & (out.verdict == "final_state_success")].iloc[0]
+        assert final.success_difference == pytest.approx(fast.final_state_success.mean() - paper.final_state_success.mean())
+        assert row.episodes == first
     with pytest.raises(SystemExit):
         bench.main(["verdicts", "--controllers", "ppo,nope"])

@@ -244,14 +244,17 @@ def margin(profile: str, controllers: list[str], episodes: int):
 
 
 def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], episodes: int):
-    """Section 4's accuracy check (:func:`hr.report.sections.engine.engine_accuracy`: every path on the same seeds)
-    on ``episodes`` episodes per N instead of the profile's, from the cache of a finished run of ``profile``: per
+    """Section 4's accuracy check (:func:`hr.report.sections.engine.engine_accuracy`: every path on the same seeds) on
+    ``episodes`` episodes per N instead of the profile's, from the cache of a finished run of ``profile``: per
     (controller, N, fast path), the episodes whose final-state or any-time verdict differs from the paper path's,
-    their rate with its exact (Clopper-Pearson) 95% interval, and the rate against the bound of 1 in 100
-    (:data:`~hr.report.sections.engine.VERDICT_CHANGE_RATE`). The episodes are section 4's seeds and the ones
-    after them, so its first ``engine.accuracy_episodes`` are the section's: the paper and compiled paths give
-    them bit for bit, the batched path those the section batched alike (its last batch, a partial one, is part of
-    a full batch here, and another batch size rounds otherwise)."""
+    their rate with its exact (Clopper-Pearson) 95% interval, the rate against the bound of 1 in 100
+    (:data:`~hr.report.sections.engine.VERDICT_CHANGE_RATE`), and which way the changes go: ``lost`` and ``gained``
+    successes, the success rate's paired difference (fast minus paper), the high end of its size's 95% interval and
+    section 5's equivalence test at its margin, and the exact McNemar test of no bias
+    (:func:`~hr.report.sections.engine.paired_difference`). The episodes are section 4's seeds and the ones after
+    them, so its first ``engine.accuracy_episodes`` are the section's: the paper and compiled paths give them bit
+    for bit, the batched path those the section batched alike (its last batch, a partial one, is part of a full
+    batch here, and another batch size rounds otherwise)."""
     import pandas as pd
 
     from . import runenv
@@ -270,15 +273,21 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
         df = engine_section.engine_accuracy(job.load_sb3(), job.algo, job.load_world_model(), intervals, p.horizon,
                                             episodes, p.batch_size, p.seed)
         for (n, path), g in df[df.path != "paper"].groupby(["sync_interval", "path"]):
-            changed = engine_section.count_changes(df, n, g)
+            split = engine_section.split_changes(df, n, g)
             in_first = engine_section.count_changes(df, n, g[g.episode < first])
             for m in engine_section.VERDICTS:
-                k = changed[m]
+                lost, gained = split[m]
+                k = lost + gained
                 lo, hi = engine_section.rate_interval(k, episodes)
+                d = engine_section.paired_difference(lost, gained, episodes)
                 rows.append({"controller": job.controller, "sync_interval": int(n), "path": path, "verdict": m,
                              "episodes": episodes, "changes": k, "rate": k / episodes, "low": lo, "high": hi,
                              f"changes_in_first_{first}": in_first[m],
-                             "against_1_in_100": engine_section.against_bound(k, episodes)})
+                             "bound": engine_section.VERDICT_CHANGE_RATE,
+                             "against_bound": engine_section.against_bound(k, episodes),
+                             "lost": lost, "gained": gained, "success_difference": d["difference"],
+                             "size_high": d["size_high"], "within_margin": d["equivalence"],
+                             "mcnemar_p": d["mcnemar_p"]})
     return pd.DataFrame(rows)
 
 

@@ -293,12 +293,40 @@ def targets_table(speedup: pd.DataFrame, at: int = 100) -> pd.DataFrame:
 VERDICTS = ("any_time_success", "final_state_success")
 
 
-def count_changes(df: pd.DataFrame, n: int, path_rows: pd.DataFrame) -> dict[str, int]:
-    """Per verdict (:data:`VERDICTS`), how many of ``path_rows`` (one path's episodes at N = ``n`` of an
-    :func:`engine_accuracy` frame ``df``) differ from the paper path's episode of the same seed."""
+def split_changes(df: pd.DataFrame, n: int, path_rows: pd.DataFrame) -> dict[str, tuple[int, int]]:
+    """Per verdict (:data:`VERDICTS`), the episodes of ``path_rows`` (one path's episodes at N = ``n`` of an
+    :func:`engine_accuracy` frame ``df``) whose verdict differs from the paper path's episode of the same seed, as
+    (lost, gained): a success on the paper path and not on this one, and the reverse."""
     paper = df[(df.sync_interval == n) & (df.path == "paper")].set_index("seed")
     mine = path_rows.set_index("seed")
-    return {m: int((mine[m] != paper[m].reindex(mine.index)).sum()) for m in VERDICTS}
+    out = {}
+    for m in VERDICTS:
+        fast, ref = mine[m].astype(bool), paper[m].reindex(mine.index).astype(bool)
+        out[m] = (int((ref & ~fast).sum()), int((fast & ~ref).sum()))
+    return out
+
+
+def count_changes(df: pd.DataFrame, n: int, path_rows: pd.DataFrame) -> dict[str, int]:
+    """Per verdict, how many episodes change it either way (:func:`split_changes`)."""
+    return {m: lost + gained for m, (lost, gained) in split_changes(df, n, path_rows).items()}
+
+
+def paired_difference(lost: int, gained: int, episodes: int) -> dict:
+    """What the changed verdicts do to a success rate on the same ``episodes`` seeds: the fast path's rate minus
+    the paper path's, (gained - lost) / episodes; the 95% interval of its size and whether it lies within 0.05,
+    by section 5's own test of its goal (:func:`~hr.report.sections.fidelity.paired_error_interval` and
+    :func:`~hr.report.sections.fidelity.equivalence` at its margin); and the exact McNemar test of no bias (the
+    two-sided binomial test of lost against gained at one half; 1 where nothing changed)."""
+    from scipy.stats import binomtest
+
+    from . import fidelity
+
+    fast, paper = np.zeros(episodes, bool), np.zeros(episodes, bool)
+    fast[:gained], paper[gained:gained + lost] = True, True  # the concordant episodes do not enter either test
+    low, high = fidelity.paired_error_interval(fast, paper)
+    return {"difference": (gained - lost) / episodes, "size_low": low, "size_high": high,
+            "margin": fidelity.GOAL_TOLERANCE, "equivalence": fidelity.equivalence(low, high),
+            "mcnemar_p": float(binomtest(lost, lost + gained, 0.5).pvalue) if lost + gained else 1.0}
 
 
 def accuracy_table(res: EngineResults) -> pd.DataFrame:
@@ -367,19 +395,40 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
         over = worst[worst.changed > VERDICT_CHANGE_RATE * worst.episodes]
         def over_text(r) -> str:
             lo, hi = rate_interval(int(r.changed), int(r.episodes))
+            verdict = ("final_state_success" if r.final_state_verdict_changes >= r.any_time_verdict_changes
+                       else "any_time_success")
+            these = mine[(mine.controller == r.controller) & (mine.sync_interval == r.sync_interval)
+                         & (mine.path == r.path) & (mine.verdict == verdict)] if len(mine) else mine
+            lost = int((these.paper.astype(bool) & ~these.fast_path.astype(bool)).sum()) if len(these) else 0
             return (f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: {r.any_time_verdict_changes} any-time "
                     f"and {r.final_state_verdict_changes} final-state of {r.episodes} (a rate of "
                     f"{r.changed / r.episodes:.1%}, exact 95% interval [{lo:.1%}, {hi:.1%}]: "
                     + ("above the bound" if against_bound(int(r.changed), int(r.episodes)) == "above" else
                        "above it at this sample, not shown to "
                        f"exceed it; `python -m hr.report.bench verdicts --controllers {r.controller} --intervals "
-                       f"{r.sync_interval}` counts on more episodes") + ")")
+                       f"{r.sync_interval}` counts on more episodes") + "; "
+                    + bias_text(lost, int(r.changed) - lost, int(r.episodes), verdict) + ")")
 
         bound = ("every (controller, N, path) within it" if not len(over) else
                  "above it: " + "; ".join(over_text(r) for r in over.itertuples()))
+        tested, apart_rates = 0, []
+        for r in fast.itertuples():
+            for verdict in VERDICTS:
+                these = mine[(mine.controller == r.controller) & (mine.sync_interval == r.sync_interval)
+                             & (mine.path == r.path) & (mine.verdict == verdict)] if len(mine) else mine
+                lost = int((these.paper.astype(bool) & ~these.fast_path.astype(bool)).sum()) if len(these) else 0
+                d = paired_difference(lost, len(these) - lost, int(r.episodes))
+                tested += 1
+                if d["equivalence"] != "within":
+                    apart_rates.append(f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}, "
+                                       f"{verdict.replace('_', ' ')} ({d['equivalence']})")
+        equal = (f" By section 5's test of its goal, every one of the {tested} success rates (any-time and final-state "
+                 "per controller, N and fast path) lies within 0.05 of the paper path's on the same seeds."
+                 if not apart_rates else " By section 5's test of its goal, these success rates are not shown within "
+                 "0.05 of the paper path's: " + "; ".join(apart_rates) + ".")
         if not len(mine):
             parts.append(f"**Verdict changes:** none of {pairs} (episode, verdict) pairs of the deterministic "
-                         "controllers on the fast paths differs from the paper path.")
+                         "controllers on the fast paths differs from the paper path." + equal)
         else:
             apart = mine[mine.first_step_over_1mm >= 0].first_step_over_1mm
             parts.append(
@@ -390,7 +439,7 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                 f"{mine.first_difference_m.max():.1e} m there (float32 rounding: both paths compute in float32, in "
                 "different orders), "
                 + (f"are 1 mm apart from step {apart.min()}-{apart.max()}" if len(apart) else "never 1 mm apart")
-                + ", and the verdict follows whichever side of the 0.05 m threshold each final distance lies.")
+                + ", and the verdict follows whichever side of the 0.05 m threshold each final distance lies." + equal)
     for c in accuracy[grouped].controller.unique():
         sub = accuracy[accuracy.controller == c]
         rates = []
@@ -406,6 +455,19 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                      f"samples, final-state success {'; '.join(rates)}.")
     parts.append("Section 3's success numbers come from the batched path.")
     return " ".join(parts)
+
+
+def bias_text(lost: int, gained: int, episodes: int, verdict: str = "final_state_success") -> str:
+    """What ``lost`` and ``gained`` verdicts (:func:`split_changes`) do to the success rate, in words."""
+    d = paired_difference(lost, gained, episodes)
+    name = verdict.replace("_success", "").replace("_", "-")
+    equal = {"within": "within", "outside": "outside", "not shown": "not shown within"}[d["equivalence"]]
+    return (f"{lost} lost and {gained} gained a success, so the fast path's {name} success rate differs from the "
+            f"paper path's by {d['difference']:+.3f}, 95% interval of its size [{d['size_low']:.3f}, "
+            f"{d['size_high']:.3f}]: {equal} section 5's margin of {d['margin']:.2f} by its goal's test; exact McNemar "
+            f"p = {d['mcnemar_p']:.2f}, "
+            + ("no bias shown: rounding moves verdicts both ways" if d["mcnemar_p"] >= 0.05 else
+               "the changes lean one way"))
 
 
 def rate_interval(k: int, n: int) -> tuple[float, float]:
