@@ -10,6 +10,9 @@ import tempfile
 def pytest_configure(config):
     os.environ["HR_PROFILE"] = os.environ.get("HR_TEST_PROFILE", "smoke")
     os.environ.setdefault("HR_OUTPUT_ROOT", tempfile.mkdtemp(prefix="hr-tests-"))
+    # SB3 gives every learn() without a logger of its own a new SB3-<time> folder in the temporary directory
+    # (plain SB3 in the tests and benchmarks): inside the tests' output root instead, one folder for all
+    os.environ.setdefault("SB3_LOGDIR", os.path.join(os.environ["HR_OUTPUT_ROOT"], "sb3-logs"))
     os.environ["MPLBACKEND"] = "Agg"
     os.environ.pop("HR_PROGRESS_FILE", None)
     os.environ.pop("HR_FORCE_SINCE", None)

@@ -454,7 +454,8 @@ def sample_note(episodes: int) -> str:
            "both ways) and its difference is near 0" if share == share else "no configuration can be \"met\"")
     return (f"**Sample size, from the margin.** The goal's margin is {n['margin']}; the 95% interval of the paired "
             f"difference can fall below it only from {n['fewest_to_meet']} episodes (with no disagreement at all), and "
-            f"its width (2·1.96·√(d·n + 1)/(n + 2) for a share d of disagreeing episodes, about 2·1.96·√(d/n)) "
+            f"its width (2·z·√(d·n + 1)/(n + 2) for a share d of disagreeing episodes, about 2·z·√(d/n), with "
+            f"z = {Z95:.2f}) "
             f"stays under the margin for every d up to the margin from {n['for_width']} episodes. "
             f"This run: **{episodes} episodes per configuration**, "
             f"{state}; {met}. A controller whose own final state is random from run to run (GRPO's grouped selection "
