@@ -398,6 +398,43 @@ def test_the_trajectory_figures_draw_the_success_benchmarks_own_rollouts(tmp_pat
                 assert rows.loc[i, key] == value, (n, i, key)
 
 
+def test_section_4s_batched_path_is_section_3s_own_rollouts(smoke_reference, monkeypatch):
+    """The accuracy check's batched path is not run twice: it is section 3's success benchmark's rollouts (its
+    artifact upstream of the check's), so the check compares the very episodes section 3 reports with the paper
+    path, row for row."""
+    from hr.report.context import Context
+    from hr.report.pipeline import load_cached, plan_jobs
+
+    root, _, _ = smoke_reference
+    monkeypatch.setenv("HR_OUTPUT_ROOT", str(root))
+    ctx = Context.create("smoke", {"run.workers": 1}, cache_only=True)
+    up = load_cached(ctx, ["engine_timing", "hybrid_success"])
+    res, success = up["engine_timing"], up["hybrid_success"]
+    e, h = ctx.cfg.engine, ctx.cfg.hybrid
+    jobs = plan_jobs(ctx, "engine_accuracy")
+    assert jobs and all(j.success is not None and j.spec.upstream["success"].key == success[(j.controller, "success")].key
+                        for j in jobs)
+    assert engine_section.batched_from_success(jobs[0].success, jobs[0].params) is not None
+    assert engine_section.batched_from_success(jobs[0].success, dataclasses.replace(jobs[0].params, episodes=99)) is None
+    graded = 0
+    for c in res.controllers:
+        acc = res.frame(c, "accuracy")
+        acc = acc[acc.path == "batched"].set_index(["sync_interval", "episode"])
+        assert len(acc) == e.accuracy_episodes * len(e.accuracy_intervals)
+        kept = hybrid_section.load_records(success[(c, "success")].file("trajectories.npz"))
+        for (n, i), r in acc.iterrows():  # the rollouts section 3 kept, episode for episode
+            assert r.seed == jobs[0].params.seed + i
+            for key, value in kept[n][i].summary().items():
+                assert r[key] == value, (c, n, i, key)
+        grid = pd.read_csv(success[(c, "success")].file("success.csv"))  # and its rows, where N is in its grid
+        merged = acc.reset_index().merge(grid[grid.horizon == h.reference_horizon], on=["sync_interval", "seed"],
+                                         suffixes=("", "_s3"))
+        graded += len(merged)
+        for col in ("final_distance", "reward", "any_time_success", "final_state_success"):
+            assert (merged[col] == merged[f"{col}_s3"]).all(), (c, col)
+    assert graded > 0
+
+
 def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_reference, monkeypatch):
     """``python -m hr.report.bench verdicts``: section 4's accuracy check on more episodes; its first ones are the
     section's own episodes and give the section's outcomes, episode for episode, and its counts."""
@@ -423,14 +460,12 @@ def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_ref
     assert set(out.controller) == {"ppo", "sac"} and set(out.path) == {"compiled", "batched"}
     assert (out.episodes == first + 3).all() and (out.low <= out.rate).all() and (out.rate <= out.high).all()
     changes = engine_section.verdict_changes(res)
-    whole = first // ctx.cfg.engine.batch_size * ctx.cfg.engine.batch_size  # the section's episodes in full batches
     for c in ("ppo", "sac"):
         section = res.frame(c, "accuracy")
-        section = section[(section.sync_interval == 1)
-                          & ((section.path != "batched") | (section.episode < whole))].set_index(["path", "seed"])
+        section = section[section.sync_interval == 1].set_index(["path", "seed"])
         mine = frames[c].set_index(["path", "seed"]).final_distance
-        # the section's episodes again, bit for bit: the paper and compiled paths every one, the batched path those
-        # batched alike (a batch of another size rounds otherwise: the section's last batch is a partial one)
+        # the section's episodes again, bit for bit, on every path: its batched path is section 3's rollouts, in
+        # batches of engine.batch_size from the first seed, as the bench batches them
         assert set(section.index.get_level_values("path")) == {"paper", "compiled", "batched"}
         assert (mine.loc[section.index] == section.final_distance).all()
         for _, r in out[(out.controller == c) & (out.path == "compiled")].iterrows():

@@ -252,9 +252,9 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
     successes, the success rate's paired difference (fast minus paper), the high end of its size's 95% interval and
     section 5's equivalence test at its margin, and the exact McNemar test of no bias
     (:func:`~hr.report.sections.engine.paired_difference`). The episodes are section 4's seeds and the ones after
-    them, so its first ``engine.accuracy_episodes`` are the section's: the paper and compiled paths give them bit
-    for bit, the batched path those the section batched alike (its last batch, a partial one, is part of a full
-    batch here, and another batch size rounds otherwise)."""
+    them, so its first ``engine.accuracy_episodes`` are the section's and come out bit for bit on every path (the
+    section's batched path is section 3's rollouts, in batches of ``engine.batch_size`` from the first seed, as
+    here)."""
     import pandas as pd
 
     from . import runenv

@@ -155,7 +155,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         "engine.batch_size": 3,
         "engine.timing_runs": 1,
         "engine.accuracy_intervals": (1, 10),
-        "engine.accuracy_episodes": 4,
+        "engine.accuracy_episodes": 3,  # = hybrid.success_episodes: its batched path is section 3's rollouts, as in quick
         "fidelity.sync_intervals": (1, 5),
         "fidelity.taus": (0.0, 0.01),
         "fidelity.max_interval": 10,

@@ -16,6 +16,7 @@ CSVs of raw measurements, upstream the controller and its world model.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -97,9 +98,13 @@ def _component_costs(path, policy, model, compiled, fast_model, envs, horizon, s
 
 
 def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episodes: int, batch_size: int,
-                     seed: int) -> pd.DataFrame:
+                     seed: int, batched: dict[int, list] | None = None) -> pd.DataFrame:
     """Every path on the same seeds (episode i: seed + i): one row per (path, N, episode), the rollout's
-    summary and its largest observed-position difference from the paper path's rollout of the same seed."""
+    summary and its largest observed-position difference from the paper path's rollout of the same seed.
+
+    ``batched``: the batched path's rollouts, {N: [HybridRecord of episode 0, 1, ...]}, where they were run already
+    (section 3's success benchmark keeps them: the same seeds, horizon and batches, :func:`batched_from_success`);
+    else they are run here, ``batch_size`` at a time."""
     policy = policy_fn(sb3, algo)
     compiled, fast_model = engine.CompiledPolicy.from_sb3(sb3, algo), engine.CompiledWorldModel(model)
     env = make_env(horizon)
@@ -109,8 +114,11 @@ def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episode
         ep_seeds = [seed + i for i in range(episodes)]
         records = {"paper": [rollout.hybrid_rollout(env, policy, model, n, horizon, s) for s in ep_seeds],
                    "compiled": [sync.fast_rollout(envs[:1], compiled, fast_model, n, horizon, [s]).member(0)
-                                for s in ep_seeds], "batched": []}
-        for lo in range(0, episodes, len(envs)):
+                                for s in ep_seeds], "batched": list((batched or {}).get(n, []))[:episodes]}
+        if len(records["batched"]) not in (0, episodes) or any(len(r.real) != horizon for r in records["batched"]):
+            raise ValueError(f"batched: {len(records['batched'])} rollouts at N = {n}, need {episodes} of {horizon} "
+                             "steps or none")
+        for lo in range(0, episodes if not records["batched"] else 0, len(envs)):
             chunk = ep_seeds[lo:lo + len(envs)]
             batch = sync.fast_rollout(envs[:len(chunk)], compiled, fast_model, n, horizon, chunk)
             records["batched"] += [batch.member(b) for b in range(len(chunk))]
@@ -164,8 +172,34 @@ TARGET_BATCH = 64  # the batched target is defined for B = 64
 RATIO_TARGET = 0.8
 
 
+def batched_from_success(success: Artifact, p: EngineAccuracy) -> dict[int, list] | None:
+    """The batched path's rollouts for the accuracy check ``p`` from section 3's success benchmark (``success``:
+    its artifact), {N: the first ``p.episodes`` records}, where that benchmark kept them (its parameters: the
+    check's first seed and horizon, every N of the check among those kept, at least that many episodes); else
+    None. They are the rollouts section 3 reports, in the batches it ran them in (``engine.batch_size`` at a
+    time from the first seed, as the check would run them, but for a last partial batch of its own)."""
+    from .hybrid import load_records
+
+    kept = success.manifest["params"]
+    if (kept["seed"] != p.seed or kept["reference_horizon"] != p.horizon
+            or not set(p.sync_intervals) <= set(kept["record_intervals"])
+            or min(kept["record_episodes"], kept["episodes"]) < p.episodes):
+        return None
+    records = load_records(success.file("trajectories.npz"))
+    return {n: records[n][:p.episodes] for n in p.sync_intervals}
+
+
 @dataclass(frozen=True)
 class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
+    success: Artifact | None = None  # accuracy: section 3's success benchmark, whose kept rollouts are its batched path
+
+    @property
+    def spec(self):
+        spec = super().spec
+        if self.success is None:
+            return spec
+        return dataclasses.replace(spec, upstream={**spec.upstream, "success": self.success})
+
     @property
     def cost(self) -> float:
         """Estimated core-seconds: simulator steps dominate (about 1.2 ms each), N = 1 of each path."""
@@ -176,16 +210,20 @@ class EngineJob(PairJob, stage="engine", version=VERSION, kinds=KINDS):
         if self.kind == "timing":
             steps = p.horizon * sum(1 / n for n in p.sync_intervals)
             return 1.5 * p.runs * sim * (steps * (2 + p.batch_size) + 3 * p.horizon * 5)
-        return 1.45 * p.episodes * p.horizon * sim * 3 * sum(max(1 / n, 0.3) for n in p.sync_intervals)
-
+        paths = 3 if self.success is None else 2  # the batched path taken from section 3 costs nothing here
+        return 1.45 * p.episodes * p.horizon * sim * paths * sum(max(1 / n, 0.3) for n in p.sync_intervals)
 
     def build(self, folder):
         import torch
 
         torch.set_num_threads(1)
-        fn = engine_timing if self.kind == "timing" else engine_accuracy
-        fn(self.load_sb3(), self.algo, self.load_world_model(), **self.arguments).to_csv(
-            folder / f"{self.kind}.csv", index=False)
+        if self.kind == "timing":
+            df = engine_timing(self.load_sb3(), self.algo, self.load_world_model(), **self.arguments)
+        else:
+            batched = batched_from_success(self.success, self.params) if self.success is not None else None
+            df = engine_accuracy(self.load_sb3(), self.algo, self.load_world_model(), **self.arguments,
+                                 batched=batched)
+        df.to_csv(folder / f"{self.kind}.csv", index=False)
         return {}
 
 
@@ -199,11 +237,18 @@ class EngineResults(PairResults):
     horizon: int = 0
 
 
-def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact]
-                ) -> tuple[list[EngineJob], list[EngineJob]]:
-    """(accuracy jobs, timing jobs). Accuracy uses the seeds of section 3's success runs."""
+def engine_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Artifact],
+                success: dict[str, Artifact] | None = None) -> tuple[list[EngineJob], list[EngineJob]]:
+    """(accuracy jobs, timing jobs). Accuracy uses the seeds of section 3's success runs; ``success``: their
+    artifacts by controller, whose kept rollouts are the accuracy check's batched path where they match
+    (:func:`batched_from_success`)."""
     cfg, e = ctx.cfg, ctx.cfg.engine
-    names, job = EngineJob.factory(ctx, finals, models)
+    names, plain = EngineJob.factory(ctx, finals, models)
+    success = success or {}
+
+    def job(c, kind, params):
+        made = plain(c, kind, params)
+        return dataclasses.replace(made, success=success.get(c)) if kind == "accuracy" else made
 
     accuracy = EngineAccuracy(tuple(sorted(e.accuracy_intervals)), cfg.hybrid.reference_horizon, e.accuracy_episodes,
                               e.batch_size, seeds.episode_base(cfg, "hybrid"))
@@ -453,7 +498,7 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                      "numpy's, seeded per episode, on the fast paths, so its trajectories part at the first step by "
                      "design and its verdict changes (listed above) are not rounding: its paths are compared as "
                      f"samples, final-state success {'; '.join(rates)}.")
-    parts.append("Section 3's success numbers come from the batched path.")
+    parts.append("Section 3's success numbers come from the batched path: the batched episodes above are its own.")
     return " ".join(parts)
 
 
@@ -494,8 +539,10 @@ def _difference(a: float, b: float, n: int) -> tuple[float, float]:
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
 
 STAGES: tuple[Stage, ...] = (
-    Stage("engine_accuracy", "04_fast_engine", "engine accuracy", ("controllers", "world_models"),
-          lambda ctx, up: engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[0], by_pair),
+    Stage("engine_accuracy", "04_fast_engine", "engine accuracy", ("controllers", "world_models", "hybrid_success"),
+          lambda ctx, up: engine_jobs(ctx, up["controllers"].usable, up["world_models"][0],
+                                      {c: a for (c, kind), a in up["hybrid_success"].items() if kind == "success"})[0],
+          by_pair),
     # the section's result (EngineResults): the accuracy check, then the timings
     Stage("engine_timing", "04_fast_engine", "engine timing", ("controllers", "world_models", "engine_accuracy"),
           lambda ctx, up: engine_jobs(ctx, up["controllers"].usable, up["world_models"][0])[1],

@@ -43,7 +43,8 @@ from ..store import Artifact
 
 VERSION = 4  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
 # 4: success on the batched engine (300 episodes at the reference horizon), statistics runs for the Welch test
-# (the success job's trajectories.npz came with Success.record_intervals, which are in its key)
+# (the success job's trajectories.npz came with Success.record_intervals, which are in its key; since they also
+# hold section 4's accuracy episodes, record_episodes is in the key too)
 
 
 # --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
@@ -335,9 +336,12 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
     step_cost = StepCost(h.step_cost_samples, timing_seed)
     timing = Timing(tuple(sorted(h.timing_horizons)), tuple(sorted(h.sync_intervals)), tuple(sorted(h.frame_skips)),
                     h.timing_runs, timing_seed, h.statistics_interval, h.statistics_runs)
+    # the rollouts kept whole: section 6's trajectory figures and section 4's accuracy check, whose batched path is
+    # these very episodes (the same seeds, horizon and batches: computed once, here)
     success = Success(tuple(sorted(h.success_horizons)), tuple(sorted(h.success_sync_intervals)), h.success_episodes,
                       h.curve_episodes, h.reference_horizon, cfg.engine.batch_size, seeds.episode_base(cfg, "hybrid"),
-                      tuple(sorted({*trajectory_intervals(cfg), timeline_interval(cfg)})), h.trajectory_episodes)
+                      tuple(sorted({*trajectory_intervals(cfg), timeline_interval(cfg), *cfg.engine.accuracy_intervals})),
+                      max(h.trajectory_episodes, cfg.engine.accuracy_episodes))
     frame_skip = FrameSkip(h.reference_horizon, tuple(sorted(h.frame_skips)), h.frame_skip_episodes,
                            seeds.episode_base(cfg, "frame_skip"))
     timed = [job(c, "step_cost", step_cost) for c in names] + [job(c, "timing", timing) for c in names]
@@ -507,10 +511,12 @@ def timeline_interval(cfg) -> int:
     return min(cfg.hybrid.timeline_interval, cfg.hybrid.reference_horizon)
 
 
-def trajectories(results: HybridResults, controller: str) -> dict[int, list]:
-    """{N: [HybridRecord]} of the trajectory figures (section 6): the first episodes of ``controller``'s
-    success benchmark at the reference horizon, as its job kept them (``Success.record_intervals``)."""
-    return load_records(results.artifacts[(controller, "success")].file("trajectories.npz"))
+def trajectories(results: HybridResults, controller: str, episodes: int | None = None) -> dict[int, list]:
+    """{N: [HybridRecord]}: the first ``episodes`` (all that were kept: None) of ``controller``'s success benchmark
+    at the reference horizon, as its job kept them (``Success.record_intervals``, ``record_episodes``): section 6's
+    trajectory figures draw the first ``hybrid.trajectory_episodes``."""
+    records = load_records(results.artifacts[(controller, "success")].file("trajectories.npz"))
+    return {n: r[:episodes] for n, r in records.items()}
 
 
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
