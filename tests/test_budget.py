@@ -387,6 +387,9 @@ def test_the_trajectory_figures_draw_the_success_benchmarks_own_rollouts(tmp_pat
     hybrid_section.save_records(out["records"], tmp_path / "t.npz")
     recs = hybrid_section.load_records(tmp_path / "t.npz")
     assert {n: len(r) for n, r in recs.items()} == {1: 4, 4: 4, 6: 4}
+    first = hybrid_section.load_records(tmp_path / "t.npz", 2)  # only the first two of each N read
+    assert {n: len(r) for n, r in first.items()} == {1: 2, 4: 2, 6: 2}
+    np.testing.assert_array_equal(first[4][1].observed, recs[4][1].observed)
     grid = out["success"][out["success"].horizon == 12]
     for n, records in recs.items():
         rows = grid[grid.sync_interval == n].set_index("episode")

@@ -185,8 +185,8 @@ def batched_from_success(success: Artifact, p: EngineAccuracy) -> dict[int, list
             or not set(p.sync_intervals) <= set(kept["record_intervals"])
             or min(kept["record_episodes"], kept["episodes"]) < p.episodes):
         return None
-    records = load_records(success.file("trajectories.npz"))
-    return {n: records[n][:p.episodes] for n in p.sync_intervals}
+    records = load_records(success.file("trajectories.npz"), p.episodes)
+    return {n: records[n] for n in p.sync_intervals}
 
 
 @dataclass(frozen=True)

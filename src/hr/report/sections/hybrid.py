@@ -204,12 +204,14 @@ def save_records(records: dict[int, list], path) -> None:
                                  for i, r in enumerate(recs) for f in RECORD_FIELDS})
 
 
-def load_records(path) -> dict[int, list]:
-    """What :func:`save_records` wrote, as {N: [HybridRecord]} in episode order."""
+def load_records(path, episodes: int | None = None) -> dict[int, list]:
+    """What :func:`save_records` wrote, as {N: [HybridRecord]} in episode order; only the first ``episodes`` of
+    each N where given (the others are not read)."""
     from ...records import HybridRecord
 
     with np.load(path) as z:
         keys = {tuple(int(x) for x in k[1:].split("_")[:2]) for k in z.files}
+        keys = {(n, i) for n, i in keys if episodes is None or i < episodes}
         out: dict[int, list] = {}
         for n, i in sorted(keys):
             out.setdefault(n, []).append(HybridRecord(*(z[f"N{n}_{i}_{f}"] for f in RECORD_FIELDS)))
@@ -515,8 +517,7 @@ def trajectories(results: HybridResults, controller: str, episodes: int | None =
     """{N: [HybridRecord]}: the first ``episodes`` (all that were kept: None) of ``controller``'s success benchmark
     at the reference horizon, as its job kept them (``Success.record_intervals``, ``record_episodes``): section 6's
     trajectory figures draw the first ``hybrid.trajectory_episodes``."""
-    records = load_records(results.artifacts[(controller, "success")].file("trajectories.npz"))
-    return {n: r[:episodes] for n, r in records.items()}
+    return load_records(results.artifacts[(controller, "success")].file("trajectories.npz"), episodes)
 
 
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
