@@ -442,9 +442,7 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
             lo, hi = rate_interval(int(r.changed), int(r.episodes))
             verdict = ("final_state_success" if r.final_state_verdict_changes >= r.any_time_verdict_changes
                        else "any_time_success")
-            these = mine[(mine.controller == r.controller) & (mine.sync_interval == r.sync_interval)
-                         & (mine.path == r.path) & (mine.verdict == verdict)] if len(mine) else mine
-            lost = int((these.paper.astype(bool) & ~these.fast_path.astype(bool)).sum()) if len(these) else 0
+            lost, _ = _lost_gained(mine, r, verdict)
             return (f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}: {r.any_time_verdict_changes} any-time "
                     f"and {r.final_state_verdict_changes} final-state of {r.episodes} (a rate of "
                     f"{r.changed / r.episodes:.1%}, exact 95% interval [{lo:.1%}, {hi:.1%}]: "
@@ -459,10 +457,7 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
         tested, apart_rates = 0, []
         for r in fast.itertuples():
             for verdict in VERDICTS:
-                these = mine[(mine.controller == r.controller) & (mine.sync_interval == r.sync_interval)
-                             & (mine.path == r.path) & (mine.verdict == verdict)] if len(mine) else mine
-                lost = int((these.paper.astype(bool) & ~these.fast_path.astype(bool)).sum()) if len(these) else 0
-                d = paired_difference(lost, len(these) - lost, int(r.episodes))
+                d = paired_difference(*_lost_gained(mine, r, verdict), int(r.episodes))
                 tested += 1
                 if d["equivalence"] != "within":
                     apart_rates.append(f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}, "
@@ -500,6 +495,17 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                      f"samples, final-state success {'; '.join(rates)}.")
     parts.append("Section 3's success numbers come from the batched path: the batched episodes above are its own.")
     return " ".join(parts)
+
+
+def _lost_gained(changes: pd.DataFrame, r, verdict: str) -> tuple[int, int]:
+    """(lost, gained) successes of ``verdict`` among the :func:`verdict_changes` rows of the configuration ``r``
+    (an :func:`accuracy_table` row: controller, N, path)."""
+    if not len(changes):
+        return 0, 0
+    these = changes[(changes.controller == r.controller) & (changes.sync_interval == r.sync_interval)
+                    & (changes.path == r.path) & (changes.verdict == verdict)]
+    lost = int((these.paper.astype(bool) & ~these.fast_path.astype(bool)).sum())
+    return lost, len(these) - lost
 
 
 def bias_text(lost: int, gained: int, episodes: int, verdict: str = "final_state_success") -> str:
