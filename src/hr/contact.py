@@ -27,16 +27,19 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 import pandas as pd
 
-from . import guards, world_model
+from . import guards
+from .datasets import HISTORY
 from .envs import SUCCESS_THRESHOLD, make_env
 from .push import STEP, make_push_env, scripted_push
 from .stepper import SYNC_MODES, BatchStepper, Layout, check_mode, place  # noqa: F401  (SYNC_MODES: hr.contact's name)
-from .world_model import HISTORY, Transitions, WorldModel
+
+if TYPE_CHECKING:  # hr.world_model loads torch, which the report's notebooks do not need to read this module
+    from .world_model import WorldModel
 
 FAMILY_INPUTS = {"mlp": "position", "markov": "position_velocity", "gru": "window"}  # family -> WorldModel inputs
 FAMILIES = tuple(FAMILY_INPUTS)
@@ -174,10 +177,12 @@ def fit(family: str, data: Episodes, hidden: int, epochs: int, batch_size: int, 
     """Train one family on every transition of ``data``: the one world model and fit loop
     (:func:`hr.world_model.fit`), two hidden layers of ``hidden`` (the GRU: one), inputs and outputs
     normalized, nothing held out."""
+    from . import world_model
+
     x = inputs(family, data)  # refuses an unknown family
     width = data.positions.shape[2]
-    transitions = Transitions(x.astype(np.float32), data.deltas.reshape(-1, width).astype(np.float32),
-                              np.repeat(np.arange(len(data.actions)), data.actions.shape[1]))
+    transitions = world_model.Transitions(x.astype(np.float32), data.deltas.reshape(-1, width).astype(np.float32),
+                                          np.repeat(np.arange(len(data.actions)), data.actions.shape[1]))
     model, _ = world_model.fit(transitions, hidden=(hidden,) if family == "gru" else (hidden, hidden), epochs=epochs,
                                batch_size=batch_size, learning_rate=learning_rate, validation_fraction=None, seed=seed,
                                inputs=FAMILY_INPUTS[family], normalize_outputs=True)

@@ -21,6 +21,7 @@ ACTION = ["a_x", "a_y", "a_z"]
 DELTA = ["dx", "dy", "dz"]
 COLUMNS = STATE + ACTION + DELTA  # the paper's transition tuple, eq. 7
 VELOCITY = ["vx", "vy", "vz"]  # the observation's end-effector velocity at the state (for the Markov variant)
+HISTORY = 4  # a window input's length, steps (the GRU world model's inputs, hr.world_model; section 9)
 
 
 def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int, seed: int,

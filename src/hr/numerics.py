@@ -106,7 +106,7 @@ def use(mode_: str | None = None) -> None:
     else:
         os.environ.pop("MKL_CBWR", None)
     users_own = m == "portable" and os.environ["MKL_CBWR"] != _PORTABLE["MKL_CBWR"]
-    if "torch" not in sys.modules or users_own:
+    if ("torch" not in sys.modules and not _mkl.cache_info().currsize) or users_own:
         return  # MKL reads the variable when it starts
     try:
         get, _, set_ = _mkl()
@@ -121,9 +121,14 @@ def use(mode_: str | None = None) -> None:
 
 @lru_cache(maxsize=1)
 def _mkl():
-    import torch
+    """MKL's service functions, from torch's library, found without importing torch (0.3 s instead of about
+    2 s: a notebook that reads results computes artifact keys, :func:`tag`, and never needs torch itself)."""
+    import importlib.util
 
-    lib = ctypes.CDLL(os.path.join(os.path.dirname(torch.__file__), "lib", "libtorch_cpu.so"))
+    spec = importlib.util.find_spec("torch")
+    if spec is None or not spec.submodule_search_locations:
+        raise OSError("torch is not installed")
+    lib = ctypes.CDLL(os.path.join(spec.submodule_search_locations[0], "lib", "libtorch_cpu.so"))
     get, auto, set_ = lib.mkl_serv_cbwr_get, lib.mkl_serv_cbwr_get_auto_branch, lib.mkl_serv_cbwr_set
     get.restype = auto.restype = set_.restype = ctypes.c_int
     get.argtypes = set_.argtypes = [ctypes.c_int]

@@ -14,7 +14,7 @@ said in its name: ``imagined`` (the model's state), ``simulator`` (PyBullet's).
 from __future__ import annotations
 
 import contextlib
-from typing import Iterator, Sequence
+from typing import TYPE_CHECKING, Iterator, Sequence
 
 import numpy as np
 import pandas as pd
@@ -24,7 +24,9 @@ from .envs import SUCCESS_THRESHOLD, make_env
 from .guards import check_finite
 from .policies import Policy, as_callable
 from .records import HybridRecord
-from .world_model import WorldModel
+
+if TYPE_CHECKING:  # annotations only: hr.world_model loads torch
+    from .world_model import WorldModel
 
 
 @contextlib.contextmanager

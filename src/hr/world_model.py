@@ -38,12 +38,11 @@ import torch as th
 from torch import nn
 
 from . import guards
-from .datasets import ACTION, DELTA, STATE, VELOCITY, check_transitions
+from .datasets import ACTION, DELTA, HISTORY, STATE, VELOCITY, check_transitions
 
 FEATURES = STATE + ACTION  # the paper's inputs, eq. 8
 INPUTS = {"position": FEATURES, "position_velocity": STATE + VELOCITY + ACTION}  # a dataset's columns, by inputs
 MODEL_INPUTS = (*INPUTS, "window")  # what a world model can read
-HISTORY = 4  # the window's length, steps
 
 
 class DeltaModel(Protocol):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-import torch as th
 
 from ..envs import goal_distance, make_env
 
@@ -38,6 +37,8 @@ def run_episodes(model, mode: str, episodes: int, seed: int, max_episode_steps: 
     env = env or make_env(max_episode_steps)
     deterministic = mode == "deterministic"
     allowed = None if needed is None else int(np.floor((1.0 - needed) * episodes + 1e-9))
+    import torch as th  # here, not at the top: the report's notebooks read this module without loading torch
+
     th.manual_seed(seed)  # grouped selection draws candidates from torch's generator
     rows: list[dict] = []
     failures = 0

@@ -22,7 +22,6 @@ from typing import Any, Mapping
 import pandas as pd
 
 from ...controllers.evaluation import check_mode, run_episodes, summarize
-from ...controllers.training import load_model, make_model, train
 from .. import progress, seeds
 from ..context import Context
 from ..jobs import Job, Stage, algo_of_controller
@@ -138,6 +137,8 @@ class TrainJob(Job):
 
 
     def build(self, folder):
+        from ...controllers.training import load_model, make_model, train
+
         job = self
         if job.timesteps == 0:  # the untrained control: the initial policy of this seed
             make_model(job.algo, job.hyper, job.seed).save(folder / "model.zip")
@@ -196,6 +197,8 @@ class EvalJob(Job):
         check_mode(self.algo, self.mode)
 
     def build(self, folder):
+        from ...controllers.training import load_model
+
         model = load_model(self.algo, self.model.file("model.zip"))
         for name, value in self.policy_overrides.items():
             setattr(model.policy, name, value)
@@ -323,6 +326,8 @@ class Controllers:
     gate: pd.DataFrame = field(default_factory=pd.DataFrame)
 
     def model(self, controller: str):
+        from ...controllers.training import load_model
+
         algo = algo_of_controller(controller)
         return load_model(algo, self.finals[controller].file("model.zip"))
 

@@ -24,8 +24,6 @@ import numpy as np
 import pandas as pd
 
 from ... import engine, sync
-from ... import world_model as wm
-from ...controllers.training import load_model
 from ...envs import make_env
 from .. import seeds
 from ..context import Context
@@ -265,6 +263,9 @@ class FidelityJob(Job):
 
     def compiled(self) -> tuple[engine.CompiledPolicy, dict[str, list]]:
         """The controller and the world models of the study, compiled: (policy, models by name)."""
+        from ... import world_model as wm  # here, with SB3: torch loads only where a study runs
+        from ...controllers.training import load_model
+
         algo = algo_of_controller(self.controller)
         policy = engine.CompiledPolicy.from_sb3(load_model(algo, self.model.file("model.zip")), algo)
 

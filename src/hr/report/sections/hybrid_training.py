@@ -16,15 +16,18 @@ per evaluation, as section 1's) and ``refresh.csv`` (one row per world-model fit
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import pandas as pd
 
-from ...hybrid_training import SUCCESS_TARGET, HybridTraining, first_reaching, train_hybrid
 from .. import progress, seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
 from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, THROUGHPUT, final_hyper, final_training_job, n_envs
+
+if TYPE_CHECKING:  # hr.hybrid_training loads torch and SB3: imported where a run is made, trained or read
+    from ...hybrid_training import HybridTraining
 
 VERSION = 1
 IMAGINED_STEP_S = 0.55e-3  # a member's imagined step in HybridVecEnv during PPO's training, besides the learner
@@ -85,6 +88,8 @@ class HybridTrainJob(Job):
         return r.timesteps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
 
     def build(self, folder):
+        from ...hybrid_training import train_hybrid
+
         out = train_hybrid(self.config, progress=progress.reporter(f"hybrid_training/{self.label}"))
         for name, df in out.items():
             df.to_csv(folder / f"{name}.csv", index=False)
@@ -111,6 +116,8 @@ def describe(cfg, target: float) -> str:
 def hybrid_training_jobs(ctx: Context) -> list[Job]:
     """The grid: every algorithm x N x world model (N = 1 needs none) x seed. N = 1 is section 1's final
     training job of the seed (:func:`hr.report.sections.controllers.final_training_job`: the same artifact)."""
+    from ...hybrid_training import HybridTraining
+
     cfg, t = ctx.cfg, ctx.cfg.hybrid_training
     wm = cfg.world_model
     fit = {"hidden": wm.hidden, "epochs": t.fit_epochs, "batch_size": wm.batch_size, "learning_rate": wm.learning_rate,
@@ -175,6 +182,8 @@ def summary_table(res: HybridTrainingResults) -> pd.DataFrame:
     left out) to 0.95 pure-simulator success (interpolated between checkpoints, :func:`first_reaching`; NaN:
     never within the budget), whether it reached it, the success of its last checkpoint (with an early stop
     that is where the run stopped, not the full budget) and the run's totals there."""
+    from ...hybrid_training import SUCCESS_TARGET, first_reaching
+
     curves = res.frames("curve")
     rows = []
     for (algo, n, model, seed), c in curves.groupby(["algo", "sync_interval", "model", "seed"], sort=False):

@@ -11,19 +11,20 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import pandas as pd
 
 from ... import datasets, metrics, rollout
-from ... import world_model as wm
 from ...controllers.evaluation import policy_fn
-from ...controllers.training import load_model
 from .. import seeds
 from ..context import Context
 from ..jobs import GYM_STEP_S, Job, PairJob, Stage, algo_of_controller, by_controller
 from ..store import Artifact, Spec, Store
+
+if TYPE_CHECKING:
+    from ...world_model import WorldModel
 
 VERSION = 2  # 2: datasets carry the end-effector velocity
 STEP_COST_S = 1.2 * GYM_STEP_S  # one simulator step with an SB3 predict, as measured in the quick cold run
@@ -35,6 +36,8 @@ def _algo(controller: str) -> str:
 
 
 def _policy(controller: str, art: Artifact):
+    from ...controllers.training import load_model  # here: torch and SB3 load only where a controller runs
+
     return policy_fn(load_model(_algo(controller), art.file("model.zip")), _algo(controller))
 
 
@@ -123,6 +126,8 @@ class WorldModelJob(Job):
         return rows * self.params.epochs * WM_SAMPLE_EPOCH_S
 
     def build(self, folder):
+        from ... import world_model as wm  # here: torch loads only where a world model trains or runs
+
         df = pd.read_parquet(self.dataset.file("transitions.parquet"))
         p = self.params
         if p.bootstrap is not None:  # an ensemble member: its own bootstrap resample of whole episodes and seed
@@ -212,7 +217,9 @@ class WorldModels:
     validation: dict[tuple[str, str], Artifact]
     markov: dict[str, Artifact] = field(default_factory=dict)  # position + velocity + action variants
 
-    def model(self, controller: str) -> wm.WorldModel:
+    def model(self, controller: str) -> WorldModel:
+        from ... import world_model as wm
+
         return wm.load(self.models[controller].file("model.pt"), controller=controller)
 
 
@@ -287,6 +294,8 @@ def training_history(w: WorldModels) -> pd.DataFrame:
 def markov_comparison(w: WorldModels, delta_filter: float) -> pd.DataFrame:
     """One-step R² and MSE of the paper's model (position + action) beside the Markov variant
     (position + velocity + action), on the same one-step transitions."""
+    from ... import world_model as wm
+
     rows = []
     for c, art in w.markov.items():
         df = one_step_frame(w, c)
@@ -309,6 +318,8 @@ def markov_comparison(w: WorldModels, delta_filter: float) -> pd.DataFrame:
 
 def model_configuration(ctx: Context) -> pd.DataFrame:
     """Table 1, from the configuration this run used."""
+    from ... import world_model as wm
+
     w = ctx.cfg.world_model
     return pd.DataFrame([
         ("Input", "(" + ", ".join(wm.FEATURES) + ")"),
