@@ -460,7 +460,7 @@ def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_ref
 
     monkeypatch.setattr(engine_section, "engine_accuracy", capture)
     out = bench.verdicts("smoke", ["ppo", "sac"], (1,), first + 3)
-    assert set(out.controller) == {"ppo", "sac"} and set(out.path) == {"compiled", "batched"}
+    assert set(out.controller) == {"ppo", "sac"} and set(out.path) == {"compiled", "batched", "sb3_batched"}
     assert (out.episodes == first + 3).all() and (out.low <= out.rate).all() and (out.rate <= out.high).all()
     changes = engine_section.verdict_changes(res)
     for c in ("ppo", "sac"):

@@ -191,6 +191,24 @@ def test_fast_rollout_follows_the_reference_engine(smooth_controller):
         np.testing.assert_allclose(single[1].goal, goal)  # the goal never changes
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_batched_loop_with_sb3s_own_network_at_b1_is_the_paper_path_bit_for_bit(algo):
+    # at N = 1 what the fast paths differ by is the policy's arithmetic alone: the stepper reads the simulator's
+    # state exactly (at N > 1 the imagined states are also the compiled model's, not torch's)
+    model, torch_model = scaled_model(algo, 30.0, 1.0), random_world_model()
+    ref = rollout.hybrid_rollout(make_env(40), policy_fn(model, algo), torch_model, 1, 40, seed=8)
+    rec = sync.fast_rollout([make_env(40)], engine.SB3BatchPolicy(model), engine.CompiledWorldModel(torch_model),
+                            1, 40, [8]).member(0)
+    assert np.linalg.norm(ref.simulator[-1] - ref.simulator[0]) > 0.01  # the arm really moves
+    for part in ("actions", "observed", "simulator", "rewards"):
+        np.testing.assert_array_equal(getattr(rec, part), getattr(ref, part), err_msg=part)
+    compiled = sync.fast_rollout([make_env(40)], engine.CompiledPolicy.from_sb3(model, algo),
+                                 engine.CompiledWorldModel(torch_model), 1, 40, [8]).member(0)
+    assert not np.array_equal(compiled.actions, ref.actions)  # the compiled actor rounds otherwise: a real check
+    with pytest.raises(ValueError, match="grouped selection"):
+        engine.SB3BatchPolicy(scaled_model("grpo", 30.0, 1.0))
+
+
 @pytest.mark.parametrize("horizon, n", [(20, 1), (20, 3), (20, 20), (17, 5)])
 def test_fast_rollout_steps_the_simulator_ceil_t_over_n_times(horizon, n):
     model = make_model("ppo", HYPER["ppo"], seed=0)

@@ -320,6 +320,32 @@ class CompiledPolicy:
         return clip(self.mean(position, self.goal_bias(goal)), -1.0, 1.0)
 
 
+class SB3BatchPolicy(CompiledPolicy):
+    """SB3's own network as the batched loop's policy: its deterministic ``predict`` on the batch's stacked
+    observations, as SB3's ``evaluate_policy`` acts on a VecEnv. For checks, not for speed (one torch call a step):
+    at B = 1 the batched loop then equals the paper path bit for bit (the stepper reads the simulator's state as
+    panda-gym's observation gives it), and at B > 1 it shows the rounding torch itself adds between batch sizes (a
+    row of a matrix product is not rounded alike in a batch of 1 and of 8), without any compiled arithmetic. PPO, A2C
+    and SAC; GRPO's grouped selection draws from per-rollout streams that SB3's ``predict`` does not keep: refused."""
+
+    def __init__(self, model):
+        algo = algo_of(model)
+        if algo == "grpo":
+            raise ValueError("policy: SB3BatchPolicy acts deterministically; GRPO's grouped selection runs compiled "
+                             "(CompiledPolicy.from_sb3)")
+        self.model, self.algo, self.grouped, self.squash, self.rest = model, algo, None, False, None
+
+    def goal_bias(self, goal: np.ndarray) -> np.ndarray:
+        """The goals themselves (B, 3): SB3 reads them with every observation."""
+        return np.array(goal, DT)
+
+    def mean(self, pv: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        """SB3's deterministic actions for the observations ``pv`` (B, 6) and goals ``bias`` (B, 3)."""
+        pv = np.array(pv, DT)
+        return self.model.predict({"observation": pv, "achieved_goal": pv[:, :3].copy(), "desired_goal": bias},
+                                  deterministic=True)[0]
+
+
 WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # a foreign PandaReach MLP: inputs -> first-layer width
 
 

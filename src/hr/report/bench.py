@@ -254,7 +254,8 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
     (:func:`~hr.report.sections.engine.paired_difference`). The episodes are section 4's seeds and the ones after
     them, so its first ``engine.accuracy_episodes`` are the section's and come out bit for bit on every path (the
     section's batched path is section 3's rollouts, in batches of ``engine.batch_size`` from the first seed, as
-    here)."""
+    here). For PPO and SAC a reference path ``sb3_batched`` runs SB3's own network on the same batches
+    (:func:`_sb3_batched`): how many changes a batched evaluation makes with no compiled arithmetic at all."""
     import pandas as pd
 
     from . import runenv
@@ -270,8 +271,11 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
     rows, first = [], ctx.cfg.engine.accuracy_episodes
     for job in jobs:
         p = job.params
-        df = engine_section.engine_accuracy(job.load_sb3(), job.algo, job.load_world_model(), intervals, p.horizon,
-                                            episodes, p.batch_size, p.seed)
+        sb3, model = job.load_sb3(), job.load_world_model()
+        df = engine_section.engine_accuracy(sb3, job.algo, model, intervals, p.horizon, episodes, p.batch_size, p.seed)
+        if job.algo not in engine_section.GROUPED:
+            df = pd.concat([df, _sb3_batched(sb3, model, intervals, p.horizon, episodes, p.batch_size, p.seed)],
+                           ignore_index=True)
         for (n, path), g in df[df.path != "paper"].groupby(["sync_interval", "path"]):
             split = engine_section.split_changes(df, n, g)
             in_first = engine_section.count_changes(df, n, g[g.episode < first])
@@ -288,6 +292,29 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
                              "lost": lost, "gained": gained, "success_difference": d["difference"],
                              "size_high": d["size_high"], "within_margin": d["equivalence"],
                              "mcnemar_p": d["mcnemar_p"]})
+    return pd.DataFrame(rows)
+
+
+def _sb3_batched(sb3, model, intervals, horizon: int, episodes: int, batch_size: int, seed: int):
+    """The ``sb3_batched`` reference path of :func:`verdicts`: the batched loop (:func:`hr.sync.fast_rollout`, the
+    section's batches of ``batch_size`` from ``seed``) with SB3's own network on the batch's stacked observations
+    (:class:`hr.engine.SB3BatchPolicy`, as SB3's ``evaluate_policy`` acts on a VecEnv) and the compiled world model.
+    At N = 1 no compiled arithmetic is left in it (at B = 1 it is the paper path bit for bit, tested): its verdict
+    changes are the ones torch's own rounding between batch sizes makes."""
+    import pandas as pd
+
+    from .. import engine, sync
+    from ..envs import make_env
+
+    policy, fast_model = engine.SB3BatchPolicy(sb3), engine.CompiledWorldModel(model)
+    envs = [make_env(horizon) for _ in range(min(batch_size, episodes))]
+    rows = []
+    for n in sorted(intervals):
+        for lo in range(0, episodes, len(envs)):
+            chunk = [seed + i for i in range(lo, min(lo + len(envs), episodes))]
+            batch = sync.fast_rollout(envs[:len(chunk)], policy, fast_model, n, horizon, chunk)
+            rows += [{"path": "sb3_batched", "sync_interval": n, "episode": lo + b, "seed": s,
+                      **batch.member(b).summary()} for b, s in enumerate(chunk)]
     return pd.DataFrame(rows)
 
 

@@ -453,7 +453,10 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                     + bias_text(lost, int(r.changed) - lost, int(r.episodes), verdict) + ")")
 
         bound = ("every (controller, N, path) within it" if not len(over) else
-                 "above it: " + "; ".join(over_text(r) for r in over.itertuples()))
+                 "above it: " + "; ".join(over_text(r) for r in over.itertuples())
+                 + ". `python -m hr.report.bench verdicts` counts them on more episodes beside a reference path, "
+                 "`sb3_batched`: SB3's own network on the same batches, with no compiled arithmetic, i.e. the changes "
+                 "torch's own rounding between a batch of one and a batch of several makes")
         tested, apart_rates = 0, []
         for r in fast.itertuples():
             for verdict in VERDICTS:
