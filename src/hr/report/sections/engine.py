@@ -30,6 +30,7 @@ from .. import seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, PairJob, PairResults, Stage, algo_of_controller, by_pair
 from ..store import Artifact
+from . import fidelity
 from .hybrid import as_ms, step_costs
 
 # --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
@@ -364,8 +365,6 @@ def paired_difference(lost: int, gained: int, episodes: int) -> dict:
     two-sided binomial test of lost against gained at one half; 1 where nothing changed)."""
     from scipy.stats import binomtest
 
-    from . import fidelity
-
     fast, paper = np.zeros(episodes, bool), np.zeros(episodes, bool)
     fast[:gained], paper[gained:gained + lost] = True, True  # the concordant episodes do not enter either test
     low, high = fidelity.paired_error_interval(fast, paper)
@@ -466,9 +465,9 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                     apart_rates.append(f"{r.controller.upper()} at N = {r.sync_interval}, {r.path}, "
                                        f"{verdict.replace('_', ' ')} ({d['equivalence']})")
         equal = (f" By section 5's test of its goal, every one of the {tested} success rates (any-time and final-state "
-                 "per controller, N and fast path) lies within 0.05 of the paper path's on the same seeds."
+                 f"per controller, N and fast path) lies within {fidelity.GOAL_TOLERANCE} of the paper path's on the same seeds."
                  if not apart_rates else " By section 5's test of its goal, these success rates are not shown within "
-                 "0.05 of the paper path's: " + "; ".join(apart_rates) + ".")
+                 f"{fidelity.GOAL_TOLERANCE} of the paper path's: " + "; ".join(apart_rates) + ".")
         if not len(mine):
             parts.append(f"**Verdict changes:** none of {pairs} (episode, verdict) pairs of the deterministic "
                          "controllers on the fast paths differs from the paper path." + equal)
@@ -542,7 +541,7 @@ def against_bound(k: int, n: int, bound: float = VERDICT_CHANGE_RATE) -> str:
 
 def _difference(a: float, b: float, n: int) -> tuple[float, float]:
     """The difference of two success rates on n episodes each, and its 95% half-width (two independent samples)."""
-    return a - b, 1.96 * float(np.sqrt((a * (1 - a) + b * (1 - b)) / n))
+    return a - b, fidelity.Z95 * float(np.sqrt((a * (1 - a) + b * (1 - b)) / n))
 
 
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
