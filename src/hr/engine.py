@@ -333,7 +333,7 @@ class SB3BatchPolicy(CompiledPolicy):
         if algo == "grpo":
             raise ValueError("policy: SB3BatchPolicy acts deterministically; GRPO's grouped selection runs compiled "
                              "(CompiledPolicy.from_sb3)")
-        self.model, self.algo, self.grouped, self.squash, self.rest = model, algo, None, False, None
+        self.model, self.algo, self.grouped = model, algo, None  # CompiledPolicy's weights: none, SB3's own run
 
     def goal_bias(self, goal: np.ndarray) -> np.ndarray:
         """The goals themselves (B, 3): SB3 reads them with every observation."""

@@ -303,19 +303,16 @@ def _sb3_batched(sb3, model, intervals, horizon: int, episodes: int, batch_size:
     changes are the ones torch's own rounding between batch sizes makes."""
     import pandas as pd
 
-    from .. import engine, sync
+    from .. import engine
     from ..envs import make_env
+    from .sections.engine import in_batches
 
     policy, fast_model = engine.SB3BatchPolicy(sb3), engine.CompiledWorldModel(model)
     envs = [make_env(horizon) for _ in range(min(batch_size, episodes))]
-    rows = []
-    for n in sorted(intervals):
-        for lo in range(0, episodes, len(envs)):
-            chunk = [seed + i for i in range(lo, min(lo + len(envs), episodes))]
-            batch = sync.fast_rollout(envs[:len(chunk)], policy, fast_model, n, horizon, chunk)
-            rows += [{"path": "sb3_batched", "sync_interval": n, "episode": lo + b, "seed": s,
-                      **batch.member(b).summary()} for b, s in enumerate(chunk)]
-    return pd.DataFrame(rows)
+    seeds = [seed + i for i in range(episodes)]
+    return pd.DataFrame([{"path": "sb3_batched", "sync_interval": n, "episode": i, "seed": s, **rec.summary()}
+                         for n in sorted(intervals)
+                         for i, (s, rec) in enumerate(zip(seeds, in_batches(envs, policy, fast_model, n, horizon, seeds)))])
 
 
 _CHILD = """

@@ -98,6 +98,17 @@ def _component_costs(path, policy, model, compiled, fast_model, envs, horizon, s
                                   [seed * len(members) + i for i in range(len(members))])
 
 
+def in_batches(envs, policy, model, n: int, horizon: int, seeds) -> list:
+    """The batched loop over ``seeds`` in batches of ``len(envs)`` from the first seed (as section 3's success
+    benchmark batches them): one rollout per seed, in order."""
+    seeds, out = list(seeds), []
+    for lo in range(0, len(seeds), len(envs)):
+        chunk = seeds[lo:lo + len(envs)]
+        batch = sync.fast_rollout(envs[:len(chunk)], policy, model, n, horizon, chunk)
+        out += [batch.member(b) for b in range(len(chunk))]
+    return out
+
+
 def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episodes: int, batch_size: int,
                      seed: int, batched: dict[int, list] | None = None) -> pd.DataFrame:
     """Every path on the same seeds (episode i: seed + i): one row per (path, N, episode), the rollout's
@@ -119,10 +130,8 @@ def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episode
         if len(records["batched"]) not in (0, episodes) or any(len(r.real) != horizon for r in records["batched"]):
             raise ValueError(f"batched: {len(records['batched'])} rollouts at N = {n}, need {episodes} of {horizon} "
                              "steps or none")
-        for lo in range(0, episodes if not records["batched"] else 0, len(envs)):
-            chunk = ep_seeds[lo:lo + len(envs)]
-            batch = sync.fast_rollout(envs[:len(chunk)], compiled, fast_model, n, horizon, chunk)
-            records["batched"] += [batch.member(b) for b in range(len(chunk))]
+        if not records["batched"]:
+            records["batched"] = in_batches(envs, compiled, fast_model, n, horizon, ep_seeds)
         for path, recs in records.items():
             for i, rec in enumerate(recs):
                 rows.append({"path": path, "sync_interval": n, "episode": i, "seed": ep_seeds[i], **rec.summary(),
