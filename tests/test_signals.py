@@ -86,8 +86,18 @@ class Run:
         os.kill(self.proc.pid, sig)
 
     def wait(self, timeout: float = 30) -> float:
-        """Seconds from the signal to the driver's exit."""
-        self.proc.wait(timeout=timeout)
+        """Seconds from the signal to the driver's exit; a driver still running after ``timeout`` fails the test
+        with where the signal landed, the phases since, and every thread's stack (the driver dumps them on
+        SIGUSR1 under these tests)."""
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            os.kill(self.proc.pid, signal.SIGUSR1)
+            time.sleep(2.0)
+            since = [f"{t - (self.sent or self.t0):+.2f} s pid {pid}: {text}" for t, pid, text in self.phases()
+                     if t > (self.sent or self.t0)]
+            raise AssertionError(f"the driver had not exited {timeout} s after the signal; landed in "
+                                 f"[{self.landed()}]; phases since: {since}; stderr: {self.stderr()[-6000:]}") from None
         return time.time() - (self.sent or self.t0)
 
     def stderr(self) -> str:
@@ -149,6 +159,8 @@ def _assert_stopped(run: Run, sig: int, seconds: float) -> None:
     assert [line for line in lines if "interrupted" in line] == lines[-1:], (where, err[-3000:])
     if sig != signal.SIGINT:
         assert f"interrupted by {signal.Signals(sig).name}" in lines[-1]
+    exits = [text for _, pid, text in run.phases() if pid == run.proc.pid and text.startswith("exit: ")]
+    assert exits == ["exit: threads joined", "exit: atexit done"], (where, exits)
     time.sleep(1.0)  # a process that outlived the driver would be writing by now
     assert run.processes() == [], (where, run.processes())
     assert run.litter() == [], (where, run.litter())
@@ -181,6 +193,23 @@ def test_a_signal_stops_the_run_with_one_line_and_nothing_left(burner, runs, tmp
     time.sleep(max(0.0, began + delay - time.time()))
     run.send(sig)
     _assert_stopped(run, sig, run.wait())
+
+
+def test_a_driver_asked_where_it_is_dumps_its_threads_and_still_stops(burner, runs, tmp_path):
+    """What a stop test reports when a driver does not exit: SIGUSR1 writes every thread's stack to stderr and
+    changes nothing else (the run then stops as any other)."""
+    run = Run(tmp_path, "--only", "06")
+    runs.append(run)
+    run.wait_for(r"^kernel started")
+    os.kill(run.proc.pid, signal.SIGUSR1)
+    deadline = time.time() + 10
+    while "most recent call first" not in run.stderr() and time.time() < deadline:
+        time.sleep(0.05)
+    dump = run.stderr()
+    assert "most recent call first" in dump and "hr/report/cli.py" in dump, dump[-3000:]
+    assert dump.count("Thread 0x") + dump.count("Current thread 0x") >= 2, dump[-3000:]  # main + papermill's
+    run.send(signal.SIGTERM)
+    _assert_stopped(run, signal.SIGTERM, run.wait())
 
 
 def test_the_simulator_step_is_measured_before_any_worker_starts(burner, runs, tmp_path):

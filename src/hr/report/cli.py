@@ -387,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     """The driver; ``argv`` None: ``sys.argv`` (run_all.py), and the stop handlers stay in place until the
     process exits; a list: a call from other code, whose handlers are put back on return."""
     ours = _install_stop_handlers()
+    if argv is None and runenv.get("HR_PHASE_LOG"):
+        _diagnostics()
     global _state
     _state = _RunState()
     _stop.armed = True
@@ -404,6 +406,19 @@ def main(argv: list[str] | None = None) -> int:
             import logging
 
             logging.disable(logging.NOTSET)  # as before _stopped()
+
+
+def _diagnostics() -> None:
+    """Under the stop tests (``HR_PHASE_LOG`` set): SIGUSR1 writes every thread's stack to stderr (a test whose
+    driver did not exit asks for it), and the interpreter's exit is logged after threading's shutdown
+    (concurrent.futures joins its pools there) and again as the last exit handler, so a stop that hangs says
+    where."""
+    import atexit
+    import faulthandler
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    atexit.register(runenv.log_phase, "exit: atexit done")  # registered first, runs last
+    threading._register_atexit(runenv.log_phase, "exit: threads joined")  # type: ignore[attr-defined]
 
 
 def _main(argv: list[str] | None) -> int:
