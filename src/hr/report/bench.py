@@ -632,11 +632,21 @@ def main(argv: list[str] | None = None) -> int:
     numerics.use()  # the report's numerical setting (HR_NUMERICS), before any benchmark loads torch
     ap = _parser()
     args = ap.parse_args(argv)
+    import os
+    import tempfile
+
+    # plain SB3 makes a new SB3-<time> folder under the temporary directory on every learn(): one folder, removed
+    with tempfile.TemporaryDirectory(prefix="hr-bench-sb3-") as logs:
+        os.environ.setdefault("SB3_LOGDIR", logs)
+        _run(ap, args)
+    return 0
+
+
+def _run(ap, args) -> None:
     {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,
      "numerics": _print_numerics, "training": _print_training, "hybrid-training": _print_hybrid_training,
      "profile": _print_profile, "margin": _print_margin,
      "verdicts": _print_verdicts}[args.which](ap, args)
-    return 0
 
 
 if __name__ == "__main__":
