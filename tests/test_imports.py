@@ -10,7 +10,8 @@ HEAVY = ("torch", "stable_baselines3")
 READERS = ("hr.rollout", "hr.contact", "hr.controllers.evaluation", "hr.report.context", "hr.report.page",
            "hr.report.plots", "hr.report.reference", "hr.report.scorecard", "hr.report.sections.controllers",
            "hr.report.sections.world_models", "hr.report.sections.hybrid", "hr.report.sections.engine",
-           "hr.report.sections.fidelity", "hr.report.sections.hybrid_training", "hr.report.sections.contact",
+           "hr.report.sections.fidelity", "hr.hybrid_training", "hr.report.sections.hybrid_training",
+           "hr.report.sections.contact",
            "hr.report.pipeline", "hr.report.plan", "hr.report.framework")  # leaves first: the first culprit is named
 
 
@@ -28,6 +29,16 @@ def test_reading_modules_do_not_load_torch_or_sb3():
     assert _loaded_after(code) == []
 
 
+def test_every_stage_is_priced_without_torch(tmp_path):
+    # the job list of every stage (--plan, notebook 6's cost table, the driver's build phase before its pool starts):
+    # section 8's constructs hr.hybrid_training.HybridTraining
+    code = (f"import os\nos.environ['HR_OUTPUT_ROOT'] = {str(tmp_path)!r}\nfrom hr import numerics\nnumerics.use()\n"
+            "from hr.report import pipeline\nfrom hr.report.context import Context\n"
+            "plan = pipeline.plan(Context.create('quick', cache_only=True))\n"
+            "assert 'hybrid_training' in set(plan.stage), sorted(set(plan.stage))")
+    assert _loaded_after(code) == []
+
+
 def test_artifact_keys_of_native_jobs_need_no_torch():
     # SAC trains in native numerics, whose key names this CPU's MKL branch: read from torch's library, not torch
     assert _loaded_after("from hr import numerics\nnumerics.use()\nassert 'mkl-auto=' in numerics.tag('native')") == []
@@ -36,3 +47,4 @@ def test_artifact_keys_of_native_jobs_need_no_torch():
 def test_the_check_fails_where_torch_is_loaded():
     assert _loaded_after("import hr.world_model") == ["torch"]
     assert _loaded_after("import hr.controllers.training") == list(HEAVY)
+    assert _loaded_after("from hr.hybrid_training import ModelRefresh") == list(HEAVY)  # the SB3 callback, on use

@@ -16,7 +16,7 @@ rollout, frame skip, drift, imagination), ``engine`` (compiled policies and worl
 ``stepper`` (the one batched step, :class:`hr.stepper.BatchStepper`, and the ``Layout`` of a task's state),
 ``sync`` (the one batched rollout, ``fast_rollout``, on the stepper: fixed and adaptive schedules, teleport
 sync, ensembles), ``cost_model`` (step costs and the speedup they imply), ``hybrid_env`` and
-``hybrid_training`` (hybrid rollout as a training environment, :class:`ModelRefresh`), ``world_model`` (the
+``hybrid_training`` and ``model_refresh`` (hybrid rollout as a training environment, :class:`ModelRefresh`), ``world_model`` (the
 one world-model family, paper, Markov and GRU-window inputs over a state of any width, its one fit loop on
 :class:`hr.world_model.Transitions`, the :class:`DeltaModel` protocol), ``datasets`` (transitions),
 ``controllers`` (PPO, SAC, GRPO, the evaluation protocol), ``push`` and ``contact`` (PandaPush and its world
@@ -47,7 +47,7 @@ _EXPORTS = {  # public name -> (module, attribute)
     "NonFiniteError": ("guards", "NonFiniteError"),
     "HybridReach": ("hybrid_env", "HybridReach"), "HybridVecEnv": ("hybrid_env", "HybridVecEnv"),
     "train_hybrid": ("hybrid_training", "train_hybrid"), "HybridTraining": ("hybrid_training", "HybridTraining"),
-    "ModelRefresh": ("hybrid_training", "ModelRefresh"),
+    "ModelRefresh": ("model_refresh", "ModelRefresh"),
 }
 __all__ = sorted(_EXPORTS)
 

@@ -21,6 +21,8 @@ ACTION = ["a_x", "a_y", "a_z"]
 DELTA = ["dx", "dy", "dz"]
 COLUMNS = STATE + ACTION + DELTA  # the paper's transition tuple, eq. 7
 VELOCITY = ["vx", "vy", "vz"]  # the observation's end-effector velocity at the state (for the Markov variant)
+FEATURES = STATE + ACTION  # the paper's world-model inputs, eq. 8
+INPUTS = {"position": FEATURES, "position_velocity": STATE + VELOCITY + ACTION}  # a dataset's columns, by inputs
 HISTORY = 4  # a window input's length, steps (the GRU world model's inputs, hr.world_model; section 9)
 
 

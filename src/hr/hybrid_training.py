@@ -10,86 +10,30 @@ is left out of the wall clock; model fitting is in it, since it is a cost of the
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
 import pandas as pd
-import torch as th
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from . import metrics
-from . import world_model as wm
-from .controllers.training import Checkpoints, Progress, TrainingClock, hybrid_venv, learner_hyper, make_model
-from .datasets import DELTA
-from .guards import positive_int
-from .hybrid_env import HybridVecEnv
+from .datasets import INPUTS
 
 ALGOS = ("ppo", "sac")
 SUCCESS_TARGET = 0.95
 
 
-class ModelRefresh(BaseCallback):
-    """Fits the world model of a :class:`~hr.hybrid_env.HybridVecEnv` from its replay of real transitions:
-    first after ``warmup`` of them, then every ``refresh_every``; each fit is logged with the new model's
-    one-step R² on the held-out real transitions (every tenth) and its cost in seconds. An SB3 callback::
+def __getattr__(name: str) -> Any:
+    """``ModelRefresh`` (an SB3 callback, :mod:`hr.model_refresh`) and ``learner_hyper`` load SB3 on first use: the
+    configuration and the analysis here are read without torch (the report's job list, notebooks 6 and 8)."""
+    if name == "ModelRefresh":
+        from .model_refresh import ModelRefresh
 
-        venv = hr.HybridVecEnv(8, sync_interval=5)
-        PPO("MultiInputPolicy", venv).learn(50_000, callback=hr.ModelRefresh())
+        return ModelRefresh
+    if name == "learner_hyper":
+        from .controllers.training import learner_hyper
 
-    ``venv``: default the learner's own training environment (a HybridVecEnv, or a VecEnv wrapper around
-    one); ``inputs``: the world model's (``position``, the paper's, or ``position_velocity``); ``fit``:
-    keyword arguments of :func:`hr.world_model.fit` (default its own, the paper's); ``seed``: of the first
-    fit, the k-th fit uses seed + k; ``clock``: whose wall time the log records (default one started here)."""
-
-    def __init__(self, venv: HybridVecEnv | None = None, inputs: str = "position", warmup: int = 2000,
-                 refresh_every: int = 5000, fit: dict[str, Any] | None = None, seed: int = 0,
-                 clock: TrainingClock | None = None):
-        super().__init__()
-        if inputs not in wm.INPUTS:
-            raise ValueError(f"inputs: unknown {inputs!r}; allowed: {', '.join(wm.INPUTS)}")
-        self.venv, self.inputs = venv, inputs
-        self.warmup, self.every = positive_int("warmup", warmup), positive_int("refresh_every", refresh_every)
-        self.fit_params, self.seed, self.clock = dict(fit or {}), seed, clock or TrainingClock()
-        self.last_fit: int | None = None
-        self.log: list[dict[str, Any]] = []
-
-    def _init_callback(self) -> None:
-        if self.venv is None:
-            env = self.training_env
-            while not isinstance(env, HybridVecEnv) and hasattr(env, "venv"):  # VecNormalize and other wrappers
-                env = env.venv
-            if not isinstance(env, HybridVecEnv):
-                raise ValueError(f"venv: ModelRefresh needs an hr.HybridVecEnv to refresh, the learner trains on "
-                                 f"{type(self.training_env).__name__}; pass venv= or train on a HybridVecEnv")
-            self.venv = env
-
-    def _on_step(self) -> bool:
-        replay = self.venv.members.replay
-        if self.venv.members.n == 1:
-            return True
-        due = replay.count >= self.warmup if self.last_fit is None else replay.count - self.last_fit >= self.every
-        if due:
-            self.refit()
-        return True
-
-    def refit(self) -> None:
-        replay = self.venv.members.replay
-        t0 = time.perf_counter()
-        rng = th.get_rng_state()  # fitting must not change the learner's random stream
-        model, _ = wm.fit(replay.train_frame(), seed=self.seed + len(self.log), inputs=self.inputs, **self.fit_params)
-        th.set_rng_state(rng)
-        self.venv.set_model(model)
-        self.last_fit = replay.count
-        held = replay.held_frame()
-        pred = model.predict_delta(held[["x", "y", "z"]].to_numpy(), held[["a_x", "a_y", "a_z"]].to_numpy(),
-                                   held[["vx", "vy", "vz"]].to_numpy() if self.inputs == "position_velocity" else None)
-        r2 = metrics.r2_per_axis(held[DELTA].to_numpy(), pred)
-        self.log.append({"learner_steps": int(self.num_timesteps), "real_transitions": int(replay.count),
-                         "trained_on": int(len(replay.rows)), "held_out": int(len(held)),
-                         **{f"r2_{k}": float(v) for k, v in zip("xyz", r2)}, "r2_mean": float(np.mean(r2)),
-                         "fit_s": time.perf_counter() - t0, "wall_s": self.clock.elapsed()})
+        return learner_hyper
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -122,8 +66,8 @@ class HybridTraining:
     def __post_init__(self):
         if self.algo not in ALGOS:
             raise ValueError(f"algo: hybrid training supports {', '.join(ALGOS)}, got {self.algo!r}")
-        if self.inputs not in wm.INPUTS:
-            raise ValueError(f"inputs: unknown {self.inputs!r}; allowed: {', '.join(wm.INPUTS)}")
+        if self.inputs not in INPUTS:
+            raise ValueError(f"inputs: unknown {self.inputs!r}; allowed: {', '.join(INPUTS)}")
 
 
 def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | None = None) -> dict[str, pd.DataFrame]:
@@ -131,6 +75,12 @@ def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | Non
     evaluation, :class:`hr.controllers.training.Checkpoints`) and ``refresh`` (one row per world-model fit). At
     N = 1 this is :func:`hr.controllers.train` with ``n_envs = batch`` (batch > 1), the same training step for
     step. ``progress``: called with (learner steps done, ``timesteps``) as the training goes."""
+    import torch as th
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+    from .controllers.training import Checkpoints, Progress, TrainingClock, hybrid_venv, learner_hyper, make_model
+    from .model_refresh import ModelRefresh
+
     algo, seed, batch, timesteps = run.algo, run.seed, run.batch, run.timesteps
     th.set_num_threads(1)
     venv = hybrid_venv(batch, run.sync_interval, seed, run.max_episode_steps)  # at N = 1 too, for its counts

@@ -38,10 +38,8 @@ import torch as th
 from torch import nn
 
 from . import guards
-from .datasets import ACTION, DELTA, HISTORY, STATE, VELOCITY, check_transitions
+from .datasets import DELTA, FEATURES, HISTORY, INPUTS, check_transitions  # noqa: F401 (FEATURES: a public name here too)
 
-FEATURES = STATE + ACTION  # the paper's inputs, eq. 8
-INPUTS = {"position": FEATURES, "position_velocity": STATE + VELOCITY + ACTION}  # a dataset's columns, by inputs
 MODEL_INPUTS = (*INPUTS, "window")  # what a world model can read
 
 

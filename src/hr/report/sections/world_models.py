@@ -318,11 +318,9 @@ def markov_comparison(w: WorldModels, delta_filter: float) -> pd.DataFrame:
 
 def model_configuration(ctx: Context) -> pd.DataFrame:
     """Table 1, from the configuration this run used."""
-    from ... import world_model as wm
-
     w = ctx.cfg.world_model
     return pd.DataFrame([
-        ("Input", "(" + ", ".join(wm.FEATURES) + ")"),
+        ("Input", "(" + ", ".join(datasets.FEATURES) + ")"),
         ("Output", "(" + ", ".join(datasets.DELTA) + ")"),
         ("Architecture", "MLP (" + ", ".join(str(h) for h in w.hidden) + ")"),
         ("Activation", "ReLU"),
