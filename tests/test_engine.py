@@ -247,3 +247,58 @@ def test_implied_speedup_is_n_when_only_the_simulator_costs():
     assert cost_model.implied_speedup(costs, 500, 100) == pytest.approx(100.0)
     costs = {"policy_ms": 0.01, "world_model_ms": 0.01, "simulator_ms": 1.0}
     assert cost_model.implied_speedup(costs, 500, 100) == pytest.approx(1.01 / (0.01 + 0.01 + 0.99 * 0.01))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_batched_coarse_timestep_with_sb3s_own_network_is_the_paper_path_bit_for_bit(algo):
+    # frame skip k on the batched loop (section 3's Table 2 and frame-skip rows) against hr.rollout.frame_skip_rollout,
+    # which the runtime figures time: at B = 1 with SB3's own network nothing may differ (T = 23: a last block of 3)
+    model, torch_model = scaled_model(algo, 30.0, 1.0), random_world_model()
+    fast_model = engine.CompiledWorldModel(torch_model)
+    for k in (1, 5, 10):
+        ref = rollout.frame_skip_rollout(make_env(23), policy_fn(model, algo), k, 23, seed=8)
+        rec = sync.fast_rollout([make_env(23)], engine.SB3BatchPolicy(model), fast_model, 1, 23, [8], frame_skip=k)
+        assert rec.member(0).coarse_summary(k) == ref, k
+        held = rec.actions[0]
+        for lo in range(0, 23, k):  # one decision per block, held for its steps
+            np.testing.assert_array_equal(held[lo:lo + k], np.repeat(held[lo:lo + 1], len(held[lo:lo + k]), axis=0))
+        if k > 1:
+            assert not np.array_equal(held[0], held[k])  # a new decision at every block's start
+    assert ref["policy_calls"] == 3 and ref["length"] == 23
+    # the other metric of the baseline: any-time success on every simulator step, not only where the policy looks
+    assert {"any_time_success", "any_time_success_every_step"} <= set(ref)
+
+
+def test_the_batched_coarse_timestep_batches_like_single_rollouts(smooth_controller):
+    # every member of a batch is the single rollout of its seed, GRPO's draws included (decision j: draws j)
+    algo, model = smooth_controller
+    compiled, fast_model = engine.CompiledPolicy.from_sb3(model, algo), engine.CompiledWorldModel(random_world_model())
+    envs = [make_env(30) for _ in range(3)]
+    batch = sync.fast_rollout(envs, compiled, fast_model, 1, 30, [7, 8, 9], frame_skip=4)
+    for b, s in enumerate((7, 8, 9)):
+        single = sync.fast_rollout(envs[:1], compiled, fast_model, 1, 30, [s], frame_skip=4).member(0)
+        np.testing.assert_allclose(batch.member(b).actions[:4], single.actions[:4], atol=1e-6)  # the first decision
+        # float32 rounding of B rows against 1 grows along the trajectory, more with actions held (SAC: 3 mm at T = 30)
+        np.testing.assert_allclose(batch.member(b).observed, single.observed, atol=1e-2)
+        np.testing.assert_array_equal(batch.member(b).real, np.ones(30, bool))  # every step on the simulator
+    if algo == "grpo":  # the second decision draws the rollout's second candidates, not its fifth
+        pv, goal, bias, noise, picks = engine.batch_start(compiled, engine.reset_batch(envs[:1], [8]), [8], 30)
+        single = sync.fast_rollout(envs[:1], compiled, fast_model, 1, 30, [8], frame_skip=4).member(0)
+        env = make_env(30)  # the state the decision at step 4 sees: the first block replayed on the simulator
+        obs, _ = env.reset(seed=8)
+        for t in range(4):
+            obs, *_ = env.step(single.actions[t])
+        pv = np.asarray(obs["observation"])[None].astype(pv.dtype)
+        np.testing.assert_allclose(single.actions[4], engine.act(compiled, pv, bias, goal, noise, picks, 1)[0], atol=1e-6)
+        assert not np.allclose(single.actions[4], engine.act(compiled, pv, bias, goal, noise, picks, 4)[0], atol=1e-3)
+
+
+def test_the_coarse_timestep_needs_every_step_on_the_simulator():
+    model = make_model("ppo", HYPER["ppo"], seed=0)
+    fast_model = engine.CompiledWorldModel(random_world_model())
+    with pytest.raises(ValueError, match=r"^frame_skip: 5 steps the simulator every step .* got sync_interval 2$"):
+        sync.fast_rollout([make_env(10)], engine.CompiledPolicy.from_sb3(model, "ppo"), fast_model, 2, 10, [0],
+                          frame_skip=5)
+    with pytest.raises(ValueError, match=r"^frame_skip: must be an integer >= 1, got 0$"):
+        sync.fast_rollout([make_env(10)], engine.CompiledPolicy.from_sb3(model, "ppo"), fast_model, 1, 10, [0],
+                          frame_skip=0)

@@ -40,6 +40,18 @@ class HybridRecord:
         return HybridRecord(self.real[:h], self.observed[:h + 1], self.simulator[:h + 1], self.actions[:h],
                             self.rewards[:h], self.goal)
 
+    def coarse_summary(self, frame_skip: int) -> dict:
+        """The coarse-timestep baseline's metrics (a rollout whose policy decided every ``frame_skip``-th step,
+        every step real), as :func:`hr.rollout.frame_skip_rollout` gives them: success on the states the policy
+        observes (after each block of k steps, the last block possibly shorter), ``any_time_success_every_step``
+        on every simulator step, the return summed over every step."""
+        d = self.distance
+        ends = np.unique(np.r_[np.arange(frame_skip - 1, len(d), frame_skip), len(d) - 1])
+        return {"any_time_success": bool((d[ends] < SUCCESS_THRESHOLD).any()),
+                "any_time_success_every_step": bool((d < SUCCESS_THRESHOLD).any()),
+                "final_state_success": bool(d[-1] < SUCCESS_THRESHOLD), "reward": float(self.rewards.sum()),
+                "length": int(len(d)), "final_distance": float(d[-1]), "policy_calls": int(len(ends))}
+
     def summary(self) -> dict:
         """Any-time success (within 0.05 m at some step), final-state success (after the last step),
         return, length and final distance, all on the observed state; the simulator's final distance."""

@@ -96,16 +96,23 @@ class _Recorder:
 
 def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
                  sync_interval: int, horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
-                 starts: Sequence[dict] | None = None, record: bool = True) -> SyncRecord | None:
+                 starts: Sequence[dict] | None = None, record: bool = True, frame_skip: int = 1) -> SyncRecord | None:
     """B = len(envs) hybrid rollouts advanced together, one policy and one model call per step for the batch.
     ``sync_interval``: N of the fixed schedule (step t real when t mod N == 0), or with ``tau`` the largest of
     the adaptive one; ``model``: one compiled world model, or an ensemble (a sequence); ``mode``: reset or
     teleport (module docstring). One model on the fixed schedule is called at imagined steps only (the timed
     fast path). ``starts`` are resets already made with ``seeds``; ``record=False`` keeps nothing.
+    ``frame_skip`` k > 1: the coarse-timestep baseline (:func:`hr.rollout.frame_skip_rollout`, batched): the
+    policy decides at steps t with t mod k == 0 and its action is held for k simulator steps; every step is
+    real, so only with ``sync_interval`` 1 and no ``tau`` (GRPO's decision j uses its j-th draws, as there).
     Environments from :func:`hr.make_env`."""
     models = list(model) if isinstance(model, (list, tuple)) else [model]
     policy = as_compiled(policy)
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
+    k = positive_int("frame_skip", frame_skip)
+    if k > 1 and (n != 1 or tau is not None):
+        raise ValueError(f"frame_skip: {k} steps the simulator every step (the coarse-timestep baseline), so it needs "
+                         f"sync_interval 1 and no tau, got sync_interval {n}" + ("" if tau is None else f", tau {tau}"))
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
         raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
@@ -116,11 +123,13 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     rec = _Recorder(len(envs), t_max, stepper.state) if record else None
     mean_fn, step = policy.mean, stepper.step  # the hot path: no attribute lookups per step
     select = policy.grouped.select if policy.grouped is not None else None
+    action = None
     for t in range(t_max):
-        mean = mean_fn(pv, bias)
-        if select is not None:
-            mean = select(mean, position, goal, noise[t], picks[t])
-        action = clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
+        if k == 1 or t % k == 0:
+            mean = mean_fn(pv, bias)
+            if select is not None:
+                mean = select(mean, position, goal, noise[t // k], picks[t // k])
+            action = clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
         real, spread = step(action)
         if rec is not None:
             rec.write(t, real, spread, stepper.state, stepper.sim_pv[:, :3], action)

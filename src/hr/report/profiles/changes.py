@@ -55,7 +55,9 @@ CHANGES: dict[str, dict[str, Any]] = {
         # with the paper's 300 episodes up to the reference horizon (Table 5, the statistics, section 5's
         # baseline) and 32 at the longer T of Figures 14-16 (N = 1 at T = 500 costs 0.5 s of simulator per
         # episode on any path; 64 cost 30 core-s a controller more, for a 95% half-width of 0.12 instead of
-        # 0.17 on curves that fall from 1.0 to near 0.3); 40 frame-skip episodes; 500 calls per component for
+        # 0.17 on curves that fall from 1.0 to near 0.3); 40 frame-skip episodes per k, except Table 2's k = 20 at
+        # the success grid's 323 (a success rate the paper reports: 0.46, 0.80, 0.05; at 40 episodes a rate of 0
+        # cannot exclude GRPO's 0.05, at 323 it can), both on the batched engine; 500 calls per component for
         # the step costs
         "hybrid.timing_runs": 3,
         "hybrid.success_sync_intervals": (1, 5, 10, 20, 50, 100),

@@ -259,7 +259,8 @@ class HybridConfig:
     timeline_interval: int = _p(10, "N of Figure 2's synchronization timeline (capped at reference_horizon)", _positive)
     frame_skips: tuple[int, ...] = _p((1, 2, 5, 10, 20), "frame skips k of the coarse-timestep baseline (paper)",
                                       _each(_positive))
-    frame_skip_episodes: int = _p(300, "episodes per frame skip", _positive)
+    frame_skip_episodes: int = _p(300, "episodes per frame skip k (on the batched engine; Table 2's k, "
+                                  "hybrid.comparison_interval, runs at least hybrid.success_episodes)", _positive)
     comparison_interval: int = _p(20, "N of the hybrid rows of Table 2 (paper)", _positive)
     statistics_interval: int = _p(100, "N of the statistical comparison (paper)", _positive)
     statistics_runs: int = _p(30, "timing runs at N = statistics_interval and the longest timing T for the Welch "

@@ -218,14 +218,25 @@ def load_records(path, episodes: int | None = None) -> dict[int, list]:
     return out
 
 
-def frame_skip_episodes(policy, model, horizon: int, frame_skips, episodes: int, seed: int) -> pd.DataFrame:
-    del model  # the baseline uses no world model
-    env = make_env(horizon)
+def frame_skip_episodes(policy: engine.CompiledPolicy, model: engine.CompiledWorldModel, horizon: int, frame_skips,
+                        episodes: int, seed: int, batch_size: int, table_skip: int = 0,
+                        table_episodes: int = 0) -> pd.DataFrame:
+    """The coarse-timestep baseline (frame skip k: the policy every k-th step, the simulator every step) on the
+    batched engine (:func:`hr.sync.fast_rollout` with ``frame_skip``; ``model`` is never called), ``episodes``
+    per k from seed ``seed`` (episode i: seed + i), B = ``batch_size`` at a time; at k = ``table_skip``
+    (Table 2's, a success rate the paper reports as a number) at least ``table_episodes``. One row per (k,
+    episode), :meth:`hr.records.HybridRecord.coarse_summary` (the metrics of
+    :func:`hr.rollout.frame_skip_rollout`, which the runtime figures time)."""
+    counts = {int(k): max(int(episodes), int(table_episodes) if int(k) == int(table_skip) else 0) for k in frame_skips}
+    envs = [make_env(horizon) for _ in range(min(int(batch_size), max(counts.values())))]
     rows = []
-    for k in frame_skips:
-        for i in range(episodes):
-            rows.append({"frame_skip": k, "episode": i, "seed": seed + i,
-                         **rollout.frame_skip_rollout(env, policy, k, horizon, seed + i)})
+    with threadpool_limits(limits=1):
+        for k, count in sorted(counts.items()):
+            for lo in range(0, count, len(envs)):
+                chunk = [seed + i for i in range(lo, min(lo + len(envs), count))]
+                rec = sync.fast_rollout(envs[:len(chunk)], policy, model, 1, horizon, chunk, frame_skip=k)
+                rows += [{"frame_skip": k, "episode": s - seed, "seed": s, **rec.member(b).coarse_summary(k)}
+                         for b, s in enumerate(chunk)]
     return pd.DataFrame(rows)
 
 
@@ -275,6 +286,9 @@ class FrameSkip:
     frame_skips: tuple[int, ...]
     episodes: int
     seed: int
+    batch_size: int = 1
+    table_skip: int = 0  # Table 2's k (hybrid.comparison_interval): at least table_episodes there
+    table_episodes: int = 0
 
 
 KINDS = {"step_cost": StepCost, "timing": Timing, "success": Success, "frame_skip": FrameSkip}
@@ -289,8 +303,9 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
         p, sim, cheap = self.params, GYM_STEP_S, MODEL_STEP_S
         if self.kind == "step_cost":
             return 5 * p.samples * (sim + 2 * cheap)
-        if self.kind == "frame_skip":
-            return p.episodes * p.horizon * len(p.frame_skips) * sim
+        if self.kind == "frame_skip":  # the batched engine: every step a simulator step, the policy every k-th
+            table = max(p.table_episodes - p.episodes, 0) if p.table_skip in p.frame_skips else 0
+            return (p.episodes * len(p.frame_skips) + table) * p.horizon * (DIRECT_STEP_S + BATCHED_STEP_S)
         horizons, intervals = p.horizons, p.sync_intervals
         if self.kind == "success":
             longest = max(horizons)
@@ -306,15 +321,18 @@ class HybridJob(PairJob, stage="hybrid", version=VERSION, kinds=KINDS):
         import torch
 
         torch.set_num_threads(1)
-        if self.kind == "success":  # the batched engine: the same numbers as the paper-faithful loop (section 4)
-            frames = hybrid_success(CompiledPolicy.from_sb3(self.load_sb3(), self.algo),
-                                            CompiledWorldModel(self.load_world_model()), **self.arguments)
+        if self.kind in ("success", "frame_skip"):  # the batched engine: the paper-faithful loop's numbers (section 4)
+            policy = CompiledPolicy.from_sb3(self.load_sb3(), self.algo)
+            model = CompiledWorldModel(self.load_world_model())
+            if self.kind == "frame_skip":
+                frame_skip_episodes(policy, model, **self.arguments).to_csv(folder / "frame_skip.csv", index=False)
+                return {}
+            frames = hybrid_success(policy, model, **self.arguments)
             save_records(frames.pop("records"), folder / "trajectories.npz")
             for name, df in frames.items():
                 df.to_csv(folder / f"{name}.csv", index=False)
             return {}
-        fn = {"step_cost": step_costs, "timing": hybrid_timing,
-              "frame_skip": frame_skip_episodes}[self.kind]
+        fn = {"step_cost": step_costs, "timing": hybrid_timing}[self.kind]
         fn(policy_fn(self.load_sb3(), self.algo), self.load_world_model(), **self.arguments).to_csv(
             folder / f"{self.kind}.csv", index=False)
         return {}
@@ -344,8 +362,11 @@ def hybrid_jobs(ctx: Context, finals: dict[str, Artifact], models: dict[str, Art
                       h.curve_episodes, h.reference_horizon, cfg.engine.batch_size, seeds.episode_base(cfg, "hybrid"),
                       tuple(sorted({*trajectory_intervals(cfg), timeline_interval(cfg), *cfg.engine.accuracy_intervals})),
                       max(h.trajectory_episodes, cfg.engine.accuracy_episodes))
+    # Table 2's k at the success grid's count (the paper reports its success rate as a number); the other k at
+    # hybrid.frame_skip_episodes
     frame_skip = FrameSkip(h.reference_horizon, tuple(sorted(h.frame_skips)), h.frame_skip_episodes,
-                           seeds.episode_base(cfg, "frame_skip"))
+                           seeds.episode_base(cfg, "frame_skip"), cfg.engine.batch_size, h.comparison_interval,
+                           h.success_episodes)
     timed = [job(c, "step_cost", step_cost) for c in names] + [job(c, "timing", timing) for c in names]
     untimed = [job(c, "success", success) for c in names] + [job(c, "frame_skip", frame_skip) for c in names]
     return untimed, timed
