@@ -44,10 +44,26 @@ def _processes_with(mark: bytes) -> list[int]:
     return found
 
 
+def _as_launched(nohup: bool):
+    """The child's stop signals before exec: SIGINT and SIGTERM at their default, SIGHUP ignored under ``nohup``
+    else at its default, all three unblocked."""
+    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def preexec() -> None:
+        for sig in stops:
+            signal.signal(sig, signal.SIG_IGN if nohup and sig == signal.SIGHUP else signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, stops)
+
+    return preexec
+
+
 class Run:
     """A driver started for a test (its own session), with its phase log, its output and its processes."""
 
-    def __init__(self, root: Path, *args: str, env: dict | None = None):
+    def __init__(self, root: Path, *args: str, env: dict | None = None, nohup: bool = False):
+        """``nohup``: started with SIGHUP ignored, as ``nohup`` starts it; otherwise with every stop signal at its
+        default and unblocked, whatever this test process inherited (a suite run under ``nohup`` ignores SIGHUP,
+        and an ignored disposition survives exec: the driver would rightly leave it ignored)."""
         self.root, self.out = root, root / "out"
         root.mkdir(parents=True, exist_ok=True)
         tag = uuid.uuid4().hex
@@ -58,7 +74,7 @@ class Run:
         with open(root / f"stdout-{tag}.txt", "w") as out, open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen([sys.executable, str(paths.REPO_ROOT / "run_all.py"), "--profile", "smoke",
                                           "--output-root", str(self.out), *args], stdout=out, stderr=err, env=environ,
-                                         start_new_session=True)
+                                         start_new_session=True, preexec_fn=_as_launched(nohup))
         self.sent: float | None = None
 
     def phases(self) -> list[tuple[float, int, str]]:
@@ -193,6 +209,20 @@ def test_a_signal_stops_the_run_with_one_line_and_nothing_left(burner, runs, tmp
     time.sleep(max(0.0, began + delay - time.time()))
     run.send(sig)
     _assert_stopped(run, sig, run.wait())
+
+
+def test_under_nohup_a_sighup_changes_nothing(burner, runs, tmp_path):
+    """``nohup python run_all.py``: SIGHUP stays ignored (the run goes on, nothing logged); SIGTERM still stops it."""
+    run = Run(tmp_path, nohup=True)
+    runs.append(run)
+    began = run.wait_for(r"^stage controllers/")
+    time.sleep(max(0.0, began + 1.0 - time.time()))
+    run.send(signal.SIGHUP)
+    time.sleep(3.0)
+    assert run.proc.poll() is None, run.stderr()[-3000:]
+    assert not [text for _, _, text in run.phases() if text.startswith(("signal", "stopping"))], run.phases()[-5:]
+    run.send(signal.SIGTERM)
+    _assert_stopped(run, signal.SIGTERM, run.wait())
 
 
 def test_a_driver_asked_where_it_is_dumps_its_threads_and_still_stops(burner, runs, tmp_path):
