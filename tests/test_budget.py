@@ -454,8 +454,8 @@ def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_ref
     frames = {}
     real = engine_section.engine_accuracy
 
-    def capture(sb3, algo, *a):
-        frames[algo] = real(sb3, algo, *a)
+    def capture(sb3, algo, *a, **kw):
+        frames[algo] = real(sb3, algo, *a, **kw)
         return frames[algo]
 
     monkeypatch.setattr(engine_section, "engine_accuracy", capture)
@@ -486,5 +486,14 @@ def test_the_verdicts_bench_counts_section_4s_changes_on_more_episodes(smoke_ref
         final = out[(out.controller == c) & (out.path == "compiled") & (out.verdict == "final_state_success")].iloc[0]
         assert final.success_difference == pytest.approx(fast.final_state_success.mean() - paper.final_state_success.mean())
         assert row.episodes == first
+        # at N = 1 every step is real: both fast paths run SB3's own network row by row, the paper path's episodes
+        at_1 = frames[c][frames[c].sync_interval == 1]
+        assert (at_1.max_position_difference == 0).all() and (out[out.controller == c].path != "sb3_batched").any()
+        assert (out[(out.controller == c) & (out.path != "sb3_batched")].changes == 0).all()
+    compiled = bench.verdicts("smoke", ["sac"], (1,), 4, arithmetic="compiled")  # what the compiled actor does there
+    assert set(compiled.path) == {"compiled", "batched", "sb3_batched"}
+    assert (frames["sac"][frames["sac"].path != "paper"].max_position_difference > 0).all()
+    with pytest.raises(ValueError, match=r"^arithmetic: unknown 'exact'; allowed: auto, compiled, sb3$"):
+        bench.verdicts("smoke", ["sac"], (1,), 4, arithmetic="exact")
     with pytest.raises(SystemExit):
         bench.main(["verdicts", "--controllers", "ppo,nope"])

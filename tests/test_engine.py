@@ -203,10 +203,53 @@ def test_the_batched_loop_with_sb3s_own_network_at_b1_is_the_paper_path_bit_for_
     for part in ("actions", "observed", "simulator", "rewards"):
         np.testing.assert_array_equal(getattr(rec, part), getattr(ref, part), err_msg=part)
     compiled = sync.fast_rollout([make_env(40)], engine.CompiledPolicy.from_sb3(model, algo),
-                                 engine.CompiledWorldModel(torch_model), 1, 40, [8]).member(0)
+                                 engine.CompiledWorldModel(torch_model), 1, 40, [8], arithmetic="compiled").member(0)
     assert not np.array_equal(compiled.actions, ref.actions)  # the compiled actor rounds otherwise: a real check
     with pytest.raises(ValueError, match="grouped selection"):
         engine.SB3BatchPolicy(scaled_model("grpo", 30.0, 1.0))
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_where_every_step_is_real_the_batched_loop_is_the_paper_path_bit_for_bit_by_default(algo):
+    # arithmetic "auto": at N = 1 (and frame skip) a compiled deterministic controller runs SB3's own network one row
+    # at a time, so every member of a batch of 3 is the paper loop's rollout of its seed, read back from the simulator
+    model, torch_model = scaled_model(algo, 30.0, 1.0), random_world_model()
+    compiled, fast_model = engine.CompiledPolicy.from_sb3(model, algo), engine.CompiledWorldModel(torch_model)
+    envs, seeds = [make_env(40) for _ in range(3)], [7, 8, 9]
+    batch = sync.fast_rollout(envs, compiled, fast_model, 1, 40, seeds)
+    for b, s in enumerate(seeds):
+        ref = rollout.hybrid_rollout(make_env(40), policy_fn(model, algo), torch_model, 1, 40, seed=s)
+        for part in ("actions", "observed", "simulator", "rewards"):
+            np.testing.assert_array_equal(getattr(batch.member(b), part), getattr(ref, part), err_msg=f"{part} {s}")
+        robot = envs[b].unwrapped.robot  # the simulator itself ends where the paper loop's record does
+        np.testing.assert_array_equal(np.asarray(robot.get_ee_position(), np.float32), ref.simulator[-1].astype(np.float32))
+    assert np.linalg.norm(ref.simulator[-1] - ref.simulator[0]) > 0.01  # the arm really moves
+    skip = sync.fast_rollout(envs, compiled, fast_model, 1, 23, seeds, frame_skip=5)
+    for b, s in enumerate(seeds):
+        assert skip.member(b).coarse_summary(5) == rollout.frame_skip_rollout(make_env(23), policy_fn(model, algo), 5,
+                                                                              23, seed=s)
+    old = sync.fast_rollout(envs, compiled, fast_model, 1, 40, seeds, arithmetic="compiled")
+    assert not np.array_equal(old.actions, batch.actions)  # the compiled arithmetic rounds otherwise: a real check
+    for n in (4, 40):  # where the world model imagines, "auto" is the compiled policy, bit for bit
+        auto = sync.fast_rollout(envs, compiled, fast_model, n, 40, seeds)
+        np.testing.assert_array_equal(auto.actions, sync.fast_rollout(envs, compiled, fast_model, n, 40, seeds,
+                                                                      arithmetic="compiled").actions)
+
+
+def test_the_policy_arithmetic_is_checked_before_any_step():
+    model = make_model("ppo", HYPER["ppo"], seed=0)
+    env = make_env(10)
+    calls = []
+    env.unwrapped.sim.step = lambda: calls.append(1)
+    fast_model = engine.CompiledWorldModel(random_world_model())
+    with pytest.raises(ValueError, match=r"^arithmetic: unknown 'float64'; allowed: auto, compiled, sb3$"):
+        sync.fast_rollout([env], engine.CompiledPolicy.from_sb3(model, "ppo"), fast_model, 1, 10, [0],
+                          arithmetic="float64")
+    grpo = engine.CompiledPolicy.from_sb3(scaled_model("grpo", 30.0, 1.0), "grpo")
+    with pytest.raises(ValueError, match=r"^arithmetic: 'sb3' needs a policy compiled from a deterministic SB3"):
+        sync.fast_rollout([env], grpo, fast_model, 1, 10, [0], arithmetic="sb3")
+    assert calls == []
+    assert engine.arithmetic(grpo, "auto", True) is grpo  # GRPO's grouped draws stay compiled everywhere
 
 
 @pytest.mark.parametrize("horizon, n", [(20, 1), (20, 3), (20, 20), (17, 5)])

@@ -16,9 +16,12 @@ the last real one (a Markov world model gets its finite-difference velocity, :mo
 never changes; the position accumulates in float64, the networks run in float32 like SB3's and the world
 model's torch code, actions are handed to panda-gym as float32.
 Deterministic controllers follow the reference engine's trajectories to float rounding (tested; panda-gym's
-iterative IK can grow a 1e-7 action difference to ~1e-5 m). GRPO's grouped selection draws its candidates
-from a numpy generator per rollout, seeded with the rollout's seed, so it matches the reference in
-distribution, and a batch member repeats the single rollout of its seed.
+iterative IK can grow a 1e-7 action difference to ~1e-5 m). Where every step is real (N = 1, the coarse-timestep
+baseline) the loop runs a deterministic controller's own SB3 network one row at a time instead (:func:`arithmetic`):
+the simulator's step dominates there, and a closed loop of simulator steps grows that rounding into changed success
+verdicts (SAC: 2-3 in 100 with the compiled actor), so those rollouts are the reference engine's bit for bit.
+GRPO's grouped selection draws its candidates from a numpy generator per rollout, seeded with the rollout's seed,
+so it matches the reference in distribution, and a batch member repeats the single rollout of its seed.
 
 Compilation:
 
@@ -248,6 +251,7 @@ class CompiledPolicy:
         if (self.act1 is None) != (self.rest is None):
             raise ValueError("policy: a hidden layer needs an activation")
         self.squash, self.grouped, self.algo = squash, grouped, algo
+        self.sb3 = None  # the deterministic SB3 controller it was compiled from (from_sb3): fast_rollout's exact rows
 
     @classmethod
     def from_sb3(cls, model, algo: str | None = None, grouped: bool | None = None) -> "CompiledPolicy":
@@ -295,7 +299,10 @@ class CompiledPolicy:
             p = model.policy
             selection = GroupedSelection(np.exp(p.log_std.detach().cpu().numpy().astype(DT)), p.group_size,
                                          p.top_k, p.step_scale, p.action_penalty)
-        return cls((w_pv, w_goal, b, act), layers[1:], squash, selection, found)
+        compiled = cls((w_pv, w_goal, b, act), layers[1:], squash, selection, found)
+        if found != "grpo":  # SB3's own deterministic predict acts as this policy does (SB3BatchPolicy)
+            compiled.sb3 = model
+        return compiled
 
     def goal_bias(self, goal: np.ndarray) -> np.ndarray:
         """The first layer's goal term plus its bias, (B, H), constant over a rollout."""
@@ -321,19 +328,36 @@ class CompiledPolicy:
 
 
 class SB3BatchPolicy(CompiledPolicy):
-    """SB3's own network as the batched loop's policy: its deterministic ``predict`` on the batch's stacked
-    observations, as SB3's ``evaluate_policy`` acts on a VecEnv. For checks, not for speed (one torch call a step):
-    at B = 1 the batched loop then equals the paper path bit for bit (the stepper reads the simulator's state as
-    panda-gym's observation gives it), and at B > 1 it shows the rounding torch itself adds between batch sizes (a
-    row of a matrix product is not rounded alike in a batch of 1 and of 8), without any compiled arithmetic. PPO, A2C
-    and SAC; GRPO's grouped selection draws from per-rollout streams that SB3's ``predict`` does not keep: refused."""
+    """SB3's own network as the batched loop's policy: its deterministic ``predict``. ``rows=False``: on the batch's
+    stacked observations, as SB3's ``evaluate_policy`` acts on a VecEnv (one torch call a step, for checks): at
+    B > 1 it shows the rounding torch itself adds between batch sizes (a row of a matrix product is not rounded
+    alike in a batch of 1 and of 8), without any compiled arithmetic. ``rows=True``: one row at a time, each a batch
+    of one as the paper path calls it, so every member of a batch equals the paper path bit for bit (the stepper
+    reads the simulator's state as panda-gym's observation gives it): what :func:`hr.sync.fast_rollout` runs where
+    every step is real (:func:`arithmetic`). PPO, A2C and SAC; GRPO's grouped selection draws from per-rollout
+    streams that SB3's ``predict`` does not keep: refused."""
 
-    def __init__(self, model):
+    def __init__(self, model, rows: bool = False):
         algo = algo_of(model)
         if algo == "grpo":
             raise ValueError("policy: SB3BatchPolicy acts deterministically; GRPO's grouped selection runs compiled "
                              "(CompiledPolicy.from_sb3)")
         self.model, self.algo, self.grouped = model, algo, None  # CompiledPolicy's weights: none, SB3's own run
+        self.sb3, self.rows = None, bool(rows)
+        if self.rows:  # the modules SB3's deterministic predict runs, without its per-call checks and copies
+            from gymnasium import spaces
+
+            policy = model.policy
+            if not isinstance(policy.action_space, spaces.Box):
+                raise ValueError(f"policy: needs a continuous (Box) action space, got {policy.action_space}")
+            if algo == "sac":  # Actor: latent_pi, mu, then the squashed Gaussian's mode, tanh
+                actor = model.actor
+                self._modules = (actor.features_extractor, actor.latent_pi, actor.mu)
+            else:  # ActorCriticPolicy: mlp_extractor.forward_actor, action_net; the Gaussian's mode is its mean
+                extractor = policy.pi_features_extractor if policy.pi_features_extractor is not None \
+                    else policy.features_extractor
+                self._modules = (extractor, policy.mlp_extractor.policy_net, policy.action_net)
+            self._squash, self._box = algo == "sac", policy.action_space
 
     def goal_bias(self, goal: np.ndarray) -> np.ndarray:
         """The goals themselves (B, 3): SB3 reads them with every observation."""
@@ -342,8 +366,53 @@ class SB3BatchPolicy(CompiledPolicy):
     def mean(self, pv: np.ndarray, bias: np.ndarray) -> np.ndarray:
         """SB3's deterministic actions for the observations ``pv`` (B, 6) and goals ``bias`` (B, 3)."""
         pv = np.array(pv, DT)
-        return self.model.predict({"observation": pv, "achieved_goal": pv[:, :3].copy(), "desired_goal": bias},
-                                  deterministic=True)[0]
+        if not self.rows:
+            return self.model.predict({"observation": pv, "achieved_goal": pv[:, :3].copy(), "desired_goal": bias},
+                                      deterministic=True)[0]
+        import torch as th
+
+        policy, out = self.model.policy, np.empty((len(pv), 3), DT)
+        policy.set_training_mode(False)
+        extractor, body, head = self._modules
+        goal = np.array(bias, DT)
+        with th.no_grad():
+            for b in range(len(pv)):  # each row a batch of one, as SB3's predict makes of one observation
+                row = pv[b:b + 1]
+                x = head(body(extractor({"achieved_goal": th.from_numpy(row[:, :3].copy()),
+                                         "desired_goal": th.from_numpy(goal[b:b + 1]),
+                                         "observation": th.from_numpy(row.copy())})))
+                out[b] = (th.tanh(x) if self._squash else x).numpy().reshape(3)
+        if policy.squash_output:  # as predict returns it: rescaled from [-1, 1] to the box, else clipped to it
+            return policy.unscale_action(out)
+        return np.clip(out, self._box.low, self._box.high)
+
+
+ARITHMETICS = ("auto", "compiled", "sb3")
+
+
+def arithmetic(policy: CompiledPolicy, name: str, every_step_real: bool) -> CompiledPolicy:
+    """The policy the batched loop runs under arithmetic ``name``:
+
+    - ``compiled``: ``policy`` as given, at every step;
+    - ``sb3``: SB3's own network one row at a time (``SB3BatchPolicy(rows=True)``), the paper path's arithmetic bit
+      for bit, at every step (a policy compiled from a deterministic SB3 controller, or an SB3BatchPolicy);
+    - ``auto`` (the default): ``sb3`` where ``every_step_real`` (N = 1: the pure-simulator runs and the
+      coarse-timestep baseline, where the simulator's step costs 20-40 times the row's torch call and a closed
+      loop on the simulator grows float32 rounding into changed verdicts: section 4) and the policy allows it,
+      ``compiled`` elsewhere."""
+    if name not in ARITHMETICS:
+        raise ValueError(f"arithmetic: unknown {name!r}; allowed: {', '.join(ARITHMETICS)}")
+    model = policy.model if isinstance(policy, SB3BatchPolicy) else policy.sb3
+    if name == "compiled" or (name == "auto" and not every_step_real):
+        return policy
+    if model is None:
+        if name == "sb3":
+            raise ValueError("arithmetic: 'sb3' needs a policy compiled from a deterministic SB3 controller "
+                             "(PPO, A2C, SAC: CompiledPolicy.from_sb3) or an SB3BatchPolicy")
+        return policy
+    if isinstance(policy, SB3BatchPolicy) and name == "auto":
+        return policy  # SB3's own network already, as its caller asked (rows or stacked)
+    return SB3BatchPolicy(model, rows=True)
 
 
 WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # a foreign PandaReach MLP: inputs -> first-layer width

@@ -30,6 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from .engine import F32, BatchRecord, CompiledWorldModel, act, batch_start, clip, handles, reset_batch
+from .engine import arithmetic as engine_arithmetic
 from .guards import check_finite, check_record, positive_int
 from .policies import Policy, as_compiled
 from .stepper import (  # noqa: F401  (SYNC_MODES, IK_*, place and ensemble_delta: hr.sync's names for them)
@@ -96,7 +97,8 @@ class _Recorder:
 
 def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
                  sync_interval: int, horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
-                 starts: Sequence[dict] | None = None, record: bool = True, frame_skip: int = 1) -> SyncRecord | None:
+                 starts: Sequence[dict] | None = None, record: bool = True, frame_skip: int = 1,
+                 arithmetic: str = "auto") -> SyncRecord | None:
     """B = len(envs) hybrid rollouts advanced together, one policy and one model call per step for the batch.
     ``sync_interval``: N of the fixed schedule (step t real when t mod N == 0), or with ``tau`` the largest of
     the adaptive one; ``model``: one compiled world model, or an ensemble (a sequence); ``mode``: reset or
@@ -105,7 +107,9 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     ``frame_skip`` k > 1: the coarse-timestep baseline (:func:`hr.rollout.frame_skip_rollout`, batched): the
     policy decides at steps t with t mod k == 0 and its action is held for k simulator steps; every step is
     real, so only with ``sync_interval`` 1 and no ``tau`` (GRPO's decision j uses its j-th draws, as there).
-    Environments from :func:`hr.make_env`."""
+    ``arithmetic``: how the policy computes (:func:`hr.engine.arithmetic`): by default, where every step is real
+    (N = 1, or ``tau`` 0) a deterministic SB3 controller runs its own network one row at a time, so those rollouts
+    are the paper path's bit for bit; elsewhere the compiled policy. Environments from :func:`hr.make_env`."""
     models = list(model) if isinstance(model, (list, tuple)) else [model]
     policy = as_compiled(policy)
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
@@ -113,6 +117,7 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     if k > 1 and (n != 1 or tau is not None):
         raise ValueError(f"frame_skip: {k} steps the simulator every step (the coarse-timestep baseline), so it needs "
                          f"sync_interval 1 and no tau, got sync_interval {n}" + ("" if tau is None else f", tau {tau}"))
+    policy = engine_arithmetic(policy, arithmetic, n == 1 or tau == 0)
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
         raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")

@@ -243,7 +243,7 @@ def margin(profile: str, controllers: list[str], episodes: int):
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], episodes: int):
+def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], episodes: int, arithmetic: str = "auto"):
     """Section 4's accuracy check (:func:`hr.report.sections.engine.engine_accuracy`: every path on the same seeds) on
     ``episodes`` episodes per N instead of the profile's, from the cache of a finished run of ``profile``: per
     (controller, N, fast path), the episodes whose final-state or any-time verdict differs from the paper path's,
@@ -255,7 +255,9 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
     them, so its first ``engine.accuracy_episodes`` are the section's and come out bit for bit on every path (the
     section's batched path is section 3's rollouts, in batches of ``engine.batch_size`` from the first seed, as
     here). For PPO and SAC a reference path ``sb3_batched`` runs SB3's own network on the same batches
-    (:func:`_sb3_batched`): how many changes a batched evaluation makes with no compiled arithmetic at all."""
+    (:func:`_sb3_batched`): how many changes a batched evaluation makes with no compiled arithmetic at all.
+    ``arithmetic``: the fast paths' (:func:`hr.engine.arithmetic`): ``auto`` as the report computes, ``compiled`` to
+    count what the compiled policy would change at N = 1, where the report runs SB3's own network row by row."""
     import pandas as pd
 
     from . import runenv
@@ -272,7 +274,8 @@ def verdicts(profile: str, controllers: list[str], intervals: tuple[int, ...], e
     for job in jobs:
         p = job.params
         sb3, model = job.load_sb3(), job.load_world_model()
-        df = engine_section.engine_accuracy(sb3, job.algo, model, intervals, p.horizon, episodes, p.batch_size, p.seed)
+        df = engine_section.engine_accuracy(sb3, job.algo, model, intervals, p.horizon, episodes, p.batch_size, p.seed,
+                                            arithmetic=arithmetic)
         if job.algo not in engine_section.GROUPED:
             df = pd.concat([df, _sb3_batched(sb3, model, intervals, p.horizon, episodes, p.batch_size, p.seed)],
                            ignore_index=True)
@@ -469,6 +472,9 @@ def _parser() -> argparse.ArgumentParser:
     ve.add_argument("--controllers", default="ppo,sac")
     ve.add_argument("--intervals", default="1")
     ve.add_argument("--episodes", type=int, default=400)
+    ve.add_argument("--arithmetic", choices=("auto", "compiled"), default="auto",
+                    help="the fast paths' policy arithmetic (hr.engine.arithmetic): auto, as the report computes "
+                    "(SB3's own network one row at a time at N = 1), or compiled at every N")
     pr = sub.add_parser("profile", help="where one PPO and one SAC training spend their time (cProfile; profiling "
                         "itself slows them by about a third)")
     pr.add_argument("--ppo-steps", type=int, default=20_480)
@@ -508,7 +514,7 @@ def _print_verdicts(ap, args) -> None:
         ap.error(f"--intervals: comma-separated positive integers, got {args.intervals!r}")
     if any(n <= 0 for n in intervals):
         ap.error(f"--intervals: comma-separated positive integers, got {args.intervals!r}")
-    out = verdicts(args.profile, names, intervals, args.episodes)
+    out = verdicts(args.profile, names, intervals, args.episodes, args.arithmetic)
     import pandas as pd
 
     with pd.option_context("display.width", 200, "display.max_columns", 30):

@@ -7,6 +7,12 @@ Three paths, each with its own pure-simulator baseline measured the same way (N 
 - ``batched``: :func:`hr.sync.fast_rollout` on B rollouts at once; speedup against B pure-simulator
   rollouts run the same way; env-steps/s counts all B.
 
+The timings run the compiled arithmetic at every N, N = 1 included (``arithmetic="compiled"``: the compiled
+engine's speed against its own pure-simulator baseline). The accuracy check runs the fast paths as the report's
+numbers are computed (``arithmetic="auto"``): at N = 1, where every step is real, a deterministic controller runs
+SB3's own network one row at a time, so there the fast paths must equal the paper path bit for bit (its rows
+show a position difference of 0), and at N > 1 the compiled policy and world model.
+
 Each path's measured speedup is set beside the speedup its component costs imply (``hr.engine`` and
 ``hr.report.sections.hybrid`` cost models), and an accuracy check runs all three paths on the same seeds.
 
@@ -69,7 +75,8 @@ def _engine_timing(sb3, algo, model, sync_intervals, horizon, batch_size, runs, 
         member_seeds = [s * len(members) + i for i in range(len(members))]
         starts = engine.reset_batch(members, member_seeds)
         t0 = time.perf_counter()
-        sync.fast_rollout(members, compiled, fast_model, n, horizon, member_seeds, starts=starts, record=False)
+        sync.fast_rollout(members, compiled, fast_model, n, horizon, member_seeds, starts=starts, record=False,
+                          arithmetic="compiled")  # the compiled engine's speed, its N = 1 baseline included
         return time.perf_counter() - t0
 
     timers = {"paper": run_paper, "compiled": lambda n, s: run_fast(envs[:1], n, s),
@@ -98,25 +105,30 @@ def _component_costs(path, policy, model, compiled, fast_model, envs, horizon, s
                                   [seed * len(members) + i for i in range(len(members))])
 
 
-def in_batches(envs, policy, model, n: int, horizon: int, seeds) -> list:
+def in_batches(envs, policy, model, n: int, horizon: int, seeds, arithmetic: str = "auto") -> list:
     """The batched loop over ``seeds`` in batches of ``len(envs)`` from the first seed (as section 3's success
-    benchmark batches them): one rollout per seed, in order."""
+    benchmark batches them): one rollout per seed, in order (``arithmetic``: :func:`hr.engine.arithmetic`)."""
     seeds, out = list(seeds), []
     for lo in range(0, len(seeds), len(envs)):
         chunk = seeds[lo:lo + len(envs)]
-        batch = sync.fast_rollout(envs[:len(chunk)], policy, model, n, horizon, chunk)
+        batch = sync.fast_rollout(envs[:len(chunk)], policy, model, n, horizon, chunk, arithmetic=arithmetic)
         out += [batch.member(b) for b in range(len(chunk))]
     return out
 
 
 def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episodes: int, batch_size: int,
-                     seed: int, batched: dict[int, list] | None = None) -> pd.DataFrame:
+                     seed: int, batched: dict[int, list] | None = None, arithmetic: str = "auto") -> pd.DataFrame:
     """Every path on the same seeds (episode i: seed + i): one row per (path, N, episode), the rollout's
     summary and its largest observed-position difference from the paper path's rollout of the same seed.
 
     ``batched``: the batched path's rollouts, {N: [HybridRecord of episode 0, 1, ...]}, where they were run already
     (section 3's success benchmark keeps them: the same seeds, horizon and batches, :func:`batched_from_success`);
-    else they are run here, ``batch_size`` at a time."""
+    else they are run here, ``batch_size`` at a time. ``arithmetic``: the fast paths' (:func:`hr.engine.arithmetic`;
+    ``compiled`` runs the compiled policy at N = 1 too, as ``python -m hr.report.bench verdicts --arithmetic compiled``
+    does to count what it would change there)."""
+    engine.arithmetic(engine.CompiledPolicy.from_sb3(sb3, algo), arithmetic, False)  # a bad name: refused first
+    if batched and arithmetic != "auto":
+        raise ValueError(f"batched: section 3's rollouts ran with arithmetic 'auto', not {arithmetic!r}")
     policy = policy_fn(sb3, algo)
     compiled, fast_model = engine.CompiledPolicy.from_sb3(sb3, algo), engine.CompiledWorldModel(model)
     env = make_env(horizon)
@@ -125,13 +137,14 @@ def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episode
     for n in sorted(sync_intervals):
         ep_seeds = [seed + i for i in range(episodes)]
         records = {"paper": [rollout.hybrid_rollout(env, policy, model, n, horizon, s) for s in ep_seeds],
-                   "compiled": [sync.fast_rollout(envs[:1], compiled, fast_model, n, horizon, [s]).member(0)
+                   "compiled": [sync.fast_rollout(envs[:1], compiled, fast_model, n, horizon, [s],
+                                                  arithmetic=arithmetic).member(0)
                                 for s in ep_seeds], "batched": list((batched or {}).get(n, []))[:episodes]}
         if len(records["batched"]) not in (0, episodes) or any(len(r.real) != horizon for r in records["batched"]):
             raise ValueError(f"batched: {len(records['batched'])} rollouts at N = {n}, need {episodes} of {horizon} "
                              "steps or none")
         if not records["batched"]:
-            records["batched"] = in_batches(envs, compiled, fast_model, n, horizon, ep_seeds)
+            records["batched"] = in_batches(envs, compiled, fast_model, n, horizon, ep_seeds, arithmetic)
         for path, recs in records.items():
             for i, rec in enumerate(recs):
                 rows.append({"path": path, "sync_interval": n, "episode": i, "seed": ep_seeds[i], **rec.summary(),
@@ -174,7 +187,7 @@ class EngineAccuracy:
     seed: int
 
 
-VERSION = 2  # 2: the accuracy rows say where each trajectory began to differ (divergence)
+VERSION = 3  # 2: the accuracy rows say where each trajectory began to differ (divergence); 3: N = 1 on SB3 rows
 KINDS = {"timing": EngineTiming, "accuracy": EngineAccuracy}
 PATHS = ENGINE_PATHS
 TARGETS = {"compiled": 25.0, "batched": 50.0}  # speedup at N = 100, T = 500 (issue: the fast engine)

@@ -33,8 +33,8 @@ from .world_models import WorldModels, ensemble_jobs
 
 IK_STEP_S = 0.4e-3  # one teleport's IK placement (section 5's fidelity_ik table)
 
-VERSION = 3  # 2: measured on one core (BLAS limited to one thread, as torch); 3: CPU seconds, section 3's
-# configurations of the paper's schedule reused
+VERSION = 4  # 2: measured on one core (BLAS limited to one thread, as torch); 3: CPU seconds, section 3's
+# configurations of the paper's schedule reused; 4: the pure-simulator baseline on SB3 rows (hr.engine.arithmetic)
 def _paper_best_speedup() -> float:
     """The paper's best speedup (SAC at N = 100, T = 500: 3.34x), from data/paper_reference.yaml."""
     from .. import reference

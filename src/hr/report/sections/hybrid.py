@@ -41,10 +41,11 @@ from ..jobs import (
 )
 from ..store import Artifact
 
-VERSION = 4  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
+VERSION = 5  # 2: frame skip also counts success at every simulator step; 3: timing runs carry component costs;
 # 4: success on the batched engine (300 episodes at the reference horizon), statistics runs for the Welch test
 # (the success job's trajectories.npz came with Success.record_intervals, which are in its key; since they also
-# hold section 4's accuracy episodes, record_episodes is in the key too)
+# hold section 4's accuracy episodes, record_episodes is in the key too); 5: on the batched engine, N = 1 (and
+# frame skip) runs a deterministic controller's own SB3 network one row at a time (hr.engine.arithmetic)
 
 
 # --- the section's experiments: each runs one measurement and returns raw rows -----------------------------
