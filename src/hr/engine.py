@@ -397,7 +397,7 @@ def arithmetic(policy: CompiledPolicy, name: str, every_step_real: bool) -> Comp
     - ``sb3``: SB3's own network one row at a time (``SB3BatchPolicy(rows=True)``), the paper path's arithmetic bit
       for bit, at every step (a policy compiled from a deterministic SB3 controller, or an SB3BatchPolicy);
     - ``auto`` (the default): ``sb3`` where ``every_step_real`` (N = 1: the pure-simulator runs and the
-      coarse-timestep baseline, where the simulator's step costs 20-40 times the row's torch call and a closed
+      coarse-timestep baseline, where the simulator's step costs 18-28 times the row's torch call and a closed
       loop on the simulator grows float32 rounding into changed verdicts: section 4) and the policy allows it,
       ``compiled`` elsewhere."""
     if name not in ARITHMETICS:
