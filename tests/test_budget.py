@@ -338,6 +338,7 @@ def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():
                          "any_time_verdict_changes": 0, "final_state_verdict_changes": 1},
                         {"controller": "sac", "sync_interval": 1, "path": "paper", "episodes": 100,
                          "any_time_verdict_changes": 0, "final_state_verdict_changes": 0}])
+    acc["max_position_difference_m"] = [0.044, 0.0, 0.0]
     # as verdict_changes lists them: compiled 1 lost and 2 gained, batched 1 gained
     changes = pd.DataFrame([{"controller": "sac", "sync_interval": 1, "path": path, "verdict": "final_state_success",
                              "paper": paper, "fast_path": not paper, "first_differing_step": k,
@@ -347,6 +348,10 @@ def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():
     note = engine_section.verdict_note(acc, changes)
     assert "above it: SAC at N = 1, compiled: 0 any-time and 3 final-state of 100" in note
     assert "batched:" not in note and "step 1-4" in note and "from step 21-24" in note
+    # at N = 1 the fast paths run SB3's own network row by row: any position difference there is named as a fault
+    assert "**they are not**, SAC compiled: largest position difference 4.4e-02 m (a fault" in note
+    exact = engine_section.verdict_note(acc.assign(max_position_difference_m=0.0), changes.iloc[:0])
+    assert "they are, in every episode of SAC (largest position difference 0)." in exact and "they are not" not in exact
     # 3 of 100 cannot show a rate above 1 in 100 (exact interval [0.6%, 8.5%]); 9 of 200 can ([2.1%, 8.4%])
     assert "exact 95% interval [0.6%, 8.5%]: above it at this sample, not shown to exceed it" in note
     assert "bench verdicts --controllers sac --intervals 1" in note

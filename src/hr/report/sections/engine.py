@@ -504,6 +504,17 @@ def verdict_note(accuracy: pd.DataFrame, changes: pd.DataFrame) -> str:
                 "different orders), "
                 + (f"are 1 mm apart from step {apart.min()}-{apart.max()}" if len(apart) else "never 1 mm apart")
                 + ", and the verdict follows whichever side of the 0.05 m threshold each final distance lies." + equal)
+    real = fast[fast.sync_interval == 1]  # every step real: SB3's own network row by row (hr.engine.arithmetic)
+    if len(real):
+        apart = real[real.max_position_difference_m != 0]
+        parts.append("**At N = 1** every step is real and the fast paths run the controller's own SB3 network one row at "
+                     "a time, so they must be the paper path bit for bit: "
+                     + ("they are, in every episode of " + ", ".join(sorted(real.controller.str.upper().unique()))
+                        + " (largest position difference 0)." if not len(apart) else
+                        "**they are not**, " + "; ".join(f"{r.controller.upper()} {r.path}: largest position difference "
+                                                         f"{r.max_position_difference_m:.1e} m"
+                                                         for r in apart.itertuples())
+                        + " (a fault: `tests/test_engine.py` holds them to bit-for-bit equality)."))
     for c in accuracy[grouped].controller.unique():
         sub = accuracy[accuracy.controller == c]
         rates = []
