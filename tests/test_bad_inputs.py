@@ -87,3 +87,12 @@ def test_a_bad_simulator_step_for_the_plan_is_refused_before_any_work(tmp_path):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert "HR_SIMULATOR_STEP_S: a positive number of seconds, got '-1'" in r.stderr
     assert not any(tmp_path.iterdir())
+
+
+def test_a_bad_compute_probe_for_the_plan_is_refused_before_any_work(tmp_path):
+    from conftest import clean_env
+
+    r = run_all(tmp_path, env={**clean_env(), "HR_COMPUTE_UNIT_S": "nan"}, timeout=60)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert "HR_COMPUTE_UNIT_S: a positive number of seconds, got 'nan'" in r.stderr
+    assert not any(tmp_path.iterdir())

@@ -306,29 +306,68 @@ def test_no_two_seed_purposes_overlap_for_the_paper_profiles_counts():
         profiles.load("quick", {"evaluation.episodes": 150_000})
 
 
-def test_plan_scales_each_estimates_simulator_share_to_this_machines_step(monkeypatch):
-    from hr.report.jobs import DIRECT_STEP_S
+def test_plan_scales_each_estimates_simulator_share_to_this_machines_step_and_the_rest_to_its_compute_probe(
+        monkeypatch):
+    from hr.report.jobs import COMPUTE_UNIT_S, DIRECT_STEP_S
     from hr.report.sections.world_models import WorldModelJob
 
     class Job:
         cost, simulator_share = 100.0, 0.5
 
-    try:
+    def clear():
         costs.simulator_step_s.cache_clear()
+        costs.compute_unit_s.cache_clear()
+
+    try:
+        clear()
         measured = costs.simulator_step_s()  # read off the simulator: PyBullet steps, timed
         assert 1e-4 < measured < 2e-2
-        costs.simulator_step_s.cache_clear()
+        probe = costs.compute_unit_s()  # the probe, timed: milliseconds on any machine that runs the report
+        assert 1e-3 < probe < 0.5
+        clear()
         monkeypatch.setenv(costs.SIMULATOR_STEP_VARIABLE, str(3 * DIRECT_STEP_S))
-        assert costs.estimate(Job()) == pytest.approx(100 * (0.5 * 3 + 0.5))  # half of it three times as slow
+        monkeypatch.setenv(costs.COMPUTE_UNIT_VARIABLE, str(2 * COMPUTE_UNIT_S))
+        assert costs.machine_factors() == pytest.approx((3.0, 2.0))
+        assert costs.estimate(Job()) == pytest.approx(100 * (0.5 * 3 + 0.5 * 2))  # each half at its own speed
         Job.simulator_share = 0.0
-        assert costs.estimate(Job()) == pytest.approx(100.0)
+        assert costs.estimate(Job()) == pytest.approx(200.0)  # no simulator step: the compute probe's alone
         assert WorldModelJob.simulator_share == 0.0  # a fit steps no simulator
-        costs.simulator_step_s.cache_clear()
+        Job.simulator_share = 1.0
+        assert costs.estimate(Job()) == pytest.approx(300.0)
+        clear()
         monkeypatch.setenv(costs.SIMULATOR_STEP_VARIABLE, "fast")
         with pytest.raises(ValueError, match="HR_SIMULATOR_STEP_S: a positive number of seconds, got 'fast'"):
             costs.simulator_step_s()
+        monkeypatch.setenv(costs.COMPUTE_UNIT_VARIABLE, "0")
+        with pytest.raises(ValueError, match="HR_COMPUTE_UNIT_S: a positive number of seconds, got '0'"):
+            costs.compute_unit_s()
+    finally:
+        clear()
+
+
+def test_a_cost_line_carries_the_factors_it_was_priced_at_and_the_appendix_says_them(tmp_path, monkeypatch):
+    from hr.report.jobs import COMPUTE_UNIT_S, DIRECT_STEP_S
+
+    try:
+        costs.simulator_step_s.cache_clear()
+        costs.compute_unit_s.cache_clear()
+        monkeypatch.setenv(costs.SIMULATOR_STEP_VARIABLE, str(0.5 * DIRECT_STEP_S))
+        monkeypatch.setenv(costs.COMPUTE_UNIT_VARIABLE, str(1.25 * COMPUTE_UNIT_S))
+        assert costs.factor_columns(True) == {"simulator_factor": 0.5, "compute_factor": 1.25}
+        nothing = costs.factor_columns(False)  # nothing built, nothing priced: empty, not a measurement
+        assert all(v != v for v in nothing.values())
+        phase = {**_line("all", costs.BUILD_PHASE, 5, 0, 60.0, 110.0, 100.0), "plan_wall_s": 50.0,
+                 **costs.factor_columns(True)}
+        built = {**_line("01_controllers", "controllers", 5, 0, 55.0, 110.0, 100.0), **costs.factor_columns(True)}
+        df = costs.table([built, phase], [{"section": "01_controllers", "wall_s": 3.0}])
+        assert list(df.columns) == costs.COLUMNS
+        assert df[df.stage == "controllers"].compute_factor.iloc[0] == 1.25
+        costs.write(tmp_path, tmp_path, df)
+        md = costs.appendix_markdown(tmp_path, tmp_path)
+        assert "simulator share at 0.50 and the rest at 1.25 times the reference machine's" in md
     finally:
         costs.simulator_step_s.cache_clear()
+        costs.compute_unit_s.cache_clear()
 
 
 def test_the_verdict_note_names_the_configurations_above_one_in_a_hundred():

@@ -247,8 +247,9 @@ def test_the_simulator_step_is_measured_before_any_worker_starts(burner, runs, t
     run = Run(tmp_path)
     runs.append(run)
     pool = run.wait_for(r"^pool of")
-    measured = [t for t, _, text in run.phases() if text == "simulator step"]
-    assert measured and measured[0] < pool, run.phases()[:12]
+    for phase in ("simulator step", "compute unit"):  # and the compute probe, for the same reason
+        measured = [t for t, _, text in run.phases() if text == phase]
+        assert measured and measured[0] < pool, run.phases()[:12]
     run.send(signal.SIGTERM)
     _assert_stopped(run, signal.SIGTERM, run.wait())
 

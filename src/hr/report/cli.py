@@ -352,13 +352,14 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
         _fail(str(e))
     if args.ray_address and args.executor != "ray":
         _fail("--ray-address: only with --executor ray")
-    from .costs import SIMULATOR_STEP_VARIABLE, simulator_step_s
+    from .costs import COMPUTE_UNIT_VARIABLE, SIMULATOR_STEP_VARIABLE, compute_unit_s, simulator_step_s
 
-    if runenv.get(SIMULATOR_STEP_VARIABLE):
-        try:
-            simulator_step_s()  # a bad value stops the run here, not after the first stage's build
-        except ValueError as e:
-            _fail(str(e))
+    for variable, measure in ((SIMULATOR_STEP_VARIABLE, simulator_step_s), (COMPUTE_UNIT_VARIABLE, compute_unit_s)):
+        if runenv.get(variable):
+            try:
+                measure()  # a bad value stops the run here, not after the first stage's build
+            except ValueError as e:
+                _fail(str(e))
     if args.force and runenv.flag("HR_CACHE_ONLY"):
         _fail("--force: not with HR_CACHE_ONLY set (cache-only mode never rebuilds or removes an artifact)")
     _phase("reference")
@@ -380,6 +381,8 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
     # simulator-bound stage at 0.5-0.65 of its cost (quick cold run at 277b843)
     _phase("simulator step")
     simulator_step_s()
+    _phase("compute unit")  # the same for the rest of each job (hr.report.costs.compute_unit_s), about 0.1 s
+    compute_unit_s()
     return cfg, overrides, selected
 
 

@@ -25,7 +25,9 @@ import pandas as pd
 from . import progress
 
 COLUMNS = ["section", "stage", "artifacts_built", "artifacts_loaded", "wall_s", "cpu_s", "build_wall_s",
-           "plan_core_s", "plan_wall_s", "workers", "measured_over_plan"]
+           "plan_core_s", "plan_wall_s", "workers", "simulator_factor", "compute_factor", "measured_over_plan"]
+# simulator_factor, compute_factor: what --plan scaled the built jobs' simulator and other shares by
+# (:func:`machine_factors`; empty where nothing was built)
 
 
 SIMULATOR_STEP_VARIABLE = "HR_SIMULATOR_STEP_S"  # this machine's PyBullet step, measured once per run (estimate)
@@ -36,17 +38,9 @@ def simulator_step_s() -> float:
     """This machine's PandaReach step through the robot directly (seconds; the fast loops' step, which
     :data:`hr.report.jobs.DIRECT_STEP_S` prices on the reference machine): the median of 9 rounds of 40 steps
     from a reset, about a second; ``HR_SIMULATOR_STEP_S`` (a positive number of seconds) sets it instead."""
-    from . import runenv
-
-    given = runenv.get(SIMULATOR_STEP_VARIABLE)
-    if given:
-        try:
-            value = float(given)
-        except ValueError:
-            value = -1.0
-        if not (value > 0 and math.isfinite(value)):
-            raise ValueError(f"{SIMULATOR_STEP_VARIABLE}: a positive number of seconds, got {given!r}")
-        return value
+    given = _positive_seconds(SIMULATOR_STEP_VARIABLE)
+    if given is not None:
+        return given
     import numpy as np
 
     from ..envs import make_env
@@ -70,17 +64,77 @@ def simulator_step_s() -> float:
     return float(np.median(rounds))
 
 
+def _positive_seconds(variable: str) -> float | None:
+    """The value of ``variable`` as a positive number of seconds (None when unset); a bad one is refused."""
+    from . import runenv
+
+    given = runenv.get(variable)
+    if not given:
+        return None
+    try:
+        value = float(given)
+    except ValueError:
+        value = -1.0
+    if not (value > 0 and math.isfinite(value)):
+        raise ValueError(f"{variable}: a positive number of seconds, got {given!r}")
+    return value
+
+
+COMPUTE_UNIT_VARIABLE = "HR_COMPUTE_UNIT_S"  # this machine's compute probe, measured once per run (estimate)
+
+
+@functools.cache
+def compute_unit_s() -> float:
+    """This machine's arithmetic and interpreter speed, for the part of a job that is not simulator steps
+    (gradient steps, model fits, the Python around them), in seconds, which :data:`hr.report.jobs.COMPUTE_UNIT_S`
+    prices on the reference machine: the median of 9 rounds of one probe (4 forward and backward passes of a
+    256-wide float32 MLP at batch 256 on one BLAS thread, then 2,000 small array operations), about 0.1 s in all;
+    ``HR_COMPUTE_UNIT_S`` (a positive number of seconds) sets it instead."""
+    given = _positive_seconds(COMPUTE_UNIT_VARIABLE)
+    if given is not None:
+        return given
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((256, 256)).astype(np.float32)
+    w0, w1 = (0.06 * rng.standard_normal((2, 256, 256))).astype(np.float32)
+    small, step = np.zeros(3, np.float32), np.full(3, 1e-3, np.float32)
+    rounds = []
+    with threadpool_limits(1):  # a worker's arithmetic runs on one thread, whatever the machine's core count
+        for _ in range(9):
+            t0 = time.perf_counter()
+            for _ in range(4):
+                h1 = np.tanh(x @ w0)
+                h2 = np.tanh(h1 @ w1)
+                g2 = (1 - h2 * h2) * h2
+                g1 = (g2 @ w1.T) * (1 - h1 * h1)
+                _ = h1.T @ g2, x.T @ g1
+            for _ in range(2000):
+                small = np.clip(small + step, -1.0, 1.0)
+            rounds.append(time.perf_counter() - t0)
+    return float(np.median(rounds))
+
+
+def machine_factors() -> tuple[float, float]:
+    """(simulator, compute): this machine's simulator step and compute probe against the reference machine's
+    (:data:`hr.report.jobs.DIRECT_STEP_S`, :data:`hr.report.jobs.COMPUTE_UNIT_S`); above 1: slower here."""
+    from .jobs import COMPUTE_UNIT_S, DIRECT_STEP_S
+
+    return simulator_step_s() / DIRECT_STEP_S, compute_unit_s() / COMPUTE_UNIT_S
+
+
 def machine_factor(share: float) -> float:
     """What a cost measured on the reference machine costs here, were ``share`` of it simulator steps: that
-    share scaled by this machine's step against :data:`hr.report.jobs.DIRECT_STEP_S`, the rest as it is."""
-    from .jobs import DIRECT_STEP_S
-
-    return 1.0 + share * (simulator_step_s() / DIRECT_STEP_S - 1.0)
+    share scaled by this machine's simulator step, the rest by its compute probe (:func:`machine_factors`)."""
+    sim, compute = machine_factors()
+    return share * sim + (1.0 - share) * compute
 
 
 def estimate(job) -> float:
     """``--plan``'s core-seconds for a job on this machine: its reference cost (``Job.cost``) with its
-    simulator share (``Job.simulator_share``) scaled to this machine's simulator step."""
+    simulator share (``Job.simulator_share``) scaled to this machine's simulator step and the rest to its compute
+    probe (:func:`machine_factor`)."""
     cost = float(job.cost)
     return cost * machine_factor(job.simulator_share) if cost else 0.0
 
@@ -100,9 +154,17 @@ def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, starte
             "artifacts_loaded": len(jobs) - len(built), "wall_s": round(wall_s, 3),
             "cpu_s": round(sum(a.cpu_time_s for _, a in built), 3),
             "build_wall_s": round(sum(a.wall_time_s for _, a in built), 3),
-            "plan_core_s": round(plan_core, 1), "plan_wall_s": round(plan_wall, 1), "workers": int(workers)}
+            "plan_core_s": round(plan_core, 1), "plan_wall_s": round(plan_wall, 1), "workers": int(workers),
+            **factor_columns(bool(built))}
     progress.cost(line)
     return line
+
+
+def factor_columns(built: bool) -> dict[str, float]:
+    """A cost line's ``simulator_factor`` and ``compute_factor`` (NaN where nothing was built: nothing was priced,
+    and nothing is measured for it)."""
+    sim, compute = machine_factors() if built else (float("nan"), float("nan"))
+    return {"simulator_factor": round(sim, 3), "compute_factor": round(compute, 3)}
 
 
 def makespan(costs: Sequence[float], workers: int) -> float:
@@ -182,7 +244,8 @@ def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame
             r["artifacts_built"] for r in rows.values() if r["section"] == nb["section"]),
             "artifacts_loaded": sum(r["artifacts_loaded"] for r in rows.values() if r["section"] == nb["section"]),
             "wall_s": round(nb["wall_s"], 3), "cpu_s": float("nan"), "build_wall_s": float("nan"),
-            "plan_core_s": float("nan"), "plan_wall_s": float("nan"), "workers": 0})
+            "plan_core_s": float("nan"), "plan_wall_s": float("nan"), "workers": 0,
+            "simulator_factor": float("nan"), "compute_factor": float("nan")})
     df = pd.DataFrame(out, columns=[c for c in COLUMNS if c != "measured_over_plan"])
     # a stage's work against its estimate: CPU seconds over --plan's core-seconds (stages of the build phase
     # overlap, so their wall seconds include waiting for each other's jobs); the build phase: wall over wall
@@ -191,7 +254,7 @@ def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame
     ratio[phase] = (df.wall_s / df.plan_wall_s).where(df.plan_wall_s > 0)[phase]
     df["measured_over_plan"] = ratio.astype(object).where(ratio.notna(), NO_RATIO)
     notebook = df.stage == "notebook"
-    for c in ("cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s"):
+    for c in ("cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s", "simulator_factor", "compute_factor"):
         df[c] = df[c].astype(object).where(~notebook, ON_STAGES)
     df.loc[notebook, "measured_over_plan"] = ON_STAGES
     return df[COLUMNS]
@@ -293,6 +356,12 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
              if len(phase) else f"this run: {nbs.wall_s.sum():.0f} s of notebooks")
     img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(png.read_bytes()).decode()})\n"
            if png.exists() else "")
+    priced = stages[pd.to_numeric(stages.get("simulator_factor"), errors="coerce").notna()] \
+        if "simulator_factor" in stages else stages.iloc[:0]
+    factors = ("`--plan` priced this machine's simulator share at "
+               f"{float(priced.simulator_factor.iloc[0]):.2f} and the rest at {float(priced.compute_factor.iloc[0]):.2f} "
+               "times the reference machine's (its simulator step and compute probe, measured at the run's start). "
+               if len(priced) else "")
     modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
     last = Path(tables_dir) / LAST_BUILD
     kept = (f" The table of the last run that built something is kept as `{Path(LAST_BUILD).stem}` (a cached rerun "
@@ -311,7 +380,7 @@ its wall seconds (from its first job's start to its last one's end; in `run_all.
 run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
 core-seconds and wall seconds for what was built, and measured / plan: CPU seconds over core-seconds for a
 stage, wall over wall for the build phase, whose plan is the same schedule of the same jobs (empty where
-nothing was built). Notebooks, whole: {nb_rows}.{kept}
+nothing was built). {factors}Notebooks, whole: {nb_rows}.{kept}
 
 | section | stage | built | loaded | wall s | CPU s | plan core s | plan wall s | measured / plan |
 |---|---|---|---|---|---|---|---|---|

@@ -30,13 +30,17 @@ GYM_STEP_S = 1.5e-3  # a gym PandaReach step with an SB3 predict (the paper-fait
 DIRECT_STEP_S = 1.2e-3  # a PyBullet step through the robot directly, compiled policy (the fast loops)
 MODEL_STEP_S = 0.4e-3  # an imagined step of the paper-faithful path (SB3 predict, a batch-1 torch model call)
 BATCHED_STEP_S = 0.03e-3  # a member's share of one batched-engine step besides the simulator (B = 8)
+# hr.report.costs.compute_unit_s on the reference machine, which --plan scales a job's non-simulator share by:
+# calibrated on the 5de94fa cold run (quick, AMD EPYC, 2 cores), where the probe read 10.3 ms and the least-squares
+# factor of those shares over the 11 built stages' CPU seconds (simulator shares scaled by its 0.63 ms step) was 0.58
+COMPUTE_UNIT_S = 17.8e-3
 
 
 class Job:
     store: Store
     # the share of its cost that is simulator steps, on the machine the constants above were measured on: --plan
-    # scales that share by this machine's simulator step (hr.report.costs.estimate); the rest (gradient steps,
-    # model fits, the Python around them) is taken as it is there
+    # scales that share by this machine's simulator step (hr.report.costs.estimate) and the rest (gradient steps,
+    # model fits, the Python around them) by its compute probe
     simulator_share: ClassVar[float] = 0.85
 
     @property

@@ -263,7 +263,8 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
                    "cpu_s": round(sum(a.cpu_time_s for a in made.values()), 3),
                    "build_wall_s": round(sum(a.wall_time_s for a in made.values()), 3),
                    "plan_core_s": round(sum(sum(c) for _, _, c in estimates), 1),
-                   "plan_wall_s": round(costs.schedule(estimates, workers, weight), 1), "workers": workers})
+                   "plan_wall_s": round(costs.schedule(estimates, workers, weight), 1), "workers": workers,
+                   **costs.factor_columns(bool(made))})
     return done
 
 

@@ -3,7 +3,8 @@
 Nothing is built or moved. The stages are :data:`hr.report.pipeline.STAGES`, which :func:`hr.report.pipeline.plan`
 walks; keys of downstream artifacts are computed from the keys their upstream artifacts will have, so a
 stage shows as cached only if exactly that artifact is in the store. Costs are core-seconds estimated from
-throughputs measured on a 2-core machine (the ``cost`` of each job class).
+throughputs measured on a 2-core machine (the ``cost`` of each job class), scaled to this machine by its
+simulator step and compute probe (:func:`hr.report.costs.estimate`).
 """
 
 from __future__ import annotations
@@ -32,6 +33,12 @@ def describe(ctx: Context, table: pd.DataFrame) -> str:
     lines.append("")
     for section, sub in table.groupby("section"):
         lines.append(f"{section}: {sub.estimated_core_s.sum() / 3600:.2f} core-hours")
+    if table.estimated_core_s.sum() > 0:
+        from .costs import machine_factors
+
+        sim, compute = machine_factors()
+        lines.append(f"this machine against the reference: simulator step x{sim:.2f}, compute probe x{compute:.2f} "
+                     "(each job's simulator share and its rest scaled by them)")
     lines.append(f"total: {table.estimated_core_s.sum() / 3600:.2f} core-hours still to build, about "
                  f"{wall(table, workers) / 3600:.2f} h wall with {workers} workers, every stage side by side as "
                  "run_all.py builds them, plus about a minute of notebooks "

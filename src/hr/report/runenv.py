@@ -31,6 +31,7 @@ VARIABLES = {
     "HR_PROGRESS_FILE": "the driver's progress file, which stages and workers append to",
     "HR_PHASE_LOG": "a file the driver, its kernels and pools append one line to per phase (tests of stopping a run)",
     "HR_SIMULATOR_STEP_S": "this machine's PyBullet step in seconds, for --plan's estimates (unset: measured, about 1 s)",
+    "HR_COMPUTE_UNIT_S": "this machine's compute probe in seconds, for --plan's estimates (unset: measured, about 0.1 s)",
 }
 
 
