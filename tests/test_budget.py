@@ -68,7 +68,16 @@ def test_a_cached_rerun_keeps_the_last_building_runs_cost_table(tmp_path):
     kept = pd.read_csv(last)
     assert kept[kept.stage == costs.BUILD_PHASE].wall_s.iloc[0] == 60.0  # the cold run's, not replaced
     md = costs.appendix_markdown(tmp_path, tmp_path)
-    assert "this run: 2 s of notebooks; the last run that built something" in md and "build phase 60 s, 5 artifacts" in md
+    assert "this run: 2 s of notebooks, nothing built; the table is the last run that built something" in md
+    assert "build phase 60 s, 5 artifacts" in md
+    # the cold run's stages and figure, read back from its kept files, not the rerun's all-loaded table
+    assert "| 01_controllers | controllers | 5 | 0 | 55 | 110 |" in md and "| controllers | 0 | 5 |" not in md
+    import base64
+
+    figure = (tmp_path / costs.LAST_BUILD_FIGURE).read_bytes()
+    assert figure != (tmp_path / "run_costs.png").read_bytes()  # the rerun drew its own
+    assert base64.b64encode(figure).decode() in md
+    assert base64.b64encode((tmp_path / "run_costs.png").read_bytes()).decode() not in md
 
 
 def test_build_phase_schedule_runs_stages_side_by_side():

@@ -266,6 +266,7 @@ ON_STAGES = "per stage (rows above)"
 
 
 LAST_BUILD = "run_costs_last_build.csv"  # the last run that built an artifact: a cached rerun keeps it
+LAST_BUILD_FIGURE = "run_costs_last_build.png"  # its figure
 
 
 def _built(df: pd.DataFrame) -> int:
@@ -294,9 +295,11 @@ def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
     path = Path(tables_dir) / "run_costs.csv"
     text = df.to_csv(index=False)
     write_text_atomic(path, text)
+    figure = _figure_png(df)
     if _built(df) > 0:
         write_text_atomic(Path(tables_dir) / LAST_BUILD, text)
-    write_bytes_atomic(Path(figures_dir) / "run_costs.png", _figure_png(df))
+        write_bytes_atomic(Path(figures_dir) / LAST_BUILD_FIGURE, figure)
+    write_bytes_atomic(Path(figures_dir) / "run_costs.png", figure)
     return path
 
 
@@ -332,15 +335,39 @@ def _figure_png(df: pd.DataFrame) -> bytes:
 
 
 def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
-    """The report header's appendix: the run's cost table and its figure ('' when this run wrote none)."""
+    """The report header's appendix: the run's cost table and its figure ('' when this run wrote none). After a
+    run that built nothing (a cached rerun) it shows the table and figure of the last run that built something,
+    so the stages a cold run spent its time on stay visible, and says this run's own notebook time."""
     import base64
 
     path, png = Path(tables_dir) / "run_costs.csv", Path(figures_dir) / "run_costs.png"
     if not path.exists():
         return ""
     df = pd.read_csv(path)
-    stages = df[df.stage != "notebook"]
     nbs = df[df.stage == "notebook"]
+    modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
+    last, last_png = Path(tables_dir) / LAST_BUILD, Path(figures_dir) / LAST_BUILD_FIGURE
+    this = f"this run: {nbs.wall_s.sum():.0f} s of notebooks"
+    if last.exists() and last.stat().st_mtime < path.stat().st_mtime - 1:  # this run built nothing
+        shown, png = pd.read_csv(last), last_png
+        when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(last.stat().st_mtime))
+        lp = shown[shown.stage == BUILD_PHASE]
+        total = (f"{this}, nothing built; the table is the last run that built something ({when}): "
+                 + (f"build phase {lp.wall_s.iloc[0]:.0f} s, " if len(lp) else "") + f"{_built(shown)} artifacts built")
+        source = (f"Table `{Path(LAST_BUILD).stem}` (`{last.name}`, written {when}; this run, which built nothing, "
+                  f"wrote its own `run_costs`, {modified}): per stage, the artifacts that run built and loaded")
+    else:
+        shown = df
+        phase = df[df.stage == BUILD_PHASE]
+        total = (f"this run: build phase {phase.wall_s.iloc[0]:.0f} s, then {nbs.wall_s.sum():.0f} s of notebooks"
+                 if len(phase) else this)
+        source = (f"Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built "
+                  "and loaded")
+        if last.exists():
+            source += (f" (the table of the last run that built something is kept as `{Path(LAST_BUILD).stem}`: a "
+                       "cached rerun writes its own `run_costs`, not that one)")
+    stages = shown[shown.stage != "notebook"]
+    shown_nbs = shown[shown.stage == "notebook"]
 
     def num(v, fmt="{:.0f}"):
         v = pd.to_numeric(v, errors="coerce")
@@ -350,37 +377,22 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
         f"| {r.section} | {r.stage} | {r.artifacts_built} | {r.artifacts_loaded} | {num(r.wall_s)} | {num(r.cpu_s)} | "
         f"{num(r.plan_core_s)} | {num(r.plan_wall_s)} | {num(r.measured_over_plan, '{:.2f}')} |"
         for r in stages.itertuples())
-    nb_rows = ", ".join(f"{r.section} {r.wall_s:.0f} s" for r in nbs.itertuples())
-    phase = stages[stages.stage == BUILD_PHASE]
-    total = (f"this run: build phase {phase.wall_s.iloc[0]:.0f} s, then {nbs.wall_s.sum():.0f} s of notebooks"
-             if len(phase) else f"this run: {nbs.wall_s.sum():.0f} s of notebooks")
+    nb_rows = ", ".join(f"{r.section} {r.wall_s:.0f} s" for r in shown_nbs.itertuples())
     img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(png.read_bytes()).decode()})\n"
            if png.exists() else "")
     priced = stages[pd.to_numeric(stages.get("simulator_factor"), errors="coerce").notna()] \
         if "simulator_factor" in stages else stages.iloc[:0]
-    factors = ("`--plan` priced this machine's simulator share at "
+    factors = ("`--plan` priced the machine's simulator share at "
                f"{float(priced.simulator_factor.iloc[0]):.2f} and the rest at {float(priced.compute_factor.iloc[0]):.2f} "
                "times the reference machine's (its simulator step and compute probe, measured at the run's start). "
                if len(priced) else "")
-    modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
-    last = Path(tables_dir) / LAST_BUILD
-    kept = (f" The table of the last run that built something is kept as `{Path(LAST_BUILD).stem}` (a cached rerun "
-            "writes its own `run_costs`, not that one)." if last.exists() else "")
-    if last.exists() and last.stat().st_mtime < path.stat().st_mtime - 1:  # this run built nothing
-        ld = pd.read_csv(last)
-        lp = ld[ld.stage == BUILD_PHASE]
-        when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(last.stat().st_mtime))
-        total += (f"; the last run that built something ({when}): "
-                  + (f"build phase {lp.wall_s.iloc[0]:.0f} s, " if len(lp) else "")
-                  + f"{_built(ld)} artifacts built")
     return f"""<details><summary>Where the time went ({total})</summary>
 
-Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built and loaded,
-its wall seconds (from its first job's start to its last one's end; in `run_all.py`'s build phase the stages
-run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
+{source}, its wall seconds (from its first job's start to its last one's end; in `run_all.py`'s build phase the
+stages run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
 core-seconds and wall seconds for what was built, and measured / plan: CPU seconds over core-seconds for a
 stage, wall over wall for the build phase, whose plan is the same schedule of the same jobs (empty where
-nothing was built). {factors}Notebooks, whole: {nb_rows}.{kept}
+nothing was built). {factors}Notebooks, whole: {nb_rows}.
 
 | section | stage | built | loaded | wall s | CPU s | plan core s | plan wall s | measured / plan |
 |---|---|---|---|---|---|---|---|---|
