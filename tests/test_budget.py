@@ -74,10 +74,9 @@ def test_a_cached_rerun_keeps_the_last_building_runs_cost_table(tmp_path):
     assert "| 01_controllers | controllers | 5 | 0 | 55 | 110 |" in md and "| controllers | 0 | 5 |" not in md
     import base64
 
-    figure = (tmp_path / costs.LAST_BUILD_FIGURE).read_bytes()
-    assert figure != (tmp_path / "run_costs.png").read_bytes()  # the rerun drew its own
-    assert base64.b64encode(figure).decode() in md
-    assert base64.b64encode((tmp_path / "run_costs.png").read_bytes()).decode() not in md
+    assert base64.b64encode((tmp_path / "run_costs.png").read_bytes()).decode() not in md  # not the rerun's zeros
+    assert md.count("data:image/png;base64,") == 1 and "Notebooks of that run, whole: 01_controllers 3 s" in md
+    assert not list(tmp_path.glob("*.png"))[1:]  # one figure file: the kept table's is drawn from it, not stored
 
 
 def test_build_phase_schedule_runs_stages_side_by_side():
@@ -363,8 +362,8 @@ def test_a_cost_line_carries_the_factors_it_was_priced_at_and_the_appendix_says_
         monkeypatch.setenv(costs.SIMULATOR_STEP_VARIABLE, str(0.5 * DIRECT_STEP_S))
         monkeypatch.setenv(costs.COMPUTE_UNIT_VARIABLE, str(1.25 * COMPUTE_UNIT_S))
         assert costs.factor_columns(True) == {"simulator_factor": 0.5, "compute_factor": 1.25}
-        nothing = costs.factor_columns(False)  # nothing built, nothing priced: empty, not a measurement
-        assert all(v != v for v in nothing.values())
+        nothing = costs.factor_columns(False)  # nothing built, nothing priced: says so, not an empty number
+        assert set(nothing.values()) == {costs.NO_RATIO}
         phase = {**_line("all", costs.BUILD_PHASE, 5, 0, 60.0, 110.0, 100.0), "plan_wall_s": 50.0,
                  **costs.factor_columns(True)}
         built = {**_line("01_controllers", "controllers", 5, 0, 55.0, 110.0, 100.0), **costs.factor_columns(True)}

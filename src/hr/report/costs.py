@@ -27,7 +27,7 @@ from . import progress
 COLUMNS = ["section", "stage", "artifacts_built", "artifacts_loaded", "wall_s", "cpu_s", "build_wall_s",
            "plan_core_s", "plan_wall_s", "workers", "simulator_factor", "compute_factor", "measured_over_plan"]
 # simulator_factor, compute_factor: what --plan scaled the built jobs' simulator and other shares by
-# (:func:`machine_factors`; empty where nothing was built)
+# (:func:`machine_factors`; NO_RATIO where nothing was built)
 
 
 SIMULATOR_STEP_VARIABLE = "HR_SIMULATOR_STEP_S"  # this machine's PyBullet step, measured once per run (estimate)
@@ -160,10 +160,12 @@ def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, starte
     return line
 
 
-def factor_columns(built: bool) -> dict[str, float]:
-    """A cost line's ``simulator_factor`` and ``compute_factor`` (NaN where nothing was built: nothing was priced,
-    and nothing is measured for it)."""
-    sim, compute = machine_factors() if built else (float("nan"), float("nan"))
+def factor_columns(built: bool) -> dict[str, float | str]:
+    """A cost line's ``simulator_factor`` and ``compute_factor`` (:data:`NO_RATIO` where nothing was built: nothing
+    was priced, and nothing is measured for it)."""
+    if not built:
+        return {"simulator_factor": NO_RATIO, "compute_factor": NO_RATIO}
+    sim, compute = machine_factors()
     return {"simulator_factor": round(sim, 3), "compute_factor": round(compute, 3)}
 
 
@@ -266,7 +268,6 @@ ON_STAGES = "per stage (rows above)"
 
 
 LAST_BUILD = "run_costs_last_build.csv"  # the last run that built an artifact: a cached rerun keeps it
-LAST_BUILD_FIGURE = "run_costs_last_build.png"  # its figure
 
 
 def _built(df: pd.DataFrame) -> int:
@@ -295,15 +296,13 @@ def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
     path = Path(tables_dir) / "run_costs.csv"
     text = df.to_csv(index=False)
     write_text_atomic(path, text)
-    figure = _figure_png(df)
     if _built(df) > 0:
         write_text_atomic(Path(tables_dir) / LAST_BUILD, text)
-        write_bytes_atomic(Path(figures_dir) / LAST_BUILD_FIGURE, figure)
-    write_bytes_atomic(Path(figures_dir) / "run_costs.png", figure)
+    write_bytes_atomic(Path(figures_dir) / "run_costs.png", _figure_png(df))
     return path
 
 
-def _figure_png(df: pd.DataFrame) -> bytes:
+def _figure_png(df: pd.DataFrame, whose: str = "this run's") -> bytes:
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -327,7 +326,7 @@ def _figure_png(df: pd.DataFrame) -> bytes:
     total = df[df.stage == "notebook"].wall_s.sum()
     build = (f"build phase {float(phase.wall_s.iloc[0]):.0f} s wall (--plan: "
              f"{float(pd.to_numeric(phase.plan_wall_s, errors='coerce').iloc[0]):.0f}), " if len(phase) else "")
-    ax.set_title(f"where this run's time went ({build}notebooks {total:.0f} s wall)", fontsize=10)
+    ax.set_title(f"where {whose} time went ({build}notebooks {total:.0f} s wall)", fontsize=10)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight", dpi=90)
     plt.close(fig)
@@ -346,10 +345,10 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
     df = pd.read_csv(path)
     nbs = df[df.stage == "notebook"]
     modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
-    last, last_png = Path(tables_dir) / LAST_BUILD, Path(figures_dir) / LAST_BUILD_FIGURE
+    last = Path(tables_dir) / LAST_BUILD
     this = f"this run: {nbs.wall_s.sum():.0f} s of notebooks"
     if last.exists() and last.stat().st_mtime < path.stat().st_mtime - 1:  # this run built nothing
-        shown, png = pd.read_csv(last), last_png
+        shown = pd.read_csv(last)
         when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(last.stat().st_mtime))
         lp = shown[shown.stage == BUILD_PHASE]
         total = (f"{this}, nothing built; the table is the last run that built something ({when}): "
@@ -378,8 +377,12 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
         f"{num(r.plan_core_s)} | {num(r.plan_wall_s)} | {num(r.measured_over_plan, '{:.2f}')} |"
         for r in stages.itertuples())
     nb_rows = ", ".join(f"{r.section} {r.wall_s:.0f} s" for r in shown_nbs.itertuples())
-    img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(png.read_bytes()).decode()})\n"
-           if png.exists() else "")
+    if shown is df:
+        figure, whose = (png.read_bytes() if png.exists() else None), "Notebooks"
+    else:  # the kept table's figure, drawn from it (the rerun's run_costs.png draws its own zeros)
+        figure, whose = _figure_png(shown, "the last building run's"), "Notebooks of that run"
+    img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(figure).decode()})\n"
+           if figure is not None else "")
     priced = stages[pd.to_numeric(stages.get("simulator_factor"), errors="coerce").notna()] \
         if "simulator_factor" in stages else stages.iloc[:0]
     factors = ("`--plan` priced the machine's simulator share at "
@@ -392,7 +395,7 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
 stages run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
 core-seconds and wall seconds for what was built, and measured / plan: CPU seconds over core-seconds for a
 stage, wall over wall for the build phase, whose plan is the same schedule of the same jobs (empty where
-nothing was built). {factors}Notebooks, whole: {nb_rows}.
+nothing was built). {factors}{whose}, whole: {nb_rows}.
 
 | section | stage | built | loaded | wall s | CPU s | plan core s | plan wall s | measured / plan |
 |---|---|---|---|---|---|---|---|---|
