@@ -19,7 +19,8 @@ Deterministic controllers follow the reference engine's trajectories to float ro
 iterative IK can grow a 1e-7 action difference to ~1e-5 m). Where every step is real (N = 1, the coarse-timestep
 baseline) the loop runs a deterministic controller's own SB3 network one row at a time instead (:func:`arithmetic`):
 the simulator's step dominates there, and a closed loop of simulator steps grows that rounding into changed success
-verdicts (SAC: 2-3 in 100 with the compiled actor), so those rollouts are the reference engine's bit for bit.
+verdicts (SAC: 21 of 1,500 episodes at N = 1 with the compiled actor, ``python -m hr.report.bench verdicts``), so
+those rollouts are the reference engine's bit for bit.
 GRPO's grouped selection draws its candidates from a numpy generator per rollout, seeded with the rollout's seed,
 so it matches the reference in distribution, and a batch member repeats the single rollout of its seed.
 

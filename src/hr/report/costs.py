@@ -378,9 +378,9 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
         for r in stages.itertuples())
     nb_rows = ", ".join(f"{r.section} {r.wall_s:.0f} s" for r in shown_nbs.itertuples())
     if shown is df:
-        figure, whose = (png.read_bytes() if png.exists() else None), "Notebooks"
+        figure, notebooks = (png.read_bytes() if png.exists() else None), "Notebooks"
     else:  # the kept table's figure, drawn from it (the rerun's run_costs.png draws its own zeros)
-        figure, whose = _figure_png(shown, "the last building run's"), "Notebooks of that run"
+        figure, notebooks = _figure_png(shown, "the last building run's"), "Notebooks of that run"
     img = (f"\n![where the time went](data:image/png;base64,{base64.b64encode(figure).decode()})\n"
            if figure is not None else "")
     priced = stages[pd.to_numeric(stages.get("simulator_factor"), errors="coerce").notna()] \
@@ -395,7 +395,7 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
 stages run side by side, so these overlap), the CPU seconds of the processes that built them, `--plan`'s estimated
 core-seconds and wall seconds for what was built, and measured / plan: CPU seconds over core-seconds for a
 stage, wall over wall for the build phase, whose plan is the same schedule of the same jobs (empty where
-nothing was built). {factors}{whose}, whole: {nb_rows}.
+nothing was built). {factors}{notebooks}, whole: {nb_rows}.
 
 | section | stage | built | loaded | wall s | CPU s | plan core s | plan wall s | measured / plan |
 |---|---|---|---|---|---|---|---|---|

@@ -31,8 +31,10 @@ DIRECT_STEP_S = 1.2e-3  # a PyBullet step through the robot directly, compiled p
 MODEL_STEP_S = 0.4e-3  # an imagined step of the paper-faithful path (SB3 predict, a batch-1 torch model call)
 BATCHED_STEP_S = 0.03e-3  # a member's share of one batched-engine step besides the simulator (B = 8)
 # hr.report.costs.compute_unit_s on the reference machine, which --plan scales a job's non-simulator share by:
-# calibrated on the 5de94fa cold run (quick, AMD EPYC, 2 cores), where the probe read 10.3 ms and the least-squares
-# factor of those shares over the 11 built stages' CPU seconds (simulator shares scaled by its 0.63 ms step) was 0.58
+# calibrated on the 5de94fa cold run (quick, AMD EPYC, 2 cores), where a first version of the probe read 10.3 ms and
+# the least-squares factor of those shares over the 11 built stages' CPU seconds (simulator shares scaled by its
+# 0.63 ms step) was 0.58; the probe as shipped reads 0.90 of that first version (measured side by side), and the
+# 4cd9d35 run checked it as shipped: every stage 0.77-1.05 of its estimate
 COMPUTE_UNIT_S = 17.8e-3
 
 

@@ -126,11 +126,11 @@ def engine_accuracy(sb3, algo: str, model, sync_intervals, horizon: int, episode
     else they are run here, ``batch_size`` at a time. ``arithmetic``: the fast paths' (:func:`hr.engine.arithmetic`;
     ``compiled`` runs the compiled policy at N = 1 too, as ``python -m hr.report.bench verdicts --arithmetic compiled``
     does to count what it would change there)."""
-    engine.arithmetic(engine.CompiledPolicy.from_sb3(sb3, algo), arithmetic, False)  # a bad name: refused first
+    compiled = engine.CompiledPolicy.from_sb3(sb3, algo)
+    engine.arithmetic(compiled, arithmetic, False)  # a bad name: refused before any rollout
     if batched and arithmetic != "auto":
         raise ValueError(f"batched: section 3's rollouts ran with arithmetic 'auto', not {arithmetic!r}")
-    policy = policy_fn(sb3, algo)
-    compiled, fast_model = engine.CompiledPolicy.from_sb3(sb3, algo), engine.CompiledWorldModel(model)
+    policy, fast_model = policy_fn(sb3, algo), engine.CompiledWorldModel(model)
     env = make_env(horizon)
     envs = [make_env(horizon) for _ in range(min(batch_size, episodes))]
     rows = []
