@@ -49,8 +49,10 @@ def push_data():
 def test_every_family_has_the_states_shape_and_compiles_exactly(push_data, family):
     model = contact.fit(family, push_data, 16, 2, 64, 1e-3, 0)
     x = contact.inputs(family, push_data)
-    width = {"mlp": 9, "markov": 15, "gru": 9}[family]
-    assert x.shape == ((4 * 12, contact.HISTORY, width) if family == "gru" else (4 * 12, width))
+    # positions (6), velocities (6, markov), the gripper relative to the cube (3), action (3)
+    width = {"mlp": 12, "markov": 18, "gru": 12, "transformer": 12}[family]
+    window = family in ("gru", "transformer")
+    assert x.shape == ((4 * 12, contact.HISTORY, width) if window else (4 * 12, width))
     assert isinstance(model, WorldModel) and model.inputs == contact.FAMILY_INPUTS[family] and model.width == 6
     compiled = CompiledWorldModel(model)
     torch_out, numpy_out = contact.one_at_a_time(model)(x[:8]), compiled(x[:8])
@@ -84,11 +86,19 @@ def test_bad_contact_input_is_refused_on_one_line(push_data):
         contact.rollout(contact.task("reach"), None, "mlp", 1, 5, [0], mode="ik")
     with pytest.raises(ValueError, match="step: a world model is needed for N > 1"):
         contact.rollout(contact.task("reach"), None, "mlp", 5, 5, [0])
+    with pytest.raises(ValueError, match="family: unknown 'lstm'"):
+        contact.rollout(contact.task("reach"), None, "lstm", 1, 5, [0])
+    for bad in (-0.01, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="contact_margin: must be"):
+            contact.rollout(contact.task("push"), None, "mlp", 1, 5, [0], contact_margin=bad)
+    with pytest.raises(ValueError, match="contact_interval: the contact schedule needs the scene"):
+        contact.rollout(contact.task("push"), None, "mlp", 1, 5, [0], contact_interval=1)
 
 
 def test_teleport_puts_arm_and_cube_where_the_model_imagined_them():
     """Read back from PyBullet: the arm's end effector at the imagined position (IK, within a millimetre) and
-    the cube exactly there, at rest; an imagined cube inside the table is lifted onto it, and said so."""
+    the cube exactly there, at rest; an imagined cube inside the table is lifted onto it and one above it
+    lowered onto it, and said so."""
     t = contact.task("push")
     env = make_push_env(10)
     obs, _ = env.reset(seed=7300)
@@ -97,15 +107,136 @@ def test_teleport_puts_arm_and_cube_where_the_model_imagined_them():
     target = start + np.array([0.03, -0.02, 0.04, 0.05, 0.04, 0.0])
     rec = contact._teleport(u, t, target)
     after = contact.simulator_state(u, t)
-    assert np.linalg.norm(after[:3] - target[:3]) < 1e-3 and rec["arm_error_m"] < 1e-3
-    np.testing.assert_allclose(after[3:], target[3:], atol=1e-9)
+    assert np.linalg.norm(after[:3] - target[:3]) < 1e-3 and rec["arm_error_m"] < 1e-3 and rec["fallback"] == ""
+    np.testing.assert_allclose(after[3:5], target[3:5], atol=1e-9)
+    assert after[5] == pytest.approx(0.02)
     assert np.allclose(u.sim.get_base_velocity("object"), 0.0)
-    assert rec["cube_jump_m"] == pytest.approx(np.linalg.norm(target[3:] - start[3:])) and rec["cube_lifted_m"] == 0.0
-    sunk = target.copy()
-    sunk[5] = -0.01
-    rec = contact._teleport(u, t, sunk)
-    assert contact.simulator_state(u, t)[5] == pytest.approx(0.02) and rec["cube_lifted_m"] == pytest.approx(0.03)
+    assert rec["cube_jump_m"] == pytest.approx(np.linalg.norm(after[3:] - start[3:])) and rec["cube_lifted_m"] == 0.0
+    for height, key in ((-0.01, "cube_lifted_m"), (0.07, "cube_lowered_m")):
+        moved = target.copy()
+        moved[5] = height
+        rec = contact._teleport(u, t, moved)
+        assert contact.simulator_state(u, t)[5] == pytest.approx(0.02) and rec[key] == pytest.approx(abs(height - 0.02))
     env.close()
+
+
+def _pybullet_state(u):
+    """Everything PyBullet holds of PandaPush's bodies: the arm's joints and the cube's pose and velocities."""
+    pc, sim = u.sim.physics_client, u.sim
+    arm = sim._bodies_idx[u.robot.body_name]
+    joints = [pc.getJointState(arm, j)[:2] for j in range(pc.getNumJoints(arm))]
+    cube = sim._bodies_idx["object"]
+    return np.concatenate([np.ravel(joints), *pc.getBasePositionAndOrientation(cube), *pc.getBaseVelocity(cube)])
+
+
+def test_a_teleport_the_simulator_cannot_hold_falls_back_and_leaves_pybullet_as_it_was():
+    """An imagined end effector out of the arm's reach (IK lands beyond the tolerance) or a cube the
+    separation cannot free from the arm: nothing is written, read back from PyBullet, and the fallback is
+    named; a cube a few millimetres inside the fingers is pushed out of them (no penetration left)."""
+    t = contact.task("push")
+    env = make_push_env(10)
+    env.reset(seed=7310)
+    u = env.unwrapped
+    for _ in range(3):
+        u.robot.set_action(np.array([0.5, 0.2, -0.3], np.float32))
+        u.sim.step()
+    before = _pybullet_state(u)
+    start = contact.simulator_state(u, t)
+    far = start + np.array([2.0, 0.0, 0.0, 0.05, 0.0, 0.0])
+    rec = contact._teleport(u, t, far)
+    assert rec["fallback"] == "arm beyond tolerance" and rec["arm_error_m"] > contact.PLACEMENT_TOLERANCE
+    np.testing.assert_array_equal(_pybullet_state(u), before)
+    # the cube imagined where the fingers are: separated, or (if it cannot be) a fallback, never left inside
+    rec = contact._teleport(u, t, np.r_[start[:2], 0.03, start[:2], 0.02])
+    pc, sim = u.sim.physics_client, u.sim
+    deepest = min((c[8] for c in pc.getClosestPoints(sim._bodies_idx[u.robot.body_name], sim._bodies_idx["object"], 0.0)),
+                  default=0.0)
+    if rec["fallback"]:
+        assert rec["fallback"] == "cube inside the arm"
+    else:
+        assert deepest >= -contact.PENETRATION and rec["cube_separated_m"] > 0
+    with pytest.raises(ValueError, match="tolerance: must be"):
+        contact.rollout(t, None, "mlp", 1, 5, [0], tolerance=0.0)
+    env.close()
+
+
+def test_a_reused_push_environment_repeats_a_fresh_ones_first_episode_bit_for_bit():
+    """PyBullet read back every step (the arm's joints, the cube's pose and velocities): an episode after
+    three pushing episodes in the same environment equals a fresh environment's first, with the same seed
+    and actions (hr.push.FreshContacts renews the cube's contact state)."""
+    def episode(env, seed):
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        states = []
+        for _ in range(40):
+            obs, *_ = env.step(np.clip(scripted_push(obs) + 0.3 * rng.standard_normal(3), -1, 1).astype(np.float32))
+            states.append(_pybullet_state(env.unwrapped))
+        return np.array(states)
+
+    fresh_env = make_push_env(40)
+    fresh = episode(fresh_env, 7001)
+    fresh_env.close()
+    used = make_push_env(40)
+    for other in (7002, 7003, 7004):
+        episode(used, other)
+    again = episode(used, 7001)
+    used.close()
+    assert np.ptp(fresh[:, -6:-3], axis=0).max() > 0.01 or np.ptp(fresh[:, 0]) > 0  # something moved
+    np.testing.assert_array_equal(again, fresh)
+
+
+class _Sinking:
+    """A world model that sinks the cube 1 cm per step and slides it 1 cm in y, wherever the arm is."""
+
+    def __call__(self, x):
+        out = np.zeros((len(x), 6))
+        out[:, 4], out[:, 5] = 0.01, -0.01
+        return out
+
+
+def test_a_constrained_models_imagined_cube_stays_on_the_table_and_rests_untouched():
+    """Read from the rollout's observed state and from PyBullet after every step: under the scene's rules a
+    model that sinks and slides the cube leaves it on the table's surface, unmoved while the arm is far; the
+    same model without the rules sinks it (so the check can fail)."""
+    t = contact.task("push")
+    data = contact.collect(t, 6, 30, 7600, 0.3)
+    scene = contact.Scene.learn(data)
+    seeds = [7610, 7611]
+    rec = contact.rollout(t, _Sinking(), "mlp", 10, 12, seeds, "teleport", scene=scene)
+    imagined = ~rec.real
+    assert np.all(np.abs(rec.observed[:, 1:, 5] - scene.rest_height) <= contact.SURFACE_TOLERANCE)
+    assert rec.off_surface(scene.rest_height).sum() == 0
+    far = ~scene.near(rec.observed[:, :-1].reshape(-1, 6)).reshape(2, -1) & imagined
+    moved = np.abs(rec.observed[:, 1:, 4] - rec.observed[:, :-1, 4]) > 0
+    assert far.any() and not (moved & far).any()
+    assert np.all(np.abs(rec.simulator[:, 1:, 5] - 0.02) < 0.005)  # PyBullet's cube on the table as well
+    raw = contact.rollout(t, _Sinking(), "mlp", 10, 12, seeds, "teleport")
+    assert raw.off_surface(0.02).sum() > 0
+
+
+def test_the_contact_schedule_steps_the_simulator_where_contact_is_predicted():
+    """The stepper's contact trigger: with N = 10 and contact interval 2, a member is real every second step
+    while its trigger fires and every tenth otherwise (the real steps read from the record)."""
+    from hr.stepper import BatchStepper
+
+    class Trigger(contact._Windowed):
+        def in_contact(self, positions, actions):
+            return np.array([self.t >= 20, False])
+
+    t = contact.task("push")
+    envs = t.environments(2, 40)
+    obs = [e.reset(seed=s)[0]["observation"] for e, s in zip(envs, (7620, 7621))]
+    full = np.stack(obs).astype(np.float64)
+    model = Trigger(lambda x: np.zeros((len(x), 6)), "mlp", full[:, [0, 1, 2, 6, 7, 8]], t)
+    stepper = BatchStepper(envs, [model], 10, mode="teleport", layout=contact.TaskLayout(t, 18), on_step=model.observe,
+                           contact=model.in_contact, contact_interval=2)
+    stepper.start(full)
+    real = np.array([stepper.step(np.zeros((2, 3), np.float32))[0].copy() for _ in range(40)])
+    assert list(np.flatnonzero(real[:, 1])) == [0, 10, 20, 30]
+    assert list(np.flatnonzero(real[:, 0])) == [0, 10, 20, 22, 24, 26, 28, 30, 32, 34, 36, 38]
+    with pytest.raises(ValueError, match="contact_interval: must be an integer from 1 to sync_interval"):
+        BatchStepper(envs, [model], 3, contact=model.in_contact, contact_interval=4)
+    t.release(envs)
 
 
 class _Push:
@@ -223,14 +354,15 @@ def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(m
     assert len(eps) == 12 and set(eps.sync_interval) == {1, 5}
 
 
-def test_reach_keeps_its_environments_and_gives_what_fresh_ones_give():
-    """Section 9 makes an environment per episode only where a used one would differ (PandaPush's contact
-    state); PandaReach's kept environments, used by other episodes first, give the same trajectories, bit
-    for bit, as fresh ones (the simulator's state read back from PyBullet every step)."""
+@pytest.mark.parametrize("name", ["reach", "push"])
+def test_kept_environments_give_what_fresh_ones_give(name):
+    """Section 9 keeps its environments (PandaPush's through hr.push.FreshContacts); the kept ones, used by
+    other episodes first, give the same trajectories, bit for bit, as fresh ones (the simulator's state read
+    back from PyBullet every step)."""
     import dataclasses
 
-    reach = contact.task("reach")
-    assert reach.reusable and not contact.task("push").reusable
+    reach = contact.task(name)
+    assert reach.reusable
     seeds = [700, 701, 702]
     fresh = contact.rollout(dataclasses.replace(reach, reusable=False), None, "mlp", 1, 30, seeds)
     contact.rollout(reach, None, "mlp", 1, 30, [9, 8, 7], "teleport")  # the kept ones serve other episodes first

@@ -180,9 +180,9 @@ def test_one_fit_loop_for_a_dataset_and_for_transitions_given_directly():
     assert history_c.validation_mse.isna().all()
     with pytest.raises(ValueError, match=r"transitions: inputs of shape \(6,\) per row, but a 'window' model"):
         wm.fit(wm.Transitions.from_frame(df), inputs="window", hidden=(8,))
-    with pytest.raises(ValueError, match="hidden: a window model has one GRU layer"):
+    with pytest.raises(ValueError, match=r"hidden: a window model has one layer \(GRU or transformer\)"):
         wm.WorldModel((8, 8), inputs="window")
-    with pytest.raises(ValueError, match="predict_delta: a window model needs its history"):
+    with pytest.raises(ValueError, match="predict_delta: a window or context model needs its history"):
         wm.WorldModel((8,), inputs="window").predict_delta(np.zeros(3), np.zeros(3))
 
 

@@ -10,7 +10,13 @@ the one world model, :class:`hr.world_model.WorldModel`, of the state's width (:
 - ``mlp``: the paper's MLP on positions and action (inputs ``"position"``);
 - ``markov``: the MLP on positions, velocities and action (section 5's Markov variant, ``"position_velocity"``);
 - ``gru``: a GRU over the last :data:`HISTORY` steps of positions and actions, no velocities (the paper's
-  future-work proposal, ``"window"``).
+  future-work proposal, ``"window"``);
+- ``transformer``: a one-layer transformer over the same window (the paper's third proposal, ``"attention"``).
+
+On PandaPush every family also reads the gripper's position relative to the cube (``context``: end effector
+minus cube), from which contact follows, and runs inside the scene's rules (:class:`Scene`, written into the
+model, not learned: the cube stays on the table, moves only when touched or still moving, the imagined end
+effector stays within the arm's reach).
 
 Inputs and outputs are normalized by the training set (the cube's deltas are mostly zero; normalizing the
 outputs weighs the arm and the cube alike), fit by the one fit loop (:func:`hr.world_model.fit`). Each
@@ -41,7 +47,8 @@ from .stepper import SYNC_MODES, BatchStepper, Layout, check_mode, place  # noqa
 if TYPE_CHECKING:  # hr.world_model loads torch, which the report's notebooks do not need to read this module
     from .world_model import WorldModel
 
-FAMILY_INPUTS = {"mlp": "position", "markov": "position_velocity", "gru": "window"}  # family -> WorldModel inputs
+FAMILY_INPUTS = {"mlp": "position", "markov": "position_velocity", "gru": "window",
+                 "transformer": "attention"}  # family -> WorldModel inputs
 FAMILIES = tuple(FAMILY_INPUTS)
 CONTACT_SPEED = 1e-3  # a cube that moves more than this per step (m) is in contact
 
@@ -61,12 +68,19 @@ class Task:
     controller: Callable[[dict], np.ndarray]
     goal_of: tuple[int, ...]  # the positions (indices into the state) that must reach the goal
     # an environment may serve episode after episode: a reset of a used one gives, step for step, what a fresh
-    # one gives (PandaReach: tested bit for bit; PandaPush: not so, PyBullet carries contact state over)
+    # one gives (tested bit for bit, read from PyBullet; PandaPush through hr.push.FreshContacts)
     reusable: bool = False
+    context: int = 0  # extra model inputs per step: PandaPush's end effector relative to the cube (3)
 
     @property
     def width(self) -> int:
         return len(self.positions)
+
+    def relative(self, positions: np.ndarray) -> np.ndarray:
+        """The model's context for positions (..., P): the end effector minus the cube (push), else nothing."""
+        if not self.context:
+            return positions[..., :0]
+        return positions[..., :3] - positions[..., 3:6]
 
     def environments(self, count: int, horizon: int) -> list:
         """``count`` environments for episodes of ``horizon`` steps: fresh ones, or (a reusable task) this
@@ -90,7 +104,8 @@ _KEPT: dict[tuple[str, int], list] = {}  # a reusable task's environments, by (t
 
 TASKS = {
     "reach": Task("reach", make_env, (0, 1, 2), (3, 4, 5), scripted_reach, (0, 1, 2), reusable=True),
-    "push": Task("push", make_push_env, (0, 1, 2, 6, 7, 8), (3, 4, 5, 12, 13, 14), scripted_push, (3, 4, 5)),
+    "push": Task("push", make_push_env, (0, 1, 2, 6, 7, 8), (3, 4, 5, 12, 13, 14), scripted_push, (3, 4, 5),
+                 reusable=True, context=3),
 }
 
 
@@ -121,8 +136,8 @@ class Episodes:
 
 def collect(t: Task, episodes: int, steps: int, seed: int, noise: float) -> Episodes:
     """Episodes of the task's controller with Gaussian action noise of std ``noise`` (coverage), each
-    ``steps`` long (termination on success ignored), each in a fresh environment where the task needs one
-    (:meth:`Task.environments`; PandaPush: PyBullet's contact state would carry over, :func:`hr.push.make_push_env`)."""
+    ``steps`` long (termination on success ignored), in the task's kept environment (:meth:`Task.environments`;
+    every reset as a fresh environment's first, :class:`hr.push.FreshContacts`)."""
     episodes, steps = guards.positive_int("episodes", episodes), guards.positive_int("steps", steps)
     noise = guards.finite_float("noise", noise, low=0.0)
     rng = np.random.default_rng(seed)
@@ -146,7 +161,8 @@ def collect(t: Task, episodes: int, steps: int, seed: int, noise: float) -> Epis
 
 def windows(positions: np.ndarray, actions: np.ndarray, k: int = HISTORY) -> np.ndarray:
     """For every step t of every episode, the last ``k`` (positions, action) pairs ending at t, (E, T, k,
-    P + 3); before the episode's start the first position is repeated with a zero action."""
+    P + 3); before the episode's start the first position is repeated with a zero action (``positions`` may
+    carry the context after the positions: (E, T + 1, P + C))."""
     e, t_max, p = actions.shape[0], actions.shape[1], positions.shape[2]
     steps = np.concatenate([positions[:, :t_max], actions], axis=2)  # (E, T, P + 3)
     pad = np.concatenate([np.repeat(positions[:, :1], k - 1, axis=1), np.zeros((e, k - 1, 3))], axis=2)
@@ -154,19 +170,26 @@ def windows(positions: np.ndarray, actions: np.ndarray, k: int = HISTORY) -> np.
     return np.stack([padded[:, i:i + t_max] for i in range(k)], axis=2).reshape(e, t_max, k, p + 3)
 
 
-def inputs(family: str, data: Episodes) -> np.ndarray:
-    """Model inputs for every transition, flattened: (E * T, features) or, for the GRU, (E * T, k, P + 3)."""
-    t_max = data.actions.shape[1]
-    pos, vel, act = data.positions[:, :t_max], data.velocities[:, :t_max], data.actions
-    if family == "mlp":
-        x = np.concatenate([pos, act], axis=2)
-    elif family == "markov":
-        x = np.concatenate([pos, vel, act], axis=2)
-    elif family == "gru":
-        w = windows(data.positions, act)
-        return w.reshape(-1, *w.shape[2:])
-    else:
+def check_family(family: str) -> str:
+    if family not in FAMILY_INPUTS:
         raise ValueError(f"family: unknown {family!r}; allowed: {', '.join(FAMILIES)}")
+    return family
+
+
+def inputs(family: str, data: Episodes, t: Task | None = None) -> np.ndarray:
+    """Model inputs for every transition, flattened: (E * T, features) or, for the window families, (E * T, k,
+    P + C + 3): positions, (velocities,) the task's context (:meth:`Task.relative`; the task is read from the
+    state's width where not given), action."""
+    check_family(family)
+    t = t or (TASKS["push"] if data.positions.shape[2] == 6 else TASKS["reach"])
+    t_max = data.actions.shape[1]
+    ctx = t.relative(data.positions)
+    pos, vel, act = data.positions[:, :t_max], data.velocities[:, :t_max], data.actions
+    if FAMILY_INPUTS[family] in ("window", "attention"):
+        w = windows(np.concatenate([data.positions, ctx], axis=2), act)
+        return w.reshape(-1, *w.shape[2:])
+    parts = [pos, vel] if family == "markov" else [pos]
+    x = np.concatenate([*parts, ctx[:, :t_max], act], axis=2)
     return x.reshape(-1, x.shape[2])
 
 
@@ -181,11 +204,13 @@ def fit(family: str, data: Episodes, hidden: int, epochs: int, batch_size: int, 
 
     x = inputs(family, data)  # refuses an unknown family
     width = data.positions.shape[2]
+    context = TASKS["push"].context if width == 6 else 0
     transitions = world_model.Transitions(x.astype(np.float32), data.deltas.reshape(-1, width).astype(np.float32),
                                           np.repeat(np.arange(len(data.actions)), data.actions.shape[1]))
-    model, _ = world_model.fit(transitions, hidden=(hidden,) if family == "gru" else (hidden, hidden), epochs=epochs,
+    window = FAMILY_INPUTS[family] in world_model.WINDOWS
+    model, _ = world_model.fit(transitions, hidden=(hidden,) if window else (hidden, hidden), epochs=epochs,
                                batch_size=batch_size, learning_rate=learning_rate, validation_fraction=None, seed=seed,
-                               inputs=FAMILY_INPUTS[family], normalize_outputs=True)
+                               inputs=FAMILY_INPUTS[family], normalize_outputs=True, context=context)
     return model
 
 
@@ -194,20 +219,105 @@ def one_at_a_time(model: WorldModel) -> Callable[[np.ndarray], np.ndarray]:
     return lambda x: np.concatenate([model.predict(x[b:b + 1]) for b in range(len(x))])
 
 
+# --- the scene's rules ----------------------------------------------------------------------------------
+
+CONTACT_MARGIN = 0.03  # m: the contact trigger fires this much before the arm can touch the cube (one step <= 2.5 cm)
+SCENE_MARGIN = 0.01  # m: added to the touching distances measured on the training data
+WORKSPACE_MARGIN = 0.02  # m: the imagined end effector stays within the training data's box plus this
+SURFACE_TOLERANCE = 0.002  # m: an imagined cube this far above or below its resting height has left the table's surface
+
+
+PANDA_BASE = (-0.6, 0.0, 0.0)  # panda-gym's Panda base position in its tasks (m)
+TABLE_XY = (-0.85, 0.25, -0.35, 0.35)  # panda-gym's table top, x from, x to, y from, y to (create_table(1.1, 0.7, x_offset -0.3))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """PandaPush's rules, written into the model (not learned), with distances measured on its training data:
+
+    - the cube rests on the table: while its centre is over the table top (:data:`TABLE_XY`, panda-gym's
+      scene), its height stays ``rest_height`` (the blocked gripper cannot lift it); a cube pushed off the
+      table is left to the model;
+    - it moves only when touched or still moving: where the end effector is farther than ``reach_xy`` from
+      the cube's centre in the table's plane, or higher than ``reach_z``, before and after the step, and the
+      cube's last step moved it less than :data:`CONTACT_SPEED`, its predicted delta is zero. ``reach_xy``
+      and ``reach_z`` are the largest such distance and height at which a resting cube started to move in the
+      training data, plus :data:`SCENE_MARGIN`;
+    - the imagined end effector stays within the arm's reach: no farther from the arm's base
+      (:data:`PANDA_BASE`) than ``reach`` and no lower than ``floor``, the training data's farthest and lowest
+      plus :data:`WORKSPACE_MARGIN`."""
+
+    rest_height: float
+    reach_xy: float
+    reach_z: float
+    reach: float
+    floor: float
+
+    @classmethod
+    def learn(cls, data: Episodes) -> "Scene":
+        d, pos = data.deltas, data.positions[:, :-1]
+        moved = np.linalg.norm(d[..., 3:5], axis=-1) > CONTACT_SPEED
+        was_resting = np.concatenate([np.ones_like(moved[:, :1]), ~moved[:, :-1]], axis=1)
+        onset = moved & was_resting & _on_table(pos[..., 3:5])
+        ee, cube = pos[..., :3], pos[..., 3:6]
+        if not onset.any():
+            raise ValueError("scene: the training data never move the cube; cannot measure where the arm touches it")
+        after = data.positions[:, 1:, :3]
+        dist = np.minimum(np.linalg.norm((ee - cube)[..., :2], axis=-1), np.linalg.norm((after - cube)[..., :2], axis=-1))
+        height = np.minimum(ee[..., 2], after[..., 2])
+        arm = data.positions[..., :3].reshape(-1, 3)
+        return cls(float(np.median(data.positions[:, 0, 5])), float(dist[onset].max() + SCENE_MARGIN),
+                   float(height[onset].max() + SCENE_MARGIN),
+                   float(np.linalg.norm(arm - PANDA_BASE, axis=1).max() + WORKSPACE_MARGIN),
+                   float(arm[:, 2].min() - WORKSPACE_MARGIN))
+
+    def near(self, positions: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(B,) whether the end effector is within touching distance of the cube (plus ``margin``)."""
+        rel = positions[:, :2] - positions[:, 3:5]
+        return (np.linalg.norm(rel, axis=1) <= self.reach_xy + margin) & (positions[:, 2] <= self.reach_z + margin)
+
+    def apply(self, positions: np.ndarray, delta: np.ndarray, moving: np.ndarray) -> np.ndarray:
+        """The model's delta (B, 6) under the rules (class docstring), for the state ``positions`` (B, 6) and
+        whether each cube is still moving (B,)."""
+        d = np.array(delta, dtype=np.float64)
+        ee = positions[:, :3] + d[:, :3]
+        off = ee - PANDA_BASE
+        far = np.linalg.norm(off, axis=1)
+        ee = np.where((far > self.reach)[:, None], np.asarray(PANDA_BASE) + off * (self.reach / np.maximum(far, 1e-12))[:, None], ee)
+        ee[:, 2] = np.maximum(ee[:, 2], self.floor)
+        d[:, :3] = ee - positions[:, :3]
+        table = _on_table(positions[:, 3:5])
+        d[table, 5] = self.rest_height - positions[table, 5]
+        after = np.concatenate([ee, positions[:, 3:]], axis=1)
+        free = table & ~moving & ~self.near(positions) & ~self.near(after)
+        d[free, 3:5] = 0.0
+        return d
+
+
+def _on_table(xy: np.ndarray) -> np.ndarray:
+    x0, x1, y0, y1 = TABLE_XY
+    return (xy[..., 0] >= x0) & (xy[..., 0] <= x1) & (xy[..., 1] >= y0) & (xy[..., 1] <= y1)
+
+
 # --- validation -----------------------------------------------------------------------------------------
 
 
-def one_step(t: Task, family: str, step: Callable, data: Episodes) -> dict:
+def one_step(t: Task, family: str, step: Callable, data: Episodes, scene: Scene | None = None) -> dict:
     """One-step R² per axis of the arm and (push) the cube on ``data``, the share of transitions in contact
     (the cube moving faster than :data:`CONTACT_SPEED`) and the cube's squared error (mm², summed over its
-    axes) in and out of contact."""
+    axes) in and out of contact; with a ``scene``, the model's deltas under its rules (the cube's last
+    step read from the data)."""
     from .metrics import r2_per_axis
 
     y = data.deltas.reshape(-1, t.width)
-    pred = np.asarray(step(inputs(family, data)), np.float64)
+    pred = np.asarray(step(inputs(family, data, t)), np.float64)
+    if scene is not None:
+        pos = data.positions[:, :-1].reshape(-1, t.width)
+        last = np.concatenate([np.zeros_like(data.deltas[:, :1]), data.deltas[:, :-1]], axis=1).reshape(-1, t.width)
+        pred = scene.apply(pos, pred, np.linalg.norm(last[:, 3:5], axis=1) > CONTACT_SPEED)
     r2 = r2_per_axis(y, pred)
-    out = {"task": t.name, "model": family, "transitions": int(len(y)),
-           **{f"arm_r2_{a}": float(v) for a, v in zip("xyz", r2[:3])}}
+    out = {"task": t.name, "model": family, "rules": "scene" if scene is not None else "none",
+           "transitions": int(len(y)), **{f"arm_r2_{a}": float(v) for a, v in zip("xyz", r2[:3])}}
     if t.width > 3:
         moving = np.linalg.norm(y[:, 3:], axis=1) > CONTACT_SPEED
         err = ((pred[:, 3:] - y[:, 3:]) ** 2).sum(axis=1)
@@ -218,38 +328,41 @@ def one_step(t: Task, family: str, step: Callable, data: Episodes) -> dict:
     return out
 
 
-def open_loop(family: str, step: Callable, data: Episodes, horizon: int, dt: float) -> np.ndarray:
-    """Imagined positions from each episode's first state under its recorded actions, (E, horizon + 1, P);
-    the Markov model starts from the real velocity and is then fed its own finite-difference velocity
-    (delta / ``dt``, the simulator's control step)."""
+def open_loop(family: str, step: Callable, data: Episodes, horizon: int, dt: float, scene: Scene | None = None,
+              t: Task | None = None) -> np.ndarray:
+    """Imagined positions from each episode's first state under its recorded actions, (E, horizon + 1, P), on
+    the rollouts' own model call (:class:`_Windowed`, with the ``scene``'s rules where given); the Markov model
+    starts from the real velocity and is then fed its own finite-difference velocity (delta / ``dt``, the
+    simulator's control step)."""
+    t = t or (TASKS["push"] if data.positions.shape[2] == 6 else TASKS["reach"])
     e = len(data.positions)
     pos = np.empty((e, horizon + 1, data.positions.shape[2]))
     pos[:, 0] = data.positions[:, 0]
     vel = data.velocities[:, 0].copy()
-    hist_pos = np.repeat(data.positions[:, :1], HISTORY, axis=1)
-    hist_act = np.zeros((e, HISTORY, 3))
+    model = _Windowed(step, family, pos[:, 0], t, scene)
     for s in range(horizon):
         a = data.actions[:, s]
-        hist_pos = np.concatenate([hist_pos[:, 1:], pos[:, s][:, None]], axis=1)
-        hist_act = np.concatenate([hist_act[:, 1:], a[:, None]], axis=1)
-        delta = np.asarray(step(_model_inputs(family, pos[:, s], vel, a, hist_pos, hist_act)), np.float64)
+        model.observe(pos[:, s], a)
+        delta = model.delta(pos[:, s], vel, a)
         pos[:, s + 1] = pos[:, s] + delta
         vel = delta / dt
     return pos
 
 
-def _model_inputs(family, pos, vel, act, hist_pos, hist_act) -> np.ndarray:
+def _model_inputs(family, pos, vel, act, hist, hist_act, context) -> np.ndarray:
     if family == "mlp":
-        return np.concatenate([pos, act], axis=1)
+        return np.concatenate([pos, context, act], axis=1)
     if family == "markov":
-        return np.concatenate([pos, vel, act], axis=1)
-    return np.concatenate([hist_pos, hist_act], axis=2)
+        return np.concatenate([pos, vel, context, act], axis=1)
+    return np.concatenate([hist, hist_act], axis=2)
 
 
 # --- hybrid rollout on either task ---------------------------------------------------------------------
 
 
-PLACEMENT_TOLERANCE = 0.01  # m: a teleport whose arm lands farther from the imagined end effector is counted
+PLACEMENT_TOLERANCE = 0.01  # m: a teleport whose arm would land farther from the imagined end effector falls back
+PENETRATION = 0.002  # m: an imagined cube deeper than this inside the arm is pushed out of it along the contact normal
+SEPARATIONS = 3  # at most this many pushes; a cube still inside the arm after them: the teleport falls back
 
 
 @dataclass
@@ -260,7 +373,7 @@ class ContactRecord:
     goal: np.ndarray  # (B, 3)
     seconds: float  # wall time of the steps (resets and the simulator reads for the record left out)
     cpu_seconds: float = 0.0  # CPU time of the same
-    placements: list = None  # one dict per teleport: member, step, arm error, cube jump, cube lifted (m)
+    placements: list = None  # one dict per teleport: member, step, arm error, cube jump, cube lifted (m), fallback
 
     def summaries(self, t: Task) -> pd.DataFrame:
         g = list(t.goal_of)
@@ -271,6 +384,13 @@ class ContactRecord:
                              "simulator_any_time_success": (d_sim < SUCCESS_THRESHOLD).any(axis=1),
                              "simulator_final_state_success": d_sim[:, -1] < SUCCESS_THRESHOLD,
                              "simulator_steps": self.real.sum(axis=1)})
+
+    def off_surface(self, rest_height: float = 0.02) -> np.ndarray:
+        """(B,) imagined steps at which the observed cube was off the table's surface (push; else zeros)."""
+        if self.observed.shape[2] < 6:
+            return np.zeros(len(self.observed), dtype=int)
+        off = np.abs(self.observed[:, 1:, 5] - rest_height) > SURFACE_TOLERANCE
+        return (off & ~self.real).sum(axis=1)
 
 
 def simulator_state(u, t: Task) -> np.ndarray:
@@ -285,12 +405,14 @@ class TaskLayout(Layout):
     """A task's state for :class:`hr.stepper.BatchStepper`: the whole observation, float64 as the scripted
     controllers read it; the task's positions (end effector, and the cube on push) and their velocities;
     real steps through PyBullet directly or, ``faithful``, through ``env.step``; a teleport places the arm
-    and the cube (:func:`_teleport`)."""
+    and the cube, or falls back to the simulator's own state (:func:`_teleport`)."""
 
     dtype = np.float64
 
-    def __init__(self, t: Task, width: int, faithful: bool = False):
+    def __init__(self, t: Task, width: int, faithful: bool = False, tolerance: float = PLACEMENT_TOLERANCE,
+                 rest_height: float = 0.02):
         self.task, self.width, self.faithful = t, width, faithful
+        self.tolerance, self.rest_height = tolerance, rest_height
         self.positions, self.velocities = t.positions, t.velocities
 
     def real_step(self, env, robot, sim, action: np.ndarray) -> np.ndarray:
@@ -301,45 +423,85 @@ class TaskLayout(Layout):
         return np.asarray(env.unwrapped._get_obs()["observation"], np.float64)
 
     def teleport(self, env, _robot, _sim, positions: np.ndarray) -> dict:
-        return _teleport(env.unwrapped, self.task, positions)
+        return _teleport(env.unwrapped, self.task, positions, self.tolerance, self.rest_height)
 
 
 class _Windowed:
     """A contact model (``step``: :func:`one_at_a_time` or a :class:`hr.engine.CompiledWorldModel`) as the stepper calls
-    a world model: ``delta(positions, velocities, actions)``; it keeps the GRU's window of the last
-    :data:`HISTORY` positions and actions, advanced before every step (:meth:`observe`)."""
+    a world model: ``delta(positions, velocities, actions)``; it keeps the window of the last :data:`HISTORY`
+    positions (with the task's context) and actions, advanced before every step (:meth:`observe`), and with a
+    ``scene`` applies its rules (:meth:`Scene.apply`) and gives the contact trigger (:meth:`in_contact`)."""
 
-    def __init__(self, step: Callable, family: str, positions: np.ndarray):
+    def __init__(self, step: Callable, family: str, positions: np.ndarray, t: Task, scene: Scene | None = None,
+                 margin: float = CONTACT_MARGIN):
         self.step, self.family, self.inputs, self.markov = step, family, family, family == "markov"
-        self.hist_pos = np.repeat(positions[:, None], HISTORY, axis=1)
+        self.task, self.scene, self.margin = t, scene, margin
+        first = np.concatenate([positions, t.relative(positions)], axis=1)
+        self.hist = np.repeat(first[:, None], HISTORY, axis=1)
         self.hist_act = np.zeros((len(positions), HISTORY, 3))
+        self.moving = np.zeros(len(positions), dtype=bool)
         self.t = -1
 
     def observe(self, positions: np.ndarray, actions: np.ndarray) -> None:
-        self.hist_pos = np.concatenate([self.hist_pos[:, 1:], positions[:, None]], axis=1)
+        now = np.concatenate([positions, self.task.relative(positions)], axis=1)
+        if self.t >= 0 and positions.shape[1] > 3:  # the cube's last step: still moving?
+            self.moving = np.linalg.norm(now[:, 3:5] - self.hist[:, -1, 3:5], axis=1) > CONTACT_SPEED
+        self.hist = np.concatenate([self.hist[:, 1:], now[:, None]], axis=1)
         self.hist_act = np.concatenate([self.hist_act[:, 1:], actions[:, None]], axis=1)
         self.t += 1
 
+    def in_contact(self, positions: np.ndarray, _actions: np.ndarray) -> np.ndarray:
+        """The contact trigger, for the step whose delta was just predicted: the cube still moving, or the model
+        (under the scene's rules) moving it, or the arm closing in on it: nearer after the step than before by
+        more than :data:`CONTACT_SPEED`, and within touching distance plus the margin."""
+        after = positions.copy()
+        after[:, :3] += self.last[:, :3]
+        closing = (np.linalg.norm(positions[:, :2] - positions[:, 3:5], axis=1)
+                   - np.linalg.norm(after[:, :2] - after[:, 3:5], axis=1)) > CONTACT_SPEED
+        return self.moving | (np.linalg.norm(self.last[:, 3:5], axis=1) > CONTACT_SPEED) | (
+            closing & self.scene.near(after, self.margin))
+
     def delta(self, positions: np.ndarray, velocities: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        delta = np.asarray(self.step(_model_inputs(self.family, positions, velocities, actions, self.hist_pos,
-                                                   self.hist_act)), np.float64)  # the task's state is float64
+        x = _model_inputs(self.family, positions, velocities, actions, self.hist, self.hist_act,
+                          self.task.relative(positions))
+        delta = np.asarray(self.step(x), np.float64)  # the task's state is float64
+        if self.scene is not None:
+            delta = self.scene.apply(positions, delta, self.moving)
         guards.check_finite("world-model state", delta, self.t)
+        self.last = delta
         return delta
 
 
+def check_contact_options(contact_interval, contact_margin, tolerance) -> None:
+    if contact_interval is not None:
+        guards.positive_int("contact_interval", contact_interval)
+    guards.finite_float("contact_margin", contact_margin, low=0.0)
+    guards.finite_float("tolerance", tolerance, low=0.0, low_open=True)
+
+
 def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, horizon: int, seeds: Sequence[int],
-            mode: str = "reset", faithful: bool = False) -> ContactRecord:
-    """B = len(seeds) hybrid rollouts of the task's controller advanced together (module docstring), each
-    in a fresh environment, or a kept one where the task allows (:meth:`Task.environments`; made and reset
-    outside the timing), on the one batched step (:class:`hr.stepper.BatchStepper` with the task's
-    :class:`TaskLayout`); ``step``: the model, called on the imagined members' inputs; None only with N = 1.
-    ``faithful``: real steps through ``env.step`` (the paper-faithful path, as section 3's), else PyBullet
-    stepped through the robot directly. The simulator's state is read back from PyBullet after every step,
-    outside the timing."""
+            mode: str = "reset", faithful: bool = False, scene: Scene | None = None, contact_interval: int | None = None,
+            contact_margin: float = CONTACT_MARGIN, tolerance: float = PLACEMENT_TOLERANCE, controller=None
+            ) -> ContactRecord:
+    """B = len(seeds) hybrid rollouts of the task's controller advanced together (module docstring), in the
+    task's kept environments (:meth:`Task.environments`; made and reset outside the timing), on the one
+    batched step (:class:`hr.stepper.BatchStepper` with the task's :class:`TaskLayout`); ``step``: the model,
+    called on the imagined members' inputs; None only with N = 1. ``faithful``: real steps through
+    ``env.step`` (the paper-faithful path, as section 3's), else PyBullet stepped through the robot directly.
+    ``scene``: the model runs under the scene's rules (:class:`Scene`); ``contact_interval`` M: the contact
+    schedule (N = ``sync_interval`` in free motion, M where the trigger predicts contact: the arm within
+    touching distance plus ``contact_margin``, or the cube moving; needs a scene); ``tolerance``: a teleport
+    whose arm would land farther from the imagined end effector falls back to the simulator's own state
+    (counted); ``controller``: a :class:`hr.push.PushController` (push), else the task's scripted one. The
+    simulator's state is read back from PyBullet after every step, outside the timing."""
     n, t_max = guards.positive_int("sync_interval", sync_interval), guards.positive_int("horizon", horizon)
     check_mode(mode)
+    check_family(family)
+    check_contact_options(contact_interval, contact_margin, tolerance)
     if step is None and n != 1:
         raise ValueError("step: a world model is needed for N > 1")
+    if contact_interval is not None and scene is None:
+        raise ValueError("contact_interval: the contact schedule needs the scene (scene=Scene.learn(data))")
     envs = t.environments(len(seeds), t_max)
     b_n, p = len(envs), t.width
     obs = [e.reset(seed=int(s))[0] for e, s in zip(envs, seeds)]
@@ -350,16 +512,28 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
     observed, simulator = np.empty((b_n, t_max + 1, p)), np.empty((b_n, t_max + 1, p))
     observed[:, 0] = simulator[:, 0] = full[:, ix_p]
     real_mask = np.zeros((b_n, t_max), dtype=bool)
-    model = _Windowed(step, family, full[:, ix_p]) if step is not None else None
+    model = _Windowed(step, family, full[:, ix_p], t, scene, contact_margin) if step is not None else None
+    rest = scene.rest_height if scene is not None else 0.02
     stepper = BatchStepper(envs, [model] if model is not None else [], n, mode=mode,
-                           layout=TaskLayout(t, full.shape[1], faithful),
-                           on_step=model.observe if model is not None else None)
+                           layout=TaskLayout(t, full.shape[1], faithful, tolerance, rest),
+                           on_step=model.observe if model is not None else None,
+                           contact=model.in_contact if contact_interval is not None else None,
+                           contact_interval=contact_interval or 1)
     stepper.start(full)
     full = stepper.pv  # what the controller sees, updated in place by every step
+    if controller is None:
+        def act_of(b, _s):
+            return t.controller({"observation": full[b], "desired_goal": goal[b]})
+    else:
+        draws = controller.draws(seeds, t_max)
+
+        def act_of(b, s):
+            return controller.act({"observation": full[b], "desired_goal": goal[b]}, s,
+                                  None if draws is None else draws[b, s])
     wall = cpu = 0.0
     for s in range(t_max):
         t0, c0 = time.perf_counter(), time.process_time()
-        act = np.stack([t.controller({"observation": full[b], "desired_goal": goal[b]}) for b in range(b_n)])
+        act = np.stack([act_of(b, s) for b in range(b_n)])
         guards.check_finite("action", act, s)
         real_mask[:, s] = stepper.step(act)[0]
         wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
@@ -369,20 +543,76 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
     return ContactRecord(observed, simulator, real_mask, goal, wall, cpu, stepper.placements)
 
 
-def _teleport(u, t: Task, positions: np.ndarray) -> dict:
-    """Place the arm (IK) and, on push, the cube (at rest, its orientation kept) at the imagined state; what
-    the placement did: the arm's distance from the imagined end effector after IK, how far the cube jumped,
-    and how far an imagined cube inside the table was lifted onto it (m)."""
-    arm_error = place(u.robot, u.sim, positions[:3])
-    out = {"arm_error_m": arm_error, "cube_jump_m": 0.0, "cube_lifted_m": 0.0}
+def _teleport(u, t: Task, positions: np.ndarray, tolerance: float = PLACEMENT_TOLERANCE, rest_height: float = 0.02) -> dict:
+    """Place the arm (IK) and, on push, the cube (on the table at ``rest_height``, at rest, its orientation kept)
+    at the imagined state, or fall back: where the arm would land farther than ``tolerance`` from the imagined
+    end effector, or the cube would sit more than :data:`PENETRATION` inside the arm, the simulator is left as
+    it was (the real step then continues from its own state, as reset sync does) and ``fallback`` says so.
+    Returns the arm's distance from the imagined end effector after IK, how far the cube jumped, how far an
+    imagined cube inside the table was lifted onto it or one above it lowered onto it (m), and ``fallback``."""
+    robot, sim = u.robot, u.sim
+    pc, arm_body = sim.physics_client, sim._bodies_idx[robot.body_name]
+    joints = list(robot.joint_indices)
+    saved = [pc.getJointState(arm_body, j)[:2] for j in joints]
+    arm_error = place(robot, sim, positions[:3])
+    out = {"arm_error_m": arm_error, "cube_jump_m": 0.0, "cube_lifted_m": 0.0, "cube_lowered_m": 0.0,
+           "cube_separated_m": 0.0, "fallback": ""}
+
+    def restore_arm():
+        for j, (q, v) in zip(joints, saved):
+            pc.resetJointState(arm_body, j, q, v)
+
+    if arm_error > tolerance:
+        restore_arm()
+        out["fallback"] = "arm beyond tolerance"
+        return out
     if t.width > 3:
-        sim = u.sim
         body = sim._bodies_idx["object"]
-        before, orientation = sim.physics_client.getBasePositionAndOrientation(body)
+        before, orientation = pc.getBasePositionAndOrientation(body)
+        velocity = pc.getBaseVelocity(body)
         cube = np.array(positions[3:6], dtype=float)
-        out["cube_lifted_m"] = float(max(0.0, 0.02 - cube[2]))
-        cube[2] = max(cube[2], 0.02)  # never inside the table: lifted onto it, and counted above
+        out["cube_lifted_m"] = float(max(0.0, rest_height - cube[2]))
+        out["cube_lowered_m"] = float(max(0.0, cube[2] - rest_height))
+        cube[2] = rest_height  # on the table: never inside it, never floating above it (counted above)
+        pc.resetBasePositionAndOrientation(body, cube, orientation)
+        pc.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        moved = 0.0
+        for _ in range(SEPARATIONS):  # an imagined cube inside the fingers: pushed out along the contact normal
+            points = pc.getClosestPoints(arm_body, body, 0.0)
+            deepest = min(points, key=lambda c: c[8], default=None)
+            if deepest is None or deepest[8] >= -PENETRATION:
+                break
+            normal = np.array(deepest[7][:2], dtype=float)  # on the cube, from the cube toward the arm
+            if np.linalg.norm(normal) < 1e-6:
+                break
+            shift = normal / np.linalg.norm(normal) * deepest[8]  # away from the arm by the depth
+            cube[:2] += shift
+            moved += float(np.linalg.norm(shift))
+            pc.resetBasePositionAndOrientation(body, cube, orientation)
+        out["cube_separated_m"] = moved
         out["cube_jump_m"] = float(np.linalg.norm(cube - np.asarray(before)))
-        sim.physics_client.resetBasePositionAndOrientation(body, cube, orientation)
-        sim.physics_client.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        deepest = min((c[8] for c in pc.getClosestPoints(arm_body, body, 0.0)), default=0.0)
+        if deepest < -PENETRATION:
+            pc.resetBasePositionAndOrientation(body, before, orientation)
+            pc.resetBaseVelocity(body, *velocity)
+            restore_arm()
+            out["fallback"] = "cube inside the arm"
+    return out
+    if t.width > 3:
+        body = sim._bodies_idx["object"]
+        before, orientation = pc.getBasePositionAndOrientation(body)
+        velocity = pc.getBaseVelocity(body)
+        cube = np.array(positions[3:6], dtype=float)
+        out["cube_lifted_m"] = float(max(0.0, rest_height - cube[2]))
+        out["cube_lowered_m"] = float(max(0.0, cube[2] - rest_height))
+        cube[2] = rest_height  # on the table: never inside it, never floating above it (counted above)
+        out["cube_jump_m"] = float(np.linalg.norm(cube - np.asarray(before)))
+        pc.resetBasePositionAndOrientation(body, cube, orientation)
+        pc.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        deepest = min((c[8] for c in pc.getClosestPoints(arm_body, body, 0.0)), default=0.0)
+        if deepest < -PENETRATION:
+            pc.resetBasePositionAndOrientation(body, before, orientation)
+            pc.resetBaseVelocity(body, *velocity)
+            restore_arm()
+            out["fallback"] = True
     return out

@@ -449,11 +449,48 @@ class NumpyGRU:
         return h @ self.head_w + self.head_b
 
 
+class NumpyTransformer:
+    """:class:`hr.world_model.WindowTransformer` in numpy, float32: the same operations in the same order."""
+
+    def __init__(self, module):
+        def lin(m):
+            return _weights(m.weight, m.bias)
+
+        self.embed, self.q, self.k, self.v, self.o, self.ff1, self.ff2, self.head = (
+            lin(getattr(module, n)) for n in ("embed", "q", "k", "v", "o", "ff1", "ff2", "head"))
+        self.position = module.position.detach().cpu().numpy().astype(F32)
+        self.norms = [(n.weight.detach().cpu().numpy().astype(F32), n.bias.detach().cpu().numpy().astype(F32),
+                       F32(n.eps)) for n in (module.norm1, module.norm2)]
+        self.scale = F32(1.0 / np.sqrt(self.position.shape[1]))
+
+    @staticmethod
+    def _norm(h, p):
+        w, b, eps = p
+        mu = h.mean(axis=-1, keepdims=True)
+        var = ((h - mu) ** 2).mean(axis=-1, keepdims=True)
+        return (h - mu) / np.sqrt(var + eps) * w + b
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Deltas (B, width) for windows x (B, k, features)."""
+        def lin(a, p):
+            return a @ p[0] + p[1]
+
+        h = lin(x, self.embed) + self.position
+        q, k, v = lin(h, self.q), lin(h, self.k), lin(h, self.v)
+        s = (q @ k.transpose(0, 2, 1)) * self.scale
+        s = np.exp(s - s.max(axis=-1, keepdims=True))
+        w = s / s.sum(axis=-1, keepdims=True)
+        h = self._norm(h + lin(w @ v, self.o), self.norms[0])
+        h = self._norm(h + lin(np.maximum(lin(h, self.ff1), F32(0.0)), self.ff2), self.norms[1])
+        return lin(h[:, -1], self.head)
+
+
 class CompiledWorldModel:
     """A world model for the fast loops: batched deltas in metres, float32, one numpy call for the batch.
 
     ``CompiledWorldModel(model)`` compiles any :class:`hr.world_model.WorldModel` (every ``inputs``: the MLPs
-    on :class:`NumpyMLP`, the window's GRU on :class:`NumpyGRU`), any torch MLP of Linear and Tanh / ReLU /
+    on :class:`NumpyMLP`, the window's GRU on :class:`NumpyGRU`, the transformer on :class:`NumpyTransformer`),
+    any torch MLP of Linear and Tanh / ReLU /
     ELU / LeakyReLU layers (a PandaReach model: ``inputs`` from its first layer's width, 6 = position and
     action, 9 = position, velocity and action), or a numpy callable ``f(x) -> delta`` on (B, 6) or (B, 9)
     float32 inputs (give ``inputs``).
@@ -479,17 +516,18 @@ class CompiledWorldModel:
         from .world_model import WorldModel, check_inputs, features
 
         self.fn: Callable | None = None
-        self.gru: NumpyGRU | None = None
+        self.gru: NumpyGRU | NumpyTransformer | None = None  # a window model (GRU or transformer)
         self.normalize: tuple[np.ndarray, np.ndarray] | None = None  # explicit (mean, std), float32
         self.scale: np.ndarray | None = None  # the output scale, float32, where not one
-        layers, width = None, 3
+        layers, width, context = None, 3, 0
         if isinstance(model, WorldModel):
             mean, std, scale = (t.detach().cpu().numpy().astype(np.float64)
                                 for t in (model.input_mean, model.input_std, model.output_std))
             inputs, controller, width = model.inputs, controller or model.controller, model.width
+            context = model.context
             if not np.all(scale == 1.0):
                 self.scale = scale.astype(F32)
-            fold = self.scale is None and bool(np.all(np.abs(mean) / std <= FOLD_LIMIT))
+            fold = self.scale is None and inputs != "attention" and bool(np.all(np.abs(mean) / std <= FOLD_LIMIT))
             if not fold:
                 self.normalize = (mean.astype(F32), std.astype(F32))
             if inputs == "window":
@@ -498,6 +536,8 @@ class CompiledWorldModel:
                 if fold:
                     w_ih, b_ih = _fold_normalization(w_ih, b_ih, mean, std)
                 self.gru = NumpyGRU(w_ih, b_ih, *_weights(g.weight_hh_l0, g.bias_hh_l0), *_linear(model.head))
+            elif inputs == "attention":
+                self.gru = NumpyTransformer(model.transformer)
             else:
                 layers = mlp_layers(model.net, "world model")
                 if fold:
@@ -526,9 +566,11 @@ class CompiledWorldModel:
         self.inputs, self.width = inputs, width
         self.markov = inputs == "position_velocity"
         self.controller = controller
-        self._width = features(inputs, width)
+        self.context = context
+        self._width = features(inputs, width, context)
         # delta's in-place path: a folded MLP (an output scale is never folded: it comes with explicit normalization)
-        self._buffered = self.fn is None and self.gru is None and self.normalize is None and self.scale is None
+        self._buffered = (self.fn is None and self.gru is None and self.normalize is None and self.scale is None
+                          and not context)
         f = self._width
         self._slices = (slice(0, width), slice(width, 2 * width), slice(f - 3, f))  # position, velocity, action
 
@@ -551,8 +593,8 @@ class CompiledWorldModel:
         """Eq. 10 for (B, width) arrays, as :meth:`WorldModel.predict_delta`."""
         state, action = np.asarray(state, F32), np.asarray(action, F32)
         p = self.width
-        if self.gru is not None:
-            raise ValueError("predict_delta: a window model needs its history; call it on windows")
+        if self.gru is not None or self.context:
+            raise ValueError("predict_delta: a window or context model needs its history or context; call it on its inputs")
         if state.shape[-1:] != (p,) or state.ndim > 2 or action.shape != state.shape[:-1] + (3,):
             raise ValueError(f"state, action: need matching ({p},) or (B, {p}) and (3,) or (B, 3) arrays "
                              f"(positions and action), got {state.shape} and {action.shape}")
@@ -575,8 +617,8 @@ class CompiledWorldModel:
                 x[:, self._slices[1]] = velocity
             x[:, self._slices[2]] = action
             return self.mlp.run(bufs)
-        if self.gru is not None:
-            raise ValueError("delta: a window model needs its history; call it on windows")
+        if self.gru is not None or self.context:
+            raise ValueError("delta: a window or context model needs its history or context; call it on its inputs")
         return self(np.concatenate([position, velocity, action] if self.markov else [position, action], axis=1))
 
 

@@ -12,6 +12,8 @@ is within 1.5 cm of the goal.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gymnasium as gym
 import numpy as np
 
@@ -28,24 +30,50 @@ PUSH_SPEED = 0.5  # the largest action while pushing: the cube must not slide pa
 SLOW_WITHIN = 0.08  # closer than this to the goal (m), the push slows in proportion
 
 
-def make_push_env(max_episode_steps: int | None = None) -> gym.Env:
-    """PandaPush-v3 with the project's wrappers: reproducible resets, non-finite actions and states refused.
+class FreshContacts(gym.Wrapper):
+    """Every ``reset`` starts from a cube with no contact history, so one environment serves many episodes.
 
-    One episode per environment where results must repeat: PyBullet carries hidden contact state from one
-    episode into the next (measured: the same seed and the same actions after another pushing episode gave
-    a different first step, 2 mm, and the cube metres apart by the end; ``saveState`` / ``restoreState``
-    did not remove it), while the first episode of a fresh environment repeats exactly."""
+    PyBullet keeps a persistent contact manifold for every pair of touching bodies (the points and their
+    accumulated impulses, the solver's warm start), and resetting a body's pose and velocity leaves it in
+    place: after another pushing episode, the same seed and the same actions gave a first step 2 mm apart
+    and a cube metres apart by the end (``saveState`` / ``restoreState`` and zeroing the cube's velocities did
+    not change that, measured). Removing the cube and creating it again, as panda-gym's scene creates it,
+    drops its manifolds; the task's reset then places it. Measured: an episode after 3 or 20 others repeats
+    a fresh environment's first episode bit for bit (``tests/test_contact.py``), and the renewal costs about
+    0.1 ms against about 50 ms to make an environment."""
+
+    def reset(self, **kwargs):
+        renew_object(self.env.unwrapped)
+        return self.env.reset(**kwargs)
+
+
+def renew_object(u) -> None:
+    """Remove PandaPush's cube and create it again (same shape, mass and colour as panda-gym's scene): a body
+    with no contact manifolds (:class:`FreshContacts`)."""
+    sim = u.sim
+    sim.physics_client.removeBody(sim._bodies_idx.pop("object"))
+    size = u.task.object_size
+    sim.create_box(body_name="object", half_extents=np.ones(3) * size / 2, mass=1.0,
+                   position=np.array([0.0, 0.0, size / 2]), rgba_color=np.array([0.1, 0.9, 0.1, 1.0]))
+
+
+def make_push_env(max_episode_steps: int | None = None) -> gym.Env:
+    """PandaPush-v3 with the project's wrappers: reproducible resets, a cube without contact history at
+    every reset (:class:`FreshContacts`: one environment serves many episodes, each as a fresh environment's
+    first), non-finite actions and states refused."""
     import panda_gym  # noqa: F401  (registers the environments)
 
     if max_episode_steps is not None:
         guards.positive_int("max_episode_steps", max_episode_steps)
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     with quiet_native_output():
-        return fast_client(FiniteSteps(ReproducibleResets(gym.make(PUSH_ENV_ID, **kwargs))))
+        return fast_client(FiniteSteps(ReproducibleResets(FreshContacts(gym.make(PUSH_ENV_ID, **kwargs)))))
 
 
-def scripted_push(obs: dict, gain: float = 1.0) -> np.ndarray:
-    """The scripted controller's action for one observation (module docstring)."""
+def scripted_push(obs: dict, gain: float = 1.0, hover: float = HOVER, push_height: float = PUSH_HEIGHT) -> np.ndarray:
+    """The scripted controller's action for one observation (module docstring); ``hover`` and ``push_height``
+    set its approach and pushing heights (section 9's weaker variants, :class:`PushController`)."""
+    HOVER, PUSH_HEIGHT = hover, push_height  # noqa: N806  (the module's constants, overridable)
     o = np.asarray(obs["observation"], dtype=np.float64)
     ee, cube, goal = o[:3], o[6:9], np.asarray(obs["desired_goal"], dtype=np.float64)
     to_goal = goal[:2] - cube[:2]
@@ -73,3 +101,37 @@ def scripted_push(obs: dict, gain: float = 1.0) -> np.ndarray:
     else:
         target = np.array([*start, HOVER])
     return np.clip(gain * (target - ee) / STEP, -1.0, 1.0).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class PushController:
+    """A push controller of the scripted family (section 9's controller choice): the scripted pusher with
+    Gaussian action noise of std ``noise`` (drawn per episode from a generator seeded by the episode's seed,
+    so the simulator and a hybrid rollout of the same episode see the same draws), approach and pushing
+    heights ``hover`` and ``push_height``, and ``delay`` steps of no action before it starts."""
+
+    name: str
+    noise: float = 0.0
+    hover: float = HOVER
+    push_height: float = PUSH_HEIGHT
+    delay: int = 0
+
+    def draws(self, seeds, steps: int) -> np.ndarray | None:
+        """Each episode's noise (B, steps, 3), or None without noise."""
+        if self.noise == 0.0:
+            return None
+        return np.stack([np.random.default_rng([int(s), 38]).standard_normal((steps, 3)) for s in seeds])
+
+    def act(self, obs: dict, step: int, draw: np.ndarray | None) -> np.ndarray:
+        if step < self.delay:
+            return np.zeros(3, np.float32)
+        a = scripted_push(obs, hover=self.hover, push_height=self.push_height)
+        if draw is not None:
+            a = np.clip(a + self.noise * draw, -1.0, 1.0).astype(np.float32)
+        return a
+
+
+SCRIPTED = PushController("scripted")
+# five controllers of clearly different quality (section 9's choice; their success on the simulator: the report)
+CONTROLLERS = (SCRIPTED, PushController("late by 20 steps", delay=20), PushController("low hover (3.5 cm)", hover=0.035),
+               PushController("high push (4.5 cm)", push_height=0.045), PushController("action noise 0.3", noise=0.3))

@@ -6,9 +6,11 @@ accumulated in float64, and the simulator's own last observation. :meth:`BatchSt
 member one step with the actions given:
 
 1. **real or imagined**, per member: the fixed schedule (a member's step k since its start is real when
-   k mod N == 0: the paper's) or, with ``tau``, the adaptive one (real once N - 1 imagined steps have passed
-   or once the ensemble disagreement accumulated since the last real step would exceed ``tau``); with no
-   world model every step is real (a training environment's warm-up);
+   k mod N == 0: the paper's) or the adaptive one: real once N - 1 imagined steps have passed, or with
+   ``tau`` once the ensemble disagreement accumulated since the last real step would exceed ``tau``, or with
+   a ``contact`` trigger once ``contact_interval`` - 1 imagined steps have passed where the trigger predicts
+   contact (section 9: the simulator carries contact, the model free motion); with no world model every
+   step is real (a training environment's warm-up);
 2. **the world model** for the imagined members (one batched call; an ensemble's mean delta and its
    disagreement, the norm of the per-axis standard deviation of the members' deltas); one model on the fixed
    schedule is called on the imagined members only;
@@ -108,23 +110,31 @@ class BatchStepper:
     none (every step real); ``sync_interval``: N of the fixed schedule, or with ``tau`` the largest of the
     adaptive one; ``mode``: reset or teleport; ``layout``: the task's state (:class:`Layout`); ``on_step``:
     called with the positions and actions before every step (a model that keeps a history); ``on_real``:
-    with every real transition. Members start with :meth:`start`."""
+    with every real transition; ``contact``: the contact trigger, ``contact(positions, actions) -> (B,) bool``
+    (contact predicted this step), with its interval ``contact_interval`` (1: every step in contact is real).
+    Members start with :meth:`start`."""
 
     def __init__(self, envs: Sequence, models: Sequence[CompiledWorldModel] = (), sync_interval: int = 1,
                  tau: float | None = None, mode: str = "reset",
                  on_real: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None] | None = None,
-                 layout: Layout = REACH, on_step: Callable[[np.ndarray, np.ndarray], None] | None = None):
+                 layout: Layout = REACH, on_step: Callable[[np.ndarray, np.ndarray], None] | None = None,
+                 contact: Callable[[np.ndarray], np.ndarray] | None = None, contact_interval: int = 1):
         self.envs = list(envs)
         self.sims = handles(self.envs)
         self.batch = len(self.envs)
         self.dt = self.envs[0].unwrapped.sim.dt
         self.n = positive_int("sync_interval", sync_interval)
         self.tau = check_tau(tau)
+        self.contact = contact
+        self.contact_interval = positive_int("contact_interval", contact_interval)
+        if contact is not None and self.contact_interval > self.n:
+            raise ValueError(f"contact_interval: must be an integer from 1 to sync_interval ({self.n}), got {contact_interval}")
+        self._adaptive = self.tau is not None or contact is not None
         self.teleport = check_mode(mode) == "teleport"
         self.on_real, self.on_step, self.layout = on_real, on_step, layout
         b = self.batch
         self._p, self._v = layout.positions, layout.velocities
-        self._counts_since = self.teleport or self.tau is not None  # imagined steps since the last real one
+        self._counts_since = self.teleport or self._adaptive  # imagined steps since the last real one
         self.pv = np.zeros((b, layout.width), layout.dtype)  # what each member observes (positions, velocities)
         slices = isinstance(self._p, slice) and isinstance(self._v, slice)
         self._views = (self.pv[:, self._p], self.pv[:, self._v]) if slices else None  # kept: pv is written in place
@@ -148,8 +158,8 @@ class BatchStepper:
         models = list(models)
         if len({m.inputs for m in models}) > 1:
             raise ValueError("models: every ensemble member needs the same inputs")
-        if self.tau is not None and not models:
-            raise ValueError("models: the adaptive schedule (tau) needs a world model")
+        if self._adaptive and not models:
+            raise ValueError("models: the adaptive schedule (tau, contact) needs a world model")
         self.models = models
         self.markov = bool(models) and models[0].markov
         self._ensemble = len(models) > 1
@@ -199,7 +209,7 @@ class BatchStepper:
         delta, spread, subset = None, self._zeros, None
         if not models:
             real = every
-        elif self.tau is None:
+        elif not self._adaptive:
             real = (every if self.t % self.n == 0 else none) if self.aligned else self._schedule()
             if self._ensemble:
                 delta, spread = ensemble_delta(models, position, velocity, action)
@@ -212,7 +222,12 @@ class BatchStepper:
         else:
             delta, spread = ensemble_delta(models, position, velocity, action)
             first = (self.t == 0) if self.aligned else (self.age == 0)
-            real = ((self.since >= self.n - 1) | first) | (self.accumulated + spread > self.tau)
+            limit = self.n - 1
+            if self.contact is not None:
+                limit = np.where(self.contact(position, action), self.contact_interval - 1, limit)
+            real = (self.since >= limit) | first
+            if self.tau is not None:
+                real = real | (self.accumulated + spread > self.tau)
         if real is none:  # every member imagines (the timed hot path): in place
             self.state = state = self.state + delta
             if views is not None:

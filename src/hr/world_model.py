@@ -7,7 +7,13 @@
 - ``"position_velocity"``: this project's Markov variant, the positions, their velocities and the action
   (the arm's response to an action depends on how it is already moving);
 - ``"window"``: a GRU over the last :data:`HISTORY` steps of positions and actions, no velocities (the
-  paper's future-work proposal; section 9).
+  paper's future-work proposal; section 9);
+- ``"attention"``: a small transformer over the same window (one self-attention layer of one head, a
+  feed-forward block, post-layer norms, a learned position embedding, the head on the last step's token;
+  the paper's third future-work proposal; section 9).
+
+``context`` extra values per step follow the positions (section 9: the gripper's position relative to the
+cube, from which contact follows).
 
 ``width`` is how many positions the state has (3: PandaReach's end effector; 6: PandaPush's end effector and
 cube); the model predicts one delta per position, in metres. Inputs are normalized by the training set's
@@ -40,7 +46,8 @@ from torch import nn
 from . import guards
 from .datasets import DELTA, FEATURES, HISTORY, INPUTS, check_transitions  # noqa: F401 (FEATURES: a public name here too)
 
-MODEL_INPUTS = (*INPUTS, "window")  # what a world model can read
+MODEL_INPUTS = (*INPUTS, "window", "attention")  # what a world model can read
+WINDOWS = ("window", "attention")  # inputs read as windows of HISTORY steps
 
 
 class DeltaModel(Protocol):
@@ -59,22 +66,52 @@ def check_inputs(inputs: str, allowed: Sequence[str] = MODEL_INPUTS) -> str:
     return inputs
 
 
-def features(inputs: str, width: int = 3) -> int:
-    """How many values a model of these inputs reads per step."""
-    return {"position": width + 3, "position_velocity": 2 * width + 3, "window": width + 3}[check_inputs(inputs)]
+def features(inputs: str, width: int = 3, context: int = 0) -> int:
+    """How many values a model of these inputs reads per step: positions, (velocities,) ``context`` extra
+    values, action."""
+    base = {"position": width + 3, "position_velocity": 2 * width + 3, "window": width + 3, "attention": width + 3}
+    return base[check_inputs(inputs)] + int(context)
+
+
+class WindowTransformer(nn.Module):
+    """One transformer encoder layer over a window (B, k, features) -> (B, out): a linear embedding plus a
+    learned position embedding, single-head self-attention over the whole window, a residual and layer
+    norm, a ReLU feed-forward block of twice the width, a residual and layer norm; the head reads the last
+    step. Written out (not ``nn.TransformerEncoderLayer``, whose fast path reorders the arithmetic) so that
+    :class:`hr.engine.NumpyTransformer` computes it the same way."""
+
+    def __init__(self, in_dim: int, width: int, out_dim: int, k: int):
+        super().__init__()
+        self.embed = nn.Linear(in_dim, width)
+        self.position = nn.Parameter(th.zeros(k, width))
+        self.q, self.k, self.v, self.o = (nn.Linear(width, width) for _ in range(4))
+        self.norm1, self.norm2 = nn.LayerNorm(width), nn.LayerNorm(width)
+        self.ff1, self.ff2 = nn.Linear(width, 2 * width), nn.Linear(2 * width, width)
+        self.head = nn.Linear(width, out_dim)
+        nn.init.normal_(self.position, std=0.02)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        h = self.embed(x) + self.position
+        q, k, v = self.q(h), self.k(h), self.v(h)
+        w = th.softmax(q @ k.transpose(1, 2) / float(np.sqrt(h.shape[-1])), dim=-1)
+        h = self.norm1(h + self.o(w @ v))
+        h = self.norm2(h + self.ff2(th.relu(self.ff1(h))))
+        return self.head(h[:, -1])
 
 
 class WorldModel(nn.Module):
     def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", inputs: str = "position",
-                 width: int = 3):
+                 width: int = 3, context: int = 0):
         super().__init__()
-        in_dim, out_dim = features(inputs, width), int(width)  # features() refuses unknown inputs
+        in_dim, out_dim = features(inputs, width, context), int(width)  # features() refuses unknown inputs
         self.hidden = tuple(int(h) for h in hidden)
+        if inputs in WINDOWS and len(self.hidden) != 1:
+            raise ValueError(f"hidden: a window model has one layer (GRU or transformer); give one width, got {self.hidden}")
         if inputs == "window":
-            if len(self.hidden) != 1:
-                raise ValueError(f"hidden: a window model has one GRU layer; give one width, got {self.hidden}")
             self.gru = nn.GRU(in_dim, self.hidden[0], batch_first=True)
             self.head = nn.Linear(self.hidden[0], out_dim)
+        elif inputs == "attention":
+            self.transformer = WindowTransformer(in_dim, self.hidden[0], out_dim, HISTORY)
         else:
             layers: list[nn.Module] = []
             w = in_dim
@@ -83,7 +120,7 @@ class WorldModel(nn.Module):
                 w = h
             layers.append(nn.Linear(w, out_dim))
             self.net = nn.Sequential(*layers)
-        self.controller, self.inputs, self.width = controller, inputs, int(width)
+        self.controller, self.inputs, self.width, self.context = controller, inputs, int(width), int(context)
         self.register_buffer("input_mean", th.zeros(in_dim))
         self.register_buffer("input_std", th.ones(in_dim))
         self.register_buffer("output_std", th.ones(out_dim))
@@ -94,6 +131,8 @@ class WorldModel(nn.Module):
         if self.inputs == "window":
             out, _ = self.gru(x)
             return self.head(out[:, -1])
+        if self.inputs == "attention":
+            return self.transformer(x)
         return self.net(x)
 
     @th.inference_mode()
@@ -108,8 +147,9 @@ class WorldModel(nn.Module):
         variant also needs the velocity."""
         state = np.asarray(state, dtype=np.float32)
         action = np.asarray(action, dtype=np.float32)
-        if self.inputs == "window":
-            raise ValueError("predict_delta: a window model needs its history; call predict on windows")
+        if self.inputs in WINDOWS or self.context:
+            raise ValueError("predict_delta: a window or context model needs its history or context; call predict on "
+                             "its inputs")
         if state.shape[-1:] != (self.width,) or action.shape != state.shape[:-1] + (3,):
             raise ValueError(f"state, action: need matching (..., {self.width}) arrays (positions) and (..., 3) "
                              f"(action), got {state.shape} and {action.shape}")
@@ -170,13 +210,14 @@ def bootstrap_episodes(df: pd.DataFrame, seed: int) -> pd.DataFrame:
 
 def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), epochs: int = 50, batch_size: int = 256,
         learning_rate: float = 1e-3, validation_fraction: float | None = 0.1, seed: int = 0, controller: str = "",
-        inputs: str = "position", normalize_outputs: bool = False) -> tuple[WorldModel, pd.DataFrame]:
+        inputs: str = "position", normalize_outputs: bool = False, context: int = 0) -> tuple[WorldModel, pd.DataFrame]:
     """Train a world model on transitions (a dataset's DataFrame or :class:`Transitions`); returns it and the
     per-epoch train / validation MSE. The defaults are the paper's (two hidden layers of 256, 50 epochs,
     batch 256, Adam at 1e-3) and the report's 10% of episodes held out for the validation loss
     (``validation_fraction=None``: none held out, every transition trains, no validation curve). The model's
     width is the deltas' (3: PandaReach's end effector); ``normalize_outputs``: train on the deltas divided
-    by their standard deviation (the model multiplies it back).
+    by their standard deviation (the model multiplies it back); ``context``: extra input values per step
+after the positions (:class:`WorldModel`).
 
     A training loss that turns NaN or infinite (a learning rate far too large) stops training with a
     one-line :class:`hr.guards.NonFiniteError` naming the epoch: no NaN model is ever returned."""
@@ -195,7 +236,8 @@ def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), ep
     if isinstance(data, pd.DataFrame):
         data = Transitions.from_frame(data, inputs)
     width = data.deltas.shape[-1]
-    shape = (HISTORY, features(inputs, width)) if inputs == "window" else (features(inputs, width),)
+    context = guards.positive_int("context", context, minimum=0)
+    shape = (HISTORY, features(inputs, width, context)) if inputs in WINDOWS else (features(inputs, width, context),)
     if data.inputs.shape[1:] != shape:
         raise ValueError(f"transitions: inputs of shape {data.inputs.shape[1:]} per row, but a {inputs!r} model of "
                          f"width {width} reads {shape}")
@@ -211,7 +253,7 @@ def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), ep
     if len(xt) < 2:
         raise ValueError(f"validation_fraction: {validation_fraction} leaves {len(xt)} training transition(s) "
                          f"of {len(x)}; lower it or give more episodes")
-    model = WorldModel(hidden, controller=controller, inputs=inputs, width=width)
+    model = WorldModel(hidden, controller=controller, inputs=inputs, width=width, context=context)
     flat = xt.reshape(-1, xt.shape[-1])  # a window's every step counts
     model.input_mean.copy_(flat.mean(0))
     model.input_std.copy_(flat.std(0).clamp_min(1e-6))
@@ -243,7 +285,7 @@ def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), ep
 
 def save(model: WorldModel, path: Path) -> None:
     th.save({"state_dict": model.state_dict(), "hidden": list(model.hidden), "controller": model.controller,
-             "inputs": model.inputs, "width": model.width}, path)
+             "inputs": model.inputs, "width": model.width, "context": model.context}, path)
 
 
 def load(path: Path, controller: str | None = None) -> WorldModel:
@@ -254,7 +296,7 @@ def load(path: Path, controller: str | None = None) -> WorldModel:
         blob = th.load(path, map_location="cpu", weights_only=True)
         width = int(blob.get("width", 3))
         model = WorldModel(blob["hidden"], controller=blob["controller"], inputs=blob.get("inputs", "position"),
-                           width=width)
+                           width=width, context=int(blob.get("context", 0)))
         state = dict(blob["state_dict"])
         state.setdefault("output_std", th.ones(width))
         model.load_state_dict(state)
