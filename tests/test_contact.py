@@ -278,7 +278,8 @@ def _table(rows):
 
     out = []
     for mode, n, verdict, err, own, speed in rows:
-        out.append({"env": "PandaPush-v3", "model": "gru", "sync_mode": mode, "sync_interval": n, "estimate_verdict": verdict,
+        out.append({"env": "PandaPush-v3", "model": "gru", "sync_mode": mode, "schedule": "fixed", "sync_interval": n,
+                    "estimate_verdict": verdict,
                     "final_state_error": err, "pure_simulator_final_state_success": 0.9,
                     "simulator_own_final_state_success": own, "speedup": speed, "teleports": 0,
                     "arm_error_mm_max": float("nan"), "placements_beyond_tolerance": 0, "cubes_lifted": 0})
@@ -299,9 +300,6 @@ def test_keeps_up_to_and_the_answer_read_the_estimate_not_the_simulators_own_suc
     assert keeps.loc["reset", "largest_error_up_to_there"] == 0.02 and keeps.loc["reset", "speedup_there"] == 1.8
     assert keeps.loc["teleport", "keeps_up_to_n"] == 1
     assert keeps.loc["teleport", "stopped_by"] == "N = 2: not within: outside the margin"
-    text = section.answer(keeps.reset_index(), table)
-    assert "with reset sync the estimate is shown within 0.05 up to N = 2 for the gru model (1.80x" in text
-    assert "with teleport sync no model's estimate is shown within 0.05" in text
     assert section.verdict(0.0, 0.04, 300) == "within"
     assert section.verdict(0.06, 0.2, 300) == "not within: outside the margin"
     assert section.verdict(0.0, 0.06, 60) == "not within: not shown within the margin ([0.000, 0.060] on 60 episodes)"
@@ -334,7 +332,7 @@ def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(m
 
     cost = {1: [4.0, 5.0, 100.0], 5: [1.0, 1.0, 2.0]}  # per run; one slow run at N = 1 must not move the median
 
-    def fake(t, step, family, n, horizon, seeds, mode="reset", faithful=False):
+    def fake(t, step, family, n, horizon, seeds, mode="reset", faithful=False, **_):
         k = len(calls.setdefault((n, faithful), []))
         calls[(n, faithful)].append(1)
         sec = cost[n][k % 3] * len(seeds)
@@ -347,8 +345,9 @@ def test_section_9s_speedup_is_the_median_over_runs_of_cpu_seconds_per_episode(m
     from hr.report.context import Context
 
     study = section.contact_jobs(Context.create("smoke"))[0].params
-    p = dataclasses.replace(study, batch=2, steps=3, faithful_episodes=3, sync_modes=("reset",), sync_intervals=(1, 5))
-    df, eps = section._benchmark(contact.task("push"), {"gru": object()}, {"gru": object()}, list(range(6)), p)
+    p = dataclasses.replace(study, batch=2, steps=3, faithful_episodes=3, sync_modes=("reset",), sync_intervals=(1, 5),
+                            models=("gru",))
+    df, eps = section._benchmark(contact.task("push"), {"gru": object()}, {"gru": object()}, list(range(6)), p, None)
     row = df[(df.path == "compiled") & (df.sync_interval == 5)].iloc[0]
     assert row.runs == 3 and row.speedup == pytest.approx(5.0 / 1.0)
     assert len(eps) == 12 and set(eps.sync_interval) == {1, 5}
@@ -372,3 +371,38 @@ def test_kept_environments_give_what_fresh_ones_give(name):
     np.testing.assert_array_equal(kept.simulator, fresh.simulator)
     np.testing.assert_array_equal(kept.observed, fresh.observed)
     assert fresh.simulator[:, -1].std() > 0  # the episodes differ: the comparison is not of one state
+
+
+def test_the_choice_takes_the_fastest_configuration_the_decision_sample_could_show_within():
+    """Chosen on the selection episodes: the fastest configuration whose interval would lie within 0.05 at the
+    decision's count, were its one-way disagreements to hold; a faster one with too many disagreements is not
+    taken, and with none that could pass the nearest is."""
+    import pandas as pd
+
+    from hr.report.sections import contact as section
+
+    rows = [("gru", "teleport", "fixed", 10, 6.0, 6, 1), ("markov", "teleport", "fixed", 5, 3.4, 1, 1),
+            ("gru", "teleport", "contact M = 3", 20, 3.1, 0, 0), ("mlp", "reset", "fixed", 2, 1.8, 0, 0)]
+    table = pd.DataFrame([{"env": "PandaPush-v3", "model": m, "sync_mode": mode, "schedule": sch, "sync_interval": n,
+                           "speedup": sp, "hybrid_only_successes": b, "simulator_only_successes": c, "episodes": 100,
+                           "final_state_error": abs(b - c) / 100} for m, mode, sch, n, sp, b, c in rows])
+    chosen = section.choose(table, 323)
+    assert (chosen.model, chosen.sync_interval) == ("markov", 5)
+    assert section.projected_high(6, 1, 100, 323) > section.TOLERANCE >= section.projected_high(1, 1, 100, 323)
+    worse = table.assign(hybrid_only_successes=[9, 8, 7, 6], simulator_only_successes=0)
+    assert section.choose(worse, 323).model == "mlp"  # none could pass: the nearest (fewest disagreements)
+
+
+def test_the_controller_choice_claim_reads_the_ranks():
+    import pandas as pd
+
+    from hr.report.sections import contact as section
+
+    choice = pd.DataFrame({"controller": list("abcde"), "simulator_final_state_success": [0.9, 0.7, 0.5, 0.4, 0.3],
+                           "hybrid_final_state_success": [0.88, 0.72, 0.45, 0.41, 0.2],
+                           "error": [0.02, 0.02, 0.05, 0.01, 0.1], "error_high": [0.04] * 4 + [0.15]})
+    claim = section.choice_claim(choice)
+    assert claim["spearman_rho"] == 1.0 and claim["same_best"] and claim["claim"].startswith("holds")
+    assert claim["largest_error"] == 0.1 and claim["largest_error_controller"] == "e"
+    swapped = choice.assign(hybrid_final_state_success=[0.6, 0.72, 0.45, 0.41, 0.2])
+    assert section.choice_claim(swapped)["claim"] == "does not hold"

@@ -293,6 +293,10 @@ class Scene:
         d[free, 3:5] = 0.0
         return d
 
+    def off_surface(self, cube_height: np.ndarray) -> np.ndarray:
+        """Where a cube's height is more than :data:`SURFACE_TOLERANCE` from its resting height."""
+        return np.abs(np.asarray(cube_height) - self.rest_height) > SURFACE_TOLERANCE
+
 
 def _on_table(xy: np.ndarray) -> np.ndarray:
     x0, x1, y0, y1 = TABLE_XY
@@ -496,7 +500,8 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
     simulator's state is read back from PyBullet after every step, outside the timing."""
     n, t_max = guards.positive_int("sync_interval", sync_interval), guards.positive_int("horizon", horizon)
     check_mode(mode)
-    check_family(family)
+    if step is not None or family != "none":  # "none": the pure simulator's runs, no model
+        check_family(family)
     check_contact_options(contact_interval, contact_margin, tolerance)
     if step is None and n != 1:
         raise ValueError("step: a world model is needed for N > 1")

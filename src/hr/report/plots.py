@@ -468,3 +468,29 @@ def contact_success(table: pd.DataFrame) -> plt.Figure:
         ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def contact_frontier(table: pd.DataFrame, decision: pd.DataFrame, tolerance: float = 0.05) -> plt.Figure:
+    """PandaPush on the selection episodes: the speedup (CPU seconds) against the final-state error of every
+    configuration with N > 1, the high end of its 95% interval as a bar, colour by family, marker by schedule
+    (fixed, teleport: circle; fixed, reset: x; contact schedules: triangles); the margin and the 3x bar dashed,
+    the decided configuration (fresh episodes) as a star."""
+    fig, ax = plt.subplots(figsize=(8, 4.6))
+    push = table[(table.env == "PandaPush-v3") & (table.sync_interval > 1)]
+    colours = {m: f"C{i}" for i, m in enumerate(push.model.unique())}
+    for (model, mode, schedule), g in push.groupby(["model", "sync_mode", "schedule"], sort=False):
+        marker = "x" if mode == "reset" else "o" if schedule == "fixed" else "^" if schedule.endswith("3") else "v"
+        ax.errorbar(g.speedup, g.final_state_error, yerr=[np.zeros(len(g)), g.final_state_error_high - g.final_state_error],
+                    fmt=marker, color=colours[model], ms=5, lw=0.6, capsize=0, alpha=0.8,
+                    label=f"{model}, {mode}, {schedule}")
+    if len(decision):
+        d = decision.iloc[0]
+        ax.errorbar([d.speedup], [d.final_state_error], yerr=[[0], [d.final_state_error_high - d.final_state_error]],
+                    fmt="*", color="k", ms=14, label=f"decided ({int(d.episodes)} fresh episodes)")
+    ax.axhline(tolerance, color="0.4", ls="--", lw=1)
+    ax.axvline(3.0, color="0.4", ls=":", lw=1)
+    ax.set(xscale="log", xlabel="speedup (CPU seconds per episode, N = 1 over the configuration)",
+           ylabel="final-state error (to the interval's high end)", title="PandaPush: speed against fidelity")
+    ax.legend(fontsize=6, ncol=2, loc="upper left")
+    fig.tight_layout()
+    return fig

@@ -17,7 +17,8 @@ SPACING = 100_000
 _OFFSETS = {"evaluation": 0, "checkpoint": 100_000, "sweep": 200_000, "probe": 300_000, "dataset": 400_000,
             "one_step": 500_000, "drift": 600_000, "imagination": 700_000, "hybrid": 800_000, "timing": 900_000,
             "frame_skip": 1_000_000, "engine": 1_100_000, "contact_controller": 1_200_000,
-            "contact_dataset": 1_300_000, "contact_benchmark": 1_400_000, "margin": 1_500_000}
+            "contact_dataset": 1_300_000, "contact_benchmark": 1_400_000, "margin": 1_500_000,
+            "contact_decision": 1_600_000, "contact_choice": 1_700_000}
 PURPOSES = tuple(_OFFSETS)
 
 
@@ -55,6 +56,8 @@ def extents(cfg: Profile) -> dict[str, tuple[int, int, str]]:
         "contact_dataset": (c.dataset_episodes + c.validation_episodes,
                             "contact.dataset_episodes + contact.validation_episodes"),
         "contact_benchmark": (c.episodes, "contact.episodes"),
+        "contact_decision": (c.decision_episodes, "contact.decision_episodes"),
+        "contact_choice": (c.choice_episodes, "contact.choice_episodes"),
         "margin": (0, "python -m hr.report.bench margin --episodes"),  # no stage: the benchmark's fresh episodes
     }
     return {p: (episode_base(cfg, p), episode_base(cfg, p) + n, name) for p, (n, name) in counts.items()}

@@ -89,10 +89,11 @@ CHANGES: dict[str, dict[str, Any]] = {
         "hybrid_training.sync_intervals": (1, 10),  # N = 5 (paper profile) cost about 500 core-s more here
         "hybrid_training.models": ("position_velocity",),
         "hybrid_training.seeds": (0, 1),
-        # contact (beyond the paper): 150 dataset episodes, 60 benchmark episodes per configuration
-        "contact.dataset_episodes": 150,
+        # contact (beyond the paper): 300 dataset episodes, 100 selection episodes per configuration, the chosen
+        # one decided on 323 fresh episodes (the margin's count) and the controller choice on 323 per controller
+        "contact.dataset_episodes": 300,
         "contact.validation_episodes": 30,
-        "contact.episodes": 60,
+        "contact.episodes": 100,
         "contact.batch": 20,  # three timing runs of 20 episodes per configuration
         "contact.controller_episodes": 100,
         "contact.faithful_episodes": 10,
@@ -176,7 +177,10 @@ CHANGES: dict[str, dict[str, Any]] = {
         "contact.epochs": 2,
         "contact.drift_horizon": 10,
         "contact.sync_intervals": (1, 5),
+        "contact.contact_intervals": (3,),
         "contact.episodes": 6,
+        "contact.decision_episodes": 4,
+        "contact.choice_episodes": 2,
         "contact.batch": 2,
         "contact.controller_episodes": 4,
         "contact.faithful_episodes": 3,

@@ -325,9 +325,10 @@ class HybridTrainingConfig:
 class ContactConfig:
     tasks: tuple[str, ...] = _p(("reach", "push"), "tasks: reach (PandaReach-v3, no contact), push (PandaPush-v3)",
                                 _choices_each(("reach", "push")))
-    models: tuple[str, ...] = _p(("mlp", "markov", "gru"), "world-model families: mlp (positions, action), markov "
-                                 "(positions, velocities, action), gru (the last 4 steps of positions and actions)",
-                                 _choices_each(("mlp", "markov", "gru")))
+    models: tuple[str, ...] = _p(("mlp", "markov", "gru", "transformer"), "world-model families: mlp (positions, action), "
+                                 "markov (positions, velocities, action), gru and transformer (the last 4 steps of "
+                                 "positions and actions); on push each also reads the gripper relative to the cube",
+                                 _choices_each(("mlp", "markov", "gru", "transformer")))
     dataset_episodes: int = _p(300, "episodes of the scripted controller collected for the world models", _positive)
     validation_episodes: int = _p(50, "further episodes held out for validation", _positive)
     action_noise: float = _p(0.3, "std of the Gaussian noise added to the scripted actions while collecting",
@@ -341,7 +342,17 @@ class ContactConfig:
     sync_intervals: tuple[int, ...] = _p((1, 2, 5, 10, 20), "N of the hybrid benchmark on contact", _each(_positive))
     sync_modes: tuple[str, ...] = _p(("reset", "teleport"), "sync modes (teleport places the cube as well as the arm)",
                                      _choices_each(("reset", "teleport")))
-    episodes: int = _p(300, "episodes per configuration of the hybrid benchmark (the same seeds for all)", _positive)
+    contact_intervals: tuple[int, ...] = _p((3, 5), "the contact schedule's interval M where contact is predicted "
+                                            "(push, teleport; N of sync_intervals in free motion, every N > M)",
+                                            _each(_positive))
+    contact_margin: float = _p(0.03, "the contact trigger fires this far (m) before the arm can touch the cube",
+                               _non_negative)
+    placement_tolerance: float = _p(0.01, "a teleport whose arm would land farther (m) from the imagined end "
+                                    "effector falls back to the simulator's own state", _positive)
+    episodes: int = _p(300, "episodes per configuration of the hybrid benchmark, the selection set (the same seeds "
+                       "for all)", _positive)
+    decision_episodes: int = _p(323, "fresh episodes on which the chosen configuration is decided (push)", _positive)
+    choice_episodes: int = _p(323, "episodes per push controller of the controller-choice check", _positive)
     batch: int = _p(25, "rollouts advanced together (the compiled path)", _positive)
     controller_episodes: int = _p(300, "episodes of the scripted controllers' evaluation protocol", _positive)
     faithful_episodes: int = _p(20, "episodes of the paper-faithful path's timing (batch-1 torch calls), N of "

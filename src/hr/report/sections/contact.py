@@ -17,6 +17,7 @@ compiled path).
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -30,8 +31,9 @@ from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
 
-VERSION = 3  # 2: the push controller slows near the goal and stops there; 3: section 9's own seeds, the
-# simulator read from PyBullet every step, teleports recorded, CPU-time runs, the faithful path through env.step
+VERSION = 4  # 2: the push controller slows near the goal and stops there; 3: section 9's own seeds, the
+# simulator read from PyBullet every step, teleports recorded, CPU-time runs, the faithful path through env.step;
+# 4: kept PandaPush environments, the transformer, the scene's rules, the contact schedule, safe teleports
 TOLERANCE = 0.05  # the hybrid estimate within 0.05 of the pure simulator's (section 5's goal margin)
 LEAVE_M = 0.02  # the imagined cube "leaves" the real one once they are a cube's half size apart
 CONTROLLER_NAMES = {"reach": "scripted reach", "push": "scripted push"}
@@ -56,6 +58,9 @@ class ContactStudy:
     drift_horizon: int
     sync_intervals: tuple[int, ...]
     sync_modes: tuple[str, ...]
+    contact_intervals: tuple[int, ...]
+    contact_margin: float
+    placement_tolerance: float
     episodes: int
     batch: int
     controller_episodes: int
@@ -80,25 +85,30 @@ class ContactJob(Job):
     @property
     def cost(self) -> float:
         p = self.params
-        sim = DIRECT_STEP_S * (2.0 if self.task == "push" else 1.0)
+        sim = DIRECT_STEP_S * (1.1 if self.task == "push" else 1.0)
         episodes = p.dataset_episodes + p.validation_episodes + p.controller_episodes
-        configs = 1 + len(p.models) * len(p.sync_modes) * (len(p.sync_intervals) - 1)
-        rollouts = configs * p.episodes * sum(1 / n for n in p.sync_intervals) / len(p.sync_intervals)
-        # a step: the simulator's and 0.7 ms of the controller and bookkeeping; a fresh environment (PandaPush
-        # only, contact.Task.environments) 70 ms; calibrated on the quick profile (reach 86, push 250 CPU s)
-        make_s = 0.0 if contact.task(self.task).reusable else 0.07
-        return ((episodes + rollouts) * p.steps * (sim + 0.7e-3) + make_s * (episodes + configs * p.episodes) +
+        grid = _grid(self.task, p)
+        rollouts = p.episodes * (1 + sum(1 / n if m is None else 0.3 for _, _, n, m in grid))
+        imagined = p.episodes * sum(1 - (1 / n if m is None else 0.3) for _, _, n, m in grid)
+        # a real step: the simulator's and 0.3 ms of the controller and bookkeeping; an imagined one 0.15 ms
+        return ((episodes + rollouts) * p.steps * (sim + 0.3e-3) + imagined * p.steps * 0.15e-3 +
                 len(p.models) * p.epochs * p.dataset_episodes * p.steps * 2e-5)
 
     def build(self, folder):
         import torch
         from threadpoolctl import threadpool_limits
 
+        from ... import world_model as wm
+
         torch.set_num_threads(1)
         with threadpool_limits(limits=1):
-            frames = study(self.task, self.params)
+            frames, models, scene = study(self.task, self.params)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
+        for f, m in models.items():
+            wm.save(m, folder / f"{f}.pt")
+        if scene is not None:
+            (folder / "scene.json").write_text(json.dumps(dataclasses.asdict(scene)))
         return {}
 
 
@@ -115,13 +125,23 @@ def study(task_name: str, p: ContactStudy) -> dict[str, pd.DataFrame]:
     models = {f: contact.fit(f, train, p.hidden, p.epochs, p.batch_size, p.learning_rate, p.seed)
               for f in p.models}
     compiled = {f: CompiledWorldModel(m) for f, m in models.items()}
+    scene = contact.Scene.learn(train) if t.width > 3 else None
     probe = t.make(1)
     dt = probe.unwrapped.sim.dt  # the control step, for the Markov model's finite-difference velocity
     probe.close()
-    one_step, drift, leave = [], [], []
+    one_step, drift, leave, surface = [], [], [], []
     for f, step in compiled.items():
-        one_step.append(contact.one_step(t, f, step, val))
-        imagined = contact.open_loop(f, step, val, p.drift_horizon, dt)
+        for rules in ((None, scene) if scene is not None else (None,)):
+            one_step.append(contact.one_step(t, f, step, val, rules))
+            if scene is not None:  # how many imagined cubes leave the table's surface, open loop, with and without rules
+                cube_z = contact.open_loop(f, step, val, p.drift_horizon, dt, rules, t)[:, 1:, 5]
+                on_table = contact._on_table(val.positions[:, 1:p.drift_horizon + 1, 3:5])
+                off = scene.off_surface(cube_z) & on_table
+                surface.append({"task": t.name, "model": f, "rules": "scene" if rules is not None else "none",
+                                "episodes": len(cube_z), "imagined_cubes_off_surface": int(off.any(axis=1).sum()),
+                                "sunk": int((off & (cube_z < scene.rest_height)).any(axis=1).sum()),
+                                "risen": int((off & (cube_z > scene.rest_height)).any(axis=1).sum())})
+        imagined = contact.open_loop(f, step, val, p.drift_horizon, dt, scene, t)
         real = val.positions[:, :p.drift_horizon + 1]
         arm = np.linalg.norm(imagined[:, 1:, :3] - real[:, 1:, :3], axis=2)
         obj = np.linalg.norm(imagined[:, 1:, 3:] - real[:, 1:, 3:], axis=2) if t.width > 3 else np.zeros_like(arm)
@@ -132,50 +152,93 @@ def study(task_name: str, p: ContactStudy) -> dict[str, pd.DataFrame]:
             leave += [{"task": t.name, "model": f, "episode": e,
                        "leaves_at_step": int(np.argmax(left[e]) + 1) if left[e].any() else np.nan} for e in range(len(obj))]
     ep_seeds = [p.bench_seed + i for i in range(p.episodes)]
-    hybrid, episodes = _benchmark(t, compiled, {f: contact.one_at_a_time(m) for f, m in models.items()}, ep_seeds, p)
+    hybrid, episodes = _benchmark(t, compiled, {f: contact.one_at_a_time(m) for f, m in models.items()}, ep_seeds, p,
+                                  scene)
     ctrl = pd.concat([r.summaries(t) for r in controller], ignore_index=True).assign(
         task=t.name, episode=range(p.controller_episodes))
-    return {"controller": ctrl, "one_step": pd.DataFrame(one_step), "drift": pd.DataFrame(drift),
-            "leave": pd.DataFrame(leave, columns=["task", "model", "episode", "leaves_at_step"]), "hybrid": hybrid,
-            "hybrid_episodes": episodes}
+    return ({"controller": ctrl, "one_step": pd.DataFrame(one_step), "drift": pd.DataFrame(drift),
+             "leave": pd.DataFrame(leave, columns=["task", "model", "episode", "leaves_at_step"]), "hybrid": hybrid,
+             "hybrid_episodes": episodes,
+             "surface": pd.DataFrame(surface, columns=["task", "model", "rules", "episodes", "imagined_cubes_off_surface",
+                                                       "sunk", "risen"])}, models, scene)
 
 
-def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: ContactStudy) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Every (family, mode, N) on the compiled path, batches of ``batch`` (each batch a timing run), and the
-    paper-faithful path (reset sync, its first ``faithful_episodes`` episodes, one run each): per
-    configuration the means, the teleports' placement records and the median CPU seconds per episode over
-    the runs; per episode (compiled path) the summaries the section's answer is decided on."""
+def _grid(task: str, p) -> list[tuple[str, str, int, int | None]]:
+    """The benchmark's configurations after N = 1: (model, mode, N, M), M the contact schedule's interval
+    (None: the fixed schedule); the contact schedule on PandaPush under teleport, for every N > M."""
+    out = []
+    for f in p.models:
+        for mode in p.sync_modes:
+            for n in sorted(x for x in p.sync_intervals if x > 1):
+                out.append((f, mode, n, None))
+                if task == "push" and mode == "teleport":
+                    out += [(f, mode, n, m) for m in sorted(p.contact_intervals) if m < n]
+    return out
+
+
+def schedule_name(m) -> str:
+    return "fixed" if m is None or m != m else f"contact M = {int(m)}"
+
+
+def run_configuration(t, step, family, mode, n, m, seeds_, p, scene, path="compiled", controller=None):
+    """One configuration on ``seeds_`` in runs of ``p.batch`` (the compiled path; one episode a run on the
+    paper-faithful path): the per-episode summaries, the placements, and the CPU seconds per episode of every run."""
+    size = p.batch if path == "compiled" else 1
+    recs = [contact.rollout(t, step, family, n, p.steps, seeds_[lo:lo + size], mode, faithful=path != "compiled",
+                            scene=scene if step is not None else None, contact_interval=m,
+                            contact_margin=p.contact_margin, tolerance=p.placement_tolerance, controller=controller)
+            for lo in range(0, len(seeds_), size)]
+    s = pd.concat([r.summaries(t) for r in recs], ignore_index=True)
+    rest = scene.rest_height if scene is not None else 0.02
+    s["imagined_steps_off_surface"] = np.concatenate([r.off_surface(rest) for r in recs])
+    pl = pd.DataFrame([x for r in recs for x in r.placements],
+                      columns=["member", "step", "arm_error_m", "cube_jump_m", "cube_lifted_m", "cube_lowered_m",
+                               "cube_separated_m", "fallback"])
+    return s, pl, [r.cpu_seconds / len(r.goal) for r in recs]
+
+
+def _placement_columns(pl: pd.DataFrame, tolerance: float) -> dict:
+    placed = pl[pl.fallback == ""] if len(pl) else pl
+    return {"teleports": len(pl),
+            "fallbacks": int((pl.fallback != "").sum()) if len(pl) else 0,
+            "fallbacks_arm": int((pl.fallback == "arm beyond tolerance").sum()) if len(pl) else 0,
+            "fallbacks_cube_in_arm": int((pl.fallback == "cube inside the arm").sum()) if len(pl) else 0,
+            "arm_error_mm_mean": 1e3 * placed.arm_error_m.mean() if len(placed) else np.nan,
+            "arm_error_mm_max": 1e3 * placed.arm_error_m.max() if len(placed) else np.nan,
+            "placements_beyond_tolerance": int((placed.arm_error_m > tolerance).sum()) if len(placed) else 0,
+            "cube_jump_mm_mean": 1e3 * placed.cube_jump_m.mean() if len(placed) else np.nan,
+            "cube_jump_mm_max": 1e3 * placed.cube_jump_m.max() if len(placed) else np.nan,
+            "cubes_lifted": int((placed.cube_lifted_m > 0).sum()) if len(placed) else 0,
+            "cubes_lowered": int((placed.cube_lowered_m > contact.SURFACE_TOLERANCE).sum()) if len(placed) else 0,
+            "cubes_separated": int((placed.cube_separated_m > 0).sum()) if len(placed) else 0}
+
+
+def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: ContactStudy, scene) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Every configuration of the grid (:func:`_grid`) on the compiled path, batches of ``batch`` (each batch a
+    timing run), and the paper-faithful path (reset sync, fixed schedule, its first ``faithful_episodes``
+    episodes, one run each): per configuration the means, the teleports' placement records and the median CPU
+    seconds per episode over the runs; per episode (compiled path) the summaries the section's answer is decided on."""
     rows, episodes = [], []
 
-    def run(path, f, step, mode, n, seeds_):
-        size = p.batch if path == "compiled" else 1
-        recs = [contact.rollout(t, step, f, n, p.steps, seeds_[lo:lo + size], mode, faithful=path != "compiled")
-                for lo in range(0, len(seeds_), size)]
-        s = pd.concat([r.summaries(t) for r in recs], ignore_index=True)
-        pl = pd.DataFrame([x for r in recs for x in r.placements],
-                          columns=["member", "step", "arm_error_m", "cube_jump_m", "cube_lifted_m"])
-        per_episode = [r.cpu_seconds / len(r.goal) for r in recs]
-        rows.append({"task": t.name, "path": path, "model": f, "sync_mode": mode, "sync_interval": n,
-                     "episodes": len(s), **s.mean().to_dict(), "seconds": sum(r.seconds for r in recs),
-                     "cpu_seconds": sum(r.cpu_seconds for r in recs), "runs": len(recs),
-                     "cpu_s_per_episode_median": float(np.median(per_episode)), "teleports": len(pl),
-                     "arm_error_mm_mean": 1e3 * pl.arm_error_m.mean() if len(pl) else np.nan,
-                     "arm_error_mm_max": 1e3 * pl.arm_error_m.max() if len(pl) else np.nan,
-                     "placements_beyond_tolerance": int((pl.arm_error_m > contact.PLACEMENT_TOLERANCE).sum()),
-                     "cube_jump_mm_mean": 1e3 * pl.cube_jump_m.mean() if len(pl) else np.nan,
-                     "cube_jump_mm_max": 1e3 * pl.cube_jump_m.max() if len(pl) else np.nan,
-                     "cubes_lifted": int((pl.cube_lifted_m > 0).sum())})
+    def run(path, f, step, mode, n, m, seeds_):
+        s, pl, per_episode = run_configuration(t, step, f, mode, n, m, seeds_, p, scene, path)
+        rows.append({"task": t.name, "path": path, "model": f, "sync_mode": mode, "schedule": schedule_name(m),
+                     "sync_interval": n, "contact_interval": m if m is not None else np.nan,
+                     "episodes": len(s), **s.mean().to_dict(), "runs": len(per_episode),
+                     "cpu_s_per_episode_median": float(np.median(per_episode)),
+                     **_placement_columns(pl, p.placement_tolerance)})
         if path == "compiled":
-            episodes.append(s.assign(task=t.name, model=f, sync_mode=mode, sync_interval=n, episode=range(len(s)),
-                                     seed=seeds_[:len(s)]))
+            episodes.append(s.assign(task=t.name, model=f, sync_mode=mode, schedule=schedule_name(m), sync_interval=n,
+                                     episode=range(len(s)), seed=seeds_[:len(s)]))
 
-    for path, steps, seeds_ in (("compiled", compiled, ep_seeds), ("paper-faithful", faithful,
-                                                                   ep_seeds[:p.faithful_episodes])):
-        run(path, "none", None, "reset", 1, seeds_)
-        for f, step in steps.items():
-            for mode in (p.sync_modes if path == "compiled" else ("reset",)):
-                for n in sorted(x for x in p.sync_intervals if x > 1):
-                    run(path, f, step, mode, n, seeds_)
+    run("compiled", "none", None, "reset", 1, None, ep_seeds)
+    for f, mode, n, m in _grid(t.name, p):
+        run("compiled", f, compiled[f], mode, n, m, ep_seeds)
+    faithful_seeds = ep_seeds[:p.faithful_episodes]
+    run("paper-faithful", "none", None, "reset", 1, None, faithful_seeds)
+    for f, step in faithful.items():
+        for n in sorted(x for x in p.sync_intervals if x > 1):
+            run("paper-faithful", f, step, "reset", n, None, faithful_seeds)
     df = pd.DataFrame(rows)
     base = df[df.sync_interval == 1].set_index("path").cpu_s_per_episode_median
     df = df.assign(speedup=base.reindex(df.path).to_numpy() / df.cpu_s_per_episode_median.to_numpy())
@@ -228,42 +291,55 @@ def hybrid_table(res: ContactResults) -> pd.DataFrame:
     simulator's own success under that sync mode (reset: it executed one action in N; teleport: its state
     was placed where the model imagined it), the teleports' placement records and the median-of-runs CPU
     speedup. N = 1 listed once per model and mode so each block reads on its own."""
-    from .fidelity import paired_error_interval
 
     df = res.frames("hybrid")
     df = df[df.path == "compiled"]
     eps = res.frames("hybrid_episodes")
     rows = []
-    for (task, model, mode), g in df[df.sync_interval > 1].groupby(["task", "model", "sync_mode"], sort=False):
+    keys = ["task", "model", "sync_mode", "schedule"]
+    for (task, model, mode, schedule), g in df[df.sync_interval > 1].groupby(keys, sort=False):
         base = df[(df.task == task) & (df.sync_interval == 1)]
         sim = eps[(eps.task == task) & (eps.sync_interval == 1)].set_index("seed")
         for _, r in pd.concat([base, g]).iterrows():
-            e = eps[(eps.task == task) & (eps.sync_interval == r.sync_interval) &
-                    (eps.model == r.model) & (eps.sync_mode == r.sync_mode)].set_index("seed")
+            e = eps[(eps.task == task) & (eps.sync_interval == r.sync_interval) & (eps.model == r.model) &
+                    (eps.sync_mode == r.sync_mode) & (eps.schedule == r.schedule)].set_index("seed")
             row = {"env": ENV_NAMES[task], "controller": CONTROLLER_NAMES[task], "model": model, "sync_mode": mode,
-                   "sync_interval": int(r.sync_interval), "episodes": int(r.episodes),
+                   "schedule": schedule, "sync_interval": int(r.sync_interval), "episodes": int(r.episodes),
                    "pure_simulator_final_state_success": float(sim.simulator_final_state_success.mean())}
-            for kind in ("final_state", "any_time"):
-                mine = e[f"{kind}_success"].to_numpy(bool)
-                truth = sim[f"simulator_{kind}_success"].reindex(e.index).to_numpy(bool)
-                low, high = paired_error_interval(mine, truth)
-                row[f"{kind}_success"] = float(mine.mean())
-                row[f"{kind}_error"] = abs(float(mine.mean()) - float(truth.mean()))
-                row[f"{kind}_error_low"], row[f"{kind}_error_high"] = low, high
-            row["estimate_verdict"] = verdict(row["final_state_error_low"], row["final_state_error_high"], row["episodes"])
+            row.update(_estimate(e, sim))
             row.update({"simulator_own_final_state_success": r.simulator_final_state_success,
                         "simulator_own_any_time_success": r.simulator_any_time_success,
-                        "teleports": int(r.teleports), "arm_error_mm_mean": r.arm_error_mm_mean,
-                        "arm_error_mm_max": r.arm_error_mm_max,
-                        "placements_beyond_tolerance": int(r.placements_beyond_tolerance),
-                        "cube_jump_mm_mean": r.cube_jump_mm_mean, "cubes_lifted": int(r.cubes_lifted),
+                        "simulator_step_share": float(r.simulator_steps) / float(base.simulator_steps.iloc[0]),
+                        **{c: r[c] for c in PLACEMENT_COLUMNS},
+                        "imagined_steps_off_surface": int(e.imagined_steps_off_surface.sum()),
                         "runs": int(r.runs), "speedup": r.speedup})
             rows.append(row)
-    out = pd.DataFrame(rows)
-    for c in ("arm_error_mm_mean", "arm_error_mm_max", "cube_jump_mm_mean"):
-        if c in out:
-            out[c] = out[c].astype(object).where(out[c].notna(), "no teleport")
-    return out
+    return pd.DataFrame(rows)
+
+
+PLACEMENT_COLUMNS = ("teleports", "fallbacks", "fallbacks_arm", "fallbacks_cube_in_arm", "arm_error_mm_mean",
+                     "arm_error_mm_max", "placements_beyond_tolerance", "cube_jump_mm_mean", "cubes_lifted",
+                     "cubes_lowered", "cubes_separated")
+
+
+def _estimate(e: pd.DataFrame, sim: pd.DataFrame) -> dict:
+    """The hybrid estimate ``e`` (per episode, by seed) against the pure simulator's ``sim`` on the same episodes:
+    success, error, its 95% interval and the verdict, final-state and any-time."""
+    from .fidelity import paired_error_interval
+
+    row = {}
+    for kind in ("final_state", "any_time"):
+        mine = e[f"{kind}_success"].to_numpy(bool)
+        truth = sim[f"simulator_{kind}_success"].reindex(e.index).to_numpy(bool)
+        low, high = paired_error_interval(mine, truth)
+        row[f"{kind}_success"] = float(mine.mean())
+        row[f"{kind}_error"] = abs(float(mine.mean()) - float(truth.mean()))
+        row[f"{kind}_error_low"], row[f"{kind}_error_high"] = low, high
+        if kind == "final_state":
+            row["hybrid_only_successes"] = int((mine & ~truth).sum())
+            row["simulator_only_successes"] = int((~mine & truth).sum())
+    row["estimate_verdict"] = verdict(row["final_state_error_low"], row["final_state_error_high"], len(e))
+    return row
 
 
 NOT_SHOWN = "not within: not shown within the margin"
@@ -331,7 +407,7 @@ def keeps_up_to(table: pd.DataFrame) -> pd.DataFrame:
     outside the margin or not shown within it), and the simulator's own final-state success there (named for
     what it is: under teleport a state the model placed)."""
     rows = []
-    for (env, model, mode), g in table.groupby(["env", "model", "sync_mode"], sort=False):
+    for (env, model, mode, schedule), g in table.groupby(["env", "model", "sync_mode", "schedule"], sort=False):
         n_max, worst, stopped = 1, 0.0, "every N of the grid"
         for _, r in g[g.sync_interval > 1].sort_values("sync_interval").iterrows():
             if r.estimate_verdict != "within":
@@ -339,7 +415,7 @@ def keeps_up_to(table: pd.DataFrame) -> pd.DataFrame:
                 break
             n_max, worst = int(r.sync_interval), max(worst, float(r.final_state_error))
         there = g[g.sync_interval == n_max].iloc[0]
-        rows.append({"env": env, "model": model, "sync_mode": mode,
+        rows.append({"env": env, "model": model, "sync_mode": mode, "schedule": schedule,
                      "pure_simulator_final_state_success": float(there.pure_simulator_final_state_success),
                      "keeps_up_to_n": n_max, "largest_error_up_to_there": worst, "stopped_by": stopped,
                      "simulator_own_final_state_success_there": float(there.simulator_own_final_state_success),
@@ -347,39 +423,210 @@ def keeps_up_to(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def answer(keeps: pd.DataFrame, table: pd.DataFrame) -> str:
-    """The section's answer in words, from :func:`keeps_up_to` and the benchmark table: per sync mode, how far
-    the hybrid rollout's own estimate is shown within the tolerance of the pure simulator's; the simulator's
-    own success under each mode is context, not the headline."""
-    push = keeps[keeps.env == ENV_NAMES["push"]]
-    if push.empty:
+def answer(decision: pd.DataFrame, table: pd.DataFrame, claim: dict | None = None) -> str:
+    """The section's answer in words: the chosen configuration decided on fresh PandaPush episodes (its estimate
+    against the pure simulator's, interval, verdict, speedup), whether it reaches 3x, and the controller choice."""
+    if decision.empty:
         return "PandaPush was not run in this profile, so this run has no answer on contact."
-    parts = []
-    for mode, g in push.groupby("sync_mode", sort=False):
-        best = g.sort_values(["keeps_up_to_n", "speedup_there"], ascending=False).iloc[0]
-        each = ", ".join(f"{r.model} N = {r.keeps_up_to_n}" for r in g.itertuples())
-        if best.keeps_up_to_n == 1:
-            parts.append(f"with {mode} sync no model's estimate is shown within {TOLERANCE:g} of the pure simulator's "
-                         f"final-state success ({best.pure_simulator_final_state_success:.2f}) at any N > 1 ({each}; "
-                         f"{best.stopped_by})")
-        else:
-            parts.append(f"with {mode} sync the estimate is shown within {TOLERANCE:g} up to N = {best.keeps_up_to_n} "
-                         f"for the {best.model} model ({best.speedup_there:.2f}x on the compiled path, CPU seconds; {each})")
-    reach = keeps[keeps.env == ENV_NAMES["reach"]]
-    reach_text = (f" On PandaReach (no contact) the best estimate is shown within {TOLERANCE:g} up to N = "
-                  f"{int(reach.keeps_up_to_n.max())}." if len(reach) else "")
-    placed = table[(table.env == ENV_NAMES["push"]) & (table.teleports > 0)]
-    teleport_text = ""
-    if len(placed):
-        teleport_text = (f" Teleports on PandaPush: {int(placed.teleports.sum())} placements, arm error up to "
-                         f"{pd.to_numeric(placed.arm_error_mm_max).max():.1f} mm "
-                         f"({int(placed.placements_beyond_tolerance.sum())} beyond "
-                         f"{1e3 * contact.PLACEMENT_TOLERANCE:.0f} mm), {int(placed.cubes_lifted.sum())} imagined cubes "
-                         "lifted out of the table.")
-    return ("Decided on the hybrid rollout's own estimate (final-state success on the observed state) against the "
-            "pure simulator's on the same episodes, as section 5 decides fidelity: on PandaPush "
-            + "; ".join(parts) + "." + reach_text + " The simulator's own success is not the answer: under reset sync "
-            "it executed one action in N, under teleport its state is one the model placed." + teleport_text)
+    d = decision.iloc[0]
+    sel = table[(table.env == ENV_NAMES["push"]) & (table.sync_interval > 1)]
+    within = d.estimate_verdict == "within"
+    fast = d.speedup >= 3.0
+    head = (f"**{'Yes' if within and fast else 'No'}.** On {int(d.episodes)} fresh PandaPush episodes, the "
+            f"configuration chosen on the selection episodes ({d.model}, {d.sync_mode} sync, {d.schedule} schedule, "
+            f"N = {int(d.sync_interval)}) estimates final-state success at {d.final_state_success:.3f} against the pure "
+            f"simulator's {d.pure_simulator_final_state_success:.3f}: error {d.final_state_error:.3f}, 95% interval "
+            f"[{d.final_state_error_low:.3f}, {d.final_state_error_high:.3f}], {d.estimate_verdict}, at "
+            f"{d.speedup:.2f}x in CPU seconds ({d.simulator_step_share:.0%} of the steps on the simulator).")
+    bar = (" That clears the bar of 3x" + (" and the goal of 5x." if d.speedup >= 5 else ", short of the goal of 5x.")
+           if within and fast else f" The bar is within {TOLERANCE:g} at 3x or more.")
+    frontier = (f" Of {len(sel)} configurations on {int(sel.episodes.max())} selection episodes, "
+                f"{int((sel.estimate_verdict == 'within').sum())} are already shown within the margin there.") if len(sel) else ""
+    choice = ""
+    if claim and claim.get("controllers", 0) >= 3:
+        choice = (f" Choosing among {claim['controllers']} push controllers, the hybrid estimate's ranking "
+                  f"{claim['claim']} (Spearman {claim['spearman_rho']:.2f}; largest error {claim['largest_error']:.3f}, "
+                  f"{claim['largest_error_controller']}).")
+    return head + bar + frontier + choice
+
+
+# --- the decision: chosen on the selection episodes, decided on fresh ones -------------------------------
+
+
+def projected_high(b: int, c: int, n: int, n_decide: int) -> float:
+    """The high end of the paired error interval (:func:`hr.report.sections.fidelity.paired_error_interval`) that
+    ``n_decide`` episodes would give were the selection's shares of one-way disagreements (``b`` hybrid-only and
+    ``c`` simulator-only successes of ``n``) to hold."""
+    from .fidelity import Z95
+
+    b_, c_ = b * n_decide / n + 0.5, c * n_decide / n + 0.5
+    m = n_decide + 2.0
+    diff = (b_ - c_) / m
+    se = np.sqrt(max(b_ + c_ - (b_ - c_) ** 2 / m, 0.0)) / m
+    return float(min(max(abs(diff - Z95 * se), abs(diff + Z95 * se)), 1.0))
+
+
+def choose(table: pd.DataFrame, decision_episodes: int) -> pd.Series:
+    """The configuration to decide (PandaPush, any family, schedule and mode, N > 1): on the selection episodes,
+    the fastest whose interval would lie within the margin at ``decision_episodes`` were its disagreement
+    shares to hold (:func:`projected_high`); where none would, the one nearest to it. Ties: the smaller error."""
+    push = table[(table.env == ENV_NAMES["push"]) & (table.sync_interval > 1)].copy()
+    if push.empty:
+        raise ValueError("contact: no PandaPush configuration with N > 1 to choose from")
+    push["projected_high"] = [projected_high(r.hybrid_only_successes, r.simulator_only_successes, r.episodes,
+                                             decision_episodes) for r in push.itertuples()]
+    ok = push[push.projected_high <= TOLERANCE]
+    if len(ok):
+        return ok.sort_values(["speedup", "final_state_error"], ascending=[False, True]).iloc[0]
+    return push.sort_values(["projected_high", "speedup"], ascending=[True, False]).iloc[0]
+
+
+@dataclass(frozen=True)
+class DecisionJob(Job):
+    """PandaPush on fresh seeds: ``kind`` "decide" runs the pure simulator and the chosen configuration
+    (:func:`choose`) on ``decision_episodes``; "choice-<i>" runs push controller i (:data:`hr.push.CONTROLLERS`)
+    on the simulator and under the chosen configuration on ``choice_episodes``."""
+
+    store: Store
+    kind: str
+    params: ContactStudy
+    upstream: Artifact
+    episodes: int
+    seed: int
+    decide_episodes: int  # the decision's count, which the choice is made for (the same choice in every job)
+    simulator_share: ClassVar[float] = 0.8
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("contact_decision", f"push-{self.kind}", {"kind": self.kind, "episodes": self.episodes,
+                                                            "decide_episodes": self.decide_episodes,
+                                                            **dataclasses.asdict(self.params)},
+                    {"contact": self.upstream}, VERSION, self.seed)
+
+    @property
+    def cost(self) -> float:
+        return self.episodes * self.params.steps * (DIRECT_STEP_S * 1.1 + 0.3e-3) * 1.4
+
+    def build(self, folder):
+        import torch
+        from threadpoolctl import threadpool_limits
+
+        from ... import push as push_mod
+        from ... import world_model as wm
+
+        torch.set_num_threads(1)
+        p, t = self.params, contact.task("push")
+        table = hybrid_table(ContactResults({"push": self.upstream}))
+        chosen = choose(table, self.decide_episodes)
+        model = CompiledWorldModel(wm.load(self.upstream.file(f"{chosen.model}.pt")))
+        scene = contact.Scene(**json.loads(self.upstream.file("scene.json").read_text()))
+        m = None if chosen.schedule == "fixed" else int(chosen.schedule.split("=")[1])
+        controller = (push_mod.SCRIPTED if self.kind == "decide"
+                      else push_mod.CONTROLLERS[int(self.kind.split("-")[1])])
+        seeds_ = [self.seed + i for i in range(self.episodes)]
+        rows, runs = [], []
+        with threadpool_limits(limits=1):
+            for label, step, mode, n, mm in (("pure simulator", None, "reset", 1, None),
+                                             ("hybrid", model, chosen.sync_mode, int(chosen.sync_interval), m)):
+                s, pl, per_episode = run_configuration(t, step, chosen.model, mode, n, mm, seeds_, p, scene,
+                                                       controller=controller)
+                rows.append(s.assign(run=label, seed=seeds_, controller=controller.name, model=chosen.model,
+                                     sync_mode=chosen.sync_mode, schedule=chosen.schedule,
+                                     sync_interval=int(chosen.sync_interval)))
+                runs.append({"run": label, "controller": controller.name, "runs": len(per_episode),
+                             "cpu_s_per_episode_median": float(np.median(per_episode)),
+                             **_placement_columns(pl, p.placement_tolerance)})
+        pd.concat(rows, ignore_index=True).to_csv(folder / "episodes.csv", index=False)
+        pd.DataFrame(runs).to_csv(folder / "runs.csv", index=False)
+        return {}
+
+
+def decision_jobs(ctx: Context, up) -> list[DecisionJob]:
+    res = up["contact"]
+    if "push" not in res.artifacts:
+        return []
+    c = ctx.cfg.contact
+    study = contact_jobs(ctx)[0].params
+    from ...push import CONTROLLERS
+
+    jobs = [DecisionJob(ctx.store, "decide", study, res.artifacts["push"], c.decision_episodes,
+                        seeds.episode_base(ctx.cfg, "contact_decision"), c.decision_episodes)]
+    jobs += [DecisionJob(ctx.store, f"choice-{i}", study, res.artifacts["push"], c.choice_episodes,
+                         seeds.episode_base(ctx.cfg, "contact_choice"), c.decision_episodes) for i in range(len(CONTROLLERS))]
+    return jobs
+
+
+@dataclass
+class DecisionResults:
+    artifacts: dict[str, Artifact]
+
+    def frames(self, name: str) -> pd.DataFrame:
+        return pd.concat([pd.read_csv(a.file(f"{name}.csv"), keep_default_na=False, na_values=[""]).assign(job=k)
+                          for k, a in self.artifacts.items()], ignore_index=True)
+
+
+def decision_table(dec: DecisionResults) -> pd.DataFrame:
+    """``contact_decision``: the chosen configuration against the pure simulator on the fresh decision episodes:
+    the estimate, its error with the 95% interval and the verdict at :data:`TOLERANCE`, and the speedup in CPU
+    seconds (the median over runs of the CPU seconds per episode, as the selection grid measures it)."""
+    if "decide" not in dec.artifacts:
+        return pd.DataFrame()
+    eps = pd.read_csv(dec.artifacts["decide"].file("episodes.csv"))
+    runs = pd.read_csv(dec.artifacts["decide"].file("runs.csv"), keep_default_na=False, na_values=[""]).set_index("run")
+    sim, hyb = (eps[eps.run == r].set_index("seed") for r in ("pure simulator", "hybrid"))
+    first = hyb.iloc[0]
+    row = {"env": ENV_NAMES["push"], "model": first.model, "sync_mode": first.sync_mode, "schedule": first.schedule,
+           "sync_interval": int(first.sync_interval), "episodes": len(hyb),
+           "pure_simulator_final_state_success": float(sim.simulator_final_state_success.mean()), **_estimate(hyb, sim),
+           "speedup": float(runs.loc["pure simulator", "cpu_s_per_episode_median"] /
+                            runs.loc["hybrid", "cpu_s_per_episode_median"]),
+           "simulator_step_share": float(hyb.simulator_steps.mean() / sim.simulator_steps.mean()),
+           "imagined_steps_off_surface": int(hyb.imagined_steps_off_surface.sum()),
+           **{c: runs.loc["hybrid", c] for c in PLACEMENT_COLUMNS}}
+    return pd.DataFrame([row])
+
+
+def choice_table(dec: DecisionResults) -> pd.DataFrame:
+    """``contact_controller_choice``: every push controller's final-state success on the simulator and its hybrid
+    estimate under the chosen configuration, on the same episodes, with the error, its interval and both ranks."""
+    rows = []
+    for k, a in sorted(dec.artifacts.items()):
+        if not k.startswith("choice-"):
+            continue
+        eps = pd.read_csv(a.file("episodes.csv"))
+        sim, hyb = (eps[eps.run == r].set_index("seed") for r in ("pure simulator", "hybrid"))
+        est = _estimate(hyb, sim)
+        rows.append({"controller": hyb.controller.iloc[0], "episodes": len(hyb),
+                     "simulator_final_state_success": float(sim.simulator_final_state_success.mean()),
+                     "hybrid_final_state_success": est["final_state_success"], "error": est["final_state_error"],
+                     "error_low": est["final_state_error_low"], "error_high": est["final_state_error_high"]})
+    df = pd.DataFrame(rows)
+    if len(df):
+        df["simulator_rank"] = df.simulator_final_state_success.rank(ascending=False, method="min").astype(int)
+        df["hybrid_rank"] = df.hybrid_final_state_success.rank(ascending=False, method="min").astype(int)
+    return df
+
+
+def choice_claim(choice: pd.DataFrame) -> dict:
+    """The claim "the hybrid estimate ranks the push controllers as the simulator does": Spearman's rank
+    correlation, whether it picks the simulator's best controller, and the largest single error."""
+    from scipy.stats import rankdata, spearmanr
+
+    if len(choice) < 3:
+        return {"controllers": len(choice), "spearman_rho": np.nan, "same_order": False, "same_best": False,
+                "largest_error": np.nan, "claim": "not decided: fewer than 3 controllers"}
+    rho = float(spearmanr(choice.simulator_final_state_success, choice.hybrid_final_state_success).statistic)
+    best_sim = choice.loc[choice.simulator_final_state_success.idxmax(), "controller"]
+    best_hyb = choice.loc[choice.hybrid_final_state_success.idxmax(), "controller"]
+    worst = choice.loc[choice.error.idxmax()]
+    same = bool(best_sim == best_hyb)
+    same_order = bool((rankdata(choice.simulator_final_state_success) == rankdata(choice.hybrid_final_state_success)).all())
+    claim = ("holds: the same order and the same best controller" if same_order else
+             "partly: the same best controller, another order" if same else "does not hold")
+    return {"controllers": len(choice), "spearman_rho": round(rho, 12), "same_order": same_order, "same_best": same,
+            "best_on_simulator": best_sim, "best_on_hybrid": best_hyb,
+            "largest_error": float(worst.error), "largest_error_controller": worst.controller,
+            "largest_error_high": float(worst.error_high), "claim": claim}
 
 
 # --- the section's stages (hr.report.pipeline walks them) -----------------------------------------------------------
@@ -388,4 +635,7 @@ STAGES: tuple[Stage, ...] = (
     # one job per task (controller, dataset, models, validation, benchmark), side by side
     Stage("contact", "09_contact", "contact", (), lambda ctx, up: contact_jobs(ctx),
           lambda ctx, jobs, arts, up: ContactResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
+    # PandaPush: the chosen configuration decided on fresh episodes, and the controller choice, side by side
+    Stage("contact_decision", "09_contact", "contact decision", ("contact",), lambda ctx, up: decision_jobs(ctx, up),
+          lambda ctx, jobs, arts, up: DecisionResults({j.kind: a for j, a in zip(jobs, arts)}), longest_first=True),
 )
