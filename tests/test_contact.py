@@ -214,6 +214,40 @@ def test_a_constrained_models_imagined_cube_stays_on_the_table_and_rests_untouch
     assert raw.off_surface(0.02).sum() > 0
 
 
+class _Flinging:
+    """A world model that throws the cube 0.2 m along x and lifts it 5 cm every step (no arm motion)."""
+
+    def __call__(self, x):
+        out = np.zeros((len(x), 6))
+        out[:, 3], out[:, 5] = 0.2, 0.05
+        return out
+
+
+def test_a_constrained_models_imagined_cube_never_leaves_the_table_top():
+    """Under the scene's rules a model that flings the cube off the table and lifts it leaves every imagined
+    cube over the table top at its resting height (read from the observed state), its centre held at the
+    table's edge; without the rules the same model takes it beyond the edge (so the check can fail). The
+    arm is placed by hand within touching distance so that the cube may move at all."""
+    t = contact.task("push")
+    data = contact.collect(t, 6, 30, 7600, 0.3)
+    scene = contact.Scene.learn(data)
+    x0, x1, y0, y1 = contact.TABLE_XY
+    positions = np.array([[0.0, 0.0, 0.02, 0.0, 0.0, 0.02], [0.1, 0.1, 0.02, 0.1, 0.1, 0.02]])
+    state = positions
+    for _ in range(10):  # the cube's delta under the rules, from a state next to the arm, again and again
+        delta = scene.apply(state, _Flinging()(state), np.ones(2, bool))
+        state = state + delta
+        assert np.all((state[:, 3] >= x0) & (state[:, 3] <= x1) & (state[:, 4] >= y0) & (state[:, 4] <= y1))
+        assert np.all(state[:, 5] == scene.rest_height)
+    assert np.all(state[:, 3] == x1)  # held at the edge, not stopped short of it
+    assert not scene.off_surface(state[:, 5]).any()
+    assert (positions + 10 * _Flinging()(positions))[:, 3].max() > x1  # the raw model would leave it
+    rec = contact.rollout(t, _Flinging(), "mlp", 10, 12, [7612, 7613], "teleport", scene=scene)
+    cube = rec.observed[:, 1:, 3:6]
+    assert np.all((cube[..., 0] >= x0) & (cube[..., 0] <= x1) & (cube[..., 1] >= y0) & (cube[..., 1] <= y1))
+    assert rec.off_surface(scene.rest_height).sum() == 0
+
+
 def test_the_contact_schedule_steps_the_simulator_where_contact_is_predicted():
     """The stepper's contact trigger: with N = 10 and contact interval 2, a member is real every second step
     while its trigger fires and every tenth otherwise (the real steps read from the record)."""
@@ -391,6 +425,24 @@ def test_the_choice_takes_the_fastest_configuration_the_decision_sample_could_sh
     assert section.projected_high(6, 1, 100, 323) > section.TOLERANCE >= section.projected_high(1, 1, 100, 323)
     worse = table.assign(hybrid_only_successes=[9, 8, 7, 6], simulator_only_successes=0)
     assert section.choose(worse, 323).model == "mlp"  # none could pass: the nearest (fewest disagreements)
+
+
+def test_the_candidates_are_the_nearest_to_passing_at_the_bar_first():
+    """The configurations measured again for the choice: those at 3x or more, fewest projected disagreements
+    first; slower ones only fill the list."""
+    import pandas as pd
+
+    from hr.report.sections import contact as section
+
+    rows = [("gru", "teleport", "fixed", 10, 6.0, 6, 1), ("markov", "teleport", "fixed", 5, 3.4, 1, 1),
+            ("gru", "teleport", "contact M = 3", 20, 3.1, 0, 0), ("mlp", "reset", "fixed", 2, 1.8, 0, 0),
+            ("mlp", "teleport", "fixed", 1, 1.0, 0, 0)]
+    table = pd.DataFrame([{"env": "PandaPush-v3", "model": m, "sync_mode": mode, "schedule": sch, "sync_interval": n,
+                           "speedup": sp, "hybrid_only_successes": b, "simulator_only_successes": c, "episodes": 100,
+                           "final_state_error": abs(b - c) / 100} for m, mode, sch, n, sp, b, c in rows])
+    got = section.candidates(table, 4, 323)
+    assert [(r.model, r.sync_interval) for r in got.itertuples()] == [("gru", 20), ("markov", 5), ("gru", 10), ("mlp", 2)]
+    assert [(r.model, r.sync_interval) for r in section.candidates(table, 2, 323).itertuples()] == [("gru", 20), ("markov", 5)]
 
 
 def test_the_controller_choice_claim_reads_the_ranks():

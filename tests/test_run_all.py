@@ -24,7 +24,7 @@ EXPECTED_TABLES = {"controller_training", "controller_seeds", "controller_seed_s
                    "table3_metrics", "table4_stages", "scorecard", "scorecard_counts", "scorecard_tolerances",
                    "paper_inconsistencies", "fidelity", "fidelity_dominating", "fidelity_goal", "fidelity_ik",
                    "fidelity_drift_markov", "hybrid_training", "hybrid_training_gains", "hybrid_training_misled",
-                   "hybrid_training_refresh", "contact_keeps_up_to", "contact_controllers", "contact_one_step",
+                   "hybrid_training_refresh", "contact_keeps_up_to", "contact_controllers", "contact_one_step", "contact_candidates",
                    "contact_one_step_object",
                    "contact_hybrid", "contact_paths"}
 EXPECTED_FIGURES = {"ppo_sweep_heatmap", "sac_sweep_heatmap", "controller_checkpoints", "grpo_penalty_probe",

@@ -235,9 +235,10 @@ TABLE_XY = (-0.85, 0.25, -0.35, 0.35)  # panda-gym's table top, x from, x to, y 
 class Scene:
     """PandaPush's rules, written into the model (not learned), with distances measured on its training data:
 
-    - the cube rests on the table: while its centre is over the table top (:data:`TABLE_XY`, panda-gym's
-      scene), its height stays ``rest_height`` (the blocked gripper cannot lift it); a cube pushed off the
-      table is left to the model;
+    - the cube rests on the table: its height stays ``rest_height`` (the blocked gripper cannot lift it) and its
+      centre stays over the table top (:data:`TABLE_XY`, panda-gym's scene; a cube the model would push beyond
+      an edge is held at it: PandaPush's cubes and goals lie within 0.15 m of the origin, 0.10 m or
+      more from any edge, and the scripted pushers never push a cube off);
     - it moves only when touched or still moving: where the end effector is farther than ``reach_xy`` from
       the cube's centre in the table's plane, or higher than ``reach_z``, before and after the step, and the
       cube's last step moved it less than :data:`CONTACT_SPEED`, its predicted delta is zero. ``reach_xy``
@@ -286,10 +287,13 @@ class Scene:
         ee = np.where((far > self.reach)[:, None], np.asarray(PANDA_BASE) + off * (self.reach / np.maximum(far, 1e-12))[:, None], ee)
         ee[:, 2] = np.maximum(ee[:, 2], self.floor)
         d[:, :3] = ee - positions[:, :3]
-        table = _on_table(positions[:, 3:5])
-        d[table, 5] = self.rest_height - positions[table, 5]
+        x0, x1, y0, y1 = TABLE_XY
+        cube = positions[:, 3:6] + d[:, 3:6]
+        cube[:, 0], cube[:, 1] = np.clip(cube[:, 0], x0, x1), np.clip(cube[:, 1], y0, y1)
+        cube[:, 2] = self.rest_height
+        d[:, 3:6] = cube - positions[:, 3:6]
         after = np.concatenate([ee, positions[:, 3:]], axis=1)
-        free = table & ~moving & ~self.near(positions) & ~self.near(after)
+        free = _on_table(positions[:, 3:5]) & ~moving & ~self.near(positions) & ~self.near(after)
         d[free, 3:5] = 0.0
         return d
 

@@ -351,8 +351,11 @@ class ContactConfig:
                                     "effector falls back to the simulator's own state", _positive)
     episodes: int = _p(300, "episodes per configuration of the hybrid benchmark, the selection set (the same seeds "
                        "for all)", _positive)
-    decision_episodes: int = _p(323, "fresh episodes on which the chosen configuration is decided (push)", _positive)
-    choice_episodes: int = _p(323, "episodes per push controller of the controller-choice check", _positive)
+    decision_episodes: int = _p(323, "fresh episodes on which the chosen configuration is decided, and every push "
+                                "controller ranked under it (push)", _positive)
+    candidates: int = _p(4, "configurations of the selection grid measured again on the choice episodes, of which "
+                         "the one to decide is chosen (push)", _positive)
+    choice_episodes: int = _p(323, "episodes of the choice: the pure simulator and each candidate (push)", _positive)
     batch: int = _p(25, "rollouts advanced together (the compiled path)", _positive)
     controller_episodes: int = _p(300, "episodes of the scripted controllers' evaluation protocol", _positive)
     faithful_episodes: int = _p(20, "episodes of the paper-faithful path's timing (batch-1 torch calls), N of "

@@ -31,9 +31,10 @@ from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
 
-VERSION = 4  # 2: the push controller slows near the goal and stops there; 3: section 9's own seeds, the
+VERSION = 5  # 2: the push controller slows near the goal and stops there; 3: section 9's own seeds, the
 # simulator read from PyBullet every step, teleports recorded, CPU-time runs, the faithful path through env.step;
-# 4: kept PandaPush environments, the transformer, the scene's rules, the contact schedule, safe teleports
+# 4: kept PandaPush environments, the transformer, the scene's rules, the contact schedule, safe teleports;
+# 5: the imagined cube held on the table top (its edges too), the choice made on candidates measured again
 TOLERANCE = 0.05  # the hybrid estimate within 0.05 of the pure simulator's (section 5's goal margin)
 LEAVE_M = 0.02  # the imagined cube "leaves" the real one once they are a cube's half size apart
 CONTROLLER_NAMES = {"reach": "scripted reach", "push": "scripted push"}
@@ -135,8 +136,7 @@ def study(task_name: str, p: ContactStudy) -> dict[str, pd.DataFrame]:
             one_step.append(contact.one_step(t, f, step, val, rules))
             if scene is not None:  # how many imagined cubes leave the table's surface, open loop, with and without rules
                 cube_z = contact.open_loop(f, step, val, p.drift_horizon, dt, rules, t)[:, 1:, 5]
-                on_table = contact._on_table(val.positions[:, 1:p.drift_horizon + 1, 3:5])
-                off = scene.off_surface(cube_z) & on_table
+                off = scene.off_surface(cube_z)  # anywhere: a cube beyond the table's edge has left its surface too
                 surface.append({"task": t.name, "model": f, "rules": "scene" if rules is not None else "none",
                                 "episodes": len(cube_z), "imagined_cubes_off_surface": int(off.any(axis=1).sum()),
                                 "sunk": int((off & (cube_z < scene.rest_height)).any(axis=1).sum()),
@@ -481,11 +481,34 @@ def choose(table: pd.DataFrame, decision_episodes: int) -> pd.Series:
     return push.sort_values(["projected_high", "speedup"], ascending=[True, False]).iloc[0]
 
 
+BAR = 3.0  # the issue's bar: a configuration within the margin at this speedup or more (the goal: 5x)
+
+
+def candidates(table: pd.DataFrame, k: int, decision_episodes: int) -> pd.DataFrame:
+    """The ``k`` PandaPush configurations (N > 1) measured again on the choice episodes, from the selection grid:
+    those at :data:`BAR` or faster, nearest to passing first (:func:`projected_high` at ``decision_episodes``,
+    then the faster); where fewer than ``k`` are that fast, the nearest of the slower ones fill the list."""
+    push = table[(table.env == ENV_NAMES["push"]) & (table.sync_interval > 1)].copy()
+    if push.empty:
+        raise ValueError("contact: no PandaPush configuration with N > 1 to choose from")
+    push["projected_high"] = [projected_high(r.hybrid_only_successes, r.simulator_only_successes, r.episodes,
+                                             decision_episodes) for r in push.itertuples()]
+    push["fast"] = push.speedup >= BAR
+    ranked = push.sort_values(["fast", "projected_high", "speedup"], ascending=[False, True, False])
+    return ranked.head(k).drop(columns=["fast"]).reset_index(drop=True)
+
+
+def _config(row) -> tuple[str, str, str, int]:
+    return (str(row.model), str(row.sync_mode), str(row.schedule), int(row.sync_interval))
+
+
 @dataclass(frozen=True)
 class DecisionJob(Job):
-    """PandaPush on fresh seeds: ``kind`` "decide" runs the pure simulator and the chosen configuration
-    (:func:`choose`) on ``decision_episodes``; "choice-<i>" runs push controller i (:data:`hr.push.CONTROLLERS`)
-    on the simulator and under the chosen configuration on ``choice_episodes``."""
+    """PandaPush runs beyond the selection grid, each on its own seeds: ``runs`` names what it runs, the pure
+    simulator and/or the hybrid rollout of ``config`` (model, sync mode, schedule, N), with the push controller
+    ``controller`` (an index into :data:`hr.push.CONTROLLERS`; 0 is the scripted pusher). Kinds: "candidates-sim"
+    and "candidate-<i>" (the choice, on the ``contact_choice`` seeds), "decide" and "controller-<i>" (the
+    decision and the controller ranking, on the fresh ``contact_decision`` seeds)."""
 
     store: Store
     kind: str
@@ -493,19 +516,25 @@ class DecisionJob(Job):
     upstream: Artifact
     episodes: int
     seed: int
-    decide_episodes: int  # the decision's count, which the choice is made for (the same choice in every job)
+    runs: tuple[str, ...]
+    config: tuple[str, str, str, int] | None = None
+    controller: int = 0
     simulator_share: ClassVar[float] = 0.8
 
     @property
     def spec(self) -> Spec:
         return Spec("contact_decision", f"push-{self.kind}", {"kind": self.kind, "episodes": self.episodes,
-                                                            "decide_episodes": self.decide_episodes,
+                                                            "runs": list(self.runs), "config": self.config,
+                                                            "controller": self.controller,
                                                             **dataclasses.asdict(self.params)},
                     {"contact": self.upstream}, VERSION, self.seed)
 
     @property
     def cost(self) -> float:
-        return self.episodes * self.params.steps * (DIRECT_STEP_S * 1.1 + 0.3e-3) * 1.4
+        share = 0.0 if "pure simulator" not in self.runs else 1.0
+        if "hybrid" in self.runs:
+            share += 1.0 / BAR  # about what a configuration near the bar costs
+        return self.episodes * self.params.steps * (DIRECT_STEP_S * 1.1 + 0.3e-3) * 1.25 * share
 
     def build(self, folder):
         import torch
@@ -516,23 +545,23 @@ class DecisionJob(Job):
 
         torch.set_num_threads(1)
         p, t = self.params, contact.task("push")
-        table = hybrid_table(ContactResults({"push": self.upstream}))
-        chosen = choose(table, self.decide_episodes)
-        model = CompiledWorldModel(wm.load(self.upstream.file(f"{chosen.model}.pt")))
         scene = contact.Scene(**json.loads(self.upstream.file("scene.json").read_text()))
-        m = None if chosen.schedule == "fixed" else int(chosen.schedule.split("=")[1])
-        controller = (push_mod.SCRIPTED if self.kind == "decide"
-                      else push_mod.CONTROLLERS[int(self.kind.split("-")[1])])
+        controller = push_mod.CONTROLLERS[self.controller]
+        family, mode, schedule, n = self.config or ("mlp", "reset", "fixed", 1)
+        m = None if schedule == "fixed" else int(schedule.split("=")[1])
         seeds_ = [self.seed + i for i in range(self.episodes)]
         rows, runs = [], []
         with threadpool_limits(limits=1):
-            for label, step, mode, n, mm in (("pure simulator", None, "reset", 1, None),
-                                             ("hybrid", model, chosen.sync_mode, int(chosen.sync_interval), m)):
-                s, pl, per_episode = run_configuration(t, step, chosen.model, mode, n, mm, seeds_, p, scene,
+            for label in self.runs:
+                if label == "pure simulator":
+                    step, run_mode, run_n, run_m = None, "reset", 1, None
+                else:
+                    step = CompiledWorldModel(wm.load(self.upstream.file(f"{family}.pt")))
+                    run_mode, run_n, run_m = mode, n, m
+                s, pl, per_episode = run_configuration(t, step, family, run_mode, run_n, run_m, seeds_, p, scene,
                                                        controller=controller)
-                rows.append(s.assign(run=label, seed=seeds_, controller=controller.name, model=chosen.model,
-                                     sync_mode=chosen.sync_mode, schedule=chosen.schedule,
-                                     sync_interval=int(chosen.sync_interval)))
+                rows.append(s.assign(run=label, seed=seeds_, controller=controller.name, model=family,
+                                     sync_mode=mode, schedule=schedule, sync_interval=n))
                 runs.append({"run": label, "controller": controller.name, "runs": len(per_episode),
                              "cpu_s_per_episode_median": float(np.median(per_episode)),
                              **_placement_columns(pl, p.placement_tolerance)})
@@ -541,18 +570,46 @@ class DecisionJob(Job):
         return {}
 
 
-def decision_jobs(ctx: Context, up) -> list[DecisionJob]:
+def _contact_push(up) -> tuple[ContactResults, Artifact] | None:
     res = up["contact"]
-    if "push" not in res.artifacts:
+    return (res, res.artifacts["push"]) if "push" in res.artifacts else None
+
+
+def candidate_jobs(ctx: Context, up) -> list[DecisionJob]:
+    """The choice: the pure simulator and :func:`candidates` on ``contact.choice_episodes`` episodes of the
+    ``contact_choice`` seeds (none of the selection grid's, none of the decision's)."""
+    found = _contact_push(up)
+    if found is None:
         return []
+    res, art = found
+    c = ctx.cfg.contact
+    study = contact_jobs(ctx)[0].params
+    base = seeds.episode_base(ctx.cfg, "contact_choice")
+    cands = candidates(hybrid_table(res), c.candidates, c.decision_episodes)
+    jobs = [DecisionJob(ctx.store, "candidates-sim", study, art, c.choice_episodes, base, ("pure simulator",))]
+    jobs += [DecisionJob(ctx.store, f"candidate-{i}", study, art, c.choice_episodes, base, ("hybrid",), _config(r))
+             for i, r in enumerate(cands.itertuples())]
+    return jobs
+
+
+def decision_jobs(ctx: Context, up) -> list[DecisionJob]:
+    """The decision: the configuration :func:`choose` takes from the candidates, against the pure simulator on
+    ``contact.decision_episodes`` fresh episodes (seed purpose ``contact_decision``), and every push controller
+    on those episodes under it (the ranking)."""
+    found = _contact_push(up)
+    if found is None:
+        return []
+    _, art = found
     c = ctx.cfg.contact
     study = contact_jobs(ctx)[0].params
     from ...push import CONTROLLERS
 
-    jobs = [DecisionJob(ctx.store, "decide", study, res.artifacts["push"], c.decision_episodes,
-                        seeds.episode_base(ctx.cfg, "contact_decision"), c.decision_episodes)]
-    jobs += [DecisionJob(ctx.store, f"choice-{i}", study, res.artifacts["push"], c.choice_episodes,
-                         seeds.episode_base(ctx.cfg, "contact_choice"), c.decision_episodes) for i in range(len(CONTROLLERS))]
+    chosen = _config(choose(candidate_table(up["contact_candidates"]), c.decision_episodes))
+    base = seeds.episode_base(ctx.cfg, "contact_decision")
+    both = ("pure simulator", "hybrid")
+    jobs = [DecisionJob(ctx.store, "decide", study, art, c.decision_episodes, base, both, chosen, 0)]
+    jobs += [DecisionJob(ctx.store, f"controller-{i}", study, art, c.decision_episodes, base, both, chosen, i)
+             for i in range(1, len(CONTROLLERS))]  # controller 0, the scripted pusher, is the decision's own run
     return jobs
 
 
@@ -565,33 +622,51 @@ class DecisionResults:
                           for k, a in self.artifacts.items()], ignore_index=True)
 
 
+def _decided_row(sim_art: Artifact, hyb_art: Artifact) -> dict:
+    """One configuration's hybrid estimate against the pure simulator on the same episodes (the two runs from
+    one job's artifact or two jobs' on the same seeds): estimate, error, interval, verdict, CPU speedup (the
+    medians over runs of the CPU seconds per episode), the simulator's share of the steps and the placements."""
+    def read(a, run):
+        eps = pd.read_csv(a.file("episodes.csv"))
+        runs = pd.read_csv(a.file("runs.csv"), keep_default_na=False, na_values=[""]).set_index("run")
+        return eps[eps.run == run].set_index("seed"), runs.loc[run]
+
+    (sim, sim_run), (hyb, hyb_run) = read(sim_art, "pure simulator"), read(hyb_art, "hybrid")
+    first = hyb.iloc[0]
+    return {"env": ENV_NAMES["push"], "controller": first.controller, "model": first.model,
+            "sync_mode": first.sync_mode, "schedule": first.schedule, "sync_interval": int(first.sync_interval),
+            "episodes": len(hyb), "pure_simulator_final_state_success": float(sim.simulator_final_state_success.mean()),
+            **_estimate(hyb, sim),
+            "speedup": float(sim_run.cpu_s_per_episode_median / hyb_run.cpu_s_per_episode_median),
+            "simulator_step_share": float(hyb.simulator_steps.mean() / sim.simulator_steps.mean()),
+            "imagined_steps_off_surface": int(hyb.imagined_steps_off_surface.sum()),
+            **{c: hyb_run[c] for c in PLACEMENT_COLUMNS}}
+
+
+def candidate_table(cand: DecisionResults) -> pd.DataFrame:
+    """``contact_candidates``: each candidate configuration against the pure simulator on the choice episodes."""
+    if "candidates-sim" not in cand.artifacts:
+        return pd.DataFrame()
+    sim = cand.artifacts["candidates-sim"]
+    return pd.DataFrame([_decided_row(sim, a) for k, a in sorted(cand.artifacts.items()) if k.startswith("candidate-")])
+
+
 def decision_table(dec: DecisionResults) -> pd.DataFrame:
     """``contact_decision``: the chosen configuration against the pure simulator on the fresh decision episodes:
     the estimate, its error with the 95% interval and the verdict at :data:`TOLERANCE`, and the speedup in CPU
     seconds (the median over runs of the CPU seconds per episode, as the selection grid measures it)."""
     if "decide" not in dec.artifacts:
         return pd.DataFrame()
-    eps = pd.read_csv(dec.artifacts["decide"].file("episodes.csv"))
-    runs = pd.read_csv(dec.artifacts["decide"].file("runs.csv"), keep_default_na=False, na_values=[""]).set_index("run")
-    sim, hyb = (eps[eps.run == r].set_index("seed") for r in ("pure simulator", "hybrid"))
-    first = hyb.iloc[0]
-    row = {"env": ENV_NAMES["push"], "model": first.model, "sync_mode": first.sync_mode, "schedule": first.schedule,
-           "sync_interval": int(first.sync_interval), "episodes": len(hyb),
-           "pure_simulator_final_state_success": float(sim.simulator_final_state_success.mean()), **_estimate(hyb, sim),
-           "speedup": float(runs.loc["pure simulator", "cpu_s_per_episode_median"] /
-                            runs.loc["hybrid", "cpu_s_per_episode_median"]),
-           "simulator_step_share": float(hyb.simulator_steps.mean() / sim.simulator_steps.mean()),
-           "imagined_steps_off_surface": int(hyb.imagined_steps_off_surface.sum()),
-           **{c: runs.loc["hybrid", c] for c in PLACEMENT_COLUMNS}}
-    return pd.DataFrame([row])
+    a = dec.artifacts["decide"]
+    return pd.DataFrame([_decided_row(a, a)]).drop(columns=["controller"])
 
 
 def choice_table(dec: DecisionResults) -> pd.DataFrame:
     """``contact_controller_choice``: every push controller's final-state success on the simulator and its hybrid
     estimate under the chosen configuration, on the same episodes, with the error, its interval and both ranks."""
     rows = []
-    for k, a in sorted(dec.artifacts.items()):
-        if not k.startswith("choice-"):
+    for k, a in sorted(dec.artifacts.items(), key=lambda kv: (kv[0] != "decide", kv[0])):
+        if k != "decide" and not k.startswith("controller-"):
             continue
         eps = pd.read_csv(a.file("episodes.csv"))
         sim, hyb = (eps[eps.run == r].set_index("seed") for r in ("pure simulator", "hybrid"))
@@ -636,6 +711,9 @@ STAGES: tuple[Stage, ...] = (
     Stage("contact", "09_contact", "contact", (), lambda ctx, up: contact_jobs(ctx),
           lambda ctx, jobs, arts, up: ContactResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
     # PandaPush: the chosen configuration decided on fresh episodes, and the controller choice, side by side
-    Stage("contact_decision", "09_contact", "contact decision", ("contact",), lambda ctx, up: decision_jobs(ctx, up),
+    Stage("contact_candidates", "09_contact", "contact choice", ("contact",), lambda ctx, up: candidate_jobs(ctx, up),
+          lambda ctx, jobs, arts, up: DecisionResults({j.kind: a for j, a in zip(jobs, arts)}), longest_first=True),
+    Stage("contact_decision", "09_contact", "contact decision", ("contact", "contact_candidates"),
+          lambda ctx, up: decision_jobs(ctx, up),
           lambda ctx, jobs, arts, up: DecisionResults({j.kind: a for j, a in zip(jobs, arts)}), longest_first=True),
 )
