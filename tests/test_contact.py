@@ -445,6 +445,18 @@ def test_the_candidates_are_the_nearest_to_passing_at_the_bar_first():
     assert [(r.model, r.sync_interval) for r in section.candidates(table, 2, 323).itertuples()] == [("gru", 20), ("markov", 5)]
 
 
+def test_the_decision_is_sized_from_the_margin_for_80_percent_power():
+    """n = ((1.96 + 0.84) sd / (0.05 - |difference|))^2 from the choice's disagreements (15 hybrid-only and 21
+    simulator-only of 323: 884 episodes), never below the floor, the cap where the difference leaves no room."""
+    from hr.report.sections import contact as section
+
+    assert section.decision_size(15, 21, 323, 323, 5000) == 884
+    assert section.decision_size(15, 21, 323, 323, 600) == 600
+    assert section.decision_size(1, 1, 323, 323, 5000) == 323
+    assert section.decision_size(40, 10, 323, 323, 5000) == 5000  # 0.093 apart: outside the margin already
+    assert section.decision_size(20, 10, 323, 323, 5000) > section.decision_size(15, 10, 323, 323, 5000)
+
+
 def test_the_controller_choice_claim_reads_the_ranks():
     import pandas as pd
 

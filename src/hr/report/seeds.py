@@ -56,7 +56,7 @@ def extents(cfg: Profile) -> dict[str, tuple[int, int, str]]:
         "contact_dataset": (c.dataset_episodes + c.validation_episodes,
                             "contact.dataset_episodes + contact.validation_episodes"),
         "contact_benchmark": (c.episodes, "contact.episodes"),
-        "contact_decision": (c.decision_episodes, "contact.decision_episodes"),
+        "contact_decision": (max(c.decision_episodes, c.decision_episodes_max), "contact.decision_episodes_max"),
         "contact_choice": (c.choice_episodes, "contact.choice_episodes"),
         "margin": (0, "python -m hr.report.bench margin --episodes"),  # no stage: the benchmark's fresh episodes
     }

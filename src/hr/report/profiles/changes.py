@@ -181,6 +181,7 @@ CHANGES: dict[str, dict[str, Any]] = {
         "contact.episodes": 6,
         "contact.decision_episodes": 4,
         "contact.choice_episodes": 4,
+        "contact.decision_episodes_max": 6,
         "contact.candidates": 2,
         "contact.batch": 2,
         "contact.controller_episodes": 4,

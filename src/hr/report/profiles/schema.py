@@ -353,6 +353,8 @@ class ContactConfig:
                        "for all)", _positive)
     decision_episodes: int = _p(323, "fresh episodes on which the chosen configuration is decided, and every push "
                                 "controller ranked under it (push)", _positive)
+    decision_episodes_max: int = _p(2000, "the most fresh episodes the decision is sized to (from the choice's "
+                                    "disagreements, for 80% power at the margin)", _positive)
     candidates: int = _p(4, "configurations of the selection grid measured again on the choice episodes, of which "
                          "the one to decide is chosen (push)", _positive)
     choice_episodes: int = _p(323, "episodes of the choice: the pure simulator and each candidate (push)", _positive)

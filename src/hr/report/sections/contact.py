@@ -498,6 +498,25 @@ def candidates(table: pd.DataFrame, k: int, decision_episodes: int) -> pd.DataFr
     return ranked.head(k).drop(columns=["fast"]).reset_index(drop=True)
 
 
+Z_POWER = 0.8416  # one-sided normal quantile of 0.8: the decision's sample is sized for 80% power
+
+
+def decision_size(b: int, c: int, n: int, floor: int, cap: int) -> int:
+    """Episodes for the decision, sized from the margin: were the choice's shares of one-way disagreements
+    (``b`` hybrid-only and ``c`` simulator-only successes of ``n``) to hold, the count at which the 95% interval
+    of the paired error lies within :data:`TOLERANCE` with probability 0.8 (the usual power calculation for an
+    equivalence margin: n = ((z_0.975 + z_0.8) sd / (margin - |difference|))^2), at least ``floor``; ``cap``
+    where the difference leaves no room below the margin or the count would exceed it."""
+    from .fidelity import Z95
+
+    diff, disc = (b - c) / n, (b + c) / n
+    room = TOLERANCE - abs(diff)
+    if room <= 0:
+        return cap
+    need = ((Z95 + Z_POWER) * np.sqrt(max(disc - diff ** 2, 1.0 / n)) / room) ** 2
+    return int(min(max(floor, np.ceil(need)), cap))
+
+
 def _config(row) -> tuple[str, str, str, int]:
     return (str(row.model), str(row.sync_mode), str(row.schedule), int(row.sync_interval))
 
@@ -594,8 +613,9 @@ def candidate_jobs(ctx: Context, up) -> list[DecisionJob]:
 
 def decision_jobs(ctx: Context, up) -> list[DecisionJob]:
     """The decision: the configuration :func:`choose` takes from the candidates, against the pure simulator on
-    ``contact.decision_episodes`` fresh episodes (seed purpose ``contact_decision``), and every push controller
-    on those episodes under it (the ranking)."""
+    fresh episodes (seed purpose ``contact_decision``), as many as :func:`decision_size` sizes from the choice
+    (``contact.decision_episodes`` to ``contact.decision_episodes_max``), and every other push controller on
+    the first ``contact.decision_episodes`` of them under it (the ranking)."""
     found = _contact_push(up)
     if found is None:
         return []
@@ -604,10 +624,13 @@ def decision_jobs(ctx: Context, up) -> list[DecisionJob]:
     study = contact_jobs(ctx)[0].params
     from ...push import CONTROLLERS
 
-    chosen = _config(choose(candidate_table(up["contact_candidates"]), c.decision_episodes))
+    row = choose(candidate_table(up["contact_candidates"]), c.decision_episodes)
+    chosen = _config(row)
+    n = decision_size(int(row.hybrid_only_successes), int(row.simulator_only_successes), int(row.episodes),
+                      c.decision_episodes, c.decision_episodes_max)
     base = seeds.episode_base(ctx.cfg, "contact_decision")
     both = ("pure simulator", "hybrid")
-    jobs = [DecisionJob(ctx.store, "decide", study, art, c.decision_episodes, base, both, chosen, 0)]
+    jobs = [DecisionJob(ctx.store, "decide", study, art, n, base, both, chosen, 0)]
     jobs += [DecisionJob(ctx.store, f"controller-{i}", study, art, c.decision_episodes, base, both, chosen, i)
              for i in range(1, len(CONTROLLERS))]  # controller 0, the scripted pusher, is the decision's own run
     return jobs
