@@ -457,6 +457,26 @@ def test_the_decision_is_sized_from_the_margin_for_80_percent_power():
     assert section.decision_size(20, 10, 323, 323, 5000) > section.decision_size(15, 10, 323, 323, 5000)
 
 
+def test_a_decision_job_of_another_size_or_configuration_is_another_artifact(tmp_path):
+    """The key holds the job's own episode count (not the study's selection count of the same name), its
+    configuration and its controller."""
+    import dataclasses
+
+    from hr.report.sections import contact as section
+    from hr.report.store import Store
+
+    study = section.ContactStudy(("gru",), 4, 2, 0.3, 20, 16, 2, 32, 1e-3, 5, (1, 5), ("teleport",), (3,), 0.03, 0.01,
+                                 100, 2, 4, 3, 0, 1, 2)
+    up = type("A", (), {"key": "up"})()
+    job = section.DecisionJob(Store(tmp_path), "decide", study, up, 323, 0, ("pure simulator", "hybrid"),
+                              ("gru", "teleport", "fixed", 5), 0)
+    keys = {job.spec.key}
+    for other in (dataclasses.replace(job, episodes=884), dataclasses.replace(job, config=("gru", "teleport", "fixed", 10)),
+                  dataclasses.replace(job, controller=1)):
+        keys.add(other.spec.key)
+    assert len(keys) == 4
+
+
 def test_the_controller_choice_claim_reads_the_ranks():
     import pandas as pd
 

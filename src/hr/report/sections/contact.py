@@ -542,10 +542,10 @@ class DecisionJob(Job):
 
     @property
     def spec(self) -> Spec:
-        return Spec("contact_decision", f"push-{self.kind}", {"kind": self.kind, "episodes": self.episodes,
-                                                            "runs": list(self.runs), "config": self.config,
-                                                            "controller": self.controller,
-                                                            **dataclasses.asdict(self.params)},
+        # the study's own fields first: its ``episodes`` (the selection grid's) must not override this job's
+        return Spec("contact_decision", f"push-{self.kind}", {**dataclasses.asdict(self.params), "kind": self.kind,
+                                                            "job_episodes": self.episodes, "runs": list(self.runs),
+                                                            "config": self.config, "controller": self.controller},
                     {"contact": self.upstream}, VERSION, self.seed)
 
     @property
