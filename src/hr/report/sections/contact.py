@@ -91,9 +91,10 @@ class ContactJob(Job):
         grid = _grid(self.task, p)
         rollouts = p.episodes * (1 + sum(1 / n if m is None else 0.3 for _, _, n, m in grid))
         imagined = p.episodes * sum(1 - (1 / n if m is None else 0.3) for _, _, n, m in grid)
-        # a real step: the simulator's and 0.3 ms of the controller and bookkeeping; an imagined one 0.15 ms
-        return ((episodes + rollouts) * p.steps * (sim + 0.3e-3) + imagined * p.steps * 0.15e-3 +
-                len(p.models) * p.epochs * p.dataset_episodes * p.steps * 2e-5)
+        # a real step: the simulator's and 0.3 ms of the controller and bookkeeping; an imagined one 0.15 ms;
+        # x1.35: the two quick jobs' measured CPU seconds against this sum (108 / 79 reach, 157 / 115 push, 001d36c)
+        return 1.35 * ((episodes + rollouts) * p.steps * (sim + 0.3e-3) + imagined * p.steps * 0.15e-3 +
+                       len(p.models) * p.epochs * p.dataset_episodes * p.steps * 2e-5)
 
     def build(self, folder):
         import torch
@@ -385,8 +386,9 @@ def sample_note(ctx: Context) -> str:
             f"{n['for_width']} from which the interval is narrower than the {TOLERANCE} margin (for every share "
             f"of disagreeing episodes up to the margin; \"within\" can be shown at all from {n['fewest_to_meet']}), "
             f"{can}. `-p contact.episodes={n['for_width']}` narrows every interval below the margin; `--plan` "
-            f"prices this section's jobs at {need:.2f} core-hours then, against {now:.2f} now (every PandaPush "
-            "episode runs in a fresh PyBullet environment, for each configuration).")
+            f"prices this section's grid at {need:.2f} core-hours then, against {now:.2f} now. The selection grid "
+            "only chooses what is decided: the answer rests on the choice's and the decision's own episodes "
+            "(`contact_candidates`, `contact_decision`), sized from the margin.")
 
 
 def faithful_table(res: ContactResults) -> pd.DataFrame:
@@ -444,9 +446,9 @@ def answer(decision: pd.DataFrame, table: pd.DataFrame, claim: dict | None = Non
                 f"{int((sel.estimate_verdict == 'within').sum())} are already shown within the margin there.") if len(sel) else ""
     choice = ""
     if claim and claim.get("controllers", 0) >= 3:
-        choice = (f" Choosing among {claim['controllers']} push controllers, the hybrid estimate's ranking "
-                  f"{claim['claim']} (Spearman {claim['spearman_rho']:.2f}; largest error {claim['largest_error']:.3f}, "
-                  f"{claim['largest_error_controller']}).")
+        choice = (f" Choosing among {claim['controllers']} push controllers, the claim that the hybrid estimate ranks "
+                  f"them as the simulator does {claim['claim']} (Spearman {claim['spearman_rho']:.2f}; largest error "
+                  f"{claim['largest_error']:.3f}, {claim['largest_error_controller']}).")
     return head + bar + frontier + choice
 
 
@@ -604,11 +606,19 @@ def candidate_jobs(ctx: Context, up) -> list[DecisionJob]:
     c = ctx.cfg.contact
     study = contact_jobs(ctx)[0].params
     base = seeds.episode_base(ctx.cfg, "contact_choice")
-    cands = candidates(hybrid_table(res), c.candidates, c.decision_episodes)
+    if all(_built(a) for a in res.artifacts.values()):
+        configs = [_config(r) for r in candidates(hybrid_table(res), c.candidates, c.decision_episodes).itertuples()]
+    else:  # --plan before the grid is built: as many candidates, which ones not known yet
+        configs = [None] * c.candidates
     jobs = [DecisionJob(ctx.store, "candidates-sim", study, art, c.choice_episodes, base, ("pure simulator",))]
-    jobs += [DecisionJob(ctx.store, f"candidate-{i}", study, art, c.choice_episodes, base, ("hybrid",), _config(r))
-             for i, r in enumerate(cands.itertuples())]
+    jobs += [DecisionJob(ctx.store, f"candidate-{i}", study, art, c.choice_episodes, base, ("hybrid",), config)
+             for i, config in enumerate(configs)]
     return jobs
+
+
+def _built(a: Artifact) -> bool:
+    """Whether an upstream artifact is on disk (``--plan`` hands on planned ones, whose results do not exist)."""
+    return a.file("manifest.json").exists()
 
 
 def decision_jobs(ctx: Context, up) -> list[DecisionJob]:
@@ -624,10 +634,14 @@ def decision_jobs(ctx: Context, up) -> list[DecisionJob]:
     study = contact_jobs(ctx)[0].params
     from ...push import CONTROLLERS
 
-    row = choose(candidate_table(up["contact_candidates"]), c.decision_episodes)
-    chosen = _config(row)
-    n = decision_size(int(row.hybrid_only_successes), int(row.simulator_only_successes), int(row.episodes),
-                      c.decision_episodes, c.decision_episodes_max)
+    cand = up["contact_candidates"]
+    if all(_built(a) for a in cand.artifacts.values()):
+        row = choose(candidate_table(cand), c.decision_episodes)
+        chosen = _config(row)
+        n = decision_size(int(row.hybrid_only_successes), int(row.simulator_only_successes), int(row.episodes),
+                          c.decision_episodes, c.decision_episodes_max)
+    else:  # --plan before the choice is made: priced at the smallest decision (the run sizes it from the choice)
+        chosen, n = None, c.decision_episodes
     base = seeds.episode_base(ctx.cfg, "contact_decision")
     both = ("pure simulator", "hybrid")
     jobs = [DecisionJob(ctx.store, "decide", study, art, n, base, both, chosen, 0)]
