@@ -75,8 +75,9 @@ def test_frame_skip_1_equals_the_plain_rollout():
     plain = rollout.hybrid_rollout(make_env(25), toward_goal, LinearModel(), 1, 25, seed=5).summary()
     skip1 = rollout.frame_skip_rollout(make_env(25), toward_goal, 1, 25, seed=5)
     for key in ("any_time_success", "final_state_success", "reward", "final_distance", "length"):
-        assert skip1[key] == pytest.approx(plain[key]), key
-    assert skip1["policy_calls"] == 25
+        assert skip1[key] == plain[key], key  # the same simulator steps from the same reset: equal, not close
+    assert skip1["any_time_success_every_step"] == plain["any_time_success"] and skip1["policy_calls"] == 25
+    assert plain["reward"] > -25 and plain["final_distance"] < 0.05  # the controller reaches the goal: not vacuous
 
 
 def test_action_repeat_steps_the_simulator_k_times_per_decision():
@@ -150,3 +151,37 @@ def test_the_caching_client_makes_the_same_simulation_and_still_closes():
     assert "stepSimulation" in vars(client)  # kept after the first step
     fast.close()
     assert client._client == -1 and "disconnect" not in vars(client)
+
+
+def _record(distances, real=None):
+    """A HybridRecord whose observed state after step t is ``distances[t]`` metres from the goal along x."""
+    from hr.records import HybridRecord
+
+    d = np.asarray(distances, dtype=float)
+    observed = np.zeros((len(d) + 1, 3))
+    observed[0, 0], observed[1:, 0] = 0.5, d
+    simulator = observed.copy()
+    simulator[-1, 0] = 0.2
+    real = np.ones(len(d), bool) if real is None else np.asarray(real)
+    return HybridRecord(real, observed, simulator, np.zeros((len(d), 3)), -(d > 0.05).astype(float), np.zeros(3))
+
+
+def test_the_summarys_final_state_verdict_is_the_last_steps():
+    """Final-state success is decided on the observed state after the LAST step only (Table 5, section 5's fidelity
+    goal): a record that was within 0.05 m one step before the end but not at it fails, one that only gets there at
+    the last step succeeds; any-time success is any step's."""
+    left = _record([0.3, 0.04, 0.06], real=[True, False, False]).summary()
+    assert left["final_state_success"] is False and left["any_time_success"] is True
+    assert left["final_distance"] == 0.06 and left["length"] == 3 and left["reward"] == -2.0
+    assert left["simulator_final_distance"] == 0.2 and left["simulator_steps"] == 1
+    arrived = _record([0.3, 0.2, 0.049]).summary()
+    assert arrived["final_state_success"] is True and arrived["any_time_success"] is True
+    assert arrived["final_distance"] == 0.049 and arrived["simulator_steps"] == 3
+    never = _record([0.3, 0.2, 0.06]).summary()
+    assert never["final_state_success"] is False and never["any_time_success"] is False
+    edge = _record([0.3, 0.05]).summary()  # eq. 13 is strict: exactly 0.05 m is not success
+    assert edge["final_state_success"] is False and edge["any_time_success"] is False
+    coarse = _record([0.3, 0.04, 0.06, 0.2, 0.3]).coarse_summary(2)  # the policy observes after steps 2, 4 and 5
+    assert coarse["final_state_success"] is False and coarse["any_time_success"] is True
+    assert coarse["policy_calls"] == 3 and coarse["final_distance"] == 0.3
+    assert _record([0.3, 0.04, 0.06, 0.2, 0.01]).coarse_summary(2)["final_state_success"] is True

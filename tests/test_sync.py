@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import random_world_model, scaled_model
-from hr import engine, sync
+from hr import engine, rollout, sync
 from hr.envs import make_env
 
 
@@ -92,13 +92,28 @@ def test_teleport_places_the_end_effector_within_the_ik_tolerance(parts):
 
 
 def test_markov_model_gets_the_finite_difference_velocity(parts):
+    """At every imagined step after the first, the Markov model is fed the velocity delta / dt of the delta it
+    predicted one step before (float32, exactly as the stepper divides it), and the position it moved to."""
     policy, _ = parts
     markov = engine.CompiledWorldModel(random_world_model("position_velocity"))
+    calls, outs = [], []
+
+    def recording(x):
+        calls.append(x.copy())
+        outs.append(markov(x).copy())
+        return outs[-1]
+
     e = envs(1)
-    rec = sync.fast_rollout(e, policy, [markov], 30, 30, [3])
+    rec = sync.fast_rollout(e, policy, [engine.CompiledWorldModel(recording, inputs="position_velocity")], 30, 30, [3])
     dt = e[0].unwrapped.sim.dt
     assert dt == pytest.approx(0.04)
-    assert np.abs(np.diff(rec.observed[0, 1:], axis=0)).max() > 0  # it moves on imagined steps
+    assert len(calls) == 29 and not rec.real_mask[0, 1:].any()  # step 0 real, steps 1..29 imagined
+    for k in range(1, len(calls)):
+        np.testing.assert_array_equal(calls[k][:, 3:6], outs[k - 1] / dt, err_msg=f"velocity fed at call {k}")
+        np.testing.assert_array_equal(calls[k][:, :3], rec.observed[0, k + 1:k + 2].astype(np.float32))
+        # and the delta it moved by is the observed state's step: (s(t+1) - s(t)) / dt is that velocity
+        np.testing.assert_allclose(calls[k][0, 3:6], np.diff(rec.observed[0, k:k + 2], axis=0)[0] / dt, rtol=1e-5)
+    assert np.abs(np.diff([c[0, 3:6] for c in calls], axis=0)).max() > 1e-3  # the velocity changes: not vacuous
 
 
 @pytest.mark.parametrize("kwargs, message", [({"tau": -1.0}, "tau: must be a number >= 0"),
@@ -157,3 +172,147 @@ def test_the_stepper_keeps_each_members_schedule_and_observes_the_simulator_afte
     # the replay's 'before' of a member's real step is its previous real step's 'after'
     member0 = [(before, after) for b, before, after in replayed if b == 0]
     np.testing.assert_array_equal(member0[1][0], member0[0][1])
+
+
+def test_the_stepper_gives_imagined_members_the_velocity_delta_over_dt():
+    """BatchStepper's two imagined paths, read back from the stepper: every member imagining (the timed hot path)
+    and some members real while the others imagine (members started apart). An imagined member's velocity is the
+    Markov model's delta / dt exactly, its position the previous one plus that delta; a real member's the simulator's."""
+    from hr.stepper import BatchStepper
+
+    model = engine.CompiledWorldModel(random_world_model("position_velocity", seed=4))
+    es = [make_env(20) for _ in range(2)]
+    stepper = BatchStepper(es, [model], 3)
+    stepper.start(np.stack([e.reset(seed=20 + i)[0]["observation"] for i, e in enumerate(es)]))
+    action = np.array([[0.4, -0.3, 0.2], [-0.2, 0.5, -0.1]], np.float32)
+    dt = stepper.dt
+    assert stepper.step(action)[0].all()  # t = 0: real
+    for _ in range(2):  # t = 1, 2: every member imagines
+        before = stepper.pv.copy()
+        delta = model.delta(before[:, :3], before[:, 3:], action).copy()
+        real, _ = stepper.step(action)
+        assert not real.any()
+        np.testing.assert_array_equal(stepper.velocity, delta / dt)
+        np.testing.assert_array_equal(stepper.position, (before[:, :3].astype(np.float64) + delta).astype(np.float32))
+        assert np.abs(stepper.velocity - before[:, 3:]).max() > 1e-3  # it moved off the last velocity: not vacuous
+    stepper.start(es[1].reset(seed=30)[0]["observation"][None], [1])  # member 1 starts again: the two run apart
+    masks = [stepper.step(action)[0].copy() for _ in range(4)]  # ages (3, 0) to (6, 3): real, imagined x2, real
+    np.testing.assert_array_equal(masks, [[True, True], [False, False], [False, False], [True, True]])
+    stepper.start(es[0].reset(seed=31)[0]["observation"][None], [0])  # member 0 anew: real next, member 1 imagines
+    before, state = stepper.pv.copy(), stepper.state.copy()
+    delta = model.delta(before[1:, :3], before[1:, 3:], action[1:]).copy()
+    real, _ = stepper.step(action)
+    np.testing.assert_array_equal(real, [True, False])
+    np.testing.assert_array_equal(stepper.velocity[1], (delta / dt)[0])
+    np.testing.assert_array_equal(stepper.state[1], state[1] + delta[0])
+    np.testing.assert_array_equal(stepper.position[1], stepper.state[1].astype(np.float32))
+    assert np.abs(stepper.velocity[1] - before[1, 3:]).max() > 1e-3
+    np.testing.assert_array_equal(stepper.pv[0], es[0].unwrapped.robot.get_obs().astype(np.float32))
+
+
+def reference_loop(env, policy, models, n, horizon, seed, tau=None, mode="reset"):
+    """One rollout, step by step, as the stepper's module docstring says it is (the readable loop for what
+    :func:`hr.rollout.hybrid_rollout` does not do: the Markov model's velocity, the adaptive schedule, teleport).
+
+    Step t is real when t mod N == 0 (fixed), or with ``tau`` when t == 0, N - 1 imagined steps have passed or the
+    disagreement accumulated since the last real step would exceed tau; a real step first places the arm at the
+    imagined position when teleporting after imagined steps, then steps the environment (``env.step``), whose
+    observation becomes the current one; an imagined step adds the ensemble's mean delta and, for a Markov model,
+    the controller and the model then see the velocity delta / dt (else the last real velocity)."""
+    from hr.policies import as_callable
+    from hr.records import HybridRecord
+
+    act = as_callable(policy)
+    obs, _ = env.reset(seed=seed)
+    robot, sim = env.unwrapped.robot, env.unwrapped.sim
+    goal = np.asarray(obs["desired_goal"], np.float64)
+    last_real, state = obs, np.asarray(obs["observation"][:3], np.float64)
+    since, accumulated = 0, 0.0
+    real, rewards = np.zeros(horizon, bool), np.empty(horizon)
+    observed, simulator, actions = np.empty((horizon + 1, 3)), np.empty((horizon + 1, 3)), np.empty((horizon, 3))
+    observed[0] = simulator[0] = state
+    for t in range(horizon):
+        action = np.clip(act(obs), -1.0, 1.0)
+        o = obs["observation"][None]
+        preds = np.stack([m.predict_delta(o[:, :3], action[None], o[:, 3:6]) for m in models])  # (E, 1, 3)
+        delta = preds.mean(axis=0)[0]
+        spread = float(np.linalg.norm(preds.std(axis=0), axis=1)[0]) if len(models) > 1 else 0.0
+        if tau is None:
+            real[t] = t % n == 0
+        else:
+            real[t] = t == 0 or since >= n - 1 or accumulated + spread > tau
+        if real[t]:
+            if mode == "teleport" and since > 0:
+                sync.place(robot, sim, state)
+            obs, reward, *_ = env.step(action)
+            last_real, state = obs, np.asarray(obs["observation"][:3], np.float64)
+            since, accumulated = 0, 0.0
+        else:
+            state = state + delta
+            obs = rollout.synthetic_observation(last_real, state)
+            if models[0].markov:
+                obs["observation"][3:6] = delta / env.unwrapped.sim.dt
+            reward = rollout.sparse_reward(np.linalg.norm(state - goal))
+            since, accumulated = since + 1, accumulated + spread
+        observed[t + 1], simulator[t + 1] = state, last_real["observation"][:3]
+        actions[t], rewards[t] = action, reward
+    return HybridRecord(real, observed, simulator, actions, rewards, goal)
+
+
+def gentle_models(inputs, seeds):
+    """World models whose predicted moves are small (every imagined position within the arm's reach)."""
+    import torch
+
+    out = []
+    for s in seeds:
+        model = random_world_model(inputs, seed=s)
+        with torch.no_grad():
+            model.net[-1].weight.mul_(0.3)
+            model.net[-1].bias.mul_(0.3)
+        out.append(engine.CompiledWorldModel(model))
+    return out
+
+
+def test_the_reference_loop_here_is_hybrid_rollout_where_that_one_runs(parts):
+    """The paper's model, fixed schedule, reset sync (all hr.hybrid_rollout does): the loop above is the library's
+    reference loop bit for bit, and so is the fast path at B = 1 (the compiled policy and model on both sides)."""
+    policy, _ = parts
+    model = gentle_models("position", [1])
+    for n in (5, 30):
+        ref = rollout.hybrid_rollout(make_env(30), policy, model[0], n, 30, seed=3)
+        ours = reference_loop(make_env(30), policy, model, n, 30, 3)
+        fast = sync.fast_rollout([make_env(30)], policy, model, n, 30, [3]).member(0)
+        assert ~ref.real.all() and np.linalg.norm(ref.observed[-1] - ref.observed[0]) > 0.01
+        for part in ("real", "actions", "observed", "simulator", "rewards"):
+            np.testing.assert_array_equal(getattr(ours, part), getattr(ref, part), err_msg=f"{part} N={n}")
+            np.testing.assert_array_equal(getattr(fast, part), getattr(ref, part), err_msg=f"{part} N={n}")
+        assert fast.summary() == ours.summary() == ref.summary()
+    markov = gentle_models("position_velocity", [1])[0]  # the reference loop has no velocity to give a Markov model
+    with pytest.raises(ValueError, match="velocity: this world model needs the end-effector velocity"):
+        rollout.hybrid_rollout(make_env(30), policy, markov, 5, 30, seed=3)
+
+
+@pytest.mark.parametrize("schedule", ["fixed", "adaptive"])
+@pytest.mark.parametrize("mode", ["reset", "teleport"])
+def test_the_markov_fast_path_is_the_reference_loop_bit_for_bit_at_b1(parts, schedule, mode):
+    """fast_rollout with a position_velocity world model at B = 1 equals the loop above bit for bit (positions,
+    simulator, actions, schedule, rewards, summary): fixed N = 2 and 5 (one model) and adaptive (an ensemble of 3, N_max
+    10, tau), reset and teleport sync. hr.hybrid_rollout itself refuses a Markov model (previous test), has no
+    adaptive schedule and no teleport, so the loop above stands in for it there."""
+    policy, _ = parts
+    if schedule == "fixed":  # N = 2: a teleport after a single imagined step
+        models, runs, tau = gentle_models("position_velocity", [1]), [(2, 3), (5, 3), (5, 4)], None
+    else:
+        models, runs, tau = gentle_models("position_velocity", [1, 2, 3]), [(10, 3), (10, 4)], 0.03
+    for n, seed in runs:
+        ref = reference_loop(make_env(30), policy, models, n, 30, seed, tau=tau, mode=mode)
+        fast = sync.fast_rollout([make_env(30)], policy, models, n, 30, [seed], tau=tau, mode=mode)
+        rec = fast.member(0)
+        assert 1 < ref.real.sum() < 30 and np.linalg.norm(ref.observed[-1] - ref.observed[0]) > 0.01  # not vacuous
+        if schedule == "adaptive":  # tau decides some real steps, not only N_max
+            assert not np.array_equal(ref.real, np.arange(30) % n == 0)
+        if mode == "teleport":
+            assert len(fast.placement_error) == ref.real[1:].sum()
+        for part in ("real", "actions", "observed", "simulator", "rewards"):
+            np.testing.assert_array_equal(getattr(rec, part), getattr(ref, part), err_msg=f"{part} N={n} seed {seed}")
+        assert rec.summary() == ref.summary()
