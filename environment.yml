@@ -29,4 +29,5 @@ dependencies:
       - nbval==0.11.0
       - pytest==9.2.0
       - selenium==4.51.0
+      - pdoc==16.0.0
       - -e .

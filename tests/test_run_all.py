@@ -130,13 +130,96 @@ def test_plan_of_the_paper_profile_is_fast_and_costs_everything(tmp_path):
     assert not (tmp_path / "data").exists()  # planning builds nothing
 
 
-def test_no_table_has_an_empty_cell(smoke_reference):
-    """An empty subset is a row that says why, never an empty number (issue 12)."""
+def test_every_table_loads_with_one_type_per_column(smoke_reference):
+    """pandas.read_csv on every table: no column mixes numbers with text (a reason lives in ``<column>_text``
+    beside its number, hr.report.page.typed), and an empty cell is a number whose row says why (its
+    ``_text``, or the row's note or reason), never an unexplained gap (issue 12, issue 39)."""
+    from hr.report.page import AS_PRINTED, TEXT_SUFFIX
+
     root, _, _ = smoke_reference
-    empty = {}
-    for p in sorted((root / "data" / "smoke" / "tables").glob("*.csv")):
+    tables = sorted((root / "data" / "smoke" / "tables").rglob("*.csv"))
+    assert len(tables) > 60
+    mixed, unexplained, numeric = {}, {}, 0
+    for p in tables:
         df = pd.read_csv(p)
-        cols = [c for c in df.columns if df[c].isna().any()]
-        if cols:
-            empty[p.stem] = cols
-    assert not empty, empty
+        for c in df.columns:
+            if c in AS_PRINTED:
+                continue
+            present = df[c].dropna()
+            is_number = pd.to_numeric(present.astype(str), errors="coerce").notna()
+            if is_number.any() and not is_number.all():
+                mixed.setdefault(p.stem, []).append(c)
+            numeric += bool(pd.api.types.is_numeric_dtype(df[c]) and len(present))
+            if c.endswith(TEXT_SUFFIX) or not df[c].isna().any():
+                continue
+            why = pd.Series(False, index=df.index)
+            for col in (c + TEXT_SUFFIX, "note", "reason"):
+                if col in df:
+                    why |= df[col].fillna("").astype(str).ne("")
+            if (df[c].isna() & ~why).any():
+                unexplained.setdefault(p.stem, []).append(c)
+    assert not mixed, mixed
+    assert not unexplained, unexplained
+    assert numeric > 200  # the numeric columns read as numbers
+    costs = pd.read_csv(root / "first_run_costs.csv")  # the cold run's (conftest keeps it)
+    assert costs.cpu_s.sum() > 0 and pd.api.types.is_float_dtype(costs.cpu_s)
+
+
+def test_a_rerun_that_changes_nothing_does_nothing(smoke_reference):
+    """Every notebook's inputs unchanged: no build phase, no kernel, the executed copies and the report kept
+    byte for byte (hr.report.freshness)."""
+    root, _, _ = smoke_reference
+    reports = root / "reports" / "smoke"
+    r = run_all(root)  # the first rerun may re-execute what an earlier test changed
+    assert r.returncode == 0, r.stderr[-3000:]
+    def state():
+        return {p.name: p.read_bytes() for p in [*reports.glob("*.ipynb"), reports / "report.html"]}
+
+    before = state()
+    r = run_all(root)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "nothing changed since the last run: 9 executed notebook(s) kept, nothing built" in r.stdout
+    assert "running" not in r.stdout and "[build]" not in r.stdout
+    assert state() == before
+    assert r.stdout.strip().splitlines()[-1] == str(reports / "report.html")
+
+
+def test_force_and_a_changed_artifact_execute_again_what_they_touch(smoke_reference, tmp_path):
+    """--force runs the notebook however current; a rebuilt artifact makes the notebooks stale (every one: the
+    driver does not track which artifact a notebook reads), and the next rerun does nothing again."""
+    import shutil
+
+    src, _, _ = smoke_reference
+    root = tmp_path / "copy"
+    shutil.copytree(src, root)
+    assert "nothing changed" in run_all(root, "--only", "07").stdout
+    r = run_all(root, "--only", "07", "--force")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "[07_scorecard] running" in r.stdout
+    decide = next((root / "data" / "smoke" / "contact_decision").glob("push-decide-*"))
+    shutil.rmtree(decide)  # an artifact gone: its stage builds it again, and what reads the store is stale
+    r = run_all(root, "--only", "09")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "[09_contact] running" in r.stdout and decide.exists()
+    assert "nothing changed" in run_all(root, "--only", "09").stdout
+
+
+def test_a_changed_notebook_or_parameter_is_stale(tmp_path):
+    from hr.report import freshness
+
+    nb = tmp_path / "01_x.ipynb"
+    nb.write_text("{}")
+    (tmp_path / "data").mkdir()
+    check = freshness.Checker("smoke", {}, tmp_path / "data", tmp_path / "tables", tmp_path / "reports")
+    executed = tmp_path / "reports" / nb.name
+    executed.parent.mkdir()
+    executed.write_text("executed")
+    freshness.record(executed, check.print_of(nb))
+    assert check.stale([nb]) == []
+    nb.write_text("{ }")
+    assert check.stale([nb]) == [nb]
+    nb.write_text("{}")
+    assert check.stale([nb]) == []
+    assert freshness.Checker("smoke", {"a": 1}, tmp_path / "data", tmp_path / "tables", tmp_path / "reports").stale([nb]) == [nb]
+    freshness.forget(executed)
+    assert check.stale([nb]) == [nb]

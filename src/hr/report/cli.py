@@ -76,6 +76,8 @@ class _RunState:
         self.litter: list[Path] = []  # the folders that hold the run's temporary files
         self.marker: str | None = None  # NAME=value in the environment of every kernel and worker of the run
         self.threads: list[threading.Thread] = []  # papermill's
+        self.fingerprint = None  # a notebook's inputs' digest (hr.report.freshness.Checker.print_of); None: --force
+        self.unchanged = False  # every selected notebook was current: nothing built, nothing run
 
 
 _state = _RunState()
@@ -457,8 +459,11 @@ def _run(args, cfg: profiles.Profile, overrides: dict, selected: list[Path], run
     code = _run_notebooks(cfg, overrides, selected, run)
     if code or args.no_report:
         return code
-    _phase("report")
     reports = paths.reports_dir(cfg.name, run.root)
+    if _state.unchanged and (reports / "report.html").exists():
+        print(reports / "report.html")  # every notebook as it was: so is the report built from them
+        return 0
+    _phase("report")
     executed = [reports / nb.name for nb in notebooks() if (reports / nb.name).exists()]
 
     def build() -> Path:
@@ -501,12 +506,33 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
 
     costs: list[dict] = []  # the stages' cost lines (hr.report.costs), collected from the progress file
     timed: list[dict] = []
+    from . import freshness
+
+    # a rerun that changes nothing does nothing: a notebook whose inputs are unchanged keeps its executed copy
+    # (hr.report.freshness); --force runs every one
+    checker = None if run.force_since is not None else freshness.Checker(
+        cfg.name, overrides, paths.data_dir(cfg.name, run.root), paths.tables_dir(cfg.name, run.root), reports,
+        AFTER_ALL_BEFORE)
+    _state.fingerprint = checker.print_of if checker else None
+    wanted = selected
+    if checker is not None and not (stale := checker.stale(selected)):
+        _state.unchanged = True
+        print(f"hr: nothing changed since the last run: {len(selected)} executed notebook(s) kept, nothing built",
+              flush=True)
+        housekeeping.clean_own(litter)
+        return 0
+    if checker is not None and len(stale) < len(selected):
+        print(f"hr: {len(selected) - len(stale)} notebook(s) unchanged since the last run, kept: "
+              f"{', '.join(nb.stem for nb in selected if nb not in stale)}", flush=True)
+        selected = stale
     try:
         progress_file.write_text("")
         with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
             built = run.executor == "local" and not run.cache_only
             if built:
                 offset = _build_phase(cfg, overrides, selected, run, progress_file, offset, costs)
+                if checker is not None and len(selected) < len(wanted):  # a rebuilt artifact: every one is stale
+                    selected = checker.stale(wanted)
             # with every stage built, two notebooks at a time (one core each: they load and plot); else one, so that
             # two notebooks never build the same artifact side by side
             from .executor import worker_count
@@ -579,6 +605,10 @@ class _Notebook:
         self.tmp_out = self.running / nb.name
         self.error: list[BaseException] = []
         self.t0 = time.perf_counter()
+        from . import freshness
+
+        self.print_ = _state.fingerprint(nb) if _state.fingerprint else None  # its inputs as it starts
+        freshness.forget(reports / nb.name)
         print(f"hr: [{nb.stem}] running", flush=True)
         _phase(f"notebook {nb.stem}")
         self.thread = threading.Thread(target=self._target, args=(profile, overrides), daemon=True)
@@ -621,6 +651,10 @@ class _Notebook:
             print(f"hr: executed copy with the traceback: {failed}", file=sys.stderr)
             raise SystemExit(1)
         os.replace(self.tmp_out, reports / nb.name)
+        if self.print_:
+            from . import freshness
+
+            freshness.record(reports / nb.name, self.print_)
         shutil.rmtree(self.running, ignore_errors=True)
         (reports / f"failed-{nb.name}").unlink(missing_ok=True)  # an earlier failure of this notebook is outdated
         seconds = time.perf_counter() - self.t0

@@ -20,7 +20,10 @@ import pandas as pd
 TIMING = re.compile(r"wall|cpu|_ms|^ms_|runtime|speedup|welch|implied|simulator_over|per_s|fit_s|seconds")
 # Tables whose rows are chosen by measured speedups (which configuration is fastest or dominates), or
 # count verdicts that include speedups, and the run's own cost table.
-TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts", "run_costs", "run_costs_last_build"}
+TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts", "run_costs", "run_costs_last_build",
+                "run_notebooks", "run_notebooks_last_build", "at_a_glance",
+                # section 9's choice: the candidates are those at 3x or more, so which are chosen depends on CPU time
+                "contact_candidates", "contact_decision", "contact_controller_choice", "contact_controller_claim"}
 
 
 def untimed(df: pd.DataFrame) -> pd.DataFrame:

@@ -276,28 +276,56 @@ def _built(df: pd.DataFrame) -> int:
     return int(pd.to_numeric(rows.artifacts_built, errors="coerce").fillna(0).sum())
 
 
+NOTEBOOK_COLUMNS = ["section", "artifacts_built", "artifacts_loaded", "wall_s", "retries"]
+
+
+def _notebooks_name(stages_name: str) -> str:
+    return stages_name.replace("run_costs", "run_notebooks")
+
+
+def read(tables_dir: Path, name: str = "run_costs.csv") -> pd.DataFrame:
+    """A written cost table as :func:`table` made it: the stages (``name``) and, below them, the notebooks
+    (``run_notebooks*.csv`` beside it), their per-stage columns :data:`ON_STAGES` again."""
+    stages = pd.read_csv(Path(tables_dir) / name)
+    for c in [c for c in stages.columns if c.endswith("_text")]:  # hr.report.columns.typed's reasons, in place
+        base = c[:-len("_text")]
+        stages[base] = stages[base].astype(object).where(stages[c].fillna("") == "", stages[c])
+        stages = stages.drop(columns=c)
+    nb_path = Path(tables_dir) / _notebooks_name(name)
+    if not nb_path.exists():
+        return stages
+    nbs = pd.read_csv(nb_path).assign(stage="notebook")
+    return pd.concat([stages, nbs], ignore_index=True).fillna({c: ON_STAGES for c in stages.columns
+                                                               if c not in NOTEBOOK_COLUMNS + ["stage", "workers"]})
+
+
 def notebook_seconds(tables_dir: Path) -> dict[str, float]:
-    """Each notebook's wall seconds in the last run (its ``notebook`` rows of ``run_costs.csv``); empty where
-    there is no such table or it cannot be read (the run then keeps section order)."""
-    path = Path(tables_dir) / "run_costs.csv"
+    """Each notebook's wall seconds in the last run (``run_notebooks.csv``); empty where there is no such table or
+    it cannot be read (the run then keeps section order)."""
     try:
-        df = pd.read_csv(path)
-        rows = df[df.stage == "notebook"]
+        rows = pd.read_csv(Path(tables_dir) / "run_notebooks.csv")
         return {str(s): float(w) for s, w in zip(rows.section, rows.wall_s) if float(w) == float(w)}
     except (OSError, ValueError, AttributeError, KeyError, pd.errors.ParserError):
         return {}
 
 
 def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
-    """``run_costs.csv`` and its bar figure ``run_costs.png``; a run that built anything also writes its table
-    as :data:`LAST_BUILD`, so that a cached rerun's table (all loads) does not replace the cold run's."""
+    """``run_costs.csv`` (the stages and the build phase, one type per column: a ratio with no estimate is
+    empty, its reason in ``measured_over_plan_text``), ``run_notebooks.csv`` (each notebook's wall seconds) and
+    the bar figure ``run_costs.png``; a run that built anything also writes both as :data:`LAST_BUILD` (and its
+    notebooks' twin), so that a cached rerun's table (all loads) does not replace the cold run's."""
+    from .columns import typed
     from .store import write_bytes_atomic, write_text_atomic
 
     path = Path(tables_dir) / "run_costs.csv"
-    text = df.to_csv(index=False)
-    write_text_atomic(path, text)
+    notebook = df.stage == "notebook"
+    stages = typed(df[~notebook].reset_index(drop=True)).to_csv(index=False)
+    nbs = df[notebook][NOTEBOOK_COLUMNS].to_csv(index=False)
+    write_text_atomic(path, stages)
+    write_text_atomic(Path(tables_dir) / "run_notebooks.csv", nbs)
     if _built(df) > 0:
-        write_text_atomic(Path(tables_dir) / LAST_BUILD, text)
+        write_text_atomic(Path(tables_dir) / LAST_BUILD, stages)
+        write_text_atomic(Path(tables_dir) / _notebooks_name(LAST_BUILD), nbs)
     write_bytes_atomic(Path(figures_dir) / "run_costs.png", _figure_png(df))
     return path
 
@@ -342,29 +370,31 @@ def appendix_markdown(tables_dir: Path, figures_dir: Path) -> str:
     path, png = Path(tables_dir) / "run_costs.csv", Path(figures_dir) / "run_costs.png"
     if not path.exists():
         return ""
-    df = pd.read_csv(path)
+    df = read(tables_dir)
     nbs = df[df.stage == "notebook"]
     modified = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(path.stat().st_mtime))
     last = Path(tables_dir) / LAST_BUILD
     this = f"this run: {nbs.wall_s.sum():.0f} s of notebooks"
     if last.exists() and last.stat().st_mtime < path.stat().st_mtime - 1:  # this run built nothing
-        shown = pd.read_csv(last)
+        shown = read(tables_dir, LAST_BUILD)
         when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(last.stat().st_mtime))
         lp = shown[shown.stage == BUILD_PHASE]
         total = (f"{this}, nothing built; the table is the last run that built something ({when}): "
                  + (f"build phase {lp.wall_s.iloc[0]:.0f} s, " if len(lp) else "") + f"{_built(shown)} artifacts built")
-        source = (f"Table `{Path(LAST_BUILD).stem}` (`{last.name}`, written {when}; this run, which built nothing, "
-                  f"wrote its own `run_costs`, {modified}): per stage, the artifacts that run built and loaded")
+        source = (f"Table `{Path(LAST_BUILD).stem}` (`{last.name}`, written {when}, and its notebooks' "
+                  f"`{Path(_notebooks_name(LAST_BUILD)).stem}`; this run, which built nothing, wrote its own "
+                  f"`run_costs` and `run_notebooks`, {modified}): per stage, the artifacts that run built and loaded")
     else:
         shown = df
         phase = df[df.stage == BUILD_PHASE]
         total = (f"this run: build phase {phase.wall_s.iloc[0]:.0f} s, then {nbs.wall_s.sum():.0f} s of notebooks"
                  if len(phase) else this)
         source = (f"Table `run_costs` (`{path.name}`, written {modified}): per stage, the artifacts this run built "
-                  "and loaded")
+                  "and loaded; each notebook's seconds: table `run_notebooks`")
         if last.exists():
-            source += (f" (the table of the last run that built something is kept as `{Path(LAST_BUILD).stem}`: a "
-                       "cached rerun writes its own `run_costs`, not that one)")
+            source += (f" (the tables of the last run that built something are kept as `{Path(LAST_BUILD).stem}` and "
+                       f"`{Path(_notebooks_name(LAST_BUILD)).stem}`: a cached rerun writes its own `run_costs`, not "
+                       "those)")
     stages = shown[shown.stage != "notebook"]
     shown_nbs = shown[shown.stage == "notebook"]
 

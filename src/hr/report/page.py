@@ -2,7 +2,8 @@
 
 In a notebook, :func:`table` writes a table as CSV under ``data/<profile>/tables/`` and shows it;
 :func:`figure` writes a figure as PNG under ``figures/<profile>/`` and shows that PNG, so the report shows
-exactly the file on disk whatever matplotlib backend is active. Both say which profile and seeds made them.
+exactly the file on disk whatever matplotlib backend is active. Both name the file they wrote (the profile
+and seeds that made it are in the report's header).
 
 :func:`build_html` merges executed notebooks into one self-contained page: code hidden, figures embedded
 as data URIs, no external scripts, a table of contents, and the run's provenance at the top.
@@ -18,13 +19,10 @@ from typing import Any, Sequence
 
 import pandas as pd
 
-from . import costs
+from . import costs, glance
+from .columns import AS_PRINTED, TEXT_SUFFIX, typed  # noqa: F401 (AS_PRINTED, TEXT_SUFFIX: read from here too)
 from .context import Context
 from .store import git_revision, package_versions, write_bytes_atomic, write_text_atomic
-
-
-def _provenance(ctx: Context) -> str:
-    return f"profile `{ctx.profile}`, final seeds and evaluation seeds as in the header"
 
 
 def _display(obj: Any) -> None:
@@ -41,11 +39,12 @@ def _markdown(text: str) -> None:
 
 def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_format: str = "{:.4g}",
           show: bool = True) -> None:
-    """Write ``df`` to ``data/<profile>/tables/<name>.csv`` and show it with its caption (``show=False``:
-    only say where it was written, for a table the notebook shows another way)."""
+    """Write ``df`` to ``data/<profile>/tables/<name>.csv`` (:func:`typed`: one type per column) and show it
+    with its caption, reasons in place (``show=False``: only say where it was written, for a table the notebook
+    shows another way)."""
     path = ctx.tables_dir / f"{name}.csv"
-    write_text_atomic(path, df.to_csv(index=False))
-    _markdown(f"**Table `{name}`** — {caption} _({_provenance(ctx)}; `{path.relative_to(path.parents[3])}`)_")
+    write_text_atomic(path, typed(df).to_csv(index=False))
+    _markdown(f"**Table `{name}`** — {caption} _(`{path.relative_to(path.parents[3])}`)_")
     if show:
         view(df, float_format)
 
@@ -68,7 +67,7 @@ def versus_paper(ctx: Context, name: str, measured: pd.DataFrame, caption: str =
     beside the paper's numbers (the entry's comparison table). Returns the comparison."""
     from . import reference
 
-    write_text_atomic(ctx.tables_dir / "measured" / f"{name}.csv", measured.to_csv(index=False))
+    write_text_atomic(ctx.tables_dir / "measured" / f"{name}.csv", typed(measured).to_csv(index=False))
     compared = reference.compare(name, measured)
     table(ctx, compared, reference.entry(name)["table"], caption or f"paper vs this run, {name}")
     return compared
@@ -86,7 +85,7 @@ def figure(ctx: Context, fig, name: str, caption: str = "") -> None:
     plt.close(fig)
     write_bytes_atomic(path, buf.getvalue())
     _display(Image(data=buf.getvalue(), format="png"))
-    _markdown(f"**Figure `{name}`** — {caption} _({_provenance(ctx)}; `{path.relative_to(path.parents[2])}`)_")
+    _markdown(f"**Figure `{name}`** — {caption} _(`{path.relative_to(path.parents[2])}`)_")
 
 
 def note(text: str) -> None:
@@ -123,7 +122,7 @@ def _numerics_row(ctx: Context) -> str:
             f"\"The same numbers on every CPU\")")
 
 
-def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> str:
+def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str, answers: pd.DataFrame | None = None) -> str:
     versions = package_versions()
     rows = "\n".join(f"| {k} | {v} |" for k, v in versions.items())
     changed = ", ".join(f"`{k} = {v}`" for k, v in overrides.items()) or "none"
@@ -139,6 +138,13 @@ def _header_markdown(ctx: Context, overrides: dict[str, Any], started: str) -> s
 | generated | {started} |
 
 {gate_banner(ctx.tables_dir)}
+## At a glance
+
+Every question this report asks, its answer in this run, the number it rests on and the sample: table
+`at_a_glance`, built from the sections' tables (a link opens the section that decides it).
+
+{glance.markdown(answers) if answers is not None and len(answers) else "No section's tables are here yet."}
+
 Every table and figure below was produced by this run from the artifacts under `data/{ctx.profile}/`
 (tables as CSV in `data/{ctx.profile}/tables/`, figures as PNG in `figures/{ctx.profile}/`).
 Where this project differs from the paper, a note says so beside the number.
@@ -171,18 +177,26 @@ def build_html(ctx: Context, notebooks: Sequence[Path], out: Path, overrides: di
     from nbconvert import HTMLExporter
     from traitlets.config import Config
 
+    answers = glance.build(ctx.tables_dir)
+    write_text_atomic(ctx.tables_dir / "at_a_glance.csv", answers.to_csv(index=False))
     merged = nbformat.v4.new_notebook()
-    merged.cells.append(nbformat.v4.new_markdown_cell(_header_markdown(ctx, overrides, started)))
+    merged.cells.append(nbformat.v4.new_markdown_cell(_header_markdown(ctx, overrides, started, answers)))
     front = [p for p in notebooks if p.stem.endswith("scorecard")]  # runs last, reads first
     for path in front + [p for p in notebooks if p not in front]:
         nb = nbformat.read(str(path), as_version=4)
+        section = path.stem[:2]
+        merged.cells.append(nbformat.v4.new_markdown_cell(f'<a id="{glance.anchor(section)}"></a>'))
+        first = True
         for cell in nb.cells:
-            cell["id"] = f"{path.stem[:2]}-{cell.get('id', len(merged.cells))}"  # unique across notebooks
+            cell["id"] = f"{section}-{cell.get('id', len(merged.cells))}"  # unique across notebooks
             tags = set(cell.get("metadata", {}).get("tags", []))
             if tags & {"parameters", "injected-parameters", "remove"}:
                 continue
             if cell.cell_type == "code":  # library warnings stay in the executed notebook, not the report
-                cell.outputs = [o for o in cell.get("outputs", []) if o.get("name") != "stderr"]
+                cell.outputs = [_folded_output(o) for o in cell.get("outputs", []) if o.get("name") != "stderr"]
+            elif cell.cell_type == "markdown":
+                cell.source = _folded_markdown(cell.source, glance.opening(answers, section) if first else None)
+                first = False
             merged.cells.append(cell)
     merged.metadata = nbformat.read(str(notebooks[0]), as_version=4).metadata if notebooks else {}
     c = Config()
@@ -197,6 +211,64 @@ def build_html(ctx: Context, notebooks: Sequence[Path], out: Path, overrides: di
     body = re.sub(r"<title>.*?</title>", f"<title>{html.escape(title)}</title>", body, count=1, flags=re.S)
     write_text_atomic(out, body)
     return out
+
+
+FOLD_ROWS = 6  # a table of more rows is shown folded (its caption and row count stay visible)
+_NOTE = "> **Note.** "
+
+
+def _folded_markdown(source: str, opening: str | None) -> str:
+    """A notebook's markdown cell as the report shows it: its heading, then (for a section's first cell) the
+    section's answer in one paragraph (:func:`hr.report.glance.opening`), then the prose folded into a
+    ``<details>`` block titled "How this is measured" (only a heading or a short line stays as it is)."""
+    lines = source.strip().splitlines()
+    head = [ln for ln in lines[:1] if ln.startswith("#")]
+    body = "\n".join(lines[len(head):]).strip()
+    parts = head + ([f"**This run's answer.** {opening}"] if opening else [])
+    if body and (len(body.split()) > 40 or opening):
+        parts.append(f"<details><summary>How this is measured</summary>\n\n{body}\n\n</details>")
+    elif body:
+        parts.append(body)
+    return "\n\n".join(parts)
+
+
+def _fold_text(text: str) -> str:
+    """A note or a paragraph of computed text: its first sentence shown, the rest folded (40 words or fewer:
+    shown whole)."""
+    prefix = _NOTE if text.startswith(_NOTE) else ""
+    inner = text[len(prefix):]
+    m = re.search(r"(?<=[.!?:])\s+(?=[A-Z*(`])", inner)
+    if not m or len(inner.split()) <= 40:
+        return text
+    first, rest = inner[:m.start()], inner[m.end():]
+    return f"{prefix}{first}\n\n<details><summary>more</summary>\n\n{rest}\n\n</details>"
+
+
+def _folded_output(out: dict) -> dict:
+    """A cell output as the report shows it: a long note's detail and a long table folded (:data:`FOLD_ROWS`)."""
+    data = out.get("data") or {}
+    md, htm = data.get("text/markdown"), data.get("text/html")
+    if isinstance(md, str) and not md.startswith(("**Table `", "**Figure `")):
+        data["text/markdown"] = _fold_text(md)
+    elif isinstance(htm, str) and "<table" in htm:
+        rows = max(htm.count("<tr") - 1, 0)
+        if rows > FOLD_ROWS:
+            data["text/html"] = f"<details><summary>Show the table ({rows} rows)</summary>\n{htm}\n</details>"
+    return out
+
+
+def visible_words(body: str) -> int:
+    """Words a reader sees on the page with every ``<details>`` block closed (its summary line counts):
+    scripts, styles and tags left out."""
+    text = re.sub(r"<(script|style)\b.*?</\1>", " ", body, flags=re.S | re.I)
+    while True:  # innermost first: a details block holding another
+        folded = re.sub(r"<details\b[^>]*>\s*<summary\b[^>]*>(.*?)</summary>(?:(?!<details\b).)*?</details>",
+                        r" \1 ", text, flags=re.S | re.I)
+        if folded == text:
+            break
+        text = folded
+    text = html.unescape(re.sub(r"<[^>]+>", " ", text))
+    return len(re.findall(r"\w[\w.,%/×x-]*", text))
 
 
 def _toc(body: str) -> str:

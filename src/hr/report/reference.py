@@ -324,6 +324,8 @@ def compare(name: str, this_run: pd.DataFrame, ref: dict[str, Any] | None = None
                 continue
             raw = match[q].iloc[0] if len(match) and q in match else None
             value = pd.to_numeric(raw, errors="coerce") if raw is not None else float("nan")
+            if pd.isna(value) and len(match) and f"{q}_text" in match:  # a typed table's reason (hr.report.page.typed)
+                raw = match[f"{q}_text"].iloc[0] if isinstance(match[f"{q}_text"].iloc[0], str) else raw
             base = {**{k: prow[k] for k in keys}, "quantity": q, "paper": printed(prow, q)}
             if pd.isna(value):
                 why = (raw if isinstance(raw, str) and raw else "not measured: this run has no such row" if not len(match)

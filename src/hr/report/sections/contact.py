@@ -198,17 +198,27 @@ def run_configuration(t, step, family, mode, n, m, seeds_, p, scene, path="compi
     return s, pl, [r.cpu_seconds / len(r.goal) for r in recs]
 
 
+NO_PLACEMENT = "no teleport placed anything"  # the placement means' reason where there is none to average
+
+
 def _placement_columns(pl: pd.DataFrame, tolerance: float) -> dict:
+    """The teleports' record; a mean or largest error where nothing was placed says so (:data:`NO_PLACEMENT`),
+    as a table column's reason (hr.report.columns.typed)."""
     placed = pl[pl.fallback == ""] if len(pl) else pl
+    if not len(placed):
+        return {**_placement_counts(pl, placed, tolerance), "arm_error_mm_mean": NO_PLACEMENT,
+                "arm_error_mm_max": NO_PLACEMENT, "cube_jump_mm_mean": NO_PLACEMENT, "cube_jump_mm_max": NO_PLACEMENT}
+    return {**_placement_counts(pl, placed, tolerance),
+            "arm_error_mm_mean": 1e3 * placed.arm_error_m.mean(), "arm_error_mm_max": 1e3 * placed.arm_error_m.max(),
+            "cube_jump_mm_mean": 1e3 * placed.cube_jump_m.mean(), "cube_jump_mm_max": 1e3 * placed.cube_jump_m.max()}
+
+
+def _placement_counts(pl: pd.DataFrame, placed: pd.DataFrame, tolerance: float) -> dict:
     return {"teleports": len(pl),
             "fallbacks": int((pl.fallback != "").sum()) if len(pl) else 0,
             "fallbacks_arm": int((pl.fallback == "arm beyond tolerance").sum()) if len(pl) else 0,
             "fallbacks_cube_in_arm": int((pl.fallback == "cube inside the arm").sum()) if len(pl) else 0,
-            "arm_error_mm_mean": 1e3 * placed.arm_error_m.mean() if len(placed) else np.nan,
-            "arm_error_mm_max": 1e3 * placed.arm_error_m.max() if len(placed) else np.nan,
             "placements_beyond_tolerance": int((placed.arm_error_m > tolerance).sum()) if len(placed) else 0,
-            "cube_jump_mm_mean": 1e3 * placed.cube_jump_m.mean() if len(placed) else np.nan,
-            "cube_jump_mm_max": 1e3 * placed.cube_jump_m.max() if len(placed) else np.nan,
             "cubes_lifted": int((placed.cube_lifted_m > 0).sum()) if len(placed) else 0,
             "cubes_lowered": int((placed.cube_lowered_m > contact.SURFACE_TOLERANCE).sum()) if len(placed) else 0,
             "cubes_separated": int((placed.cube_separated_m > 0).sum()) if len(placed) else 0}
@@ -425,6 +435,11 @@ def keeps_up_to(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _num(v, digits: int) -> str:
+    """A number with ``digits`` decimals, or the reason in its place."""
+    return f"{v:.{digits}f}" if isinstance(v, (int, float, np.floating)) else str(v)
+
+
 def answer(decision: pd.DataFrame, table: pd.DataFrame, claim: dict | None = None) -> str:
     """The section's answer in words: the chosen configuration decided on fresh PandaPush episodes (its estimate
     against the pure simulator's, interval, verdict, speedup), whether it reaches 3x, and the controller choice."""
@@ -447,8 +462,8 @@ def answer(decision: pd.DataFrame, table: pd.DataFrame, claim: dict | None = Non
     choice = ""
     if claim and claim.get("controllers", 0) >= 3:
         choice = (f" Choosing among {claim['controllers']} push controllers, the claim that the hybrid estimate ranks "
-                  f"them as the simulator does {claim['claim']} (Spearman {claim['spearman_rho']:.2f}; largest error "
-                  f"{claim['largest_error']:.3f}, {claim['largest_error_controller']}).")
+                  f"them as the simulator does {claim['claim']} (Spearman {_num(claim['spearman_rho'], 2)}; largest "
+                  f"error {_num(claim['largest_error'], 3)}, {claim['largest_error_controller']}).")
     return head + bar + frontier + choice
 
 
@@ -725,9 +740,11 @@ def choice_claim(choice: pd.DataFrame) -> dict:
     from scipy.stats import rankdata, spearmanr
 
     if len(choice) < 3:
-        return {"controllers": len(choice), "spearman_rho": np.nan, "same_order": False, "same_best": False,
-                "largest_error": np.nan, "claim": "not decided: fewer than 3 controllers"}
+        few = "not defined: fewer than 3 controllers"
+        return {"controllers": len(choice), "spearman_rho": few, "same_order": False, "same_best": False,
+                "largest_error": few, "claim": "not decided: fewer than 3 controllers"}
     rho = float(spearmanr(choice.simulator_final_state_success, choice.hybrid_final_state_success).statistic)
+    rho_shown = round(rho, 12) if rho == rho else "not defined: one of the two rankings is constant"
     best_sim = choice.loc[choice.simulator_final_state_success.idxmax(), "controller"]
     best_hyb = choice.loc[choice.hybrid_final_state_success.idxmax(), "controller"]
     worst = choice.loc[choice.error.idxmax()]
@@ -735,7 +752,7 @@ def choice_claim(choice: pd.DataFrame) -> dict:
     same_order = bool((rankdata(choice.simulator_final_state_success) == rankdata(choice.hybrid_final_state_success)).all())
     claim = ("holds: the same order and the same best controller" if same_order else
              "partly: the same best controller, another order" if same else "does not hold")
-    return {"controllers": len(choice), "spearman_rho": round(rho, 12), "same_order": same_order, "same_best": same,
+    return {"controllers": len(choice), "spearman_rho": rho_shown, "same_order": same_order, "same_best": same,
             "best_on_simulator": best_sim, "best_on_hybrid": best_hyb,
             "largest_error": float(worst.error), "largest_error_controller": worst.controller,
             "largest_error_high": float(worst.error_high), "claim": claim}
