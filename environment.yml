@@ -12,6 +12,8 @@ dependencies:
       - gymnasium==1.4.0
       - panda-gym==3.0.7
       - pybullet==3.2.7
+      - mujoco==3.3.7
+      - gymnasium-robotics==1.4.2
       - numpy==2.4.6
       - pandas==3.1.2
       - pyarrow==26.0.1

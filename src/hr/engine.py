@@ -670,12 +670,13 @@ def reset_batch(envs: Sequence, seeds: Sequence[int]) -> list[dict]:
     return [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)]
 
 
-def batch_start(policy: CompiledPolicy, starts: Sequence[dict], seeds: Sequence[int], steps: int):
-    """What every batched loop starts from: observations (B, 6: position, velocity) and goals (B, 3) as the
-    policy sees them, the policy's per-rollout goal bias, and for GRPO each rollout's draws for ``steps``
-    decisions from a generator seeded with its seed (noise (steps, K, B, 3), picks (steps, B); else None)."""
-    pv = np.stack([np.asarray(o["observation"], DT) for o in starts])
-    goal = np.stack([np.asarray(o["desired_goal"], DT) for o in starts])
+def batch_start(policy: CompiledPolicy, starts: Sequence[dict], seeds: Sequence[int], steps: int, dtype=DT):
+    """What every batched loop starts from: observations (B, 6: position, velocity; a task's whole row, in its
+    layout's ``dtype``) and goals (B, 3) as the policy sees them, the policy's per-rollout goal bias, and for GRPO
+    each rollout's draws for ``steps`` decisions from a generator seeded with its seed (noise (steps, K, B, 3),
+    picks (steps, B); else None)."""
+    pv = np.stack([np.asarray(o["observation"], dtype) for o in starts])
+    goal = np.stack([np.asarray(o["desired_goal"], dtype) for o in starts])
     noise = picks = None
     if policy.grouped is not None:
         draws = [policy.grouped.draws(np.random.default_rng(int(s)), steps) for s in seeds]

@@ -84,14 +84,28 @@ class Layout:
     how a real step reads the simulator back (:meth:`real_step`) and how a member is placed at an imagined
     state before one (:meth:`teleport`, which returns what the placement did, ``arm_error_m`` first).
 
+    The simulator is reached through :meth:`handles` (one handle pair per environment, passed to
+    :meth:`real_step` and :meth:`teleport`), and a Markov model's imagined velocity is delta / :meth:`velocity_dt`;
+    a layout that ``writes_velocity`` is handed the member's observed velocities at a teleport too.
+
     :data:`REACH` is PandaReach's (the end effector: position and velocity, float32, as SB3 hands them to a
     policy; PyBullet stepped through the robot directly); :class:`hr.contact.TaskLayout` gives PandaReach and
-    PandaPush (end effector and cube) as section 9 sees them."""
+    PandaPush (end effector and cube) as section 9 sees them; :class:`hr.fetch.FetchLayout` the MuJoCo Fetch
+    tasks (:mod:`hr.tasks`)."""
 
     width: int = 6
     positions: slice | tuple = slice(0, 3)
     velocities: slice | tuple = slice(3, 6)
     dtype: type = F32
+    writes_velocity: bool = False
+
+    def handles(self, envs: Sequence) -> list[tuple]:
+        """What :meth:`real_step` and :meth:`teleport` get per environment: panda-gym's (robot, sim)."""
+        return handles(envs)
+
+    def velocity_dt(self, env) -> float:
+        """The time a Markov model's imagined velocity divides the delta by: panda-gym's step (m/s)."""
+        return env.unwrapped.sim.dt
 
     def real_step(self, _env, robot, sim, action: np.ndarray) -> np.ndarray:
         robot.set_action(action)
@@ -120,9 +134,9 @@ class BatchStepper:
                  layout: Layout = REACH, on_step: Callable[[np.ndarray, np.ndarray], None] | None = None,
                  contact: Callable[[np.ndarray], np.ndarray] | None = None, contact_interval: int = 1):
         self.envs = list(envs)
-        self.sims = handles(self.envs)
+        self.sims = layout.handles(self.envs)
         self.batch = len(self.envs)
-        self.dt = self.envs[0].unwrapped.sim.dt
+        self.dt = layout.velocity_dt(self.envs[0])
         self.n = positive_int("sync_interval", sync_interval)
         self.tau = check_tau(tau)
         self.contact = contact
@@ -269,7 +283,8 @@ class BatchStepper:
         robot, sim = self.sims[b]
         if self.teleport and self.since[b] > 0:
             t0 = time.perf_counter()
-            placed = self.layout.teleport(self.envs[b], robot, sim, self.state[b])
+            velocities = (self.pv[b, self._v],) if self.layout.writes_velocity else ()
+            placed = self.layout.teleport(self.envs[b], robot, sim, self.state[b], *velocities)
             self.placement_ms.append((time.perf_counter() - t0) * 1e3)
             self.placement_error.append(placed["arm_error_m"])
             self.placements.append({"member": b, "step": self._index(b), **placed})

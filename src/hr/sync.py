@@ -37,8 +37,10 @@ from .stepper import (  # noqa: F401  (SYNC_MODES, IK_*, place and ensemble_delt
     EE_ORIENTATION,
     IK_ITERATIONS,
     IK_THRESHOLD,
+    REACH,
     SYNC_MODES,
     BatchStepper,
+    Layout,
     check_mode,
     check_tau,
     ensemble_delta,
@@ -95,10 +97,19 @@ class _Recorder:
                           placement_error=errors, placement_ms=costs)
 
 
+def _layout(task) -> Layout:
+    """The stepper's layout for fast_rollout's ``task`` (None: PandaReach's, :data:`hr.stepper.REACH`)."""
+    if task is None:
+        return REACH
+    from .tasks import task as resolve
+
+    return resolve(task).layout
+
+
 def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
                  sync_interval: int, horizon: int, seeds: Sequence[int], tau: float | None = None, mode: str = "reset",
                  starts: Sequence[dict] | None = None, record: bool = True, frame_skip: int = 1,
-                 arithmetic: str = "auto") -> SyncRecord | None:
+                 arithmetic: str = "auto", task=None) -> SyncRecord | None:
     """B = len(envs) hybrid rollouts advanced together, one policy and one model call per step for the batch.
     ``sync_interval``: N of the fixed schedule (step t real when t mod N == 0), or with ``tau`` the largest of
     the adaptive one; ``model``: one compiled world model, or an ensemble (a sequence); ``mode``: reset or
@@ -109,7 +120,10 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     real, so only with ``sync_interval`` 1 and no ``tau`` (GRPO's decision j uses its j-th draws, as there).
     ``arithmetic``: how the policy computes (:func:`hr.engine.arithmetic`): by default, where every step is real
     (N = 1, or ``tau`` 0) a deterministic SB3 controller runs its own network one row at a time, so those rollouts
-    are the paper path's bit for bit; elsewhere the compiled policy. Environments from :func:`hr.make_env`."""
+    are the paper path's bit for bit; elsewhere the compiled policy. ``task``: None, PandaReach's environments from
+    :func:`hr.make_env`; else a task's name or :class:`hr.tasks.Task` (FetchReach-v4 on MuJoCo), whose environments
+    (``task.make``) and state layout the loop then uses."""
+    layout = _layout(task)
     models = list(model) if isinstance(model, (list, tuple)) else [model]
     policy = as_compiled(policy)
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
@@ -121,8 +135,8 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     starts = list(starts) if starts is not None else reset_batch(envs, seeds)
     if len(starts) != len(envs):
         raise ValueError(f"starts: need one observation per environment ({len(envs)}), got {len(starts)}")
-    stepper = BatchStepper(envs, models, n, tau, mode)
-    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max)
+    stepper = BatchStepper(envs, models, n, tau, mode, layout=layout)
+    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max, layout.dtype)
     stepper.start(pv)
     pv, position = stepper.pv, stepper.position  # what the policy sees, updated in place by every step
     rec = _Recorder(len(envs), t_max, stepper.state) if record else None

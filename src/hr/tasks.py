@@ -1,0 +1,124 @@
+"""Tasks: what the batched loop needs to know of a goal-conditioned robotics task, on any simulator.
+
+A :class:`Task` says
+
+- how to make its environment (:attr:`Task.make`, ``make(max_episode_steps=None) -> gymnasium.Env``, a
+  dictionary observation of ``observation`` / ``achieved_goal`` / ``desired_goal``);
+- the layout of its state (:attr:`Task.layout`, a :class:`hr.stepper.Layout`): the observation row the policy
+  sees (``width`` values of ``dtype``), the positions the world model predicts and their velocities; the
+  world model's and the policy's actions are 3 values, the end effector's displacement (:meth:`Task.env_action`
+  makes the environment's action of them);
+- how to read the simulator's state and write it: a real step and a teleport (the layout's ``real_step`` and
+  ``teleport``), and where the simulator allows it the whole state (:meth:`Task.read_state`,
+  :meth:`Task.write_state`);
+- its success criterion (:meth:`Task.success`: the achieved goal within ``threshold`` of the goal);
+- a scripted controller (:attr:`Task.controller`, observation -> the environment's action).
+
+:data:`TASK_NAMES` are the tasks' gymnasium ids: ``PandaReach-v3`` (the panda-gym / PyBullet adapter:
+:func:`hr.envs.make_env`, :data:`hr.stepper.REACH`, teleport by IK) and ``FetchReach-v4`` (the gymnasium-robotics /
+MuJoCo adapter, :mod:`hr.fetch`: teleport written into MuJoCo's state). :func:`task` resolves a name or a Task;
+:func:`hr.sync.fast_rollout` and :class:`hr.stepper.BatchStepper` take a task's layout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .engine import CompiledPolicy
+from .envs import SUCCESS_THRESHOLD, make_env
+from .stepper import REACH, Layout
+
+
+class ScriptedReach(CompiledPolicy):
+    """A reach task's scripted controller as the batched loop's policy: straight to the goal, proportional (an
+    action of 1 asks for ``step`` metres), clipped by the loop; in float64 (the goal too), no network.
+    ``positions``: where the end effector's position is in the observation row."""
+
+    def __init__(self, step: float, positions: slice = slice(0, 3)):
+        self.step, self.positions = float(step), positions
+        self.rest, self.act1, self.squash, self.grouped, self.algo, self.sb3 = None, None, False, None, "scripted", None
+
+    def goal_bias(self, goal: np.ndarray) -> np.ndarray:
+        return np.array(goal, np.float64)
+
+    def mean(self, pv: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        return (bias - pv[:, self.positions]) / self.step
+
+    def predict(self, obs: dict) -> np.ndarray:
+        """The clipped action (3,) for one observation dictionary, as the batched loop computes it."""
+        row = np.asarray(obs["observation"], np.float64)[None]
+        return np.clip(self.mean(row, self.goal_bias(np.asarray(obs["desired_goal"])[None])), -1.0, 1.0)[0]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One goal-conditioned task on one simulator (module docstring)."""
+
+    name: str  # the gymnasium id
+    simulator: str  # "pybullet" or "mujoco"
+    make: Callable[..., object]  # make(max_episode_steps=None) -> a gymnasium environment
+    layout: Layout
+    controller: Callable[[dict], np.ndarray]  # scripted: observation -> the environment's action
+    policy: CompiledPolicy  # the same controller for the batched loop (3-value actions)
+    action_width: int = 3  # the environment's action; the policy's and the world model's are 3 values
+    threshold: float = SUCCESS_THRESHOLD  # m
+    state: tuple[Callable, Callable] | None = None  # (read, write) of the simulator's whole state, where it has one
+
+    def env_action(self, action: np.ndarray) -> np.ndarray:
+        """The environment's action (float32) for a 3-value end-effector action."""
+        out = np.zeros(self.action_width, np.float32)
+        out[:3] = action
+        return out
+
+    def success(self, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Success for (..., 3) achieved goals against goals: distance below :attr:`threshold`, as the task's own
+        ``is_success``."""
+        return np.linalg.norm(np.asarray(achieved) - np.asarray(goal), axis=-1) < self.threshold
+
+    def read_state(self, env) -> dict:
+        """The simulator's whole state of ``env`` (copies); refused where the adapter has none."""
+        return self._state("read_state")[0](env)
+
+    def write_state(self, env, state: dict) -> None:
+        """Restore a :meth:`read_state` exactly."""
+        self._state("write_state")[1](env, state)
+
+    def _state(self, what: str) -> tuple[Callable, Callable]:
+        if self.state is None:
+            raise ValueError(f"task: {self.name} ({self.simulator}) has no {what} (the whole simulator state is "
+                             "written on MuJoCo: FetchReach-v4)")
+        return self.state
+
+
+def _panda_reach() -> Task:
+    from .contact import scripted_reach
+    from .push import STEP
+
+    return Task("PandaReach-v3", "pybullet", make_env, REACH, scripted_reach, ScriptedReach(STEP))
+
+
+def _fetch_reach() -> Task:
+    from . import fetch
+
+    return Task(fetch.FETCH_REACH, "mujoco", fetch.make_fetch_env, fetch.FetchLayout(10), fetch.scripted_fetch_reach,
+                ScriptedReach(0.05), action_width=4, state=(fetch.read_state, fetch.write_state))
+
+
+_MAKERS: dict[str, Callable[[], Task]] = {"PandaReach-v3": _panda_reach, "FetchReach-v4": _fetch_reach}
+TASK_NAMES = tuple(_MAKERS)
+_BUILT: dict[str, Task] = {}  # each task built on first use (the MuJoCo adapter loads mujoco)
+
+
+def task(name: str | Task) -> Task:
+    """The task of that name (:data:`TASK_NAMES`), or a :class:`Task` as it is; an unknown name is refused with
+    one line."""
+    if isinstance(name, Task):
+        return name
+    if not isinstance(name, str) or name not in _MAKERS:
+        raise ValueError(f"task: unknown {name!r}; allowed: {', '.join(TASK_NAMES)}")
+    if name not in _BUILT:
+        _BUILT[name] = _MAKERS[name]()
+    return _BUILT[name]
