@@ -320,7 +320,7 @@ def write(tables_dir: Path, figures_dir: Path, df: pd.DataFrame) -> Path:
     path = Path(tables_dir) / "run_costs.csv"
     notebook = df.stage == "notebook"
     stages = typed(df[~notebook].reset_index(drop=True)).to_csv(index=False)
-    nbs = df[notebook][NOTEBOOK_COLUMNS].to_csv(index=False)
+    nbs = df[notebook][[c for c in NOTEBOOK_COLUMNS if c in df.columns]].to_csv(index=False)
     write_text_atomic(path, stages)
     write_text_atomic(Path(tables_dir) / "run_notebooks.csv", nbs)
     if _built(df) > 0:
