@@ -60,6 +60,36 @@ def test_r2_and_mse_follow_the_standard_definitions():
 def test_first_crossing():
     assert metrics.first_crossing(np.array([0.01, 0.04, 0.06, 0.2]), 0.05) == 3
     assert metrics.first_crossing(np.array([0.01, 0.02]), 0.05) is None
+    assert metrics.first_crossing(np.array([0.01, 0.05, 0.06]), 0.05) == 3  # "exceeds": reaching it is not crossing
+
+
+def test_r2_of_a_constant_column_and_the_inputs_r2_accepts():
+    """A column whose truth never varies (SS_tot = 0) scores 1 where predicted exactly, else 0, silently (no numpy
+    warning); float32 inputs are computed in float64 (the same numbers as float64 inputs); one row is enough, an
+    empty or 1-D pair is refused."""
+    import warnings
+
+    y = np.array([[1.0, 2.0, 0.5], [1.0, 3.0, 0.5], [1.0, 4.0, 0.5]])
+    p = np.array([[1.0, 2.5, 0.7], [1.0, 3.0, 0.1], [1.0, 3.5, 0.5]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # divide (SS_res > 0) and invalid (0 / 0) stay silent
+        np.testing.assert_array_equal(metrics.r2_per_axis(y, p), [1.0, 1 - 0.5 / 2, 0.0])
+    rng = np.random.default_rng(0)
+    y32 = rng.normal(0.3, 0.01, (1000, 3)).astype(np.float32)
+    p32 = (y32 + rng.normal(0, 0.005, (1000, 3))).astype(np.float32)
+    r2 = metrics.r2_per_axis(y32, p32)
+    assert r2.dtype == np.float64
+    np.testing.assert_array_equal(r2, metrics.r2_per_axis(y32.astype(np.float64), p32.astype(np.float64)))
+    np.testing.assert_array_equal(metrics.r2_per_axis(y[:1], p[:1]), [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(metrics.mse_per_axis(y[:1], p[:1]), [0.0, 0.25, 0.04], rtol=1e-12)
+    for bad_true, bad_pred in ((y[:0], p[:0]), (y[:, 0], p[:, 0])):
+        with pytest.raises(ValueError, match="need equal non-empty"):
+            metrics.r2_per_axis(bad_true, bad_pred)
+
+
+def test_is_success_is_strictly_within_the_radius():
+    np.testing.assert_array_equal(metrics.is_success(np.array([0.0, 0.049, 0.05, 0.2])), [True, True, False, False])
+    assert metrics.is_success(0.05, threshold=0.06) and not metrics.is_success(0.05)
 
 
 class SimulatorTwin:
