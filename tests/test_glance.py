@@ -52,6 +52,10 @@ def test_each_answer_and_number_is_its_source_tables(reference):
         assert r.goal.startswith(row.answer)
         assert _num(row.number)[:3] == pytest.approx([r.final_state_error, r.error_95_low, r.error_95_high], abs=5e-4)
         assert _num(row["sample"]) == [r.episodes]
+    items = pd.read_csv(tables / "paper_items.csv")
+    for title, group in items.groupby("report_section"):
+        row = g[(g.table == "paper_items") & (g.section == title)].iloc[0]
+        assert _num(row.number)[:2] == [group.written_by_this_run.sum(), len(group)]
     dec = pd.read_csv(tables / "contact_decision.csv").iloc[0]
     row = g[g.table == "contact_decision"].iloc[0]
     assert row.answer == ("yes" if dec.estimate_verdict == "within" and dec.speedup >= 3 else "no")
@@ -100,3 +104,5 @@ def test_folding_hides_words_but_keeps_every_table(reference):
     out = page._folded_output({"data": {"text/html": "<table><tr>" + "<tr>" * 9 + "</table>"}})
     assert out["data"]["text/html"] == folded
     assert page.visible_words("<p>one two</p><details><summary>more</summary><p>three four five</p></details>") == 3
+    heading = page._fold_text("### 1. Controllers\n\n" + "word " * 50 + "end. The rest follows.")
+    assert heading.startswith("### 1. Controllers\n\n") and "<details><summary>more</summary>" in heading

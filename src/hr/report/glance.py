@@ -186,7 +186,27 @@ def _contact(tables: Path) -> list[dict]:
     return rows
 
 
-BUILDERS: tuple[Callable[[Path], list[dict]], ...] = (_controllers, _scorecard, _engine, _fidelity, _training, _contact)
+def _regenerated(tables: Path) -> list[dict]:
+    """Per report section, whether this run regenerated each of the paper's tables and figures it owns."""
+    items = _read(tables, "paper_items")
+    if items is None:
+        return []
+    rows = []
+    for title, g in items.groupby("report_section", sort=False):
+        number = title.split(".")[0]
+        if not number.isdigit():
+            continue
+        done = g.written_by_this_run.astype(str).str.lower() == "true"
+        missing = ", ".join(g.paper[~done])
+        rows.append({"section": f"{int(number):02d}", "question": f"Does this run regenerate the paper's "
+                     f"{', '.join(g.paper)}?", "answer": "yes" if done.all() else "partly",
+                     "number": f"{int(done.sum())} of {len(g)}" + (f" (not written by this run: {missing})" if missing else ""),
+                     "sample": "every table and figure of the section", "table": "paper_items"})
+    return rows
+
+
+BUILDERS: tuple[Callable[[Path], list[dict]], ...] = (_controllers, _regenerated, _scorecard, _engine, _fidelity,
+                                                       _training, _contact)
 
 
 def build(tables: Path) -> pd.DataFrame:

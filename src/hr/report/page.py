@@ -235,6 +235,9 @@ def _folded_markdown(source: str, opening: str | None) -> str:
 def _fold_text(text: str) -> str:
     """A note or a paragraph of computed text: its first sentence shown, the rest folded (40 words or fewer:
     shown whole)."""
+    if text.startswith("#"):  # a heading stays whole; the text under it is folded as a paragraph
+        head, _, rest = text.partition("\n")
+        return head + ("\n\n" + _fold_text(rest.strip()) if rest.strip() else "")
     prefix = _NOTE if text.startswith(_NOTE) else ""
     inner = text[len(prefix):]
     m = re.search(r"(?<=[.!?:])\s+(?=[A-Z*(`])", inner)
