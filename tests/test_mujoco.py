@@ -1,5 +1,9 @@
-"""The MuJoCo adapter (gymnasium-robotics FetchReach-v4) on the one batched stepper, read from MuJoCo's own state."""
+"""The MuJoCo adapter (gymnasium-robotics FetchReach-v4, FetchPush-v4) on the one batched stepper, read from MuJoCo's
+own state; fast_rollout's task= and environment checks."""
 
+import dataclasses
+
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
@@ -10,6 +14,7 @@ from hr.stepper import BatchStepper
 from hr.sync import fast_rollout
 
 FETCH = tasks.task("FetchReach-v4")
+PUSH = tasks.task("FetchPush-v4")
 GAIN = 0.029  # m per unit action: FetchReach's mean displacement (least squares on noisy scripted episodes)
 
 
@@ -22,7 +27,7 @@ def _act(policy, pv, goal):
 
 
 def test_an_unknown_task_is_refused_with_one_line():
-    with pytest.raises(ValueError, match=r"^task: unknown 'FetchTeleport-v9'; allowed: PandaReach-v3, FetchReach-v4$"):
+    with pytest.raises(ValueError, match=r"^task: unknown 'FetchTeleport-v9'; allowed: PandaReach-v3, FetchReach-v4, FetchPush-v4$"):
         tasks.task("FetchTeleport-v9")
     with pytest.raises(ValueError, match="^task: unknown"):
         fast_rollout([], FETCH.policy, _position_model(), 1, 5, [], task="reach")
@@ -149,3 +154,210 @@ def test_the_scripted_controller_reaches_the_goal():
             o = env.step(FETCH.controller(o))[0]
         success.append(bool(FETCH.success(o["achieved_goal"], o["desired_goal"])))
     assert np.mean(success) >= 0.95  # measured: 50 of 50
+
+
+# --- FetchPush: the gripper and the object -----------------------------------------------------------------
+
+
+class _PushModel:
+    """A world model of FetchPush's 6 positions, duck-typed as the stepper calls one: the gripper moves by
+    :data:`GAIN` per unit action, the object by a tenth of that (so an imagined object leaves the real one)."""
+
+    inputs, markov = "position", False
+
+    def delta(self, position, _velocity, action):
+        a = np.asarray(action, np.float64)
+        return np.concatenate([GAIN * a, 0.1 * GAIN * a], axis=1)
+
+
+def _object(env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The object's site position, its free joint's quaternion and velocity (6), as MuJoCo holds them."""
+    u = env.unwrapped
+    j = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_JOINT, fetch.OBJECT_JOINT)
+    s = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_SITE, fetch.OBJECT_SITE)
+    q, v = u.model.jnt_qposadr[j], u.model.jnt_dofadr[j]
+    return u.data.site_xpos[s].copy(), u.data.qpos[q + 3:q + 7].copy(), u.data.qvel[v:v + 6].copy()
+
+
+def test_fetch_push_layout_is_the_gripper_and_the_object():
+    env = PUSH.make()
+    o = env.reset(seed=2)[0]["observation"]
+    layout = PUSH.layout
+    assert (layout.width, PUSH.position_count, PUSH.action_width, PUSH.threshold) == (25, 6, 4, 0.05)
+    u = env.unwrapped
+    site = u.data.site_xpos[mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_SITE, fetch.GRIP_SITE)]
+    assert np.array_equal(o[layout.positions], np.concatenate([site, _object(env)[0]]))
+    assert list(layout.velocities) == [20, 21, 22, 14, 15, 16]
+    assert PUSH.can_teleport and FETCH.can_teleport and tasks.task("PandaReach-v3").can_teleport
+    with pytest.raises(ValueError, match=r"^width: a Fetch observation has 10 \(FetchReach\) or 25 \(FetchPush\) values, got 7$"):
+        fetch.FetchLayout(7)
+
+
+def test_fetch_push_batched_loop_at_n_1_equals_stepping_the_environment():
+    seeds = [4, 13]
+    envs = [PUSH.make() for _ in seeds]
+    refs = [PUSH.make() for _ in seeds]
+    starts = [e.reset(seed=s)[0] for e, s in zip(envs, seeds)]
+    obs = [r.reset(seed=s)[0] for r, s in zip(refs, seeds)]
+    stepper = BatchStepper(envs, layout=PUSH.layout)  # no world model: every step real
+    stepper.start(np.stack([o["observation"] for o in starts]))
+    goal = np.stack([o["desired_goal"] for o in starts])
+    first = [_object(r)[0] for r in refs]
+    for _ in range(50):
+        action = _act(PUSH.policy, stepper.pv, goal)
+        stepper.step(action)
+        obs = [r.step(PUSH.env_action(a))[0] for r, a in zip(refs, action)]
+        for b, (e, r) in enumerate(zip(envs, refs)):
+            assert np.array_equal(stepper.sim_pv[b], obs[b]["observation"])  # bit for bit
+            for f in fetch.STATE_FIELDS:
+                assert np.array_equal(getattr(e.unwrapped.data, f), getattr(r.unwrapped.data, f)), f
+            assert e.unwrapped.data.time == r.unwrapped.data.time
+    for b, r in enumerate(refs):  # the pushes happened: the object moved, to the goal
+        assert np.linalg.norm(_object(r)[0] - first[b]) > 0.05
+        assert PUSH.success(obs[b]["achieved_goal"], obs[b]["desired_goal"])
+        assert np.array_equal(stepper.state[b], obs[b]["observation"][:6])
+
+
+def test_fetch_push_imagined_step_leaves_mujoco_untouched():
+    env = PUSH.make()
+    o = env.reset(seed=6)[0]
+    stepper = BatchStepper([env], [_PushModel()], sync_interval=5, layout=PUSH.layout)
+    stepper.start(o["observation"][None])
+    goal = o["desired_goal"][None]
+    imagined = 0
+    for _ in range(30):
+        before = fetch.read_state(env)
+        real, _ = stepper.step(_act(PUSH.policy, stepper.pv, goal))
+        after = fetch.read_state(env)
+        if not real[0]:
+            imagined += 1
+            assert after["time"] == before["time"]
+            for f in fetch.STATE_FIELDS:
+                assert np.array_equal(after[f], before[f]), f
+        else:
+            assert after["time"] > before["time"]
+    assert imagined == 24
+
+
+class _WatchedPush(fetch.FetchLayout):
+    """FetchPush's layout, keeping what each teleport was asked and what MuJoCo holds right after it."""
+
+    def __init__(self):
+        super().__init__(fetch.PUSH_WIDTH)
+        self.seen = []
+
+    def teleport(self, env, robot, data, positions, velocities=None):
+        quat_before = _object(env)[1]
+        placed = super().teleport(env, robot, data, positions, velocities)
+        arm = fetch._arm(env.unwrapped)
+        obj, quat, qvel = _object(env)
+        self.seen.append(dict(placed, imagined=positions[:6].copy(), site=data.site_xpos[arm.site].copy(), object=obj,
+                              quat=quat, quat_before=quat_before, object_qvel=qvel,
+                              mocap=data.mocap_pos[arm.mocap].copy(), body=data.xpos[arm.body].copy()))
+        return placed
+
+
+def test_fetch_push_teleport_places_the_gripper_and_the_object():
+    layout = _WatchedPush()
+    envs = [PUSH.make() for _ in range(3)]
+    starts = [e.reset(seed=30 + b)[0] for b, e in enumerate(envs)]
+    stepper = BatchStepper(envs, [_PushModel()], sync_interval=5, mode="teleport", layout=layout)
+    stepper.start(np.stack([o["observation"] for o in starts]))
+    goal = np.stack([o["desired_goal"] for o in starts])
+    for _ in range(40):
+        stepper.step(_act(PUSH.policy, stepper.pv, goal))
+    assert len(layout.seen) == 3 * 7
+    for s in layout.seen:
+        assert np.array_equal(s["object"], s["imagined"][3:])  # the object exactly where the model imagined it
+        assert np.array_equal(s["quat"], s["quat_before"])  # its orientation kept
+        assert not s["object_qvel"].any()  # at rest
+        off = np.linalg.norm(s["site"] - s["imagined"][:3])
+        assert off == s["arm_error_m"]  # what the placement records is what MuJoCo holds
+        if s["iterations"] < fetch.PLACEMENT_ITERATIONS:  # the arm reaches it: the gripper site within 1e-8 m
+            assert off <= 1e-8
+        else:  # beyond the arm's reach with the gripper's orientation kept: the closest point found
+            assert off <= 5e-3
+        assert np.array_equal(s["mocap"], s["body"])  # the weld's target on the gripper
+    beyond = [s["arm_error_m"] for s in layout.seen if s["iterations"] == fetch.PLACEMENT_ITERATIONS]
+    assert len(beyond) == 1 and 2e-3 < beyond[0] < 3e-3  # measured: one of 21, 2.5 mm (member 1, step 10)
+    assert sum(s["object_moved_m"] > 0 for s in layout.seen) >= 15  # the imagined object was not where MuJoCo had it
+    assert stepper.placement_error == [s["arm_error_m"] for s in layout.seen]
+
+
+def test_the_fetch_push_scripted_controller_pushes_the_object_to_the_goal():
+    env = PUSH.make()
+    success = []
+    for seed in range(50):
+        o = env.reset(seed=1000 + seed)[0]
+        for _ in range(50):
+            a = PUSH.controller(o)
+            assert np.array_equal(a, PUSH.env_action(PUSH.policy.predict(o).astype(np.float32)))
+            o, _, _, _, info = env.step(a)
+        success.append(bool(PUSH.success(o["achieved_goal"], o["desired_goal"])))
+        assert success[-1] == bool(info["is_success"])  # the task's own criterion
+    assert np.mean(success) >= 0.95  # measured: 50 of 50 (and 300 of 300 on seeds 0-299)
+
+
+# --- fast_rollout's task= and environment checks: one line, before any work ----------------------------------
+
+
+class _Counted(gym.Wrapper):
+    """An environment that counts its resets and steps (none may happen before a refusal)."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.calls = 0
+
+    def reset(self, **kwargs):
+        self.calls += 1
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        self.calls += 1
+        return self.env.step(action)
+
+
+def _refused(envs, message, **kwargs):
+    with pytest.raises(ValueError, match=message) as info:
+        fast_rollout(envs, FETCH.policy, _position_model(), 5, 10, list(range(len(envs))), **kwargs)
+    assert "\n" not in str(info.value)
+    assert all(e.calls == 0 for e in envs)
+
+
+def test_fetch_environments_without_task_are_refused():
+    _refused([_Counted(FETCH.make())], r"^task: None takes panda-gym PandaReach environments \(hr.make_env\); environment 0 "
+             r"is FetchReach-v4: give task= one of PandaReach-v3, FetchReach-v4$")
+    _refused([_Counted(PUSH.make())], r"^task: None .* environment 0 is FetchPush-v4: give task= one of")
+
+
+def test_a_task_fast_rollout_cannot_record_is_refused():
+    _refused([_Counted(PUSH.make())], r"^task: fast_rollout records a reach task's end effector \(3 positions\); "
+             r"FetchPush-v4 has 6 \(step it with hr.stepper.BatchStepper\); allowed: PandaReach-v3, FetchReach-v4$",
+             task="FetchPush-v4")
+
+
+def test_environments_of_another_task_are_refused():
+    _refused([_Counted(PUSH.make())], r"^envs: task FetchReach-v4 observes 10 values; environment 0 \(FetchPush-v4\) "
+             r"observes \(25,\)$", task="FetchReach-v4")
+
+
+class _NoTeleport(fetch.FetchLayout):
+    teleport = None
+
+
+def test_teleport_sync_with_a_task_that_cannot_teleport_is_refused():
+    frozen = dataclasses.replace(FETCH, name="FetchReach-frozen", layout=_NoTeleport(10))
+    assert not frozen.can_teleport
+    _refused([_Counted(FETCH.make())], r"^task: FetchReach-frozen cannot teleport \(its layout has no teleport\), so mode "
+             r"'teleport' is refused; use mode='reset'$", task=frozen, mode="teleport")
+    rec = fast_rollout([FETCH.make()], FETCH.policy, _position_model(), 5, 10, [0], task=frozen)  # reset sync runs
+    assert rec.real.sum() == 2
+
+
+def test_an_environment_that_is_not_goal_conditioned_is_refused():
+    for task in (None, "FetchReach-v4"):
+        _refused([_Counted(gym.make("CartPole-v1"))], r"^envs: hybrid rollout needs goal-conditioned environments \(an "
+                 r"observation dictionary of observation, achieved_goal, desired_goal\); environment 0 \(CartPole-v1\) "
+                 r"observes a Box$", task=task)
+    _refused([_Counted(FETCH.make()), _Counted(gym.make("CartPole-v1"))], r"^envs: .*; environment 1 \(CartPole-v1\)",
+             task="FetchReach-v4")

@@ -97,13 +97,47 @@ class _Recorder:
                           placement_error=errors, placement_ms=costs)
 
 
-def _layout(task) -> Layout:
-    """The stepper's layout for fast_rollout's ``task`` (None: PandaReach's, :data:`hr.stepper.REACH`)."""
-    if task is None:
-        return REACH
+GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")  # a goal-conditioned environment's observation
+
+
+def _env_name(env) -> str:
+    spec = getattr(env, "spec", None)
+    return spec.id if spec is not None and getattr(spec, "id", None) else type(env.unwrapped).__name__
+
+
+def _layout(task, envs: Sequence = (), mode: str = "reset") -> Layout:
+    """The stepper's layout for fast_rollout's ``task`` (None: PandaReach's, :data:`hr.stepper.REACH`), with the
+    environments and the sync mode checked against it, one line each, before any work: every environment
+    goal-conditioned; with no task, panda-gym environments; with one, a reach task (fast_rollout records 3
+    positions), environments of its observation's width, and for teleport sync a task that can teleport."""
+    from .tasks import ROLLOUT_TASKS
     from .tasks import task as resolve
 
-    return resolve(task).layout
+    t = None if task is None else resolve(task)
+    for i, e in enumerate(envs):
+        space = getattr(e, "observation_space", None)
+        spaces = getattr(space, "spaces", None)
+        if spaces is None or not all(k in spaces for k in GOAL_KEYS):
+            got = "no observation space" if space is None else f"a {type(space).__name__}" + (
+                f" of {', '.join(map(str, spaces))}" if spaces is not None else "")
+            raise ValueError(f"envs: hybrid rollout needs goal-conditioned environments (an observation dictionary of "
+                             f"{', '.join(GOAL_KEYS)}); environment {i} ({_env_name(e)}) observes {got}")
+        if t is None and not (hasattr(e.unwrapped, "robot") and hasattr(e.unwrapped, "sim")):
+            raise ValueError(f"task: None takes panda-gym PandaReach environments (hr.make_env); environment {i} is "
+                             f"{_env_name(e)}: give task= one of {', '.join(ROLLOUT_TASKS)}")
+        width = getattr(spaces["observation"], "shape", None)
+        if t is not None and width != (t.layout.width,):
+            raise ValueError(f"envs: task {t.name} observes {t.layout.width} values; environment {i} "
+                             f"({_env_name(e)}) observes {width}")
+    if t is None:
+        return REACH
+    if t.position_count != 3:
+        raise ValueError(f"task: fast_rollout records a reach task's end effector (3 positions); {t.name} has "
+                         f"{t.position_count} (step it with hr.stepper.BatchStepper); allowed: {', '.join(ROLLOUT_TASKS)}")
+    if mode == "teleport" and not t.can_teleport:
+        raise ValueError(f"task: {t.name} cannot teleport (its layout has no teleport), so mode 'teleport' is refused; "
+                         "use mode='reset'")
+    return t.layout
 
 
 def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Sequence[CompiledWorldModel],
@@ -121,9 +155,11 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     ``arithmetic``: how the policy computes (:func:`hr.engine.arithmetic`): by default, where every step is real
     (N = 1, or ``tau`` 0) a deterministic SB3 controller runs its own network one row at a time, so those rollouts
     are the paper path's bit for bit; elsewhere the compiled policy. ``task``: None, PandaReach's environments from
-    :func:`hr.make_env`; else a task's name or :class:`hr.tasks.Task` (FetchReach-v4 on MuJoCo), whose environments
-    (``task.make``) and state layout the loop then uses."""
-    layout = _layout(task)
+    :func:`hr.make_env`; else a task's name or :class:`hr.tasks.Task` (:data:`hr.tasks.ROLLOUT_TASKS`), whose environments
+    (``task.make``) and state layout the loop then uses. Refused with one line before any work: environments that
+    are not goal-conditioned, other environments than panda-gym's without ``task``, a task that is not a reach
+    task or whose observation is not the environments', teleport sync with a task that cannot teleport."""
+    layout = _layout(task, envs, mode)
     models = list(model) if isinstance(model, (list, tuple)) else [model]
     policy = as_compiled(policy)
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)

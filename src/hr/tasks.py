@@ -15,9 +15,12 @@ A :class:`Task` says
 - a scripted controller (:attr:`Task.controller`, observation -> the environment's action).
 
 :data:`TASK_NAMES` are the tasks' gymnasium ids: ``PandaReach-v3`` (the panda-gym / PyBullet adapter:
-:func:`hr.envs.make_env`, :data:`hr.stepper.REACH`, teleport by IK) and ``FetchReach-v4`` (the gymnasium-robotics /
-MuJoCo adapter, :mod:`hr.fetch`: teleport written into MuJoCo's state). :func:`task` resolves a name or a Task;
-:func:`hr.sync.fast_rollout` and :class:`hr.stepper.BatchStepper` take a task's layout.
+:func:`hr.envs.make_env`, :data:`hr.stepper.REACH`, teleport by IK), ``FetchReach-v4`` and ``FetchPush-v4`` (the
+gymnasium-robotics / MuJoCo adapter, :mod:`hr.fetch`: teleport written into MuJoCo's state; FetchPush's state is
+the gripper and the object, its success the object within 5 cm of the goal). :func:`task` resolves a name or a
+Task; :func:`hr.sync.fast_rollout` takes a reach task (3 positions: it records the end effector),
+:class:`hr.stepper.BatchStepper` any task's layout. A task can teleport (:attr:`Task.can_teleport`) where its
+layout has a ``teleport``.
 """
 
 from __future__ import annotations
@@ -53,6 +56,25 @@ class ScriptedReach(CompiledPolicy):
         return np.clip(self.mean(row, self.goal_bias(np.asarray(obs["desired_goal"])[None])), -1.0, 1.0)[0]
 
 
+class ScriptedPush(CompiledPolicy):
+    """A push task's scripted controller as the batched loop's policy: ``step(observation_row, goal) -> (3,)``
+    applied row by row (:func:`hr.fetch.fetch_push_step`), in float64, no network."""
+
+    def __init__(self, step: Callable[[np.ndarray, np.ndarray], np.ndarray]):
+        self.step = step
+        self.rest, self.act1, self.squash, self.grouped, self.algo, self.sb3 = None, None, False, None, "scripted", None
+
+    def goal_bias(self, goal: np.ndarray) -> np.ndarray:
+        return np.array(goal, np.float64)
+
+    def mean(self, pv: np.ndarray, bias: np.ndarray) -> np.ndarray:
+        return np.stack([self.step(row, g) for row, g in zip(pv, bias)])
+
+    def predict(self, obs: dict) -> np.ndarray:
+        """The clipped action (3,) for one observation dictionary, as the batched loop computes it."""
+        return np.clip(self.step(obs["observation"], obs["desired_goal"]), -1.0, 1.0)
+
+
 @dataclass(frozen=True)
 class Task:
     """One goal-conditioned task on one simulator (module docstring)."""
@@ -73,6 +95,17 @@ class Task:
         out[:3] = action
         return out
 
+    @property
+    def position_count(self) -> int:
+        """How many positions the world model predicts (3: the end effector; FetchPush 6: and the object)."""
+        p = self.layout.positions
+        return len(range(self.layout.width)[p]) if isinstance(p, slice) else len(p)
+
+    @property
+    def can_teleport(self) -> bool:
+        """Whether teleport sync can place this task's state (its layout has a ``teleport``)."""
+        return callable(getattr(self.layout, "teleport", None))
+
     def success(self, achieved: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Success for (..., 3) achieved goals against goals: distance below :attr:`threshold`, as the task's own
         ``is_success``."""
@@ -89,7 +122,7 @@ class Task:
     def _state(self, what: str) -> tuple[Callable, Callable]:
         if self.state is None:
             raise ValueError(f"task: {self.name} ({self.simulator}) has no {what} (the whole simulator state is "
-                             "written on MuJoCo: FetchReach-v4)")
+                             "written on MuJoCo: FetchReach-v4, FetchPush-v4)")
         return self.state
 
 
@@ -107,8 +140,18 @@ def _fetch_reach() -> Task:
                 ScriptedReach(0.05), action_width=4, state=(fetch.read_state, fetch.write_state))
 
 
-_MAKERS: dict[str, Callable[[], Task]] = {"PandaReach-v3": _panda_reach, "FetchReach-v4": _fetch_reach}
+def _fetch_push() -> Task:
+    from . import fetch
+
+    return Task(fetch.FETCH_PUSH, "mujoco", fetch.make_fetch_push_env, fetch.FetchLayout(fetch.PUSH_WIDTH),
+                fetch.scripted_fetch_push, ScriptedPush(fetch.fetch_push_step), action_width=4,
+                state=(fetch.read_state, fetch.write_state))
+
+
+_MAKERS: dict[str, Callable[[], Task]] = {"PandaReach-v3": _panda_reach, "FetchReach-v4": _fetch_reach,
+                                          "FetchPush-v4": _fetch_push}
 TASK_NAMES = tuple(_MAKERS)
+ROLLOUT_TASKS = ("PandaReach-v3", "FetchReach-v4")  # hr.fast_rollout's: it records 3 positions, the end effector
 _BUILT: dict[str, Task] = {}  # each task built on first use (the MuJoCo adapter loads mujoco)
 
 
