@@ -51,8 +51,12 @@ def table(ctx: Context, df: pd.DataFrame, name: str, caption: str = "", float_fo
 
 def view(df: pd.DataFrame, float_format: str = "{:.4g}") -> None:
     """Show a table without writing it (numbers with 4 significant digits, no index)."""
+    def mixed(v):  # a column of numbers and reasons: its numbers formatted as the float columns are
+        return float_format.format(v) if isinstance(v, float) else v
+
     styled = df.style.hide(axis="index").format(
-        {c: float_format.format for c in df.columns if pd.api.types.is_float_dtype(df[c])})
+        {c: float_format.format if pd.api.types.is_float_dtype(df[c]) else mixed for c in df.columns
+         if pd.api.types.is_float_dtype(df[c]) or df[c].dtype == object})
     _display(styled)
 
 
