@@ -106,8 +106,8 @@ def test_tables_3_and_4_come_from_the_code(smoke_reference):
 def test_report_opens_on_the_scorecard(smoke_reference):
     root, _, _ = smoke_reference
     html = (root / "reports" / "smoke" / "report.html").read_text()
-    first_section = html.index("Reproduction scorecard")
-    assert first_section < html.index("1. Controllers") < html.index("6. The framework")
+    first_section = html.index("Reproduction scorecard")  # after "At a glance", before every other section
+    assert html.index(">At a glance<") < first_section < html.index('id="sec-01"') < html.index('id="sec-06"')
 
 
 def test_every_code_reference_of_the_shipped_reference_file_evaluates():

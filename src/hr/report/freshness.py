@@ -4,7 +4,8 @@ nothing does nothing (as Ploomber and DVC skip unchanged tasks).
 A notebook's fingerprint is a digest of everything its execution depends on: the notebook's source, its
 parameters (profile and overrides), the library's and the report's code (every ``.py`` under ``src/hr/``), the
 paper's reference numbers (``data/paper_reference.yaml``), the installed packages' versions, every artifact of
-the profile's store (each ``manifest.json``: a rebuilt artifact has a new one), and for the notebooks that read
+the profile's store (each ``manifest.json``, and each file's size and modification time: a rebuilt or damaged
+artifact changes them), and for the notebooks that read
 the others' tables (:data:`hr.report.cli.AFTER_ALL_BEFORE`: the scorecard) those tables. The driver does not
 track which artifacts a notebook reads, so any changed artifact makes every notebook stale: conservative, never
 stale-but-skipped. The fingerprint is written beside the executed copy (``<notebook>.ipynb.fingerprint``) once
@@ -41,11 +42,17 @@ def code_digest() -> str:
 
 
 def store_digest(data_dir: Path) -> str:
-    """Every artifact's manifest in the profile's store (tables and figures left out: the notebooks write them)."""
+    """The profile's store as it is on disk (tables left out: the notebooks write them): every artifact's
+    manifest by content, and every file of every artifact by size and modification time, so that a damaged or
+    replaced file (which the store would rebuild on load, by its sha256) makes the notebooks stale too."""
     if not data_dir.exists():
         return ""
-    files = [p for p in data_dir.rglob("manifest.json") if "tables" not in p.relative_to(data_dir).parts]
-    return _digest_files(files, data_dir)
+    files = sorted(p for p in data_dir.rglob("*") if p.is_file() and "tables" not in p.relative_to(data_dir).parts)
+    h = hashlib.sha256(_digest_files([p for p in files if p.name == "manifest.json"], data_dir).encode())
+    for p in files:
+        st = p.stat()
+        h.update(f"{p.relative_to(data_dir)}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
+    return h.hexdigest()
 
 
 def tables_digest(tables_dir: Path) -> str:
