@@ -47,12 +47,17 @@ def store_digest(data_dir: Path) -> str:
     replaced file (which the store would rebuild on load, by its sha256) makes the notebooks stale too."""
     if not data_dir.exists():
         return ""
-    files = sorted(p for p in data_dir.rglob("*") if p.is_file() and "tables" not in p.relative_to(data_dir).parts)
+    files = sorted(p for p in data_dir.rglob("*") if p.is_file() and not _skipped(p.relative_to(data_dir).parts))
     h = hashlib.sha256(_digest_files([p for p in files if p.name == "manifest.json"], data_dir).encode())
     for p in files:
         st = p.stat()
         h.update(f"{p.relative_to(data_dir)}\0{st.st_size}\0{st.st_mtime_ns}\0".encode())
     return h.hexdigest()
+
+
+def _skipped(parts: tuple[str, ...]) -> bool:
+    """The store's own bookkeeping (``.locks``, temporary folders: names starting with a dot) and the tables."""
+    return "tables" in parts or any(p.startswith(".") for p in parts)
 
 
 def tables_digest(tables_dir: Path) -> str:
