@@ -270,6 +270,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--executor", default=None, action=_Once, help="where independent trials run: local (default) or ray")
     p.add_argument("--ray-address", metavar="ADDR", action=_Once,
                    help="with --executor ray: join this cluster (default: a local one)")
+    p.add_argument("--cpus", metavar="N", action=_Once,
+                   help="with --plan: the wall time on a cluster of N CPUs (a positive integer), with its critical path")
     return p
 
 
@@ -354,6 +356,19 @@ def _checked(args) -> tuple[profiles.Profile, dict, list[Path]]:
         _fail(str(e))
     if args.ray_address and args.executor != "ray":
         _fail("--ray-address: only with --executor ray")
+    if args.cpus is not None:
+        if not args.plan:
+            _fail("--cpus: only with --plan (a run uses every CPU of its cluster)")
+        if not (args.cpus.strip().isdigit() and int(args.cpus) > 0):
+            _fail(f"--cpus: a positive integer, got {args.cpus!r}")
+        args.cpus = int(args.cpus)
+    if args.executor == "ray" and args.ray_address and not args.plan:
+        from .executor import check_ray_address
+
+        _phase("ray cluster")
+        problem = check_ray_address(args.ray_address)  # unreachable, not answering, or no CPU: before any work
+        if problem:
+            _fail(problem)
     from .costs import COMPUTE_UNIT_VARIABLE, SIMULATOR_STEP_VARIABLE, compute_unit_s, simulator_step_s
 
     for variable, measure in ((SIMULATOR_STEP_VARIABLE, simulator_step_s), (COMPUTE_UNIT_VARIABLE, compute_unit_s)):
@@ -438,17 +453,17 @@ def _main(argv: list[str] | None) -> int:
                       cache_only=runenv.flag("HR_CACHE_ONLY"), profile=cfg.name)
     if args.plan:
         _phase("plan")
-        return _plan(cfg, overrides, run)
+        return _plan(cfg, overrides, run, args.cpus)
     with runenv.exported(MPLBACKEND="Agg", **run.variables()):
         return _run(args, cfg, overrides, selected, run)
 
 
-def _plan(cfg: profiles.Profile, overrides: dict, run: RunSettings) -> int:
+def _plan(cfg: profiles.Profile, overrides: dict, run: RunSettings, cpus: int | None = None) -> int:
     from .context import Context
     from .plan import describe, plan
 
     ctx = Context.create(cfg.name, overrides, run=run)
-    print(describe(ctx, plan(ctx)))
+    print(describe(ctx, plan(ctx), cpus))
     return 0
 
 
@@ -528,7 +543,7 @@ def _run_notebooks(cfg: profiles.Profile, overrides: dict, selected: list[Path],
     try:
         progress_file.write_text("")
         with runenv.exported(HR_PROGRESS_FILE=str(progress_file)):
-            built = run.executor == "local" and not run.cache_only
+            built = not run.cache_only  # local pool or Ray cluster: every stage side by side first
             if built:
                 offset = _build_phase(cfg, overrides, selected, run, progress_file, offset, costs)
                 if checker is not None and len(selected) < len(wanted):  # a rebuilt artifact: every one is stale
@@ -578,11 +593,18 @@ def _build_phase(cfg: profiles.Profile, overrides: dict, selected: list[Path], r
     offset = _show_progress(worker, progress_file, offset, costs)
     _check_stop()
     if error:
-        import traceback
+        from .executor import TrialFailed, log_failure, run_failure_log
 
         e = error[0]
-        traceback.print_exception(e, file=sys.stderr)
-        first = (f"{type(e).__name__}: {e}".splitlines() or [type(e).__name__])[0]
+        if isinstance(e, TrialFailed):  # names the trial, the cause and the log that holds its traceback
+            first = str(e).splitlines()[0]
+        else:  # not a trial's: the traceback to the run's log, the line names it
+            import traceback
+
+            first = (f"{type(e).__name__}: {e}".splitlines() or [type(e).__name__])[0]
+            where = log_failure(run_failure_log(cfg.name, run.root), "build phase", first,
+                                "".join(traceback.format_exception(e)))
+            first = f"{first}; {where}"
         print(f"hr: [build] FAILED after {time.perf_counter() - t0:.0f} s: {first}", file=sys.stderr)
         print("hr: every artifact finished so far is kept; run the same command again to resume", file=sys.stderr)
         raise SystemExit(1)

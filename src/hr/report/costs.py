@@ -25,9 +25,10 @@ import pandas as pd
 from . import progress
 
 COLUMNS = ["section", "stage", "artifacts_built", "artifacts_loaded", "wall_s", "cpu_s", "build_wall_s",
-           "plan_core_s", "plan_wall_s", "workers", "simulator_factor", "compute_factor", "measured_over_plan"]
+           "plan_core_s", "plan_wall_s", "workers", "simulator_factor", "compute_factor", "retries", "measured_over_plan"]
 # simulator_factor, compute_factor: what --plan scaled the built jobs' simulator and other shares by
-# (:func:`machine_factors`; NO_RATIO where nothing was built)
+# (:func:`machine_factors`; NO_RATIO where nothing was built); retries: how many of its trials ran again after their
+# Ray worker or node was lost (hr.report.executor.RAY_RETRIES; 0 on the local pool)
 
 
 SIMULATOR_STEP_VARIABLE = "HR_SIMULATOR_STEP_S"  # this machine's PyBullet step, measured once per run (estimate)
@@ -155,9 +156,16 @@ def record(section: str, stage: str, jobs: Sequence, artifacts: Sequence, starte
             "cpu_s": round(sum(a.cpu_time_s for _, a in built), 3),
             "build_wall_s": round(sum(a.wall_time_s for _, a in built), 3),
             "plan_core_s": round(plan_core, 1), "plan_wall_s": round(plan_wall, 1), "workers": int(workers),
-            **factor_columns(bool(built))}
+            **factor_columns(bool(built)), "retries": retries_of([j for j, _ in built])}
     progress.cost(line)
     return line
+
+
+def retries_of(jobs: Sequence) -> int:
+    """How many times these jobs' trials ran again after a lost Ray worker or node (:data:`hr.report.executor.RETRIED`)."""
+    from .executor import retries_of as retried
+
+    return retried(jobs)
 
 
 def factor_columns(built: bool) -> dict[str, float | str]:
@@ -234,20 +242,25 @@ def table(lines: Sequence[dict], notebooks: Sequence[dict] = ()) -> pd.DataFrame
     for ln in lines:
         key = (ln["section"], ln["stage"])
         if key not in rows:
-            rows[key] = dict(ln)
+            rows[key] = {**dict(ln), "retries": int(ln.get("retries", 0))}
             continue
         r = rows[key]
+        r["retries"] += int(ln.get("retries", 0))
         for k in ("artifacts_built", "wall_s", "cpu_s", "build_wall_s", "plan_core_s", "plan_wall_s"):
             r[k] = r[k] + ln[k]
         r["artifacts_loaded"] = min(r["artifacts_loaded"], ln["artifacts_loaded"]) if r["artifacts_built"] else ln["artifacts_loaded"]
     out = list(rows.values())
+    for r in out:  # the build phase: every stage's retries (its own line does not count them)
+        if r["stage"] == BUILD_PHASE:
+            r["retries"] = sum(x["retries"] for x in out if x["stage"] != BUILD_PHASE)
     for nb in notebooks:
         out.append({"section": nb["section"], "stage": "notebook", "artifacts_built": sum(
             r["artifacts_built"] for r in rows.values() if r["section"] == nb["section"]),
             "artifacts_loaded": sum(r["artifacts_loaded"] for r in rows.values() if r["section"] == nb["section"]),
             "wall_s": round(nb["wall_s"], 3), "cpu_s": float("nan"), "build_wall_s": float("nan"),
             "plan_core_s": float("nan"), "plan_wall_s": float("nan"), "workers": 0,
-            "simulator_factor": float("nan"), "compute_factor": float("nan")})
+            "simulator_factor": float("nan"), "compute_factor": float("nan"), "retries": sum(
+                r["retries"] for r in rows.values() if r["section"] == nb["section"])})
     df = pd.DataFrame(out, columns=[c for c in COLUMNS if c != "measured_over_plan"])
     # a stage's work against its estimate: CPU seconds over --plan's core-seconds (stages of the build phase
     # overlap, so their wall seconds include waiting for each other's jobs); the build phase: wall over wall

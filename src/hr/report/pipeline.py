@@ -143,11 +143,11 @@ def build_all(ctx: Context, names: Sequence[str]) -> dict[str, Any]:
     from concurrent.futures import FIRST_COMPLETED, wait
 
     from . import costs, housekeeping, progress
-    from .executor import Pools, shutdown, worker_count
+    from .executor import Pools, shutdown, slots
 
     order = closure(names)
     weight = downstream(order)
-    workers = worker_count(ctx.cfg.run.workers)
+    workers = slots(ctx.run, ctx.cfg.run.workers)  # local: cores here; ray: the cluster's CPUs
     pools = Pools(workers, ctx.run)
     done: dict[str, Any] = {}
     skipped: set[str] = set()

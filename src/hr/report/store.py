@@ -212,6 +212,49 @@ class Store:
         return self.get(spec.stage, spec.label, spec.params, build, upstream=spec.upstream, seed=spec.seed,
                         version=spec.version, numerics_mode=spec.numerics)
 
+    def put_files(self, rel: str, files: Mapping[str, bytes]) -> Artifact:
+        """Store an artifact built elsewhere (a Ray worker on a node that shares no disk with this one): ``rel``, its
+        folder under the store (``<stage>/<label>-<key>``), ``files``, its files as bytes, manifest included. The
+        files are checked against the manifest's sizes and hashes and moved into place as a build here is (a
+        temporary folder, renamed; an old copy replaced only once the new one is in place); a valid copy already
+        there (built meanwhile by another run) is kept. The manifest's ``created_unix`` is this machine's clock at
+        the write (``--force`` compares it with the run's start, on this clock), the worker's as ``built_unix``."""
+        relpath = Path(rel)
+        if relpath.is_absolute() or ".." in relpath.parts or len(relpath.parts) != 2 or MANIFEST not in files:
+            raise ValueError(f"put_files: {rel!r} is not <stage>/<label>-<key> with a manifest")
+        manifest = json.loads(files[MANIFEST])
+        key = manifest.get("key") if isinstance(manifest, dict) else None
+        if not isinstance(key, str) or not relpath.name.endswith(f"-{key}"):
+            raise ValueError(f"put_files: the manifest of {rel} does not name its key")
+        listed = manifest.get("files") or {}
+        if set(listed) != set(files) - {MANIFEST}:
+            raise ValueError(f"put_files: {rel}: the files sent are not the manifest's")
+        final = self.root / relpath
+        with _locked(self.root / ".locks" / f"{key}.lock"):
+            found, _ = self._load_valid(final)
+            if found is not None:
+                return found
+            final.parent.mkdir(parents=True, exist_ok=True)
+            tmp = final.parent / f".tmp-{final.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+            tmp.mkdir()
+            try:
+                for name, info in listed.items():
+                    data = files[name]
+                    if len(data) != info["bytes"] or hashlib.sha256(data).hexdigest() != info["sha256"]:
+                        raise ValueError(f"put_files: {rel}/{name} does not match its manifest (damaged on its way)")
+                    path = tmp / name
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    path.write_bytes(data)
+                now = time.time()
+                manifest = {**manifest, "built_unix": manifest.get("created_unix"), "created_unix": now,
+                            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(now))}
+                _write_json_atomic(tmp / MANIFEST, manifest)
+                _swap_in(tmp, final)
+            except BaseException:
+                shutil.rmtree(tmp, ignore_errors=True)
+                raise
+        return Artifact(final, key, manifest)
+
     def lookup(self, spec: Spec) -> Artifact | None:
         """The valid cached artifact for ``spec``, or None; never builds, never moves anything."""
         final = self.root / spec.stage / f"{spec.label}-{spec.key}"
