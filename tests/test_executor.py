@@ -2,6 +2,7 @@
 
 import dataclasses
 import importlib.util
+import os
 import sys
 from pathlib import Path
 
@@ -453,3 +454,21 @@ def test_a_full_disk_is_one_line_naming_the_trial_the_path_and_the_free_space(tm
         if not logged.startswith(str(full)):
             Path(logged).unlink()
     assert r.stdout.split("LEFT", 1)[1].strip() == ""  # no temporary file left in the store
+
+
+def test_a_killed_ray_trials_temporary_store_is_removed_by_the_next_trial_on_its_node(tmp_path):
+    """A worker killed with its node or by a forced cancel never cleans up: the next trial there removes the folders
+    of processes that are gone, and only those."""
+    import subprocess
+
+    from hr.report.executor import TRIAL_FOLDER_PREFIX, remove_stale_trial_folders
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = tmp_path / f"{TRIAL_FOLDER_PREFIX}{int(gone.stdout)}-abc"
+    (dead / "smoke" / "stage").mkdir(parents=True)
+    alive = tmp_path / f"{TRIAL_FOLDER_PREFIX}{os.getpid()}-def"
+    alive.mkdir()
+    other = tmp_path / f"{TRIAL_FOLDER_PREFIX}notapid-x"
+    other.mkdir()
+    assert remove_stale_trial_folders(tmp_path) == [dead]
+    assert not dead.exists() and alive.exists() and other.exists()

@@ -178,6 +178,9 @@ def cluster():
         c.stop()
         shutil.rmtree(hidden, ignore_errors=True)
         shutil.rmtree(logs, ignore_errors=True)
+        from hr.report.executor import remove_stale_trial_folders
+
+        remove_stale_trial_folders(Path(tempfile.gettempdir()))  # the killed and cancelled trials' (their node is gone)
 
 
 def _driver(root: Path, *args: str, address: str) -> subprocess.Popen:

@@ -540,6 +540,30 @@ def _artifact_files(folder: Path) -> dict[str, bytes]:
     return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
+TRIAL_FOLDER_PREFIX = "hr-trial-"  # a Ray trial's temporary store: <system temporary folder>/hr-trial-<pid>-<random>
+
+
+def remove_stale_trial_folders(base: Path) -> list[Path]:
+    """Remove the temporary stores under ``base`` of trials whose worker process is gone (killed with its node or
+    by a forced cancel, so its own clean-up never ran); a folder of a live process is left alone. The removed."""
+    removed = []
+    for folder in Path(base).glob(f"{TRIAL_FOLDER_PREFIX}*-*"):
+        try:
+            pid = int(folder.name[len(TRIAL_FOLDER_PREFIX):].split("-", 1)[0])
+        except ValueError:
+            continue
+        try:
+            os.kill(pid, 0)
+            continue  # alive (or another user's process of that pid): not ours to judge
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
 def _ray_trial(fn, job, env, *upstream):
     """A trial in a Ray worker, which need not see the driver's disk: the upstream artifacts arrive as bytes
     (``upstream``: (key, (stage folder, artifact folder), files)), the job builds into a temporary store of its
@@ -559,7 +583,8 @@ def _ray_trial(fn, job, env, *upstream):
     store = getattr(job, "store", None)
     if not isinstance(store, Store):
         return _guarded(fn, job, local=False)
-    tmp = Path(tempfile.mkdtemp(prefix=f"hr-trial-{os.getpid()}-"))
+    remove_stale_trial_folders(Path(tempfile.gettempdir()))  # what killed trials on this node left
+    tmp = Path(tempfile.mkdtemp(prefix=f"{TRIAL_FOLDER_PREFIX}{os.getpid()}-"))
     try:
         root = tmp / Path(store.root).name
         folders = {}
