@@ -607,21 +607,3 @@ def _teleport(u, t: Task, positions: np.ndarray, tolerance: float = PLACEMENT_TO
             restore_arm()
             out["fallback"] = "cube inside the arm"
     return out
-    if t.width > 3:
-        body = sim._bodies_idx["object"]
-        before, orientation = pc.getBasePositionAndOrientation(body)
-        velocity = pc.getBaseVelocity(body)
-        cube = np.array(positions[3:6], dtype=float)
-        out["cube_lifted_m"] = float(max(0.0, rest_height - cube[2]))
-        out["cube_lowered_m"] = float(max(0.0, cube[2] - rest_height))
-        cube[2] = rest_height  # on the table: never inside it, never floating above it (counted above)
-        out["cube_jump_m"] = float(np.linalg.norm(cube - np.asarray(before)))
-        pc.resetBasePositionAndOrientation(body, cube, orientation)
-        pc.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-        deepest = min((c[8] for c in pc.getClosestPoints(arm_body, body, 0.0)), default=0.0)
-        if deepest < -PENETRATION:
-            pc.resetBasePositionAndOrientation(body, before, orientation)
-            pc.resetBaseVelocity(body, *velocity)
-            restore_arm()
-            out["fallback"] = True
-    return out

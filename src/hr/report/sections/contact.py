@@ -484,9 +484,10 @@ def projected_high(b: int, c: int, n: int, n_decide: int) -> float:
 
 
 def choose(table: pd.DataFrame, decision_episodes: int) -> pd.Series:
-    """The configuration to decide (PandaPush, any family, schedule and mode, N > 1): on the selection episodes,
-    the fastest whose interval would lie within the margin at ``decision_episodes`` were its disagreement
-    shares to hold (:func:`projected_high`); where none would, the one nearest to it. Ties: the smaller error."""
+    """The configuration to decide (PandaPush, any family, schedule and mode, N > 1), from ``table`` (the
+    candidates measured on the choice episodes, :func:`candidate_table`): the fastest whose interval would lie
+    within the margin at ``decision_episodes`` were its disagreement shares to hold (:func:`projected_high`);
+    where none would, the one nearest to it. Ties: the smaller error."""
     push = table[(table.env == ENV_NAMES["push"]) & (table.sync_interval > 1)].copy()
     if push.empty:
         raise ValueError("contact: no PandaPush configuration with N > 1 to choose from")
