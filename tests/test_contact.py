@@ -490,3 +490,29 @@ def test_the_controller_choice_claim_reads_the_ranks():
     assert claim["largest_error"] == 0.1 and claim["largest_error_controller"] == "e"
     swapped = choice.assign(hybrid_final_state_success=[0.6, 0.72, 0.45, 0.41, 0.2])
     assert section.choice_claim(swapped)["claim"] == "does not hold"
+
+
+def test_run_seed_moves_section_9s_model_fits_and_nothing_else(monkeypatch):
+    """``run.seed`` is the training seed: section 9's world models train on ``seed + run.seed``; their data and
+    every episode stay where ``evaluation.seed`` puts them, and the job is another artifact."""
+    from hr.report.context import Context
+    from hr.report.sections import contact as section
+
+    base, moved = (section.contact_jobs(Context.create("smoke", {"run.seed": s}))[0] for s in (0, 3))
+    assert (base.params.train_seed, moved.params.train_seed) == (0, 3)
+    assert dataclasses.replace(moved.params, train_seed=0) == base.params
+    assert base.spec.key != moved.spec.key
+    fits = []
+
+    class Stop(Exception):
+        pass
+
+    def fit(family, data, hidden, epochs, batch_size, learning_rate, seed):
+        fits.append(seed)
+        raise Stop
+
+    monkeypatch.setattr(contact, "fit", fit)
+    p = dataclasses.replace(moved.params, controller_episodes=1, dataset_episodes=2, validation_episodes=1, steps=3)
+    with pytest.raises(Stop):
+        section.study(moved.task, p)
+    assert fits == [p.seed + 3]

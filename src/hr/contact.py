@@ -38,11 +38,11 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 import pandas as pd
 
-from . import guards
+from . import guards, panda
 from .datasets import HISTORY
-from .envs import SUCCESS_THRESHOLD, make_env
-from .push import STEP, make_push_env, scripted_push
-from .stepper import SYNC_MODES, BatchStepper, Layout, check_mode, place  # noqa: F401  (SYNC_MODES: hr.contact's name)
+from .envs import SUCCESS_THRESHOLD, make_env, scripted_reach  # noqa: F401  (scripted_reach: hr.contact's name)
+from .push import make_push_env, scripted_push
+from .stepper import SYNC_MODES, BatchStepper, Layout, check_mode, place  # noqa: F401  (SYNC_MODES, place: hr.contact's names)
 
 if TYPE_CHECKING:  # hr.world_model loads torch, which the report's notebooks do not need to read this module
     from .world_model import WorldModel
@@ -51,12 +51,6 @@ FAMILY_INPUTS = {"mlp": "position", "markov": "position_velocity", "gru": "windo
                  "transformer": "attention"}  # family -> WorldModel inputs
 FAMILIES = tuple(FAMILY_INPUTS)
 CONTACT_SPEED = 1e-3  # a cube that moves more than this per step (m) is in contact
-
-
-def scripted_reach(obs: dict) -> np.ndarray:
-    """PandaReach's scripted controller: straight to the goal, proportional, clipped."""
-    o = np.asarray(obs["observation"], dtype=np.float64)
-    return np.clip((np.asarray(obs["desired_goal"], dtype=np.float64) - o[:3]) / STEP, -1.0, 1.0).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -553,57 +547,5 @@ def rollout(t: Task, step: Callable | None, family: str, sync_interval: int, hor
 
 
 def _teleport(u, t: Task, positions: np.ndarray, tolerance: float = PLACEMENT_TOLERANCE, rest_height: float = 0.02) -> dict:
-    """Place the arm (IK) and, on push, the cube (on the table at ``rest_height``, at rest, its orientation kept)
-    at the imagined state, or fall back: where the arm would land farther than ``tolerance`` from the imagined
-    end effector, or the cube would sit more than :data:`PENETRATION` inside the arm, the simulator is left as
-    it was (the real step then continues from its own state, as reset sync does) and ``fallback`` says so.
-    Returns the arm's distance from the imagined end effector after IK, how far the cube jumped, how far an
-    imagined cube inside the table was lifted onto it or one above it lowered onto it (m), and ``fallback``."""
-    robot, sim = u.robot, u.sim
-    pc, arm_body = sim.physics_client, sim._bodies_idx[robot.body_name]
-    joints = list(robot.joint_indices)
-    saved = [pc.getJointState(arm_body, j)[:2] for j in joints]
-    arm_error = place(robot, sim, positions[:3])
-    out = {"arm_error_m": arm_error, "cube_jump_m": 0.0, "cube_lifted_m": 0.0, "cube_lowered_m": 0.0,
-           "cube_separated_m": 0.0, "fallback": ""}
-
-    def restore_arm():
-        for j, (q, v) in zip(joints, saved):
-            pc.resetJointState(arm_body, j, q, v)
-
-    if arm_error > tolerance:
-        restore_arm()
-        out["fallback"] = "arm beyond tolerance"
-        return out
-    if t.width > 3:
-        body = sim._bodies_idx["object"]
-        before, orientation = pc.getBasePositionAndOrientation(body)
-        velocity = pc.getBaseVelocity(body)
-        cube = np.array(positions[3:6], dtype=float)
-        out["cube_lifted_m"] = float(max(0.0, rest_height - cube[2]))
-        out["cube_lowered_m"] = float(max(0.0, cube[2] - rest_height))
-        cube[2] = rest_height  # on the table: never inside it, never floating above it (counted above)
-        pc.resetBasePositionAndOrientation(body, cube, orientation)
-        pc.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
-        moved = 0.0
-        for _ in range(SEPARATIONS):  # an imagined cube inside the fingers: pushed out along the contact normal
-            points = pc.getClosestPoints(arm_body, body, 0.0)
-            deepest = min(points, key=lambda c: c[8], default=None)
-            if deepest is None or deepest[8] >= -PENETRATION:
-                break
-            normal = np.array(deepest[7][:2], dtype=float)  # on the cube, from the cube toward the arm
-            if np.linalg.norm(normal) < 1e-6:
-                break
-            shift = normal / np.linalg.norm(normal) * deepest[8]  # away from the arm by the depth
-            cube[:2] += shift
-            moved += float(np.linalg.norm(shift))
-            pc.resetBasePositionAndOrientation(body, cube, orientation)
-        out["cube_separated_m"] = moved
-        out["cube_jump_m"] = float(np.linalg.norm(cube - np.asarray(before)))
-        deepest = min((c[8] for c in pc.getClosestPoints(arm_body, body, 0.0)), default=0.0)
-        if deepest < -PENETRATION:
-            pc.resetBasePositionAndOrientation(body, before, orientation)
-            pc.resetBaseVelocity(body, *velocity)
-            restore_arm()
-            out["fallback"] = "cube inside the arm"
-    return out
+    """Teleport sync on a section 9 task: :func:`hr.panda.teleport` with the cube where the task has one."""
+    return panda.teleport(u, positions, t.width > 3, tolerance, rest_height, PENETRATION, SEPARATIONS)

@@ -14,28 +14,32 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .engine import CompiledWorldModel, act, batch_start, clip, handles, reset_batch
+from .engine import CompiledWorldModel, act, batch_start, clip, reset_batch
 from .guards import finite_float, positive_int
 from .policies import Policy, as_compiled
-from .sync import fast_rollout
+from .sync import fast_rollout, rollout_layout
 
 
 def component_costs(envs: Sequence, policy: Policy, model: CompiledWorldModel, horizon: int,
-                    seeds: Sequence[int], samples: int = 200, replayed: int = 4) -> dict[str, float]:
+                    seeds: Sequence[int], samples: int = 200, replayed: int = 4, task=None) -> dict[str, float]:
     """Per-step cost (ms) of each component of the fast engine for a batch of B = len(envs).
 
     ``policy_ms`` and ``world_model_ms``: one batched call, on the start observations. ``simulator_ms``:
     B simulator steps, measured by replaying the actions of a recorded N = 1 rollout on ``replayed``
-    members from their resets (a step's cost depends on how the arm moves), scaled to B. Medians of
-    3 interleaved rounds."""
+    members from their resets (a step's cost depends on how the arm moves), scaled to B, through the task's
+    layout as the batched loop steps it (``task``: as :func:`hr.sync.fast_rollout` takes it; None, PandaReach).
+    Medians of 3 interleaved rounds."""
     batch = len(envs)
+    layout = rollout_layout(task, envs)
     policy = as_compiled(policy)
     starts = reset_batch(envs, seeds)
-    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, samples)
+    pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, samples, layout.dtype)
     action = clip(policy.mean(pv, bias), -1.0, 1.0)
+    position, velocity = pv[:, layout.positions], pv[:, layout.velocities]
     m = min(batch, replayed)
-    recorded = fast_rollout(envs[:m], policy, model, 1, horizon, seeds[:m]).actions  # (m, T, 3)
-    sims = handles(envs[:m])
+    recorded = fast_rollout(envs[:m], policy, model, 1, horizon, seeds[:m], task=task).actions  # (m, T, 3)
+    sims = layout.handles(envs[:m])
+    step = layout.real_step
     rounds: dict[str, list[float]] = {"policy_ms": [], "world_model_ms": [], "simulator_ms": []}
     for _ in range(3):
         t0 = time.perf_counter()
@@ -43,15 +47,13 @@ def component_costs(envs: Sequence, policy: Policy, model: CompiledWorldModel, h
             act(policy, pv, bias, goal, noise, picks, i)
         t1 = time.perf_counter()
         for _ in range(samples):
-            model.delta(pv[:, :3], pv[:, 3:], action)
+            model.delta(position, velocity, action)
         t2 = time.perf_counter()
         reset_batch(envs[:m], seeds[:m])
         t3 = time.perf_counter()
         for t in range(horizon):
-            for b, (robot, sim) in enumerate(sims):
-                robot.set_action(recorded[b, t])
-                sim.step()
-                robot.get_obs()
+            for b, h in enumerate(sims):
+                step(envs[b], *h, recorded[b, t])
         t4 = time.perf_counter()
         rounds["policy_ms"].append((t1 - t0) / samples * 1e3)
         rounds["world_model_ms"].append((t2 - t1) / samples * 1e3)

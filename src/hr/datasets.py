@@ -27,31 +27,36 @@ HISTORY = 4  # a window input's length, steps (the GRU world model's inputs, hr.
 
 
 def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int, seed: int,
-            stop_on_success: bool) -> pd.DataFrame:
+            stop_on_success: bool, task=None) -> pd.DataFrame:
     """Roll out ``policy`` and return its transitions. A non-finite action or state stops the collection
     with a one-line :class:`hr.guards.NonFiniteError` naming the step (nothing non-finite is ever kept
     or silently dropped).
 
     With ``stop_on_success`` an episode ends when the goal is reached (panda-gym's termination);
     otherwise it runs ``max_steps`` steps, the arm holding or leaving the goal as the policy decides.
+    ``task``: None, PandaReach-v3 (:func:`hr.make_env`); else a reach task, an :class:`hr.tasks.Task` (``hr.tasks.
+    task(name)`` for a name of :data:`hr.tasks.ROLLOUT_TASKS`), whose environment, layout (the end effector's position and velocity in
+    its observation) and action (:meth:`hr.tasks.Task.env_action`) the collection then uses.
     """
     import torch
 
     episodes = guards.positive_int("episodes", episodes)
     max_steps = guards.positive_int("max_steps", max_steps)
     seed = guards.positive_int("seed", seed, minimum=0)
+    t = None if task is None else _checked_task(task)
     torch.manual_seed(seed)  # GRPO's grouped selection draws from torch's generator
-    env = make_env(max_steps)
+    env = make_env(max_steps) if t is None else t.make(max_steps)
+    ix_p, ix_v = (slice(0, 3), slice(3, 6)) if t is None else (t.layout.positions, t.layout.velocities)
     rows, meta = [], []
     for i in range(episodes):
         obs, _ = env.reset(seed=seed + i)
-        for t in range(max_steps):
+        for t_ in range(max_steps):
             action = np.clip(np.asarray(policy(obs), dtype=np.float64).reshape(3), -1.0, 1.0)
-            x = np.asarray(obs["observation"][:3], dtype=np.float64)
-            v = np.asarray(obs["observation"][3:6], dtype=np.float64)
-            obs, _, terminated, truncated, _ = env.step(action)
-            rows.append(np.concatenate([x, action, np.asarray(obs["observation"][:3], dtype=np.float64) - x, v]))
-            meta.append((i, t))
+            x = np.asarray(obs["observation"][ix_p], dtype=np.float64)
+            v = np.asarray(obs["observation"][ix_v], dtype=np.float64)
+            obs, _, terminated, truncated, _ = env.step(action if t is None else t.env_action(action))
+            rows.append(np.concatenate([x, action, np.asarray(obs["observation"][ix_p], dtype=np.float64) - x, v]))
+            meta.append((i, t_))
             if truncated or (terminated and stop_on_success):
                 break
     df = pd.DataFrame(np.asarray(rows), columns=COLUMNS + VELOCITY)
@@ -59,6 +64,12 @@ def collect(policy: Callable[[dict], np.ndarray], episodes: int, max_steps: int,
     df.insert(0, "episode", ep[:, 0])
     df.insert(1, "step", ep[:, 1])
     return check_transitions(df, COLUMNS + VELOCITY)
+
+
+def _checked_task(task):
+    if not callable(getattr(task, "check_reach", None)):
+        raise ValueError(f"task: needs an hr.tasks.Task (hr.tasks.task(name)) or None, got {task!r}")
+    return task.check_reach()
 
 
 def check_transitions(df: pd.DataFrame, columns: list[str] | None = None) -> pd.DataFrame:

@@ -7,77 +7,15 @@ through ``env.unwrapped`` (``.sim``, ``.robot``, ``.task``). Observations are di
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
-import functools
-import inspect
-import os
-import sys
-from typing import Iterator
-
 import gymnasium as gym
 import numpy as np
 
 from . import guards
+from .panda import CachingClient, fast_client, quiet_native_output  # noqa: F401  (hr.envs' names for them)
 
 ENV_ID = "PandaReach-v3"
 SUCCESS_THRESHOLD = 0.05  # m, eq. 1 of the paper; panda-gym's distance_threshold
-
-
-@contextlib.contextmanager
-def quiet_native_output() -> Iterator[None]:
-    """Silence what PyBullet's C code prints on import and connect (it would land in notebook outputs)."""
-    libc = ctypes.CDLL(None)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    libc.fflush(None)
-    saved = {fd: os.dup(fd) for fd in (1, 2)}
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        for fd in saved:
-            os.dup2(devnull, fd)
-        yield
-    finally:
-        libc.fflush(None)
-        for fd, copy in saved.items():
-            os.dup2(copy, fd)
-            os.close(copy)
-        os.close(devnull)
-
-
-with quiet_native_output():
-    import panda_gym  # noqa: F401  (registers PandaReach-v3; imported here so spawned workers see it)
-    import pybullet
-    from pybullet_utils.bullet_client import BulletClient
-
-
-class CachingClient(BulletClient):
-    """pybullet_utils' client, with each PyBullet function it hands out kept once made.
-
-    ``BulletClient.__getattr__`` builds a new ``functools.partial`` (after an ``inspect.isbuiltin`` check) on
-    every attribute read, and panda-gym reads one per PyBullet call: about 33 a PandaReach step, 20 of them
-    ``stepSimulation``. Keeping the partial (the same function, the same client id) makes the same calls
-    with the same arguments, so every number is unchanged; ``env.step`` measured 1.02-1.06x faster here
-    (1.45 against 1.38 ms, 3,000 steps, alternated). ``disconnect`` is never kept: reading it marks the
-    client closed, as in the parent."""
-
-    def __getattr__(self, name):
-        attribute = getattr(pybullet, name)
-        if inspect.isbuiltin(attribute):
-            attribute = functools.partial(attribute, physicsClientId=self._client)
-        if name == "disconnect":
-            self._client = -1
-        else:
-            self.__dict__[name] = attribute
-        return attribute
-
-
-def fast_client(env: gym.Env) -> gym.Env:
-    """``env`` with its PyBullet client switched to :class:`CachingClient` (in place; returned for chaining)."""
-    sim = env.unwrapped.sim
-    if type(sim.physics_client) is BulletClient:
-        sim.physics_client.__class__ = CachingClient
-    return env
+ACTION_STEP = 0.05  # metres per unit action (panda-gym's end-effector control)
 
 
 class ReproducibleResets(gym.Wrapper):
@@ -179,3 +117,9 @@ class ActionRepeat(gym.Wrapper):
                 break
         info = dict(info, closest_distance=closest)  # over every simulator step of the block, not only the last
         return obs, total, terminated, truncated, info
+
+
+def scripted_reach(obs: dict) -> np.ndarray:
+    """PandaReach's scripted controller: straight to the goal, proportional, clipped."""
+    o = np.asarray(obs["observation"], dtype=np.float64)
+    return np.clip((np.asarray(obs["desired_goal"], dtype=np.float64) - o[:3]) / ACTION_STEP, -1.0, 1.0).astype(np.float32)

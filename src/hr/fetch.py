@@ -21,7 +21,7 @@ FetchPush's the site and the object (positions 0-5; velocities 20-22 and 14-16):
   ``MjData``: nothing is stepped), their velocities so that the site moves at the imagined velocity, and the
   mocap target on the gripper (the weld that moves the arm is satisfied at the write), then ``mj_forward``.
   The joints read back are the ones written, exactly; the site lands within :data:`PLACEMENT_TOLERANCE` of the
-  imagined position where the arm reaches it with that orientation (PyBullet's IK, :func:`hr.stepper.place`,
+  imagined position where the arm reaches it with that orientation (PyBullet's IK, :func:`hr.panda.place`,
   lands 1e-4 to 1e-2 m off and zeroes the velocities); beyond that reach (FetchPush: a gripper imagined far out
   and low, the elbow straight) the Newton steps stop after :data:`PLACEMENT_ITERATIONS` near the closest
   reachable point (measured: 2.5 mm off, where the best solution keeping the orientation is 2.2 mm off), and

@@ -18,13 +18,14 @@ import gymnasium as gym
 import numpy as np
 
 from . import guards
-from .envs import FiniteSteps, ReproducibleResets, fast_client, quiet_native_output
+from .envs import ACTION_STEP, FiniteSteps, ReproducibleResets, fast_client, quiet_native_output
+from .panda import renew_object  # noqa: F401  (hr.push's name for it)
 
 PUSH_ENV_ID = "PandaPush-v3"
 CUBE_HALF = 0.02  # the cube's half size, m
 HOVER = 0.10  # approach height of the end effector, m (the fingers reach below it)
 PUSH_HEIGHT = 0.022  # the end effector at the cube's centre height while pushing
-STEP = 0.05  # metres per unit action (panda-gym's end-effector control)
+STEP = ACTION_STEP  # metres per unit action (panda-gym's end-effector control)
 HOLD = 0.015  # the cube this close to the goal (m): the controller stops
 PUSH_SPEED = 0.5  # the largest action while pushing: the cube must not slide past the goal
 SLOW_WITHIN = 0.08  # closer than this to the goal (m), the push slows in proportion
@@ -45,16 +46,6 @@ class FreshContacts(gym.Wrapper):
     def reset(self, **kwargs):
         renew_object(self.env.unwrapped)
         return self.env.reset(**kwargs)
-
-
-def renew_object(u) -> None:
-    """Remove PandaPush's cube and create it again (same shape, mass and colour as panda-gym's scene): a body
-    with no contact manifolds (:class:`FreshContacts`)."""
-    sim = u.sim
-    sim.physics_client.removeBody(sim._bodies_idx.pop("object"))
-    size = u.task.object_size
-    sim.create_box(body_name="object", half_extents=np.ones(3) * size / 2, mass=1.0,
-                   position=np.array([0.0, 0.0, size / 2]), rgba_color=np.array([0.1, 0.9, 0.1, 1.0]))
 
 
 def make_push_env(max_episode_steps: int | None = None) -> gym.Env:

@@ -146,7 +146,7 @@ def sparse_reward(distance: float) -> float:
 
 
 def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int, seed: int,
-                   record: bool = True, start: dict | None = None) -> HybridRecord | None:
+                   record: bool = True, start: dict | None = None, task=None) -> HybridRecord | None:
     """Run T = ``horizon`` steps; step t is a simulator step when t mod N == 0, else a world-model step.
 
     At a real step the simulator executes the action and its observation becomes the current one (the
@@ -154,16 +154,23 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
     s + f(s, a) and a synthetic observation replaces position and achieved goal, desired goal unchanged.
     Reaching the goal does not end the rollout. ``env`` must allow ``horizon`` steps without truncation.
     With ``record=False`` nothing is kept (the timing path); ``start`` is the observation of a reset the
-    caller already made with ``seed`` (so that timing can leave the reset out).
+    caller already made with ``seed`` (so that timing can leave the reset out). ``task``: None, PandaReach-v3;
+    else a reach task's name or :class:`hr.tasks.Task` (:data:`hr.tasks.ROLLOUT_TASKS`): the policy gives the
+    3-value end-effector action, the environment steps :meth:`hr.tasks.Task.env_action` of it, and the state is
+    the task's end-effector position.
     """
     n = guards.positive_int("sync_interval", sync_interval)
+    from .tasks import reach_task
+
+    t_ = reach_task(task)
+    ix = slice(0, 3) if t_ is None else t_.layout.positions
     policy = as_callable(policy)
     t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, -(-t_max // n))  # the simulator is stepped at t = 0, N, 2N, ...
     obs = start if start is not None else env.reset(seed=seed)[0]
     with seed_controller(seed):
         last_real = obs
-        state = np.asarray(obs["observation"][:3], dtype=np.float64)
+        state = np.asarray(obs["observation"][ix], dtype=np.float64)
         if record:
             goal = np.asarray(obs["desired_goal"], dtype=np.float64)
             real = np.zeros(t_max, dtype=bool)
@@ -176,9 +183,9 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
             action = np.clip(policy(obs), -1.0, 1.0)
             check_finite("action", action, t)
             if t % n == 0:
-                obs, reward, *_ = env.step(action)
+                obs, reward, *_ = env.step(action if t_ is None else t_.env_action(action))
                 last_real = obs
-                state = np.asarray(obs["observation"][:3], dtype=np.float64)
+                state = np.asarray(obs["observation"][ix], dtype=np.float64)
             else:
                 state = state + model.predict_delta(state, action)
                 check_finite("world-model state", state, t)
@@ -187,7 +194,7 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
             if record:
                 real[t] = t % n == 0
                 observed[t + 1] = state
-                simulator[t + 1] = np.asarray(last_real["observation"][:3], dtype=np.float64)
+                simulator[t + 1] = np.asarray(last_real["observation"][ix], dtype=np.float64)
                 actions[t] = action
                 rewards[t] = float(reward) if reward is not None else sparse_reward(np.linalg.norm(state - goal))
         if not record:

@@ -37,10 +37,9 @@ import numpy as np
 
 from .engine import F32, CompiledWorldModel, check_simulator, handles
 from .guards import check_finite, positive_int
+from .panda import EE_ORIENTATION, IK_ITERATIONS, IK_THRESHOLD, place  # noqa: F401  (hr.stepper's names for them)
 
 SYNC_MODES = ("reset", "teleport")
-IK_ITERATIONS, IK_THRESHOLD = 100, 1e-6
-EE_ORIENTATION = np.array([1.0, 0.0, 0.0, 0.0])  # panda-gym's end-effector control keeps this orientation
 
 
 def check_tau(tau) -> float | None:
@@ -55,18 +54,6 @@ def check_mode(mode: str) -> str:
     if mode not in SYNC_MODES:
         raise ValueError(f"mode: unknown sync mode {mode!r}; allowed: {', '.join(SYNC_MODES)}")
     return mode
-
-
-def place(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS, threshold: float = IK_THRESHOLD
-          ) -> float:
-    """Move the arm so that its end effector is at ``position`` (IK, joints reset, velocities zero);
-    returns the placement error in metres."""
-    angles = sim.physics_client.calculateInverseKinematics(
-        bodyUniqueId=sim._bodies_idx[robot.body_name], endEffectorLinkIndex=robot.ee_link,
-        targetPosition=np.asarray(position, dtype=float), targetOrientation=EE_ORIENTATION,
-        maxNumIterations=iterations, residualThreshold=threshold)
-    robot.set_joint_angles(np.asarray(angles))
-    return float(np.linalg.norm(robot.get_ee_position() - np.asarray(position)))
 
 
 def ensemble_delta(models: Sequence[CompiledWorldModel], position, velocity, action) -> tuple[np.ndarray, np.ndarray]:

@@ -105,7 +105,7 @@ def _env_name(env) -> str:
     return spec.id if spec is not None and getattr(spec, "id", None) else type(env.unwrapped).__name__
 
 
-def _layout(task, envs: Sequence = (), mode: str = "reset") -> Layout:
+def rollout_layout(task, envs: Sequence = (), mode: str = "reset") -> Layout:
     """The stepper's layout for fast_rollout's ``task`` (None: PandaReach's, :data:`hr.stepper.REACH`), with the
     environments and the sync mode checked against it, one line each, before any work: every environment
     goal-conditioned; with no task, panda-gym environments; with one, a reach task (fast_rollout records 3
@@ -159,7 +159,7 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     (``task.make``) and state layout the loop then uses. Refused with one line before any work: environments that
     are not goal-conditioned, other environments than panda-gym's without ``task``, a task that is not a reach
     task or whose observation is not the environments', teleport sync with a task that cannot teleport."""
-    layout = _layout(task, envs, mode)
+    layout = rollout_layout(task, envs, mode)
     models = list(model) if isinstance(model, (list, tuple)) else [model]
     policy = as_compiled(policy)
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)

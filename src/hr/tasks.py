@@ -31,24 +31,26 @@ from typing import Callable
 import numpy as np
 
 from .engine import CompiledPolicy
-from .envs import SUCCESS_THRESHOLD, make_env
+from .envs import ACTION_STEP, SUCCESS_THRESHOLD, make_env, scripted_reach
 from .stepper import REACH, Layout
 
 
 class ScriptedReach(CompiledPolicy):
     """A reach task's scripted controller as the batched loop's policy: straight to the goal, proportional (an
     action of 1 asks for ``step`` metres), clipped by the loop; in float64 (the goal too), no network.
-    ``positions``: where the end effector's position is in the observation row."""
+    ``positions``: where the end effector's position is in the observation row; ``speed`` < 1: every action
+    value clipped to +-speed as well (a slow controller, which far goals defeat within the horizon)."""
 
-    def __init__(self, step: float, positions: slice = slice(0, 3)):
-        self.step, self.positions = float(step), positions
+    def __init__(self, step: float, positions: slice = slice(0, 3), speed: float = 1.0):
+        self.step, self.positions, self.speed = float(step), positions, float(speed)
         self.rest, self.act1, self.squash, self.grouped, self.algo, self.sb3 = None, None, False, None, "scripted", None
 
     def goal_bias(self, goal: np.ndarray) -> np.ndarray:
         return np.array(goal, np.float64)
 
     def mean(self, pv: np.ndarray, bias: np.ndarray) -> np.ndarray:
-        return (bias - pv[:, self.positions]) / self.step
+        out = (bias - pv[:, self.positions]) / self.step
+        return out if self.speed >= 1.0 else np.clip(out, -self.speed, self.speed)
 
     def predict(self, obs: dict) -> np.ndarray:
         """The clipped action (3,) for one observation dictionary, as the batched loop computes it."""
@@ -90,7 +92,11 @@ class Task:
     state: tuple[Callable, Callable] | None = None  # (read, write) of the simulator's whole state, where it has one
 
     def env_action(self, action: np.ndarray) -> np.ndarray:
-        """The environment's action (float32) for a 3-value end-effector action."""
+        """The environment's action for a 3-value end-effector action: the action itself where the environment
+        takes 3 values (PandaReach: what the reference loops hand panda-gym), else float32 with the rest 0
+        (Fetch's gripper)."""
+        if self.action_width == 3:
+            return action
         out = np.zeros(self.action_width, np.float32)
         out[:3] = action
         return out
@@ -111,6 +117,14 @@ class Task:
         ``is_success``."""
         return np.linalg.norm(np.asarray(achieved) - np.asarray(goal), axis=-1) < self.threshold
 
+    def check_reach(self) -> "Task":
+        """This task, refused with one line unless it is a reach task (3 positions, the end effector's: what
+        :func:`hr.fast_rollout`, :func:`hr.hybrid_rollout` and a dataset row hold)."""
+        if self.position_count != 3:
+            raise ValueError(f"task: needs a reach task (the end effector's 3 positions); {self.name} has "
+                             f"{self.position_count}; allowed: {', '.join(ROLLOUT_TASKS)}")
+        return self
+
     def read_state(self, env) -> dict:
         """The simulator's whole state of ``env`` (copies); refused where the adapter has none."""
         return self._state("read_state")[0](env)
@@ -127,10 +141,7 @@ class Task:
 
 
 def _panda_reach() -> Task:
-    from .contact import scripted_reach
-    from .push import STEP
-
-    return Task("PandaReach-v3", "pybullet", make_env, REACH, scripted_reach, ScriptedReach(STEP))
+    return Task("PandaReach-v3", "pybullet", make_env, REACH, scripted_reach, ScriptedReach(ACTION_STEP))
 
 
 def _fetch_reach() -> Task:
@@ -165,3 +176,9 @@ def task(name: str | Task) -> Task:
     if name not in _BUILT:
         _BUILT[name] = _MAKERS[name]()
     return _BUILT[name]
+
+
+def reach_task(name):
+    """The reach task ``name`` names (None: None, PandaReach through :func:`hr.make_env`), refused with one line
+    where it is not one (:meth:`Task.check_reach`)."""
+    return None if name is None else task(name).check_reach()

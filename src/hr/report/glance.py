@@ -17,7 +17,7 @@ import pandas as pd
 COLUMNS = ["section", "question", "answer", "number", "sample", "table"]
 SECTIONS = {"01": "1. Controllers", "02": "2. World models", "03": "3. Hybrid rollout", "04": "4. The fast engine",
             "05": "5. Fidelity", "06": "6. The framework", "07": "7. Scorecard", "08": "8. Hybrid training",
-            "09": "9. Contact"}
+            "09": "9. Contact", "10": "10. Simulators"}
 # the scorecard's entries, each asked as one question of its section (the per-number verdicts are the scorecard's)
 ENTRIES = {"world_model_datasets": ("02", "the dataset sizes"), "datasets": ("02", "the dataset sizes"),
            "world_model_one_step": ("02", "the world model's one-step accuracy (R², MSE)"),
@@ -186,6 +186,24 @@ def _contact(tables: Path) -> list[dict]:
     return rows
 
 
+def _simulators(tables: Path) -> list[dict]:
+    rows = []
+    pays, speed = _read(tables, "simulators_pays_up_to"), _read(tables, "simulators_speedup")
+    if pays is None or speed is None:
+        return rows
+    for p in pays.itertuples():
+        yes = pd.notna(p.largest_speedup_within)
+        g = speed[(speed.task == p.task) & (speed.path == "batched")]
+        top = g[g.sync_interval == g.sync_interval.max()].sort_values("speedup").iloc[-1]
+        number = (f"{float(p.largest_speedup_within):.1f}x at N = {int(p.at_sync_interval)}, {p.sync_mode} (error up to "
+                  f"{_f(p.final_state_error_high)})" if yes else
+                  f"{p.largest_speedup_within_text}; {float(top.speedup):.1f}x at N = {int(top.sync_interval)}")
+        rows.append({"section": "10", "question": f"On {p.task} ({p.simulator}), does hybrid rollout pay with its estimate "
+                     f"within {MARGIN} of the simulator's?", "answer": "yes" if yes else "no", "number": number,
+                     "sample": f"{int(p.episodes)} episodes", "table": "simulators_pays_up_to"})
+    return rows
+
+
 def _regenerated(tables: Path) -> list[dict]:
     """Per report section, whether this run regenerated each of the paper's tables and figures it owns."""
     items = _read(tables, "paper_items")
@@ -206,7 +224,7 @@ def _regenerated(tables: Path) -> list[dict]:
 
 
 BUILDERS: tuple[Callable[[Path], list[dict]], ...] = (_controllers, _regenerated, _scorecard, _engine, _fidelity,
-                                                       _training, _contact)
+                                                       _training, _contact, _simulators)
 
 
 def build(tables: Path) -> pd.DataFrame:
@@ -254,7 +272,7 @@ def opening(df: pd.DataFrame, section: str) -> str:
     return " ".join(out)
 
 
-def readme(df: pd.DataFrame, sections: tuple[str, ...] = ("01", "04", "05", "07", "08", "09")) -> str:
+def readme(df: pd.DataFrame, sections: tuple[str, ...] = ("01", "04", "05", "07", "08", "09", "10")) -> str:
     """The README's "Results at a glance": the rows of ``sections``, the section named instead of linked."""
     rows = df[df.section.isin([SECTIONS[s] for s in sections])]
     head = "| section | question | answer | number | sample |\n|---|---|---|---|---|\n"

@@ -179,3 +179,21 @@ def by_controller(_ctx, jobs: Sequence, arts: Sequence[Artifact], _up) -> dict[s
 def by_pair(_ctx, jobs: Sequence, arts: Sequence[Artifact], _up) -> dict[tuple[str, str], Artifact]:
     """A stage's result: its artifacts by the jobs' (controller, kind)."""
     return {(j.controller, j.kind): a for j, a in zip(jobs, arts)}
+
+
+def study_from(cls, section: Any, **derived: Any):
+    """A study dataclass ``cls`` (what a section runs on each task) from the profile section's fields of the same
+    names, with the ``derived`` ones (its seeds) given."""
+    return cls(**{f.name: getattr(section, f.name) for f in dataclasses.fields(cls) if f.name not in derived}, **derived)
+
+
+@dataclass
+class TaskResults:
+    """A stage's artifacts by task; :meth:`frames` concatenates one CSV of every task's artifact."""
+
+    artifacts: dict[str, Artifact]
+
+    def frames(self, name: str):
+        import pandas as pd
+
+        return pd.concat([pd.read_csv(a.file(f"{name}.csv")) for a in self.artifacts.values()], ignore_index=True)

@@ -32,11 +32,13 @@ from .sections import engine as s4
 from .sections import fidelity as s5
 from .sections import hybrid as s3
 from .sections import hybrid_training as s8
+from .sections import simulators as s10
 from .sections import world_models as s2
 from .store import Artifact, Store, cached
 
 # every stage of the report, in the sections' order (a stage's needs come before it); each section declares its own
-STAGES: tuple[Stage, ...] = (*s1.STAGES, *s2.STAGES, *s3.STAGES, *s4.STAGES, *s5.STAGES, *s8.STAGES, *s9.STAGES)
+STAGES: tuple[Stage, ...] = (*s1.STAGES, *s2.STAGES, *s3.STAGES, *s4.STAGES, *s5.STAGES, *s8.STAGES, *s9.STAGES,
+                               *s10.STAGES)
 BY_NAME = {s.name: s for s in STAGES}
 
 Runner = Callable[[Context, Stage, Sequence], list]

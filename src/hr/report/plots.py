@@ -494,3 +494,40 @@ def contact_frontier(table: pd.DataFrame, decision: pd.DataFrame, tolerance: flo
     ax.legend(fontsize=6, ncol=2, loc="upper left")
     fig.tight_layout()
     return fig
+
+
+def simulators_speedup(speed: pd.DataFrame, costs: pd.DataFrame, horizon: int) -> plt.Figure:
+    """Section 10, the two simulators side by side: left, the measured speedup against N (points; colour by task,
+    marker by path and sync mode) and the cost model's (dashed, from each path's measured components); right,
+    the speedup against the simulator-to-model cost ratio (the simulator's step over an imagined step's policy and
+    world-model calls), the cost model's curve for each N (its policy share the rows' median) and the measured
+    points at their own ratio."""
+    from ..cost_model import implied_speedup
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4.2))
+    colours = {t: f"C{i}" for i, t in enumerate(speed.task.unique())}
+    markers = {("batched", "reset"): "o", ("batched", "teleport"): "^", ("paper-faithful", "reset"): "s"}
+    for (task, path, mode), g in speed.groupby(["task", "path", "sync_mode"], sort=False):
+        g = g.sort_values("sync_interval")
+        label = f"{task}, {path}, {mode}"
+        left.plot(g.sync_interval, g.speedup, markers[(path, mode)], color=colours[task], ms=5, label=label)
+        left.plot(g.sync_interval, g.implied_speedup, "--", color=colours[task], lw=0.7, alpha=0.7)
+        c = costs[(costs.task == task) & (costs.path == path)].iloc[0]
+        right.plot([c.simulator_to_model_ratio] * len(g), g.speedup, markers[(path, mode)], color=colours[task], ms=5,
+                   alpha=0.8)
+    share = float((costs.policy_ms / (costs.policy_ms + costs.world_model_ms)).median())
+    ratios = np.logspace(0, 3.3, 60)
+    for n in sorted(speed.sync_interval.unique()):
+        if n == 1:
+            continue
+        curve = [implied_speedup({"policy_ms": share, "world_model_ms": 1 - share, "simulator_ms": r}, horizon, int(n))
+                 for r in ratios]
+        right.plot(ratios, curve, "-", color="0.5", lw=0.8)
+        right.annotate(f"N = {n}", (ratios[-1], curve[-1]), fontsize=6, color="0.3", ha="right", va="bottom")
+    left.set(xscale="log", yscale="log", xlabel="sync interval N", ylabel="speedup (CPU seconds, N = 1 over N)",
+             title="measured (points) and the cost model (dashed)")
+    right.set(xscale="log", yscale="log", xlabel="simulator step / (policy + world-model call)",
+              ylabel="speedup", title="where it pays: the cost model's curves, measured points")
+    left.legend(fontsize=6, loc="upper left")
+    fig.tight_layout()
+    return fig

@@ -18,7 +18,8 @@ _OFFSETS = {"evaluation": 0, "checkpoint": 100_000, "sweep": 200_000, "probe": 3
             "one_step": 500_000, "drift": 600_000, "imagination": 700_000, "hybrid": 800_000, "timing": 900_000,
             "frame_skip": 1_000_000, "engine": 1_100_000, "contact_controller": 1_200_000,
             "contact_dataset": 1_300_000, "contact_benchmark": 1_400_000, "margin": 1_500_000,
-            "contact_decision": 1_600_000, "contact_choice": 1_700_000}
+            "contact_decision": 1_600_000, "contact_choice": 1_700_000,
+            "simulators_dataset": 1_800_000, "simulators_benchmark": 1_900_000}
 PURPOSES = tuple(_OFFSETS)
 
 
@@ -58,6 +59,10 @@ def extents(cfg: Profile) -> dict[str, tuple[int, int, str]]:
         "contact_benchmark": (c.episodes, "contact.episodes"),
         "contact_decision": (max(c.decision_episodes, c.decision_episodes_max), "contact.decision_episodes_max"),
         "contact_choice": (c.choice_episodes, "contact.choice_episodes"),
+        "simulators_dataset": (cfg.simulators.dataset_episodes + cfg.simulators.validation_episodes,
+                               "simulators.dataset_episodes + simulators.validation_episodes"),
+        "simulators_benchmark": (max(cfg.simulators.episodes, cfg.simulators.faithful_episodes),
+                                 "simulators.episodes"),
         "margin": (0, "python -m hr.report.bench margin --episodes"),  # no stage: the benchmark's fresh episodes
     }
     return {p: (episode_base(cfg, p), episode_base(cfg, p) + n, name) for p, (n, name) in counts.items()}

@@ -101,6 +101,7 @@ _BASELINE_GRIDS = (
     ("fidelity.sync_intervals", "the pure-simulator estimate"),
     ("hybrid_training.sync_intervals", "plain simulation, the baseline"),
     ("contact.sync_intervals", "the pure simulator"),
+    ("simulators.sync_intervals", "the pure simulator"),
 )
 
 

@@ -40,7 +40,7 @@ def _fraction(v: Any) -> str | None:
 
 SEED_MAX = 2**32 - 1  # numpy's and torch's seed range
 TRAIN_SEED_MAX = 2**31 - 1  # training seeds: room for the seeds derived from them (world-model members: + 7919 k)
-EPISODE_SEED_MAX = 10**7  # evaluation.seed: episode seeds add purpose offsets up to 1.4 million and an index
+EPISODE_SEED_MAX = 10**7  # evaluation.seed: episode seeds add purpose offsets up to 1.9 million and an index
 INT_MAX = 2**63 - 1  # any integer setting must fit numpy's int64
 
 
@@ -52,7 +52,7 @@ def _seed(v: Any) -> str | None:
 
 def _episode_seed(v: Any) -> str | None:
     return None if 0 <= v <= EPISODE_SEED_MAX else (
-        f"must be in [0, {EPISODE_SEED_MAX}] (episode seeds add offsets of up to 1.4 million and the episode "
+        f"must be in [0, {EPISODE_SEED_MAX}] (episode seeds add offsets of up to 1.9 million and the episode "
         f"index, and must stay below numpy's {SEED_MAX})")
 
 
@@ -111,8 +111,8 @@ def _p(default: Any, doc: str, check: Callable[[Any], str | None] | None = None)
 
 @dataclass(frozen=True)
 class Run:
-    seed: int = _p(0, "base seed: training seed of the sweeps and of the untrained control; each final controller "
-                   "trains once per entry of <controller>.final_seeds", _seed)
+    seed: int = _p(0, "base seed: training seed of the sweeps and of the untrained control, and added to section 9's "
+                   "world models' seeds; each final controller trains once per entry of <controller>.final_seeds", _seed)
     workers: int = _p(0, "parallel worker processes for independent trials (0 = all cores)", _non_negative)
     controllers: tuple[str, ...] = _p(CONTROLLERS, "controllers to build and report", _choices(CONTROLLERS))
 
@@ -364,6 +364,35 @@ class ContactConfig:
                                 "the grid, reset sync", _positive)
 
 
+SIMULATOR_TASKS = ("PandaReach-v3", "FetchReach-v4")  # hr.tasks.ROLLOUT_TASKS (not imported: the profiles load no simulator)
+
+
+@dataclass(frozen=True)
+class SimulatorsConfig:
+    tasks: tuple[str, ...] = _p(SIMULATOR_TASKS, "tasks of section 10: PandaReach-v3 (panda-gym, PyBullet), FetchReach-v4 "
+                                "(gymnasium-robotics, MuJoCo)", _choices_each(SIMULATOR_TASKS))
+    dataset_episodes: int = _p(200, "episodes of the task's scripted controller, with action noise, that the world model "
+                               "learns from", _positive)
+    validation_episodes: int = _p(30, "further episodes held out for the model's one-step accuracy", _positive)
+    controller_speed: float = _p(0.05, "the scripted reach controller's largest action value (0.05: 2.5 mm a step on "
+                                 "either arm; goals beyond reach within the horizon fail, so success is not 1 and the "
+                                 "estimate has something to get wrong)", _unit_open)
+    action_noise: float = _p(0.02, "std of the Gaussian noise added to the controller's actions while collecting (the "
+                             "dataset aligned to the controller, as the paper's)", _non_negative)
+    steps: int = _p(50, "horizon T of every rollout (both tasks' time limit)", _positive)
+    hidden: int = _p(256, "hidden width of the paper's world model (two layers)", _positive)
+    epochs: int = _p(30, "world-model training epochs", _positive)
+    batch_size: int = _p(256, "minibatch size", _positive)
+    learning_rate: float = _p(1e-3, "Adam learning rate", _positive)
+    sync_intervals: tuple[int, ...] = _p((1, 2, 5, 10, 20, 50), "N of the speedup and fidelity grid", _each(_positive))
+    sync_modes: tuple[str, ...] = _p(("reset", "teleport"), "sync modes at every N > 1 (teleport: PyBullet by IK, "
+                                     "MuJoCo written exactly)", _choices_each(("reset", "teleport")))
+    episodes: int = _p(323, "episodes per N, the same seeds for all: the fidelity decision at the margin", _positive)
+    batch: int = _p(25, "rollouts advanced together on the batched path (one timing run)", _positive)
+    faithful_episodes: int = _p(20, "episodes per N of the paper-faithful path's timing (batch 1, torch model)",
+                                _positive)
+
+
 @dataclass(frozen=True)
 class Profile:
     name: str
@@ -380,6 +409,7 @@ class Profile:
     fidelity: FidelityConfig = field(default_factory=FidelityConfig)
     hybrid_training: HybridTrainingConfig = field(default_factory=HybridTrainingConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
+    simulators: SimulatorsConfig = field(default_factory=SimulatorsConfig)
 
     def items(self) -> list[tuple[str, Any]]:
         """Every parameter as (dotted name, value), in schema order."""

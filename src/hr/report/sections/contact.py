@@ -28,7 +28,7 @@ from ... import contact
 from ...engine import CompiledWorldModel
 from .. import seeds
 from ..context import Context
-from ..jobs import DIRECT_STEP_S, Job, Stage
+from ..jobs import DIRECT_STEP_S, Job, Stage, TaskResults, study_from
 from ..store import Artifact, Spec, Store
 
 VERSION = 5  # 2: the push controller slows near the goal and stops there; 3: section 9's own seeds, the
@@ -69,6 +69,7 @@ class ContactStudy:
     seed: int  # the datasets' episodes
     eval_seed: int  # the controller check's
     bench_seed: int  # the benchmark's
+    train_seed: int = 0  # run.seed: added to ``seed`` for the world models' fits (initialization, minibatch order)
 
 
 @dataclass(frozen=True)
@@ -124,7 +125,7 @@ def study(task_name: str, p: ContactStudy) -> dict[str, pd.DataFrame]:
                   for lo in range(0, len(check_seeds), p.batch)]
     data = contact.collect(t, p.dataset_episodes + p.validation_episodes, p.steps, p.seed, p.action_noise)
     train, val = data.subset(slice(0, p.dataset_episodes)), data.subset(slice(p.dataset_episodes, None))
-    models = {f: contact.fit(f, train, p.hidden, p.epochs, p.batch_size, p.learning_rate, p.seed)
+    models = {f: contact.fit(f, train, p.hidden, p.epochs, p.batch_size, p.learning_rate, p.seed + p.train_seed)
               for f in p.models}
     compiled = {f: CompiledWorldModel(m) for f, m in models.items()}
     scene = contact.Scene.learn(train) if t.width > 3 else None
@@ -258,20 +259,15 @@ def _benchmark(t, compiled: dict, faithful: dict, ep_seeds: list[int], p: Contac
 
 def contact_jobs(ctx: Context) -> list[ContactJob]:
     c = ctx.cfg.contact
-    study = ContactStudy(**{f.name: getattr(c, f.name) for f in dataclasses.fields(ContactStudy)
-                            if f.name not in ("seed", "eval_seed", "bench_seed")},
-                         seed=seeds.episode_base(ctx.cfg, "contact_dataset"),
-                         eval_seed=seeds.episode_base(ctx.cfg, "contact_controller"),
-                         bench_seed=seeds.episode_base(ctx.cfg, "contact_benchmark"))
+    study = study_from(ContactStudy, c, seed=seeds.episode_base(ctx.cfg, "contact_dataset"),
+                       train_seed=seeds.training_seed(ctx.cfg),
+                       eval_seed=seeds.episode_base(ctx.cfg, "contact_controller"),
+                       bench_seed=seeds.episode_base(ctx.cfg, "contact_benchmark"))
     return [ContactJob(ctx.store, task, study) for task in c.tasks]
 
 
-@dataclass
-class ContactResults:
-    artifacts: dict[str, Artifact]
-
-    def frames(self, name: str) -> pd.DataFrame:
-        return pd.concat([pd.read_csv(a.file(f"{name}.csv")) for a in self.artifacts.values()], ignore_index=True)
+class ContactResults(TaskResults):
+    """Section 9's artifacts by task."""
 
 
 def controller_table(res: ContactResults) -> pd.DataFrame:

@@ -1,0 +1,320 @@
+"""Section 10 (beyond the paper): does hybrid rollout generalize beyond one simulator, and where does it pay?
+
+One job per task (:data:`hr.tasks.ROLLOUT_TASKS`: PandaReach-v3 on panda-gym / PyBullet, FetchReach-v4 on
+gymnasium-robotics / MuJoCo), run side by side, each through the same library paths (:class:`hr.tasks.Task`):
+
+1. **data and model**: ``dataset_episodes`` episodes of the task's scripted controller with Gaussian action
+   noise (:func:`hr.datasets.collect`), and the paper's world model (position and action in, the end
+   effector's delta out, two hidden layers) trained on them;
+2. **component costs** side by side in one process: the simulator's step, the world model's call and the
+   policy's, on the batched path (:func:`hr.cost_model.component_costs`, a batch of ``batch``) and on the
+   paper-faithful path (one ``env.step``, one batch-1 torch call, one policy call), medians of interleaved rounds;
+3. **speedup and fidelity**: ``episodes`` episodes at every N of ``sync_intervals`` (reset sync), in runs of
+   ``batch`` rollouts advanced together (:func:`hr.fast_rollout` with the task), every N interleaved within
+   each run on the same seeds. The speedup is the median over runs of the CPU seconds per episode at N = 1
+   over that at N, beside the speedup :func:`hr.cost_model.implied_speedup` predicts from the costs of step 2;
+   the hybrid estimate of final-state success is decided against the pure simulator's on the same episodes as
+   section 5 decides it (a 95% interval of the paired difference, within 0.05 only where it all lies at or
+   below 0.05). The paper-faithful path (:func:`hr.hybrid_rollout` with the task, batch 1) is timed on
+   ``faithful_episodes`` of the same seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import pandas as pd
+
+from ... import cost_model
+from ...engine import CompiledWorldModel
+from .. import seeds
+from ..context import Context
+from ..jobs import DIRECT_STEP_S, Job, Stage, TaskResults, study_from
+from ..store import Spec, Store
+
+VERSION = 1
+TOLERANCE = 0.05  # the margin of the fidelity decision (section 5's)
+SIMULATOR = {"PandaReach-v3": "PyBullet (panda-gym)", "FetchReach-v4": "MuJoCo (gymnasium-robotics)"}
+
+
+@dataclass(frozen=True)
+class SimulatorStudy:
+    """What section 10 runs on one task, built from the profile once (:func:`simulator_jobs`)."""
+
+    dataset_episodes: int
+    validation_episodes: int
+    controller_speed: float
+    action_noise: float
+    steps: int
+    hidden: int
+    epochs: int
+    batch_size: int
+    learning_rate: float
+    sync_intervals: tuple[int, ...]
+    sync_modes: tuple[str, ...]
+    episodes: int
+    batch: int
+    faithful_episodes: int
+    seed: int  # the dataset's episodes
+    bench_seed: int  # the benchmark's episodes
+    train_seed: int = 0  # run.seed: added to ``seed`` for the world model's fit
+
+
+@dataclass(frozen=True)
+class SimulatorJob(Job):
+    store: Store
+    task: str
+    params: SimulatorStudy
+    simulator_share: ClassVar[float] = 0.8
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("simulators", self.task, {"task": self.task, **dataclasses.asdict(self.params)}, {}, VERSION,
+                    self.params.seed)
+
+    @property
+    def cost(self) -> float:
+        p = self.params
+        grid = _grid(p)
+        real = sum(-(-p.steps // n) for _, n in grid)  # a rollout's real steps, summed over the grid
+        imagined = len(grid) * p.steps - real
+        teleports = sum(-(-p.steps // n) - 1 for m, n in grid if m == "teleport")
+        faithful = sum(-(-p.steps // n) for n in p.sync_intervals)
+        # a real step: the simulator's (MuJoCo's Fetch step about 0.8 of PyBullet's, measured side by side) and 0.3 ms
+        # of the loop around it; an imagined one 0.05 ms, a teleport 0.2 ms (PyBullet's IK); the fit; x0.5: the two
+        # quick jobs' measured CPU seconds against this sum (Panda 50, Fetch 38 CPU s, at 65 each before the factors)
+        sim = DIRECT_STEP_S * (0.8 if self.task.startswith("Fetch") else 1.0)
+        steps = (p.dataset_episodes + p.validation_episodes) * p.steps + p.episodes * real + p.faithful_episodes * faithful
+        return 0.5 * (steps * (sim + 0.3e-3) + p.episodes * (imagined * 0.05e-3 + teleports * 0.2e-3) +
+                      p.epochs * p.dataset_episodes * p.steps * 4e-5)
+
+    def build(self, folder):
+        import torch
+        from threadpoolctl import threadpool_limits
+
+        from ... import world_model as wm
+
+        torch.set_num_threads(1)
+        with threadpool_limits(limits=1):
+            frames, model = study(self.task, self.params)
+        for name, df in frames.items():
+            df.to_csv(folder / f"{name}.csv", index=False)
+        wm.save(model, folder / "world_model.pt")
+        return {}
+
+
+def study(task_name: str, p: SimulatorStudy) -> tuple[dict[str, pd.DataFrame], object]:
+    """Everything section 10 measures on one task (module docstring): frames ``costs``, ``runs`` (CPU seconds
+    per episode, per run and N), ``episodes`` (per episode and N: the hybrid estimate and the simulator's
+    success), ``faithful`` (the paper-faithful path's CPU seconds per episode), and the world model."""
+    from ... import datasets, sync, tasks
+    from ... import world_model as wm
+    from ...rollout import hybrid_rollout
+
+    t = tasks.task(task_name)
+    policy = controller(t, p.controller_speed)
+    rng = np.random.default_rng(p.seed)
+
+    def noisy(obs):
+        return np.clip(policy.predict(obs) + rng.normal(0.0, p.action_noise, 3), -1.0, 1.0)
+
+    data = datasets.collect(noisy, p.dataset_episodes + p.validation_episodes, p.steps, p.seed, stop_on_success=False,
+                            task=t)
+    train, val = data[data.episode < p.dataset_episodes], data[data.episode >= p.dataset_episodes]
+    # the deltas are millimetres (a step moves the arm at most 2.5 mm): trained on them raw, the paper's model stays
+    # far off (one-step R² below 0 here), so its outputs are normalized (WorldModel's normalize_outputs)
+    model, _ = wm.fit(train, hidden=(p.hidden, p.hidden), epochs=p.epochs, batch_size=p.batch_size,
+                      learning_rate=p.learning_rate, validation_fraction=None, seed=p.seed + p.train_seed,
+                      controller=f"scripted {task_name}", normalize_outputs=True)
+    compiled = CompiledWorldModel(model)
+    predicted = compiled.delta(val[datasets.STATE].to_numpy(), val[datasets.VELOCITY].to_numpy(),
+                               val[datasets.ACTION].to_numpy())
+    truth = val[datasets.DELTA].to_numpy()
+    r2 = 1.0 - ((predicted - truth) ** 2).sum(axis=0) / ((truth - truth.mean(axis=0)) ** 2).sum(axis=0)
+    one_step = pd.DataFrame([{"validation_episodes": p.validation_episodes, "transitions": len(val),
+                              **{f"r2_{a}": float(v) for a, v in zip("xyz", r2)},
+                              "delta_std_mm": float(truth.std(axis=0).mean() * 1e3),
+                              "error_mm_mean": float(np.linalg.norm(predicted - truth, axis=1).mean() * 1e3)}])
+    envs = [t.make(p.steps) for _ in range(p.batch)]
+    bench = [p.bench_seed + i for i in range(p.episodes)]
+    costs = cost_model.component_costs(envs, policy, compiled, p.steps, bench[:p.batch], task=t)
+    faithful_costs = _faithful_costs(t, policy, model, p.steps, bench[0])
+    cost_rows = [{"path": "batched", "batch": p.batch, **costs}, {"path": "paper-faithful", "batch": 1, **faithful_costs}]
+    runs, episodes = [], []
+    for r, lo in enumerate(range(0, p.episodes, p.batch)):
+        seeds_ = bench[lo:lo + p.batch]
+        members = envs[:len(seeds_)]
+        for mode, n in _grid(p):  # interleaved within the run: a neighbour slows every configuration alike
+            starts = [e.reset(seed=s)[0] for e, s in zip(members, seeds_)]
+            c0 = time.process_time()
+            rec = sync.fast_rollout(members, policy, compiled, n, p.steps, seeds_, mode=mode, starts=starts, task=t)
+            cpu = time.process_time() - c0
+            runs.append({"run": r, "sync_mode": mode, "sync_interval": n, "rollouts": len(seeds_),
+                         "cpu_s_per_episode": cpu / len(seeds_), "teleports": len(rec.placement_error or ()),
+                         "placement_error_mm_max": 1e3 * max(rec.placement_error or [0.0])})
+            for b, s in enumerate(seeds_):
+                m = rec.member(b).summary()
+                sim_d = float(np.linalg.norm(rec.simulator[b, -1] - rec.goal[b]))
+                episodes.append({"seed": s, "sync_mode": mode, "sync_interval": n,
+                                 "final_state_success": m["final_state_success"], "any_time_success": m["any_time_success"],
+                                 "simulator_final_state_success": sim_d < t.threshold})
+    faithful = []
+    env = t.make(p.steps)
+    for i in range(min(p.faithful_episodes, p.episodes)):
+        for n in p.sync_intervals:
+            start = env.reset(seed=bench[i])[0]
+            c0 = time.process_time()
+            hybrid_rollout(env, policy.predict, model, n, p.steps, bench[i], record=False, start=start, task=t)
+            faithful.append({"episode": i, "sync_interval": n, "cpu_s_per_episode": time.process_time() - c0})
+    frames = {"costs": pd.DataFrame(cost_rows), "runs": pd.DataFrame(runs), "episodes": pd.DataFrame(episodes),
+              "faithful": pd.DataFrame(faithful), "one_step": one_step}
+    return {k: v.assign(task=task_name) for k, v in frames.items()}, model
+
+
+def _grid(p: SimulatorStudy) -> list[tuple[str, int]]:
+    """(sync mode, N) of the benchmark: N = 1 once (every step real: the pure simulator), each mode at every N > 1."""
+    return [("reset", 1)] * (1 in p.sync_intervals) + [(m, n) for m in p.sync_modes for n in p.sync_intervals if n > 1]
+
+
+def controller(t, speed: float):
+    """Section 10's controller on task ``t``: its scripted reach, every action value at most ``speed``."""
+    from ...tasks import ScriptedReach
+
+    return ScriptedReach(t.policy.step, t.policy.positions, speed)
+
+
+def _faithful_costs(t, policy, model, horizon: int, seed: int, rounds: int = 3) -> dict[str, float]:
+    """The paper-faithful path's components (ms): one ``env.step`` of the task's action, one batch-1 torch world-model
+    call, one policy call on an observation dictionary; medians of ``rounds`` interleaved rounds of ``horizon``."""
+    env = t.make(horizon)
+    out: dict[str, list[float]] = {"policy_ms": [], "world_model_ms": [], "simulator_ms": []}
+    for _ in range(rounds):
+        obs = env.reset(seed=seed)[0]
+        actions, states = [], []
+        c0 = time.perf_counter()
+        for _ in range(horizon):
+            actions.append(policy.predict(obs))
+        c1 = time.perf_counter()
+        for a in actions:
+            obs = env.step(t.env_action(a))[0]
+            states.append(np.asarray(obs["observation"][t.layout.positions], np.float64))
+        c2 = time.perf_counter()
+        for s, a in zip(states, actions):
+            model.predict_delta(s, a)
+        c3 = time.perf_counter()
+        out["policy_ms"].append((c1 - c0) / horizon * 1e3)
+        out["simulator_ms"].append((c2 - c1) / horizon * 1e3)
+        out["world_model_ms"].append((c3 - c2) / horizon * 1e3)
+    return {k: float(np.median(v)) for k, v in out.items()}
+
+
+def simulator_jobs(ctx: Context) -> list[SimulatorJob]:
+    s = ctx.cfg.simulators
+    study_ = study_from(SimulatorStudy, s, seed=seeds.episode_base(ctx.cfg, "simulators_dataset"),
+                        bench_seed=seeds.episode_base(ctx.cfg, "simulators_benchmark"),
+                        train_seed=seeds.training_seed(ctx.cfg))
+    return [SimulatorJob(ctx.store, task, study_) for task in s.tasks]
+
+
+class SimulatorResults(TaskResults):
+    """Section 10's artifacts by task."""
+
+
+def cost_table(res: SimulatorResults) -> pd.DataFrame:
+    """``simulators_costs``: per task and path, the components (ms a step, for the path's batch) and the ratio
+    of the simulator's step to the rest of an imagined step (policy and world model), and the speedup the cost
+    model gives as N grows without bound."""
+    df = res.frames("costs")
+    df.insert(1, "simulator", df.task.map(SIMULATOR))
+    df["simulator_to_model_ratio"] = df.simulator_ms / (df.policy_ms + df.world_model_ms)
+    df["speedup_cap"] = [cost_model.speedup_cap(r) for r in df.to_dict("records")]
+    return df[["task", "simulator", "path", "batch", "simulator_ms", "world_model_ms", "policy_ms",
+               "simulator_to_model_ratio", "speedup_cap"]]
+
+
+def speedup_table(res: SimulatorResults, steps: int) -> pd.DataFrame:
+    """``simulators_speedup``: per task, path, sync mode and N, the measured speedup (median over runs of the CPU
+    seconds per episode at N = 1 over that at N; the paper-faithful path, reset sync only: the ratio of the
+    medians over episodes) beside the cost model's, and on the batched path the hybrid estimate of final-state
+    success decided against the pure simulator's on the same episodes (module docstring), with the teleports'
+    largest placement error."""
+    from .contact import verdict
+    from .fidelity import paired_error_interval
+
+    costs = res.frames("costs").set_index(["task", "path"])
+    runs, eps, faithful = res.frames("runs"), res.frames("episodes"), res.frames("faithful")
+    rows = []
+    for task in runs.task.unique():
+        r = runs[runs.task == task]
+        base = r[r.sync_interval == 1].set_index("run").cpu_s_per_episode
+        e = eps[eps.task == task]
+        truth = e[e.sync_interval == 1].set_index("seed").simulator_final_state_success.astype(bool)
+        c = costs.loc[(task, "batched")].to_dict()
+        for (mode, n), g in r.groupby(["sync_mode", "sync_interval"], sort=False):
+            g = g.set_index("run")
+            mine = e[(e.sync_mode == mode) & (e.sync_interval == n)].set_index("seed").final_state_success.astype(bool)
+            mine = mine.reindex(truth.index)
+            low, high = paired_error_interval(mine.to_numpy(), truth.to_numpy())
+            speed = float(np.median(base.reindex(g.index) / g.cpu_s_per_episode))
+            implied = cost_model.implied_speedup(c, steps, int(n))
+            rows.append({"task": task, "simulator": SIMULATOR[task], "path": "batched", "sync_mode": mode,
+                         "sync_interval": int(n), "speedup": speed, "implied_speedup": implied,
+                         "measured_over_implied": speed / implied, "runs": int(len(g)), "episodes": int(len(mine)),
+                         "pure_simulator_final_state_success": float(truth.mean()),
+                         "final_state_success": float(mine.mean()),
+                         "final_state_error": abs(float(mine.mean()) - float(truth.mean())),
+                         "final_state_error_low": low, "final_state_error_high": high,
+                         "estimate_verdict": verdict(low, high, len(mine), TOLERANCE),
+                         "teleports": int(g.teleports.sum()), "placement_error_mm_max": float(g.placement_error_mm_max.max())})
+        f = faithful[faithful.task == task].pivot(index="episode", columns="sync_interval", values="cpu_s_per_episode")
+        c = costs.loc[(task, "paper-faithful")].to_dict()
+        for n in f.columns:
+            speed, implied = float(np.median(f[1]) / np.median(f[n])), cost_model.implied_speedup(c, steps, int(n))
+            rows.append({"task": task, "simulator": SIMULATOR[task], "path": "paper-faithful", "sync_mode": "reset",
+                         "sync_interval": int(n), "speedup": speed, "implied_speedup": implied,
+                         "measured_over_implied": speed / implied, "runs": int(len(f))})
+    return pd.DataFrame(rows)
+
+
+def pays_up_to(speed: pd.DataFrame) -> pd.DataFrame:
+    """``simulators_pays_up_to``: per task, the largest measured speedup (batched path) at which the hybrid
+    estimate is shown within the margin, with its N; where none is, says so."""
+    rows = []
+    for task, g in speed[speed.path == "batched"].groupby("task", sort=False):
+        ok = g[(g.sync_interval > 1) & (g.estimate_verdict == "within")]
+        best = ok.loc[ok.speedup.idxmax()] if len(ok) else None
+        rows.append({"task": task, "simulator": g.simulator.iloc[0], "episodes": int(g.episodes.iloc[0]),
+                     "sync_mode": None if best is None else best.sync_mode,
+                     "largest_speedup_within": None if best is None else float(best.speedup),
+                     "largest_speedup_within_text": "" if best is not None else "no N > 1 shown within 0.05",
+                     "at_sync_interval": None if best is None else int(best.sync_interval),
+                     "final_state_error_high": None if best is None else float(best.final_state_error_high)})
+    return pd.DataFrame(rows)
+
+
+def answer(speed: pd.DataFrame, costs: pd.DataFrame, pays: pd.DataFrame) -> str:
+    """This run's answer, from the tables (at most 120 words)."""
+    parts = []
+    for _, p in pays.iterrows():
+        c = costs[(costs.task == p.task) & (costs.path == "batched")].iloc[0]
+        top = speed[(speed.task == p.task) & (speed.path == "batched")].sort_values("sync_interval").iloc[-1]
+        if p.largest_speedup_within is None or pd.isna(p.largest_speedup_within):
+            keep = "the estimate is not shown within 0.05 at any N > 1"
+        else:
+            keep = f"the estimate stays within 0.05 up to {p.largest_speedup_within:.1f}x (N = {p.at_sync_interval})"
+        parts.append(f"**{p.task}** ({p.simulator}): a step costs {c.simulator_ms / c.batch:.2f} ms a member, "
+                     f"{c.simulator_to_model_ratio:.0f}x the policy and model; at N = {top.sync_interval} "
+                     f"{top.speedup:.1f}x measured against {top.implied_speedup:.1f}x predicted; {keep} "
+                     f"({int(p.episodes)} episodes).")
+    return "**This run's answer.** " + " ".join(parts)
+
+
+STAGES: tuple[Stage, ...] = (
+    # one job per task (data, model, costs, speedup and fidelity), side by side
+    Stage("simulators", "10_simulators", "simulators", (), lambda ctx, up: simulator_jobs(ctx),
+          lambda ctx, jobs, arts, up: SimulatorResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
+)

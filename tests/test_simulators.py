@@ -1,0 +1,221 @@
+"""Section 10 and the library paths it runs on any reach task: the datasets, the paper-faithful loop and the cost
+model's components with ``task=``, read back from MuJoCo's and PyBullet's own state; the section's tables."""
+
+import dataclasses
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hr import cost_model, datasets, tasks
+from hr.engine import CompiledWorldModel
+from hr.rollout import hybrid_rollout
+
+FETCH = tasks.task("FetchReach-v4")
+PANDA = tasks.task("PandaReach-v3")
+GAIN = 0.029  # m per unit action: FetchReach's mean displacement (as tests/test_mujoco.py)
+
+
+class _Gain:
+    """A world model as hybrid_rollout calls it (``predict_delta``) that records MuJoCo's state at every call."""
+
+    def __init__(self, env=None):
+        self.env, self.seen = env, []
+
+    def predict_delta(self, state, action):
+        if self.env is not None:
+            d = self.env.unwrapped.data
+            self.seen.append((d.qpos.copy(), d.qvel.copy(), d.time))
+        return GAIN * np.asarray(action, np.float64)[:3]
+
+
+def _site(env) -> np.ndarray:
+    u = env.unwrapped
+    return u._utils.get_site_xpos(u.model, u.data, "robot0:grip").copy()
+
+
+def test_a_fetch_dataset_holds_the_positions_mujoco_had_and_the_actions_it_executed():
+    policy = tasks.ScriptedReach(0.05, speed=0.3)
+    df = datasets.collect(policy.predict, 2, 12, 5, stop_on_success=False, task=FETCH)
+    env = FETCH.make(12)
+    for e in range(2):
+        obs = env.reset(seed=5 + e)[0]
+        rows = df[df.episode == e]
+        for r in rows.itertuples():
+            before = _site(env)
+            assert np.allclose([r.x, r.y, r.z], before, atol=1e-12)
+            a = np.clip(policy.predict(obs), -1, 1)
+            assert np.array_equal([r.a_x, r.a_y, r.a_z], a)
+            obs = env.step(FETCH.env_action(a))[0]
+            assert np.allclose([r.dx, r.dy, r.dz], _site(env) - before, atol=1e-12)
+    assert len(df) == 24
+
+
+def test_the_paper_faithful_loop_on_fetch_at_n_1_is_the_environment_stepped_and_imagined_steps_leave_mujoco_alone():
+    policy = tasks.ScriptedReach(0.05)
+    env, ref = FETCH.make(), FETCH.make()
+    rec = hybrid_rollout(env, policy.predict, _Gain(), 1, 15, seed=9, task=FETCH)
+    obs = ref.reset(seed=9)[0]
+    for t in range(15):
+        obs = ref.step(FETCH.env_action(np.clip(policy.predict(obs), -1, 1)))[0]
+        assert np.array_equal(rec.observed[t + 1], obs["observation"][:3])
+    model = _Gain(env)
+    rec = hybrid_rollout(env, policy.predict, model, 5, 15, seed=9, task=FETCH)
+    assert len(model.seen) == 12  # imagined steps: 15 - 3 real
+    for k in range(0, 12, 4):  # the 4 imagined steps after one real step all see the state that step left
+        q, v, time_ = model.seen[k]
+        for q2, v2, t2 in model.seen[k + 1:k + 4]:
+            assert np.array_equal(q, q2) and np.array_equal(v, v2) and time_ == t2
+    assert not rec.real[1:5].any() and rec.real[0] and rec.real[5]
+    assert np.array_equal(rec.simulator[5], rec.simulator[1])  # the simulator's position stood still meanwhile
+
+
+def test_the_paper_faithful_loop_with_the_panda_task_equals_it_without():
+    from hr.envs import make_env
+
+    policy = tasks.ScriptedReach(0.05, speed=0.2)
+    a = hybrid_rollout(make_env(), policy.predict, _Gain(), 5, 20, seed=4)
+    b = hybrid_rollout(make_env(), policy.predict, _Gain(), 5, 20, seed=4, task=PANDA)
+    assert np.array_equal(a.observed, b.observed) and np.array_equal(a.simulator, b.simulator)
+
+
+def test_a_task_that_is_not_a_reach_task_or_not_a_task_is_refused_with_one_line():
+    with pytest.raises(ValueError, match=r"^task: needs a reach task \(the end effector's 3 positions\); FetchPush-v4 has 6"):
+        hybrid_rollout(FETCH.make(), FETCH.policy.predict, _Gain(), 2, 5, seed=0, task="FetchPush-v4")
+    with pytest.raises(ValueError, match=r"^task: needs an hr.tasks.Task"):
+        datasets.collect(FETCH.policy.predict, 1, 5, 0, False, task="FetchReach-v4")
+
+
+def test_a_slow_scripted_controller_never_asks_for_more_than_its_speed():
+    policy = tasks.ScriptedReach(0.05, speed=0.05)
+    far = {"observation": np.zeros(6), "desired_goal": np.array([0.3, -0.2, 0.001])}
+    assert np.allclose(policy.predict(far), [0.05, -0.05, 0.02])
+    assert np.allclose(tasks.ScriptedReach(0.05).predict(far), [1.0, -1.0, 0.02])
+
+
+def test_the_cost_models_simulator_step_is_the_tasks_own():
+    """component_costs times the step through the task's layout: on Fetch the replayed steps move MuJoCo (the time
+    advances), and every component is positive and finite."""
+    envs = [FETCH.make() for _ in range(2)]
+    model = CompiledWorldModel(lambda x: GAIN * x[:, 3:6], inputs="position")
+    costs = cost_model.component_costs(envs, FETCH.policy, model, 10, [1, 2], samples=5, replayed=2, task=FETCH)
+    assert set(costs) == {"policy_ms", "world_model_ms", "simulator_ms"}
+    assert all(np.isfinite(v) and v > 0 for v in costs.values())
+    assert envs[0].unwrapped.data.time > 0  # the last round's replayed steps, read from MuJoCo
+
+
+# --- section 10 ------------------------------------------------------------------------------------------------
+
+
+def _smoke_study():
+    from hr.report.context import Context
+    from hr.report.sections import simulators as section
+
+    return section, section.simulator_jobs(Context.create("smoke"))
+
+
+def test_run_seed_moves_section_10s_model_fit_and_nothing_else():
+    from hr.report.context import Context
+    from hr.report.sections import simulators as section
+
+    base, moved = (section.simulator_jobs(Context.create("smoke", {"run.seed": s}))[0] for s in (0, 5))
+    assert dataclasses.replace(moved.params, train_seed=0) == base.params and moved.params.train_seed == 5
+    assert base.spec.key != moved.spec.key
+
+
+@pytest.fixture(scope="module")
+def smoke_frames():
+    section, jobs = _smoke_study()
+    frames = {}
+    for j in jobs:
+        f, _ = section.study(j.task, j.params)
+        for k, v in f.items():
+            frames.setdefault(k, []).append(v)
+    return {k: pd.concat(v, ignore_index=True) for k, v in frames.items()}, jobs[0].params
+
+
+def test_section_10_measures_every_task_configuration_and_episode(smoke_frames):
+    from hr.report.sections import simulators as section
+
+    frames, p = smoke_frames
+    grid = section._grid(p)
+    assert grid == [("reset", 1), ("reset", 5), ("teleport", 5)]
+    eps = frames["episodes"]
+    for task in p_tasks(frames):
+        e = eps[eps.task == task]
+        assert len(e) == p.episodes * len(grid) and set(e.seed) == {p.bench_seed + i for i in range(p.episodes)}
+    runs = frames["runs"]
+    assert (runs.cpu_s_per_episode > 0).all() and len(runs) == 2 * len(grid) * -(-p.episodes // p.batch)
+    tele = runs[runs.sync_mode == "teleport"]
+    assert (tele.teleports == p.batch * (-(-p.steps // 5) - 1)).all()  # one before every real step but the first
+    fetch_err = tele[tele.task == "FetchReach-v4"].placement_error_mm_max.max()
+    assert fetch_err < 1e-5  # MuJoCo's state written: the site lands on the imagined position
+
+
+def p_tasks(frames):
+    return list(frames["costs"].task.unique())
+
+
+class _Res:
+    def __init__(self, frames):
+        self._f = frames
+
+    def frames(self, name):
+        return self._f[name]
+
+
+def test_section_10s_speedup_is_the_median_over_runs_and_its_verdict_reads_the_paired_interval(smoke_frames):
+    from hr.report.sections import simulators as section
+
+    frames, p = smoke_frames
+    runs = frames["runs"].copy()
+    eps = frames["episodes"].copy()
+    # timings rewritten: N = 1 costs 4, 5, 100 (one slow run must not move the median), N = 5 costs 1
+    runs.loc[runs.sync_interval == 1, "cpu_s_per_episode"] = np.resize([4.0, 5.0, 100.0], (runs.sync_interval == 1).sum())
+    runs.loc[runs.sync_interval == 5, "cpu_s_per_episode"] = 1.0
+    eps["simulator_final_state_success"] = True
+    eps["final_state_success"] = True
+    table = section.speedup_table(_Res({**frames, "runs": runs, "episodes": eps}), p.steps)
+    b = table[(table.path == "batched") & (table.sync_interval == 5)]
+    per_run = runs[(runs.sync_interval == 1)].groupby("task").cpu_s_per_episode.median()
+    for r in b.itertuples():
+        assert r.speedup == pytest.approx(float(np.median(runs[(runs.task == r.task) & (runs.sync_interval == 1)]
+                                                           .cpu_s_per_episode)) / 1.0)
+        assert r.final_state_error == 0.0 and r.estimate_verdict.startswith("not within: not shown")  # 4 episodes
+    assert len(per_run) == 2
+    eps.loc[(eps.sync_interval == 5) & (eps.seed == eps.seed.min()), "final_state_success"] = False
+    flipped = section.speedup_table(_Res({**frames, "runs": runs, "episodes": eps}), p.steps)
+    row = flipped[(flipped.path == "batched") & (flipped.sync_interval == 5)].iloc[0]
+    assert row.final_state_error == pytest.approx(1 / p.episodes) and row.final_state_success == pytest.approx(1 - 1 / p.episodes)
+
+
+def test_section_10_pays_up_to_the_fastest_configuration_shown_within():
+    from hr.report.sections import simulators as section
+
+    rows = [("A", "batched", "reset", 1, 1.0, "within"), ("A", "batched", "reset", 5, 4.8, "within"),
+            ("A", "batched", "teleport", 5, 3.9, "within"), ("A", "batched", "reset", 20, 15.0, "not within: outside"),
+            ("A", "paper-faithful", "reset", 20, 9.0, None),
+            ("B", "batched", "reset", 1, 1.0, "within"), ("B", "batched", "reset", 5, 5.0, "not within: outside")]
+    speed = pd.DataFrame(rows, columns=["task", "path", "sync_mode", "sync_interval", "speedup", "estimate_verdict"])
+    speed = speed.assign(simulator="s", episodes=323, final_state_error_high=0.02)
+    pays = section.pays_up_to(speed).set_index("task")
+    assert pays.loc["A"].largest_speedup_within == 4.8 and pays.loc["A"].at_sync_interval == 5
+    assert pays.loc["A"].sync_mode == "reset"
+    assert pd.isna(pays.loc["B"].largest_speedup_within) and pays.loc["B"].largest_speedup_within_text.startswith("no N > 1")
+
+
+def test_section_10s_glance_rows_read_its_table(tmp_path):
+    from hr.report import glance
+
+    pays = pd.DataFrame([{"task": "FetchReach-v4", "simulator": "MuJoCo", "episodes": 323, "sync_mode": "teleport",
+                          "largest_speedup_within": 41.3, "largest_speedup_within_text": "", "at_sync_interval": 50,
+                          "final_state_error_high": 0.018}])
+    speed = pd.DataFrame([{"task": "FetchReach-v4", "path": "batched", "sync_interval": 50, "speedup": 41.3}])
+    pays.to_csv(tmp_path / "simulators_pays_up_to.csv", index=False)
+    speed.to_csv(tmp_path / "simulators_speedup.csv", index=False)
+    row = glance._simulators(tmp_path)[0]
+    assert row["answer"] == "yes" and row["number"].startswith("41.3x at N = 50, teleport")
+    pays.assign(largest_speedup_within=np.nan, largest_speedup_within_text="no N > 1 shown within 0.05").to_csv(
+        tmp_path / "simulators_pays_up_to.csv", index=False)
+    row = glance._simulators(tmp_path)[0]
+    assert row["answer"] == "no" and row["number"].startswith("no N > 1 shown within 0.05; 41.3x at N = 50")
