@@ -219,3 +219,48 @@ def test_section_10s_glance_rows_read_its_table(tmp_path):
         tmp_path / "simulators_pays_up_to.csv", index=False)
     row = glance._simulators(tmp_path)[0]
     assert row["answer"] == "no" and row["number"].startswith("no N > 1 shown within 0.05; 41.3x at N = 50")
+
+
+def test_the_break_even_step_cost_prices_section_8s_runs():
+    """C = S c + R: with c measured, R follows per run and c* = (R_N - R_1) / (S_1 - S_N) makes both cost the same;
+    a crossing section 8 did not decide gives no number."""
+    from hr.report.sections import simulators as section
+
+    gains = pd.DataFrame([
+        {"algo": "ppo", "sync_interval": 1, "model": "none", "median_simulator_steps_to_095": 60_000.0,
+         "median_cpu_s_to_095": 50.0},
+        {"algo": "ppo", "sync_interval": 10, "model": "position_velocity", "median_simulator_steps_to_095": 10_000.0,
+         "median_cpu_s_to_095": 60.0},
+        {"algo": "sac", "sync_interval": 1, "model": "none", "median_simulator_steps_to_095": np.nan,
+         "median_cpu_s_to_095": np.nan},
+        {"algo": "sac", "sync_interval": 5, "model": "position", "median_simulator_steps_to_095": 5.0,
+         "median_cpu_s_to_095": 5.0}])
+    table = section.break_even(gains, 0.5e-3).set_index("algo")
+    ppo = table.loc["ppo"]
+    star = ((60.0 - 10_000 * 0.5e-3) - (50.0 - 60_000 * 0.5e-3)) / 50_000  # (55 - 20) / 50,000 s
+    assert ppo.break_even_step_ms == pytest.approx(star * 1e3) and ppo.break_even_over_measured == pytest.approx(star / 0.5e-3)
+    assert not ppo.saves_cpu_now
+    row = ppo.to_dict()  # at the break-even step both cost the same: the predicted ratio is 1
+    assert section.predicted_ratio(row, star - 0.5e-3) == pytest.approx(1.0)
+    assert section.predicted_ratio(row, 2 * star) < 1.0
+    assert table.loc["sac"].break_even_step_ms_text.startswith("not decided")
+
+
+def test_a_slowed_layout_costs_its_extra_cpu_time_and_changes_nothing_else():
+    import time
+
+    from hr.envs import make_env
+    from hr.stepper import REACH, BatchStepper, SlowedLayout
+
+    runs = {}
+    for name, layout in (("plain", REACH), ("slowed", SlowedLayout(REACH, 2e-3))):
+        env = make_env()
+        obs = env.reset(seed=3)[0]
+        stepper = BatchStepper([env], layout=layout)
+        stepper.start(np.asarray(obs["observation"])[None])
+        c0 = time.process_time()
+        for _ in range(20):
+            stepper.step(np.full((1, 3), 0.3, np.float32))
+        runs[name] = (time.process_time() - c0, env.unwrapped.robot.get_ee_position().copy(), stepper.pv.copy())
+    assert runs["slowed"][0] - runs["plain"][0] >= 20 * 2e-3 * 0.95
+    assert np.array_equal(runs["slowed"][1], runs["plain"][1]) and np.array_equal(runs["slowed"][2], runs["plain"][2])

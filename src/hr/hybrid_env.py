@@ -32,7 +32,7 @@ from .datasets import ACTION, DELTA, STATE, VELOCITY
 from .engine import CompiledWorldModel
 from .envs import SUCCESS_THRESHOLD, make_env
 from .guards import check_finite, positive_int
-from .stepper import BatchStepper
+from .stepper import REACH, BatchStepper, Layout
 
 F32 = np.float32
 
@@ -75,13 +75,13 @@ class _Members:
     step logic of both environments: :class:`hr.stepper.BatchStepper`, with the replay as its real-step hook)."""
 
     def __init__(self, batch: int, sync_interval: int, max_episode_steps: int = 50,
-                 model: CompiledWorldModel | None = None, replay: RealReplay | None = None):
+                 model: CompiledWorldModel | None = None, replay: RealReplay | None = None, layout: Layout = REACH):
         self.batch = positive_int("batch", batch)
         self.n = positive_int("sync_interval", sync_interval)
         self.horizon = positive_int("max_episode_steps", max_episode_steps)
         self.envs = [make_env(self.horizon) for _ in range(self.batch)]
         self.replay = replay if replay is not None else RealReplay()
-        self.stepper = BatchStepper(self.envs, [model] if model is not None else [], self.n,
+        self.stepper = BatchStepper(self.envs, [model] if model is not None else [], self.n, layout=layout,
                                     on_real=lambda _b, before, action, after: self.replay.add(before, action, after))
         self.pv, self.sim_pv = self.stepper.pv, self.stepper.sim_pv  # what the learner and the simulator observe
         self.goal = np.zeros((self.batch, 3), F32)
@@ -170,11 +170,12 @@ class HybridReach(gym.Env):
 
 
 class HybridVecEnv(VecEnv):
-    """B :class:`HybridReach` members advanced together on the compiled path (an SB3 ``VecEnv``)."""
+    """B :class:`HybridReach` members advanced together on the compiled path (an SB3 ``VecEnv``); ``layout``: the
+    stepper's (:data:`hr.stepper.REACH`; :class:`hr.stepper.SlowedLayout` to price a dearer simulator)."""
 
     def __init__(self, batch: int, sync_interval: int = 1, model=None, max_episode_steps: int = 50,
-                 replay: RealReplay | None = None):
-        self.members = _Members(batch, sync_interval, max_episode_steps, _compiled(model), replay)
+                 replay: RealReplay | None = None, layout: Layout = REACH):
+        self.members = _Members(batch, sync_interval, max_episode_steps, _compiled(model), replay, layout)
         env = self.members.envs[0]
         super().__init__(batch, env.observation_space, env.action_space)
         self._actions: np.ndarray | None = None

@@ -44,7 +44,8 @@ class HybridTraining:
     after ``warmup`` real transitions, refitted every ``refresh_every``, with ``fit``: keyword arguments of
     :func:`hr.world_model.fit`), and the checkpoints on the pure simulator (every ``eval_freq`` learner steps,
     ``eval_episodes`` episodes from seed ``eval_seed``; training stops after ``stop_after`` in a row at success
-    >= ``stop_at``, 0: never)."""
+    >= ``stop_at``, 0: never); ``simulator_extra_ms`` > 0 makes every simulator step of the training environment
+    that much CPU dearer (:class:`hr.stepper.SlowedLayout`; the checkpoints' evaluations are not slowed)."""
 
     algo: str
     hyper: Mapping[str, Any]
@@ -62,6 +63,7 @@ class HybridTraining:
     max_episode_steps: int = 50
     stop_after: int = 0
     stop_at: float = 1.0
+    simulator_extra_ms: float = 0.0  # every simulator step made this much CPU dearer (hr.stepper.SlowedLayout)
 
     def __post_init__(self):
         if self.algo not in ALGOS:
@@ -83,7 +85,8 @@ def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | Non
 
     algo, seed, batch, timesteps = run.algo, run.seed, run.batch, run.timesteps
     th.set_num_threads(1)
-    venv = hybrid_venv(batch, run.sync_interval, seed, run.max_episode_steps)  # at N = 1 too, for its counts
+    venv = hybrid_venv(batch, run.sync_interval, seed, run.max_episode_steps,  # at N = 1 too, for its counts
+                       run.simulator_extra_ms)
     model = make_model(algo, learner_hyper(algo, dict(run.hyper), batch), seed, env=venv)
     clock = TrainingClock()
     refresh = ModelRefresh(venv, run.inputs, run.warmup, run.refresh_every, dict(run.fit), seed, clock)

@@ -106,6 +106,33 @@ class Layout:
 REACH = Layout()
 
 
+class SlowedLayout(Layout):
+    """``layout`` with every real step made ``extra_s`` CPU seconds dearer: a busy wait on the process's CPU clock
+    before the simulator's step (not a sleep: it costs CPU seconds, as a costlier simulator would), for measuring
+    where hybrid rollout starts to pay (``python -m hr.report.bench break-even``). Everything else is
+    ``layout``'s."""
+
+    def __init__(self, layout: Layout, extra_s: float):
+        self.inner, self.extra_s = layout, float(extra_s)
+        self.width, self.positions, self.velocities = layout.width, layout.positions, layout.velocities
+        self.dtype, self.writes_velocity = layout.dtype, layout.writes_velocity
+
+    def handles(self, envs: Sequence) -> list[tuple]:
+        return self.inner.handles(envs)
+
+    def velocity_dt(self, env) -> float:
+        return self.inner.velocity_dt(env)
+
+    def real_step(self, env, robot, sim, action: np.ndarray) -> np.ndarray:
+        until = time.process_time() + self.extra_s
+        while time.process_time() < until:
+            pass
+        return self.inner.real_step(env, robot, sim, action)
+
+    def teleport(self, env, robot, sim, positions: np.ndarray, *velocities) -> dict:
+        return self.inner.teleport(env, robot, sim, positions, *velocities)
+
+
 class BatchStepper:
     """B members under a hybrid schedule (module docstring). ``models``: the world model, an ensemble, or
     none (every step real); ``sync_interval``: N of the fixed schedule, or with ``tau`` the largest of the

@@ -240,11 +240,14 @@ def training_env(algo: str, n_envs: int, seed: int, sync_interval: int = 1, max_
     return hybrid_venv(n_envs, sync_interval, seed, max_episode_steps)
 
 
-def hybrid_venv(n_envs: int, sync_interval: int, seed: int, max_episode_steps: int = 50):
-    """:class:`hr.hybrid_env.HybridVecEnv` of ``n_envs`` members at ``sync_interval``, seeded with ``seed``."""
+def hybrid_venv(n_envs: int, sync_interval: int, seed: int, max_episode_steps: int = 50, simulator_extra_ms: float = 0.0):
+    """:class:`hr.hybrid_env.HybridVecEnv` of ``n_envs`` members at ``sync_interval``, seeded with ``seed``;
+    ``simulator_extra_ms`` > 0: every simulator step that much CPU dearer (:class:`hr.stepper.SlowedLayout`)."""
     from ..hybrid_env import HybridVecEnv
+    from ..stepper import REACH, SlowedLayout
 
-    venv = HybridVecEnv(n_envs, sync_interval, None, max_episode_steps)
+    layout = REACH if not simulator_extra_ms else SlowedLayout(REACH, simulator_extra_ms / 1e3)
+    venv = HybridVecEnv(n_envs, sync_interval, None, max_episode_steps, layout=layout)
     venv.seed(seed)
     return venv
 

@@ -475,6 +475,12 @@ def _parser() -> argparse.ArgumentParser:
     ve.add_argument("--arithmetic", choices=("auto", "compiled"), default="auto",
                     help="the fast paths' policy arithmetic (hr.engine.arithmetic): auto, as the report computes "
                     "(SB3's own network one row at a time at N = 1), or compiled at every N")
+    be = sub.add_parser("break-even", help="section 10's training break-even checked: section 8's PPO at N = 1 and its "
+                        "hybrid N with every simulator step made dearer (a busy wait)")
+    be.add_argument("--tables", default="data/quick/tables", help="a finished run's tables (simulators_break_even.csv)")
+    be.add_argument("--profile", default="quick")
+    be.add_argument("--extra-ms", type=float, default=1.0)
+    be.add_argument("--workers", type=int, default=2)
     pr = sub.add_parser("profile", help="where one PPO and one SAC training spend their time (cProfile; profiling "
                         "itself slows them by about a third)")
     pr.add_argument("--ppo-steps", type=int, default=20_480)
@@ -609,6 +615,74 @@ def _print_numerics(ap, args) -> None:
               f"{r['mkl_auto_branch']}) {r['native_hash']}, native with MKL capped at AVX2 {r['native_hash_mkl_avx2']}")
 
 
+def _train_slowed(config) -> dict:
+    """One section 8 training (a :class:`hr.hybrid_training.HybridTraining`) in this worker: its crossing of 0.95
+    in simulator steps and CPU seconds (NaN where it never reached it) and its totals."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    from ..hybrid_training import SUCCESS_TARGET, first_reaching, train_hybrid
+
+    torch.set_num_threads(1)
+    with threadpool_limits(limits=1):
+        c = train_hybrid(config)["checkpoints"].rename(columns={"timesteps": "learner_steps", "success_rate": "success"})
+    return {"sync_interval": config.sync_interval, "seed": config.seed,
+            "reached_095": bool(c.success.max() >= SUCCESS_TARGET),
+            **{f"{q}_to_095": first_reaching(c, q, success="success") for q in ("simulator_steps", "cpu_s")},
+            "simulator_steps": float(c.simulator_steps.iloc[-1]), "cpu_s": float(c.cpu_s.iloc[-1])}
+
+
+def break_even(tables: str, profile: str, extra_ms: float, workers: int) -> tuple[dict, list[dict]]:
+    """Section 10's training break-even checked: section 8's PPO at N = 1 and at its hybrid N, each seed, with every
+    simulator step of the training environment ``extra_ms`` CPU-milliseconds dearer (a busy wait,
+    :class:`hr.stepper.SlowedLayout`), side by side in ``workers`` processes; beside it the ratio that the
+    break-even's prices (``tables``: a finished run's ``simulators_break_even.csv``) predict for that extra cost."""
+    import dataclasses
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+    from pathlib import Path
+
+    import pandas as pd
+
+    from .context import Context
+    from .sections.hybrid_training import HybridTrainJob, hybrid_training_jobs
+    from .sections.simulators import predicted_ratio
+
+    price = pd.read_csv(Path(tables) / "simulators_break_even.csv")
+    price = price[price.algo == "ppo"].dropna(subset=["cpu_s"]).iloc[0].to_dict()
+    ctx = Context.create(profile, cache_only=True)
+    hybrid = [j.config for j in hybrid_training_jobs(ctx) if isinstance(j, HybridTrainJob) and j.algo == "ppo"
+              and j.sync_interval == int(price["sync_interval"]) and j.model == price["model"]]
+    configs = [dataclasses.replace(c, simulator_extra_ms=extra_ms) for c in hybrid]
+    configs += [dataclasses.replace(c, sync_interval=1) for c in configs]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        runs = list(pool.map(_train_slowed, configs))
+    return {**price, "extra_ms": extra_ms, "predicted_ratio": predicted_ratio(price, extra_ms / 1e3)}, runs
+
+
+def _print_break_even(ap, args) -> None:
+    _positive_flags(ap, args, ("--workers",))
+    if not args.extra_ms > 0:
+        ap.error(f"--extra-ms: must be > 0 (CPU milliseconds added to every simulator step), got {args.extra_ms}")
+    from pathlib import Path
+
+    if not (Path(args.tables) / "simulators_break_even.csv").exists():
+        ap.error(f"--tables: {args.tables} has no simulators_break_even.csv (run `python run_all.py` first)")
+    import pandas as pd
+
+    price, runs = break_even(args.tables, args.profile, args.extra_ms, args.workers)
+    df = pd.DataFrame(runs)
+    med = df.groupby("sync_interval").apply(lambda g: g.cpu_s_to_095.where(g.reached_095, g.cpu_s).median(),
+                                            include_groups=False)
+    n = int(price["sync_interval"])
+    print(f"PPO, section 8's settings, every simulator step {args.extra_ms:g} ms dearer (a busy wait); "
+          f"break-even from the run's tables: {price['break_even_step_ms']:.3f} ms against "
+          f"{price['step_ms_measured']:.3f} ms measured")
+    print(df.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(f"CPU seconds to 0.95, N = {n} over N = 1 (medians over seeds, a seed short of 0.95 at its total): "
+          f"measured {med[n] / med[1]:.3f}, predicted {price['predicted_ratio']:.3f}")
+
+
 def _print_hybrid_training(ap, args) -> None:
     _positive_flags(ap, args, ("--steps", "--batch", "--interval", "--repeats"))
     rates = hybrid_training(args.steps, args.batch, args.interval, args.repeats)
@@ -651,7 +725,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(ap, args) -> None:
     {"engine": _print_engine, "hybrid": _print_hybrid, "world-model": _print_world_model,
      "numerics": _print_numerics, "training": _print_training, "hybrid-training": _print_hybrid_training,
-     "profile": _print_profile, "margin": _print_margin,
+     "profile": _print_profile, "margin": _print_margin, "break-even": _print_break_even,
      "verdicts": _print_verdicts}[args.which](ap, args)
 
 

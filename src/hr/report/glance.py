@@ -201,6 +201,16 @@ def _simulators(tables: Path) -> list[dict]:
         rows.append({"section": "10", "question": f"On {p.task} ({p.simulator}), does hybrid rollout pay with its estimate "
                      f"within {MARGIN} of the simulator's?", "answer": "yes" if yes else "no", "number": number,
                      "sample": f"{int(p.episodes)} episodes", "table": "simulators_pays_up_to"})
+    even = _read(tables, "simulators_break_even")
+    for r in (even.itertuples() if even is not None and "break_even_step_ms" in even else ()):
+        if pd.isna(r.break_even_step_ms):
+            continue
+        rows.append({"section": "10", "question": f"Above what simulator step cost does {r.algo.upper()} trained at N = "
+                     f"{r.sync_interval} ({r.model} model) take fewer CPU seconds to 0.95 than at N = 1?",
+                     "answer": f"{float(r.break_even_step_ms):.2f} ms a step",
+                     "number": f"{float(r.break_even_over_measured):.2f}x the {float(r.step_ms_measured):.2f} ms measured "
+                               f"({'saves' if str(r.saves_cpu_now).lower() == 'true' else 'does not save'} CPU time now)",
+                     "sample": "section 8's runs (medians over seeds)", "table": "simulators_break_even"})
     return rows
 
 

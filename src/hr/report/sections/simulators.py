@@ -296,6 +296,66 @@ def pays_up_to(speed: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def step_cost_s(costs: pd.DataFrame, task: str = "PandaReach-v3") -> float:
+    """A member's simulator step on the batched path (s), as this run measured it for ``task``: the stepper's real
+    step, which section 8's training environment takes too."""
+    c = costs[(costs.task == task) & (costs.path == "batched")].iloc[0]
+    return float(c.simulator_ms / c.batch / 1e3)
+
+
+def break_even(gains: pd.DataFrame, step_s: float) -> pd.DataFrame:
+    """``simulators_break_even``: section 8's hybrid training against N = 1, priced as C = S c + R (CPU seconds to
+    0.95 = simulator steps to it x a simulator step's cost c, plus the rest R: the learner, the imagined steps, the
+    model fits, the evaluations). With c measured (``step_s``), R follows for each run, and the break-even step
+    cost c* = (R_N - R_1) / (S_1 - S_N): above it, training at N costs fewer CPU seconds than at N = 1. Rows
+    where section 8 did not decide the crossing (a seed short of 0.95) say so."""
+    rows = []
+    for algo, g in gains.groupby("algo", sort=False):
+        base = g[g.sync_interval == 1]
+        for r in g[g.sync_interval > 1].itertuples():
+            row = {"algo": algo, "sync_interval": int(r.sync_interval), "model": r.model,
+                   "step_ms_measured": step_s * 1e3}
+            if not len(base) or pd.isna(r.median_cpu_s_to_095) or pd.isna(base.median_cpu_s_to_095.iloc[0]):
+                rows.append({**row, "break_even_step_ms_text": "not decided: a seed short of 0.95 in section 8"})
+                continue
+            b = base.iloc[0]
+            s1, sn = float(b.median_simulator_steps_to_095), float(r.median_simulator_steps_to_095)
+            c1, cn = float(b.median_cpu_s_to_095), float(r.median_cpu_s_to_095)
+            r1, rn = c1 - s1 * step_s, cn - sn * step_s
+            row.update({"simulator_steps_n1": s1, "simulator_steps": sn, "cpu_s_n1": c1, "cpu_s": cn,
+                        "rest_cpu_s_n1": r1, "rest_cpu_s": rn})
+            if s1 <= sn:
+                row["break_even_step_ms_text"] = "never: as many simulator steps as at N = 1"
+            else:
+                star = (rn - r1) / (s1 - sn)
+                row.update({"break_even_step_ms": max(star, 0.0) * 1e3, "break_even_over_measured": max(star, 0.0) / step_s,
+                            "saves_cpu_now": bool(cn < c1)})
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def cached_training_gains(ctx: Context) -> pd.DataFrame | None:
+    """Section 8's gains table (:func:`hr.report.sections.hybrid_training.gains_table`) from this run's cache, or
+    None where its trainings are not there (``--only 10`` on a fresh output root: section 10 never trains)."""
+    from .. import pipeline
+    from ..context import Context as Ctx
+    from ..store import ArtifactMissing
+    from ..store import Store as St
+    from .hybrid_training import gains_table, summary_table
+
+    try:
+        res = pipeline.load_cached(Ctx(ctx.cfg, St(ctx.store.root, cache_only=True), ctx.run), ["hybrid_training"])
+    except ArtifactMissing:
+        return None
+    return gains_table(summary_table(res["hybrid_training"]))
+
+
+def predicted_ratio(row, extra_s: float) -> float:
+    """The CPU-seconds ratio to N = 1 that :func:`break_even`'s prices give with every simulator step ``extra_s``
+    dearer: (C_N + S_N e) / (C_1 + S_1 e)."""
+    return (row["cpu_s"] + row["simulator_steps"] * extra_s) / (row["cpu_s_n1"] + row["simulator_steps_n1"] * extra_s)
+
+
 def answer(speed: pd.DataFrame, costs: pd.DataFrame, pays: pd.DataFrame) -> str:
     """This run's answer, from the tables (at most 120 words)."""
     parts = []
