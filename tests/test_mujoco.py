@@ -326,14 +326,32 @@ def _refused(envs, message, **kwargs):
 
 def test_fetch_environments_without_task_are_refused():
     _refused([_Counted(FETCH.make())], r"^task: None takes panda-gym PandaReach environments \(hr.make_env\); environment 0 "
-             r"is FetchReach-v4: give task= one of PandaReach-v3, FetchReach-v4$")
+             r"is FetchReach-v4: give task= one of PandaReach-v3, FetchReach-v4, FetchPush-v4$")
     _refused([_Counted(PUSH.make())], r"^task: None .* environment 0 is FetchPush-v4: give task= one of")
 
 
-def test_a_task_fast_rollout_cannot_record_is_refused():
-    _refused([_Counted(PUSH.make())], r"^task: fast_rollout records a reach task's end effector \(3 positions\); "
-             r"FetchPush-v4 has 6 \(step it with hr.stepper.BatchStepper\); allowed: PandaReach-v3, FetchReach-v4$",
-             task="FetchPush-v4")
+def test_fetch_push_through_fast_rollout_records_the_gripper_and_the_object_mujoco_had():
+    """fast_rollout takes FetchPush: at N = 1 its record holds, step by step, the gripper site and the object as
+    MuJoCo had them, and its summaries judge the object against the goal as the task's own is_success; at N = 5 the
+    simulator's positions stand still between real steps (imagined steps leave MuJoCo alone)."""
+    seeds = [4, 13]
+    envs, refs = [PUSH.make() for _ in seeds], [PUSH.make() for _ in seeds]
+    rec = fast_rollout(envs, PUSH.policy, _PushModel(), 1, 50, seeds,
+                       task="FetchPush-v4")
+    assert rec.observed.shape == (2, 51, 6) and rec.goal_of == (3, 6)
+    for b, (r, s) in enumerate(zip(refs, seeds)):
+        o = r.reset(seed=s)[0]
+        for t in range(50):
+            o, _, _, _, info = r.step(PUSH.env_action(rec.actions[b, t].astype(np.float32)))
+            assert np.array_equal(rec.simulator[b, t + 1], o["observation"][:6])
+        assert rec.member(b).summary()["final_state_success"] == bool(info["is_success"])
+        assert np.array_equal(rec.member(b).observed[-1], o["achieved_goal"])
+    five = fast_rollout(envs, PUSH.policy, _PushModel(), 5, 20, seeds,
+                        task="FetchPush-v4")
+    for t in range(20):
+        if t % 5:
+            assert np.array_equal(five.simulator[:, t + 1], five.simulator[:, t])
+    assert not np.array_equal(five.observed[:, 4], five.simulator[:, 4])  # the model moved what the controller saw
 
 
 def test_environments_of_another_task_are_refused():

@@ -10,6 +10,7 @@ import pytest
 from hr import cost_model, datasets, tasks
 from hr.engine import CompiledWorldModel
 from hr.rollout import hybrid_rollout
+from hr.sync import fast_rollout
 
 FETCH = tasks.task("FetchReach-v4")
 PANDA = tasks.task("PandaReach-v3")
@@ -264,3 +265,29 @@ def test_a_slowed_layout_costs_its_extra_cpu_time_and_changes_nothing_else():
         runs[name] = (time.process_time() - c0, env.unwrapped.robot.get_ee_position().copy(), stepper.pv.copy())
     assert runs["slowed"][0] - runs["plain"][0] >= 20 * 2e-3 * 0.95
     assert np.array_equal(runs["slowed"][1], runs["plain"][1]) and np.array_equal(runs["slowed"][2], runs["plain"][2])
+
+
+def test_pandapush_is_a_task_of_the_pybullet_adapter_and_fast_rollout_records_what_pybullet_had():
+    """PandaPush-v3 through hr.tasks: fast_rollout at N = 1 holds, step by step, the end effector and the cube as
+    PyBullet had them (read back from it), and judges the cube against the goal as the task's own is_success."""
+    push = tasks.task("PandaPush-v3")
+    assert (push.simulator, push.position_count, push.goal_of, push.can_teleport) == ("pybullet", 6, (3, 6), True)
+
+    class Still:  # a world model that imagines nothing moving (never called at N = 1)
+        inputs, markov = "position", False
+
+        def delta(self, position, _velocity, action):
+            return np.zeros((len(position), 6))
+
+    seeds = [21, 22]
+    envs, refs = [push.make(50) for _ in seeds], [push.make(50) for _ in seeds]
+    rec = fast_rollout(envs, push.policy, Still(), 1, 50, seeds, task="PandaPush-v3")
+    for b, (r, s) in enumerate(zip(refs, seeds)):
+        o = r.reset(seed=s)[0]
+        u = r.unwrapped
+        for t in range(50):
+            o, _, _, _, info = r.step(rec.actions[b, t].astype(np.float32))
+            read = np.concatenate([u.robot.get_ee_position(), u.sim.get_base_position("object")])
+            assert np.allclose(rec.simulator[b, t + 1], read, atol=1e-6)
+        assert rec.member(b).summary()["final_state_success"] == bool(info["is_success"])
+    assert any(rec.member(b).summary()["final_state_success"] for b in range(2))  # the scripted pusher pushed

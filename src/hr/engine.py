@@ -630,14 +630,18 @@ class BatchRecord:
     """B hybrid rollouts of the fast engine; :meth:`member` gives one as a :class:`HybridRecord`."""
 
     real: np.ndarray  # (T,)
-    observed: np.ndarray  # (B, T + 1, 3)
-    simulator: np.ndarray  # (B, T + 1, 3)
+    observed: np.ndarray  # (B, T + 1, P): the P positions of the task's layout (a reach task's 3: the end effector)
+    simulator: np.ndarray  # (B, T + 1, P)
     actions: np.ndarray  # (B, T, 3)
     goal: np.ndarray  # (B, 3)
+    goal_of: tuple[int, int] = (0, 3)  # the positions [start, stop) that must reach the goal (a push task's object: 3, 6)
 
     def member(self, b: int) -> HybridRecord:
-        d = np.linalg.norm(self.observed[b, 1:] - self.goal[b], axis=1)
-        return HybridRecord(self.real.copy(), self.observed[b], self.simulator[b], self.actions[b],
+        """Rollout ``b`` as a :class:`HybridRecord` of the positions that must reach the goal."""
+        ix = slice(*self.goal_of)
+        observed, simulator = self.observed[b][:, ix], self.simulator[b][:, ix]
+        d = np.linalg.norm(observed[1:] - self.goal[b], axis=1)
+        return HybridRecord(self.real.copy(), observed, simulator, self.actions[b],
                             -(d > SUCCESS_THRESHOLD).astype(float), self.goal[b])
 
     def summaries(self) -> list[dict]:

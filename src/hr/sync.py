@@ -75,9 +75,10 @@ def _check_sync(models, max_interval, horizon, tau, mode) -> tuple[int, int, flo
 class _Recorder:
     """What a recorded batched rollout keeps, step by step."""
 
-    def __init__(self, batch: int, t_max: int, state: np.ndarray):
-        self.observed = np.empty((batch, t_max + 1, 3))
-        self.simulator = np.empty((batch, t_max + 1, 3))
+    def __init__(self, batch: int, t_max: int, state: np.ndarray, goal_of: tuple[int, int] = (0, 3)):
+        self.goal_of = goal_of
+        self.observed = np.empty((batch, t_max + 1, state.shape[1]))
+        self.simulator = np.empty((batch, t_max + 1, state.shape[1]))
         self.actions = np.empty((batch, t_max, 3))
         self.real_mask = np.zeros((batch, t_max), dtype=bool)
         self.disagreement = np.zeros((batch, t_max))
@@ -93,7 +94,7 @@ class _Recorder:
     def result(self, goal, errors: list, costs: list) -> SyncRecord:
         check_record(self.actions, self.observed)
         return SyncRecord(self.real_mask.any(axis=0), self.observed, self.simulator, self.actions,
-                          goal.astype(np.float64), real_mask=self.real_mask, disagreement=self.disagreement,
+                          goal.astype(np.float64), self.goal_of, real_mask=self.real_mask, disagreement=self.disagreement,
                           placement_error=errors, placement_ms=costs)
 
 
@@ -110,7 +111,7 @@ def rollout_layout(task, envs: Sequence = (), mode: str = "reset") -> Layout:
     environments and the sync mode checked against it, one line each, before any work: every environment
     goal-conditioned; with no task, panda-gym environments; with one, a reach task (fast_rollout records 3
     positions), environments of its observation's width, and for teleport sync a task that can teleport."""
-    from .tasks import ROLLOUT_TASKS
+    from .tasks import TASK_NAMES
     from .tasks import task as resolve
 
     t = None if task is None else resolve(task)
@@ -124,16 +125,13 @@ def rollout_layout(task, envs: Sequence = (), mode: str = "reset") -> Layout:
                              f"{', '.join(GOAL_KEYS)}); environment {i} ({_env_name(e)}) observes {got}")
         if t is None and not (hasattr(e.unwrapped, "robot") and hasattr(e.unwrapped, "sim")):
             raise ValueError(f"task: None takes panda-gym PandaReach environments (hr.make_env); environment {i} is "
-                             f"{_env_name(e)}: give task= one of {', '.join(ROLLOUT_TASKS)}")
+                             f"{_env_name(e)}: give task= one of {', '.join(TASK_NAMES)}")
         width = getattr(spaces["observation"], "shape", None)
         if t is not None and width != (t.layout.width,):
             raise ValueError(f"envs: task {t.name} observes {t.layout.width} values; environment {i} "
                              f"({_env_name(e)}) observes {width}")
     if t is None:
         return REACH
-    if t.position_count != 3:
-        raise ValueError(f"task: fast_rollout records a reach task's end effector (3 positions); {t.name} has "
-                         f"{t.position_count} (step it with hr.stepper.BatchStepper); allowed: {', '.join(ROLLOUT_TASKS)}")
     if mode == "teleport" and not t.can_teleport:
         raise ValueError(f"task: {t.name} cannot teleport (its layout has no teleport), so mode 'teleport' is refused; "
                          "use mode='reset'")
@@ -175,7 +173,11 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, t_max, layout.dtype)
     stepper.start(pv)
     pv, position = stepper.pv, stepper.position  # what the policy sees, updated in place by every step
-    rec = _Recorder(len(envs), t_max, stepper.state) if record else None
+    from .tasks import task as resolve_task
+
+    goal_of = (0, 3) if task is None else resolve_task(task).goal_of
+    rec = _Recorder(len(envs), t_max, stepper.state, goal_of) if record else None
+    ix_p = layout.positions
     mean_fn, step = policy.mean, stepper.step  # the hot path: no attribute lookups per step
     select = policy.grouped.select if policy.grouped is not None else None
     action = None
@@ -187,7 +189,7 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
             action = clip(mean, -1.0, 1.0).astype(F32)  # float32, as SB3 hands actions to panda-gym
         real, spread = step(action)
         if rec is not None:
-            rec.write(t, real, spread, stepper.state, stepper.sim_pv[:, :3], action)
+            rec.write(t, real, spread, stepper.state, stepper.sim_pv[:, ix_p], action)
     if rec is None:
         check_finite("the final observed state", stepper.state, t_max - 1)
         return None

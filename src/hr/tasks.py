@@ -14,12 +14,16 @@ A :class:`Task` says
 - its success criterion (:meth:`Task.success`: the achieved goal within ``threshold`` of the goal);
 - a scripted controller (:attr:`Task.controller`, observation -> the environment's action).
 
-:data:`TASK_NAMES` are the tasks' gymnasium ids: ``PandaReach-v3`` (the panda-gym / PyBullet adapter:
-:func:`hr.envs.make_env`, :data:`hr.stepper.REACH`, teleport by IK), ``FetchReach-v4`` and ``FetchPush-v4`` (the
+:data:`TASK_NAMES` are the tasks' gymnasium ids: ``PandaReach-v3`` and ``PandaPush-v3`` (the panda-gym / PyBullet
+adapter: :func:`hr.envs.make_env`, :data:`hr.stepper.REACH`, teleport by IK; PandaPush as section 9 runs it,
+:func:`hr.push.make_push_env`, :class:`hr.contact.TaskLayout`: the end effector and the cube, the cube placed on
+the table at a teleport, :mod:`hr.panda`), ``FetchReach-v4`` and ``FetchPush-v4`` (the
 gymnasium-robotics / MuJoCo adapter, :mod:`hr.fetch`: teleport written into MuJoCo's state; FetchPush's state is
 the gripper and the object, its success the object within 5 cm of the goal). :func:`task` resolves a name or a
-Task; :func:`hr.sync.fast_rollout` takes a reach task (3 positions: it records the end effector),
-:class:`hr.stepper.BatchStepper` any task's layout. A task can teleport (:attr:`Task.can_teleport`) where its
+Task; :func:`hr.sync.fast_rollout` and :class:`hr.stepper.BatchStepper` take any task (the record
+holds the layout's positions; its summaries the ones that must reach the goal, :attr:`Task.goal_of`);
+:func:`hr.hybrid_rollout`, :func:`hr.datasets.collect` and the cost model a reach task (:data:`ROLLOUT_TASKS`: the
+end effector's 3 positions). A task can teleport (:attr:`Task.can_teleport`) where its
 layout has a ``teleport``.
 """
 
@@ -90,6 +94,7 @@ class Task:
     action_width: int = 3  # the environment's action; the policy's and the world model's are 3 values
     threshold: float = SUCCESS_THRESHOLD  # m
     state: tuple[Callable, Callable] | None = None  # (read, write) of the simulator's whole state, where it has one
+    goal_of: tuple[int, int] = (0, 3)  # the positions [start, stop) of the layout's that must reach the goal (push: 3, 6)
 
     def env_action(self, action: np.ndarray) -> np.ndarray:
         """The environment's action for a 3-value end-effector action: the action itself where the environment
@@ -144,6 +149,21 @@ def _panda_reach() -> Task:
     return Task("PandaReach-v3", "pybullet", make_env, REACH, scripted_reach, ScriptedReach(ACTION_STEP))
 
 
+def _panda_push_step(row: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    from .push import scripted_push
+
+    return scripted_push({"observation": row, "desired_goal": goal})
+
+
+def _panda_push() -> Task:
+    from . import contact
+    from .push import make_push_env, scripted_push
+
+    t = contact.task("push")
+    return Task("PandaPush-v3", "pybullet", make_push_env, contact.TaskLayout(t, 18), scripted_push,
+                ScriptedPush(_panda_push_step), goal_of=(3, 6))
+
+
 def _fetch_reach() -> Task:
     from . import fetch
 
@@ -156,13 +176,13 @@ def _fetch_push() -> Task:
 
     return Task(fetch.FETCH_PUSH, "mujoco", fetch.make_fetch_push_env, fetch.FetchLayout(fetch.PUSH_WIDTH),
                 fetch.scripted_fetch_push, ScriptedPush(fetch.fetch_push_step), action_width=4,
-                state=(fetch.read_state, fetch.write_state))
+                state=(fetch.read_state, fetch.write_state), goal_of=(3, 6))
 
 
-_MAKERS: dict[str, Callable[[], Task]] = {"PandaReach-v3": _panda_reach, "FetchReach-v4": _fetch_reach,
-                                          "FetchPush-v4": _fetch_push}
+_MAKERS: dict[str, Callable[[], Task]] = {"PandaReach-v3": _panda_reach, "PandaPush-v3": _panda_push,
+                                          "FetchReach-v4": _fetch_reach, "FetchPush-v4": _fetch_push}
 TASK_NAMES = tuple(_MAKERS)
-ROLLOUT_TASKS = ("PandaReach-v3", "FetchReach-v4")  # hr.fast_rollout's: it records 3 positions, the end effector
+ROLLOUT_TASKS = ("PandaReach-v3", "FetchReach-v4")  # the reach tasks: the end effector's 3 positions
 _BUILT: dict[str, Task] = {}  # each task built on first use (the MuJoCo adapter loads mujoco)
 
 
