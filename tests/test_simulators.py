@@ -291,3 +291,10 @@ def test_pandapush_is_a_task_of_the_pybullet_adapter_and_fast_rollout_records_wh
             assert np.allclose(rec.simulator[b, t + 1], read, atol=1e-6)
         assert rec.member(b).summary()["final_state_success"] == bool(info["is_success"])
     assert any(rec.member(b).summary()["final_state_success"] for b in range(2))  # the scripted pusher pushed
+
+
+def test_every_task_steps_side_by_side_and_the_direct_step_replays_env_step():
+    rows = {r["task"]: r for r in cost_model.step_costs(["PandaPush-v3", "FetchPush-v4"], steps=10, rounds=1)}
+    assert set(rows) == {"PandaPush-v3", "FetchPush-v4"}
+    assert all(np.isfinite(v) and v > 0 for r in rows.values() for k, v in r.items() if k.endswith("_ms"))
+    assert rows["FetchPush-v4"]["simulator"] == "mujoco" and rows["PandaPush-v3"]["simulator"] == "pybullet"

@@ -104,3 +104,34 @@ def speedup_cap(costs: Mapping[str, float]) -> float:
     """The implied speedup as N grows without bound: no simulator step at all."""
     c = _checked_costs(costs)
     return (c["policy_ms"] + c["simulator_ms"]) / (c["policy_ms"] + c["world_model_ms"] + c["synthetic_observation_ms"])
+
+
+def step_costs(task_names: Sequence[str], steps: int = 50, rounds: int = 3, seed: int = 0) -> list[dict[str, float]]:
+    """One simulator step of each task (ms), measured side by side in this process: ``env.step`` of the task's
+    scripted controller's actions (the paper-faithful path's step, wrappers and all) and the task's layout's
+    ``real_step`` replaying them (the batched loop's); per task an episode of ``steps`` from ``seed``, the tasks
+    interleaved within each of ``rounds`` rounds, medians over rounds."""
+    from .tasks import task as resolve
+
+    steps, rounds = positive_int("steps", steps), positive_int("rounds", rounds)
+    ts = [resolve(n) for n in task_names]
+    envs = [t.make(steps) for t in ts]
+    times: dict[str, dict[str, list[float]]] = {t.name: {"env_step_ms": [], "direct_step_ms": []} for t in ts}
+    for _ in range(rounds):
+        for t, env in zip(ts, envs):
+            obs = env.reset(seed=seed)[0]
+            actions, spent = [], 0.0
+            for _ in range(steps):
+                actions.append(t.controller(obs))
+                c0 = time.perf_counter()
+                obs = env.step(actions[-1])[0]
+                spent += time.perf_counter() - c0
+            times[t.name]["env_step_ms"].append(spent / steps * 1e3)
+            env.reset(seed=seed)
+            h = t.layout.handles([env])[0]
+            c0 = time.perf_counter()
+            for a in actions:
+                t.layout.real_step(env, *h, np.asarray(a, np.float32)[:3])
+            times[t.name]["direct_step_ms"].append((time.perf_counter() - c0) / steps * 1e3)
+    return [{"task": t.name, "simulator": t.simulator, **{k: float(np.median(v)) for k, v in times[t.name].items()}}
+            for t in ts]

@@ -212,6 +212,53 @@ def _faithful_costs(t, policy, model, horizon: int, seed: int, rounds: int = 3) 
     return {k: float(np.median(v)) for k, v in out.items()}
 
 
+@dataclass(frozen=True)
+class StepCostJob(Job):
+    """One step of every task (:data:`hr.tasks.TASK_NAMES`: the push tasks too), side by side in one process
+    (:func:`hr.cost_model.step_costs`)."""
+
+    store: Store
+    tasks: tuple[str, ...]
+    steps: int
+    rounds: int = 5
+    simulator_share: ClassVar[float] = 0.9
+
+    @property
+    def spec(self) -> Spec:
+        return Spec("simulators", "step-costs", {"tasks": list(self.tasks), "steps": self.steps, "rounds": self.rounds},
+                    {}, VERSION)
+
+    @property
+    def cost(self) -> float:
+        return 2 * self.rounds * len(self.tasks) * (self.steps * (DIRECT_STEP_S + 0.3e-3) + 0.05)
+
+    def build(self, folder):
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1):
+            pd.DataFrame(cost_model.step_costs(self.tasks, self.steps, self.rounds)).to_csv(folder / "steps.csv",
+                                                                                             index=False)
+        return {}
+
+
+def step_cost_jobs(ctx: Context) -> list[StepCostJob]:
+    from ...tasks import TASK_NAMES
+
+    return [StepCostJob(ctx.store, TASK_NAMES, ctx.cfg.simulators.steps)]
+
+
+def step_table(art) -> pd.DataFrame:
+    """``simulators_steps``: one step of every task, ``env.step`` and the batched loop's direct step (ms), measured
+    side by side in one process, and each against PandaReach's."""
+    df = pd.read_csv(art.file("steps.csv"))
+    df["simulator"] = df.task.map({**SIMULATOR, "PandaPush-v3": SIMULATOR["PandaReach-v3"],
+                                   "FetchPush-v4": SIMULATOR["FetchReach-v4"]})
+    reach = df.set_index("task").loc["PandaReach-v3"]
+    df["env_step_vs_panda_reach"] = df.env_step_ms / reach.env_step_ms
+    df["direct_step_vs_panda_reach"] = df.direct_step_ms / reach.direct_step_ms
+    return df
+
+
 def simulator_jobs(ctx: Context) -> list[SimulatorJob]:
     s = ctx.cfg.simulators
     study_ = study_from(SimulatorStudy, s, seed=seeds.episode_base(ctx.cfg, "simulators_dataset"),
@@ -377,4 +424,7 @@ STAGES: tuple[Stage, ...] = (
     # one job per task (data, model, costs, speedup and fidelity), side by side
     Stage("simulators", "10_simulators", "simulators", (), lambda ctx, up: simulator_jobs(ctx),
           lambda ctx, jobs, arts, up: SimulatorResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
+    # one step of every task, the push tasks too, side by side in one job
+    Stage("simulator_steps", "10_simulators", "simulator steps", (), lambda ctx, up: step_cost_jobs(ctx),
+          lambda ctx, jobs, arts, up: arts[0]),
 )
