@@ -17,11 +17,12 @@ from hr.report import paths
 
 def test_the_readme_example_runs(capsys):
     text = (paths.REPO_ROOT / "README.md").read_text()
-    section = text[text.index("## Use hr in your own work"):]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    section = text[text.index("## Use hr in your own work"):text.index("## Scale-out")]
+    code = "\n".join(re.findall(r"```python\n(.*?)```", section, re.S))  # the blocks in order, one program
     exec(compile(code, "README.md", "exec"), {})
     out = capsys.readouterr().out.strip().splitlines()
     assert "any_time_success" in out[0] and re.fullmatch(r"\[(True|False)(, (True|False)){3}\]", out[1])
+    assert re.fullmatch(r"\[(True|False)(, (True|False)){3}\]", out[2])  # FetchReach on MuJoCo, teleport sync
 
 
 def test_public_names_resolve():

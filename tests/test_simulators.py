@@ -190,38 +190,6 @@ def test_section_10s_speedup_is_the_median_over_runs_and_its_verdict_reads_the_p
     assert row.final_state_error == pytest.approx(1 / p.episodes) and row.final_state_success == pytest.approx(1 - 1 / p.episodes)
 
 
-def test_section_10_pays_up_to_the_fastest_configuration_shown_within():
-    from hr.report.sections import simulators as section
-
-    rows = [("A", "batched", "reset", 1, 1.0, "within"), ("A", "batched", "reset", 5, 4.8, "within"),
-            ("A", "batched", "teleport", 5, 3.9, "within"), ("A", "batched", "reset", 20, 15.0, "not within: outside"),
-            ("A", "paper-faithful", "reset", 20, 9.0, None),
-            ("B", "batched", "reset", 1, 1.0, "within"), ("B", "batched", "reset", 5, 5.0, "not within: outside")]
-    speed = pd.DataFrame(rows, columns=["task", "path", "sync_mode", "sync_interval", "speedup", "estimate_verdict"])
-    speed = speed.assign(simulator="s", episodes=323, final_state_error_high=0.02)
-    pays = section.pays_up_to(speed).set_index("task")
-    assert pays.loc["A"].largest_speedup_within == 4.8 and pays.loc["A"].at_sync_interval == 5
-    assert pays.loc["A"].sync_mode == "reset"
-    assert pd.isna(pays.loc["B"].largest_speedup_within) and pays.loc["B"].largest_speedup_within_text.startswith("no N > 1")
-
-
-def test_section_10s_glance_rows_read_its_table(tmp_path):
-    from hr.report import glance
-
-    pays = pd.DataFrame([{"task": "FetchReach-v4", "simulator": "MuJoCo", "episodes": 323, "sync_mode": "teleport",
-                          "largest_speedup_within": 41.3, "largest_speedup_within_text": "", "at_sync_interval": 50,
-                          "final_state_error_high": 0.018}])
-    speed = pd.DataFrame([{"task": "FetchReach-v4", "path": "batched", "sync_interval": 50, "speedup": 41.3}])
-    pays.to_csv(tmp_path / "simulators_pays_up_to.csv", index=False)
-    speed.to_csv(tmp_path / "simulators_speedup.csv", index=False)
-    row = glance._simulators(tmp_path)[0]
-    assert row["answer"] == "yes" and row["number"].startswith("41.3x at N = 50, teleport")
-    pays.assign(largest_speedup_within=np.nan, largest_speedup_within_text="no N > 1 shown within 0.05").to_csv(
-        tmp_path / "simulators_pays_up_to.csv", index=False)
-    row = glance._simulators(tmp_path)[0]
-    assert row["answer"] == "no" and row["number"].startswith("no N > 1 shown within 0.05; 41.3x at N = 50")
-
-
 def test_the_break_even_step_cost_prices_section_8s_runs():
     """C = S c + R: with c measured, R follows per run and c* = (R_N - R_1) / (S_1 - S_N) makes both cost the same;
     a crossing section 8 did not decide gives no number."""
@@ -298,3 +266,82 @@ def test_every_task_steps_side_by_side_and_the_direct_step_replays_env_step():
     assert set(rows) == {"PandaPush-v3", "FetchPush-v4"}
     assert all(np.isfinite(v) and v > 0 for r in rows.values() for k, v in r.items() if k.endswith("_ms"))
     assert rows["FetchPush-v4"]["simulator"] == "mujoco" and rows["PandaPush-v3"]["simulator"] == "pybullet"
+
+
+def test_the_training_environment_takes_fetchreach_and_steps_mujoco_as_the_environment_itself():
+    """HybridVecEnv(task=FetchReach-v4): the learner acts with 3 values; at N = 1 every step is MuJoCo's own (read
+    back against the environment stepped with the same actions), the replay keeps the gripper site's position,
+    velocity and delta; at N = 5 an imagined step leaves MuJoCo's state alone."""
+    from hr.hybrid_env import HybridVecEnv
+
+    venv = HybridVecEnv(2, 1, task=FETCH, max_episode_steps=20)
+    assert venv.action_space.shape == (3,) and venv.observation_space["observation"].shape == (10,)
+    venv.seed(7)
+    obs = venv.reset()
+    refs = [FETCH.make(20) for _ in range(2)]
+    ref_obs = [r.reset(seed=s)[0] for r, s in zip(refs, (7, 8))]
+    assert np.array_equal(obs["observation"], np.stack([o["observation"] for o in ref_obs]))
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        a = rng.uniform(-1, 1, (2, 3)).astype(np.float32)
+        obs, _, _, infos = venv.step(a)
+        for b, r in enumerate(refs):
+            o = r.step(FETCH.env_action(a[b]))[0]
+            assert np.array_equal(obs["observation"][b], o["observation"]) and infos[b]["is_real"]
+            assert np.array_equal(venv.members.envs[b].unwrapped.data.qpos, r.unwrapped.data.qpos)
+    frame = venv.members.replay.train_frame()
+    assert len(frame) + len(venv.members.replay.held_frame()) == 20
+    row, first = frame.iloc[0], ref_obs[0]["observation"]
+    assert np.allclose([row.x, row.y, row.z], first[:3]) and np.allclose([row.vx, row.vy, row.vz], first[5:8])
+
+    model = CompiledWorldModel(lambda x: GAIN * x[:, 3:6], inputs="position")
+    five = HybridVecEnv(1, 5, model, task=FETCH, max_episode_steps=20)
+    five.seed(3)
+    five.reset()
+    data = five.members.envs[0].unwrapped.data
+    imagined = 0
+    for _ in range(10):
+        before = (data.qpos.copy(), data.time)
+        _, _, _, infos = five.step(np.full((1, 3), 0.5, np.float32))
+        if not infos[0]["is_real"]:
+            imagined += 1
+            assert np.array_equal(data.qpos, before[0]) and data.time == before[1]
+    assert imagined == 8
+
+
+def test_section_10_pays_up_to_the_fastest_configuration_shown_within_synced_and_imagined_apart():
+    from hr.report.sections import simulators as section
+
+    rows = [("A", "batched", "reset", 1, 1.0, "within"), ("A", "batched", "reset", 5, 4.8, "within"),
+            ("A", "batched", "teleport", 5, 3.9, "within"), ("A", "batched", "reset", 20, 15.0, "not within: outside"),
+            ("A", "batched", "reset", 50, 40.0, "within"), ("A", "paper-faithful", "reset", 20, 9.0, None),
+            ("B", "batched", "reset", 1, 1.0, "within"), ("B", "batched", "reset", 5, 5.0, "not within: outside"),
+            ("B", "batched", "reset", 50, 41.0, "not within: outside")]
+    speed = pd.DataFrame(rows, columns=["task", "path", "sync_mode", "sync_interval", "speedup", "estimate_verdict"])
+    speed = speed.assign(simulator="s", episodes=323, final_state_error_high=0.02)
+    pays = section.pays_up_to(speed, 50).set_index("task")
+    a, b = pays.loc["A"], pays.loc["B"]
+    assert (a.synced_speedup_within, a.synced_sync_interval, a.synced_sync_mode) == (4.8, 5, "reset")
+    assert a.imagined_speedup_within == 40.0 and a.imagined_sync_interval == 50
+    assert pd.isna(b.synced_speedup_within) and b.synced_speedup_within_text == "no 1 < N < T shown within 0.05"
+    assert pd.isna(b.imagined_speedup_within) and b.imagined_speedup_within_text == "no N >= T shown within 0.05"
+    wide = section.pays_up_to(speed, 100).set_index("task").loc["A"]
+    assert wide.imagined_speedup_within_text == "no N of the grid reaches T" and wide.synced_speedup_within == 40.0
+
+
+def test_section_10s_glance_rows_read_its_table(tmp_path):
+    from hr.report import glance
+
+    pays = pd.DataFrame([{"task": "FetchReach-v4", "simulator": "MuJoCo", "episodes": 323, "synced_speedup_within": 13.1,
+                          "synced_speedup_within_text": "", "synced_sync_mode": "teleport", "synced_sync_interval": 20,
+                          "synced_error_high": 0.018, "imagined_speedup_within": 41.4, "imagined_speedup_within_text": "",
+                          "imagined_sync_mode": "reset", "imagined_sync_interval": 50, "imagined_error_high": 0.018}])
+    pays.to_csv(tmp_path / "simulators_pays_up_to.csv", index=False)
+    row = glance._simulators(tmp_path)[0]
+    assert row["answer"] == "yes" and row["number"] == ("13.1x at N = 20, teleport (error up to 0.018); imagination "
+                                                        "alone (N >= T) 41.4x")
+    pays.assign(synced_speedup_within=np.nan, synced_speedup_within_text="no 1 < N < T shown within 0.05").to_csv(
+        tmp_path / "simulators_pays_up_to.csv", index=False)
+    row = glance._simulators(tmp_path)[0]
+    assert row["answer"] == "no" and row["number"].startswith("no 1 < N < T shown within 0.05; imagination alone")
+

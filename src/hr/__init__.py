@@ -10,8 +10,12 @@ a script that wants them calls it first thing, before torch loads (:mod:`hr.nume
     record = hr.hybrid_rollout(env, policy, world_model, sync_interval=10, horizon=100, seed=0)
     fast = hr.fast_rollout([hr.make_env() for _ in range(8)], hr.CompiledPolicy.from_sb3(sb3_model),
                            hr.CompiledWorldModel(world_model), sync_interval=10, horizon=100, seeds=range(8))
+    fetch = hr.task("FetchReach-v4")  # the same loops on MuJoCo
+    fast = hr.fast_rollout([fetch.make() for _ in range(8)], fetch.policy, model, 10, 100, range(8), task=fetch)
 
-The library's modules: ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid
+The library's modules: ``tasks`` (a goal-conditioned task on any simulator, :func:`hr.task`: PandaReach-v3 and
+PandaPush-v3 through ``panda``, the panda-gym / PyBullet adapter, FetchReach-v4 and FetchPush-v4 through ``fetch``,
+the gymnasium-robotics / MuJoCo one), ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid
 rollout, frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batch helpers),
 ``stepper`` (the one batched step, :class:`hr.stepper.BatchStepper`, and the ``Layout`` of a task's state),
 ``sync`` (the one batched rollout, ``fast_rollout``, on the stepper: fixed and adaptive schedules, teleport
@@ -48,6 +52,7 @@ _EXPORTS = {  # public name -> (module, attribute)
     "HybridReach": ("hybrid_env", "HybridReach"), "HybridVecEnv": ("hybrid_env", "HybridVecEnv"),
     "train_hybrid": ("hybrid_training", "train_hybrid"), "HybridTraining": ("hybrid_training", "HybridTraining"),
     "ModelRefresh": ("model_refresh", "ModelRefresh"),
+    "task": ("tasks", "task"), "Task": ("tasks", "Task"), "TASK_NAMES": ("tasks", "TASK_NAMES"),
 }
 __all__ = sorted(_EXPORTS)
 

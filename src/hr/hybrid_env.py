@@ -32,7 +32,7 @@ from .datasets import ACTION, DELTA, STATE, VELOCITY
 from .engine import CompiledWorldModel
 from .envs import SUCCESS_THRESHOLD, make_env
 from .guards import check_finite, positive_int
-from .stepper import REACH, BatchStepper, Layout
+from .stepper import REACH, BatchStepper, Layout  # noqa: F401  (REACH: the default layout's name)
 
 F32 = np.float32
 
@@ -75,14 +75,28 @@ class _Members:
     step logic of both environments: :class:`hr.stepper.BatchStepper`, with the replay as its real-step hook)."""
 
     def __init__(self, batch: int, sync_interval: int, max_episode_steps: int = 50,
-                 model: CompiledWorldModel | None = None, replay: RealReplay | None = None, layout: Layout = REACH):
+                 model: CompiledWorldModel | None = None, replay: RealReplay | None = None, layout: Layout | None = None,
+                 task=None):
+        from .tasks import reach_task
+
         self.batch = positive_int("batch", batch)
         self.n = positive_int("sync_interval", sync_interval)
         self.horizon = positive_int("max_episode_steps", max_episode_steps)
-        self.envs = [make_env(self.horizon) for _ in range(self.batch)]
+        self.task = reach_task(task)
+        make = make_env if self.task is None else self.task.make
+        self.envs = [make(self.horizon) for _ in range(self.batch)]
+        layout = layout if layout is not None else REACH if self.task is None else self.task.layout
         self.replay = replay if replay is not None else RealReplay()
+        p, v = layout.positions, layout.velocities
+        if (p, v) == (slice(0, 3), slice(3, 6)):  # PandaReach's row: position and velocity first, as the replay keeps them
+            def on_real(_b, before, action, after):
+                self.replay.add(before, action, after)
+        else:
+            def on_real(_b, before, action, after):
+                self.replay.add(np.concatenate([before[p], before[v]]), action, np.concatenate([after[p], after[v]]))
         self.stepper = BatchStepper(self.envs, [model] if model is not None else [], self.n, layout=layout,
-                                    on_real=lambda _b, before, action, after: self.replay.add(before, action, after))
+                                    on_real=on_real)
+        self.positions = p
         self.pv, self.sim_pv = self.stepper.pv, self.stepper.sim_pv  # what the learner and the simulator observe
         self.goal = np.zeros((self.batch, 3), F32)
 
@@ -120,8 +134,17 @@ class _Members:
         self.stepper.start(obs["observation"][None], [b])
         self.goal[b] = obs["desired_goal"]
 
+    @property
+    def action_space(self):
+        """The learner's action space: the environment's, or a 3-value end-effector one where the task's environment
+        takes more (Fetch's gripper, held at 0)."""
+        space = self.envs[0].action_space
+        if space.shape == (3,):
+            return space
+        return gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+
     def observation(self, b: int) -> dict[str, np.ndarray]:
-        return {"observation": self.pv[b].copy(), "achieved_goal": self.pv[b, :3].copy(),
+        return {"observation": self.pv[b].copy(), "achieved_goal": self.pv[b, self.positions].copy(),
                 "desired_goal": self.goal[b].copy()}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -133,23 +156,24 @@ class _Members:
         if not real.all():
             check_finite("world-model state", self.stepper.state[~real])
         real = real.copy()
-        success = np.linalg.norm(self.pv[:, :3] - self.goal, axis=1) < SUCCESS_THRESHOLD
-        sim_success = np.linalg.norm(self.sim_pv[:, :3] - self.goal, axis=1) < SUCCESS_THRESHOLD
+        success = np.linalg.norm(self.pv[:, self.positions] - self.goal, axis=1) < SUCCESS_THRESHOLD
+        sim_success = np.linalg.norm(self.sim_pv[:, self.positions] - self.goal, axis=1) < SUCCESS_THRESHOLD
         reward = -(~success).astype(F32)  # PandaReach's sparse reward, on the observed state
         return reward, success.copy(), self.t >= self.horizon, real, success, sim_success
 
 
 class HybridReach(gym.Env):
-    """PandaReach-v3 to the learner, the hybrid schedule underneath (module docstring)."""
+    """PandaReach-v3 (or ``task``'s environment, a reach task) to the learner, the hybrid schedule underneath
+    (module docstring)."""
 
     metadata = {"render_modes": []}
     render_mode = None
 
     def __init__(self, sync_interval: int = 1, model=None, max_episode_steps: int = 50,
-                 replay: RealReplay | None = None):
-        self.members = _Members(1, sync_interval, max_episode_steps, _compiled(model), replay)
+                 replay: RealReplay | None = None, task=None):
+        self.members = _Members(1, sync_interval, max_episode_steps, _compiled(model), replay, task=task)
         self.observation_space = self.members.envs[0].observation_space
-        self.action_space = self.members.envs[0].action_space
+        self.action_space = self.members.action_space
 
     def set_model(self, model) -> None:
         self.members.model = _compiled(model)
@@ -170,14 +194,16 @@ class HybridReach(gym.Env):
 
 
 class HybridVecEnv(VecEnv):
-    """B :class:`HybridReach` members advanced together on the compiled path (an SB3 ``VecEnv``); ``layout``: the
-    stepper's (:data:`hr.stepper.REACH`; :class:`hr.stepper.SlowedLayout` to price a dearer simulator)."""
+    """B :class:`HybridReach` members advanced together on the compiled path (an SB3 ``VecEnv``); ``task``: None,
+    PandaReach-v3, else a reach task (:data:`hr.tasks.ROLLOUT_TASKS`: FetchReach-v4 on MuJoCo, whose learner acts
+    with 3 values); ``layout``: the stepper's (the task's; :class:`hr.stepper.SlowedLayout` to price a dearer
+    simulator)."""
 
     def __init__(self, batch: int, sync_interval: int = 1, model=None, max_episode_steps: int = 50,
-                 replay: RealReplay | None = None, layout: Layout = REACH):
-        self.members = _Members(batch, sync_interval, max_episode_steps, _compiled(model), replay, layout)
+                 replay: RealReplay | None = None, layout: Layout | None = None, task=None):
+        self.members = _Members(batch, sync_interval, max_episode_steps, _compiled(model), replay, layout, task)
         env = self.members.envs[0]
-        super().__init__(batch, env.observation_space, env.action_space)
+        super().__init__(batch, env.observation_space, self.members.action_space)
         self._actions: np.ndarray | None = None
         self.finished: list[dict[str, bool]] = []  # (observed, simulator) success of every finished episode
 
@@ -186,7 +212,7 @@ class HybridVecEnv(VecEnv):
 
     def _stack(self) -> dict[str, np.ndarray]:
         m = self.members
-        return {"observation": m.pv.copy(), "achieved_goal": m.pv[:, :3].copy(), "desired_goal": m.goal.copy()}
+        return {"observation": m.pv.copy(), "achieved_goal": m.pv[:, m.positions].copy(), "desired_goal": m.goal.copy()}
 
     def reset(self):
         for b in range(self.num_envs):

@@ -188,16 +188,15 @@ def _contact(tables: Path) -> list[dict]:
 
 def _simulators(tables: Path) -> list[dict]:
     rows = []
-    pays, speed = _read(tables, "simulators_pays_up_to"), _read(tables, "simulators_speedup")
-    if pays is None or speed is None:
+    pays = _read(tables, "simulators_pays_up_to")
+    if pays is None:
         return rows
     for p in pays.itertuples():
-        yes = pd.notna(p.largest_speedup_within)
-        g = speed[(speed.task == p.task) & (speed.path == "batched")]
-        top = g[g.sync_interval == g.sync_interval.max()].sort_values("speedup").iloc[-1]
-        number = (f"{float(p.largest_speedup_within):.1f}x at N = {int(p.at_sync_interval)}, {p.sync_mode} (error up to "
-                  f"{_f(p.final_state_error_high)})" if yes else
-                  f"{p.largest_speedup_within_text}; {float(top.speedup):.1f}x at N = {int(top.sync_interval)}")
+        yes = pd.notna(p.synced_speedup_within)
+        number = (f"{float(p.synced_speedup_within):.1f}x at N = {int(p.synced_sync_interval)}, {p.synced_sync_mode} "
+                  f"(error up to {_f(p.synced_error_high)})" if yes else p.synced_speedup_within_text)
+        if pd.notna(p.imagined_speedup_within):
+            number += f"; imagination alone (N >= T) {float(p.imagined_speedup_within):.1f}x"
         rows.append({"section": "10", "question": f"On {p.task} ({p.simulator}), does hybrid rollout pay with its estimate "
                      f"within {MARGIN} of the simulator's?", "answer": "yes" if yes else "no", "number": number,
                      "sample": f"{int(p.episodes)} episodes", "table": "simulators_pays_up_to"})

@@ -317,6 +317,17 @@ def plan_jobs(ctx: Context, name: str) -> list:
     return captured["jobs"]
 
 
+def from_cache(ctx: Context, name: str):
+    """Stage ``name``'s result from ``ctx``'s cache alone, or None where an artifact of it is missing (nothing is
+    built: a notebook that reads another section's runs when they are there)."""
+    from .store import ArtifactMissing
+
+    try:
+        return load_cached(Context(ctx.cfg, Store(ctx.store.root, cache_only=True), ctx.run), [name])[name]
+    except ArtifactMissing:
+        return None
+
+
 def load_cached(ctx: Context, names: Sequence[str]) -> dict:
     """Stage results from the cache only (``ctx``'s store must be cache-only): a missing artifact is an
     :class:`hr.report.store.ArtifactMissing` naming it."""

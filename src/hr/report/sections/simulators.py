@@ -38,7 +38,7 @@ from ..store import Spec, Store
 
 VERSION = 1
 TOLERANCE = 0.05  # the margin of the fidelity decision (section 5's)
-SIMULATOR = {"PandaReach-v3": "PyBullet (panda-gym)", "FetchReach-v4": "MuJoCo (gymnasium-robotics)"}
+SIMULATOR = {"PandaReach-v3": "PyBullet, panda-gym", "FetchReach-v4": "MuJoCo, gymnasium-robotics"}
 
 
 @dataclass(frozen=True)
@@ -85,11 +85,11 @@ class SimulatorJob(Job):
         teleports = sum(-(-p.steps // n) - 1 for m, n in grid if m == "teleport")
         faithful = sum(-(-p.steps // n) for n in p.sync_intervals)
         # a real step: the simulator's (MuJoCo's Fetch step about 0.8 of PyBullet's, measured side by side) and 0.3 ms
-        # of the loop around it; an imagined one 0.05 ms, a teleport 0.2 ms (PyBullet's IK); the fit; x0.5: the two
-        # quick jobs' measured CPU seconds against this sum (Panda 50, Fetch 38 CPU s, at 65 each before the factors)
+        # of the loop around it; an imagined one 0.05 ms, a teleport 0.2 ms (PyBullet's IK); the fit; x0.9: the 85f3623
+        # cold quick run's 96 CPU s for both against 52 planned at x0.5
         sim = DIRECT_STEP_S * (0.8 if self.task.startswith("Fetch") else 1.0)
         steps = (p.dataset_episodes + p.validation_episodes) * p.steps + p.episodes * real + p.faithful_episodes * faithful
-        return 0.5 * (steps * (sim + 0.3e-3) + p.episodes * (imagined * 0.05e-3 + teleports * 0.2e-3) +
+        return 0.9 * (steps * (sim + 0.3e-3) + p.episodes * (imagined * 0.05e-3 + teleports * 0.2e-3) +
                       p.epochs * p.dataset_episodes * p.steps * 4e-5)
 
     def build(self, folder):
@@ -327,19 +327,26 @@ def speedup_table(res: SimulatorResults, steps: int) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def pays_up_to(speed: pd.DataFrame) -> pd.DataFrame:
+def pays_up_to(speed: pd.DataFrame, steps: int) -> pd.DataFrame:
     """``simulators_pays_up_to``: per task, the largest measured speedup (batched path) at which the hybrid
-    estimate is shown within the margin, with its N; where none is, says so."""
+    estimate is shown within the margin with the simulator still synchronizing (N < T: a real step after the
+    first), its sync mode and N, and apart from it the same for imagination alone (N >= T: only the first step
+    is real, so the sync mode does nothing); where none is, says so."""
     rows = []
     for task, g in speed[speed.path == "batched"].groupby("task", sort=False):
-        ok = g[(g.sync_interval > 1) & (g.estimate_verdict == "within")]
-        best = ok.loc[ok.speedup.idxmax()] if len(ok) else None
-        rows.append({"task": task, "simulator": g.simulator.iloc[0], "episodes": int(g.episodes.iloc[0]),
-                     "sync_mode": None if best is None else best.sync_mode,
-                     "largest_speedup_within": None if best is None else float(best.speedup),
-                     "largest_speedup_within_text": "" if best is not None else "no N > 1 shown within 0.05",
-                     "at_sync_interval": None if best is None else int(best.sync_interval),
-                     "final_state_error_high": None if best is None else float(best.final_state_error_high)})
+        row = {"task": task, "simulator": g.simulator.iloc[0], "episodes": int(g.episodes.iloc[0])}
+        for kind, part in (("synced", g[(g.sync_interval > 1) & (g.sync_interval < steps)]),
+                           ("imagined", g[g.sync_interval >= steps])):
+            ok = part[part.estimate_verdict == "within"]
+            best = ok.loc[ok.speedup.idxmax()] if len(ok) else None
+            none = ("no N of the grid reaches T" if not len(part) else
+                    f"no {'1 < N < T' if kind == 'synced' else 'N >= T'} shown within 0.05")
+            row.update({f"{kind}_speedup_within": None if best is None else float(best.speedup),
+                        f"{kind}_speedup_within_text": "" if best is not None else none,
+                        f"{kind}_sync_mode": None if best is None else best.sync_mode,
+                        f"{kind}_sync_interval": None if best is None else int(best.sync_interval),
+                        f"{kind}_error_high": None if best is None else float(best.final_state_error_high)})
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -381,20 +388,11 @@ def break_even(gains: pd.DataFrame, step_s: float) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def cached_training_gains(ctx: Context) -> pd.DataFrame | None:
-    """Section 8's gains table (:func:`hr.report.sections.hybrid_training.gains_table`) from this run's cache, or
-    None where its trainings are not there (``--only 10`` on a fresh output root: section 10 never trains)."""
-    from .. import pipeline
-    from ..context import Context as Ctx
-    from ..store import ArtifactMissing
-    from ..store import Store as St
+def training_gains(res) -> pd.DataFrame:
+    """Section 8's gains table (:func:`hr.report.sections.hybrid_training.gains_table`) from its stage's result."""
     from .hybrid_training import gains_table, summary_table
 
-    try:
-        res = pipeline.load_cached(Ctx(ctx.cfg, St(ctx.store.root, cache_only=True), ctx.run), ["hybrid_training"])
-    except ArtifactMissing:
-        return None
-    return gains_table(summary_table(res["hybrid_training"]))
+    return gains_table(summary_table(res))
 
 
 def predicted_ratio(row, extra_s: float) -> float:
@@ -408,15 +406,20 @@ def answer(speed: pd.DataFrame, costs: pd.DataFrame, pays: pd.DataFrame) -> str:
     parts = []
     for _, p in pays.iterrows():
         c = costs[(costs.task == p.task) & (costs.path == "batched")].iloc[0]
-        top = speed[(speed.task == p.task) & (speed.path == "batched")].sort_values("sync_interval").iloc[-1]
-        if p.largest_speedup_within is None or pd.isna(p.largest_speedup_within):
-            keep = "the estimate is not shown within 0.05 at any N > 1"
+        g = speed[(speed.task == p.task) & (speed.path == "batched") & (speed.sync_mode == "reset")]
+        top = g.sort_values("sync_interval").iloc[-1]
+        if pd.isna(p.synced_speedup_within):
+            keep = "with the simulator synchronizing, the estimate is not shown within 0.05 at any N > 1"
         else:
-            keep = f"the estimate stays within 0.05 up to {p.largest_speedup_within:.1f}x (N = {p.at_sync_interval})"
-        parts.append(f"**{p.task}** ({p.simulator}): a step costs {c.simulator_ms / c.batch:.2f} ms a member, "
-                     f"{c.simulator_to_model_ratio:.0f}x the policy and model; at N = {top.sync_interval} "
-                     f"{top.speedup:.1f}x measured against {top.implied_speedup:.1f}x predicted; {keep} "
-                     f"({int(p.episodes)} episodes).")
+            keep = (f"the estimate stays within 0.05 up to {p.synced_speedup_within:.1f}x ({p.synced_sync_mode}, "
+                    f"N = {int(p.synced_sync_interval)})")
+        synced = g[(g.sync_interval > 1) & (g.sync_interval < g.sync_interval.max())]
+        failed = synced[synced.estimate_verdict != "within"]
+        if len(failed):
+            keep += f"; under reset sync not at {len(failed)} of {len(synced)} N between"
+        parts.append(f"**{p.task}** ({p.simulator}): a step costs {c.simulator_ms / c.batch:.2f} ms, "
+                     f"{c.simulator_to_model_ratio:.0f}x the policy and model; at N = {int(top.sync_interval)} "
+                     f"{top.speedup:.1f}x measured, {top.implied_speedup:.1f}x predicted; {keep}.")
     return "**This run's answer.** " + " ".join(parts)
 
 
