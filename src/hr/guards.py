@@ -94,6 +94,7 @@ def finite_float(name: str, value: Any, low: float | None = None, high: float | 
         lo = "" if low is None else ("(" if low_open else "[") + f"{low:g}"
         hi = "" if high is None else f"{high:g}" + (")" if high_open else "]")
         rng = f"in {lo}, {hi}" if low is not None and high is not None else (f">{'' if low_open else '='} {low:g}"
-                                                                           if low is not None else f"<= {high:g}")
+                                                                           if low is not None else
+                                                                           f"<{'' if high_open else '='} {high:g}")
         raise ValueError(f"{name}: must be {rng}, got {value!r}")
     return v

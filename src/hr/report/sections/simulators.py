@@ -416,7 +416,8 @@ def answer(speed: pd.DataFrame, costs: pd.DataFrame, pays: pd.DataFrame) -> str:
         synced = g[(g.sync_interval > 1) & (g.sync_interval < g.sync_interval.max())]
         failed = synced[synced.estimate_verdict != "within"]
         if len(failed):
-            keep += f"; under reset sync not at {len(failed)} of {len(synced)} N between"
+            keep += (f"; under reset sync it is not within at {len(failed)} of the {len(synced)} N from "
+                     f"{int(synced.sync_interval.min())} to {int(synced.sync_interval.max())}")
         parts.append(f"**{p.task}** ({p.simulator}): a step costs {c.simulator_ms / c.batch:.2f} ms, "
                      f"{c.simulator_to_model_ratio:.0f}x the policy and model; at N = {int(top.sync_interval)} "
                      f"{top.speedup:.1f}x measured, {top.implied_speedup:.1f}x predicted; {keep}.")
