@@ -633,10 +633,10 @@ def _train_slowed(config) -> dict:
 
 
 def break_even(tables: str, profile: str, extra_ms: float, workers: int) -> tuple[dict, list[dict]]:
-    """Section 10's training break-even checked: section 8's PPO at N = 1 and at its hybrid N, each seed, with every
-    simulator step of the training environment ``extra_ms`` CPU-milliseconds dearer (a busy wait,
-    :class:`hr.stepper.SlowedLayout`), side by side in ``workers`` processes; beside it the ratio that the
-    break-even's prices (``tables``: a finished run's ``simulators_break_even.csv``) predict for that extra cost."""
+    """Section 10's training break-even checked: section 8's PPO at N = 1 and at its hybrid N, each seed, as they
+    are and with every simulator step of the training environment ``extra_ms`` CPU-milliseconds dearer (a busy
+    wait, :class:`hr.stepper.SlowedLayout`), all side by side in ``workers`` processes; the price read from
+    ``tables`` (a finished run's ``simulators_break_even.csv``: its break-even and the step it measured)."""
     import dataclasses
     from concurrent.futures import ProcessPoolExecutor
     from multiprocessing import get_context
@@ -646,18 +646,17 @@ def break_even(tables: str, profile: str, extra_ms: float, workers: int) -> tupl
 
     from .context import Context
     from .sections.hybrid_training import HybridTrainJob, hybrid_training_jobs
-    from .sections.simulators import predicted_ratio
 
     price = pd.read_csv(Path(tables) / "simulators_break_even.csv")
     price = price[price.algo == "ppo"].dropna(subset=["cpu_s"]).iloc[0].to_dict()
     ctx = Context.create(profile, cache_only=True)
     hybrid = [j.config for j in hybrid_training_jobs(ctx) if isinstance(j, HybridTrainJob) and j.algo == "ppo"
               and j.sync_interval == int(price["sync_interval"]) and j.model == price["model"]]
-    configs = [dataclasses.replace(c, simulator_extra_ms=extra_ms) for c in hybrid]
-    configs += [dataclasses.replace(c, sync_interval=1) for c in configs]
+    configs = [dataclasses.replace(c, sync_interval=n, simulator_extra_ms=e) for e in (extra_ms, 0.0)
+               for n in (1, int(price["sync_interval"])) for c in hybrid]
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
         runs = list(pool.map(_train_slowed, configs))
-    return {**price, "extra_ms": extra_ms, "predicted_ratio": predicted_ratio(price, extra_ms / 1e3)}, runs
+    return {**price, "extra_ms": extra_ms}, [{**r, "extra_ms": c.simulator_extra_ms} for r, c in zip(runs, configs)]
 
 
 def _print_break_even(ap, args) -> None:
@@ -670,17 +669,28 @@ def _print_break_even(ap, args) -> None:
         ap.error(f"--tables: {args.tables} has no simulators_break_even.csv (run `python run_all.py` first)")
     import pandas as pd
 
+    from .sections.simulators import predicted_ratio
+
     price, runs = break_even(args.tables, args.profile, args.extra_ms, args.workers)
     df = pd.DataFrame(runs)
-    med = df.groupby("sync_interval").apply(lambda g: g.cpu_s_to_095.where(g.reached_095, g.cpu_s).median(),
-                                            include_groups=False)
-    n = int(price["sync_interval"])
-    print(f"PPO, section 8's settings, every simulator step {args.extra_ms:g} ms dearer (a busy wait); "
-          f"break-even from the run's tables: {price['break_even_step_ms']:.3f} ms against "
-          f"{price['step_ms_measured']:.3f} ms measured")
-    print(df.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-    print(f"CPU seconds to 0.95, N = {n} over N = 1 (medians over seeds, a seed short of 0.95 at its total): "
-          f"measured {med[n] / med[1]:.3f}, predicted {price['predicted_ratio']:.3f}")
+    df["cpu_s_censored"] = df.cpu_s_to_095.where(df.reached_095, df.cpu_s)
+    df["steps_censored"] = df.simulator_steps_to_095.where(df.reached_095, df.simulator_steps)
+    med = df.groupby(["extra_ms", "sync_interval"])[["cpu_s_censored", "steps_censored"]].median()
+    n, e = int(price["sync_interval"]), args.extra_ms
+    base = {"cpu_s_n1": med.loc[(0.0, 1)].cpu_s_censored, "simulator_steps_n1": med.loc[(0.0, 1)].steps_censored,
+            "cpu_s": med.loc[(0.0, n)].cpu_s_censored, "simulator_steps": med.loc[(0.0, n)].steps_censored}
+    print(f"PPO, section 8's settings, each seed at N = 1 and N = {n}, as they are and with every simulator step "
+          f"{e:g} ms dearer (a busy wait), side by side; the run's break-even: {price['break_even_step_ms']:.3f} ms "
+          f"against {price['step_ms_measured']:.3f} ms measured")
+    print(df.drop(columns=["cpu_s_censored", "steps_censored"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    print(f"CPU seconds to 0.95, N = {n} over N = 1 (medians over seeds, a seed short of 0.95 at its total): as they are "
+          f"{base['cpu_s'] / base['cpu_s_n1']:.3f}; {e:g} ms dearer measured "
+          f"{med.loc[(e, n)].cpu_s_censored / med.loc[(e, 1)].cpu_s_censored:.3f}, predicted from the runs as they are "
+          f"(C + S e) {predicted_ratio(base, e / 1e3):.3f}, and from the run's tables {predicted_ratio(price, e / 1e3):.3f}")
+    for k in (1, n):
+        added = med.loc[(e, k)].cpu_s_censored - med.loc[(0.0, k)].cpu_s_censored
+        print(f"N = {k}: the dearer steps added {added:.1f} CPU s against {med.loc[(0.0, k)].steps_censored * e / 1e3:.1f} "
+              "priced (S e)")
 
 
 def _print_hybrid_training(ap, args) -> None:
