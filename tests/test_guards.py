@@ -20,6 +20,8 @@ def test_check_finite_names_the_step_the_quantity_the_value_and_what_happens():
         guards.check_finite("x", -np.inf, step=0)  # step 0 is a step, not "no step"
     with pytest.raises(NonFiniteError, match=r"^z is not finite \(\(nan\+1j\)\)"):
         guards.check_finite("z", np.array([complex(np.nan, 1.0)]))
+    with pytest.raises(NonFiniteError, match=r"^goal is not finite \(nan\)"):  # a missing value is read as NaN, not skipped
+        guards.check_finite("goal", [0.1, None, 0.3])
 
 
 def test_first_non_finite_is_the_first_step_along_the_second_to_last_axis():

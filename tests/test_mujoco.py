@@ -27,7 +27,8 @@ def _act(policy, pv, goal):
 
 
 def test_an_unknown_task_is_refused_with_one_line():
-    with pytest.raises(ValueError, match=r"^task: unknown 'FetchTeleport-v9'; allowed: PandaReach-v3, PandaPush-v3, FetchReach-v4, FetchPush-v4$"):
+    with pytest.raises(ValueError, match=r"^task: unknown 'FetchTeleport-v9'; allowed: PandaReach-v3, PandaPush-v3, "
+                                         r"FetchReach-v4, FetchPush-v4$"):
         tasks.task("FetchTeleport-v9")
     with pytest.raises(ValueError, match="^task: unknown"):
         fast_rollout([], FETCH.policy, _position_model(), 1, 5, [], task="reach")
