@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from conftest import clean_env, run_all
+from hr.report import paths
 
 EXPECTED_TABLES = {"controller_training", "controller_seeds", "controller_seed_summary", "controller_gate", "ppo_sweep",
                    "ppo_sweep_vs_paper", "sac_sweep", "sac_sweep_vs_paper",
@@ -178,7 +179,8 @@ def test_a_rerun_that_changes_nothing_does_nothing(smoke_reference):
     before = state()
     r = run_all(root)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "nothing changed since the last run: 9 executed notebook(s) kept, nothing built" in r.stdout
+    count = len(list(paths.NOTEBOOKS_DIR.glob("[0-9][0-9]_*.ipynb")))
+    assert f"nothing changed since the last run: {count} executed notebook(s) kept, nothing built" in r.stdout
     assert "running" not in r.stdout and "[build]" not in r.stdout
     assert state() == before
     assert r.stdout.strip().splitlines()[-1] == str(reports / "report.html")

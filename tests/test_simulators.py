@@ -212,7 +212,7 @@ def test_the_break_even_step_cost_prices_section_8s_runs():
     row = ppo.to_dict()  # at the break-even step both cost the same: the predicted ratio is 1
     assert section.predicted_ratio(row, star - 0.5e-3) == pytest.approx(1.0)
     assert section.predicted_ratio(row, 2 * star) < 1.0
-    assert table.loc["sac"].break_even_step_ms_text.startswith("not decided")
+    assert table.loc["sac"].note.startswith("not decided") and ppo.note.startswith("priced")
 
 
 def test_a_slowed_layout_costs_its_extra_cpu_time_and_changes_nothing_else():

@@ -23,7 +23,9 @@ TIMING = re.compile(r"wall|cpu|_ms|^ms_|runtime|speedup|welch|implied|simulator_
 TIMED_TABLES = {"fidelity_goal", "fidelity_dominating", "scorecard_counts", "run_costs", "run_costs_last_build",
                 "run_notebooks", "run_notebooks_last_build", "at_a_glance",
                 # section 9's choice: the candidates are those at 3x or more, so which are chosen depends on CPU time
-                "contact_candidates", "contact_decision", "contact_controller_choice", "contact_controller_claim"}
+                "contact_candidates", "contact_decision", "contact_controller_choice", "contact_controller_claim",
+                # section 10: the component and step costs, and what is chosen or priced from them
+                "simulators_costs", "simulators_steps", "simulators_pays_up_to", "simulators_break_even"}
 
 
 def untimed(df: pd.DataFrame) -> pd.DataFrame:

@@ -316,14 +316,16 @@ def speedup_table(res: SimulatorResults, steps: int) -> pd.DataFrame:
                          "final_state_error": abs(float(mine.mean()) - float(truth.mean())),
                          "final_state_error_low": low, "final_state_error_high": high,
                          "estimate_verdict": verdict(low, high, len(mine), TOLERANCE),
-                         "teleports": int(g.teleports.sum()), "placement_error_mm_max": float(g.placement_error_mm_max.max())})
+                         "teleports": int(g.teleports.sum()), "placement_error_mm_max": float(g.placement_error_mm_max.max()),
+                         "note": "the estimate decided against the pure simulator on the same episodes"})
         f = faithful[faithful.task == task].pivot(index="episode", columns="sync_interval", values="cpu_s_per_episode")
         c = costs.loc[(task, "paper-faithful")].to_dict()
         for n in f.columns:
             speed, implied = float(np.median(f[1]) / np.median(f[n])), cost_model.implied_speedup(c, steps, int(n))
             rows.append({"task": task, "simulator": SIMULATOR[task], "path": "paper-faithful", "sync_mode": "reset",
                          "sync_interval": int(n), "speedup": speed, "implied_speedup": implied,
-                         "measured_over_implied": speed / implied, "runs": int(len(f))})
+                         "measured_over_implied": speed / implied, "runs": int(len(f)),
+                         "note": "timed only: the estimate is the batched path's rows (the same loop's semantics)"})
     return pd.DataFrame(rows)
 
 
@@ -346,6 +348,8 @@ def pays_up_to(speed: pd.DataFrame, steps: int) -> pd.DataFrame:
                         f"{kind}_sync_mode": None if best is None else best.sync_mode,
                         f"{kind}_sync_interval": None if best is None else int(best.sync_interval),
                         f"{kind}_error_high": None if best is None else float(best.final_state_error_high)})
+        row["note"] = "; ".join(row[f"{k}_speedup_within_text"] for k in ("synced", "imagined")
+                                if row[f"{k}_speedup_within_text"]) or "both shown within 0.05"
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -370,7 +374,7 @@ def break_even(gains: pd.DataFrame, step_s: float) -> pd.DataFrame:
             row = {"algo": algo, "sync_interval": int(r.sync_interval), "model": r.model,
                    "step_ms_measured": step_s * 1e3}
             if not len(base) or pd.isna(r.median_cpu_s_to_095) or pd.isna(base.median_cpu_s_to_095.iloc[0]):
-                rows.append({**row, "break_even_step_ms_text": "not decided: a seed short of 0.95 in section 8"})
+                rows.append({**row, "note": "not decided: a seed short of 0.95 in section 8"})
                 continue
             b = base.iloc[0]
             s1, sn = float(b.median_simulator_steps_to_095), float(r.median_simulator_steps_to_095)
@@ -379,11 +383,11 @@ def break_even(gains: pd.DataFrame, step_s: float) -> pd.DataFrame:
             row.update({"simulator_steps_n1": s1, "simulator_steps": sn, "cpu_s_n1": c1, "cpu_s": cn,
                         "rest_cpu_s_n1": r1, "rest_cpu_s": rn})
             if s1 <= sn:
-                row["break_even_step_ms_text"] = "never: as many simulator steps as at N = 1"
+                row["note"] = "never: as many simulator steps as at N = 1"
             else:
                 star = (rn - r1) / (s1 - sn)
                 row.update({"break_even_step_ms": max(star, 0.0) * 1e3, "break_even_over_measured": max(star, 0.0) / step_s,
-                            "saves_cpu_now": bool(cn < c1)})
+                            "saves_cpu_now": bool(cn < c1), "note": "priced from section 8's medians over seeds"})
             rows.append(row)
     return pd.DataFrame(rows)
 
