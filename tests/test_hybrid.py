@@ -185,3 +185,29 @@ def test_the_summarys_final_state_verdict_is_the_last_steps():
     assert coarse["final_state_success"] is False and coarse["any_time_success"] is True
     assert coarse["policy_calls"] == 3 and coarse["final_distance"] == 0.3
     assert _record([0.3, 0.04, 0.06, 0.2, 0.01]).coarse_summary(2)["final_state_success"] is True
+
+
+def test_a_prefix_is_the_first_steps_of_every_field_and_refuses_a_longer_horizon():
+    """HybridRecord.prefix(h): real, actions and rewards cut to h steps, the positions to h + 1 rows (the reset
+    row kept), the goal as it is; its summary is the one of a rollout of h steps (final state: row h)."""
+    from hr.records import HybridRecord
+
+    t = 6
+    rng = np.random.default_rng(3)
+    real = np.array([True, False, False, True, False, False])
+    observed, simulator = rng.normal(size=(t + 1, 3)), rng.normal(size=(t + 1, 3))
+    actions, rewards, goal = rng.normal(size=(t, 3)), -np.ones(t), observed[4].copy()
+    rec = HybridRecord(real, observed, simulator, actions, rewards, goal)
+    p = rec.prefix(4)
+    assert np.array_equal(p.real, real[:4]) and np.array_equal(p.actions, actions[:4])
+    assert np.array_equal(p.rewards, rewards[:4]) and np.array_equal(p.goal, goal)
+    assert np.array_equal(p.observed, observed[:5]) and np.array_equal(p.simulator, simulator[:5])
+    s = p.summary()
+    assert s["final_state_success"] and s["final_distance"] == 0.0 and s["length"] == 4  # row 4 is the goal
+    assert not rec.summary()["final_state_success"] or np.linalg.norm(observed[6] - goal) < 0.05
+    full = rec.prefix(t)
+    assert np.array_equal(full.observed, observed) and np.array_equal(full.real, real)
+    with pytest.raises(ValueError, match=r"^horizon: at most the rollout's 6 steps, got 7$"):
+        rec.prefix(7)
+    with pytest.raises(ValueError, match=r"^horizon: must be an integer >= 1, got 0$"):
+        rec.prefix(0)
