@@ -204,7 +204,7 @@ def test_a_prefix_is_the_first_steps_of_every_field_and_refuses_a_longer_horizon
     assert np.array_equal(p.observed, observed[:5]) and np.array_equal(p.simulator, simulator[:5])
     s = p.summary()
     assert s["final_state_success"] and s["final_distance"] == 0.0 and s["length"] == 4  # row 4 is the goal
-    assert not rec.summary()["final_state_success"] or np.linalg.norm(observed[6] - goal) < 0.05
+    assert rec.summary()["final_distance"] == np.linalg.norm(observed[6] - goal)  # the whole rollout's: row 6
     full = rec.prefix(t)
     assert np.array_equal(full.observed, observed) and np.array_equal(full.real, real)
     with pytest.raises(ValueError, match=r"^horizon: at most the rollout's 6 steps, got 7$"):

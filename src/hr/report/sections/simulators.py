@@ -189,7 +189,9 @@ def controller(t, speed: float):
 
 def _faithful_costs(t, policy, model, horizon: int, seed: int, rounds: int = 3) -> dict[str, float]:
     """The paper-faithful path's components (ms): one ``env.step`` of the task's action, one batch-1 torch world-model
-    call, one policy call on an observation dictionary; medians of ``rounds`` interleaved rounds of ``horizon``."""
+    call, one policy call on an observation dictionary; medians of ``rounds`` interleaved rounds of ``horizon``. The
+    policy is timed on the reset observation and the simulator replays those actions (a call's cost does not depend
+    on the observation; the slow controller's actions are saturated, as in the rollouts)."""
     env = t.make(horizon)
     out: dict[str, list[float]] = {"policy_ms": [], "world_model_ms": [], "simulator_ms": []}
     for _ in range(rounds):
