@@ -89,16 +89,26 @@ def test_build_phase_schedule_runs_stages_side_by_side():
     assert costs.schedule([("x", ("cached",), [4.0])], 2) == pytest.approx(4.0)  # a need not listed is done
 
 
-def test_plan_prices_an_artifact_two_stages_share_once(tmp_path):
-    from hr.report.context import Context
-    from hr.report.pipeline import plan
-    from hr.report.runenv import RunSettings
+def test_plan_prices_an_artifact_two_stages_share_once(tmp_path, monkeypatch):
+    """A stage that asks for another stage's artifact (here section 8 made to ask for section 1's final PPO
+    trainings beside its own jobs) is priced at nothing for it: the artifact is built once."""
+    import dataclasses
 
-    table = plan(Context.create("smoke", run=RunSettings(output_root=tmp_path)))
+    from hr.report import pipeline
+    from hr.report.context import Context
+    from hr.report.runenv import RunSettings
+    from hr.report.sections import controllers
+
+    stage = pipeline.BY_NAME["hybrid_training"]
+    shared_jobs = lambda ctx, up: [*stage.jobs(ctx, up), *(j for j in controllers.training_jobs(ctx)  # noqa: E731
+                                                            if j.stage == "controllers" and j.algo == "ppo")]
+    monkeypatch.setitem(pipeline.BY_NAME, "hybrid_training", dataclasses.replace(stage, jobs=shared_jobs,
+                                                                                collect=lambda *a: None))
+    table = pipeline.plan(Context.create("smoke", run=RunSettings(output_root=tmp_path)))
     shared = table[table.duplicated("artifact", keep=False)]
-    assert len(shared) and set(shared.section) >= {"01_controllers", "08_hybrid_training"}
+    assert len(shared) and set(shared.section) == {"01_controllers", "08_hybrid_training"}
     for _, rows in shared.groupby("artifact"):
-        assert (rows.estimated_core_s > 0).sum() == 1  # section 8's N = 1 is section 1's training
+        assert (rows.estimated_core_s > 0).sum() == 1 and rows.iloc[0].section == "01_controllers"
 
 
 @pytest.mark.parametrize("algo", ["ppo", "grpo"])

@@ -126,6 +126,38 @@ def test_section_1s_ppo_is_the_hybrid_environment_at_n_1_step_for_step():
     assert (a.checkpoints.simulator_steps == a.checkpoints.timesteps).all()
 
 
+def test_runs_trained_in_turns_are_the_runs_trained_alone_on_their_own_clocks():
+    """train_interleaved: N = 1 and N = 5 (which fits world models, drawing on the global torch stream) in turns
+    of 64 learner steps give the checkpoints and model fits each gives trained alone, value for value; and each
+    run's clock counts its own turns only: the two runs' CPU seconds add up to no more than the process spent."""
+    import time
+
+    from hr.hybrid_training import train_interleaved
+
+    hyper = {"learning_rate": 3e-4, "gamma": 0.98, "n_steps": 64, "batch_size": 32}
+    fit = {"hidden": (32,), "epochs": 2, "batch_size": 64, "learning_rate": 1e-3, "validation_fraction": 0.1}
+    runs = [HybridTraining("ppo", hyper, n, "position_velocity", 4, 384, 2, eval_freq=128, eval_episodes=2,
+                           eval_seed=10_000, warmup=100, refresh_every=20, fit=fit) for n in (1, 5)]
+    alone = [train_hybrid(r) for r in runs]
+    seen = []
+    cpu0 = time.process_time()
+    turns = train_interleaved(runs, every=64, progress=lambda r: lambda done, total: seen.append((r.sync_interval, done)))
+    spent = time.process_time() - cpu0
+    clocks = {"cpu_s", "wall_s"}
+    for a, b in zip(alone, turns):
+        pd.testing.assert_frame_equal(a["checkpoints"].drop(columns=list(clocks)), b["checkpoints"].drop(columns=list(clocks)))
+        pd.testing.assert_frame_equal(a["refresh"].drop(columns=["fit_s", "wall_s"]), b["refresh"].drop(columns=["fit_s", "wall_s"]))
+    assert len(turns[1]["refresh"]) >= 2 and turns[0]["refresh"].empty
+    used = [t["checkpoints"].cpu_s.iloc[-1] for t in turns]
+    assert min(used) > 0 and sum(used) <= spent
+    # in turns: the N = 5 run reported progress before the N = 1 run was done
+    assert min(i for i, (n, _) in enumerate(seen) if n == 5) < max(i for i, (n, _) in enumerate(seen) if n == 1)
+    with pytest.raises(ValueError, match="every: learner steps a turn, a positive integer; got 0"):
+        train_interleaved(runs, every=0)
+    with pytest.raises(ValueError, match="runs: at least one training"):
+        train_interleaved([])
+
+
 def test_bad_training_input_is_refused_on_one_line():
     with pytest.raises(ValueError, match="algo: hybrid training supports ppo, sac, got 'grpo'"):
         HybridTraining("grpo", {}, 5, "position", 0, 10, 1, 10, 1, 0, 10, 10, {})
@@ -181,21 +213,25 @@ def test_a_seed_that_never_reaches_095_is_censored_not_dropped():
     assert text.startswith("No hybrid configuration is decided") and "N = 10 1 of 2" in text
 
 
-def test_every_run_of_the_grid_is_its_own_artifact():
+def test_every_seed_trains_its_n_in_turns_in_one_artifact_of_its_own():
     from hr.report.context import Context
     from hr.report.sections import controllers
     from hr.report.sections import hybrid_training as section
 
     ctx = Context.create("quick")
     jobs = section.hybrid_training_jobs(ctx)
-    assert len({j.spec.key for j in jobs}) == len(jobs) == 4  # N = 1, 10 x seeds 0, 1 (one model)
-    assert {j.label for j in jobs} >= {"ppo-final-s0", "ppo-final-s1", "ppo-N10-position_velocity-s1"}
-    # N = 1 is section 1's final training of the seed: the same artifact, built once for both sections
+    assert len({j.spec.key for j in jobs}) == len(jobs) == 2  # seeds 0, 1
+    assert [j.label for j in jobs] == ["ppo-s0", "ppo-s1"]
+    assert [[section.run_label(r) for r in j.configs] for j in jobs] == [
+        ["ppo-N1-none-s0", "ppo-N10-position_velocity-s0"], ["ppo-N1-none-s1", "ppo-N10-position_velocity-s1"]]
+    # N = 1 is trained here, beside N = 10 (no longer section 1's artifact), with section 1's settings
     finals = {j.spec.key for j in controllers.training_jobs(ctx) if j.stage == "controllers"}
-    assert {j.spec.key for j in jobs if section.run_of(j)["sync_interval"] == 1} <= finals
-    hybrid = [j for j in jobs if isinstance(j, section.HybridTrainJob)]
-    assert {(j.config.timesteps, j.config.batch, j.config.eval_freq, j.config.eval_episodes) for j in hybrid} == {
-        (ctx.cfg.ppo.final_timesteps, ctx.cfg.ppo.n_envs, ctx.cfg.ppo.eval_freq, ctx.cfg.ppo.eval_episodes)}
+    assert not {j.spec.key for j in jobs} & finals
+    assert {(r.timesteps, r.batch, r.eval_freq, r.eval_episodes, r.stop_after) for j in jobs for r in j.configs} == {
+        (ctx.cfg.ppo.final_timesteps, ctx.cfg.ppo.n_envs, ctx.cfg.ppo.eval_freq, ctx.cfg.ppo.eval_episodes,
+         ctx.cfg.ppo.stop_after_perfect)}
+    assert jobs[0].cost == pytest.approx(sum(section.run_cost(r) for r in jobs[0].configs))
+    assert section.SIMULATOR_SHARE["ppo"] / 10 < jobs[0].simulator_share < section.SIMULATOR_SHARE["ppo"]
 
 
 def test_an_empty_number_in_the_report_says_why():

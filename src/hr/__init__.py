@@ -51,6 +51,7 @@ _EXPORTS = {  # public name -> (module, attribute)
     "NonFiniteError": ("guards", "NonFiniteError"),
     "HybridReach": ("hybrid_env", "HybridReach"), "HybridVecEnv": ("hybrid_env", "HybridVecEnv"),
     "train_hybrid": ("hybrid_training", "train_hybrid"), "HybridTraining": ("hybrid_training", "HybridTraining"),
+    "train_interleaved": ("hybrid_training", "train_interleaved"),
     "ModelRefresh": ("model_refresh", "ModelRefresh"),
     "task": ("tasks", "task"), "Task": ("tasks", "Task"), "TASK_NAMES": ("tasks", "TASK_NAMES"),
 }

@@ -6,12 +6,19 @@ are in the replay, then the model is fitted on the real transitions and refitted
 real steps; N = 1 never fits one), and evaluates the policy on the **pure simulator** every ``eval_freq``
 learner steps (:class:`hr.controllers.training.Checkpoints`, the checkpoint episodes). Evaluation time
 is left out of the wall clock; model fitting is in it, since it is a cost of the method.
+
+:func:`train_interleaved` trains several runs in turns in one process (one at a time, each handing on after a
+block of learner steps), so that runs compared with one another share one clock: the same neighbours on the
+other cores, the same caches, the same hour of the day. Each run's clock stops while the others train, and
+each keeps its own random streams, so a run trained in turns is the run trained alone, step for step.
 """
 
 from __future__ import annotations
 
+import random
+import threading
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -72,11 +79,13 @@ class HybridTraining:
             raise ValueError(f"inputs: unknown {self.inputs!r}; allowed: {', '.join(INPUTS)}")
 
 
-def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | None = None) -> dict[str, pd.DataFrame]:
+def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | None = None,
+                 turn: "_Turn | None" = None) -> dict[str, pd.DataFrame]:
     """One training run (:class:`HybridTraining`); returns ``checkpoints`` (one row per pure-simulator
     evaluation, :class:`hr.controllers.training.Checkpoints`) and ``refresh`` (one row per world-model fit). At
     N = 1 this is :func:`hr.controllers.train` with ``n_envs = batch`` (batch > 1), the same training step for
-    step. ``progress``: called with (learner steps done, ``timesteps``) as the training goes."""
+    step. ``progress``: called with (learner steps done, ``timesteps``) as the training goes. ``turn``: its seat
+    in :func:`train_interleaved` (it hands on every block of learner steps, its clock stopped meanwhile)."""
     import torch as th
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
@@ -95,9 +104,116 @@ def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | Non
     callbacks: list[BaseCallback] = [refresh, checkpoints]
     if progress is not None:
         callbacks.append(Progress(progress, timesteps))
+    if turn is not None:
+        callbacks.append(_HandOn(turn, clock))
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks))
     return {"checkpoints": pd.DataFrame(checkpoints.history),
             "refresh": pd.DataFrame(refresh.log, columns=REFRESH_COLUMNS)}
+
+
+class _Turns:
+    """Seats at one table: exactly one seat runs at a time, and a seat that hands on waits for its next turn
+    (round robin over the seats still training)."""
+
+    def __init__(self, seats: int):
+        self.cond = threading.Condition()
+        self.seats = list(range(seats))
+        self.turn = 0
+
+    def wait(self, seat: int) -> None:
+        with self.cond:
+            self.cond.wait_for(lambda: self.turn == seat)
+
+    def pass_on(self, seat: int) -> None:
+        with self.cond:
+            self.turn = self.seats[(self.seats.index(seat) + 1) % len(self.seats)]
+            self.cond.notify_all()
+            self.cond.wait_for(lambda: self.turn == seat)
+
+    def leave(self, seat: int) -> None:
+        with self.cond:
+            k = self.seats.index(seat)
+            self.seats.remove(seat)
+            if self.seats:
+                self.turn = self.seats[k % len(self.seats)]
+            self.cond.notify_all()
+
+
+@dataclass
+class _Turn:
+    """One run's seat: handing on keeps its random streams (Python's, numpy's and torch's global generators,
+    which SB3 and the world-model fits draw from) apart from the other runs'."""
+
+    turns: _Turns
+    seat: int
+    every: int  # learner steps a turn
+
+    def hand_on(self) -> None:
+        import torch as th
+
+        states = random.getstate(), np.random.get_state(), th.get_rng_state()
+        self.turns.pass_on(self.seat)
+        random.setstate(states[0])
+        np.random.set_state(states[1])
+        th.set_rng_state(states[2])
+
+
+def _HandOn(turn: _Turn, clock):
+    """The SB3 callback that hands on every ``turn.every`` learner steps, with ``clock`` stopped until the turn
+    comes back (a class made on first use: SB3 loads only where a run trains)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class HandOn(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.next_at = turn.every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next_at:
+                self.next_at += turn.every
+                with clock.pause():
+                    turn.hand_on()
+            return True
+
+    return HandOn()
+
+
+def train_interleaved(runs: Sequence[HybridTraining], every: int = 1024,
+                      progress: Callable[[HybridTraining], Callable[[int, int], None] | None] | None = None
+                      ) -> list[dict[str, pd.DataFrame]]:
+    """Train ``runs`` in turns in this process, one at a time, each handing on to the next after ``every``
+    learner steps (round robin until every run has ended; an early stop leaves the table): what
+    :func:`train_hybrid` returns for each, in order. Runs compared with one another then share one clock (the
+    other cores' load, the caches, the machine's speed that hour), where runs in separate jobs do not: on two
+    vCPUs the same PPO training measured up to 1.6x the CPU seconds with another job beside it. A run's clock is
+    stopped while the others train, and each keeps its own random streams, so every run is the one
+    :func:`train_hybrid` trains alone, step for step (only its clock columns differ). ``progress``: given a run,
+    its progress callback (or None)."""
+    if not runs:
+        raise ValueError("runs: at least one training to interleave, got none")
+    if not (isinstance(every, int) and every > 0):
+        raise ValueError(f"every: learner steps a turn, a positive integer; got {every!r}")
+    turns = _Turns(len(runs))
+    out: list[Any] = [None] * len(runs)
+    errors: list[BaseException] = []
+
+    def seat(i: int) -> None:
+        try:
+            turns.wait(i)
+            out[i] = train_hybrid(runs[i], progress(runs[i]) if progress else None, _Turn(turns, i, every))
+        except BaseException as e:  # raised below, in the caller's thread
+            errors.append(e)
+        finally:
+            turns.leave(i)
+
+    threads = [threading.Thread(target=seat, args=(i,), name=f"hybrid-training-{i}") for i in range(len(runs))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    return out
 
 
 REFRESH_COLUMNS = ["learner_steps", "real_transitions", "trained_on", "held_out", "r2_x", "r2_y", "r2_z", "r2_mean",

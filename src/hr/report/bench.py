@@ -645,13 +645,13 @@ def break_even(tables: str, profile: str, extra_ms: float, workers: int) -> tupl
     import pandas as pd
 
     from .context import Context
-    from .sections.hybrid_training import HybridTrainJob, hybrid_training_jobs
+    from .sections.hybrid_training import hybrid_training_jobs, run_of
 
     price = pd.read_csv(Path(tables) / "simulators_break_even.csv")
     price = price[price.algo == "ppo"].dropna(subset=["cpu_s"]).iloc[0].to_dict()
     ctx = Context.create(profile, cache_only=True)
-    hybrid = [j.config for j in hybrid_training_jobs(ctx) if isinstance(j, HybridTrainJob) and j.algo == "ppo"
-              and j.sync_interval == int(price["sync_interval"]) and j.model == price["model"]]
+    hybrid = [r for j in hybrid_training_jobs(ctx) for r in j.configs if r.algo == "ppo"
+              and r.sync_interval == int(price["sync_interval"]) and run_of(r)["model"] == price["model"]]
     configs = [dataclasses.replace(c, sync_interval=n, simulator_extra_ms=e) for e in (extra_ms, 0.0)
                for n in (1, int(price["sync_interval"])) for c in hybrid]
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:

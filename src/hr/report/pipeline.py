@@ -277,7 +277,7 @@ def plan(ctx: Context) -> pd.DataFrame:
 
     store: Store = ctx.store
     rows: list[dict] = []
-    planned: set[str] = set()  # an artifact two stages ask for (section 8's N = 1 is section 1's) is built once
+    planned: set[str] = set()  # an artifact two stages ask for is built once
 
     def planner(ctx: Context, stage: Stage, jobs: Sequence) -> list:
         unique, index = _unique(jobs)

@@ -82,8 +82,8 @@ CHANGES: dict[str, dict[str, Any]] = {
         "fidelity.taus": (0.05, 0.1, 0.2),
         "fidelity.episodes": 323,
         "fidelity.ensemble_epochs": 25,
-        # hybrid training (beyond the paper): PPO only at N = 1 and 10, the Markov model, 2 seeds; N = 1 is
-        # section 1's final PPO of the seed; budget, environments, checkpoints and the early stop are PPO's
+        # hybrid training (beyond the paper): PPO only at N = 1 and 10, the Markov model, 2 seeds; each seed's
+        # N = 1 and N = 10 train in turns in one job; budget, environments, checkpoints and the early stop are PPO's
         # (SAC's cost is its gradient steps, not the simulator: the paper profile runs it, and N = 2)
         "hybrid_training.algos": ("ppo",),
         "hybrid_training.sync_intervals": (1, 10),  # N = 5 (paper profile) cost about 500 core-s more here

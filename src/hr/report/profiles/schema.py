@@ -312,9 +312,9 @@ class HybridTrainingConfig:
                                          _each(_positive))
     models: tuple[str, ...] = _p(("position", "position_velocity"), "world-model inputs: position (the paper's) "
                                  "and position_velocity (the Markov variant)", _choices_each(("position", "position_velocity")))
-    seeds: tuple[int, ...] = _p((0, 1, 2), "training seeds of every configuration (N = 1: section 1's final "
-                                "trainings of these seeds; budgets, environments, checkpoints and the stop rule: "
-                                "the learner's own ppo.* / sac.* settings)", _seeds)
+    seeds: tuple[int, ...] = _p((0, 1, 2), "training seeds of every configuration (each seed's runs at every N, "
+                                "N = 1 included, train in turns in one job; budgets, environments, checkpoints and "
+                                "the stop rule: the learner's own ppo.* / sac.* settings)", _seeds)
     warmup: int = _p(2000, "real transitions before the first world-model fit (every step is real until then)",
                      _positive)
     refresh_every: int = _p(5000, "refit the world model after this many more real transitions", _positive)

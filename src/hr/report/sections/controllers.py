@@ -272,8 +272,8 @@ def _shared_sweep(ctx: Context, algo: str, seed: int) -> SharedSweep | None:
 
 def final_training_job(ctx: Context, algo: str, seed: int) -> TrainJob:
     """The final training of ``algo`` with ``seed``: the final hyperparameters and budget, checkpoint
-    evaluations (best kept, early stop) on the checkpoint episodes. Section 8's N = 1 is this same job; so is
-    the sweep configuration with the final hyperparameters at the sweep's seed (read at the sweep budget)."""
+    evaluations (best kept, early stop) on the checkpoint episodes. The sweep configuration with the final
+    hyperparameters at the sweep's seed is this same job (read at the sweep budget)."""
     cfg = ctx.cfg
     c = getattr(cfg, algo)
     checkpoint = Checkpoints(c.eval_freq, c.eval_episodes, seeds.episode_base(cfg, "checkpoint"),

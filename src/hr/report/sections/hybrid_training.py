@@ -3,14 +3,15 @@
 PPO and SAC with the paper's final hyperparameters train in :class:`hr.hybrid_env.HybridVecEnv` at every N
 of ``hybrid_training.sync_intervals`` with each world model of ``hybrid_training.models`` and every seed of
 ``hybrid_training.seeds``; each run is an independent trial (:func:`hr.hybrid_training.train_hybrid`).
-N = 1 is plain simulation, and it is section 1's final training of that seed (the same job, so one
-artifact serves both sections): the hybrid runs take the learner's own budget, environments side by side
-(``ppo.n_envs``), checkpoint episodes and cadence, and early stop, so they differ from it in N alone.
-Success is always measured on the pure simulator.
+N = 1 is plain simulation, trained here too: one job per learner and seed trains every N of that seed in
+turns in one process (:func:`hr.hybrid_training.train_interleaved`), so the N = 1 they are compared with ran
+on the same clock (the same neighbours on the other core, the same hour). The runs take the learner's own
+budget, environments side by side (``ppo.n_envs``), checkpoint episodes and cadence, and early stop (section
+1's settings), so they differ in N alone. Success is always measured on the pure simulator.
 
-Artifacts: ``data/<profile>/hybrid_training/<algo>-N<n>-<model>-s<seed>`` with ``checkpoints.csv`` (one row
-per evaluation, as section 1's) and ``refresh.csv`` (one row per world-model fit); N = 1:
-``data/<profile>/controllers/<algo>-final-s<seed>``.
+Artifacts: ``data/<profile>/hybrid_training/<algo>-s<seed>`` with ``<run>-checkpoints.csv`` (one row per
+evaluation, as section 1's) and ``<run>-refresh.csv`` (one row per world-model fit) for every run
+``<algo>-N<n>-<model>-s<seed>`` (N = 1: model ``none``).
 """
 
 from __future__ import annotations
@@ -24,14 +25,15 @@ from .. import progress, seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
-from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, THROUGHPUT, final_hyper, final_training_job, n_envs
+from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, THROUGHPUT, final_hyper, n_envs
 
 if TYPE_CHECKING:  # hr.hybrid_training loads torch and SB3: imported where a run is made, trained or read
     from ...hybrid_training import HybridTraining
 
-VERSION = 1
+VERSION = 2  # 2: one job per learner and seed, every N of it in turns (N = 1 no longer section 1's)
 IMAGINED_STEP_S = 0.55e-3  # a member's imagined step in HybridVecEnv during PPO's training, besides the learner
 NO_MODEL = "none"  # N = 1 trains on the simulator alone
+TURN_STEPS = 2048  # learner steps a run trains before it hands on to the next (one PPO rollout of the paper)
 
 
 # the artifact key's parameter names for the run's fields (the key predates HybridTraining: kept as it was)
@@ -39,60 +41,74 @@ _KEY_FIELDS = ("hyper", "timesteps", "batch", "eval_freq", "eval_episodes", "eva
                "fit", "max_episode_steps", "stop_after")
 
 
+def run_of(run: HybridTraining) -> dict:
+    """(algo, N, model, seed) of a section 8 run (N = 1: model ``none``, it fits none)."""
+    return {"algo": run.algo, "sync_interval": run.sync_interval,
+            "model": NO_MODEL if run.sync_interval == 1 else run.inputs, "seed": run.seed}
+
+
+def run_label(run: HybridTraining) -> str:
+    """A run's name: ``<algo>-N<n>-<model>-s<seed>``."""
+    r = run_of(run)
+    return f"{r['algo']}-N{r['sync_interval']}-{r['model']}-s{r['seed']}"
+
+
+def run_cost(r: HybridTraining) -> float:
+    """Estimated core-seconds of one run: the learner's own cost, less what an imagined step saves over a
+    simulator step at 1 - 1/N of the steps (PPO; SAC's gradient steps dominate), and the evaluations (an early
+    stop is not foreseen). An imagined step still costs :data:`IMAGINED_STEP_S` (the model call and the
+    environment's bookkeeping; calibrated on the quick cold run at 63df11b: 301 CPU s for two N = 10 runs,
+    where pricing it at nothing gave 191)."""
+    saved = r.timesteps * (1 - 1 / r.sync_interval) * (DIRECT_STEP_S - IMAGINED_STEP_S) * (r.algo == "ppo")
+    evals = r.timesteps // r.eval_freq + 1
+    return r.timesteps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
+
+
 @dataclass(frozen=True)
 class HybridTrainJob(Job):
+    """One learner and seed: its runs at every N (N = 1 first), trained in turns in one process."""
+
     store: Store
-    config: HybridTraining  # (not "run": Job.run builds the artifact)
+    configs: tuple[HybridTraining, ...]  # the seed's runs (not "run": Job.run builds the artifact)
     numerics: str | None = None
 
     @property
     def algo(self) -> str:
-        return self.config.algo
-
-    @property
-    def simulator_share(self) -> float:  # imagined steps replace 1 - 1/N of PPO's simulator share (--plan)
-        return SIMULATOR_SHARE[self.algo] / self.config.sync_interval
-
-    @property
-    def sync_interval(self) -> int:
-        return self.config.sync_interval
-
-    @property
-    def model(self) -> str:  # the world model's inputs
-        return self.config.inputs
+        return self.configs[0].algo
 
     @property
     def seed(self) -> int:
-        return self.config.seed
+        return self.configs[0].seed
+
+    @property
+    def simulator_share(self) -> float:  # imagined steps replace 1 - 1/N of PPO's simulator share (--plan)
+        costs = [run_cost(r) for r in self.configs]
+        return sum(c * SIMULATOR_SHARE[self.algo] / r.sync_interval for c, r in zip(costs, self.configs)) / sum(costs)
 
     @property
     def label(self) -> str:
-        return f"{self.algo}-N{self.sync_interval}-{self.model}-s{self.seed}"
+        return f"{self.algo}-s{self.seed}"
 
     @property
     def spec(self) -> Spec:
-        key = {"algo": self.algo, "sync_interval": self.sync_interval, "model": self.model, "seed": self.seed,
-               **{k: getattr(self.config, k) for k in _KEY_FIELDS}}
+        key = {"algo": self.algo, "seed": self.seed, "turn_steps": TURN_STEPS,
+               "runs": [{"sync_interval": r.sync_interval, "model": run_of(r)["model"],
+                         **{k: getattr(r, k) for k in _KEY_FIELDS}} for r in self.configs]}
         return Spec("hybrid_training", self.label, key, {}, VERSION, self.seed, self.numerics)
 
     @property
     def cost(self) -> float:
-        """Estimated core-seconds: the learner's own cost, less what an imagined step saves over a simulator
-        step at 1 - 1/N of the steps (PPO; SAC's gradient steps dominate), and the evaluations (an early stop
-        is not foreseen). An imagined step still costs :data:`IMAGINED_STEP_S` (the model call and the
-        environment's bookkeeping; calibrated on the quick cold run at 63df11b: 301 CPU s for two N = 10 runs,
-        where pricing it at nothing gave 191)."""
-        r = self.config
-        saved = r.timesteps * (1 - 1 / r.sync_interval) * (DIRECT_STEP_S - IMAGINED_STEP_S) * (r.algo == "ppo")
-        evals = r.timesteps // r.eval_freq + 1
-        return r.timesteps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
+        """Estimated core-seconds: the sum of its runs' (:func:`run_cost`)."""
+        return sum(run_cost(r) for r in self.configs)
 
     def build(self, folder):
-        from ...hybrid_training import train_hybrid
+        from ...hybrid_training import train_interleaved
 
-        out = train_hybrid(self.config, progress=progress.reporter(f"hybrid_training/{self.label}"))
-        for name, df in out.items():
-            df.to_csv(folder / f"{name}.csv", index=False)
+        outs = train_interleaved(self.configs, TURN_STEPS,
+                                 progress=lambda r: progress.reporter(f"hybrid_training/{run_label(r)}"))
+        for run, out in zip(self.configs, outs):
+            for name, df in out.items():
+                df.to_csv(folder / f"{run_label(run)}-{name}.csv", index=False)
         return {}
 
 
@@ -108,21 +124,21 @@ def describe(cfg, target: float) -> str:
                      f"by side, {c.eval_episodes} pure-simulator checkpoint episodes every {c.eval_freq:,} steps, "
                      f"a run {stop}")
     return (f"Profile **{cfg.name}**: {', '.join(a.upper() for a in t.algos)} at N in {list(t.sync_intervals)}, "
-            f"world models {', '.join(t.models)}, seeds {list(t.seeds)}; N = 1 is section 1's final training of "
-            f"the seed; {'; '.join(parts)} (section 1's settings, so that the runs differ in N alone). The "
-            f"target is {target} pure-simulator success.")
+            f"world models {', '.join(t.models)}, seeds {list(t.seeds)}; every N of a seed, N = 1 included, trains in "
+            f"turns of {TURN_STEPS:,} learner steps in one process (one clock); {'; '.join(parts)} (section 1's "
+            f"settings, so that the runs differ in N alone). The target is {target} pure-simulator success.")
 
 
-def hybrid_training_jobs(ctx: Context) -> list[Job]:
-    """The grid: every algorithm x N x world model (N = 1 needs none) x seed. N = 1 is section 1's final
-    training job of the seed (:func:`hr.report.sections.controllers.final_training_job`: the same artifact)."""
+def hybrid_training_jobs(ctx: Context) -> list[HybridTrainJob]:
+    """The grid: every algorithm x N x world model (N = 1 needs none) x seed, one job per algorithm and seed
+    holding that seed's runs (N = 1 first), trained in turns."""
     from ...hybrid_training import HybridTraining
 
     cfg, t = ctx.cfg, ctx.cfg.hybrid_training
     wm = cfg.world_model
     fit = {"hidden": wm.hidden, "epochs": t.fit_epochs, "batch_size": wm.batch_size, "learning_rate": wm.learning_rate,
            "validation_fraction": wm.validation_fraction}
-    jobs: list[Job] = []
+    jobs: list[HybridTrainJob] = []
     for algo in t.algos:
         c = getattr(cfg, algo)
         common = {"hyper": final_hyper(ctx, algo), "timesteps": c.final_timesteps, "batch": n_envs(cfg, algo),
@@ -130,20 +146,11 @@ def hybrid_training_jobs(ctx: Context) -> list[Job]:
                   "eval_seed": seeds.episode_base(cfg, "checkpoint"), "warmup": t.warmup,
                   "refresh_every": t.refresh_every, "fit": fit, "max_episode_steps": cfg.evaluation.max_episode_steps,
                   "stop_after": c.stop_after_perfect}
-        for n in sorted(t.sync_intervals):
-            for model in ((NO_MODEL,) if n == 1 else t.models):
-                for seed in t.seeds:
-                    jobs.append(final_training_job(ctx, algo, seed) if n == 1 else HybridTrainJob(
-                        ctx.store, HybridTraining(algo=algo, sync_interval=n, inputs=model, seed=seed, **common),
-                        c.numerics))
+        for seed in t.seeds:
+            runs = tuple(HybridTraining(algo=algo, sync_interval=n, inputs=model, seed=seed, **common)
+                         for n in sorted(t.sync_intervals) for model in (t.models[:1] if n == 1 else t.models))
+            jobs.append(HybridTrainJob(ctx.store, runs, c.numerics))
     return jobs
-
-
-def run_of(job) -> dict:
-    """(algo, N, model, seed) of a section 8 job: a hybrid run, or section 1's final training (N = 1)."""
-    if isinstance(job, HybridTrainJob):
-        return {"algo": job.algo, "sync_interval": job.sync_interval, "model": job.model, "seed": job.seed}
-    return {"algo": job.algo, "sync_interval": 1, "model": NO_MODEL, "seed": job.seed}
 
 
 @dataclass
@@ -157,14 +164,15 @@ class HybridTrainingResults:
         and seed in front."""
         out = []
         for j, a in zip(self.jobs, self.artifacts):
-            if name == "curve":
-                df = pd.read_csv(a.file("checkpoints.csv")).rename(
-                    columns={"timesteps": "learner_steps", "success_rate": "success"})
-            elif a.file(f"{name}.csv").exists():
-                df = pd.read_csv(a.file(f"{name}.csv"))
-            else:  # section 1's training fits no world model
-                continue
-            out.append(df.assign(**run_of(j)))
+            for run in j.configs:
+                if name == "curve":
+                    df = pd.read_csv(a.file(f"{run_label(run)}-checkpoints.csv")).rename(
+                        columns={"timesteps": "learner_steps", "success_rate": "success"})
+                else:
+                    df = pd.read_csv(a.file(f"{run_label(run)}-{name}.csv"))
+                    if df.empty:  # N = 1 fits no world model
+                        continue
+                out.append(df.assign(**run_of(run)))
         if not out:
             from ...hybrid_training import REFRESH_COLUMNS
 
