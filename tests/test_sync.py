@@ -316,3 +316,136 @@ def test_the_markov_fast_path_is_the_reference_loop_bit_for_bit_at_b1(parts, sch
         for part in ("real", "actions", "observed", "simulator", "rewards"):
             np.testing.assert_array_equal(getattr(rec, part), getattr(ref, part), err_msg=f"{part} N={n} seed {seed}")
         assert rec.summary() == ref.summary()
+
+
+# --- what mutation testing of hr.sync found untested (docs/mutation.md) ------------------------------------------
+
+
+def test_a_markov_models_open_loop_drift_feeds_it_its_own_finite_difference_velocity():
+    """open_loop_drift with a Markov model: from the second step on, the velocity it is fed is its previous delta
+    over panda-gym's dt (float32, exactly), the position its own imagined path; the last drift is the distance from
+    where PyBullet's end effector is after the rollout (read back from the simulator) to the imagined state."""
+    from hr.controllers.evaluation import policy_fn  # noqa: F401  (the SB3 stack, loaded as the other tests do)
+
+    markov = engine.CompiledWorldModel(random_world_model("position_velocity", seed=2))
+    calls, outs = [], []
+
+    def recording(x):
+        calls.append(np.array(x, copy=True))
+        outs.append(markov(x).copy())
+        return outs[-1]
+
+    policy = engine.CompiledPolicy.from_sb3(scaled_model("ppo", 30.0, 1.0), "ppo")
+    e = envs(1, 12)
+    start = e[0].reset(seed=21)[0]["observation"][:3].astype(np.float64)
+    out = sync.open_loop_drift(e, policy, engine.CompiledWorldModel(recording, inputs="position_velocity"), 12, [21])
+    dt = e[0].unwrapped.sim.dt
+    assert out.shape == (1, 12) and len(calls) == 12
+    for k in range(1, 12):
+        np.testing.assert_array_equal(calls[k][:, 3:6], outs[k - 1] / dt, err_msg=f"velocity fed at step {k}")
+    imagined = start + np.cumsum(np.concatenate(outs).astype(np.float64), axis=0)
+    np.testing.assert_allclose(calls[-1][0, :3], imagined[-2], rtol=1e-6, atol=1e-7)
+    sim_ee = np.asarray(e[0].unwrapped.robot.get_ee_position(), np.float64)
+    assert out[0, -1] == pytest.approx(np.linalg.norm(sim_ee - imagined[-1]), rel=1e-6)
+    assert np.abs(np.diff([c[0, 3:6] for c in calls[1:]], axis=0)).max() > 1e-3  # the velocity changes: not vacuous
+
+
+def test_a_grouped_controllers_batched_drift_is_each_seeds_own():
+    """GRPO's draws come from each trial's seed (the batched engine's stream, not the reference loop's): a member of
+    a batch drifts as the single rollout of its seed, and another seed draws otherwise."""
+    sb3 = scaled_model("grpo", 30.0, 1.0)
+    policy, model = engine.CompiledPolicy.from_sb3(sb3, "grpo"), engine.CompiledWorldModel(random_world_model(seed=3))
+    batch = sync.open_loop_drift(envs(2, 15), policy, model, 15, [31, 32])
+    single = sync.open_loop_drift(envs(1, 15), policy, model, 15, [32])
+    np.testing.assert_allclose(batch[1], single[0], rtol=1e-6, atol=1e-7)
+    assert batch[:, -1].min() > 1e-3 and np.abs(batch[0] - batch[1]).max() > 1e-3
+
+
+def test_open_loop_drift_names_the_step_and_the_quantity_that_went_non_finite():
+    import torch as th
+
+    from hr.guards import NonFiniteError
+
+    policy = engine.CompiledPolicy.from_sb3(scaled_model("ppo", 30.0, 1.0), "ppo")
+    calls = []
+
+    def nan_at_3(x):
+        calls.append(1)
+        out = np.full((len(x), 3), 1e-3, np.float32)
+        return out * np.nan if len(calls) == 4 else out
+
+    with pytest.raises(NonFiniteError, match=r"^step 3: drift \(world-model state or simulator\) is not finite \(nan\); "
+                                             r"the rollout stops here$"):
+        sync.open_loop_drift(envs(1, 10), policy, engine.CompiledWorldModel(nan_at_3, inputs="position"), 10, [0])
+    broken = scaled_model("ppo", 30.0, 1.0)
+    with th.no_grad():
+        next(broken.policy.action_net.parameters()).fill_(float("nan"))
+    with pytest.raises(NonFiniteError, match=r"^step 0: action is not finite \(nan\); the rollout stops here$"):
+        sync.open_loop_drift(envs(1, 10), engine.CompiledPolicy.from_sb3(broken, "ppo"),
+                             engine.CompiledWorldModel(random_world_model()), 10, [0])
+    with pytest.raises(ValueError, match="^horizon: must be an integer >= 1"):
+        sync.open_loop_drift(envs(1, 10), policy, engine.CompiledWorldModel(random_world_model()), 0, [0])
+
+
+def test_an_ensemble_is_refused_when_empty_or_of_mixed_inputs(parts):
+    policy, ensemble = parts
+    with pytest.raises(ValueError, match="^models: need at least one world model$"):
+        sync.fast_rollout(envs(1), policy, [], 5, 10, [0])
+    mixed = [ensemble[0], engine.CompiledWorldModel(random_world_model("position_velocity"))]
+    with pytest.raises(ValueError, match="^models: every ensemble member needs the same inputs$"):
+        sync.fast_rollout(envs(1), policy, mixed, 5, 10, [0])
+
+
+class _Fake:
+    """An environment as rollout_layout reads one: its observation space, spec and unwrapped object."""
+
+    def __init__(self, space=None, spec=None, **unwrapped):
+        if space is not None:
+            self.observation_space = space
+        self.spec = spec
+        self.unwrapped = type("Inner", (), unwrapped)() if unwrapped else self
+
+
+def _goal_space(width=6):
+    from gymnasium import spaces
+
+    box = spaces.Box(-1.0, 1.0, (width,))
+    return spaces.Dict({"observation": box, "achieved_goal": spaces.Box(-1.0, 1.0, (3,)),
+                        "desired_goal": spaces.Box(-1.0, 1.0, (3,))})
+
+
+def test_an_environment_that_is_not_goal_conditioned_is_refused_with_its_name_and_what_it_observes():
+    from types import SimpleNamespace
+
+    from gymnasium import spaces
+
+    box = spaces.Box(-1.0, 1.0, (4,))
+    head = r"^envs: hybrid rollout needs goal-conditioned environments \(an observation dictionary of observation, " \
+           r"achieved_goal, desired_goal\); environment 0 "
+    cases = [(_Fake(box, SimpleNamespace(id="Box-v0")), r"\(Box-v0\) observes a Box$"),
+             (_Fake(box), r"\(_Fake\) observes a Box$"),  # no spec: the environment's class
+             (_Fake(box, SimpleNamespace(id=None)), r"\(_Fake\) observes a Box$"),  # a spec without an id
+             (_Fake(box, object()), r"\(_Fake\) observes a Box$"),
+             (_Fake(), r"\(_Fake\) observes no observation space$"),
+             (_Fake(spaces.Dict({"observation": box, "goal": box})), r"\(_Fake\) observes a Dict of goal, observation$")]
+    for env, tail in cases:
+        with pytest.raises(ValueError, match=head + tail):
+            sync.rollout_layout(None, [env])
+
+
+def test_without_a_task_only_panda_gym_environments_are_taken():
+    """task=None takes environments with both panda-gym's robot and sim; one of them alone is refused."""
+    for parts_ in ({"robot": 1}, {"sim": 1}):
+        with pytest.raises(ValueError, match=r"^task: None takes panda-gym PandaReach environments \(hr.make_env\); "
+                                             r"environment 0 is Inner: give task= one of PandaReach-v3"):
+            sync.rollout_layout(None, [_Fake(_goal_space(), **parts_)])
+    assert sync.rollout_layout(None, [_Fake(_goal_space(), robot=1, sim=1)]) is sync.REACH
+
+
+def test_a_teleport_records_its_placement_error_and_cost_and_the_record_its_real_steps_as_booleans(parts):
+    policy, ensemble = parts
+    rec = sync.fast_rollout(envs(2, 12), policy, ensemble[0], 4, 12, [0, 1], mode="teleport")
+    teleports = int(rec.real_mask[:, 1:].sum())  # every real step after the first places the arm
+    assert rec.real_mask.dtype == np.bool_ and rec.real_mask.shape == (2, 12)
+    assert len(rec.placement_error) == len(rec.placement_ms) == teleports == 4
+    assert all(ms > 0 for ms in rec.placement_ms) and all(np.isfinite(err) and err >= 0 for err in rec.placement_error)
