@@ -25,7 +25,7 @@ from .. import progress, seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage
 from ..store import Artifact, Spec, Store
-from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, THROUGHPUT, final_hyper, n_envs
+from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, SOLVED_AT, THROUGHPUT, final_hyper, n_envs
 
 if TYPE_CHECKING:  # hr.hybrid_training loads torch and SB3: imported where a run is made, trained or read
     from ...hybrid_training import HybridTraining
@@ -55,13 +55,17 @@ def run_label(run: HybridTraining) -> str:
 
 def run_cost(r: HybridTraining) -> float:
     """Estimated core-seconds of one run: the learner's own cost, less what an imagined step saves over a
-    simulator step at 1 - 1/N of the steps (PPO; SAC's gradient steps dominate), and the evaluations (an early
-    stop is not foreseen). An imagined step still costs :data:`IMAGINED_STEP_S` (the model call and the
+    simulator step at 1 - 1/N of the steps (PPO; SAC's gradient steps dominate), and the evaluations. An early
+    stop is foreseen at N = 1 as for section 1's trainings (:data:`~hr.report.sections.controllers.SOLVED_AT`),
+    not at N > 1 (their runs took most of the budget). An imagined step still costs :data:`IMAGINED_STEP_S` (the model call and the
     environment's bookkeeping; calibrated on the quick cold run at 63df11b: 301 CPU s for two N = 10 runs,
     where pricing it at nothing gave 191)."""
-    saved = r.timesteps * (1 - 1 / r.sync_interval) * (DIRECT_STEP_S - IMAGINED_STEP_S) * (r.algo == "ppo")
-    evals = r.timesteps // r.eval_freq + 1
-    return r.timesteps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
+    steps = r.timesteps
+    if r.sync_interval == 1 and r.stop_after and r.eval_freq:  # plain simulation stops where section 1's runs do
+        steps = min(r.timesteps, SOLVED_AT[r.algo] + (r.stop_after - 1) * r.eval_freq)
+    saved = steps * (1 - 1 / r.sync_interval) * (DIRECT_STEP_S - IMAGINED_STEP_S) * (r.algo == "ppo")
+    evals = steps // r.eval_freq + 1
+    return steps / THROUGHPUT[r.algo] - saved + evals * r.eval_episodes * EPISODE_COST_S
 
 
 @dataclass(frozen=True)
