@@ -449,3 +449,40 @@ def test_a_teleport_records_its_placement_error_and_cost_and_the_record_its_real
     assert rec.real_mask.dtype == np.bool_ and rec.real_mask.shape == (2, 12)
     assert len(rec.placement_error) == len(rec.placement_ms) == teleports == 4
     assert all(ms > 0 for ms in rec.placement_ms) and all(np.isfinite(err) and err >= 0 for err in rec.placement_error)
+
+
+def test_frame_skip_holds_each_action_for_k_steps_and_refuses_hybrid_schedules(parts):
+    policy, ensemble = parts
+    rec = sync.fast_rollout(envs(1, 12), policy, ensemble[0], 1, 12, [5], frame_skip=2)
+    a = rec.actions[0]
+    np.testing.assert_array_equal(a[1::2], a[0::2])  # decided at even steps, held at the odd ones
+    assert np.abs(np.diff(a[0::2], axis=0)).max() > 1e-4 and rec.real_mask.all()  # it decides anew: not vacuous
+    with pytest.raises(ValueError, match=r"^frame_skip: 2 steps the simulator every step \(the coarse-timestep "
+                                         r"baseline\), so it needs sync_interval 1 and no tau, got sync_interval 5$"):
+        sync.fast_rollout(envs(1), policy, ensemble[0], 5, 10, [0], frame_skip=2)
+    with pytest.raises(ValueError, match=r"got sync_interval 1, tau 0.1$"):
+        sync.fast_rollout(envs(1), policy, ensemble, 1, 10, [0], frame_skip=3, tau=0.1)
+
+
+def test_actions_are_clipped_to_the_unit_box_on_both_sides(parts):
+    """A proportional reach with a 0.1 mm step saturates: the actions handed to the simulator are exactly -1 and 1
+    at the bounds."""
+    from hr.tasks import ScriptedReach
+
+    _, ensemble = parts
+    rec = sync.fast_rollout(envs(4, 10), ScriptedReach(1e-4), ensemble[0], 2, 10, [0, 1, 2, 3])
+    assert rec.actions.min() == -1.0 and rec.actions.max() == 1.0
+    assert ((rec.actions == -1.0).any() and (rec.actions == 1.0).any())
+
+
+def test_an_unrecorded_rollout_returns_nothing_but_still_refuses_a_non_finite_final_state(parts):
+    from hr.guards import NonFiniteError
+
+    policy, ensemble = parts
+    assert sync.fast_rollout(envs(1, 8), policy, ensemble[0], 2, 8, [0], record=False) is None
+    nan = engine.CompiledWorldModel(lambda x: np.full((len(x), 3), np.nan, np.float32), inputs="position")
+    with pytest.raises(NonFiniteError, match=r"^step 7: the final observed state is not finite \(nan\); the rollout "
+                                             r"stops here$"):
+        sync.fast_rollout(envs(1, 8), policy, nan, 20, 8, [0], record=False)
+    with pytest.raises(ValueError, match=r"^starts: need one observation per environment \(2\), got 1$"):
+        sync.fast_rollout(envs(2, 8), policy, ensemble[0], 2, 8, [0, 1], starts=[envs(1)[0].reset(seed=0)[0]])
