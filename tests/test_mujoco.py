@@ -380,3 +380,77 @@ def test_an_environment_that_is_not_goal_conditioned_is_refused():
                  r"observes a Box$", task=task)
     _refused([_Counted(FETCH.make()), _Counted(gym.make("CartPole-v1"))], r"^envs: .*; environment 1 \(CartPole-v1\)",
              task="FetchReach-v4")
+
+
+@pytest.fixture(scope="module")
+def fetch_sac():
+    """An SB3 SAC of our own on FetchReach (HER replay, as the RL Zoo trains it), briefly trained: 4 actions, the 4th
+    a gripper FetchReach holds shut."""
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    model = SAC("MultiInputPolicy", FETCH.make(), seed=0, device="cpu", learning_starts=100, batch_size=64,
+                replay_buffer_class=HerReplayBuffer, policy_kwargs={"net_arch": [32, 32]})
+    model.learn(300)
+    return model
+
+
+def test_an_sb3_policy_of_our_own_at_n_1_is_plain_gymnasium_stepping_on_both_loops(fetch_sac):
+    """The SAC's N = 1 rollouts through hr.fast_rollout and hr.hybrid_rollout are gymnasium's own episode with
+    model.predict's 4 actions (the gripper's included), read back from MuJoCo: the same gripper positions at every
+    step and the same joint state at the end."""
+    from hr import hybrid_rollout
+
+    seeds = [4, 9]
+    envs = [FETCH.make(50) for _ in seeds]
+    rec = fast_rollout(envs, fetch_sac, _position_model(), 1, 50, seeds, task="FetchReach-v4")
+    ref_env = FETCH.make(50)
+    for b, s in enumerate(seeds):
+        o = ref_env.reset(seed=s)[0]
+        path = [o["achieved_goal"]]
+        for _ in range(50):
+            action = fetch_sac.predict(o, deterministic=True)[0]
+            assert action.shape == (4,)
+            o = ref_env.step(action)[0]
+            path.append(o["achieved_goal"])
+        np.testing.assert_array_equal(rec.simulator[b], np.array(path))
+        np.testing.assert_array_equal(rec.observed[b], np.array(path))
+        np.testing.assert_array_equal(envs[b].unwrapped.data.qpos, ref_env.unwrapped.data.qpos)
+        paper = hybrid_rollout(FETCH.make(50), fetch_sac, _position_model(), 1, 50, s, task="FetchReach-v4")
+        np.testing.assert_array_equal(paper.simulator, np.array(path))
+    assert np.linalg.norm(path[-1] - path[0]) > 0.01  # the arm moves: not vacuous
+
+
+def test_an_sb3_policys_imagined_steps_follow_the_model_and_leave_mujoco_untouched(fetch_sac):
+    """At N = 5 the SAC acts on the imagined gripper position, the model moves it, and MuJoCo stays where its last
+    real step left it; the batched loop and the reference loop agree on the imagined path."""
+    from hr import hybrid_rollout
+
+    env = FETCH.make(20)
+    rec = fast_rollout([env], fetch_sac, _position_model(), 5, 20, [6], task="FetchReach-v4")
+    assert rec.real_mask[0].tolist() == [t % 5 == 0 for t in range(20)]
+    last_real = fetch.read_state(env)
+    np.testing.assert_array_equal(rec.simulator[0, -1], rec.simulator[0, 16])  # steps 16-19 imagined
+    np.testing.assert_allclose(rec.observed[0, 17:] - rec.observed[0, 16:-1], GAIN * rec.actions[0, 16:], atol=1e-6)
+    np.testing.assert_array_equal(env.unwrapped.data.site_xpos[fetch._arm(env.unwrapped).site], rec.simulator[0, -1])
+    assert last_real["time"] == pytest.approx(env.unwrapped.data.time)
+    paper = hybrid_rollout(FETCH.make(20), fetch_sac, _position_model(), 5, 20, 6, task="FetchReach-v4")
+    np.testing.assert_allclose(paper.observed, rec.observed[0], atol=1e-5)
+    assert np.abs(rec.observed[0, -1] - rec.simulator[0, -1]).max() > 1e-4  # imagined and simulated differ
+
+
+def test_an_sb3_policy_with_actions_the_task_does_not_take_is_refused(fetch_sac):
+    from stable_baselines3 import SAC
+
+    from hr import hybrid_rollout
+    from hr.envs import make_env
+
+    with pytest.raises(ValueError, match=r"^policy: needs 3 actions \(end-effector displacement\), the actor gives 4$"):
+        fast_rollout([make_env(10)], fetch_sac, _position_model(), 1, 10, [0])  # no task: PandaReach's compiled policy
+    with pytest.raises(ValueError, match=r"^policy: the actor gives 4 actions; PandaReach-v3 takes the end effector's 3$"):
+        hybrid_rollout(make_env(10), fetch_sac, _position_model(), 1, 10, 0)
+    assert tasks.task("FetchReach-v4").blocked_gripper and not tasks.task("PandaReach-v3").blocked_gripper
+    wide = SAC("MultiInputPolicy", FETCH.make(), seed=0, device="cpu")
+    wide.action_space = gym.spaces.Box(-1.0, 1.0, (5,))
+    with pytest.raises(ValueError, match=r"^policy: the actor gives 5 actions; FetchReach-v4 takes the end effector's 3 "
+                                         r"\(or its environment's 4 with the gripper blocked\)$"):
+        hybrid_rollout(FETCH.make(10), wide, _position_model(), 1, 10, 0, task="FetchReach-v4")

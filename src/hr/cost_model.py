@@ -31,7 +31,7 @@ def component_costs(envs: Sequence, policy: Policy, model: CompiledWorldModel, h
     Medians of 3 interleaved rounds."""
     batch = len(envs)
     layout = rollout_layout(task, envs)
-    policy = as_compiled(policy)
+    policy = as_compiled(policy, task)
     starts = reset_batch(envs, seeds)
     pv, goal, bias, noise, picks = batch_start(policy, starts, seeds, samples, layout.dtype)
     action = clip(policy.mean(pv, bias), -1.0, 1.0)

@@ -336,15 +336,22 @@ class SB3BatchPolicy(CompiledPolicy):
     of one as the paper path calls it, so every member of a batch equals the paper path bit for bit (the stepper
     reads the simulator's state as panda-gym's observation gives it): what :func:`hr.sync.fast_rollout` runs where
     every step is real (:func:`arithmetic`). PPO, A2C and SAC; GRPO's grouped selection draws from per-rollout
-    streams that SB3's ``predict`` does not keep: refused."""
+    streams that SB3's ``predict`` does not keep: refused. The observation row is the task's (PandaReach's 6
+    values, FetchReach's 10; the achieved goal is its first 3). ``blocked_gripper``: the actor also gives a 4th
+    action, a gripper the task's simulator holds shut (gymnasium-robotics' FetchReach and FetchPush ignore it),
+    which is dropped: the loop acts with the end effector's 3."""
 
-    def __init__(self, model, rows: bool = False):
+    def __init__(self, model, rows: bool = False, blocked_gripper: bool = False):
         algo = algo_of(model)
         if algo == "grpo":
             raise ValueError("policy: SB3BatchPolicy acts deterministically; GRPO's grouped selection runs compiled "
                              "(CompiledPolicy.from_sb3)")
+        width = int(np.prod(getattr(model.action_space, "shape", None) or (0,)))
+        if width != 3 + bool(blocked_gripper):
+            raise ValueError(f"policy: the actor gives {width} actions; the loop takes 3 (the end effector's "
+                             "displacement), or 4 where the 4th is a blocked gripper's (blocked_gripper=True)")
         self.model, self.algo, self.grouped = model, algo, None  # CompiledPolicy's weights: none, SB3's own run
-        self.sb3, self.rows = None, bool(rows)
+        self.sb3, self.rows, self.blocked_gripper, self._width = None, bool(rows), bool(blocked_gripper), width
         if self.rows:  # the modules SB3's deterministic predict runs, without its per-call checks and copies
             from gymnasium import spaces
 
@@ -369,10 +376,10 @@ class SB3BatchPolicy(CompiledPolicy):
         pv = np.array(pv, DT)
         if not self.rows:
             return self.model.predict({"observation": pv, "achieved_goal": pv[:, :3].copy(), "desired_goal": bias},
-                                      deterministic=True)[0]
+                                      deterministic=True)[0][:, :3]
         import torch as th
 
-        policy, out = self.model.policy, np.empty((len(pv), 3), DT)
+        policy, out = self.model.policy, np.empty((len(pv), self._width), DT)
         policy.set_training_mode(False)
         extractor, body, head = self._modules
         goal = np.array(bias, DT)
@@ -382,10 +389,14 @@ class SB3BatchPolicy(CompiledPolicy):
                 x = head(body(extractor({"achieved_goal": th.from_numpy(row[:, :3].copy()),
                                          "desired_goal": th.from_numpy(goal[b:b + 1]),
                                          "observation": th.from_numpy(row.copy())})))
-                out[b] = (th.tanh(x) if self._squash else x).numpy().reshape(3)
+                out[b] = (th.tanh(x) if self._squash else x).numpy().reshape(self._width)
         if policy.squash_output:  # as predict returns it: rescaled from [-1, 1] to the box, else clipped to it
-            return policy.unscale_action(out)
-        return np.clip(out, self._box.low, self._box.high)
+            return policy.unscale_action(out)[:, :3]
+        return np.clip(out, self._box.low, self._box.high)[:, :3]
+
+    def predict(self, obs: dict) -> np.ndarray:
+        """SB3's deterministic ``predict`` on (a batch of) observation dictionaries, the end effector's 3 actions."""
+        return np.asarray(self.model.predict(obs, deterministic=True)[0])[..., :3]
 
 
 ARITHMETICS = ("auto", "compiled", "sb3")
@@ -411,9 +422,9 @@ def arithmetic(policy: CompiledPolicy, name: str, every_step_real: bool) -> Comp
             raise ValueError("arithmetic: 'sb3' needs a policy compiled from a deterministic SB3 controller "
                              "(PPO, A2C, SAC: CompiledPolicy.from_sb3) or an SB3BatchPolicy")
         return policy
-    if isinstance(policy, SB3BatchPolicy) and name == "auto":
+    if isinstance(policy, SB3BatchPolicy) and name == "auto" and policy.sb3 is None:
         return policy  # SB3's own network already, as its caller asked (rows or stacked)
-    return SB3BatchPolicy(model, rows=True)
+    return SB3BatchPolicy(model, rows=True, blocked_gripper=getattr(policy, "blocked_gripper", False))
 
 
 WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # a foreign PandaReach MLP: inputs -> first-layer width

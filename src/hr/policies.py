@@ -8,6 +8,12 @@
 - :func:`as_compiled`, for the batched loop (:func:`hr.sync.fast_rollout`): a CompiledPolicy as it is, an SB3
   model compiled (:meth:`~hr.engine.CompiledPolicy.from_sb3`, GRPO with grouped selection); a plain callable
   is refused, since the batched loop runs the network's weights as numpy.
+
+On another task than PandaReach (``task``: a name or :class:`hr.tasks.Task`), an SB3 model trained on that task's
+environment acts through SB3's own network (:class:`~hr.engine.SB3BatchPolicy`: the compiled form folds
+PandaReach's observation), and an actor with a 4th action for a gripper the task holds shut (Fetch's) has it
+dropped: the loops act with the end effector's 3 values, and the task's environment takes them with the gripper at 0
+(:meth:`hr.tasks.Task.env_action`), which its simulator ignores anyway.
 """
 
 from __future__ import annotations
@@ -27,8 +33,32 @@ def _is_sb3(policy: Any) -> bool:
     return isinstance(policy, BaseAlgorithm)
 
 
-def as_callable(policy: Policy) -> Callable[[dict], np.ndarray]:
-    """``policy`` as observation -> action (see the module docstring)."""
+def _task_of(task):
+    """The task a policy acts on, or None for PandaReach (the loops' default)."""
+    if task is None:
+        return None
+    from .tasks import task as resolve
+
+    t = resolve(task)
+    return None if t.name == "PandaReach-v3" else t
+
+
+def _gripper_dropped(model, t) -> bool:
+    """Whether an SB3 actor on task ``t`` gives the 4th action of a blocked gripper (refused with one line if it gives
+    neither 3 actions nor that)."""
+    width = int(np.prod(getattr(model.action_space, "shape", None) or (0,)))
+    if width == 3:
+        return False
+    if t is not None and t.blocked_gripper and width == t.action_width:
+        return True
+    where = "PandaReach-v3" if t is None else t.name
+    raise ValueError(f"policy: the actor gives {width} actions; {where} takes the end effector's 3"
+                     + (f" (or its environment's {t.action_width} with the gripper blocked)" if t is not None and
+                        t.blocked_gripper else ""))
+
+
+def as_callable(policy: Policy, task=None) -> Callable[[dict], np.ndarray]:
+    """``policy`` as observation -> action (see the module docstring); ``task``: where it acts (None: PandaReach)."""
     if isinstance(policy, CompiledPolicy):
         if policy.grouped is not None:
             raise ValueError("policy: a compiled GRPO with grouped selection runs on the batched loop only "
@@ -37,18 +67,29 @@ def as_callable(policy: Policy) -> Callable[[dict], np.ndarray]:
     if _is_sb3(policy):
         from .controllers.evaluation import policy_fn
 
-        return policy_fn(policy, algo_of(policy))
+        act = policy_fn(policy, algo_of(policy))
+        if _gripper_dropped(policy, _task_of(task)):
+            return lambda obs: act(obs)[:3]
+        return act
     if callable(policy):
         return policy
     raise ValueError(f"policy: need an SB3 model, an hr.CompiledPolicy or a callable observation -> action, "
                      f"got {type(policy).__name__}")
 
 
-def as_compiled(policy: Policy) -> CompiledPolicy:
-    """``policy`` as the batched loop's :class:`~hr.engine.CompiledPolicy` (see the module docstring)."""
+def as_compiled(policy: Policy, task=None) -> CompiledPolicy:
+    """``policy`` as the batched loop's :class:`~hr.engine.CompiledPolicy` (see the module docstring); ``task``:
+    where it acts (None: PandaReach)."""
     if isinstance(policy, CompiledPolicy):
         return policy
     if _is_sb3(policy):
-        return CompiledPolicy.from_sb3(policy)
+        t = _task_of(task)
+        if t is None:
+            return CompiledPolicy.from_sb3(policy)
+        from .engine import SB3BatchPolicy
+
+        batched = SB3BatchPolicy(policy, blocked_gripper=_gripper_dropped(policy, t))
+        batched.sb3 = policy  # as a compiled one: one row at a time where every step is real (hr.engine.arithmetic)
+        return batched
     raise ValueError(f"policy: the batched loop needs an SB3 model or an hr.CompiledPolicy (it runs the network's "
                      f"weights as numpy), got {type(policy).__name__}; a callable runs on hr.hybrid_rollout")

@@ -164,7 +164,7 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
 
     t_ = reach_task(task)
     ix = slice(0, 3) if t_ is None else t_.layout.positions
-    policy = as_callable(policy)
+    policy = as_callable(policy, t_)
     t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, -(-t_max // n))  # the simulator is stepped at t = 0, N, 2N, ...
     obs = start if start is not None else env.reset(seed=seed)[0]

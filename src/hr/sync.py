@@ -159,7 +159,7 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     task or whose observation is not the environments', teleport sync with a task that cannot teleport."""
     layout = rollout_layout(task, envs, mode)
     models = list(model) if isinstance(model, (list, tuple)) else [model]
-    policy = as_compiled(policy)
+    policy = as_compiled(policy, task)
     n, t_max, tau = _check_sync(models, sync_interval, horizon, tau, mode)
     k = positive_int("frame_skip", frame_skip)
     if k > 1 and (n != 1 or tau is not None):

@@ -95,6 +95,7 @@ class Task:
     threshold: float = SUCCESS_THRESHOLD  # m
     state: tuple[Callable, Callable] | None = None  # (read, write) of the simulator's whole state, where it has one
     goal_of: tuple[int, int] = (0, 3)  # the positions [start, stop) of the layout's that must reach the goal (push: 3, 6)
+    blocked_gripper: bool = False  # the environment's 4th action moves a gripper its simulator holds shut (Fetch's)
 
     def env_action(self, action: np.ndarray) -> np.ndarray:
         """The environment's action for a 3-value end-effector action: the action itself where the environment
@@ -168,7 +169,7 @@ def _fetch_reach() -> Task:
     from . import fetch
 
     return Task(fetch.FETCH_REACH, "mujoco", fetch.make_fetch_env, fetch.FetchLayout(10), fetch.scripted_fetch_reach,
-                ScriptedReach(0.05), action_width=4, state=(fetch.read_state, fetch.write_state))
+                ScriptedReach(0.05), action_width=4, state=(fetch.read_state, fetch.write_state), blocked_gripper=True)
 
 
 def _fetch_push() -> Task:
@@ -176,7 +177,7 @@ def _fetch_push() -> Task:
 
     return Task(fetch.FETCH_PUSH, "mujoco", fetch.make_fetch_push_env, fetch.FetchLayout(fetch.PUSH_WIDTH),
                 fetch.scripted_fetch_push, ScriptedPush(fetch.fetch_push_step), action_width=4,
-                state=(fetch.read_state, fetch.write_state), goal_of=(3, 6))
+                state=(fetch.read_state, fetch.write_state), goal_of=(3, 6), blocked_gripper=True)
 
 
 _MAKERS: dict[str, Callable[[], Task]] = {"PandaReach-v3": _panda_reach, "PandaPush-v3": _panda_push,
