@@ -406,6 +406,11 @@ class _Fake:
         self.unwrapped = type("Inner", (), unwrapped)() if unwrapped else self
 
 
+class _NoSpec:
+    def __init__(self, space):
+        self.observation_space, self.unwrapped = space, self
+
+
 def _goal_space(width=6):
     from gymnasium import spaces
 
@@ -426,6 +431,7 @@ def test_an_environment_that_is_not_goal_conditioned_is_refused_with_its_name_an
              (_Fake(box), r"\(_Fake\) observes a Box$"),  # no spec: the environment's class
              (_Fake(box, SimpleNamespace(id=None)), r"\(_Fake\) observes a Box$"),  # a spec without an id
              (_Fake(box, object()), r"\(_Fake\) observes a Box$"),
+             (_NoSpec(box), r"\(_NoSpec\) observes a Box$"),  # not a gymnasium.Env: no spec attribute at all
              (_Fake(), r"\(_Fake\) observes no observation space$"),
              (_Fake(spaces.Dict({"observation": box, "goal": box})), r"\(_Fake\) observes a Dict of goal, observation$")]
     for env, tail in cases:
