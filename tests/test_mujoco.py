@@ -454,3 +454,33 @@ def test_an_sb3_policy_with_actions_the_task_does_not_take_is_refused(fetch_sac)
     with pytest.raises(ValueError, match=r"^policy: the actor gives 5 actions; FetchReach-v4 takes the end effector's 3 "
                                          r"\(or its environment's 4 with the gripper blocked\)$"):
         hybrid_rollout(FETCH.make(10), wide, _position_model(), 1, 10, 0, task="FetchReach-v4")
+
+
+def test_sac_with_her_trains_and_checkpoints_on_fetch_reach():
+    """hr.controllers.train on a MuJoCo task: SAC with hindsight relabelling (the RL Zoo's FetchReach recipe, a tiny
+    budget), trained on FetchReach's environment and evaluated on its pure simulator at every checkpoint."""
+    from stable_baselines3 import HerReplayBuffer
+
+    from hr.controllers import train
+    from hr.controllers.training import sb3_kwargs
+
+    hyper = {"learning_rate": 1e-3, "gamma": 0.95, "batch_size": 64, "learning_starts": 100, "buffer_size": 5000,
+             "her": {"n_sampled_goal": 4, "goal_selection_strategy": "future"}, "net_arch": [32, 32], "n_critics": 1}
+    out = train("sac", hyper, 400, 0, eval_freq=200, eval_episodes=3, eval_seed=20_000, task="FetchReach-v4")
+    assert isinstance(out.model.replay_buffer, HerReplayBuffer) and out.model.action_space.shape == (4,)
+    assert out.model.observation_space["observation"].shape == (10,)  # FetchReach's, not PandaReach's 6
+    assert list(out.checkpoints.timesteps) == [200, 400] and (out.checkpoints.episodes == 3).all()
+    # the kept checkpoint's episodes, replayed on MuJoCo with the policy train returns: the same numbers
+    from hr.controllers.evaluation import run_episodes, summarize
+
+    kept = out.checkpoints[out.checkpoints.kept].iloc[-1]
+    again = summarize(run_episodes(out.model, "deterministic", 3, 20_000, 50, FETCH.make(50)))
+    assert again["final_distance_mean"] == pytest.approx(kept.final_distance_mean, rel=1e-9)
+    assert again["success_rate"] == kept.success_rate
+    assert sb3_kwargs("sac", {"net_arch": [8], "gamma": 0.9}) == {"gamma": 0.9, "policy_kwargs": {"net_arch": [8]}}
+    with pytest.raises(ValueError, match=r"^her: hindsight relabelling needs an off-policy learner \(sac\), got 'ppo'$"):
+        sb3_kwargs("ppo", {"her": {}})
+    with pytest.raises(ValueError, match=r"^her: unknown setting\(s\) k; allowed: n_sampled_goal, goal_selection_strategy$"):
+        sb3_kwargs("sac", {"her": {"k": 4}})
+    with pytest.raises(ValueError, match=r"^task: FetchReach-v4 trains in one environment on the simulator alone"):
+        train("sac", hyper, 10, 0, n_envs=2, task="FetchReach-v4")

@@ -28,12 +28,37 @@ from .grpo import GRPO
 ALGORITHMS = {"ppo": PPO, "sac": SAC, "grpo": GRPO}
 
 
+HER_KEYS = ("n_sampled_goal", "goal_selection_strategy")  # HerReplayBuffer's settings a ``her`` hyperparameter may give
+
+
+def sb3_kwargs(algo: str, hyper: dict[str, Any]) -> dict[str, Any]:
+    """SB3's keyword arguments for plain hyperparameters: ``her`` (a dictionary of :data:`HER_KEYS`, off-policy
+    learners only) becomes SB3's ``HerReplayBuffer`` with those settings (hindsight relabelling of goals, as the RL
+    Zoo trains the Fetch tasks), ``net_arch`` and ``n_critics`` go into ``policy_kwargs``; the rest is passed as it is."""
+    out = dict(hyper)
+    her = out.pop("her", None)
+    if her is not None:
+        if algo != "sac":
+            raise ValueError(f"her: hindsight relabelling needs an off-policy learner (sac), got {algo!r}")
+        unknown = sorted(set(her) - set(HER_KEYS))
+        if unknown:
+            raise ValueError(f"her: unknown setting(s) {', '.join(unknown)}; allowed: {', '.join(HER_KEYS)}")
+        from stable_baselines3 import HerReplayBuffer
+
+        out.update(replay_buffer_class=HerReplayBuffer, replay_buffer_kwargs=dict(her))
+    policy = {k: out.pop(k) for k in ("net_arch", "n_critics") if k in out}
+    if policy:
+        out["policy_kwargs"] = {**out.get("policy_kwargs", {}), **policy}
+    return out
+
+
 def make_model(algo: str, hyper: dict[str, Any], seed: int, env=None) -> BaseAlgorithm:
-    """An untrained SB3 model with ``MultiInputPolicy`` on PandaReach-v3."""
+    """An untrained SB3 model with ``MultiInputPolicy`` on PandaReach-v3 (or ``env``); ``hyper``: plain
+    hyperparameters (:func:`sb3_kwargs`: ``her``, ``net_arch``, ``n_critics`` and SB3's own)."""
     if algo not in ALGORITHMS:
         raise ValueError(f"algo: unknown controller {algo!r}; allowed: {', '.join(ALGORITHMS)}")
     env = env or make_env()
-    model = ALGORITHMS[algo]("MultiInputPolicy", env, seed=seed, verbose=0, device="cpu", **hyper)
+    model = ALGORITHMS[algo]("MultiInputPolicy", env, seed=seed, verbose=0, device="cpu", **sb3_kwargs(algo, hyper))
     # SB3's default logger makes an empty SB3-<date> folder under /tmp on every learn(); record in memory only
     model.set_logger(Logger(folder=None, output_formats=[]))
     if algo == "sac":
@@ -145,11 +170,12 @@ class Checkpoints(BaseCallback):
     summary and, in a hybrid training environment, what its own finished episodes said meanwhile (observed
     and simulator success). Stops after ``stop_after`` evaluations in a row at success >= ``stop_at``
     (0: never); with an early stop, an evaluation ends as soon as it can no longer reach ``stop_at`` (checked
-    every 25 episodes: :func:`run_episodes`' ``needed``), so a checkpoint below it may count fewer episodes."""
+    every 25 episodes: :func:`run_episodes`' ``needed``), so a checkpoint below it may count fewer episodes.
+    ``task``: the episodes' task (:func:`hr.task`; None: PandaReach-v3)."""
 
     def __init__(self, eval_freq: int, episodes: int, seed: int, mode: str, max_episode_steps: int,
                  stop_after: int = 0, stop_at: float = 1.0, clock: TrainingClock | None = None,
-                 hold: Snapshot | None = None):
+                 hold: Snapshot | None = None, task=None):
         super().__init__()
         self.eval_freq, self.episodes, self.seed, self.mode = eval_freq, episodes, seed, mode
         self.stop_after, self.stop_at = stop_after, stop_at
@@ -158,7 +184,7 @@ class Checkpoints(BaseCallback):
         self.in_a_row = 0
         self.next_at = eval_freq
         self.seen = 0  # the hybrid environment's finished episodes already summarised
-        self.env = make_env(max_episode_steps)
+        self.env = make_env(max_episode_steps) if task is None else _task(task).make(max_episode_steps)
         self.max_episode_steps = max_episode_steps
         self.history: list[dict[str, Any]] = []
         self.best_score: tuple[float, float] | None = None
@@ -229,10 +255,25 @@ def learner_hyper(algo: str, hyper: dict[str, Any], n_envs: int) -> dict[str, An
     return out
 
 
-def training_env(algo: str, n_envs: int, seed: int, sync_interval: int = 1, max_episode_steps: int = 50):
+def _task(task):
+    """``task`` resolved (:func:`hr.task`), or None for PandaReach-v3."""
+    from ..tasks import task as resolve
+
+    t = resolve(task)
+    return None if t.name == "PandaReach-v3" else t
+
+
+def training_env(algo: str, n_envs: int, seed: int, sync_interval: int = 1, max_episode_steps: int = 50, task=None):
     """Where a controller trains: PandaReach-v3 (one environment), or ``n_envs`` of them side by side in
     :class:`hr.hybrid_env.HybridVecEnv` at ``sync_interval`` (N = 1 is plain PandaReach, step for step),
-    seeded with ``seed``. Section 1's PPO and section 8's N = 1 are the same training this way."""
+    seeded with ``seed``. Section 1's PPO and section 8's N = 1 are the same training this way. ``task``: another
+    task's environment (:func:`hr.task`: one, on the simulator alone)."""
+    t = None if task is None else _task(task)
+    if t is not None:
+        if n_envs != 1 or sync_interval != 1:
+            raise ValueError(f"task: {t.name} trains in one environment on the simulator alone; got n_envs {n_envs}, "
+                             f"sync_interval {sync_interval}")
+        return t.make(max_episode_steps)
     if n_envs == 1 and sync_interval == 1:
         return make_env()  # the registered 50-step limit, as SB3 trains it
     if algo == "grpo":
@@ -262,15 +303,17 @@ class TrainResult:
 def train(algo: str, hyper: dict[str, Any], timesteps: int, seed: int, *, eval_freq: int = 0,
           eval_episodes: int = 0, eval_seed: int = 0, eval_mode: str = "deterministic",
           max_episode_steps: int = 50, progress: Callable[[int, int], None] | None = None,
-          stop_after_perfect: int = 0, n_envs: int = 1, snapshot_at: int = 0) -> TrainResult:
+          stop_after_perfect: int = 0, n_envs: int = 1, snapshot_at: int = 0, task=None) -> TrainResult:
     """Train one controller. With ``eval_episodes`` > 0 the policy is evaluated every ``eval_freq`` steps
     (0: only at the end) and at the end, and the best evaluated checkpoint is returned; with
     ``stop_after_perfect`` > 0 training stops once that many checkpoints in a row solved every episode.
     ``n_envs`` > 1: PPO collects from that many environments side by side (:func:`training_env`).
     ``snapshot_at`` > 0: also the model after that many steps (:class:`Snapshot`; no early stop before it).
-    ``progress``: called with (steps done, ``timesteps``) about 50 times as the training goes."""
+    ``progress``: called with (steps done, ``timesteps``) about 50 times as the training goes. ``task``: train and
+    evaluate on another task (:func:`hr.task`, e.g. FetchReach-v4 on MuJoCo; SAC with ``her`` in ``hyper`` as the RL
+    Zoo trains it); None: PandaReach-v3."""
     th.set_num_threads(1)
-    env = training_env(algo, n_envs, seed, max_episode_steps=max_episode_steps)
+    env = training_env(algo, n_envs, seed, max_episode_steps=max_episode_steps, task=task)
     model = make_model(algo, learner_hyper(algo, hyper, n_envs), seed, env=env)
     clock = TrainingClock()
     callbacks: list[BaseCallback] = []
@@ -282,7 +325,7 @@ def train(algo: str, hyper: dict[str, Any], timesteps: int, seed: int, *, eval_f
     best = None
     if eval_episodes > 0:
         best = Checkpoints(eval_freq or timesteps + 1, eval_episodes, eval_seed, eval_mode, max_episode_steps,
-                           stop_after_perfect, clock=clock, hold=snap)
+                           stop_after_perfect, clock=clock, hold=snap, task=task)
         callbacks.append(best)
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks) if callbacks else None)
     if best is not None and best.best_state is not None:
