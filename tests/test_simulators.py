@@ -318,7 +318,13 @@ def test_section_10_pays_up_to_the_fastest_configuration_shown_within_synced_and
             ("B", "batched", "reset", 1, 1.0, "within"), ("B", "batched", "reset", 5, 5.0, "not within: outside"),
             ("B", "batched", "reset", 50, 41.0, "not within: outside")]
     speed = pd.DataFrame(rows, columns=["task", "path", "sync_mode", "sync_interval", "speedup", "estimate_verdict"])
-    speed = speed.assign(simulator="s", episodes=323, final_state_error_high=0.02)
+    speed = speed.assign(simulator="s", episodes=323, final_state_error_high=0.02, controller="scripted")
+    trained = speed[speed.task == "A"].assign(controller="sac_her", speedup=lambda d: d.speedup / 2)  # the same task
+    trained.loc[(trained.sync_interval == 5) & (trained.sync_mode == "reset"), "estimate_verdict"] = "not within: outside"
+    both = section.pays_up_to(pd.concat([speed, trained], ignore_index=True), 50).set_index(["task", "controller"])
+    assert list(both.index) == [("A", "scripted"), ("B", "scripted"), ("A", "sac_her")]  # one row per task and controller
+    assert (both.loc[("A", "sac_her")].synced_speedup_within, both.loc[("A", "sac_her")].synced_sync_mode) == (1.95, "teleport")
+    assert both.loc[("A", "scripted")].synced_speedup_within == 4.8
     pays = section.pays_up_to(speed, 50).set_index("task")
     a, b = pays.loc["A"], pays.loc["B"]
     assert (a.synced_speedup_within, a.synced_sync_interval, a.synced_sync_mode) == (4.8, 5, "reset")
@@ -344,4 +350,49 @@ def test_section_10s_glance_rows_read_its_table(tmp_path):
         tmp_path / "simulators_pays_up_to.csv", index=False)
     row = glance._simulators(tmp_path)[0]
     assert row["answer"] == "no" and row["number"].startswith("no 1 < N < T shown within 0.05; imagination alone")
+    pays.assign(controller="sac_her").to_csv(tmp_path / "simulators_pays_up_to.csv", index=False)
+    assert glance._simulators(tmp_path)[0]["question"].startswith("On FetchReach-v4 (MuJoCo) with a trained SAC + HER "
+                                                                  "controller, does hybrid rollout pay")
 
+
+
+class _Art:
+    """An artifact as section 10's selection reads one: its folder's checkpoints.csv."""
+
+    def __init__(self, folder, success):
+        folder.mkdir()
+        self.path, self.manifest = folder, {}
+        pd.DataFrame({"timesteps": [2000, 4000], "success_rate": [success[0], success[1]], "reward_mean": [-30.0, -20.0],
+                      "episodes": [50, 50]}).to_csv(folder / "checkpoints.csv", index=False)
+
+    def file(self, name):
+        return self.path / name
+
+
+def test_the_trained_controller_is_the_best_seed_and_below_the_gate_its_study_is_left_out(tmp_path):
+    """Section 1's selection and gate on section 10's SAC with HER: the seed with the best checkpoint success is kept;
+    it is studied only at or above evaluation.min_success (quick: 0.9), and a failure is said, not skipped silently."""
+    from types import SimpleNamespace
+
+    from hr.report.context import Context
+    from hr.report.sections import simulators as section
+
+    ctx = Context.create("quick")
+    jobs = [SimpleNamespace(task="FetchReach-v4", seed=s) for s in (0, 1)]
+    arts = [_Art(tmp_path / "a", (0.5, 0.88)), _Art(tmp_path / "b", (0.7, 0.96))]
+    got = section.collect_trained(ctx, jobs, arts)
+    assert got.kept == {"FetchReach-v4": arts[1]} and not got.failed
+    assert got.gate.iloc[0].selected_seed == 1 and got.gate.iloc[0].checkpoint_success == 0.96
+    study = section.trained_simulator_jobs(ctx, got)
+    assert [(j.task, j.controller, j.model) for j in study] == [("FetchReach-v4", "sac_her", arts[1])]
+    low = [_Art(tmp_path / "c", (0.5, 0.88)), _Art(tmp_path / "d", (0.7, 0.86))]
+    failed = section.collect_trained(ctx, jobs, low)
+    assert failed.kept == {} and section.trained_simulator_jobs(ctx, failed) == []
+    assert failed.failed == {"sac_her-FetchReach-v4": "SAC_HER-FETCHREACH-V4 failed the gate: its best seed (0 of 2) "
+                             "reached success 0.88 on the checkpoint episodes, below evaluation.min_success = 0.9"}
+    # the profile's trainings: section 1's final training on FetchReach, the RL Zoo's recipe, one per seed
+    train = section.trained_controller_jobs(ctx)
+    assert [(j.task, j.seed, j.algo, j.timesteps) for j in train] == [("FetchReach-v4", 0, "sac", 20_000),
+                                                                      ("FetchReach-v4", 1, "sac", 20_000)]
+    assert train[0].hyper["her"] == {"n_sampled_goal": 4, "goal_selection_strategy": "future"}
+    assert train[0].params["task"] == "FetchReach-v4" and train[0].checkpoint.eval_episodes == 50

@@ -85,10 +85,11 @@ def flat_mode_switch(policy) -> None:
     policy.set_training_mode = set_training_mode
 
 
-def load_model(algo: str, path) -> BaseAlgorithm:
-    """Load a saved controller; a corrupt or foreign file gives a one-line error."""
+def load_model(algo: str, path, env=None) -> BaseAlgorithm:
+    """Load a saved controller; a corrupt or foreign file gives a one-line error. ``env``: the environment it acts
+    in, which SB3 needs for a model trained with ``HerReplayBuffer`` (another task's, :func:`train`'s ``task``)."""
     try:
-        model = ALGORITHMS[algo].load(str(path), device="cpu")
+        model = ALGORITHMS[algo].load(str(path), device="cpu", env=env)
     except Exception as e:  # SB3 raises zipfile, pickle or key errors for damaged files
         raise ValueError(f"controller file {path}: cannot be loaded as {algo} ({type(e).__name__}: {e})") from None
     bad = [name for name, t in model.policy.state_dict().items() if t.is_floating_point() and not t.isfinite().all()]

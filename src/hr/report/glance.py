@@ -197,7 +197,8 @@ def _simulators(tables: Path) -> list[dict]:
                   f"(error up to {_f(p.synced_error_high)})" if yes else p.synced_speedup_within_text)
         if pd.notna(p.imagined_speedup_within):
             number += f"; imagination alone (N >= T) {float(p.imagined_speedup_within):.1f}x"
-        rows.append({"section": "10", "question": f"On {p.task} ({p.simulator}), does hybrid rollout pay with its estimate "
+        who = "" if getattr(p, "controller", "scripted") == "scripted" else " with a trained SAC + HER controller"
+        rows.append({"section": "10", "question": f"On {p.task} ({p.simulator}){who}, does hybrid rollout pay with its estimate "
                      f"within {MARGIN} of the simulator's?", "answer": "yes" if yes else "no", "number": number,
                      "sample": f"{int(p.episodes)} episodes", "table": "simulators_pays_up_to"})
     even = _read(tables, "simulators_break_even")

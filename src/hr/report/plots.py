@@ -505,15 +505,17 @@ def simulators_speedup(speed: pd.DataFrame, costs: pd.DataFrame, horizon: int) -
     from ..cost_model import implied_speedup
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4.2))
-    colours = {t: f"C{i}" for i, t in enumerate(speed.task.unique())}
+    studies = list(speed[["task", "controller"]].drop_duplicates().itertuples(index=False, name=None))
+    colours = {t: f"C{i}" for i, t in enumerate(studies)}
     markers = {("batched", "reset"): "o", ("batched", "teleport"): "^", ("paper-faithful", "reset"): "s"}
-    for (task, path, mode), g in speed.groupby(["task", "path", "sync_mode"], sort=False):
+    for (task, ctrl, path, mode), g in speed.groupby(["task", "controller", "path", "sync_mode"], sort=False):
         g = g.sort_values("sync_interval")
-        label = f"{task}, {path}, {mode}"
-        left.plot(g.sync_interval, g.speedup, markers[(path, mode)], color=colours[task], ms=5, label=label)
-        left.plot(g.sync_interval, g.implied_speedup, "--", color=colours[task], lw=0.7, alpha=0.7)
-        c = costs[(costs.task == task) & (costs.path == path)].iloc[0]
-        right.plot([c.simulator_to_model_ratio] * len(g), g.speedup, markers[(path, mode)], color=colours[task], ms=5,
+        label = f"{task}{'' if ctrl == 'scripted' else ' (SAC + HER)'}, {path}, {mode}"
+        colour = colours[(task, ctrl)]
+        left.plot(g.sync_interval, g.speedup, markers[(path, mode)], color=colour, ms=5, label=label)
+        left.plot(g.sync_interval, g.implied_speedup, "--", color=colour, lw=0.7, alpha=0.7)
+        c = costs[(costs.task == task) & (costs.controller == ctrl) & (costs.path == path)].iloc[0]
+        right.plot([c.simulator_to_model_ratio] * len(g), g.speedup, markers[(path, mode)], color=colour, ms=5,
                    alpha=0.8)
     share = float((costs.policy_ms / (costs.policy_ms + costs.world_model_ms)).median())
     ratios = np.logspace(0, 3.3, 60)

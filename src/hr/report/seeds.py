@@ -19,7 +19,7 @@ _OFFSETS = {"evaluation": 0, "checkpoint": 100_000, "sweep": 200_000, "probe": 3
             "frame_skip": 1_000_000, "engine": 1_100_000, "contact_controller": 1_200_000,
             "contact_dataset": 1_300_000, "contact_benchmark": 1_400_000, "margin": 1_500_000,
             "contact_decision": 1_600_000, "contact_choice": 1_700_000,
-            "simulators_dataset": 1_800_000, "simulators_benchmark": 1_900_000}
+            "simulators_dataset": 1_800_000, "simulators_benchmark": 1_900_000, "simulators_checkpoint": 2_000_000}
 PURPOSES = tuple(_OFFSETS)
 
 
@@ -63,6 +63,7 @@ def extents(cfg: Profile) -> dict[str, tuple[int, int, str]]:
                                "simulators.dataset_episodes + simulators.validation_episodes"),
         "simulators_benchmark": (max(cfg.simulators.episodes, cfg.simulators.faithful_episodes),
                                  "simulators.episodes"),
+        "simulators_checkpoint": (cfg.simulators.sac_her_eval_episodes, "simulators.sac_her_eval_episodes"),
         "margin": (0, "python -m hr.report.bench margin --episodes"),  # no stage: the benchmark's fresh episodes
     }
     return {p: (episode_base(cfg, p), episode_base(cfg, p) + n, name) for p, (n, name) in counts.items()}

@@ -97,6 +97,11 @@ CHANGES: dict[str, dict[str, Any]] = {
         "contact.batch": 20,  # three timing runs of 20 episodes per configuration
         "contact.controller_episodes": 100,
         "contact.faithful_episodes": 10,
+        # section 10's trained controller: SAC with HER on FetchReach, 2 seeds as section 1's SAC in this profile, 50
+        # checkpoint episodes every 2,000 steps and section 1's early stop (2 checkpoints in a row solved every episode)
+        "simulators.sac_her_seeds": (0, 1),
+        "simulators.sac_her_eval_episodes": 50,
+        "simulators.sac_her_stop_after_perfect": 2,
     },
     "smoke": {
         "ppo.sweep_learning_rates": (3e-4, 1e-3),
@@ -195,5 +200,9 @@ CHANGES: dict[str, dict[str, Any]] = {
         "simulators.episodes": 4,
         "simulators.batch": 2,
         "simulators.faithful_episodes": 2,
+        "simulators.sac_her_timesteps": 300,
+        "simulators.sac_her_seeds": (0,),
+        "simulators.sac_her_eval_freq": 150,
+        "simulators.sac_her_eval_episodes": 2,
     },
 }

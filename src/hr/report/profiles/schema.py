@@ -391,6 +391,17 @@ class SimulatorsConfig:
     batch: int = _p(25, "rollouts advanced together on the batched path (one timing run)", _positive)
     faithful_episodes: int = _p(20, "episodes per N of the paper-faithful path's timing (batch 1, torch model)",
                                 _positive)
+    sac_her_tasks: tuple[str, ...] = _p(("FetchReach-v4",), "tasks that also run with a trained controller: SAC with "
+                                        "hindsight relabelling (HER, the RL Zoo's FetchReach recipe), through section "
+                                        "1's seed selection and gate; () for none", _choices_each(("FetchReach-v4",)))
+    sac_her_timesteps: int = _p(20_000, "SAC with HER's training budget (the RL Zoo's for FetchReach)", _positive)
+    sac_her_seeds: tuple[int, ...] = _p((0, 1, 2), "training seeds of the trained controller; the best on its "
+                                        "checkpoint episodes is kept (section 1's selection)", _seeds)
+    sac_her_eval_freq: int = _p(2_000, "learner steps between its checkpoint evaluations (pure simulator)", _positive)
+    sac_her_eval_episodes: int = _p(100, "checkpoint episodes of every evaluation (simulators_checkpoint seeds)",
+                                    _positive)
+    sac_her_stop_after_perfect: int = _p(0, "stop a training after this many checkpoints in a row solved every "
+                                         "episode (0: train the whole budget)", _non_negative)
 
 
 @dataclass(frozen=True)

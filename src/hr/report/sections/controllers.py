@@ -34,6 +34,7 @@ THROUGHPUT = {"ppo": 550.0, "sac": 50.0, "grpo": 450.0}  # SAC: native numerics 
 # cold runs (the largest over seeds): with an early stop, --plan prices a training at this plus the checkpoints
 # it then waits for, not at its whole budget
 SOLVED_AT = {"ppo": 70_000, "sac": 15_000, "grpo": 8_192}
+TASK_THROUGHPUT = {"FetchReach-v4": 150.0}  # SAC with HER, the RL Zoo's recipe (64-64 networks): steps/s here, measured
 SIMULATOR_SHARE = {"ppo": 0.55, "sac": 0.1, "grpo": 0.45}  # of a training's cost, checkpoints included (--plan)
 EPISODE_COST_S = 0.02  # one evaluation episode, ~15 steps of simulator + policy (quick cold run)
 TRAIN_VERSION = 2  # 2: reproducible resets (hr.envs.ReproducibleResets)
@@ -94,6 +95,7 @@ class TrainJob(Job):
     numerics: str | None = None  # the training's numerical mode (hr.numerics); None: the run's
     n_envs: int = 1  # environments collected side by side (PPO: ppo.n_envs)
     sweep: SharedSweep | None = None  # a final training that is also a sweep configuration
+    task: str | None = None  # another task than PandaReach-v3 (hr.task): section 10's trained controller
 
     @property
     def simulator_share(self) -> float:  # PandaReach's step in a training step: PPO 1.0 of 1.8 ms, SAC's gradient step dominates
@@ -102,6 +104,8 @@ class TrainJob(Job):
     @property
     def params(self) -> dict[str, Any]:
         extra = {"n_envs": self.n_envs} if self.n_envs != 1 else {}  # one environment: the key as before
+        if self.task is not None:
+            extra["task"] = self.task
         if self.sweep is not None:
             extra["sweep"] = {"timesteps": self.sweep.timesteps, "score": _fields(self.sweep.score)}
         return {"algo": self.algo, "hyper": dict(self.hyper), "timesteps": self.timesteps, "seed": self.seed,
@@ -133,7 +137,8 @@ class TrainJob(Job):
         episodes = evals * (c.eval_episodes if c is not None else 0) + (
             self.score.episodes if self.score is not None else 0) + (
             self.sweep.score.episodes if self.sweep is not None else 0)
-        return steps / THROUGHPUT[self.algo] + episodes * EPISODE_COST_S
+        rate = THROUGHPUT[self.algo] if self.task is None else TASK_THROUGHPUT[self.task]
+        return steps / rate + episodes * EPISODE_COST_S
 
 
     def build(self, folder):
@@ -146,7 +151,7 @@ class TrainJob(Job):
         result = train(job.algo, job.hyper, job.timesteps, job.seed, max_episode_steps=job.max_episode_steps,
                        progress=progress.reporter(f"{job.stage}/{job.label}"), n_envs=job.n_envs,
                        snapshot_at=job.sweep.timesteps if job.sweep is not None else 0,
-                       **_fields(job.checkpoint))
+                       task=job.task, **_fields(job.checkpoint))
         result.model.save(folder / "model.zip")
         if job.sweep is not None:  # the sweep configuration this training also is: its model at the sweep budget
             (folder / "sweep-model.zip").write_bytes(result.snapshot.saved)

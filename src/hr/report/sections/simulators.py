@@ -17,6 +17,14 @@ gymnasium-robotics / MuJoCo), run side by side, each through the same library pa
    section 5 decides it (a 95% interval of the paired difference, within 0.05 only where it all lies at or
    below 0.05). The paper-faithful path (:func:`hr.hybrid_rollout` with the task, batch 1) is timed on
    ``faithful_episodes`` of the same seeds.
+
+Besides the scripted controller, each task of ``sac_her_tasks`` (FetchReach-v4) runs the same study with a
+**trained** controller: SAC with hindsight relabelling (SB3's ``HerReplayBuffer``, the RL Zoo's FetchReach recipe:
+:data:`SAC_HER`), trained on ``sac_her_seeds`` and checkpointed on the pure simulator, the best seed kept and gated
+as section 1 keeps and gates its controllers (:func:`hr.report.sections.controllers.seed_table`, ``gate_table``;
+``evaluation.min_success``). Its world model learns from its own noisy episodes, and its rollouts run SB3's own
+network (one stacked call a step at every N, so N = 1 and N > 1 time the same arithmetic). A controller below the
+gate is left out loudly, as section 1 leaves one out.
 """
 
 from __future__ import annotations
@@ -34,11 +42,16 @@ from ...engine import CompiledWorldModel
 from .. import seeds
 from ..context import Context
 from ..jobs import DIRECT_STEP_S, Job, Stage, TaskResults, study_from
-from ..store import Spec, Store
+from ..store import Artifact, Spec, Store
+from .controllers import Checkpoints, TrainJob, gate_table, seed_table
 
-VERSION = 1
+VERSION = 2  # 2: a controller column (the scripted one, or the trained SAC with HER)
 TOLERANCE = 0.05  # the margin of the fidelity decision (section 5's)
 SIMULATOR = {"PandaReach-v3": "PyBullet, panda-gym", "FetchReach-v4": "MuJoCo, gymnasium-robotics"}
+SCRIPTED, TRAINED = "scripted", "sac_her"  # the study's controller: the task's slow scripted reach, or SAC with HER
+# the RL Zoo's SAC + HER for FetchReach (hyperparams/her.yml, without its observation normalization and time feature)
+SAC_HER = {"learning_rate": 1e-3, "gamma": 0.95, "batch_size": 256, "buffer_size": 1_000_000, "learning_starts": 1000,
+           "her": {"n_sampled_goal": 4, "goal_selection_strategy": "future"}, "net_arch": [64, 64], "n_critics": 1}
 
 
 @dataclass(frozen=True)
@@ -69,12 +82,19 @@ class SimulatorJob(Job):
     store: Store
     task: str
     params: SimulatorStudy
+    controller: str = SCRIPTED  # or TRAINED, with its artifact in ``model``
+    model: Artifact | None = None  # the trained controller (section 10's gated SAC with HER)
     simulator_share: ClassVar[float] = 0.8
 
     @property
+    def label(self) -> str:
+        return self.task if self.controller == SCRIPTED else f"{self.task}-{self.controller}"
+
+    @property
     def spec(self) -> Spec:
-        return Spec("simulators", self.task, {"task": self.task, **dataclasses.asdict(self.params)}, {}, VERSION,
-                    self.params.seed)
+        return Spec("simulators", self.label, {"task": self.task, "controller": self.controller,
+                                               **dataclasses.asdict(self.params)},
+                    {"model": self.model} if self.model is not None else {}, VERSION, self.params.seed)
 
     @property
     def cost(self) -> float:
@@ -89,8 +109,12 @@ class SimulatorJob(Job):
         # cold quick run's 96 CPU s for both against 52 planned at x0.5
         sim = DIRECT_STEP_S * (0.8 if self.task.startswith("Fetch") else 1.0)
         steps = (p.dataset_episodes + p.validation_episodes) * p.steps + p.episodes * real + p.faithful_episodes * faithful
+        policy = 0.0
+        if self.controller != SCRIPTED:  # SB3's network: 0.3 ms a call, once a step of a batch (a row on the faithful path)
+            policy = 0.3e-3 * ((p.dataset_episodes + p.validation_episodes + p.faithful_episodes * len(p.sync_intervals))
+                               * p.steps + -(-p.episodes // p.batch) * len(grid) * p.steps)
         return 0.9 * (steps * (sim + 0.3e-3) + p.episodes * (imagined * 0.05e-3 + teleports * 0.2e-3) +
-                      p.epochs * p.dataset_episodes * p.steps * 4e-5)
+                      p.epochs * p.dataset_episodes * p.steps * 4e-5) + policy
 
     def build(self, folder):
         import torch
@@ -99,28 +123,39 @@ class SimulatorJob(Job):
         from ... import world_model as wm
 
         torch.set_num_threads(1)
+        sb3 = None
+        if self.model is not None:
+            from ...controllers.training import load_model
+            from ...tasks import task
+
+            sb3 = load_model("sac", self.model.file("model.zip"), env=task(self.task).make(self.params.steps))
         with threadpool_limits(limits=1):
-            frames, model = study(self.task, self.params)
+            frames, model = study(self.task, self.params, sb3, self.controller)
         for name, df in frames.items():
             df.to_csv(folder / f"{name}.csv", index=False)
         wm.save(model, folder / "world_model.pt")
         return {}
 
 
-def study(task_name: str, p: SimulatorStudy) -> tuple[dict[str, pd.DataFrame], object]:
+def study(task_name: str, p: SimulatorStudy, sb3=None, label: str = SCRIPTED) -> tuple[dict[str, pd.DataFrame], object]:
     """Everything section 10 measures on one task (module docstring): frames ``costs``, ``runs`` (CPU seconds
     per episode, per run and N), ``episodes`` (per episode and N: the hybrid estimate and the simulator's
-    success), ``faithful`` (the paper-faithful path's CPU seconds per episode), and the world model."""
+    success), ``faithful`` (the paper-faithful path's CPU seconds per episode), and the world model. ``sb3``: a
+    trained SB3 controller of the task (its rollouts in SB3's arithmetic at every N), else the scripted one;
+    ``label``: the frames' ``controller``."""
     from ... import datasets, sync, tasks
     from ... import world_model as wm
+    from ...policies import as_callable
     from ...rollout import hybrid_rollout
 
     t = tasks.task(task_name)
-    policy = controller(t, p.controller_speed)
+    policy = controller(t, p.controller_speed) if sb3 is None else sb3  # what the batched loop takes
+    act = policy.predict if sb3 is None else as_callable(sb3, t)  # observation -> the end effector's action
+    arithmetic = "auto" if sb3 is None else "compiled"  # SB3's stacked call at every N: one clock for N = 1 and N
     rng = np.random.default_rng(p.seed)
 
     def noisy(obs):
-        return np.clip(policy.predict(obs) + rng.normal(0.0, p.action_noise, 3), -1.0, 1.0)
+        return np.clip(act(obs) + rng.normal(0.0, p.action_noise, 3), -1.0, 1.0)
 
     data = datasets.collect(noisy, p.dataset_episodes + p.validation_episodes, p.steps, p.seed, stop_on_success=False,
                             task=t)
@@ -129,7 +164,7 @@ def study(task_name: str, p: SimulatorStudy) -> tuple[dict[str, pd.DataFrame], o
     # far off (one-step R² below 0 here), so its outputs are normalized (WorldModel's normalize_outputs)
     model, _ = wm.fit(train, hidden=(p.hidden, p.hidden), epochs=p.epochs, batch_size=p.batch_size,
                       learning_rate=p.learning_rate, validation_fraction=None, seed=p.seed + p.train_seed,
-                      controller=f"scripted {task_name}", normalize_outputs=True)
+                      controller=f"{label} {task_name}", normalize_outputs=True)
     compiled = CompiledWorldModel(model)
     predicted = compiled.delta(val[datasets.STATE].to_numpy(), val[datasets.VELOCITY].to_numpy(),
                                val[datasets.ACTION].to_numpy())
@@ -142,7 +177,7 @@ def study(task_name: str, p: SimulatorStudy) -> tuple[dict[str, pd.DataFrame], o
     envs = [t.make(p.steps) for _ in range(p.batch)]
     bench = [p.bench_seed + i for i in range(p.episodes)]
     costs = cost_model.component_costs(envs, policy, compiled, p.steps, bench[:p.batch], task=t)
-    faithful_costs = _faithful_costs(t, policy, model, p.steps, bench[0])
+    faithful_costs = _faithful_costs(t, act, model, p.steps, bench[0])
     cost_rows = [{"path": "batched", "batch": p.batch, **costs}, {"path": "paper-faithful", "batch": 1, **faithful_costs}]
     runs, episodes = [], []
     for r, lo in enumerate(range(0, p.episodes, p.batch)):
@@ -151,7 +186,8 @@ def study(task_name: str, p: SimulatorStudy) -> tuple[dict[str, pd.DataFrame], o
         for mode, n in _grid(p):  # interleaved within the run: a neighbour slows every configuration alike
             starts = [e.reset(seed=s)[0] for e, s in zip(members, seeds_)]
             c0 = time.process_time()
-            rec = sync.fast_rollout(members, policy, compiled, n, p.steps, seeds_, mode=mode, starts=starts, task=t)
+            rec = sync.fast_rollout(members, policy, compiled, n, p.steps, seeds_, mode=mode, starts=starts, task=t,
+                                    arithmetic=arithmetic)
             cpu = time.process_time() - c0
             runs.append({"run": r, "sync_mode": mode, "sync_interval": n, "rollouts": len(seeds_),
                          "cpu_s_per_episode": cpu / len(seeds_), "teleports": len(rec.placement_error or ()),
@@ -168,11 +204,11 @@ def study(task_name: str, p: SimulatorStudy) -> tuple[dict[str, pd.DataFrame], o
         for n in p.sync_intervals:
             start = env.reset(seed=bench[i])[0]
             c0 = time.process_time()
-            hybrid_rollout(env, policy.predict, model, n, p.steps, bench[i], record=False, start=start, task=t)
+            hybrid_rollout(env, act, model, n, p.steps, bench[i], record=False, start=start, task=t)
             faithful.append({"episode": i, "sync_interval": n, "cpu_s_per_episode": time.process_time() - c0})
     frames = {"costs": pd.DataFrame(cost_rows), "runs": pd.DataFrame(runs), "episodes": pd.DataFrame(episodes),
               "faithful": pd.DataFrame(faithful), "one_step": one_step}
-    return {k: v.assign(task=task_name) for k, v in frames.items()}, model
+    return {k: v.assign(task=task_name, controller=label) for k, v in frames.items()}, model
 
 
 def _grid(p: SimulatorStudy) -> list[tuple[str, int]]:
@@ -187,7 +223,7 @@ def controller(t, speed: float):
     return ScriptedReach(t.policy.step, t.policy.positions, speed)
 
 
-def _faithful_costs(t, policy, model, horizon: int, seed: int, rounds: int = 3) -> dict[str, float]:
+def _faithful_costs(t, act, model, horizon: int, seed: int, rounds: int = 3) -> dict[str, float]:
     """The paper-faithful path's components (ms): one ``env.step`` of the task's action, one batch-1 torch world-model
     call, one policy call on an observation dictionary; medians of ``rounds`` interleaved rounds of ``horizon``. The
     policy is timed on the reset observation and the simulator replays those actions (a call's cost does not depend
@@ -199,7 +235,7 @@ def _faithful_costs(t, policy, model, horizon: int, seed: int, rounds: int = 3) 
         actions, states = [], []
         c0 = time.perf_counter()
         for _ in range(horizon):
-            actions.append(policy.predict(obs))
+            actions.append(act(obs))
         c1 = time.perf_counter()
         for a in actions:
             obs = env.step(t.env_action(a))[0]
@@ -261,16 +297,82 @@ def step_table(art) -> pd.DataFrame:
     return df
 
 
+def _study(ctx: Context) -> SimulatorStudy:
+    """What every section 10 study runs, from the profile."""
+    return study_from(SimulatorStudy, ctx.cfg.simulators, seed=seeds.episode_base(ctx.cfg, "simulators_dataset"),
+                      bench_seed=seeds.episode_base(ctx.cfg, "simulators_benchmark"),
+                      train_seed=seeds.training_seed(ctx.cfg))
+
+
 def simulator_jobs(ctx: Context) -> list[SimulatorJob]:
+    """The scripted controller's study on every task of ``simulators.tasks``."""
+    return [SimulatorJob(ctx.store, task, _study(ctx)) for task in ctx.cfg.simulators.tasks]
+
+
+def trained_controller_jobs(ctx: Context) -> list[TrainJob]:
+    """SAC with HER (:data:`SAC_HER`) on every task of ``simulators.sac_her_tasks``, one training per seed of
+    ``sac_her_seeds``, checkpointed on the pure simulator (``simulators_checkpoint`` episodes): section 1's final
+    training, on another task."""
     s = ctx.cfg.simulators
-    study_ = study_from(SimulatorStudy, s, seed=seeds.episode_base(ctx.cfg, "simulators_dataset"),
-                        bench_seed=seeds.episode_base(ctx.cfg, "simulators_benchmark"),
-                        train_seed=seeds.training_seed(ctx.cfg))
-    return [SimulatorJob(ctx.store, task, study_) for task in s.tasks]
+    checkpoint = Checkpoints(s.sac_her_eval_freq, s.sac_her_eval_episodes, seeds.episode_base(ctx.cfg, "simulators_checkpoint"),
+                             "deterministic", s.sac_her_stop_after_perfect)
+    return [TrainJob(ctx.store, "simulators", f"{TRAINED}-{task}-s{seed}", "sac", SAC_HER, s.sac_her_timesteps, seed,
+                     checkpoint=checkpoint, max_episode_steps=s.steps, numerics=ctx.cfg.sac.numerics, task=task)
+            for task in s.sac_her_tasks for seed in s.sac_her_seeds]
+
+
+@dataclass
+class TrainedControllers:
+    """Section 10's trained controllers: every seed's checkpoint record (``selection``, section 1's
+    :func:`~hr.report.sections.controllers.seed_table`), the kept seed of each task against the gate (``gate``), and the
+    kept controllers that passed it, by task (``kept``)."""
+
+    selection: pd.DataFrame
+    gate: pd.DataFrame
+    kept: dict[str, Artifact]
+
+    @property
+    def failed(self) -> dict[str, str]:
+        return {r.controller: r.reason for r in self.gate.itertuples() if not r.passed} if len(self.gate) else {}
+
+
+def controller_name(task: str) -> str:
+    """The name of a task's trained controller in the selection and gate tables."""
+    return f"{TRAINED}-{task}"
+
+
+def collect_trained(ctx: Context, jobs: list[TrainJob], arts: list[Artifact]) -> TrainedControllers:
+    """The best seed of each task's trainings (checkpoint success, then reward, then the lowest seed) and the gate
+    (``evaluation.min_success``), as section 1 selects and gates; a task below it is announced and left out. Planned
+    artifacts (``--plan``): the first seed stands in."""
+    from .. import progress
+
+    per: dict[str, list[tuple[int, Artifact]]] = {}
+    for j, a in zip(jobs, arts):
+        per.setdefault(j.task, []).append((j.seed, a))
+    if any(a.manifest.get("planned") for a in arts):
+        return TrainedControllers(pd.DataFrame(), pd.DataFrame(), {task: runs[0][1] for task, runs in per.items()})
+    if not per:
+        return TrainedControllers(pd.DataFrame(), pd.DataFrame(), {})
+    selection = seed_table({controller_name(task): runs for task, runs in per.items()})
+    gate = gate_table(selection, ctx.cfg.evaluation.min_success)
+    kept = {}
+    for task, runs in per.items():
+        row = gate[gate.controller == controller_name(task)].iloc[0]
+        if row.passed:
+            kept[task] = dict(runs)[int(row.selected_seed)]
+        else:
+            progress.notice(f"GATE: {row.reason}; section 10 leaves its trained-controller study out")
+    return TrainedControllers(selection, gate, kept)
+
+
+def trained_simulator_jobs(ctx: Context, trained: TrainedControllers) -> list[SimulatorJob]:
+    """Section 10's study with each task's trained controller that passed the gate."""
+    return [SimulatorJob(ctx.store, task, _study(ctx), TRAINED, art) for task, art in trained.kept.items()]
 
 
 class SimulatorResults(TaskResults):
-    """Section 10's artifacts by task."""
+    """Section 10's artifacts by study (the task, and ``<task>-sac_her`` for a trained controller's)."""
 
 
 def cost_table(res: SimulatorResults) -> pd.DataFrame:
@@ -281,7 +383,7 @@ def cost_table(res: SimulatorResults) -> pd.DataFrame:
     df.insert(1, "simulator", df.task.map(SIMULATOR))
     df["simulator_to_model_ratio"] = df.simulator_ms / (df.policy_ms + df.world_model_ms)
     df["speedup_cap"] = [cost_model.speedup_cap(r) for r in df.to_dict("records")]
-    return df[["task", "simulator", "path", "batch", "simulator_ms", "world_model_ms", "policy_ms",
+    return df[["task", "controller", "simulator", "path", "batch", "simulator_ms", "world_model_ms", "policy_ms",
                "simulator_to_model_ratio", "speedup_cap"]]
 
 
@@ -294,15 +396,15 @@ def speedup_table(res: SimulatorResults, steps: int) -> pd.DataFrame:
     from .contact import verdict
     from .fidelity import paired_error_interval
 
-    costs = res.frames("costs").set_index(["task", "path"])
+    costs = res.frames("costs").set_index(["task", "controller", "path"])
     runs, eps, faithful = res.frames("runs"), res.frames("episodes"), res.frames("faithful")
     rows = []
-    for task in runs.task.unique():
-        r = runs[runs.task == task]
+    for task, ctrl in runs[["task", "controller"]].drop_duplicates().itertuples(index=False):
+        r = runs[(runs.task == task) & (runs.controller == ctrl)]
         base = r[r.sync_interval == 1].set_index("run").cpu_s_per_episode
-        e = eps[eps.task == task]
+        e = eps[(eps.task == task) & (eps.controller == ctrl)]
         truth = e[e.sync_interval == 1].set_index("seed").simulator_final_state_success.astype(bool)
-        c = costs.loc[(task, "batched")].to_dict()
+        c = costs.loc[(task, ctrl, "batched")].to_dict()
         for (mode, n), g in r.groupby(["sync_mode", "sync_interval"], sort=False):
             g = g.set_index("run")
             mine = e[(e.sync_mode == mode) & (e.sync_interval == n)].set_index("seed").final_state_success.astype(bool)
@@ -310,7 +412,7 @@ def speedup_table(res: SimulatorResults, steps: int) -> pd.DataFrame:
             low, high = paired_error_interval(mine.to_numpy(), truth.to_numpy())
             speed = float(np.median(base.reindex(g.index) / g.cpu_s_per_episode))
             implied = cost_model.implied_speedup(c, steps, int(n))
-            rows.append({"task": task, "simulator": SIMULATOR[task], "path": "batched", "sync_mode": mode,
+            rows.append({"task": task, "controller": ctrl, "simulator": SIMULATOR[task], "path": "batched", "sync_mode": mode,
                          "sync_interval": int(n), "speedup": speed, "implied_speedup": implied,
                          "measured_over_implied": speed / implied, "runs": int(len(g)), "episodes": int(len(mine)),
                          "pure_simulator_final_state_success": float(truth.mean()),
@@ -320,11 +422,13 @@ def speedup_table(res: SimulatorResults, steps: int) -> pd.DataFrame:
                          "estimate_verdict": verdict(low, high, len(mine), TOLERANCE),
                          "teleports": int(g.teleports.sum()), "placement_error_mm_max": float(g.placement_error_mm_max.max()),
                          "note": "the estimate decided against the pure simulator on the same episodes"})
-        f = faithful[faithful.task == task].pivot(index="episode", columns="sync_interval", values="cpu_s_per_episode")
-        c = costs.loc[(task, "paper-faithful")].to_dict()
+        f = faithful[(faithful.task == task) & (faithful.controller == ctrl)].pivot(
+            index="episode", columns="sync_interval", values="cpu_s_per_episode")
+        c = costs.loc[(task, ctrl, "paper-faithful")].to_dict()
         for n in f.columns:
             speed, implied = float(np.median(f[1]) / np.median(f[n])), cost_model.implied_speedup(c, steps, int(n))
-            rows.append({"task": task, "simulator": SIMULATOR[task], "path": "paper-faithful", "sync_mode": "reset",
+            rows.append({"task": task, "controller": ctrl, "simulator": SIMULATOR[task], "path": "paper-faithful",
+                         "sync_mode": "reset",
                          "sync_interval": int(n), "speedup": speed, "implied_speedup": implied,
                          "measured_over_implied": speed / implied, "runs": int(len(f)),
                          "note": "timed only: the estimate is the batched path's rows (the same loop's semantics)"})
@@ -337,8 +441,8 @@ def pays_up_to(speed: pd.DataFrame, steps: int) -> pd.DataFrame:
     first), its sync mode and N, and apart from it the same for imagination alone (N >= T: only the first step
     is real, so the sync mode does nothing); where none is, says so."""
     rows = []
-    for task, g in speed[speed.path == "batched"].groupby("task", sort=False):
-        row = {"task": task, "simulator": g.simulator.iloc[0], "episodes": int(g.episodes.iloc[0])}
+    for (task, ctrl), g in speed[speed.path == "batched"].groupby(["task", "controller"], sort=False):
+        row = {"task": task, "controller": ctrl, "simulator": g.simulator.iloc[0], "episodes": int(g.episodes.iloc[0])}
         for kind, part in (("synced", g[(g.sync_interval > 1) & (g.sync_interval < steps)]),
                            ("imagined", g[g.sync_interval >= steps])):
             ok = part[part.estimate_verdict == "within"]
@@ -359,7 +463,7 @@ def pays_up_to(speed: pd.DataFrame, steps: int) -> pd.DataFrame:
 def step_cost_s(costs: pd.DataFrame, task: str = "PandaReach-v3") -> float:
     """A member's simulator step on the batched path (s), as this run measured it for ``task``: the stepper's real
     step, which section 8's training environment takes too."""
-    c = costs[(costs.task == task) & (costs.path == "batched")].iloc[0]
+    c = costs[(costs.task == task) & (costs.controller == SCRIPTED) & (costs.path == "batched")].iloc[0]
     return float(c.simulator_ms / c.batch / 1e3)
 
 
@@ -411,8 +515,10 @@ def answer(speed: pd.DataFrame, costs: pd.DataFrame, pays: pd.DataFrame) -> str:
     """This run's answer, from the tables (at most 120 words)."""
     parts = []
     for _, p in pays.iterrows():
-        c = costs[(costs.task == p.task) & (costs.path == "batched")].iloc[0]
-        g = speed[(speed.task == p.task) & (speed.path == "batched") & (speed.sync_mode == "reset")]
+        mine = (costs.task == p.task) & (costs.controller == p.controller)
+        c = costs[mine & (costs.path == "batched")].iloc[0]
+        g = speed[(speed.task == p.task) & (speed.controller == p.controller) & (speed.path == "batched") &
+                  (speed.sync_mode == "reset")]
         top = g.sort_values("sync_interval").iloc[-1]
         if pd.isna(p.synced_speedup_within):
             keep = "with the simulator synchronizing, the estimate is not shown within 0.05 at any N > 1"
@@ -424,7 +530,8 @@ def answer(speed: pd.DataFrame, costs: pd.DataFrame, pays: pd.DataFrame) -> str:
         if len(failed):
             keep += (f"; under reset sync it is not within at {len(failed)} of the {len(synced)} N from "
                      f"{int(synced.sync_interval.min())} to {int(synced.sync_interval.max())}")
-        parts.append(f"**{p.task}** ({p.simulator}): a step costs {c.simulator_ms / c.batch:.2f} ms, "
+        who = "" if p.controller == SCRIPTED else ", its trained SAC with HER"
+        parts.append(f"**{p.task}**{who} ({p.simulator}): a step costs {c.simulator_ms / c.batch:.2f} ms, "
                      f"{c.simulator_to_model_ratio:.0f}x the policy and model; at N = {int(top.sync_interval)} "
                      f"{top.speedup:.1f}x measured, {top.implied_speedup:.1f}x predicted; {keep}.")
     return "**This run's answer.** " + " ".join(parts)
@@ -433,7 +540,15 @@ def answer(speed: pd.DataFrame, costs: pd.DataFrame, pays: pd.DataFrame) -> str:
 STAGES: tuple[Stage, ...] = (
     # one job per task (data, model, costs, speedup and fidelity), side by side
     Stage("simulators", "10_simulators", "simulators", (), lambda ctx, up: simulator_jobs(ctx),
-          lambda ctx, jobs, arts, up: SimulatorResults({j.task: a for j, a in zip(jobs, arts)}), longest_first=True),
+          lambda ctx, jobs, arts, up: SimulatorResults({j.label: a for j, a in zip(jobs, arts)}), longest_first=True),
+    # the trained controllers (SAC with HER), one training per seed, then selected and gated as section 1's
+    Stage("simulator_controllers", "10_simulators", "simulator controllers", (),
+          lambda ctx, up: trained_controller_jobs(ctx), lambda ctx, jobs, arts, up: collect_trained(ctx, jobs, arts),
+          longest_first=True),
+    # the same study with each trained controller that passed the gate
+    Stage("simulators_trained", "10_simulators", "simulators (trained controllers)", ("simulator_controllers",),
+          lambda ctx, up: trained_simulator_jobs(ctx, up["simulator_controllers"]),
+          lambda ctx, jobs, arts, up: SimulatorResults({j.label: a for j, a in zip(jobs, arts)})),
     # one step of every task, the push tasks too, side by side in one job
     Stage("simulator_steps", "10_simulators", "simulator steps", (), lambda ctx, up: step_cost_jobs(ctx),
           lambda ctx, jobs, arts, up: arts[0]),
