@@ -104,6 +104,7 @@ def test_train_hybrid_fits_the_model_from_real_transitions_and_evaluates_on_the_
     assert (curve.simulator_steps < curve.timesteps).all()  # imagined steps after the warm-up
     assert (curve.simulator_steps + curve.imagined_steps == curve.timesteps).all()
     assert (curve.cpu_s > 0).all() and (curve.wall_s > 0).all()
+    assert (curve.simulator_cpu_s > 0).all() and (curve.simulator_cpu_s < curve.cpu_s).all()  # a part of the run's clock
     assert len(refresh) >= 2 and refresh.real_transitions.iloc[0] >= 100
     assert refresh.held_out.iloc[-1] > 0 and refresh[["r2_x", "r2_y", "r2_z"]].notna().all().all()
     plain = train_hybrid(HybridTraining("ppo", hyper, 1, "position", 0, 256, 2, eval_freq=256, eval_episodes=2,
@@ -143,7 +144,7 @@ def test_runs_trained_in_turns_are_the_runs_trained_alone_on_their_own_clocks():
     cpu0 = time.process_time()
     turns = train_interleaved(runs, every=64, progress=lambda r: lambda done, total: seen.append((r.sync_interval, done)))
     spent = time.process_time() - cpu0
-    clocks = {"cpu_s", "wall_s"}
+    clocks = {"cpu_s", "wall_s", "simulator_cpu_s"}
     for a, b in zip(alone, turns):
         pd.testing.assert_frame_equal(a["checkpoints"].drop(columns=list(clocks)), b["checkpoints"].drop(columns=list(clocks)))
         pd.testing.assert_frame_equal(a["refresh"].drop(columns=["fit_s", "wall_s"]), b["refresh"].drop(columns=["fit_s", "wall_s"]))
@@ -156,6 +157,27 @@ def test_runs_trained_in_turns_are_the_runs_trained_alone_on_their_own_clocks():
         train_interleaved(runs, every=0)
     with pytest.raises(ValueError, match="runs: at least one training"):
         train_interleaved([])
+
+
+def test_the_simulator_steps_cpu_time_is_counted_at_real_steps_only():
+    """HybridVecEnv's simulator_cpu_s: every real step's CPU time (a step made 3 ms dearer by a busy wait adds at
+    least that), none of an imagined step's."""
+    from hr.controllers.training import hybrid_venv
+    from hr.engine import CompiledWorldModel
+
+    venv = hybrid_venv(2, 4, 0, 50, simulator_extra_ms=3.0)
+    venv.reset()
+    for _ in range(4):  # no model yet: every step real
+        venv.step(np.zeros((2, 3), np.float32))
+    m = venv.members
+    assert m.simulator_steps == 8 and 8 * 3e-3 * 0.9 <= m.simulator_cpu_s < 8 * 3e-3 + 1.0
+    venv.set_model(CompiledWorldModel(lambda x: 0 * x[:, :3]))
+    before, steps = m.simulator_cpu_s, m.simulator_steps
+    for _ in range(8):
+        venv.step(np.zeros((2, 3), np.float32))
+    real = m.simulator_steps - steps
+    assert m.imagined_steps > 0 and real < 16
+    assert real * 3e-3 * 0.9 <= m.simulator_cpu_s - before < (real + 1) * 3e-3 + 0.5
 
 
 def test_bad_training_input_is_refused_on_one_line():

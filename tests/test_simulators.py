@@ -213,6 +213,17 @@ def test_the_break_even_step_cost_prices_section_8s_runs():
     assert section.predicted_ratio(row, star - 0.5e-3) == pytest.approx(1.0)
     assert section.predicted_ratio(row, 2 * star) < 1.0
     assert table.loc["sac"].note.startswith("not decided") and ppo.note.startswith("priced")
+    unpriced = section.break_even(gains, float("nan")).set_index("algo").loc["ppo"]
+    assert unpriced.note.startswith("not priced: section 8's runs did not record") and pd.isna(unpriced.get("cpu_s"))
+
+
+def test_section_8s_step_cost_is_its_runs_simulator_cpu_over_their_steps_pooled():
+    from hr.report.sections import hybrid_training
+
+    summary = pd.DataFrame({"simulator_steps": [60_000.0, 12_000.0], "simulator_cpu_s": [60.0, 18.0]})
+    assert hybrid_training.step_cost_s(summary) == pytest.approx(78.0 / 72_000)  # pooled, not the mean of 1 and 1.5 ms
+    assert np.isnan(hybrid_training.step_cost_s(summary.assign(simulator_cpu_s=[60.0, np.nan])))
+    assert np.isnan(hybrid_training.step_cost_s(summary.drop(columns="simulator_cpu_s")))
 
 
 def test_a_slowed_layout_costs_its_extra_cpu_time_and_changes_nothing_else():

@@ -129,6 +129,11 @@ class _Members:
     def imagined_steps(self) -> int:
         return self.stepper.imagined_steps
 
+    @property
+    def simulator_cpu_s(self) -> float:
+        """The CPU seconds the members' simulator steps took so far (the stepping thread's clock)."""
+        return self.stepper.simulator_cpu_s
+
     def reset(self, b: int, seed: int | None = None) -> None:
         obs, _ = self.envs[b].reset(seed=seed)
         self.stepper.start(obs["observation"][None], [b])

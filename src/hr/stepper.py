@@ -178,6 +178,7 @@ class BatchStepper:
         self.placement_ms: list[float] = []
         self.placements: list[dict] = []  # one per teleport: member, step and what the layout's placement did
         self.simulator_steps = self.imagined_steps = 0
+        self.simulator_cpu_s = 0.0  # the CPU seconds of the simulator steps (the calling thread's), teleports left out
         self._every, self._none, self._zeros = np.ones(b, dtype=bool), np.zeros(b, dtype=bool), np.zeros(b)
         self.set_models(models)
 
@@ -303,7 +304,9 @@ class BatchStepper:
             self.placement_error.append(placed["arm_error_m"])
             self.placements.append({"member": b, "step": self._index(b), **placed})
         before = self.sim_pv[b].copy() if self.on_real is not None else None
+        t0 = time.thread_time()
         after = self.layout.real_step(self.envs[b], robot, sim, action[b])
+        self.simulator_cpu_s += time.thread_time() - t0
         if not np.isfinite(after).all():
             check_simulator(self.envs[b:b + 1], after[None], self._index(b), first=b)  # poisons it, raises
         self.pv[b] = self.sim_pv[b] = after

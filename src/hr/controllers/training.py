@@ -195,7 +195,8 @@ class Checkpoints(BaseCallback):
         members = getattr(self.training_env, "members", None)  # hr.HybridVecEnv: real and imagined steps
         if members is None:
             return {"simulator_steps": int(self.num_timesteps), "imagined_steps": 0}
-        return {"simulator_steps": int(members.simulator_steps), "imagined_steps": int(members.imagined_steps)}
+        return {"simulator_steps": int(members.simulator_steps), "imagined_steps": int(members.imagined_steps),
+                "simulator_cpu_s": float(members.simulator_cpu_s)}
 
     def _hybrid_episodes(self) -> dict[str, Any]:
         finished = getattr(self.training_env, "finished", None)

@@ -30,7 +30,8 @@ from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, SOLVED_AT, THROUGHPUT,
 if TYPE_CHECKING:  # hr.hybrid_training loads torch and SB3: imported where a run is made, trained or read
     from ...hybrid_training import HybridTraining
 
-VERSION = 2  # 2: one job per learner and seed, every N of it in turns (N = 1 no longer section 1's)
+VERSION = 3  # 2: one job per learner and seed, every N of it in turns (N = 1 no longer section 1's); 3: the simulator
+# steps' own CPU seconds in every checkpoint (simulator_cpu_s: section 10's break-even prices a step from them)
 IMAGINED_STEP_S = 0.55e-3  # a member's imagined step in HybridVecEnv during PPO's training, besides the learner
 NO_MODEL = "none"  # N = 1 trains on the simulator alone
 TURN_STEPS = 2048  # learner steps a run trains before it hands on to the next (one PPO rollout of the paper)
@@ -205,8 +206,18 @@ def summary_table(res: HybridTrainingResults) -> pd.DataFrame:
         row.update({"reached_095": bool(c.success.max() >= SUCCESS_TARGET),
                     "last_checkpoint_success": float(last.success)})
         row.update({q: float(last[q]) for q in QUANTITIES})
+        row["simulator_cpu_s"] = float(last["simulator_cpu_s"]) if "simulator_cpu_s" in c else float("nan")
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def step_cost_s(summary: pd.DataFrame) -> float:
+    """A simulator step's CPU seconds in these runs: their simulator steps' own CPU time (the stepping thread's,
+    :attr:`hr.stepper.BatchStepper.simulator_cpu_s`) over their count, every run pooled; on the clock the runs'
+    CPU seconds were measured on. NaN where the runs did not record it (an artifact before version 3)."""
+    if "simulator_cpu_s" not in summary or summary.simulator_cpu_s.isna().any() or not summary.simulator_steps.sum():
+        return float("nan")
+    return float(summary.simulator_cpu_s.sum() / summary.simulator_steps.sum())
 
 
 def _censored_median(g: pd.DataFrame, q: str) -> tuple[float, bool]:

@@ -460,17 +460,11 @@ def pays_up_to(speed: pd.DataFrame, steps: int) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def step_cost_s(costs: pd.DataFrame, task: str = "PandaReach-v3") -> float:
-    """A member's simulator step on the batched path (s), as this run measured it for ``task``: the stepper's real
-    step, which section 8's training environment takes too."""
-    c = costs[(costs.task == task) & (costs.controller == SCRIPTED) & (costs.path == "batched")].iloc[0]
-    return float(c.simulator_ms / c.batch / 1e3)
-
-
 def break_even(gains: pd.DataFrame, step_s: float) -> pd.DataFrame:
     """``simulators_break_even``: section 8's hybrid training against N = 1, priced as C = S c + R (CPU seconds to
     0.95 = simulator steps to it x a simulator step's cost c, plus the rest R: the learner, the imagined steps, the
-    model fits, the evaluations). With c measured (``step_s``), R follows for each run, and the break-even step
+    model fits, the evaluations). With c measured (``step_s``: in section 8's own runs, :func:`training_step_cost_s`, so
+    that S c and C are read off one clock), R follows for each run, and the break-even step
     cost c* = (R_N - R_1) / (S_1 - S_N): above it, training at N costs fewer CPU seconds than at N = 1. Rows
     where section 8 did not decide the crossing (a seed short of 0.95) say so."""
     rows = []
@@ -481,6 +475,10 @@ def break_even(gains: pd.DataFrame, step_s: float) -> pd.DataFrame:
                    "step_ms_measured": step_s * 1e3}
             if not len(base) or pd.isna(r.median_cpu_s_to_095) or pd.isna(base.median_cpu_s_to_095.iloc[0]):
                 rows.append({**row, "note": "not decided: a seed short of 0.95 in section 8"})
+                continue
+            if not np.isfinite(step_s):
+                rows.append({**row, "note": "not priced: section 8's runs did not record their simulator steps' CPU "
+                                            "time (an artifact before hybrid_training version 3)"})
                 continue
             b = base.iloc[0]
             s1, sn = float(b.median_simulator_steps_to_095), float(r.median_simulator_steps_to_095)
@@ -503,6 +501,15 @@ def training_gains(res) -> pd.DataFrame:
     from .hybrid_training import gains_table, summary_table
 
     return gains_table(summary_table(res))
+
+
+def training_step_cost_s(res) -> float:
+    """The simulator step's CPU seconds in section 8's own runs (:func:`hr.report.sections.hybrid_training.step_cost_s`):
+    the c that :func:`break_even` prices them with, measured on their clock."""
+    from .hybrid_training import step_cost_s as measured
+    from .hybrid_training import summary_table
+
+    return measured(summary_table(res))
 
 
 def predicted_ratio(row, extra_s: float) -> float:
