@@ -30,8 +30,9 @@ from .controllers import EPISODE_COST_S, SIMULATOR_SHARE, SOLVED_AT, THROUGHPUT,
 if TYPE_CHECKING:  # hr.hybrid_training loads torch and SB3: imported where a run is made, trained or read
     from ...hybrid_training import HybridTraining
 
-VERSION = 3  # 2: one job per learner and seed, every N of it in turns (N = 1 no longer section 1's); 3: the simulator
-# steps' own CPU seconds in every checkpoint (simulator_cpu_s: section 10's break-even prices a step from them)
+VERSION = 4  # 2: one job per learner and seed, every N of it in turns (N = 1 no longer section 1's); 3: the simulator
+# steps' own CPU seconds in every checkpoint (simulator_cpu_s: section 10's break-even prices a step from them); 4: every
+# run's arithmetic on one thread (numpy's BLAS and OpenMP too: idle threads had spun on the clock of the runs at N > 1)
 IMAGINED_STEP_S = 0.55e-3  # a member's imagined step in HybridVecEnv during PPO's training, besides the learner
 NO_MODEL = "none"  # N = 1 trains on the simulator alone
 TURN_STEPS = 2048  # learner steps a run trains before it hands on to the next (one PPO rollout of the paper)
