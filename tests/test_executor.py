@@ -24,6 +24,27 @@ def test_local_pool_keeps_job_order_and_uses_the_cache_shortcut():
     assert out == [100, 4, 300] and seen == [1, 2, 3]
 
 
+def _threads(_job):
+    import numpy as np
+    import torch
+    from threadpoolctl import threadpool_info
+
+    np.ones((300, 300)) @ np.ones((300, 300))  # BLAS in use
+    return torch.get_num_threads(), sorted({(i["internal_api"], i["num_threads"]) for i in threadpool_info()})
+
+
+def test_a_worker_runs_its_arithmetic_on_one_thread():
+    """torch, numpy's BLAS and OpenMP at one thread in every worker and in the driver's own path (one worker):
+    spare threads would spin on the CPU clock the report compares configurations on."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(2):  # the driver's own libraries need not be at one to start with
+        for workers in (2, 1):
+            for n_torch, pools in map_trials(_threads, [0, 1], workers=workers):
+                assert n_torch == 1 and {api for api, _ in pools} >= {"openblas", "openmp"}, pools
+                assert all(n == 1 for _, n in pools), (workers, pools)
+
+
 class _Timed:
     """A job of a numerical mode that records when it ran (a pool per mode)."""
 
