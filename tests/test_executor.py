@@ -290,7 +290,9 @@ def test_plan_on_a_cluster_names_the_critical_path_and_more_cpus_never_take_long
         assert m, r.stdout[-2000:]
         walls[cpus] = (float(m.group(1)), float(m.group(2)))
         chain = r.stdout.split("which no number of CPUs shortens")[1].splitlines()[1:]
-        assert chain[0].split()[0] == "controllers" and "sac-final" in chain[0]  # the final SAC training first
+        # the longest single trial first: section 8's SAC job, its N = 1 and every hybrid N trained in turns in one
+        # process (one clock), 7 runs of SAC's budget in a row
+        assert chain[0].split()[0] == "hybrid_training" and "sac-s" in chain[0], chain[:3]
     assert walls[16][0] >= walls[64][0] >= walls[256][0] >= walls[256][1] - 0.01
     assert walls[256][0] == pytest.approx(walls[256][1], abs=0.02)  # with CPUs to spare the critical path is the wall
 

@@ -155,8 +155,10 @@ def gated_run(tmp_path_factory):
 
 def test_a_controller_below_the_gate_is_announced_and_left_out(gated_run):
     root, r = gated_run
-    lines = [ln for ln in r.stderr.splitlines() if "GATE:" in ln]
+    lines = [ln for ln in r.stderr.splitlines() if "GATE:" in ln and "SAC_HER" not in ln]  # section 10's own below
     assert len(lines) == 1 and "SAC failed the gate" in lines[0] and "evaluation.min_success = 0.5" in lines[0]
+    fetch = [ln for ln in r.stderr.splitlines() if "GATE: SAC_HER-FETCHREACH-V4 failed the gate" in ln]
+    assert fetch and all("section 10 leaves its trained-controller study out" in ln for ln in fetch)
     assert "Traceback" not in r.stdout + r.stderr  # a successful run prints progress and results only
     tables = root / "data" / "smoke" / "tables"
     gate = pd.read_csv(tables / "controller_gate.csv").set_index("controller")

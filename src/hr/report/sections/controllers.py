@@ -501,7 +501,7 @@ def checkpoint_table(controllers: Controllers) -> pd.DataFrame:
 
 
 # checkpoint columns that only a hybrid training environment fills (section 8 reads them)
-HYBRID_ONLY = ("imagined_steps", "hybrid_episodes", "hybrid_success", "hybrid_simulator_success")
+HYBRID_ONLY = ("imagined_steps", "hybrid_episodes", "hybrid_success", "hybrid_simulator_success", "simulator_cpu_s")
 
 
 def _trained_steps(art: Artifact) -> int:
