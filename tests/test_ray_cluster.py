@@ -304,7 +304,7 @@ def test_a_stop_signal_mid_stage_cancels_the_clusters_trials_and_leaves_the_stor
         while driver.poll() is None and time.time() < deadline and not c.trials_anywhere():
             time.sleep(0.2)
         assert driver.poll() is None and c.trials_anywhere(), "no trial started on the cluster"
-        time.sleep(0.5)  # mid-trial (smoke's trials are short: at 2 s a loaded machine had finished the stage)
+        time.sleep(2.0)  # mid-trial
         sent = time.time()
         driver.send_signal(sig)
         out, err = driver.communicate(timeout=60)

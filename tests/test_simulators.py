@@ -233,7 +233,8 @@ def test_a_slowed_layout_costs_its_extra_cpu_time_and_changes_nothing_else():
     from hr.stepper import REACH, BatchStepper, SlowedLayout
 
     runs = {}
-    for name, layout in (("plain", REACH), ("slowed", SlowedLayout(REACH, 2e-3))):
+    # a first plain run warms the process (its first steps cost more), so that plain and slowed differ by the wait only
+    for name, layout in (("warm-up", REACH), ("plain", REACH), ("slowed", SlowedLayout(REACH, 2e-3))):
         env = make_env()
         obs = env.reset(seed=3)[0]
         stepper = BatchStepper([env], layout=layout)
