@@ -87,19 +87,14 @@ def train_hybrid(run: HybridTraining, progress: Callable[[int, int], None] | Non
     step. ``progress``: called with (learner steps done, ``timesteps``) as the training goes. ``turn``: its seat
     in :func:`train_interleaved` (it hands on every block of learner steps, its clock stopped meanwhile). The
     run's arithmetic is on one thread: torch's, numpy's BLAS and OpenMP's (this thread's) are set to 1 and left so."""
-    import torch as th
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-    from threadpoolctl import threadpool_limits
 
+    from . import numerics
     from .controllers.training import Checkpoints, Progress, TrainingClock, hybrid_venv, learner_hyper, make_model
     from .model_refresh import ModelRefresh
 
     algo, seed, batch, timesteps = run.algo, run.seed, run.batch, run.timesteps
-    th.set_num_threads(1)
-    # numpy's BLAS and OpenMP on one thread too (in this thread: OpenMP's setting is per thread, and a run in
-    # train_interleaved has a thread of its own). With two, their threads spin beside the world model's small
-    # products: a PPO run at N = 10 measured 1.45x the CPU seconds in the same wall time (17.9 against 12.3 s)
-    threadpool_limits(1)
+    numerics.one_thread()  # in this thread: a run in train_interleaved has a thread of its own
     venv = hybrid_venv(batch, run.sync_interval, seed, run.max_episode_steps,  # at N = 1 too, for its counts
                        run.simulator_extra_ms)
     model = make_model(algo, learner_hyper(algo, dict(run.hyper), batch), seed, env=venv)

@@ -188,3 +188,19 @@ def check() -> None:
         raise NumericsError(f"MKL_CBWR: this process computes on MKL branch {branch}, not {want}: torch ran a "
                             "matrix product before hr.numerics.use(); call it first (or set MKL_CBWR before "
                             "starting Python)")
+
+
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}  # for libraries a process loads later
+
+
+def one_thread() -> None:
+    """This thread's arithmetic on one thread, and left so: torch's, and numpy's BLAS and OpenMP's (threadpoolctl,
+    for the libraries loaded; OpenMP's setting is per thread). With two, idle BLAS and OpenMP threads spin beside a
+    rollout's small matrix products and are charged to the CPU clock that configurations are compared on: with
+    another job on the other core, the batched fast path at N = 20 measured 0.37 CPU s in 0.29 s wall, 0.14 on one
+    thread; a PPO run at N = 10 1.45x the CPU seconds in the same wall time."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)
+    threadpool_limits(1)

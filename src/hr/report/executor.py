@@ -79,9 +79,9 @@ def _init_worker(env: dict[str, str], parent: int | None = None) -> None:
     # Ctrl-C and a kernel's shutdown reach the whole process group: the parent decides (it cancels the pool),
     # a worker must not print a KeyboardInterrupt traceback of its own; it ends with its parent (above)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    os.environ.update({**env, **ONE_THREAD})  # spawn children start from this process's environment; this adds
+    os.environ.update({**env, **numerics.ONE_THREAD})  # spawn children start from this process's environment; this adds
     numerics.use(env.get(numerics.ENV) or numerics.mode())  # the job's mode; before the first matrix product
-    _one_thread()
+    numerics.one_thread()
     numerics.check()
 
 
@@ -350,7 +350,7 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
     here = numerics.describe()["mode"] if todo else None
     local = [i for i in todo if job_mode(jobs[i]) == here]
     if n == 1 and len(local) == len(todo):
-        _one_thread()  # as in a worker: MKL's reproducibility needs a fixed thread count
+        numerics.one_thread()  # as in a worker: MKL's reproducibility needs a fixed thread count
         for i in todo:
             results[i] = _guarded(fn, jobs[i])
             done += 1
@@ -396,21 +396,6 @@ def map_trials(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int = 0, 
     return results
 
 
-
-
-ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}  # for libraries a job loads later
-
-
-def _one_thread() -> None:
-    """A job's arithmetic on one thread: torch's, and numpy's BLAS and OpenMP's (threadpoolctl, for the libraries
-    loaded; :data:`ONE_THREAD` tells those loaded later). With two, idle BLAS and OpenMP threads spin beside the
-    small matrix products of a rollout and are charged to the CPU clock the report compares on: with another job
-    on the other core, the batched fast path at N = 20 measured 0.37 CPU s in 0.29 s wall, 0.14 on one thread."""
-    import torch
-    from threadpoolctl import threadpool_limits
-
-    torch.set_num_threads(1)
-    threadpool_limits(1)
 
 
 # --- Ray ----------------------------------------------------------------------------------------------------
@@ -577,12 +562,12 @@ def _ray_trial(fn, job, env, *upstream):
     own, and its artifact's files go back to the driver, which writes them into the store."""
     import tempfile
 
-    os.environ.update({**env, **ONE_THREAD})
+    os.environ.update({**env, **numerics.ONE_THREAD})
     for name in ("HR_PROGRESS_FILE", "HR_OUTPUT_ROOT"):  # the driver's paths, not this node's
         os.environ.pop(name, None)
     numerics.use(env.get(numerics.ENV) or numerics.mode())
     numerics.check()
-    _one_thread()
+    numerics.one_thread()
     from .store import Artifact, Store
 
     store = getattr(job, "store", None)
