@@ -28,7 +28,7 @@ def _act(policy, pv, goal):
 
 def test_an_unknown_task_is_refused_with_one_line():
     with pytest.raises(ValueError, match=r"^task: unknown 'FetchTeleport-v9'; allowed: PandaReach-v3, PandaPush-v3, "
-                                         r"FetchReach-v4, FetchPush-v4$"):
+                                         r"PandaReachJoints-v3, FetchReach-v4, FetchPush-v4$"):
         tasks.task("FetchTeleport-v9")
     with pytest.raises(ValueError, match="^task: unknown"):
         fast_rollout([], FETCH.policy, _position_model(), 1, 5, [], task="reach")
@@ -327,7 +327,7 @@ def _refused(envs, message, **kwargs):
 
 def test_fetch_environments_without_task_are_refused():
     _refused([_Counted(FETCH.make())], r"^task: None takes panda-gym PandaReach environments \(hr.make_env\); environment 0 "
-             r"is FetchReach-v4: give task= one of PandaReach-v3, PandaPush-v3, FetchReach-v4, FetchPush-v4$")
+             r"is FetchReach-v4: give task= one of PandaReach-v3, PandaPush-v3, PandaReachJoints-v3, FetchReach-v4, FetchPush-v4$")
     _refused([_Counted(PUSH.make())], r"^task: None .* environment 0 is FetchPush-v4: give task= one of")
 
 

@@ -81,7 +81,9 @@ def test_the_paper_faithful_loop_with_the_panda_task_equals_it_without():
 
 
 def test_a_task_that_is_not_a_reach_task_or_not_a_task_is_refused_with_one_line():
-    with pytest.raises(ValueError, match=r"^task: needs a reach task \(the end effector's 3 positions\); FetchPush-v4 has 6"):
+    with pytest.raises(ValueError, match=r"^task: needs a reach task \(the goal the end effector's, positions 0-2\); "
+                                         r"FetchPush-v4's goal is positions 3-5; allowed: PandaReach-v3, "
+                                         r"PandaReachJoints-v3, FetchReach-v4$"):
         hybrid_rollout(FETCH.make(), FETCH.policy.predict, _Gain(), 2, 5, seed=0, task="FetchPush-v4")
     with pytest.raises(ValueError, match=r"^task: needs an hr.tasks.Task"):
         datasets.collect(FETCH.policy.predict, 1, 5, 0, False, task="FetchReach-v4")
@@ -146,7 +148,8 @@ def test_section_10_measures_every_task_configuration_and_episode(smoke_frames):
         e = eps[eps.task == task]
         assert len(e) == p.episodes * len(grid) and set(e.seed) == {p.bench_seed + i for i in range(p.episodes)}
     runs = frames["runs"]
-    assert (runs.cpu_s_per_episode > 0).all() and len(runs) == 2 * len(grid) * -(-p.episodes // p.batch)
+    assert len(p_tasks(frames)) == 3  # PandaReach, PandaReach under joint control, FetchReach
+    assert (runs.cpu_s_per_episode > 0).all() and len(runs) == 3 * len(grid) * -(-p.episodes // p.batch)
     tele = runs[runs.sync_mode == "teleport"]
     assert (tele.teleports == p.batch * (-(-p.steps // 5) - 1)).all()  # one before every real step but the first
     fetch_err = tele[tele.task == "FetchReach-v4"].placement_error_mm_max.max()
@@ -183,7 +186,7 @@ def test_section_10s_speedup_is_the_median_over_runs_and_its_verdict_reads_the_p
         assert r.speedup == pytest.approx(float(np.median(runs[(runs.task == r.task) & (runs.sync_interval == 1)]
                                                            .cpu_s_per_episode)) / 1.0)
         assert r.final_state_error == 0.0 and r.estimate_verdict.startswith("not within: not shown")  # 4 episodes
-    assert len(per_run) == 2
+    assert len(per_run) == 3
     eps.loc[(eps.sync_interval == 5) & (eps.seed == eps.seed.min()), "final_state_success"] = False
     flipped = section.speedup_table(_Res({**frames, "runs": runs, "episodes": eps}), p.steps)
     row = flipped[(flipped.path == "batched") & (flipped.sync_interval == 5)].iloc[0]
@@ -233,8 +236,11 @@ def test_a_slowed_layout_costs_its_extra_cpu_time_and_changes_nothing_else():
     from hr.stepper import REACH, BatchStepper, SlowedLayout
 
     runs = {}
-    # a first plain run warms the process (its first steps cost more), so that plain and slowed differ by the wait only
-    for name, layout in (("warm-up", REACH), ("plain", REACH), ("slowed", SlowedLayout(REACH, 2e-3))):
+    # a first plain run warms the process (its first steps cost more); then plain and slowed in turns, three of each,
+    # compared by their cheapest (what a neighbour on the other core adds to one run is not the layout's)
+    order = [("warm-up", REACH)] + [(n, lay) for _ in range(3) for n, lay in (("plain", REACH),
+                                                                              ("slowed", SlowedLayout(REACH, 2e-3)))]
+    for name, layout in order:
         env = make_env()
         obs = env.reset(seed=3)[0]
         stepper = BatchStepper([env], layout=layout)
@@ -242,7 +248,9 @@ def test_a_slowed_layout_costs_its_extra_cpu_time_and_changes_nothing_else():
         c0 = time.process_time()
         for _ in range(20):
             stepper.step(np.full((1, 3), 0.3, np.float32))
-        runs[name] = (time.process_time() - c0, env.unwrapped.robot.get_ee_position().copy(), stepper.pv.copy())
+        spent = time.process_time() - c0
+        runs[name] = (min(spent, runs.get(name, (np.inf,))[0]), env.unwrapped.robot.get_ee_position().copy(),
+                      stepper.pv.copy())
     assert runs["slowed"][0] - runs["plain"][0] >= 20 * 2e-3 * 0.95
     assert np.array_equal(runs["slowed"][1], runs["plain"][1]) and np.array_equal(runs["slowed"][2], runs["plain"][2])
 

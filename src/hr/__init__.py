@@ -13,10 +13,11 @@ a script that wants them calls it first thing, before torch loads (:mod:`hr.nume
     fetch = hr.task("FetchReach-v4")  # the same loops on MuJoCo
     fast = hr.fast_rollout([fetch.make() for _ in range(8)], fetch.policy, model, 10, 100, range(8), task=fetch)
 
-The library's modules: ``tasks`` (a goal-conditioned task on any simulator, :func:`hr.task`: PandaReach-v3 and
-PandaPush-v3 through ``panda``, the panda-gym / PyBullet adapter, FetchReach-v4 and FetchPush-v4 through ``fetch``,
-the gymnasium-robotics / MuJoCo one), ``envs`` (PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid
-rollout, frame skip, drift, imagination), ``engine`` (compiled policies and world models, the batch helpers),
+The library's modules: ``tasks`` (a goal-conditioned task on any simulator, :func:`hr.task`: PandaReach-v3,
+PandaPush-v3 and PandaReachJoints-v3 (``joints``: joint control, 7 actions) through ``panda``, the panda-gym / PyBullet
+adapter, FetchReach-v4 and FetchPush-v4 through ``fetch``, the gymnasium-robotics / MuJoCo one), ``envs``
+(PandaReach, non-finite guard), ``rollout`` (the reference loops: hybrid rollout, frame skip, drift, imagination),
+``engine`` (compiled policies and world models, the batch helpers),
 ``stepper`` (the one batched step, :class:`hr.stepper.BatchStepper`, and the ``Layout`` of a task's state),
 ``sync`` (the one batched rollout, ``fast_rollout``, on the stepper: fixed and adaptive schedules, teleport
 sync, ensembles), ``cost_model`` (step costs and the speedup they imply), ``hybrid_env`` and

@@ -131,7 +131,7 @@ def step_costs(task_names: Sequence[str], steps: int = 50, rounds: int = 3, seed
             h = t.layout.handles([env])[0]
             c0 = time.perf_counter()
             for a in actions:
-                t.layout.real_step(env, *h, np.asarray(a, np.float32)[:3])
+                t.layout.real_step(env, *h, np.asarray(a, np.float32)[:t.actions])
             times[t.name]["direct_step_ms"].append((time.perf_counter() - c0) / steps * 1e3)
     return [{"task": t.name, "simulator": t.simulator, **{k: float(np.median(v)) for k, v in times[t.name].items()}}
             for t in ts]

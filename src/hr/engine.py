@@ -341,16 +341,18 @@ class SB3BatchPolicy(CompiledPolicy):
     action, a gripper the task's simulator holds shut (gymnasium-robotics' FetchReach and FetchPush ignore it),
     which is dropped: the loop acts with the end effector's 3."""
 
-    def __init__(self, model, rows: bool = False, blocked_gripper: bool = False):
+    def __init__(self, model, rows: bool = False, blocked_gripper: bool = False, actions: int = 3):
         algo = algo_of(model)
         if algo == "grpo":
             raise ValueError("policy: SB3BatchPolicy acts deterministically; GRPO's grouped selection runs compiled "
                              "(CompiledPolicy.from_sb3)")
         width = int(np.prod(getattr(model.action_space, "shape", None) or (0,)))
-        if width != 3 + bool(blocked_gripper):
-            raise ValueError(f"policy: the actor gives {width} actions; the loop takes 3 (the end effector's "
-                             "displacement), or 4 where the 4th is a blocked gripper's (blocked_gripper=True)")
+        if width != actions + bool(blocked_gripper):
+            raise ValueError(f"policy: the actor gives {width} actions; the loop takes {actions} (the task's: the end "
+                             f"effector's displacement, or PandaReachJoints' 7 joints), or {actions + 1} where the last "
+                             "is a blocked gripper's (blocked_gripper=True)")
         self.model, self.algo, self.grouped = model, algo, None  # CompiledPolicy's weights: none, SB3's own run
+        self.actions = int(actions)
         self.sb3, self.rows, self.blocked_gripper, self._width = None, bool(rows), bool(blocked_gripper), width
         if self.rows:  # the modules SB3's deterministic predict runs, without its per-call checks and copies
             from gymnasium import spaces
@@ -376,7 +378,7 @@ class SB3BatchPolicy(CompiledPolicy):
         pv = np.array(pv, DT)
         if not self.rows:
             return self.model.predict({"observation": pv, "achieved_goal": pv[:, :3].copy(), "desired_goal": bias},
-                                      deterministic=True)[0][:, :3]
+                                      deterministic=True)[0][:, :self.actions]
         import torch as th
 
         policy, out = self.model.policy, np.empty((len(pv), self._width), DT)
@@ -391,12 +393,13 @@ class SB3BatchPolicy(CompiledPolicy):
                                          "observation": th.from_numpy(row.copy())})))
                 out[b] = (th.tanh(x) if self._squash else x).numpy().reshape(self._width)
         if policy.squash_output:  # as predict returns it: rescaled from [-1, 1] to the box, else clipped to it
-            return policy.unscale_action(out)[:, :3]
-        return np.clip(out, self._box.low, self._box.high)[:, :3]
+            return policy.unscale_action(out)[:, :self.actions]
+        return np.clip(out, self._box.low, self._box.high)[:, :self.actions]
 
     def predict(self, obs: dict) -> np.ndarray:
-        """SB3's deterministic ``predict`` on (a batch of) observation dictionaries, the end effector's 3 actions."""
-        return np.asarray(self.model.predict(obs, deterministic=True)[0])[..., :3]
+        """SB3's deterministic ``predict`` on (a batch of) observation dictionaries, the task's actions (the end
+        effector's 3, a blocked gripper's dropped)."""
+        return np.asarray(self.model.predict(obs, deterministic=True)[0])[..., :self.actions]
 
 
 ARITHMETICS = ("auto", "compiled", "sb3")
@@ -424,7 +427,8 @@ def arithmetic(policy: CompiledPolicy, name: str, every_step_real: bool) -> Comp
         return policy
     if isinstance(policy, SB3BatchPolicy) and name == "auto" and policy.sb3 is None:
         return policy  # SB3's own network already, as its caller asked (rows or stacked)
-    return SB3BatchPolicy(model, rows=True, blocked_gripper=getattr(policy, "blocked_gripper", False))
+    return SB3BatchPolicy(model, rows=True, blocked_gripper=getattr(policy, "blocked_gripper", False),
+                          actions=getattr(policy, "actions", 3))
 
 
 WORLD_MODEL_INPUTS = {"position": 6, "position_velocity": 9}  # a foreign PandaReach MLP: inputs -> first-layer width
@@ -530,12 +534,12 @@ class CompiledWorldModel:
         self.gru: NumpyGRU | NumpyTransformer | None = None  # a window model (GRU or transformer)
         self.normalize: tuple[np.ndarray, np.ndarray] | None = None  # explicit (mean, std), float32
         self.scale: np.ndarray | None = None  # the output scale, float32, where not one
-        layers, width, context = None, 3, 0
+        layers, width, context, actions = None, 3, 0, 3
         if isinstance(model, WorldModel):
             mean, std, scale = (t.detach().cpu().numpy().astype(np.float64)
                                 for t in (model.input_mean, model.input_std, model.output_std))
             inputs, controller, width = model.inputs, controller or model.controller, model.width
-            context = model.context
+            context, actions = model.context, model.actions
             if not np.all(scale == 1.0):
                 self.scale = scale.astype(F32)
             fold = self.scale is None and inputs != "attention" and bool(np.all(np.abs(mean) / std <= FOLD_LIMIT))
@@ -577,13 +581,13 @@ class CompiledWorldModel:
         self.inputs, self.width = inputs, width
         self.markov = inputs == "position_velocity"
         self.controller = controller
-        self.context = context
-        self._width = features(inputs, width, context)
+        self.context, self.actions = context, actions  # actions: the action values it reads (3, or PandaReachJoints' 7)
+        self._width = features(inputs, width, context, actions)
         # delta's in-place path: a folded MLP (an output scale is never folded: it comes with explicit normalization)
         self._buffered = (self.fn is None and self.gru is None and self.normalize is None and self.scale is None
                           and not context)
         f = self._width
-        self._slices = (slice(0, width), slice(width, 2 * width), slice(f - 3, f))  # position, velocity, action
+        self._slices = (slice(0, width), slice(width, 2 * width), slice(f - actions, f))  # position, velocity, action
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Deltas (B, width) for a batch of inputs as :attr:`inputs` lays them out."""
@@ -606,19 +610,20 @@ class CompiledWorldModel:
         p = self.width
         if self.gru is not None or self.context:
             raise ValueError("predict_delta: a window or context model needs its history or context; call it on its inputs")
-        if state.shape[-1:] != (p,) or state.ndim > 2 or action.shape != state.shape[:-1] + (3,):
-            raise ValueError(f"state, action: need matching ({p},) or (B, {p}) and (3,) or (B, 3) arrays "
+        a = self.actions
+        if state.shape[-1:] != (p,) or state.ndim > 2 or action.shape != state.shape[:-1] + (a,):
+            raise ValueError(f"state, action: need matching ({p},) or (B, {p}) and ({a},) or (B, {a}) arrays "
                              f"(positions and action), got {state.shape} and {action.shape}")
         if self.inputs == "position_velocity":
             if velocity is None or np.shape(velocity) != state.shape:
                 raise ValueError(f"velocity: this world model needs the end-effector velocity, shape {state.shape}")
             velocity = np.asarray(velocity, F32).reshape(-1, p)
         one = state.ndim == 1
-        out = self.delta(state.reshape(-1, p), velocity, action.reshape(-1, 3)).copy()
+        out = self.delta(state.reshape(-1, p), velocity, action.reshape(-1, a)).copy()
         return out[0] if one else out
 
     def delta(self, position: np.ndarray, velocity: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """The rollout's hot path: (B, width) and (B, 3) arrays, no checks (the velocity is ignored by the
+        """The rollout's hot path: (B, width) and (B, actions) arrays, no checks (the velocity is ignored by the
         paper's model); float32 deltas."""
         if self._buffered:  # a folded MLP (sections 3-5's): the parts written straight into its input buffer
             bufs = self.mlp.buffers(len(position))

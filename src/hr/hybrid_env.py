@@ -83,6 +83,10 @@ class _Members:
         self.n = positive_int("sync_interval", sync_interval)
         self.horizon = positive_int("max_episode_steps", max_episode_steps)
         self.task = reach_task(task)
+        if self.task is not None and (self.task.actions != 3 or self.task.position_count != 3):
+            raise ValueError(f"task: the training environment takes a reach task of the end effector alone (3 positions, "
+                             f"3 action values: PandaReach-v3, FetchReach-v4); {self.task.name} has "
+                             f"{self.task.position_count} positions and {self.task.actions} action values")
         make = make_env if self.task is None else self.task.make
         self.envs = [make(self.horizon) for _ in range(self.batch)]
         layout = layout if layout is not None else REACH if self.task is None else self.task.layout

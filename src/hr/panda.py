@@ -8,7 +8,10 @@ offer goes to its PyBullet client here, and nowhere else (``grep -rn physics_cli
 - :func:`place`: teleport's arm placement, PyBullet's inverse kinematics at panda-gym's end-effector
   orientation (:data:`EE_ORIENTATION`, :data:`IK_ITERATIONS`, :data:`IK_THRESHOLD`);
 - :func:`teleport`: section 9's teleport, the arm and PandaPush's cube, or a counted fallback;
-- :func:`renew_object`: PandaPush's cube made again, without contact history.
+- :func:`renew_object`: PandaPush's cube made again, without contact history;
+- :func:`joint_targets` / :func:`set_arm_state`: PandaReach under joint control (:mod:`hr.joints`): the joint angles
+  that put the end effector at a position (IK from panda-gym's neutral pose), and the arm's joint angles and
+  velocities written exactly.
 
 The MuJoCo side is :mod:`hr.fetch`; :mod:`hr.tasks` puts both behind one :class:`hr.tasks.Task`.
 """
@@ -96,6 +99,27 @@ def place(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS, thr
         maxNumIterations=iterations, residualThreshold=threshold)
     robot.set_joint_angles(np.asarray(angles))
     return float(np.linalg.norm(robot.get_ee_position() - np.asarray(position)))
+
+
+def joint_targets(robot, sim, position: np.ndarray, iterations: int = IK_ITERATIONS,
+                  threshold: float = IK_THRESHOLD) -> np.ndarray:
+    """The 7 arm joint angles (float64) that put the end effector at ``position`` at panda-gym's end-effector
+    orientation: PyBullet's IK solved from panda-gym's neutral pose (the arm is left there), so that the answer
+    depends on the position alone."""
+    robot.set_joint_neutral()
+    angles = sim.physics_client.calculateInverseKinematics(
+        bodyUniqueId=sim._bodies_idx[robot.body_name], endEffectorLinkIndex=robot.ee_link,
+        targetPosition=np.asarray(position, dtype=float), targetOrientation=EE_ORIENTATION,
+        maxNumIterations=iterations, residualThreshold=threshold)
+    return np.asarray(angles[:7], dtype=np.float64)
+
+
+def set_arm_state(robot, sim, angles: np.ndarray, velocities: np.ndarray | None = None) -> None:
+    """Write the 7 arm joints' angles and (else zero) velocities exactly; the fingers are left as they are."""
+    pc, body = sim.physics_client, sim._bodies_idx[robot.body_name]
+    v = np.zeros(7) if velocities is None else np.asarray(velocities, dtype=float)
+    for j, (q, w) in enumerate(zip(np.asarray(angles, dtype=float), v)):
+        pc.resetJointState(body, j, float(q), float(w))
 
 
 def teleport(u, positions: np.ndarray, with_cube: bool, tolerance: float, rest_height: float, penetration: float,

@@ -47,12 +47,14 @@ def _gripper_dropped(model, t) -> bool:
     """Whether an SB3 actor on task ``t`` gives the 4th action of a blocked gripper (refused with one line if it gives
     neither 3 actions nor that)."""
     width = int(np.prod(getattr(model.action_space, "shape", None) or (0,)))
-    if width == 3:
+    actions = 3 if t is None else t.actions
+    if width == actions:
         return False
     if t is not None and t.blocked_gripper and width == t.action_width:
         return True
     where = "PandaReach-v3" if t is None else t.name
-    raise ValueError(f"policy: the actor gives {width} actions; {where} takes the end effector's 3"
+    what = "the end effector's 3" if actions == 3 else f"{actions}"
+    raise ValueError(f"policy: the actor gives {width} actions; {where} takes {what}"
                      + (f" (or its environment's {t.action_width} with the gripper blocked)" if t is not None and
                         t.blocked_gripper else ""))
 
@@ -63,7 +65,11 @@ def as_callable(policy: Policy, task=None) -> Callable[[dict], np.ndarray]:
         if policy.grouped is not None:
             raise ValueError("policy: a compiled GRPO with grouped selection runs on the batched loop only "
                              "(hr.fast_rollout); give the reference loop the SB3 model")
-        return lambda obs: policy.predict(obs)[0]
+        def act(obs):  # a batch-shaped answer (CompiledPolicy's, SB3's) or one action (a task's scripted controller's)
+            a = np.asarray(policy.predict(obs))
+            return a[0] if a.ndim == 2 else a
+
+        return act
     if _is_sb3(policy):
         from .controllers.evaluation import policy_fn
 
@@ -88,7 +94,7 @@ def as_compiled(policy: Policy, task=None) -> CompiledPolicy:
             return CompiledPolicy.from_sb3(policy)
         from .engine import SB3BatchPolicy
 
-        batched = SB3BatchPolicy(policy, blocked_gripper=_gripper_dropped(policy, t))
+        batched = SB3BatchPolicy(policy, blocked_gripper=_gripper_dropped(policy, t), actions=t.actions)
         batched.sb3 = policy  # as a compiled one: one row at a time where every step is real (hr.engine.arithmetic)
         return batched
     raise ValueError(f"policy: the batched loop needs an SB3 model or an hr.CompiledPolicy (it runs the network's "

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from . import guards
+from .datasets import as_index
 from .envs import SUCCESS_THRESHOLD, make_env
 from .guards import check_finite
 from .policies import Policy, as_callable
@@ -48,15 +49,19 @@ def check_time_limit(env, horizon: int) -> None:
                          f"make it with hr.make_env({horizon})")
 
 
-def synthetic_observation(obs: dict, position: np.ndarray) -> dict:
-    """The observation of an imagined step: position and achieved goal replaced, goal unchanged."""
+def synthetic_observation(obs: dict, position: np.ndarray, positions: slice | tuple = slice(0, 3)) -> dict:
+    """The observation of an imagined step: position and achieved goal replaced, goal unchanged. ``positions``:
+    where the state's values go in the observation row (a task's layout's; the first 3, the end effector's, are
+    the achieved goal)."""
     position = np.asarray(position, dtype=np.float32)
-    if position.shape != (3,):
-        raise ValueError(f"position: need an end-effector xyz of shape (3,), got {position.shape}")
+    count = len(range(len(obs["observation"]))[positions]) if isinstance(positions, slice) else len(positions)
+    if position.shape != (count,) or count < 3:
+        raise ValueError(f"position: need the state's {count} positions (an end-effector xyz first), shape ({count},), "
+                         f"got {position.shape}")
     out = dict(obs)
     out["observation"] = np.array(obs["observation"], dtype=np.float32, copy=True)
-    out["observation"][:3] = position
-    out["achieved_goal"] = position.copy()
+    out["observation"][as_index(positions)] = position
+    out["achieved_goal"] = position[:3].copy()
     return out
 
 
@@ -156,14 +161,15 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
     With ``record=False`` nothing is kept (the timing path); ``start`` is the observation of a reset the
     caller already made with ``seed`` (so that timing can leave the reset out). ``task``: None, PandaReach-v3;
     else a reach task's name or :class:`hr.tasks.Task` (:data:`hr.tasks.ROLLOUT_TASKS`): the policy gives the
-    3-value end-effector action, the environment steps :meth:`hr.tasks.Task.env_action` of it, and the state is
-    the task's end-effector position.
+    task's action (the end effector's 3 values, PandaReachJoints' 7), the environment steps
+    :meth:`hr.tasks.Task.env_action` of it, and the state is the task's positions (the end effector's, and
+    PandaReachJoints' joint angles after it); the record holds the end effector's.
     """
     n = guards.positive_int("sync_interval", sync_interval)
     from .tasks import reach_task
 
     t_ = reach_task(task)
-    ix = slice(0, 3) if t_ is None else t_.layout.positions
+    ix = slice(0, 3) if t_ is None else as_index(t_.layout.positions)
     policy = as_callable(policy, t_)
     t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, -(-t_max // n))  # the simulator is stepped at t = 0, N, 2N, ...
@@ -176,12 +182,14 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
             real = np.zeros(t_max, dtype=bool)
             observed = np.empty((t_max + 1, 3))
             simulator = np.empty((t_max + 1, 3))
-            actions = np.empty((t_max, 3))
+            actions = np.empty((t_max, 3 if t_ is None else t_.actions))
             rewards = np.empty(t_max)
-            observed[0] = simulator[0] = state
+            observed[0] = simulator[0] = state[:3]
         for t in range(t_max):
             action = np.clip(policy(obs), -1.0, 1.0)
             check_finite("action", action, t)
+            if t == 0 and t_ is not None:
+                t_.check_action(action, "policy")  # the task's action width, one line before the simulator sees it
             if t % n == 0:
                 obs, reward, *_ = env.step(action if t_ is None else t_.env_action(action))
                 last_real = obs
@@ -189,14 +197,14 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
             else:
                 state = state + model.predict_delta(state, action)
                 check_finite("world-model state", state, t)
-                obs = synthetic_observation(last_real, state)
+                obs = synthetic_observation(last_real, state, ix)
                 reward = None
             if record:
                 real[t] = t % n == 0
-                observed[t + 1] = state
-                simulator[t + 1] = np.asarray(last_real["observation"][ix], dtype=np.float64)
+                observed[t + 1] = state[:3]
+                simulator[t + 1] = np.asarray(last_real["observation"][ix], dtype=np.float64)[:3]
                 actions[t] = action
-                rewards[t] = float(reward) if reward is not None else sparse_reward(np.linalg.norm(state - goal))
+                rewards[t] = float(reward) if reward is not None else sparse_reward(np.linalg.norm(state[:3] - goal))
         if not record:
             return None
         return HybridRecord(real, observed, simulator, actions, rewards, goal)

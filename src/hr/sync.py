@@ -75,11 +75,11 @@ def _check_sync(models, max_interval, horizon, tau, mode) -> tuple[int, int, flo
 class _Recorder:
     """What a recorded batched rollout keeps, step by step."""
 
-    def __init__(self, batch: int, t_max: int, state: np.ndarray, goal_of: tuple[int, int] = (0, 3)):
+    def __init__(self, batch: int, t_max: int, state: np.ndarray, goal_of: tuple[int, int] = (0, 3), actions: int = 3):
         self.goal_of = goal_of
         self.observed = np.empty((batch, t_max + 1, state.shape[1]))
         self.simulator = np.empty((batch, t_max + 1, state.shape[1]))
-        self.actions = np.empty((batch, t_max, 3))
+        self.actions = np.empty((batch, t_max, actions))
         self.real_mask = np.zeros((batch, t_max), dtype=bool)
         self.disagreement = np.zeros((batch, t_max))
         self.observed[:, 0] = self.simulator[:, 0] = state
@@ -127,6 +127,9 @@ def rollout_layout(task, envs: Sequence = (), mode: str = "reset") -> Layout:
             raise ValueError(f"task: None takes panda-gym PandaReach environments (hr.make_env); environment {i} is "
                              f"{_env_name(e)}: give task= one of {', '.join(TASK_NAMES)}")
         width = getattr(spaces["observation"], "shape", None)
+        if t is None and width != (REACH.width,):
+            raise ValueError(f"task: None takes PandaReach environments (hr.make_env: {REACH.width} observation values); "
+                             f"environment {i} ({_env_name(e)}) observes {width}: give task= one of {', '.join(TASK_NAMES)}")
         if t is not None and width != (t.layout.width,):
             raise ValueError(f"envs: task {t.name} observes {t.layout.width} values; environment {i} "
                              f"({_env_name(e)}) observes {width}")
@@ -175,8 +178,8 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     pv, position = stepper.pv, stepper.position  # what the policy sees, updated in place by every step
     from .tasks import task as resolve_task
 
-    goal_of = (0, 3) if task is None else resolve_task(task).goal_of
-    rec = _Recorder(len(envs), t_max, stepper.state, goal_of) if record else None
+    goal_of, actions = ((0, 3), 3) if task is None else (resolve_task(task).goal_of, resolve_task(task).actions)
+    rec = _Recorder(len(envs), t_max, stepper.state, goal_of, actions) if record else None
     ix_p = layout.positions
     mean_fn, step = policy.mean, stepper.step  # the hot path: no attribute lookups per step
     select = policy.grouped.select if policy.grouped is not None else None

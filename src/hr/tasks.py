@@ -6,8 +6,9 @@ A :class:`Task` says
   dictionary observation of ``observation`` / ``achieved_goal`` / ``desired_goal``);
 - the layout of its state (:attr:`Task.layout`, a :class:`hr.stepper.Layout`): the observation row the policy
   sees (``width`` values of ``dtype``), the positions the world model predicts and their velocities; the
-  world model's and the policy's actions are 3 values, the end effector's displacement (:meth:`Task.env_action`
-  makes the environment's action of them);
+  world model's and the policy's actions are :attr:`Task.actions` values (3, the end effector's displacement;
+  PandaReachJoints' 7 joint values), of which :meth:`Task.env_action` makes the environment's action, and a
+  dataset's columns are named by :attr:`Task.state_names` and :attr:`Task.action_names`;
 - how to read the simulator's state and write it: a real step and a teleport (the layout's ``real_step`` and
   ``teleport``), and where the simulator allows it the whole state (:meth:`Task.read_state`,
   :meth:`Task.write_state`);
@@ -17,13 +18,16 @@ A :class:`Task` says
 :data:`TASK_NAMES` are the tasks' gymnasium ids: ``PandaReach-v3`` and ``PandaPush-v3`` (the panda-gym / PyBullet
 adapter: :func:`hr.envs.make_env`, :data:`hr.stepper.REACH`, teleport by IK; PandaPush as section 9 runs it,
 :func:`hr.push.make_push_env`, :class:`hr.contact.TaskLayout`: the end effector and the cube, the cube placed on
-the table at a teleport, :mod:`hr.panda`), ``FetchReach-v4`` and ``FetchPush-v4`` (the
+the table at a teleport, :mod:`hr.panda`), ``PandaReachJoints-v3`` (panda-gym's joint control, :mod:`hr.joints`:
+the end effector and the 7 joint angles as positions, 7 actions, teleport writing the joints exactly),
+``FetchReach-v4`` and ``FetchPush-v4`` (the
 gymnasium-robotics / MuJoCo adapter, :mod:`hr.fetch`: teleport written into MuJoCo's state; FetchPush's state is
 the gripper and the object, its success the object within 5 cm of the goal). :func:`task` resolves a name or a
 Task; :func:`hr.sync.fast_rollout` and :class:`hr.stepper.BatchStepper` take any task (the record
 holds the layout's positions; its summaries the ones that must reach the goal, :attr:`Task.goal_of`);
 :func:`hr.hybrid_rollout`, :func:`hr.datasets.collect` and the cost model a reach task (:data:`ROLLOUT_TASKS`: the
-end effector's 3 positions). A task can teleport (:attr:`Task.can_teleport`) where its
+goal is the end effector's, the first 3 positions); the training environment (:class:`hr.HybridVecEnv`) a reach task
+of the end effector alone (PandaReach-v3, FetchReach-v4). A task can teleport (:attr:`Task.can_teleport`) where its
 layout has a ``teleport``.
 """
 
@@ -48,6 +52,10 @@ class ScriptedReach(CompiledPolicy):
     def __init__(self, step: float, positions: slice = slice(0, 3), speed: float = 1.0):
         self.step, self.positions, self.speed = float(step), positions, float(speed)
         self.rest, self.act1, self.squash, self.grouped, self.algo, self.sb3 = None, None, False, None, "scripted", None
+
+    def slowed(self, speed: float) -> "ScriptedReach":
+        """The same controller with every action value at most ``speed``."""
+        return ScriptedReach(self.step, self.positions, speed)
 
     def goal_bias(self, goal: np.ndarray) -> np.ndarray:
         return np.array(goal, np.float64)
@@ -90,22 +98,32 @@ class Task:
     make: Callable[..., object]  # make(max_episode_steps=None) -> a gymnasium environment
     layout: Layout
     controller: Callable[[dict], np.ndarray]  # scripted: observation -> the environment's action
-    policy: CompiledPolicy  # the same controller for the batched loop (3-value actions)
-    action_width: int = 3  # the environment's action; the policy's and the world model's are 3 values
+    policy: CompiledPolicy  # the same controller for the batched loop (``actions`` values)
+    action_width: int = 3  # the environment's action
+    actions: int = 3  # the policy's and the world model's action: the end effector's displacement, or (joints) 7 values
     threshold: float = SUCCESS_THRESHOLD  # m
     state: tuple[Callable, Callable] | None = None  # (read, write) of the simulator's whole state, where it has one
     goal_of: tuple[int, int] = (0, 3)  # the positions [start, stop) of the layout's that must reach the goal (push: 3, 6)
     blocked_gripper: bool = False  # the environment's 4th action moves a gripper its simulator holds shut (Fetch's)
+    state_names: tuple[str, ...] = ("x", "y", "z")  # a dataset's columns of the positions (hr.datasets.columns)
+    action_names: tuple[str, ...] = ("a_x", "a_y", "a_z")  # and of the action
 
     def env_action(self, action: np.ndarray) -> np.ndarray:
-        """The environment's action for a 3-value end-effector action: the action itself where the environment
-        takes 3 values (PandaReach: what the reference loops hand panda-gym), else float32 with the rest 0
+        """The environment's action for the policy's: the action itself where the environment takes as many values
+        (PandaReach, PandaReachJoints: what the reference loops hand panda-gym), else float32 with the rest 0
         (Fetch's gripper)."""
-        if self.action_width == 3:
+        if self.action_width == self.actions:
             return action
         out = np.zeros(self.action_width, np.float32)
-        out[:3] = action
+        out[:self.actions] = action
         return out
+
+    def check_action(self, action: np.ndarray, what: str = "action") -> np.ndarray:
+        """``action`` as float64 of the task's :attr:`actions` values, refused with one line otherwise."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.size != self.actions:
+            raise ValueError(f"{what}: {self.name} takes {self.actions} action values, got {a.size}")
+        return a.reshape(self.actions)
 
     @property
     def position_count(self) -> int:
@@ -124,11 +142,11 @@ class Task:
         return np.linalg.norm(np.asarray(achieved) - np.asarray(goal), axis=-1) < self.threshold
 
     def check_reach(self) -> "Task":
-        """This task, refused with one line unless it is a reach task (3 positions, the end effector's: what
-        :func:`hr.fast_rollout`, :func:`hr.hybrid_rollout` and a dataset row hold)."""
-        if self.position_count != 3:
-            raise ValueError(f"task: needs a reach task (the end effector's 3 positions); {self.name} has "
-                             f"{self.position_count}; allowed: {', '.join(ROLLOUT_TASKS)}")
+        """This task, refused with one line unless it is a reach task (the goal is the end effector's, the first 3
+        positions: what :func:`hr.hybrid_rollout`, a dataset row and the cost model take)."""
+        if self.goal_of != (0, 3):
+            raise ValueError(f"task: needs a reach task (the goal the end effector's, positions 0-2); {self.name}'s goal "
+                             f"is positions {self.goal_of[0]}-{self.goal_of[1] - 1}; allowed: {', '.join(ROLLOUT_TASKS)}")
         return self
 
     def read_state(self, env) -> dict:
@@ -165,6 +183,14 @@ def _panda_push() -> Task:
                 ScriptedPush(_panda_push_step), goal_of=(3, 6))
 
 
+def _panda_reach_joints() -> Task:
+    from . import joints
+
+    return Task(joints.ENV_ID, "pybullet", joints.make_joints_env, joints.JointLayout(), joints.scripted_joints,
+                joints.ScriptedJoints(), action_width=joints.ARM_JOINTS, actions=joints.ARM_JOINTS,
+                state_names=joints.STATE_NAMES, action_names=joints.ACTION_NAMES)
+
+
 def _fetch_reach() -> Task:
     from . import fetch
 
@@ -181,9 +207,10 @@ def _fetch_push() -> Task:
 
 
 _MAKERS: dict[str, Callable[[], Task]] = {"PandaReach-v3": _panda_reach, "PandaPush-v3": _panda_push,
+                                          "PandaReachJoints-v3": _panda_reach_joints,
                                           "FetchReach-v4": _fetch_reach, "FetchPush-v4": _fetch_push}
 TASK_NAMES = tuple(_MAKERS)
-ROLLOUT_TASKS = ("PandaReach-v3", "FetchReach-v4")  # the reach tasks: the end effector's 3 positions
+ROLLOUT_TASKS = ("PandaReach-v3", "PandaReachJoints-v3", "FetchReach-v4")  # the reach tasks: the goal the end effector's
 _BUILT: dict[str, Task] = {}  # each task built on first use (the MuJoCo adapter loads mujoco)
 
 

@@ -66,11 +66,11 @@ def check_inputs(inputs: str, allowed: Sequence[str] = MODEL_INPUTS) -> str:
     return inputs
 
 
-def features(inputs: str, width: int = 3, context: int = 0) -> int:
+def features(inputs: str, width: int = 3, context: int = 0, actions: int = 3) -> int:
     """How many values a model of these inputs reads per step: positions, (velocities,) ``context`` extra
-    values, action."""
-    base = {"position": width + 3, "position_velocity": 2 * width + 3, "window": width + 3, "attention": width + 3}
-    return base[check_inputs(inputs)] + int(context)
+    values, the ``actions`` action values."""
+    base = {"position": width, "position_velocity": 2 * width, "window": width, "attention": width}
+    return base[check_inputs(inputs)] + int(context) + int(actions)
 
 
 class WindowTransformer(nn.Module):
@@ -101,9 +101,9 @@ class WindowTransformer(nn.Module):
 
 class WorldModel(nn.Module):
     def __init__(self, hidden: Sequence[int] = (256, 256), controller: str = "", inputs: str = "position",
-                 width: int = 3, context: int = 0):
+                 width: int = 3, context: int = 0, actions: int = 3):
         super().__init__()
-        in_dim, out_dim = features(inputs, width, context), int(width)  # features() refuses unknown inputs
+        in_dim, out_dim = features(inputs, width, context, actions), int(width)  # features() refuses unknown inputs
         self.hidden = tuple(int(h) for h in hidden)
         if inputs in WINDOWS and len(self.hidden) != 1:
             raise ValueError(f"hidden: a window model has one layer (GRU or transformer); give one width, got {self.hidden}")
@@ -121,6 +121,7 @@ class WorldModel(nn.Module):
             layers.append(nn.Linear(w, out_dim))
             self.net = nn.Sequential(*layers)
         self.controller, self.inputs, self.width, self.context = controller, inputs, int(width), int(context)
+        self.actions = int(actions)
         self.register_buffer("input_mean", th.zeros(in_dim))
         self.register_buffer("input_std", th.ones(in_dim))
         self.register_buffer("output_std", th.ones(out_dim))
@@ -143,16 +144,16 @@ class WorldModel(nn.Module):
         return (self(th.as_tensor(x if x.flags.writeable else x.copy())) * self.output_std).numpy()
 
     def predict_delta(self, state: np.ndarray, action: np.ndarray, velocity: np.ndarray | None = None) -> np.ndarray:
-        """Eq. 10 for one or many (state, action) pairs: arrays (width,) or (n, width) and (..., 3); the Markov
+        """Eq. 10 for one or many (state, action) pairs: arrays (width,) or (n, width) and (..., actions); the Markov
         variant also needs the velocity."""
         state = np.asarray(state, dtype=np.float32)
         action = np.asarray(action, dtype=np.float32)
         if self.inputs in WINDOWS or self.context:
             raise ValueError("predict_delta: a window or context model needs its history or context; call predict on "
                              "its inputs")
-        if state.shape[-1:] != (self.width,) or action.shape != state.shape[:-1] + (3,):
-            raise ValueError(f"state, action: need matching (..., {self.width}) arrays (positions) and (..., 3) "
-                             f"(action), got {state.shape} and {action.shape}")
+        if state.shape[-1:] != (self.width,) or action.shape != state.shape[:-1] + (self.actions,):
+            raise ValueError(f"state, action: need matching (..., {self.width}) arrays (positions) and (..., "
+                             f"{self.actions}) (action), got {state.shape} and {action.shape}")
         parts = [state, action]
         if self.inputs == "position_velocity":
             if velocity is None or np.shape(velocity) != state.shape:
@@ -168,11 +169,13 @@ class WorldModel(nn.Module):
 @dataclass(frozen=True)
 class Transitions:
     """What a world model is fit on: ``inputs`` (n, features) or (n, HISTORY, features) and ``deltas``
-    (n, width), float32, and the ``episode`` of every row (the validation split holds out whole episodes)."""
+    (n, width), float32, the ``episode`` of every row (the validation split holds out whole episodes), and how
+    many of a row's features are the action (``actions``: 3, the end effector's; PandaReachJoints' 7)."""
 
     inputs: np.ndarray
     deltas: np.ndarray
     episode: np.ndarray
+    actions: int = 3
 
     def __post_init__(self):
         n = len(self.inputs)
@@ -181,12 +184,16 @@ class Transitions:
                              "episode numbers; need one of each per row")
 
     @classmethod
-    def from_frame(cls, df: pd.DataFrame, inputs: str = "position") -> "Transitions":
-        """A dataset's transitions (rows of :mod:`hr.datasets`), its columns checked for ``inputs``."""
+    def from_frame(cls, df: pd.DataFrame, inputs: str = "position", task=None) -> "Transitions":
+        """A dataset's transitions (rows of :mod:`hr.datasets`), its columns checked for ``inputs``; ``task``: the
+        :class:`hr.tasks.Task` it was collected on (None: PandaReach), whose columns it has (:func:`hr.datasets.columns`)."""
+        from .datasets import columns
+
         check_inputs(inputs, tuple(INPUTS))
-        check_transitions(df, INPUTS[inputs] + DELTA)
-        return cls(df[INPUTS[inputs]].to_numpy(np.float32), df[DELTA].to_numpy(np.float32),
-                   df["episode"].to_numpy())
+        cols = columns(task)
+        check_transitions(df, cols.inputs[inputs] + cols.delta)
+        return cls(df[cols.inputs[inputs]].to_numpy(np.float32), df[cols.delta].to_numpy(np.float32),
+                   df["episode"].to_numpy(), len(cols.action))
 
 
 def split_episodes(df: pd.DataFrame | np.ndarray, validation_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -210,14 +217,16 @@ def bootstrap_episodes(df: pd.DataFrame, seed: int) -> pd.DataFrame:
 
 def fit(data: pd.DataFrame | Transitions, hidden: Sequence[int] = (256, 256), epochs: int = 50, batch_size: int = 256,
         learning_rate: float = 1e-3, validation_fraction: float | None = 0.1, seed: int = 0, controller: str = "",
-        inputs: str = "position", normalize_outputs: bool = False, context: int = 0) -> tuple[WorldModel, pd.DataFrame]:
+        inputs: str = "position", normalize_outputs: bool = False, context: int = 0,
+        task=None) -> tuple[WorldModel, pd.DataFrame]:
     """Train a world model on transitions (a dataset's DataFrame or :class:`Transitions`); returns it and the
     per-epoch train / validation MSE. The defaults are the paper's (two hidden layers of 256, 50 epochs,
     batch 256, Adam at 1e-3) and the report's 10% of episodes held out for the validation loss
     (``validation_fraction=None``: none held out, every transition trains, no validation curve). The model's
     width is the deltas' (3: PandaReach's end effector); ``normalize_outputs``: train on the deltas divided
     by their standard deviation (the model multiplies it back); ``context``: extra input values per step
-after the positions (:class:`WorldModel`).
+    after the positions (:class:`WorldModel`); ``task``: the :class:`hr.tasks.Task` a DataFrame was collected on
+    (its columns and action width; None: PandaReach's).
 
     A training loss that turns NaN or infinite (a learning rate far too large) stops training with a
     one-line :class:`hr.guards.NonFiniteError` naming the epoch: no NaN model is ever returned."""
@@ -234,10 +243,11 @@ after the positions (:class:`WorldModel`).
     for h in hidden:
         guards.positive_int("hidden entry", h)
     if isinstance(data, pd.DataFrame):
-        data = Transitions.from_frame(data, inputs)
-    width = data.deltas.shape[-1]
+        data = Transitions.from_frame(data, inputs, task)
+    width, actions = data.deltas.shape[-1], data.actions
     context = guards.positive_int("context", context, minimum=0)
-    shape = (HISTORY, features(inputs, width, context)) if inputs in WINDOWS else (features(inputs, width, context),)
+    per_step = features(inputs, width, context, actions)
+    shape = (HISTORY, per_step) if inputs in WINDOWS else (per_step,)
     if data.inputs.shape[1:] != shape:
         raise ValueError(f"transitions: inputs of shape {data.inputs.shape[1:]} per row, but a {inputs!r} model of "
                          f"width {width} reads {shape}")
@@ -253,7 +263,7 @@ after the positions (:class:`WorldModel`).
     if len(xt) < 2:
         raise ValueError(f"validation_fraction: {validation_fraction} leaves {len(xt)} training transition(s) "
                          f"of {len(x)}; lower it or give more episodes")
-    model = WorldModel(hidden, controller=controller, inputs=inputs, width=width, context=context)
+    model = WorldModel(hidden, controller=controller, inputs=inputs, width=width, context=context, actions=actions)
     flat = xt.reshape(-1, xt.shape[-1])  # a window's every step counts
     model.input_mean.copy_(flat.mean(0))
     model.input_std.copy_(flat.std(0).clamp_min(1e-6))
@@ -285,7 +295,7 @@ after the positions (:class:`WorldModel`).
 
 def save(model: WorldModel, path: Path) -> None:
     th.save({"state_dict": model.state_dict(), "hidden": list(model.hidden), "controller": model.controller,
-             "inputs": model.inputs, "width": model.width, "context": model.context}, path)
+             "inputs": model.inputs, "width": model.width, "context": model.context, "actions": model.actions}, path)
 
 
 def load(path: Path, controller: str | None = None) -> WorldModel:
@@ -296,7 +306,7 @@ def load(path: Path, controller: str | None = None) -> WorldModel:
         blob = th.load(path, map_location="cpu", weights_only=True)
         width = int(blob.get("width", 3))
         model = WorldModel(blob["hidden"], controller=blob["controller"], inputs=blob.get("inputs", "position"),
-                           width=width, context=int(blob.get("context", 0)))
+                           width=width, context=int(blob.get("context", 0)), actions=int(blob.get("actions", 3)))
         state = dict(blob["state_dict"])
         state.setdefault("output_std", th.ones(width))
         model.load_state_dict(state)

@@ -364,13 +364,15 @@ class ContactConfig:
                                 "the grid, reset sync", _positive)
 
 
-SIMULATOR_TASKS = ("PandaReach-v3", "FetchReach-v4")  # hr.tasks.ROLLOUT_TASKS (not imported: the profiles load no simulator)
+SIMULATOR_TASKS = ("PandaReach-v3", "PandaReachJoints-v3", "FetchReach-v4")  # hr.tasks.ROLLOUT_TASKS (not imported: the
+# profiles load no simulator)
 
 
 @dataclass(frozen=True)
 class SimulatorsConfig:
-    tasks: tuple[str, ...] = _p(SIMULATOR_TASKS, "tasks of section 10: PandaReach-v3 (panda-gym, PyBullet), FetchReach-v4 "
-                                "(gymnasium-robotics, MuJoCo)", _choices_each(SIMULATOR_TASKS))
+    tasks: tuple[str, ...] = _p(SIMULATOR_TASKS, "tasks of section 10: PandaReach-v3 and PandaReachJoints-v3 (joint "
+                                "control: 7 actions, 10 positions; panda-gym, PyBullet), FetchReach-v4 (gymnasium-robotics, "
+                                "MuJoCo)", _choices_each(SIMULATOR_TASKS))
     dataset_episodes: int = _p(200, "episodes of the task's scripted controller, with action noise, that the world model "
                                "learns from", _positive)
     validation_episodes: int = _p(30, "further episodes held out for the model's one-step accuracy", _positive)

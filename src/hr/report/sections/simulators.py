@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from ... import cost_model
+from ...datasets import as_index
 from ...engine import CompiledWorldModel
 from .. import seeds
 from ..context import Context
@@ -45,9 +46,10 @@ from ..jobs import DIRECT_STEP_S, Job, Stage, TaskResults, study_from
 from ..store import Artifact, Spec, Store
 from .controllers import Checkpoints, TrainJob, gate_table, seed_table
 
-VERSION = 2  # 2: a controller column (the scripted one, or the trained SAC with HER)
+VERSION = 3  # 2: a controller column (the scripted one, or the trained SAC with HER); 3: one_step has positions and r2_min
 TOLERANCE = 0.05  # the margin of the fidelity decision (section 5's)
-SIMULATOR = {"PandaReach-v3": "PyBullet, panda-gym", "FetchReach-v4": "MuJoCo, gymnasium-robotics"}
+SIMULATOR = {"PandaReach-v3": "PyBullet, panda-gym", "PandaReachJoints-v3": "PyBullet, panda-gym",
+             "FetchReach-v4": "MuJoCo, gymnasium-robotics"}
 SCRIPTED, TRAINED = "scripted", "sac_her"  # the study's controller: the task's slow scripted reach, or SAC with HER
 # the RL Zoo's SAC + HER for FetchReach (hyperparams/her.yml, without its observation normalization and time feature)
 SAC_HER = {"learning_rate": 1e-3, "gamma": 0.95, "batch_size": 256, "buffer_size": 1_000_000, "learning_starts": 1000,
@@ -104,10 +106,11 @@ class SimulatorJob(Job):
         imagined = len(grid) * p.steps - real
         teleports = sum(-(-p.steps // n) - 1 for m, n in grid if m == "teleport")
         faithful = sum(-(-p.steps // n) for n in p.sync_intervals)
-        # a real step: the simulator's (MuJoCo's Fetch step about 0.8 of PyBullet's, measured side by side) and 0.3 ms
+        # a real step: the simulator's (MuJoCo's Fetch step about 0.8 of PyBullet's, joint control's 1.2: its 14 joint
+        # reads; measured side by side) and 0.3 ms
         # of the loop around it; an imagined one 0.05 ms, a teleport 0.2 ms (PyBullet's IK); the fit; x0.9: the 85f3623
         # cold quick run's 96 CPU s for both against 52 planned at x0.5
-        sim = DIRECT_STEP_S * (0.8 if self.task.startswith("Fetch") else 1.0)
+        sim = DIRECT_STEP_S * (0.8 if self.task.startswith("Fetch") else 1.2 if "Joints" in self.task else 1.0)
         steps = (p.dataset_episodes + p.validation_episodes) * p.steps + p.episodes * real + p.faithful_episodes * faithful
         policy = 0.0
         if self.controller != SCRIPTED:  # SB3's network: 0.3 ms a call, once a step of a batch (a row on the faithful path)
@@ -155,25 +158,27 @@ def study(task_name: str, p: SimulatorStudy, sb3=None, label: str = SCRIPTED) ->
     rng = np.random.default_rng(p.seed)
 
     def noisy(obs):
-        return np.clip(act(obs) + rng.normal(0.0, p.action_noise, 3), -1.0, 1.0)
+        return np.clip(act(obs) + rng.normal(0.0, p.action_noise, t.actions), -1.0, 1.0)
 
     data = datasets.collect(noisy, p.dataset_episodes + p.validation_episodes, p.steps, p.seed, stop_on_success=False,
                             task=t)
+    cols = datasets.columns(t)
     train, val = data[data.episode < p.dataset_episodes], data[data.episode >= p.dataset_episodes]
     # the deltas are millimetres (a step moves the arm at most 2.5 mm): trained on them raw, the paper's model stays
     # far off (one-step R² below 0 here), so its outputs are normalized (WorldModel's normalize_outputs)
     model, _ = wm.fit(train, hidden=(p.hidden, p.hidden), epochs=p.epochs, batch_size=p.batch_size,
                       learning_rate=p.learning_rate, validation_fraction=None, seed=p.seed + p.train_seed,
-                      controller=f"{label} {task_name}", normalize_outputs=True)
+                      controller=f"{label} {task_name}", normalize_outputs=True, task=t)
     compiled = CompiledWorldModel(model)
-    predicted = compiled.delta(val[datasets.STATE].to_numpy(), val[datasets.VELOCITY].to_numpy(),
-                               val[datasets.ACTION].to_numpy())
-    truth = val[datasets.DELTA].to_numpy()
+    predicted = compiled.delta(val[cols.state].to_numpy(), val[cols.velocity].to_numpy(), val[cols.action].to_numpy())
+    truth = val[cols.delta].to_numpy()
     r2 = 1.0 - ((predicted - truth) ** 2).sum(axis=0) / ((truth - truth.mean(axis=0)) ** 2).sum(axis=0)
+    ee = slice(0, 3)  # the end effector's (every reach task's first 3 positions); its error in mm
     one_step = pd.DataFrame([{"validation_episodes": p.validation_episodes, "transitions": len(val),
-                              **{f"r2_{a}": float(v) for a, v in zip("xyz", r2)},
-                              "delta_std_mm": float(truth.std(axis=0).mean() * 1e3),
-                              "error_mm_mean": float(np.linalg.norm(predicted - truth, axis=1).mean() * 1e3)}])
+                              **{f"r2_{a}": float(v) for a, v in zip("xyz", r2[ee])},
+                              "positions": len(r2), "r2_min": float(r2.min()),
+                              "delta_std_mm": float(truth[:, ee].std(axis=0).mean() * 1e3),
+                              "error_mm_mean": float(np.linalg.norm(predicted[:, ee] - truth[:, ee], axis=1).mean() * 1e3)}])
     envs = [t.make(p.steps) for _ in range(p.batch)]
     bench = [p.bench_seed + i for i in range(p.episodes)]
     costs = cost_model.component_costs(envs, policy, compiled, p.steps, bench[:p.batch], task=t)
@@ -194,7 +199,7 @@ def study(task_name: str, p: SimulatorStudy, sb3=None, label: str = SCRIPTED) ->
                          "placement_error_mm_max": 1e3 * max(rec.placement_error or [0.0])})
             for b, s in enumerate(seeds_):
                 m = rec.member(b).summary()
-                sim_d = float(np.linalg.norm(rec.simulator[b, -1] - rec.goal[b]))
+                sim_d = float(np.linalg.norm(rec.simulator[b, -1, slice(*t.goal_of)] - rec.goal[b]))
                 episodes.append({"seed": s, "sync_mode": mode, "sync_interval": n,
                                  "final_state_success": m["final_state_success"], "any_time_success": m["any_time_success"],
                                  "simulator_final_state_success": sim_d < t.threshold})
@@ -218,9 +223,7 @@ def _grid(p: SimulatorStudy) -> list[tuple[str, int]]:
 
 def controller(t, speed: float):
     """Section 10's controller on task ``t``: its scripted reach, every action value at most ``speed``."""
-    from ...tasks import ScriptedReach
-
-    return ScriptedReach(t.policy.step, t.policy.positions, speed)
+    return t.policy.slowed(speed)
 
 
 def _faithful_costs(t, act, model, horizon: int, seed: int, rounds: int = 3) -> dict[str, float]:
@@ -239,7 +242,7 @@ def _faithful_costs(t, act, model, horizon: int, seed: int, rounds: int = 3) -> 
         c1 = time.perf_counter()
         for a in actions:
             obs = env.step(t.env_action(a))[0]
-            states.append(np.asarray(obs["observation"][t.layout.positions], np.float64))
+            states.append(np.asarray(obs["observation"][as_index(t.layout.positions)], np.float64))
         c2 = time.perf_counter()
         for s, a in zip(states, actions):
             model.predict_delta(s, a)
