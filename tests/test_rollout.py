@@ -1,6 +1,7 @@
 """hr.rollout's open-loop drift, imagination-only control, the sparse reward and the reference loops' refusals,
 each read back from PyBullet or from what the model and the controller were handed (issue 42: mutation survivors)."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -198,3 +199,110 @@ def test_the_frame_skip_baseline_needs_its_whole_horizon_of_time_limit_and_measu
         obs, *_ = env.step(np.clip(4.0 * np.array([0.6, -0.4, 0.2]), -1, 1))
     goal = np.asarray(obs["desired_goal"], dtype=np.float64)
     assert r["final_distance"] == np.linalg.norm(np.asarray(obs["achieved_goal"], dtype=np.float64) - goal)
+
+
+class Float32Model(ConstantModel):
+    """A world model whose deltas are float32, as hr.WorldModel's are."""
+
+    def predict_delta(self, state, action):
+        return super().predict_delta(state, action).astype(np.float32)
+
+
+def test_drift_and_imagination_accumulate_a_float32_models_deltas_in_float64():
+    """A model of float32 deltas (hr.WorldModel's) moves a float64 state: steps of 1e-9 m, which a float32 state at
+    0.3 m would lose, are kept, in both loops."""
+    step = np.array([1e-9, -2e-9, 3e-9], np.float32)
+    model = Float32Model(step)
+    d = rollout.drift(Recording(), model, trials=1, horizon=3, seed=0)
+    start = np.asarray(_resets(0, 1, 3)[0]["observation"][:3], dtype=np.float64)
+    for t, (state, _) in enumerate(model.calls):
+        assert state.dtype == np.float64
+        np.testing.assert_array_equal(state, start + t * step.astype(np.float64))
+    assert d.shape == (1, 3)
+    model = Float32Model(step)
+    df = rollout.imagination(Recording(), model, trials=1, horizons=[3], seed=0, replay=False)
+    goal = np.asarray(_resets(0, 1, 3)[0]["desired_goal"], dtype=np.float64)
+    assert df.final_distance.iloc[0] == np.linalg.norm(start + 3 * step.astype(np.float64) - goal)
+    assert [s.dtype for s, _ in model.calls] == [np.float64] * 3
+
+
+def test_imagination_refuses_a_non_finite_action_itself_without_a_replay():
+    """The controller's NaN is refused where it is made, not left to the replay's simulator or to the model."""
+    with pytest.raises(NonFiniteError, match=r"^step 0: action is not finite \(nan\)"):
+        rollout.imagination(lambda o: np.full(3, np.nan), ConstantModel([0, 0, 0]), 1, [4], seed=0, replay=False)
+
+
+class CountingResets(gym.Wrapper):
+    """An environment whose resets are counted and whose stepped actions are kept."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.resets, self.actions = 0, []
+
+    def reset(self, **kwargs):
+        self.resets += 1
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        self.actions.append(np.array(action, copy=True))
+        return self.env.step(action)
+
+
+def test_the_reference_loop_starts_from_the_callers_reset_clips_its_actions_and_records_a_boolean_mask():
+    env = CountingResets(make_env(10))
+    start = env.reset(seed=3)[0]
+    rec = rollout.hybrid_rollout(env, Recording(scale=-5.0), ConstantModel([0.001, 0.0, 0.0]), 2, 6, seed=3,
+                                 start=start)
+    assert env.resets == 1  # the caller's reset only: the loop starts from its observation
+    assert rec.real.dtype == bool and rec.real.tolist() == [True, False] * 3
+    np.testing.assert_array_equal(rec.actions, np.tile([-1.0, 1.0, -1.0], (6, 1)))  # -5 x (0.6, -0.4, 0.2), clipped
+    assert all(np.array_equal(a, [-1.0, 1.0, -1.0]) for a in env.actions)  # what PyBullet was handed
+
+
+def test_the_frame_skip_baseline_refuses_a_bad_horizon_starts_from_the_callers_reset_and_clips():
+    with pytest.raises(ValueError, match=r"^horizon: must be an integer >= 1, got 0$"):
+        rollout.frame_skip_rollout(make_env(10), Recording(), 2, 0, seed=0)
+    env = CountingResets(make_env(10))
+    from hr.envs import ActionRepeat
+
+    start = ActionRepeat(env, 2).reset(seed=1)[0]
+    r = rollout.frame_skip_rollout(env, Recording(scale=5.0), 2, 6, seed=1, start=start)
+    assert env.resets == 1 and r["length"] == 6 and r["policy_calls"] == 3
+    assert all(np.array_equal(a, [1.0, -1.0, 1.0]) for a in env.actions) and len(env.actions) == 6
+    env = CountingResets(make_env(10))
+    rollout.frame_skip_rollout(env, Recording(scale=-5.0), 3, 6, seed=1)
+    assert all(np.array_equal(a, [-1.0, 1.0, -1.0]) for a in env.actions)
+
+
+def test_the_frame_skip_baselines_success_is_strictly_within_the_threshold_and_final_means_the_last_block(monkeypatch):
+    """Success is panda-gym's: distance strictly below the threshold; final-state success reads the last decision's
+    state. The threshold is set to distances this rollout measured, so that a <= or another step would differ."""
+    from hr.envs import scripted_reach
+
+    def run():
+        return rollout.frame_skip_rollout(make_env(30), scripted_reach, 2, 30, seed=2)
+
+    base = run()
+    d = base["final_distance"]
+    monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", d)  # exactly the final distance: not within
+    r = run()
+    assert not r["final_state_success"] and r["final_distance"] == d
+    monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", d * (1 + 1e-9))
+    assert run()["final_state_success"]
+    distances = []
+    wrapped = CountingResets(make_env(30))
+    obs = wrapped.reset(seed=2)[0]
+    for t in range(30):  # the decisions' states, as the baseline sees them (every 2nd step)
+        if t % 2 == 0:
+            action = np.clip(scripted_reach(obs), -1.0, 1.0)
+        obs = wrapped.step(action)[0]
+        if t % 2 == 1:
+            distances.append(np.linalg.norm(np.asarray(obs["achieved_goal"], np.float64) - np.asarray(obs["desired_goal"],
+                                                                                                    np.float64)))
+    assert distances[-1] == d and distances[-2] > d and distances[1] > d  # the arm still closing in at the end
+    monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", (distances[-2] + d) / 2)  # the last block within, the one before not
+    assert run()["final_state_success"]
+    closest = min(distances)
+    monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", closest)  # the closest decision exactly at it: never within
+    r = run()
+    assert not r["any_time_success"] and not r["final_state_success"]

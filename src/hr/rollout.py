@@ -174,8 +174,7 @@ def hybrid_rollout(env, policy: Policy, model, sync_interval: int, horizon: int,
     t_max = guards.positive_int("horizon", horizon)
     check_time_limit(env, -(-t_max // n))  # the simulator is stepped at t = 0, N, 2N, ...
     obs = start if start is not None else env.reset(seed=seed)[0]
-    with seed_controller(seed):
-        last_real = obs
+    with seed_controller(seed):  # step 0 is real, so last_real is set before an imagined step reads it
         state = np.asarray(obs["observation"][ix], dtype=np.float64)
         if record:
             goal = np.asarray(obs["desired_goal"], dtype=np.float64)
