@@ -257,6 +257,12 @@ def test_the_reference_loop_starts_from_the_callers_reset_clips_its_actions_and_
     assert rec.real.dtype == bool and rec.real.tolist() == [True, False] * 3
     np.testing.assert_array_equal(rec.actions, np.tile([-1.0, 1.0, -1.0], (6, 1)))  # -5 x (0.6, -0.4, 0.2), clipped
     assert all(np.array_equal(a, [-1.0, 1.0, -1.0]) for a in env.actions)  # what PyBullet was handed
+    env = CountingResets(make_env(10))
+    rec = rollout.hybrid_rollout(env, Recording(scale=5.0), ConstantModel([0.001, 0.0, 0.0]), 2, 4, seed=3)
+    np.testing.assert_array_equal(rec.actions, np.tile([1.0, -1.0, 1.0], (4, 1)))
+    assert env.resets == 1 and all(np.array_equal(a, [1.0, -1.0, 1.0]) for a in env.actions)
+    with pytest.raises(NonFiniteError, match=r"^step 0: action is not finite \(nan\)"):
+        rollout.hybrid_rollout(make_env(10), lambda o: np.full(3, np.nan), ConstantModel([0, 0, 0]), 2, 4, seed=3)
 
 
 def test_the_frame_skip_baseline_refuses_a_bad_horizon_starts_from_the_callers_reset_and_clips():
@@ -289,13 +295,14 @@ def test_the_frame_skip_baselines_success_is_strictly_within_the_threshold_and_f
     assert not r["final_state_success"] and r["final_distance"] == d
     monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", d * (1 + 1e-9))
     assert run()["final_state_success"]
-    distances = []
+    distances, every = [], []
     wrapped = CountingResets(make_env(30))
     obs = wrapped.reset(seed=2)[0]
-    for t in range(30):  # the decisions' states, as the baseline sees them (every 2nd step)
+    for t in range(30):  # the decisions' states, as the baseline sees them (every 2nd step), and every step's
         if t % 2 == 0:
             action = np.clip(scripted_reach(obs), -1.0, 1.0)
         obs = wrapped.step(action)[0]
+        every.append(np.linalg.norm(np.asarray(obs["achieved_goal"]) - np.asarray(obs["desired_goal"])))
         if t % 2 == 1:
             distances.append(np.linalg.norm(np.asarray(obs["achieved_goal"], np.float64) - np.asarray(obs["desired_goal"],
                                                                                                     np.float64)))
@@ -306,3 +313,8 @@ def test_the_frame_skip_baselines_success_is_strictly_within_the_threshold_and_f
     monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", closest)  # the closest decision exactly at it: never within
     r = run()
     assert not r["any_time_success"] and not r["final_state_success"]
+    monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", float(min(every)))  # the closest of every step exactly at it
+    r = run()
+    assert not r["any_time_success_every_step"]
+    monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", float(min(every)) + 1e-12)
+    assert run()["any_time_success_every_step"]
