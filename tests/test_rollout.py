@@ -318,3 +318,31 @@ def test_the_frame_skip_baselines_success_is_strictly_within_the_threshold_and_f
     assert not r["any_time_success_every_step"]
     monkeypatch.setattr(rollout, "SUCCESS_THRESHOLD", float(min(every)) + 1e-12)
     assert run()["any_time_success_every_step"]
+
+
+def test_a_synthetic_observation_of_a_wider_state_writes_its_positions_and_the_end_effector_as_the_achieved_goal():
+    from hr import joints
+
+    obs = {"observation": np.arange(20, dtype=np.float32), "achieved_goal": np.zeros(3, np.float32),
+           "desired_goal": np.ones(3, np.float32)}
+    state = np.linspace(0.1, 1.0, 10)
+    s = rollout.synthetic_observation(obs, state, joints.POSITIONS)
+    np.testing.assert_array_equal(s["observation"][list(joints.POSITIONS)], state.astype(np.float32))
+    np.testing.assert_array_equal(s["observation"][list(joints.VELOCITIES)], obs["observation"][list(joints.VELOCITIES)])
+    assert s["achieved_goal"].shape == (3,)
+    np.testing.assert_array_equal(s["achieved_goal"], state[:3].astype(np.float32))
+    with pytest.raises(ValueError, match=r"^position: need the state's 10 positions .*got \(3,\)$"):
+        rollout.synthetic_observation(obs, state[:3], joints.POSITIONS)
+
+
+def test_the_time_limit_check_accepts_an_environment_without_a_spec_or_a_limit():
+    class Bare:  # no spec attribute at all
+        pass
+
+    class Unlimited:
+        spec = None
+
+    rollout.check_time_limit(Bare(), 10_000)
+    rollout.check_time_limit(Unlimited(), 10_000)
+    with pytest.raises(ValueError, match=r"^env: its time limit is 5 steps, the rollout needs 6;"):
+        rollout.check_time_limit(make_env(5), 6)
