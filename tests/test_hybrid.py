@@ -211,3 +211,20 @@ def test_a_prefix_is_the_first_steps_of_every_field_and_refuses_a_longer_horizon
         rec.prefix(7)
     with pytest.raises(ValueError, match=r"^horizon: must be an integer >= 1, got 0$"):
         rec.prefix(0)
+
+
+def test_the_coarse_summary_is_strict_at_the_threshold_and_counts_every_steps_passage_and_the_simulator_reads_its_own():
+    """The frame-skip baseline's metrics from a record (mutation survivors of hr.records): exactly 0.05 m is not
+    success, in any of the three; passing through the goal between the policy's observations counts for
+    ``any_time_success_every_step`` only; the simulator's final distance is measured to a goal away from the origin."""
+    edge = _record([0.3, 0.05, 0.05, 0.05]).coarse_summary(2)
+    assert (edge["any_time_success"], edge["any_time_success_every_step"], edge["final_state_success"]) == (False,) * 3
+    between = _record([0.3, 0.3, 0.01, 0.3]).coarse_summary(2)  # observed after steps 2 and 4 only (indices 1, 3)
+    assert between["any_time_success_every_step"] is True and between["any_time_success"] is False
+    from hr.records import HybridRecord
+
+    goal = np.array([0.1, -0.2, 0.3])
+    observed = np.tile(goal, (3, 1))
+    simulator = observed + np.array([0.0, 0.03, 0.04])
+    s = HybridRecord(np.ones(2, bool), observed, simulator, np.zeros((2, 3)), np.zeros(2), goal).summary()
+    assert s["simulator_final_distance"] == pytest.approx(0.05) and s["final_distance"] == 0.0
