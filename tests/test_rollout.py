@@ -346,3 +346,27 @@ def test_the_time_limit_check_accepts_an_environment_without_a_spec_or_a_limit()
     rollout.check_time_limit(Unlimited(), 10_000)
     with pytest.raises(ValueError, match=r"^env: its time limit is 5 steps, the rollout needs 6;"):
         rollout.check_time_limit(make_env(5), 6)
+
+
+def test_the_reference_loop_refuses_a_non_finite_action_or_model_state_at_an_imagined_step():
+    """An imagined step's NaN action (which the simulator never sees) and a model state gone NaN are refused where they
+    happen, naming the step."""
+    def nan_at_1(obs, calls=[]):  # noqa: B006  (counts the calls of one rollout)
+        calls.append(1)
+        return np.full(3, np.nan) if len(calls) == 2 else np.array([0.3, 0.0, 0.0])
+
+    with pytest.raises(NonFiniteError, match=r"^step 1: action is not finite \(nan\)"):
+        rollout.hybrid_rollout(make_env(10), nan_at_1, ConstantModel([0.001, 0, 0]), 2, 4, seed=3)
+    with pytest.raises(NonFiniteError, match=r"^step 1: world-model state is not finite \(nan\); the rollout stops here$"):
+        rollout.hybrid_rollout(make_env(10), Recording(), NaNAfter(0), 4, 8, seed=3)
+
+
+class HalfReward(gym.RewardWrapper):
+    def reward(self, reward):
+        return 0.5
+
+
+def test_the_reference_loops_real_steps_earn_the_simulators_own_reward():
+    rec = rollout.hybrid_rollout(HalfReward(make_env(10)), Recording(), ConstantModel([0.001, 0, 0]), 3, 9, seed=3)
+    assert rec.rewards[rec.real].tolist() == [0.5] * 3  # the environment's reward, as it returned it
+    assert set(rec.rewards[~rec.real].tolist()) <= {0.0, -1.0}  # the imagined steps' sparse reward
