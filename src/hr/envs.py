@@ -76,11 +76,19 @@ class FiniteSteps(gym.Wrapper):
 def make_env(max_episode_steps: int | None = None) -> gym.Env:
     """A PandaReach-v3 environment, rendering off, optionally with another time limit, reproducible resets,
     non-finite actions and states refused (:class:`FiniteSteps`)."""
+    return make_panda_env(ENV_ID, max_episode_steps)
+
+
+def make_panda_env(env_id: str, max_episode_steps: int | None = None, wrap=None) -> gym.Env:
+    """A panda-gym environment as hr makes every one (PandaReach, PandaPush, PandaReachJoints): rendering off,
+    optionally another time limit, ``wrap`` (a task's own wrapper) around panda-gym's, then reproducible resets,
+    non-finite actions and states refused, the caching PyBullet client."""
     if max_episode_steps is not None:
         guards.positive_int("max_episode_steps", max_episode_steps)
     kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
     with quiet_native_output():
-        return fast_client(FiniteSteps(ReproducibleResets(gym.make(ENV_ID, **kwargs))))
+        env = gym.make(env_id, **kwargs)
+        return fast_client(FiniteSteps(ReproducibleResets(env if wrap is None else wrap(env))))
 
 
 def goal_distance(obs: dict) -> float:

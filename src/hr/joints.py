@@ -30,9 +30,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from . import guards
 from .engine import F32, CompiledPolicy
-from .envs import FiniteSteps, ReproducibleResets, fast_client, quiet_native_output
+from .envs import make_panda_env
 from .panda import joint_targets, set_arm_state
 from .stepper import Layout
 
@@ -52,9 +51,9 @@ def arm_state(robot) -> np.ndarray:
                     [robot.get_joint_velocity(j) for j in range(ARM_JOINTS)], dtype=np.float64)
 
 
-def observation_row(robot) -> np.ndarray:
-    """The task's observation (:data:`WIDTH`,) float32: panda-gym's own robot observation and the arm's joints."""
-    return np.concatenate([robot.get_obs().astype(F32), arm_state(robot).astype(F32)])
+def with_joints(row: np.ndarray, robot) -> np.ndarray:
+    """The task's observation (:data:`WIDTH`,) float32: panda-gym's own observation ``row`` and the arm's joints."""
+    return np.concatenate([np.asarray(row, F32), arm_state(robot).astype(F32)])
 
 
 class JointObservation(gym.ObservationWrapper):
@@ -69,21 +68,14 @@ class JointObservation(gym.ObservationWrapper):
 
     def observation(self, observation: dict) -> dict:
         out = dict(observation)
-        out["observation"] = np.concatenate([np.asarray(observation["observation"], F32),
-                                             arm_state(self.env.unwrapped.robot).astype(F32)])
+        out["observation"] = with_joints(observation["observation"], self.env.unwrapped.robot)
         return out
 
 
 def make_joints_env(max_episode_steps: int | None = None) -> gym.Env:
     """PandaReachJoints-v3 with the joints in its observation (:class:`JointObservation`), reproducible resets,
     non-finite actions and states refused, rendering off, optionally with another time limit."""
-    import panda_gym  # noqa: F401  (registers the environments)
-
-    if max_episode_steps is not None:
-        guards.positive_int("max_episode_steps", max_episode_steps)
-    kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
-    with quiet_native_output():
-        return fast_client(FiniteSteps(ReproducibleResets(JointObservation(gym.make(ENV_ID, **kwargs)))))
+    return make_panda_env(ENV_ID, max_episode_steps, JointObservation)
 
 
 class JointLayout(Layout):
@@ -96,7 +88,7 @@ class JointLayout(Layout):
     def real_step(self, _env, robot, sim, action: np.ndarray) -> np.ndarray:
         robot.set_action(action)
         sim.step()
-        return observation_row(robot)
+        return with_joints(robot.get_obs().astype(F32), robot)
 
     def teleport(self, _env, robot, _sim, positions: np.ndarray, velocities: np.ndarray | None = None) -> dict:
         imagined = np.asarray(positions, np.float64)

@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from . import guards
-from .envs import ACTION_STEP, FiniteSteps, ReproducibleResets, fast_client, quiet_native_output
+from .envs import ACTION_STEP, make_panda_env
 from .panda import renew_object  # noqa: F401  (hr.push's name for it)
 
 PUSH_ENV_ID = "PandaPush-v3"
@@ -52,13 +51,7 @@ def make_push_env(max_episode_steps: int | None = None) -> gym.Env:
     """PandaPush-v3 with the project's wrappers: reproducible resets, a cube without contact history at
     every reset (:class:`FreshContacts`: one environment serves many episodes, each as a fresh environment's
     first), non-finite actions and states refused."""
-    import panda_gym  # noqa: F401  (registers the environments)
-
-    if max_episode_steps is not None:
-        guards.positive_int("max_episode_steps", max_episode_steps)
-    kwargs = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
-    with quiet_native_output():
-        return fast_client(FiniteSteps(ReproducibleResets(FreshContacts(gym.make(PUSH_ENV_ID, **kwargs)))))
+    return make_panda_env(PUSH_ENV_ID, max_episode_steps, FreshContacts)
 
 
 def scripted_push(obs: dict, gain: float = 1.0, hover: float = HOVER, push_height: float = PUSH_HEIGHT) -> np.ndarray:

@@ -178,7 +178,8 @@ def fast_rollout(envs: Sequence, policy: Policy, model: CompiledWorldModel | Seq
     pv, position = stepper.pv, stepper.position  # what the policy sees, updated in place by every step
     from .tasks import task as resolve_task
 
-    goal_of, actions = ((0, 3), 3) if task is None else (resolve_task(task).goal_of, resolve_task(task).actions)
+    t_ = None if task is None else resolve_task(task)
+    goal_of, actions = ((0, 3), 3) if t_ is None else (t_.goal_of, t_.actions)
     rec = _Recorder(len(envs), t_max, stepper.state, goal_of, actions) if record else None
     ix_p = layout.positions
     mean_fn, step = policy.mean, stepper.step  # the hot path: no attribute lookups per step
